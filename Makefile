@@ -1,0 +1,40 @@
+# make test  - create .venv if needed, build msg_defs, run the test suite
+# make demo  - run sim + controller + monitor on the shipped Pendulum model
+SHELL := /bin/bash
+PY ?= python3
+VENV := .venv
+VPY := $(VENV)/bin/python
+# DDS stays on loopback for everything started from here.
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export OMP_NUM_THREADS ?= 1
+
+.PHONY: venv msgs test test-core demo bench clean
+
+venv: $(VENV)/.ready
+$(VENV)/.ready: requirements.txt setup.py
+	test -x $(VPY) || $(PY) -m venv $(VENV)
+	# torch first, pinned: it resolves to the local CPU wheel.
+	$(VPY) -m pip install -q torch==2.13.0
+	$(VPY) -m pip install -q -r requirements.txt
+	$(VPY) -m pip install -q --no-deps --no-build-isolation -e .
+	touch $@
+
+msgs: $(VENV)/.msgs
+$(VENV)/.msgs: $(VENV)/.ready $(wildcard msg_defs/msg/*.msg) msg_defs/CMakeLists.txt msg_defs/package.xml scripts/build_msgs.sh
+	bash scripts/build_msgs.sh
+	touch $@
+
+test: msgs
+	$(VPY) -m pytest -q -ra tests
+
+test-core: venv
+	$(VPY) -m pytest -q -ra tests -m "not ros"
+
+demo: msgs
+	$(VPY) -m salsa_ros.demo
+
+bench: msgs
+	$(VPY) bench/bench_core.py
+
+clean:
+	rm -rf build install log $(VENV)

@@ -1,0 +1,27 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>salsa_ros</name>
+  <version>0.1.0</version>
+  <description>Online stability monitor for SALSA latent-action learned controllers: publishes the spectral radius of the latent propagator I + A_t, oscillation, a risk flag and diagnostics.</description>
+  <maintainer email="salsa-ros@example.com">salsa_ros developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>salsa_msgs</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <!-- torch, gymnasium, stable-baselines3 and mcap have no rosdep keys on Jazzy; install them with pip (see README). -->
+  <exec_depend>python3-pytorch-pip</exec_depend>
+  <exec_depend>python3-gymnasium-pip</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,39 @@
+"""ament_python package; also installs with pip (`pip install -e .`)."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "salsa_ros"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(include=["salsa_ros", "salsa_ros.*"]),
+    package_data={"salsa_ros": ["models/*.pt", "models/*.json"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*.yaml")),
+        ("share/" + package_name + "/config/train", glob("config/train/*.yaml")),
+        ("share/" + package_name + "/launch", glob("launch/*.py")),
+    ],
+    install_requires=["numpy", "scipy", "torch", "pyyaml"],
+    extras_require={"train": ["gymnasium[box2d]", "stable-baselines3", "tqdm"],
+                    "record": ["mcap-ros2-support"], "plot": ["matplotlib"]},
+    zip_safe=False,
+    maintainer="salsa_ros developers",
+    maintainer_email="salsa-ros@example.com",
+    description="Online stability monitor for SALSA latent-action learned controllers",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            "monitor = salsa_ros.nodes.monitor_node:main",
+            "sim = salsa_ros.nodes.sim_node:main",
+            "controller = salsa_ros.nodes.controller_node:main",
+            "salsa-train = salsa_ros.train:main",
+            "salsa-eval = salsa_ros.evaluate:main",
+            "salsa-distill = salsa_ros.distill:main",
+        ],
+    },
+)
