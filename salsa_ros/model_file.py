@@ -15,6 +15,7 @@ returns, autoencoder reconstruction MSE, ...).
 """
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 import os
@@ -47,7 +48,9 @@ class SalsaModel:
     """
 
     def __init__(self, net: SalsaNet, metadata: dict):
-        self.net = net.eval()
+        # Evaluate in float64: the monitor publishes these values and tests compare
+        # them to 1e-9, which float32 rounding (batch-size dependent in BLAS) breaks.
+        self.net = copy.deepcopy(net).double().eval()
         for p in self.net.parameters():
             p.requires_grad_(False)
         self.metadata = metadata
@@ -88,7 +91,7 @@ class SalsaModel:
 
     @staticmethod
     def _t(a: np.ndarray) -> torch.Tensor:
-        return torch.from_numpy(np.array(a, dtype=np.float32))  # a copy: inputs may be read-only views
+        return torch.from_numpy(np.array(a, dtype=np.float64))  # a copy: inputs may be read-only views
 
     # --- public API -------------------------------------------------------------------
     def step(self, obs, prev_action=None) -> StepResult:
@@ -96,7 +99,7 @@ class SalsaModel:
         o, p = self._obs_prev(obs, prev_action)
         with torch.no_grad():
             r = self.net.step(self._t(o), self._t(p))
-        return StepResult(*(t.double().numpy() for t in r))
+        return StepResult(*(t.numpy() for t in r))
 
     def act(self, obs, prev_action=None) -> np.ndarray:
         """The executed action a_t in environment units, (..., m)."""

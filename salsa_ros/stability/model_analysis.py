@@ -96,8 +96,8 @@ def action_jacobian(model, obs, prev_action) -> ActionJacobian:
     lead = o.shape[:-1]
     m = model.action_dim
     net = model.net
-    ot = torch.from_numpy(np.array(o.reshape(-1, model.obs_dim), dtype=np.float32))
-    pt = torch.from_numpy(np.array(p.reshape(-1, m), dtype=np.float32))
+    ot = torch.from_numpy(np.array(o.reshape(-1, model.obs_dim), dtype=np.float64))
+    pt = torch.from_numpy(np.array(p.reshape(-1, m), dtype=np.float64))
 
     def raw_out(obs_i, prev_env_i):  # one sample: env units -> unclipped normalised output
         return net.step_unit(obs_i, net.to_unit(prev_env_i), straight_through=False)[4]
@@ -126,8 +126,8 @@ def manifold_gap(model, obs, prev_action) -> np.ndarray:
     o, p = model._obs_prev(obs, prev_action)
     net = model.net
     with torch.no_grad():
-        ot = torch.from_numpy(np.array(o, dtype=np.float32))
-        pt = torch.from_numpy(np.array(p, dtype=np.float32))
+        ot = torch.from_numpy(np.array(o, dtype=np.float64))
+        pt = torch.from_numpy(np.array(p, dtype=np.float64))
         _, _, _, z_next, _ = net.step_unit(ot, net.to_unit(pt), straight_through=False)
         back = net.encode(net.decode(z_next))
         return (back - z_next).norm(dim=-1).double().numpy()

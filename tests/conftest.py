@@ -1,0 +1,49 @@
+import os
+
+import numpy as np
+import pytest
+import torch
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # DDS stays on loopback
+torch.set_num_threads(1)
+
+
+def _small_net(obs_dim=3, action_dim=1, latent_dim=3, uses_prev=False, seed=0, ae_steps=600,
+               low=(-2.0,), high=(2.0,)):
+    from salsa_ros.model import SalsaConfig, SalsaNet, pretrain_autoencoder
+    torch.manual_seed(seed)
+    low = list(low)[:action_dim] + [-1.0] * (action_dim - len(low))
+    high = list(high)[:action_dim] + [1.0] * (action_dim - len(high))
+    cfg = SalsaConfig(obs_dim=obs_dim, action_dim=action_dim, latent_dim=latent_dim,
+                      action_low=low, action_high=high, encoder_hidden=[16, 16],
+                      decoder_hidden=[32, 32], dynamics_hidden=[32, 32], dynamics_uses_prev_action=uses_prev)
+    net = SalsaNet(cfg)
+    info = pretrain_autoencoder(net, steps=ae_steps, batch_size=256, seed=seed) if ae_steps else {}
+    return net, info
+
+
+@pytest.fixture(scope="session")
+def small_net():
+    return _small_net()
+
+
+@pytest.fixture(scope="session")
+def small_model_path(tmp_path_factory, small_net):
+    from salsa_ros import save_model
+    net, info = small_net
+    p = tmp_path_factory.mktemp("models") / "small.pt"
+    save_model(p, net, "Pendulum-v1", provenance={"command": "tests", "seed": 0, "steps": 0,
+                                                  "recon_mse": info["recon_mse"]})
+    return p
+
+
+@pytest.fixture(scope="session")
+def small_model(small_model_path):
+    from salsa_ros import load_model
+    return load_model(small_model_path)
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)

@@ -1,0 +1,73 @@
+"""ρ(I+A), ρ(A), eigenvalues and the regime rule on matrices with known spectra."""
+import numpy as np
+import pytest
+
+from salsa_ros.stability import IMAG_TOL, classify_regime, local_stability, spectral_radius
+
+
+def rot(theta):
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s], [s, c]])
+
+
+def test_diagonal_reports_both_radii():
+    A = np.diag([-0.5, -1.5, 0.2])  # I + A = diag(0.5, -0.5, 1.2)
+    r = local_stability(A)
+    assert r.spectral_radius == pytest.approx(1.2)
+    assert r.spectral_radius_A == pytest.approx(1.5)
+    assert r.regime == "unstable"
+    np.testing.assert_allclose(np.sort(r.eigenvalues.real), [-0.5, 0.5, 1.2])
+    assert r["max_imag"] == 0.0
+
+
+@pytest.mark.parametrize("scale,theta,regime", [(0.9, 0.3, "oscillatory"), (1.1, 0.3, "unstable"),
+                                                (0.9, 0.0, "stable"), (1.0, 0.5, "oscillatory")])
+def test_scaled_rotation(scale, theta, regime):
+    M = scale * rot(theta)
+    r = local_stability(M - np.eye(2))
+    assert r.spectral_radius == pytest.approx(scale)
+    assert r.max_imag == pytest.approx(scale * np.sin(theta), abs=1e-12)
+    assert r.regime == regime
+    assert r.spectral_radius_A == pytest.approx(abs(scale * np.exp(1j * theta) - 1.0))
+
+
+def test_jordan_block_and_non_normal():
+    J = np.array([[0.7, 5.0], [0.0, 0.7]])  # ρ = 0.7 however large the coupling
+    r = local_stability(J - np.eye(2))
+    assert r.spectral_radius == pytest.approx(0.7)
+    assert r.regime == "stable"
+    N = np.array([[0.2, 3.0], [-0.01, 0.5]])
+    lam = np.linalg.eigvals(N)
+    assert local_stability(N - np.eye(2)).spectral_radius == pytest.approx(np.abs(lam).max())
+
+
+def test_batched_over_leading_dims(rng):
+    A = rng.normal(scale=0.5, size=(4, 5, 3, 3))
+    r = local_stability(A)
+    assert r.spectral_radius.shape == (4, 5) and r.eigenvalues.shape == (4, 5, 3)
+    assert r.regime.shape == (4, 5)
+    for i, j in [(0, 0), (3, 4), (2, 1)]:
+        one = local_stability(A[i, j])
+        assert one.spectral_radius == pytest.approx(r.spectral_radius[i, j])
+        assert one.regime == r.regime[i, j]
+    np.testing.assert_allclose(r.spectral_radius, spectral_radius(A + np.eye(3)))
+    # Eigenvalues sorted by descending modulus; the first has modulus ρ.
+    np.testing.assert_allclose(np.abs(r.eigenvalues[..., 0]), r.spectral_radius)
+
+
+def test_regime_tolerance():
+    assert classify_regime(0.9, 0.5 * IMAG_TOL) == "stable"
+    assert classify_regime(0.9, 2 * IMAG_TOL) == "oscillatory"
+    assert classify_regime(1.0, 0.0) == "stable"  # the paper's rule is rho <= 1
+    assert classify_regime(1.0 + 1e-12, 0.0) == "unstable"
+    out = classify_regime(np.array([0.5, 1.5]), np.array([0.1, 0.0]))
+    assert list(out) == ["oscillatory", "unstable"]
+
+
+def test_size_one_and_errors():
+    r = local_stability(np.array([[-0.25]]))
+    assert r.spectral_radius == pytest.approx(0.75) and r.regime == "stable"
+    with pytest.raises(ValueError, match=r"\(\.\.\., n, n\)"):
+        local_stability(np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="NaN"):
+        local_stability(np.array([[np.nan]]))
