@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-import torch
+from scipy.linalg.lapack import dgeev
 from torch import nn
 
 from .model import SalsaNet
@@ -23,9 +23,11 @@ def _export_mlp(seq: nn.Sequential) -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 def _mlp_forward(layers, x: np.ndarray) -> np.ndarray:
+    last = len(layers) - 1
     for i, (wt, b) in enumerate(layers):
-        x = x @ wt + b
-        if i < len(layers) - 1:
+        x = x @ wt
+        x += b
+        if i < last:
             np.maximum(x, 0.0, out=x)
     return x
 
@@ -89,6 +91,17 @@ class FastSalsa:
         return FastStep(self.from_unit(np.clip(raw, -1.0, 1.0)), A, z, z_next, raw)
 
     def eig_step(self, obs, prev_action=None) -> tuple[np.ndarray, np.ndarray]:
-        """(A_t, eigenvalues of I + A_t) for one observation: the monitor's hot path."""
+        """(A_t, eigenvalues of I + A_t) for one observation: the monitor's hot path.
+
+        Calls LAPACK's dgeev directly: np.linalg.eigvals spends about 7 us of
+        its 10 us on a 3x3 matrix in argument checks and dispatch (measured
+        here), which is a third of the per-step budget.
+        """
         A = self.dynamics(obs, prev_action)
-        return A, np.linalg.eigvals(self._eye + A)
+        if A.ndim != 2:
+            return A, np.linalg.eigvals(self._eye + A)
+        M = A + self._eye
+        wr, wi, _, _, info = dgeev(M, compute_vl=0, compute_vr=0, overwrite_a=1)
+        if info != 0:  # no convergence (never seen); let numpy raise its own clear error
+            return A, np.linalg.eigvals(A + self._eye)
+        return A, wr + 1j * wi
