@@ -126,11 +126,11 @@ def _regulariser(salsa: SalsaNet, A: torch.Tensor, z_next: torch.Tensor,
     if manifold_penalty > 0:
         gap2 = (salsa.encode(salsa.decode(z_next)) - z_next).pow(2).sum(-1).mean()
         term = term + manifold_penalty * gap2
-        logs["manifold_gap2"] = float(gap2)
+        logs["manifold_gap2"] = float(gap2.detach())
     if spectral_penalty > 0:
         fro2 = A.pow(2).sum((-2, -1)).mean()
         term = term + spectral_penalty * fro2
-        logs["A_fro2"] = float(fro2)
+        logs["A_fro2"] = float(fro2.detach())
     return term, logs
 
 
