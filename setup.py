@@ -34,6 +34,8 @@ setup(
             "salsa-train = salsa_ros.train:main",
             "salsa-eval = salsa_ros.evaluate:main",
             "salsa-distill = salsa_ros.distill:main",
+            "salsa-benchmark = salsa_ros.benchmark:main",
+            "salsa-analyze = salsa_ros.analyze:main",
         ],
     },
 )
