@@ -1,0 +1,650 @@
+"""The monitor's per-message logic as plain Python (no ROS imports).
+
+``StabilityMonitor`` is what ``salsa_ros.nodes.monitor_node`` wires to topics:
+
+* ``on_observation(obs, stamp)`` evaluates A_t = A(s_t[, a_{t-1}]) at once with the
+  latest action a_{t-1} (before the controller acts on s_t), the eigenvalues of
+  M_t = I + A_t, the regime, the risk detector, the predicted action a_t, the
+  action-space Jacobian and the manifold gap, and returns a ``Report``;
+* ``on_action(action)`` records a_t (the next step's a_{t-1}) and, if a prediction
+  is pending, the residual observed a_t minus predicted a_t;
+* ``status(now)`` summarises health (OK / WARN / ERROR / STALE) and counters for
+  ``/diagnostics``.
+
+Bad input (empty, wrong length, NaN, Inf, non-numeric, an action before any
+observation) never raises: it returns a typed ``Rejection`` and is counted.
+
+Step tags. The sim labels each observation's ``layout.dim[0].label`` with
+``salsa:<episode>:<step>`` (``make_tag``) and the controller copies it onto the
+action it computes. Tags are optional everywhere; where present they let the
+monitor drop re-published duplicates, reset a_{t-1} at a new episode even if the
+episode event arrives after the first observation, match a_t to its prediction,
+and count observations evaluated with an a_{t-1} that is not the previous step's.
+
+Risk detectors. The risk logic sits behind one seam, ``make_detector(name,
+config)``; a detector has ``name``, ``update(report) -> score`` (called once per
+accepted observation with the stability fields of the report filled in),
+``at_risk``, ``level``, ``reconfigure(config)`` and ``reset()``. Only
+``rho_persistence`` (``salsa_ros.risk.RiskFlag`` on rho(I + A_t)) lives here;
+other names are looked up in ``salsa_ros.detectors.make_detector`` if that module
+exists.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+import numpy as np
+
+from .risk import RISK_ALARM, RISK_OK, RISK_WARN, RiskConfig, RiskFlag  # noqa: F401
+from .stability.local import IMAG_TOL
+
+# Diagnostic levels: the values of diagnostic_msgs/DiagnosticStatus (kept here as ints, no ROS).
+OK, WARN, ERROR, STALE = 0, 1, 2, 3
+LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
+
+# Rejection kinds.
+EMPTY = "empty"
+WRONG_LENGTH = "wrong_length"
+NAN = "nan"
+INF = "inf"
+NOT_NUMERIC = "not_numeric"
+ACTION_BEFORE_OBSERVATION = "action_before_observation"
+DUPLICATE = "duplicate"  # a re-published observation (same tag): skipped, not bad input
+BAD_KINDS = (EMPTY, WRONG_LENGTH, NAN, INF, NOT_NUMERIC, ACTION_BEFORE_OBSERVATION)
+
+TAG_PREFIX = "salsa:"
+
+
+def make_tag(episode: int, step: int) -> str:
+    """The step tag the sim puts in ``layout.dim[0].label``."""
+    return f"{TAG_PREFIX}{int(episode)}:{int(step)}"
+
+
+def parse_tag(label: Any) -> Optional[tuple[int, int]]:
+    """(episode, step) from a step tag, or None for anything else."""
+    if not isinstance(label, str) or not label.startswith(TAG_PREFIX):
+        return None
+    try:
+        ep, st = label[len(TAG_PREFIX):].split(":")
+        return int(ep), int(st)
+    except ValueError:
+        return None
+
+
+# --- results --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Rejection:
+    """A message that was not used; ``kind`` is one of the module's rejection kinds."""
+
+    source: str
+    """'observation' or 'action'."""
+    kind: str
+    """empty | wrong_length | nan | inf | not_numeric | action_before_observation | duplicate."""
+    detail: str
+    """One human-readable line naming what was wrong."""
+
+    @property
+    def is_bad(self) -> bool:
+        return self.kind in BAD_KINDS
+
+
+@dataclass
+class Report:
+    """One stability evaluation (the fields of salsa_msgs/StabilityReport, plus a few extras)."""
+
+    seq: int
+    """Evaluations since the monitor started (1 for the first)."""
+    stamp: float
+    """When s_t was received, seconds (the caller's clock)."""
+    spectral_radius: float
+    """rho(I + A_t)."""
+    spectral_radius_a: float
+    """rho(A_t) (paper Algorithm 2)."""
+    eigenvalues: np.ndarray
+    """Eigenvalues of I + A_t, complex, descending modulus."""
+    max_imag: float
+    """max |Im lambda(I + A_t)|."""
+    regime: str
+    """stable | oscillatory | unstable."""
+    kreiss: float
+    """Kreiss constant of I + A_t; NaN when not computed at this step, Inf when rho > 1."""
+    risk_level: int = RISK_OK
+    at_risk: bool = False
+    detector: str = ""
+    risk_score: float = math.nan
+    action_spectral_radius: float = math.nan
+    """rho(d a_t / d a_{t-1}) at fixed s_t, environment units (NaN if not computed)."""
+    manifold_gap: float = math.nan
+    """||Enc(Dec(z')) - z'||."""
+    predicted_action: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """a_t predicted from (s_t, a_{t-1}), environment units."""
+    action_residual: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """Latest observed-minus-predicted a (of an earlier step); empty until one is seen."""
+    action_residual_norm: float = math.nan
+    compute_time_us: float = 0.0
+    model_id: str = ""
+    bad_input_count: int = 0
+    obs: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """The validated s_t."""
+    prev_action: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """The a_{t-1} used for this evaluation."""
+    A: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    """A_t itself."""
+    tag: Optional[tuple[int, int]] = None
+    """(episode, step) of s_t when the observation carried a step tag."""
+    risk_changed: bool = False
+    """True when at_risk differs from the previous report's (for log-on-change)."""
+
+    @property
+    def eig_real(self) -> np.ndarray:
+        return self.eigenvalues.real
+
+    @property
+    def eig_imag(self) -> np.ndarray:
+        return self.eigenvalues.imag
+
+
+@dataclass(frozen=True)
+class ActionResult:
+    """What on_action did with an accepted action."""
+
+    residual: Optional[np.ndarray]
+    """observed - predicted a_t, or None when no prediction was pending for it."""
+    residual_norm: float
+    clipped: bool
+    """Whether the action was outside the action box (it is clipped before use as a_{t-1})."""
+
+
+@dataclass(frozen=True)
+class Health:
+    """What /diagnostics shows."""
+
+    level: int
+    message: str
+    values: list
+    """(key, value-as-str) pairs."""
+
+
+# --- risk detectors ---------------------------------------------------------------------------------
+class RhoPersistenceDetector:
+    """rho(I + A_t) through RiskFlag: raise after raise_steps above, clear after clear_steps below."""
+
+    name = "rho_persistence"
+
+    def __init__(self, config: RiskConfig):
+        self.flag = RiskFlag(config)
+
+    def update(self, report: Report) -> float:
+        score = float(report.spectral_radius)
+        self.flag.update(score)
+        return score
+
+    @property
+    def at_risk(self) -> bool:
+        return self.flag.at_risk
+
+    @property
+    def level(self) -> int:
+        return self.flag.level
+
+    @property
+    def config(self) -> RiskConfig:
+        return self.flag.config
+
+    def reconfigure(self, config: RiskConfig) -> None:
+        self.flag.reconfigure(config)
+
+    def reset(self) -> None:
+        self.flag.reset()
+
+
+def available_detectors() -> list[str]:
+    names = [RhoPersistenceDetector.name]
+    try:
+        from . import detectors  # written later; optional
+        names += [n for n in getattr(detectors, "DETECTORS", ()) if n not in names]
+    except ImportError:
+        pass
+    return names
+
+
+def make_detector(name: str, config: RiskConfig):
+    """The risk detector called ``name`` (ValueError naming the known ones if unknown)."""
+    config.validate()
+    if name == RhoPersistenceDetector.name:
+        return RhoPersistenceDetector(config)
+    try:
+        from . import detectors
+    except ImportError:
+        detectors = None
+    if detectors is not None and hasattr(detectors, "make_detector"):
+        return detectors.make_detector(name, config)
+    raise ValueError(f"unknown detector {name!r}; known: {available_detectors()}")
+
+
+# --- numpy evaluation of one step ------------------------------------------------------------------------
+def _mlp_with_jac(layers, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Output and Jacobian d out / d x of a ReLU MLP (linear last layer) at one input x."""
+    J = None
+    last = len(layers) - 1
+    for i, (wt, b) in enumerate(layers):
+        x = x @ wt + b
+        J = wt.T.copy() if J is None else wt.T @ J
+        if i < last:
+            mask = x > 0.0
+            x = np.where(mask, x, 0.0)
+            J *= mask[:, None]
+    return x, J
+
+
+def _mlp(layers, x: np.ndarray) -> np.ndarray:
+    last = len(layers) - 1
+    for i, (wt, b) in enumerate(layers):
+        x = x @ wt + b
+        if i < last:
+            x = np.maximum(x, 0.0)
+    return x
+
+
+@dataclass
+class _Eval:
+    A: np.ndarray
+    eig: np.ndarray
+    action: np.ndarray
+    z_next: np.ndarray
+    raw: np.ndarray
+    jac_rho: float
+    gap: float
+
+
+def _regime(rho: float, max_imag: float, imag_tol: float) -> str:
+    """classify_regime for one step, without numpy's string arrays (same rule)."""
+    if rho > 1.0:
+        return "unstable"
+    return "oscillatory" if max_imag > imag_tol * max(1.0, rho) else "stable"
+
+
+@dataclass
+class StepExtras:
+    """What ``complete_step`` adds to the fast part of an evaluation."""
+
+    action: np.ndarray
+    """Predicted (clipped) a_t, environment units."""
+    z_next: np.ndarray
+    raw: np.ndarray
+    """Dec(z') in normalised units, before clipping."""
+    jac_rho: float
+    """rho(d a_t / d a_{t-1}), environment units; NaN if not computed."""
+    gap: float
+    """||Enc(Dec(z')) - z'||; NaN if not computed."""
+
+
+def complete_step(fast, obs: np.ndarray, prev: np.ndarray, A: np.ndarray,
+                  action_diagnostics: bool = True) -> StepExtras:
+    """The rest of one SALSA step once A_t is known, numpy only (float64).
+
+    The predicted action equals ``FastSalsa.step(obs, prev).action``; the
+    Jacobian radius and the gap equal ``stability.action_jacobian`` and
+    ``stability.manifold_gap`` up to float32 rounding of those torch versions.
+    Clipped components of a_t have zero rows in the Jacobian.
+    """
+    u = fast.to_unit(prev)
+    if action_diagnostics:
+        M = fast._eye + A
+        pre_z, Je = _mlp_with_jac(fast.enc, u)
+        z = np.tanh(pre_z)
+        z_next = z + A @ z
+        raw, Jd = _mlp_with_jac(fast.dec, z_next)
+        dzn_du = M @ ((1.0 - z * z)[:, None] * Je)               # (h, m)
+        if fast.uses_prev:  # the path through A_t(s_t, u_{t-1})
+            x = np.concatenate([(obs - fast.obs_offset) * fast.inv_obs_scale, u])
+            _, Jn = _mlp_with_jac(fast.dyn, x)
+            h, m = fast.h, fast.m
+            dA = (2.0 * (1.0 - (A.reshape(-1) / 2.0) ** 2))[:, None] * Jn[:, fast.n:]  # (h*h, m)
+            dzn_du = dzn_du + np.einsum("ijk,j->ik", dA.reshape(h, h, m), z)
+        # d a / d a_prev = diag((hi-lo)/2) . d raw / d u . diag(2/(hi-lo))
+        J = (0.5 * (fast.high - fast.low))[:, None] * (Jd @ dzn_du) * (2.0 / (fast.high - fast.low))[None, :]
+        J[np.abs(raw) > 1.0] = 0.0
+        jac_rho = float(np.abs(np.linalg.eigvals(J)).max()) if J.shape[0] > 1 else float(abs(J[0, 0]))
+        back = np.tanh(_mlp(fast.enc, raw))
+        gap = float(np.linalg.norm(back - z_next))
+    else:
+        z = np.tanh(_mlp(fast.enc, u))
+        z_next = z + A @ z
+        raw = _mlp(fast.dec, z_next)
+        jac_rho = gap = math.nan
+    action = fast.from_unit(np.clip(raw, -1.0, 1.0))
+    return StepExtras(action, z_next, raw, jac_rho, gap)
+
+
+def sorted_eigenvalues(M: np.ndarray) -> np.ndarray:
+    """Eigenvalues of M, complex, by descending modulus (stable order, as local_stability)."""
+    eig = np.linalg.eigvals(M).astype(np.complex128, copy=False)
+    return eig[np.argsort(-np.abs(eig), kind="stable")]
+
+
+# --- the monitor -----------------------------------------------------------------------------------------------
+class StabilityMonitor:
+    """Per-observation stability monitor of one SALSA model (see the module docstring).
+
+    Parameters
+    ----------
+    model : SalsaModel
+        From ``salsa_ros.load_model``; its ``fast`` numpy path is used per message.
+    risk_config : RiskConfig, optional
+        Thresholds and windows of the risk detector.
+    kreiss_every : int
+        Compute the Kreiss constant of I + A_t every this many evaluations (0: never).
+    detector : str
+        Risk detector name (see ``make_detector``).
+    stale_timeout : float
+        Seconds without an accepted observation after which ``status`` is STALE.
+    action_diagnostics : bool
+        Compute the action-Jacobian radius and the manifold gap per step.
+    imag_tol : float
+        Relative tolerance on |Im lambda| for the oscillatory regime.
+    """
+
+    def __init__(self, model, risk_config: RiskConfig | None = None, kreiss_every: int = 50,
+                 detector: str = RhoPersistenceDetector.name, stale_timeout: float = 2.0,
+                 action_diagnostics: bool = True, imag_tol: float = IMAG_TOL):
+        self.model = model
+        self.fast = model.fast
+        self.obs_dim, self.action_dim = int(model.obs_dim), int(model.action_dim)
+        self.model_id = str(model.model_id)
+        self.risk_config = risk_config or RiskConfig()
+        self.detector = make_detector(detector, self.risk_config)
+        self.kreiss_every = self._check_kreiss_every(kreiss_every)
+        self.stale_timeout = self._check_stale_timeout(stale_timeout)
+        self.action_diagnostics = bool(action_diagnostics)
+        self.imag_tol = float(imag_tol)
+        self._kreiss_fn = None
+        self._kreiss_missing = False
+        self._low, self._high = self.fast.low, self.fast.high
+        self.reset_counters()
+        self._prev = np.array(model.reset_action, dtype=np.float64)
+        self._prev_tag: Optional[tuple[int, int]] = None
+        self._pending: Optional[tuple[np.ndarray, Optional[tuple[int, int]]]] = None
+        self._episode: Optional[int] = None
+        self._last_obs_tag: Optional[tuple[int, int]] = None
+        self.last_report: Optional[Report] = None
+        self.last_residual = np.zeros(0)
+        self.last_residual_norm = math.nan
+        self.last_obs_time: Optional[float] = None
+        self.last_action_time: Optional[float] = None
+        self.last_rejection: Optional[Rejection] = None
+        self.kreiss_last = math.nan
+
+    # --- configuration ---------------------------------------------------------------------------------
+    @staticmethod
+    def _check_kreiss_every(n) -> int:
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+            raise ValueError(f"kreiss_every must be an int >= 0, got {n!r}")
+        return int(n)
+
+    @staticmethod
+    def _check_stale_timeout(t) -> float:
+        t = float(t)
+        if not (t > 0.0 and math.isfinite(t)):
+            raise ValueError(f"stale_timeout must be a finite number > 0, got {t!r}")
+        return t
+
+    def reconfigure(self, risk_config: RiskConfig | None = None, kreiss_every: int | None = None,
+                    detector: str | None = None, stale_timeout: float | None = None,
+                    action_diagnostics: bool | None = None) -> None:
+        """Change settings at runtime. Everything is validated before anything changes.
+
+        A new detector name starts a fresh detector; new thresholds on the same
+        detector keep its state (RiskFlag.reconfigure).
+        """
+        cfg = risk_config if risk_config is not None else self.risk_config
+        cfg.validate()
+        ke = self._check_kreiss_every(kreiss_every) if kreiss_every is not None else self.kreiss_every
+        st = self._check_stale_timeout(stale_timeout) if stale_timeout is not None else self.stale_timeout
+        new_det = None
+        if detector is not None and detector != self.detector.name:
+            new_det = make_detector(detector, cfg)
+        if new_det is not None:
+            self.detector = new_det
+        elif risk_config is not None:
+            self.detector.reconfigure(cfg)
+        self.risk_config, self.kreiss_every, self.stale_timeout = cfg, ke, st
+        if action_diagnostics is not None:
+            self.action_diagnostics = bool(action_diagnostics)
+
+    def reset_counters(self) -> None:
+        self.counts = {"observations_received": 0, "observations_accepted": 0, "actions_received": 0,
+                       "actions_accepted": 0, "duplicates": 0, "actions_clipped": 0,
+                       "residuals": 0, "prev_action_mismatch": 0, "episodes": 0,
+                       "risk_raised": 0, "kreiss_computed": 0, "kreiss_errors": 0}
+        self.rejections = {"observation": {k: 0 for k in BAD_KINDS if k != ACTION_BEFORE_OBSERVATION},
+                           "action": {k: 0 for k in BAD_KINDS}}
+        self._bad_at_last_status = 0
+        self._bad = 0
+        self._seq = 0
+        self._compute_us_sum = 0.0
+        self._compute_us_max = 0.0
+
+    @property
+    def bad_input_count(self) -> int:
+        """Rejected messages so far (duplicates are not bad input)."""
+        return self._bad
+
+    # --- validation ------------------------------------------------------------------------------------------
+    def _validate(self, x, n: int, source: str):
+        try:
+            a = np.asarray(x, dtype=np.float64)
+        except (TypeError, ValueError) as e:
+            return self._reject(source, NOT_NUMERIC, f"{source} is not numeric: {str(e)[:80]}")
+        if a.ndim != 1:
+            a = a.reshape(-1)
+        if a.size == 0:
+            return self._reject(source, EMPTY, f"{source} is empty, expected {n} numbers")
+        if a.size != n:
+            return self._reject(source, WRONG_LENGTH, f"{source} has {a.size} numbers, expected {n}")
+        if not math.isfinite(float(a.sum())) and not np.isfinite(a).all():  # cheap test first
+            if np.isnan(a).any():
+                return self._reject(source, NAN, f"{source} contains NaN at index {int(np.flatnonzero(np.isnan(a))[0])}")
+            return self._reject(source, INF, f"{source} contains Inf at index {int(np.flatnonzero(~np.isfinite(a))[0])}")
+        return a
+
+    def _reject(self, source: str, kind: str, detail: str) -> Rejection:
+        r = Rejection(source, kind, detail)
+        if r.is_bad:
+            self.rejections[source][kind] += 1
+            self._bad += 1
+            self.last_rejection = r
+        return r
+
+    # --- episodes -------------------------------------------------------------------------------------------
+    def on_episode_reset(self, episode: Optional[int] = None) -> bool:
+        """a_{t-1} back to the model's reset action at an episode start.
+
+        Returns False (and does nothing) if step tags already showed that
+        episode, i.e. the reset event arrived after the episode's first observation.
+        """
+        if episode is not None and self._episode is not None and int(episode) <= self._episode:
+            return False
+        if episode is not None:
+            self._episode = int(episode)
+        self._reset_prev()
+        return True
+
+    def _reset_prev(self) -> None:
+        self._prev = np.array(self.model.reset_action, dtype=np.float64)
+        self._prev_tag = None
+        self._pending = None
+        self.counts["episodes"] += 1
+
+    # --- the hot path ----------------------------------------------------------------------------------------
+    def on_observation(self, obs, stamp: float, tag: Optional[tuple[int, int]] = None,
+                       complete: bool = True):
+        """Evaluate s_t with the latest a_{t-1}; returns a Report, or a Rejection (never raises).
+
+        With ``complete=False`` only the fields needed first are filled (rho,
+        eigenvalues, regime, risk); call ``complete(report)`` afterwards for the
+        predicted action, action Jacobian, manifold gap and Kreiss constant. The
+        node publishes the fast topics in between, so their latency does not
+        include the rest.
+        """
+        t0 = time.perf_counter()
+        self.counts["observations_received"] += 1
+        if tag is not None and tag == self._last_obs_tag:
+            self.counts["duplicates"] += 1
+            return self._reject("observation", DUPLICATE, f"re-published observation {tag}")
+        o = self._validate(obs, self.obs_dim, "observation")
+        if isinstance(o, Rejection):
+            return o
+        if tag is not None:
+            if self._episode is None or tag[0] > self._episode:
+                self._episode = tag[0]
+                self._reset_prev()
+            elif tag[1] > 0 and self._prev_tag != (tag[0], tag[1] - 1):
+                self.counts["prev_action_mismatch"] += 1
+            self._last_obs_tag = tag
+        self.counts["observations_accepted"] += 1
+        prev = self._prev
+        A = self.fast.dynamics(o, prev)
+        eig = sorted_eigenvalues(self.fast._eye + A)
+        rho = float(abs(eig[0]))
+        rho_a = float(np.abs(eig - 1.0).max())
+        max_imag = float(np.abs(eig.imag).max())
+        self._seq += 1
+        r = Report(seq=self._seq, stamp=float(stamp), spectral_radius=rho, spectral_radius_a=rho_a,
+                   eigenvalues=eig, max_imag=max_imag, regime=_regime(rho, max_imag, self.imag_tol),
+                   kreiss=math.nan, action_residual=self.last_residual,
+                   action_residual_norm=self.last_residual_norm, model_id=self.model_id,
+                   obs=o, prev_action=prev, A=A, tag=tag)
+        was = self.detector.at_risk
+        r.risk_score = float(self.detector.update(r))
+        r.at_risk = bool(self.detector.at_risk)
+        r.risk_level = int(self.detector.level)
+        r.detector = self.detector.name
+        r.risk_changed = r.at_risk != was
+        if r.risk_changed and r.at_risk:
+            self.counts["risk_raised"] += 1
+        r.bad_input_count = self.bad_input_count
+        self.last_obs_time = float(stamp)
+        self.last_report = r
+        r.compute_time_us = (time.perf_counter() - t0) * 1e6
+        if complete:
+            self.complete(r)
+        return r
+
+    def complete(self, r: Report) -> Report:
+        """Fill the predicted action, action Jacobian, manifold gap and Kreiss constant of ``r``."""
+        t0 = time.perf_counter()
+        ex = complete_step(self.fast, r.obs, r.prev_action, r.A, self.action_diagnostics)
+        r.predicted_action, r.action_spectral_radius, r.manifold_gap = ex.action, ex.jac_rho, ex.gap
+        if self.kreiss_every and (r.seq - 1) % self.kreiss_every == 0:
+            r.kreiss = self._kreiss(r.A)
+            self.kreiss_last = r.kreiss
+        if r is self.last_report:
+            self._pending = (ex.action, r.tag)
+        dt_us = r.compute_time_us + (time.perf_counter() - t0) * 1e6
+        r.compute_time_us = dt_us
+        self._compute_us_sum += dt_us
+        self._compute_us_max = max(self._compute_us_max, dt_us)
+        return r
+
+    def _kreiss(self, A: np.ndarray) -> float:
+        if self._kreiss_fn is None and not self._kreiss_missing:
+            try:
+                from .stability.kreiss import kreiss_constant
+                self._kreiss_fn = kreiss_constant
+            except ImportError:
+                self._kreiss_missing = True
+        if self._kreiss_fn is None:
+            return math.nan
+        try:
+            k = float(self._kreiss_fn(self.fast._eye + A))
+            self.counts["kreiss_computed"] += 1
+            return k
+        except Exception:  # a numerical failure must not stop the monitor
+            self.counts["kreiss_errors"] += 1
+            return math.nan
+
+    def on_action(self, action, stamp: float | None = None, tag: Optional[tuple[int, int]] = None):
+        """Record a_t; returns an ActionResult, or a Rejection (never raises)."""
+        self.counts["actions_received"] += 1
+        a = self._validate(action, self.action_dim, "action")
+        if isinstance(a, Rejection):
+            return a
+        if self.last_report is None:
+            return self._reject("action", ACTION_BEFORE_OBSERVATION,
+                                "action received before any observation")
+        self.counts["actions_accepted"] += 1
+        if stamp is not None:
+            self.last_action_time = float(stamp)
+        residual, norm = None, math.nan
+        if self._pending is not None:
+            pred, ptag = self._pending
+            if tag is None or ptag is None or tag == ptag:
+                residual = a - pred
+                norm = float(np.linalg.norm(residual))
+                self.last_residual, self.last_residual_norm = residual, norm
+                self.counts["residuals"] += 1
+                self._pending = None
+        clipped = bool(np.any(a < self._low) or np.any(a > self._high))
+        if clipped:
+            self.counts["actions_clipped"] += 1
+        self._prev = np.clip(a, self._low, self._high)
+        self._prev_tag = tag
+        return ActionResult(residual, norm, clipped)
+
+    # --- health --------------------------------------------------------------------------------------------
+    def status(self, now: float) -> Health:
+        """Level and key values for /diagnostics at time ``now`` (same clock as the stamps).
+
+        STALE: no accepted observation yet, or none for ``stale_timeout`` s.
+        ERROR: the risk detector's flag is raised.
+        WARN: the detector is counting towards raising, or bad input arrived since the last call.
+        OK otherwise.
+        """
+        bad = self.bad_input_count
+        new_bad = bad - self._bad_at_last_status
+        self._bad_at_last_status = bad
+        r = self.last_report
+        age = math.inf if self.last_obs_time is None else float(now) - self.last_obs_time
+        if self.last_obs_time is None:
+            level, msg = STALE, "no observation received yet"
+        elif age > self.stale_timeout:
+            level, msg = STALE, f"no observation for {age:.1f} s (stale_timeout {self.stale_timeout:g} s)"
+        elif self.detector.at_risk:
+            level, msg = ERROR, f"at risk: {self.detector.name} score {r.risk_score:.4g}"
+        elif self.detector.level == RISK_WARN:
+            level, msg = WARN, f"risk rising: {self.detector.name} score {r.risk_score:.4g}"
+        elif new_bad > 0:
+            level, msg = WARN, f"{new_bad} bad input message(s) rejected since last report"
+        else:
+            level, msg = OK, f"{r.regime}, rho(I+A) {r.spectral_radius:.4f}"
+        c = self.counts
+        acc = c["observations_accepted"]
+        vals = [
+            ("model_id", self.model_id),
+            ("detector", self.detector.name),
+            ("at_risk", str(bool(self.detector.at_risk))),
+            ("risk_level", str(int(self.detector.level))),
+            ("raise_threshold", f"{self.risk_config.raise_threshold:g}"),
+            ("clear_threshold", f"{self.risk_config.clear_threshold:g}"),
+            ("spectral_radius", "nan" if r is None else repr(r.spectral_radius)),
+            ("spectral_radius_a", "nan" if r is None else repr(r.spectral_radius_a)),
+            ("max_imag", "nan" if r is None else repr(r.max_imag)),
+            ("regime", "" if r is None else r.regime),
+            ("kreiss_last", repr(self.kreiss_last)),
+            ("action_spectral_radius", "nan" if r is None else repr(r.action_spectral_radius)),
+            ("manifold_gap", "nan" if r is None else repr(r.manifold_gap)),
+            ("action_residual_norm", repr(self.last_residual_norm)),
+            ("seconds_since_observation", f"{age:.3f}" if math.isfinite(age) else "inf"),
+            ("bad_input_count", str(bad)),
+        ]
+        vals += [(k, str(v)) for k, v in c.items()]
+        vals += [(f"rejected_observation_{k}", str(v)) for k, v in self.rejections["observation"].items()]
+        vals += [(f"rejected_action_{k}", str(v)) for k, v in self.rejections["action"].items()]
+        vals += [("compute_time_us_mean", f"{self._compute_us_sum / acc:.1f}" if acc else "nan"),
+                 ("compute_time_us_max", f"{self._compute_us_max:.1f}"),
+                 ("last_rejection", "" if self.last_rejection is None else self.last_rejection.detail)]
+        return Health(level, msg, vals)
