@@ -72,7 +72,7 @@ class _Problem:
         # eigenvalue angles, largest modulus first: near the spectrum the
         # minimiser of sigma_min on a circle sits close to one of them.
         order = np.argsort(-np.abs(lam))
-        self.eig_angles = np.angle(lam[order][:8])
+        self.eig_angles = np.angle(lam[order][:6])
         self.best = (0.0, complex(math.inf, 0.0))  # (g, z)
 
     # -- sigma_min -----------------------------------------------------------
@@ -91,7 +91,8 @@ class _Problem:
         self.n_evals += 1
         w = np.vdot(U[:, -1], Vh[-1].conj())  # u^H v; d sigma = Re(u^H dA v)
         self._record(r, np.array([th]), s[-1:])
-        return s[-1], float(np.real(1j * z * w))
+        e = np.exp(1j * th)
+        return s[-1], float(np.real(1j * z * w)), float(np.real(e * w))
 
     def _record(self, r, th, s):
         # any evaluated point gives a valid lower bound (r-1)/sigma <= K
@@ -105,19 +106,17 @@ class _Problem:
     # -- inner problem ---------------------------------------------------------
     def refine_theta(self, r: float, th: float, s0: float):
         """Local min of sigma_min over theta (safeguarded secant on d/dtheta)."""
-        best_s, best_t = s0, th
-        s, d = self.sig_d(r, th)
-        if s < best_s:
-            best_s, best_t = s, th
+        s, d, dr = self.sig_d(r, th)
+        best_s, best_t, best_dr = s, th, dr
         step = -np.sign(d) * 1e-4 if d != 0 else 0.0
         t_prev, d_prev = th, d
         for _ in range(10):
             if step == 0.0:
                 break
             t = t_prev + step
-            s, d = self.sig_d(r, t)
+            s, d, dr = self.sig_d(r, t)
             if s < best_s:
-                best_s, best_t = s, t
+                best_s, best_t, best_dr = s, t, dr
             denom = d - d_prev
             if denom * step > 0:  # positive curvature: secant (Newton) step
                 new = -d * step / denom
@@ -127,6 +126,7 @@ class _Problem:
             t_prev, d_prev, step = t, d, new
             if abs(step) < 1e-11:
                 break
+        self.last_dr = best_dr
         return best_s, best_t
 
     def crossings(self, r: float, gamma: float) -> np.ndarray:
@@ -168,7 +168,7 @@ class _Problem:
         arcs between crossings contain a point of every sublevel arc.
         """
         th = np.concatenate([np.asarray(seeds, float), self.eig_angles,
-                             np.linspace(-np.pi, np.pi, 8, endpoint=False) + np.pi / 8])
+                             np.linspace(-np.pi, np.pi, 6, endpoint=False) + np.pi / 6])
         s = self.sig_batch(r, th)
         k = int(np.argmin(s))
         h, t = self.refine_theta(r, th[k], s[k])
@@ -197,37 +197,63 @@ def _ub_interval(a, la, b, lb):
     theorem for the subharmonic log||R(z)||, which behaves like -log|z| at
     infinity), so h(r) >= la (r/a)^p, p = max(1, log(lb/la)/log(b/a)); and
     (ii) h monotone and 1-Lipschitz: h(r) >= max(la, lb - (b - r)).
+    Returns (bound, r where the bound is attained).
     """
     if la <= 0.0:
         if lb <= 0.0:
-            return math.inf
+            return math.inf, 0.5 * (a + b)
         # only the Lipschitz bound is available
         c = b - lb
-        return math.inf if a <= c else max((a - 1) / (a - c), (b - 1) / lb)
+        if a <= c:
+            return math.inf, 0.5 * (a + b)
+        return (max((a - 1) / (a - c), (b - 1) / lb), b)
     p = 1.0
     if lb > la and b > a:
         p = max(1.0, math.log(lb / la) / math.log(b / a))
     rc = b if p <= 1.0 + 1e-15 else min(max(p / (p - 1.0), a), b)
     ub1 = (rc - 1.0) / (la * (rc / a) ** p)
-    c = b - lb
-    rs = min(max(la + c, a), b)
+    rs = min(max(la + b - lb, a), b)
     ub2 = max((rs - 1.0) / la, (b - 1.0) / lb if lb > 0 else math.inf)
-    return max(0.0, min(ub1, ub2))
+    if ub1 <= ub2:
+        return max(0.0, ub1), rc
+    return max(0.0, ub2), rs
 
 
-def _num_radius_ub(T: np.ndarray) -> float:
-    """Upper bound on the numerical radius w(T) = max_theta l_max(Re(e^{i th} T)).
+def _num_radius_ub(T: np.ndarray, N: int = 32) -> float:
+    """Rigorous upper bound on the numerical radius w(T).
 
-    lambda_max(Re(e^{i th} T)) is the support function of the numerical range
-    W(T); W(T) lies in the N-gon of those supporting half-planes, whose
-    vertices have modulus <= max_k f(th_k) / cos(pi / N).
+    f(th) = lambda_max(Re(e^{-i th} T)) is the support function of the
+    numerical range W(T), so W(T) lies in the polygon cut out by the N
+    supporting half-planes {Re(e^{-i th_k} w) <= f_k}; w(T) is at most the
+    largest vertex modulus of that polygon (exact formula for the
+    intersection of two adjacent supporting lines).
     """
-    N = 24
     th = np.linspace(0, 2 * np.pi, N, endpoint=False)
-    E = np.exp(1j * th)[:, None, None] * T
+    E = np.exp(-1j * th)[:, None, None] * T
     H = 0.5 * (E + np.conj(np.swapaxes(E, -1, -2)))
-    f = np.linalg.eigvalsh(H)[:, -1].max()
-    return float(max(f, 0.0) / math.cos(math.pi / N))
+    f = np.linalg.eigvalsh(H)[:, -1]
+    f1 = np.roll(f, -1)
+    dlt = 2 * np.pi / N
+    v2 = (f * f + f1 * f1 - 2 * f * f1 * math.cos(dlt)) / math.sin(dlt) ** 2
+    return float(math.sqrt(max(float(v2.max()), 0.0)) * (1 + 1e-12))
+
+
+def _tail_ub(r_m: float, omega: float, normM: float, normM2: float) -> float:
+    """Upper bound of (r-1)/h(r) on [r_m, inf) from the Neumann series.
+
+    With w = 1/z, t = |w| = 1/r, F = (I - wM)^{-1} = I + wM + w^2 M^2 F, so
+    ||F|| <= ||I + wM|| + t^2 ||M^2|| / (1 - t w(M)), ||I + wM||^2 <=
+    1 + 2 t w(M) + t^2 ||M||^2, and (r-1)/h(r) <= (1 - t) max_{|w|=t} ||F||.
+    The bound B(t) is increasing in t and (1 - t) decreasing, so on a grid
+    max (1 - t) B(t) <= max_i (1 - t_i) B(t_{i+1}): rigorous, and tight to
+    second order in 1/r (the first-order term 1 + (w - 1)/r is exact).
+    """
+    t_m = 1.0 / r_m
+    if t_m * omega >= 1.0:
+        return math.inf
+    t = np.linspace(0.0, t_m, 257)
+    B = np.sqrt(1 + 2 * t * omega + (t * normM) ** 2) + t * t * normM2 / (1 - t * omega)
+    return float(np.max((1 - t[:-1]) * B[1:]))
 
 
 def kreiss_constant_details(M, rtol: float = 1e-6) -> KreissResult:
@@ -296,102 +322,141 @@ def kreiss_constant_details(M, rtol: float = 1e-6) -> KreissResult:
         return KreissResult(1.0, inf_z, 1.0, 1.0, 0, 0)
 
     P = _Problem(T)
-    normM = float(np.linalg.svd(T, compute_uv=False)[0])
+    sv = np.linalg.svd(T, compute_uv=False)
+    normM = float(sv[0])
+    normM2 = float(np.linalg.norm(T @ T, 2))
     omega = min(normM, _num_radius_ub(T)) if normM > 1.0 else normM
     marginal = rho >= 1.0 - MARGINAL_TOL
-    tau_min = rtol / 5.0
+    tau = rtol / 5.0  # certified h(r) >= h_est (1 - tau) at every node
 
-    # nodes: r -> (h_est, theta, lower, tau)
-    nodes: dict[float, list] = {}
+    nodes: dict[float, tuple] = {}  # r -> (h_est, theta, certified lower)
 
     def L():
         return max(1.0, P.best[0])
 
-    def add(r, tau=None):
+    def add(r, seeds=()):
         if r in nodes:
             return
-        seeds = [v[1] for v in nodes.values()][-3:]
-        if tau is None:
-            # quick estimate first: loose certificate where g is far below L
-            s = P.sig_batch(r, np.concatenate([np.asarray(seeds, float), P.eig_angles]))
-            g0 = (r - 1.0) / max(float(s.min()), 1e-300)
-            tau = float(np.clip(0.3 * (1.0 - g0 / L()), tau_min, 1e-2))
-        h, t, low = P.h_cert(r, tau, seeds)
-        nodes[r] = [h, t, low, tau]
+        rs = sorted(nodes)
+        j = int(np.searchsorted(rs, r))
+        near = [nodes[rs[i]][1] for i in (j - 1, j) if 0 <= i < len(rs)]
+        nodes[r] = P.h_cert(r, tau, list(seeds) + near)
+
+    def g_node(r):
+        return (r - 1.0) / nodes[r][0] if nodes[r][0] > 0 else math.inf
 
     if marginal:
         r_lo = 1.0 + MARGINAL_DELTA
-        add(r_lo, tau_min)
-        add(1.0 + 10 * MARGINAL_DELTA, tau_min)
-        g1 = MARGINAL_DELTA / nodes[r_lo][0]
-        g10 = 10 * MARGINAL_DELTA / nodes[1.0 + 10 * MARGINAL_DELTA][0]
+        add(r_lo)
+        add(1.0 + 10 * MARGINAL_DELTA)
+        g1, g10 = g_node(r_lo), g_node(1.0 + 10 * MARGINAL_DELTA)
         if g1 > 3.0 * g10 and g1 > 1e3:
             return KreissResult(math.inf, complex(1.0, 0.0), P.best[0], math.inf, P.n_evals, P.n_eigs)
     else:
         r_lo = 1.0
-        add(1.0, 1e-2)
-    # initial radii: geometric in r - 1 from the spectral gap to past ||M||
-    d0 = max(1.0 - rho, MARGINAL_DELTA)
-    d = d0
-    while d < 2.0 * max(normM, 1.0):
+        add(1.0)
+    # coarse radii: geometric in r - 1 from the spectral gap to past ||M||
+    d = max(1.0 - rho, MARGINAL_DELTA)
+    while True:
         add(1.0 + d)
+        if d >= 2.0 * max(normM, 1.0):
+            break
         d *= 10.0
-    add(1.0 + d)
+
+    # -- local phase: maximise g(r) = (r-1)/h(r) near the best coarse node by
+    # regula falsi on N(r) = h - (r-1) h' (sign of g'); these evaluations are
+    # not certified (they only ever raise the lower bound).
+    rs = sorted(nodes)
+    k = max(range(len(rs)), key=lambda i: g_node(rs[i]))
+    theta = nodes[rs[k]][1]
+
+    def local(r, th):
+        h, t = P.refine_theta(r, th, math.inf)
+        return h - (r - 1.0) * P.last_dr, h, t, P.last_dr
+
+    pts = []  # (r, N, h, h')
+    lo = rs[k - 1] if k > 0 else rs[k]
+    hi = rs[k + 1] if k + 1 < len(rs) else 4.0 * rs[k]
+    Nk, hk, theta, dk = local(rs[k], theta)
+    pts.append((rs[k], Nk, hk, dk))
+    if Nk > 0:
+        lo_v, lo = Nk, rs[k]
+        Nh, _, th_h, dh = local(hi, theta)
+        hi_v = Nh
+    else:
+        hi_v, hi = Nk, rs[k]
+        lo_v = local(lo, theta)[0] if lo > 1.0 else 1.0
+    if lo_v > 0 > hi_v:
+        side = 0
+        for _ in range(40):
+            rn = hi - hi_v * (hi - lo) / (hi_v - lo_v)
+            if not (lo < rn < hi):
+                rn = 0.5 * (lo + hi)
+            Nn, hn, theta, dn = local(rn, theta)
+            pts.append((rn, Nn, hn, dn))
+            if Nn > 0:
+                lo, lo_v = rn, Nn
+                if side == 1:
+                    hi_v *= 0.5  # Illinois: avoid a stuck endpoint
+                side = 1
+            else:
+                hi, hi_v = rn, Nn
+                if side == -1:
+                    lo_v *= 0.5
+                side = -1
+            if hi - lo <= 1e-7 * hi or Nn == 0.0:
+                break
+    z_loc = P.best[1]
+    if math.isfinite(z_loc.real):
+        r_star = abs(z_loc)
+        # bracket nodes at +-ds in log r: the chord bound's excess over the
+        # truth is |phi''| ds^2 / 8 in log h, so this width meets rtol.
+        pts.sort()
+        phi2 = 1.0
+        if len(pts) >= 2:
+            q = sorted(pts, key=lambda p_: abs(p_[0] - r_star))[:2]
+            (r1, _, h1, d1), (r2, _, h2, d2) = q
+            if abs(r1 - r2) > 0:
+                phi2 = abs((r1 * d1 / h1 - r2 * d2 / h2) / math.log(r1 / r2))
+        ds = float(np.clip(0.8 * math.sqrt(8 * tau / max(phi2, 1e-12)), 1e-7, 0.2))
+        add(r_star, [math.atan2(z_loc.imag, z_loc.real)])
+        for rr in (r_star * math.exp(-ds), r_star * math.exp(ds)):
+            if rr > r_lo:
+                add(rr)
 
     upper = math.inf
     for _ in range(_MAX_NODES):
         rs = sorted(nodes)
-        lo = [nodes[r][2] for r in rs]
+        lows = [nodes[r][2] for r in rs]
         lbest = L()
         thr = lbest * (1.0 + rtol)
-        ubs = [_ub_interval(rs[i], lo[i], rs[i + 1], lo[i + 1]) for i in range(len(rs) - 1)]
-        # tail [r_m, inf): h >= max(l_m r / r_m, r - omega)
-        rm, lm = rs[-1], lo[-1]
+        ivs = [_ub_interval(rs[i], lows[i], rs[i + 1], lows[i + 1]) for i in range(len(rs) - 1)]
+        ubs = [v[0] for v in ivs]
+        rm, lm = rs[-1], lows[-1]
         if omega <= 1.0:
             ub_tail = 1.0
-        elif lm <= 0.0 or lm >= rm:
-            ub_tail = math.inf
         else:
-            rc = max(rm, omega / (1.0 - lm / rm))
-            ub_tail = (rc - 1.0) / (rc - omega)
+            ub_tail = _tail_ub(rm, omega, normM, normM2)
+            if 0.0 < lm < rm:
+                rc = max(rm, omega / (1.0 - lm / rm))
+                ub_tail = min(ub_tail, (rc - 1.0) / (rc - omega))
         upper = max(max(ubs, default=0.0), ub_tail, lbest)
         if upper <= thr:
             break
         if ub_tail > thr and ub_tail >= max(ubs, default=0.0):
-            target = omega + (omega - 1.0) / max(thr - 1.0, 1e-300)
-            add(min(max(2.0 * rm, target * 1.01), 100.0 * rm))
+            # smallest radius (by doubling) past which the Neumann bound prunes
+            r_new = 2.0 * rm
+            while _tail_ub(r_new, omega, normM, normM2) > thr and r_new < 1e15:
+                r_new *= 2.0
+            add(r_new)
             continue
         i = int(np.argmax(ubs))
         a_, b_ = rs[i], rs[i + 1]
-        # an endpoint whose loose certificate alone blocks pruning: tighten it
-        tightened = False
-        for r in (a_, b_):
-            if nodes[r][3] > tau_min:
-                h, t, _, _ = nodes[r]
-                nodes.pop(r)
-                P_seed = t
-                hh, tt, low = P.h_cert(r, tau_min, [P_seed])
-                nodes[r] = [hh, tt, low, tau_min]
-                tightened = True
-        if tightened:
-            continue
         w = b_ - a_
-        rb = 1.0 + (P.best[1].real ** 2 + P.best[1].imag ** 2) ** 0.5 - 1.0 if math.isfinite(P.best[1].real) else None
-        split = None
-        if rb is not None and a_ - 1e-15 <= rb <= b_ + 1e-15:
-            # the best point lies here: first put a node on it, then shrink
-            # geometrically around it (chord bounds are second order in width)
-            if min(rb - a_, b_ - rb) > 1e-3 * w:
-                split = rb
-            else:
-                split = a_ + 0.15 * w if rb - a_ < b_ - rb else b_ - 0.15 * w
-        if split is None:
-            # local parabola in r through the node values of (r-1)/h_est
-            split = 0.5 * (a_ + b_) if w < 1.0 or a_ <= 1.0 + 1e-300 else math.sqrt((a_ - 1.0) * (b_ - 1.0)) + 1.0
-        if not (a_ < split < b_):
-            split = 0.5 * (a_ + b_)
-        if split in nodes or w <= 1e-14 * b_:
-            break
+        if w <= 1e-13 * b_:
+            break  # cannot split further in floating point
+        # Piyavskii-style: split where the bound peaks, kept off the ends
+        split = min(max(ivs[i][1], a_ + 0.1 * w), b_ - 0.1 * w)
         add(split)
     zb = P.best[1]
     lower = P.best[0]

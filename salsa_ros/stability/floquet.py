@@ -1,0 +1,201 @@
+"""Floquet analysis of a periodic latent propagator and period detection.
+
+Over one period of T steps the latent state is propagated by the monodromy
+matrix Phi = M_{T-1} ... M_1 M_0 with M_t = I + A_t. Its eigenvalues are the
+Floquet multipliers; mu = ln(lambda) / (T dt) are the Floquet exponents.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple, Optional
+
+import numpy as np
+from scipy.signal import find_peaks
+
+__all__ = ["FloquetResult", "PeriodResult", "floquet", "floquet_details", "detect_period"]
+
+
+class FloquetResult(NamedTuple):
+    """Monodromy spectrum, exact in log scale.
+
+    multipliers : (h,) complex       eig(Phi); may be inf/0 only where
+                                      |lambda| is not representable as float
+    exponents : (h,) complex         ln(lambda) / (T dt), principal branch
+    log_abs_multipliers : (h,) float ln|lambda| (finite even when |lambda|
+                                      over/underflows)
+    period : float                   T * dt
+    """
+
+    multipliers: np.ndarray
+    exponents: np.ndarray
+    log_abs_multipliers: np.ndarray
+    period: float
+
+
+class PeriodResult(NamedTuple):
+    """Last full peak-to-peak period of a signal.
+
+    t1, t2 : int          sample indices of the last two peaks (t1 < t2)
+    period : float        (t2 - t1) * dt
+    peaks : ndarray[int]  all detected peak indices
+    """
+
+    t1: int
+    t2: int
+    period: float
+    peaks: np.ndarray
+
+
+def _validate_seq(A_seq, dt):
+    a = np.asarray(A_seq)
+    if a.ndim != 3 or a.shape[1] != a.shape[2] or a.shape[0] == 0 or a.shape[1] == 0:
+        raise ValueError(f"A_seq must have shape (T, h, h) with T, h >= 1, got {a.shape}")
+    if not np.issubdtype(a.dtype, np.number):
+        raise ValueError(f"A_seq must be numeric, got dtype {a.dtype}")
+    if not np.issubdtype(a.dtype, np.complexfloating):
+        a = a.astype(np.float64)
+    if not np.all(np.isfinite(a)):
+        raise ValueError("A_seq contains NaN or Inf")
+    if not (np.isscalar(dt) and np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a positive finite scalar, got {dt!r}")
+    return a
+
+
+def floquet_details(A_seq, dt: float = 1.0) -> FloquetResult:
+    """Floquet multipliers/exponents of Phi = (I + A_{T-1}) ... (I + A_0).
+
+    Parameters
+    ----------
+    A_seq : array_like, shape (T, h, h)
+        The per-step A_t (not I + A_t), in time order.
+    dt : float
+        Time step; the period is T * dt.
+
+    Returns
+    -------
+    FloquetResult
+        multipliers, exponents, log_abs_multipliers, period.
+
+    Notes
+    -----
+    The product is accumulated left-multiplying in time order and divided by
+    its max-abs entry after every step, keeping the log of the scale: the
+    normalised product P and log-scale c satisfy Phi = e^c P exactly (up to
+    rounding), so products of 1000 steps at rho = 1.05 (1.05^1000 ~ 1e21) or
+    0.95 never over/underflow, and ln|lambda| = c + ln|eig(P)| is exact even
+    when lambda itself is not representable.
+
+    Limitation: eig(P) has absolute accuracy ~ eps ||P||, so multipliers far
+    below the dominant one (|lambda_i / lambda_max| < ~1e-13 after T steps)
+    lose relative accuracy; a periodic Schur decomposition would be needed
+    for those. The dominant modes, which decide stability, are accurate.
+    A singular factor I + A_t makes Phi = 0: multipliers 0, ln|lambda| = -inf.
+    """
+    a = _validate_seq(A_seq, dt)
+    T, h = a.shape[0], a.shape[1]
+    eye = np.eye(h, dtype=a.dtype)
+    P = np.eye(h, dtype=a.dtype)
+    log_scale = 0.0
+    for t in range(T):
+        P = (eye + a[t]) @ P  # Phi = M_{T-1} ... M_0: later steps on the left
+        s = float(np.max(np.abs(P)))
+        if s == 0.0:
+            break
+        P = P / s
+        log_scale += math.log(s)
+    nu = np.linalg.eigvals(P).astype(np.complex128)
+    with np.errstate(divide="ignore"):
+        log_abs = np.log(np.abs(nu)) + log_scale
+    ang = np.angle(nu)
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        mult = np.exp(log_abs) * np.exp(1j * ang)
+    mult = np.where(np.abs(nu) == 0, 0.0 + 0.0j, mult)
+    period = float(T * dt)
+    exps = np.empty(nu.shape, np.complex128)  # built by parts: -inf + 0j stays clean
+    exps.real = log_abs / period
+    exps.imag = ang / period
+    order = np.argsort(-log_abs, kind="stable")  # dominant first
+    return FloquetResult(mult[order], exps[order], log_abs[order], period)
+
+
+def floquet(A_seq, dt: float = 1.0):
+    """Floquet multipliers and exponents of one period of latent steps.
+
+    Parameters
+    ----------
+    A_seq : array_like, shape (T, h, h)
+        The per-step A_t (not I + A_t), in time order; the monodromy matrix
+        is Phi = (I + A_{T-1}) ... (I + A_1)(I + A_0).
+    dt : float
+        Time step in seconds (exponents are per unit time).
+
+    Returns
+    -------
+    multipliers : ndarray, shape (h,), complex
+        Eigenvalues of Phi, largest modulus first.
+    exponents : ndarray, shape (h,), complex
+        ln(multipliers) / (T dt) (principal branch), from the log-scaled
+        product so they stay exact when multipliers over/underflow.
+
+    Notes
+    -----
+    See :func:`floquet_details` (which also returns ln|lambda| and the
+    period) for the rescaled accumulation and its accuracy limits.
+    """
+    r = floquet_details(A_seq, dt)
+    return r.multipliers, r.exponents
+
+
+def detect_period(signal, min_distance: int = 1, prominence: Optional[float] = None,
+                  rel_prominence: float = 0.25, dt: float = 1.0) -> Optional[PeriodResult]:
+    """Last full period of a 1-D signal, peak to peak (the paper's Algorithm 3).
+
+    Parameters
+    ----------
+    signal : array_like, shape (N,)
+        One latent coordinate (or any scalar state signal) over time.
+    min_distance : int
+        Minimum number of samples between peaks (``find_peaks`` distance).
+    prominence : float, optional
+        Absolute peak prominence threshold. Default: ``rel_prominence`` times
+        the peak-to-peak range of the signal, so that noise ripples on a
+        slow oscillation are not taken as peaks.
+    rel_prominence : float
+        Relative prominence used when ``prominence`` is None.
+    dt : float
+        Sample period, to report ``period`` in time units.
+
+    Returns
+    -------
+    PeriodResult or None
+        (t1, t2, period, peaks) for the last two peaks, or None when fewer
+        than two peaks are found (no period to analyse yet; not an error in
+        an online monitor).
+    """
+    x = np.asarray(signal)
+    if x.ndim != 1:
+        raise ValueError(f"signal must have shape (N,), got {x.shape}")
+    if not np.issubdtype(x.dtype, np.number) or np.iscomplexobj(x):
+        raise ValueError(f"signal must be real numeric, got dtype {x.dtype}")
+    x = x.astype(np.float64)
+    if not np.all(np.isfinite(x)):
+        raise ValueError("signal contains NaN or Inf")
+    if int(min_distance) != min_distance or min_distance < 1:
+        raise ValueError(f"min_distance must be an integer >= 1, got {min_distance!r}")
+    if not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a positive finite scalar, got {dt!r}")
+    if x.size < 3:
+        return None
+    if prominence is None:
+        if not (np.isfinite(rel_prominence) and rel_prominence >= 0):
+            raise ValueError(f"rel_prominence must be >= 0, got {rel_prominence!r}")
+        prominence = rel_prominence * float(np.ptp(x))
+    elif not (np.isfinite(prominence) and prominence >= 0):
+        raise ValueError(f"prominence must be finite and >= 0, got {prominence!r}")
+    if prominence == 0.0 and np.ptp(x) == 0.0:
+        return None  # constant signal: no peaks
+    peaks, _ = find_peaks(x, distance=int(min_distance), prominence=prominence)
+    if peaks.size < 2:
+        return None
+    t1, t2 = int(peaks[-2]), int(peaks[-1])
+    return PeriodResult(t1, t2, float((t2 - t1) * dt), peaks)
