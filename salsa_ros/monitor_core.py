@@ -494,6 +494,7 @@ class StabilityMonitor:
         self.counts["observations_received"] += 1
         if tag is not None and tag == self._last_obs_tag:
             self.counts["duplicates"] += 1
+            self.last_obs_time = float(stamp)  # the input is alive, only repeated
             return self._reject("observation", DUPLICATE, f"re-published observation {tag}")
         o = self._validate(obs, self.obs_dim, "observation")
         if isinstance(o, Rejection):

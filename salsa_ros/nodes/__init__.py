@@ -1,0 +1,112 @@
+"""ROS 2 nodes of salsa_ros: thin wiring around the pure-Python core.
+
+* ``monitor_node``: the stability monitor (salsa_ros.monitor_core) on topics;
+* ``sim_node``: a gymnasium environment with fault injection (salsa_ros.faults);
+* ``controller_node``: a SALSA model acting on observations.
+
+This module holds what the three share: parameter descriptors, QoS from
+parameters, the step-tag helpers on Float64MultiArray, and the Jazzy ``main``.
+"""
+from __future__ import annotations
+
+import sys
+from array import array
+
+import numpy as np
+
+
+class StartupError(RuntimeError):
+    """A configuration problem found at start; main() logs it as one line and exits 1."""
+
+
+def describe(description: str, *, fmin=None, fmax=None, imin=None, imax=None, read_only=False,
+             additional_constraints: str = "", dynamic_typing: bool = False):
+    """A ParameterDescriptor with a description and, where given, a range."""
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+    d = ParameterDescriptor(description=description, read_only=read_only,
+                            additional_constraints=additional_constraints, dynamic_typing=dynamic_typing)
+    if fmin is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(fmin), to_value=float(fmax), step=0.0)]
+    if imin is not None:
+        d.integer_range = [IntegerRange(from_value=int(imin), to_value=int(imax), step=1)]
+    return d
+
+
+def qos(reliability: str, depth: int):
+    """QoS profile from parameter values: 'reliable' or 'best_effort', KEEP_LAST depth."""
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    rel = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}.get(reliability)
+    if rel is None:
+        raise StartupError(f"qos_reliability must be 'reliable' or 'best_effort', got {reliability!r}")
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(depth), reliability=rel)
+
+
+def msg_tag(msg):
+    """(episode, step) from a Float64MultiArray's first dimension label, or None."""
+    from ..monitor_core import parse_tag
+    dims = msg.layout.dim
+    return parse_tag(dims[0].label) if len(dims) else None
+
+
+def fill_array(msg, values, label: str = ""):
+    """Put a float vector into a Float64MultiArray, with a one-dimension layout labelled ``label``."""
+    from std_msgs.msg import MultiArrayDimension
+    v = np.ascontiguousarray(values, dtype=np.float64).reshape(-1)
+    msg.data = array("d", v.tobytes())
+    msg.layout.dim = [MultiArrayDimension(label=label, size=v.size, stride=v.size)]
+    return msg
+
+
+def as_array(values) -> array:
+    """A float64 vector as the array.array that rosidl float64[] fields hold (fast path)."""
+    return array("d", np.ascontiguousarray(values, dtype=np.float64).reshape(-1).tobytes())
+
+
+def spin_main(node_cls, args=None, name: str = "node", until_done: bool = False) -> int:
+    """Jazzy main(): init, build the node, spin, clean up; returns the exit code.
+
+    A StartupError or salsa_ros.ModelFileError raised while building the node
+    is logged as one line and gives exit code 1. SIGINT gives exit code 0.
+    ``until_done`` spins until ``node.done`` is True (then exit code 0).
+    """
+    import rclpy
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    from ..model_file import ModelFileError
+
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        try:
+            node = node_cls()
+        except (StartupError, ModelFileError, ValueError, InvalidParameterTypeException,
+                InvalidParameterValueException) as e:
+            rclpy.logging.get_logger(name).fatal(f"cannot start: {e}")
+            return 1
+        kind = getattr(node, "executor_kind", "single")
+        if kind == "events":
+            from rclpy.experimental import EventsExecutor
+            executor = EventsExecutor()
+        else:
+            executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        if until_done:
+            while rclpy.ok() and not node.done:
+                executor.spin_once(timeout_sec=0.05)
+            node.finish(executor)
+        else:
+            executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+def main_exit(fn):
+    """``sys.exit(fn())`` for ``python -m`` entry."""
+    sys.exit(fn())

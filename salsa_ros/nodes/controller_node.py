@@ -1,0 +1,89 @@
+"""Controller node: a SALSA model (salsa_ros.load_model) acting on observations.
+
+Subscribes observations (Float64MultiArray), publishes actions
+(Float64MultiArray) with the observation's step tag copied onto them, and
+keeps the previous executed action a_{t-1} (clipped to the action box) that
+the next step encodes. a_{t-1} goes back to the model's reset action at an
+episode reset: when the step tag names a new episode, or on a RESET event
+(salsa_msgs/EpisodeEvent) for an episode it has not seen yet. A re-published
+observation (same tag) gets the same action again, without stepping the
+latent state twice.
+"""
+from __future__ import annotations
+
+import numpy as np
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray
+
+from ..model_file import load_model
+from . import StartupError, describe, fill_array, main_exit, msg_tag, qos, spin_main
+
+
+class ControllerNode(Node):
+    def __init__(self):
+        super().__init__("controller")
+        P = self.declare_parameter
+        P("model_file", "", describe("Path of the salsa_ros model file (.pt).", read_only=True))
+        P("expected_obs_dim", 0, describe("Refuse a model whose obs_dim differs (0: accept any).",
+                                          imin=0, imax=100000, read_only=True))
+        P("expected_action_dim", 0, describe("Refuse a model whose action_dim differs (0: accept any).",
+                                             imin=0, imax=100000, read_only=True))
+        P("observation_topic", "/salsa/observation", describe("Subscribed observations.", read_only=True))
+        P("action_topic", "/salsa/action", describe("Published actions.", read_only=True))
+        P("episode_topic", "/salsa/episode", describe("Episode events; RESET resets a_{t-1}.", read_only=True))
+        P("qos_depth", 10, describe("KEEP_LAST depth (reliable).", imin=1, imax=10000, read_only=True))
+        g = lambda n: self.get_parameter(n).value  # noqa: E731
+        self.executor_kind = "single"
+        if not g("model_file"):
+            raise StartupError("parameter model_file is empty; set it with -p model_file:=PATH")
+        self.model = load_model(g("model_file"), expected_obs_dim=g("expected_obs_dim") or None,
+                                expected_action_dim=g("expected_action_dim") or None)
+        self.fast = self.model.fast
+        self.prev = self.model.reset_action.copy()
+        self._episode = None          # last episode seen in a step tag or event
+        self._last_tag = None
+        self._last_action = None
+        self.rejected = 0
+        from salsa_msgs.msg import EpisodeEvent
+        q = qos("reliable", g("qos_depth"))
+        self.pub = self.create_publisher(Float64MultiArray, g("action_topic"), q)
+        self.create_subscription(Float64MultiArray, g("observation_topic"), self._on_observation, q)
+        self.create_subscription(EpisodeEvent, g("episode_topic"), self._on_episode, q)
+        self.get_logger().info(f"controlling with model {self.model.model_id} ({self.model.metadata.get('env_id')})")
+
+    def _reset(self, episode) -> None:
+        self.prev = self.model.reset_action.copy()
+        self._episode = episode
+
+    def _on_episode(self, msg) -> None:
+        if msg.event == msg.RESET and (self._episode is None or int(msg.episode) > self._episode):
+            self._reset(int(msg.episode))
+
+    def _on_observation(self, msg: Float64MultiArray) -> None:
+        obs = np.asarray(msg.data, dtype=np.float64)
+        if obs.size != self.model.obs_dim or not np.all(np.isfinite(obs)):
+            self.rejected += 1
+            self.get_logger().warn(f"rejected observation of {obs.size} values (expected {self.model.obs_dim} "
+                                   f"finite); {self.rejected} so far", throttle_duration_sec=5.0)
+            return
+        tag = msg_tag(msg)
+        label = msg.layout.dim[0].label if len(msg.layout.dim) else ""
+        if tag is not None:
+            if tag == self._last_tag:  # re-published: same answer, no second latent step
+                self.pub.publish(fill_array(Float64MultiArray(), self._last_action, label))
+                return
+            if self._episode is None or tag[0] > self._episode:
+                self._reset(tag[0])
+            self._last_tag = tag
+        action = self.fast.step(obs, self.prev).action   # clipped, environment units
+        self.prev = action
+        self._last_action = action
+        self.pub.publish(fill_array(Float64MultiArray(), action, label))
+
+
+def main(args=None) -> int:
+    return spin_main(ControllerNode, args, name="controller")
+
+
+if __name__ == "__main__":
+    main_exit(main)

@@ -1,0 +1,210 @@
+"""The stability monitor node: salsa_ros.monitor_core.StabilityMonitor on topics.
+
+Subscribes (std_msgs/Float64MultiArray) ``observation_topic`` and
+``action_topic``, and (salsa_msgs/EpisodeEvent) ``episode_topic``. For each
+observation it publishes, in this order:
+
+* ``<output_prefix>/spectral_radius`` (Float64): rho(I + A_t), A_t from s_t and the latest a_{t-1};
+* ``<output_prefix>/eig_imag`` (Float64MultiArray): Im of the eigenvalues of I + A_t;
+* ``<output_prefix>/at_risk`` (Bool): the risk detector's flag;
+* ``<output_prefix>/report`` (salsa_msgs/StabilityReport): everything, incl. the predicted action;
+
+and ``/diagnostics`` (DiagnosticArray) at ``diagnostics_rate`` Hz: OK / WARN /
+ERROR (at risk) / STALE (no input for ``stale_timeout`` s), with figures and counters.
+
+Run: ``ros2 run salsa_ros monitor --ros-args -p model_file:=model.pt`` (or
+``--params-file config/pendulum.yaml``).
+"""
+from __future__ import annotations
+
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from std_msgs.msg import Bool, Float64, Float64MultiArray
+
+from ..model_file import load_model
+from ..monitor_core import LEVEL_NAMES, Rejection, StabilityMonitor, available_detectors
+from ..risk import RiskConfig
+from . import StartupError, as_array, describe, fill_array, main_exit, msg_tag, qos, spin_main
+
+#: parameters that change the risk detector / core at runtime
+_RUNTIME = ("raise_threshold", "clear_threshold", "raise_steps", "clear_steps", "kreiss_every",
+            "detector", "stale_timeout", "action_diagnostics", "diagnostics_rate")
+
+
+class MonitorNode(Node):
+    def __init__(self):
+        super().__init__("monitor")
+        P = self.declare_parameter
+        P("model_file", "", describe("Path of the salsa_ros model file (.pt) to monitor.", read_only=True))
+        P("expected_obs_dim", 0, describe("Refuse a model whose obs_dim differs (0: accept any).",
+                                          imin=0, imax=100000, read_only=True))
+        P("expected_action_dim", 0, describe("Refuse a model whose action_dim differs (0: accept any).",
+                                             imin=0, imax=100000, read_only=True))
+        P("observation_topic", "/salsa/observation", describe("Observations s_t (Float64MultiArray).", read_only=True))
+        P("action_topic", "/salsa/action", describe("Executed actions a_t (Float64MultiArray).", read_only=True))
+        P("episode_topic", "/salsa/episode", describe("Episode events (salsa_msgs/EpisodeEvent); a reset "
+                                                      "sets a_{t-1} to the model's reset action.", read_only=True))
+        P("output_prefix", "/salsa", describe("Namespace of spectral_radius, eig_imag, at_risk and report.",
+                                              read_only=True))
+        P("qos_reliability", "reliable", describe("Input subscriptions: reliable or best_effort.",
+                                                  additional_constraints="reliable | best_effort", read_only=True))
+        P("qos_depth", 10, describe("KEEP_LAST depth of subscriptions and publishers.", imin=1, imax=10000,
+                                    read_only=True))
+        P("raise_threshold", 1.0, describe("Risk score (rho(I+A_t) for rho_persistence) above which a step "
+                                           "counts towards raising the flag.", fmin=0.0, fmax=100.0))
+        P("clear_threshold", 1.0, describe("Score below which a step counts towards clearing (<= raise_threshold).",
+                                           fmin=0.0, fmax=100.0))
+        P("raise_steps", 3, describe("Consecutive steps above raise_threshold to raise the flag.", imin=1, imax=100000))
+        P("clear_steps", 5, describe("Consecutive steps below clear_threshold to clear it.", imin=1, imax=100000))
+        P("detector", "rho_persistence", describe("Risk detector driving at_risk.",
+                                                  additional_constraints=" | ".join(available_detectors())))
+        P("kreiss_every", 50, describe("Compute the Kreiss constant of I + A_t every N evaluations (0: never).",
+                                       imin=0, imax=1000000))
+        P("action_diagnostics", True, describe("Compute the action-Jacobian radius and manifold gap per step."))
+        P("diagnostics_rate", 1.0, describe("/diagnostics publication rate, Hz.", fmin=0.01, fmax=100.0))
+        P("stale_timeout", 2.0, describe("Seconds without an observation before diagnostics turn STALE.",
+                                         fmin=0.01, fmax=3600.0))
+        P("executor", "single", describe("Executor: single (SingleThreadedExecutor) or events "
+                                         "(rclpy.experimental.EventsExecutor).", read_only=True,
+                                         additional_constraints="single | events"))
+        g = lambda n: self.get_parameter(n).value  # noqa: E731
+        self.executor_kind = g("executor")
+        if self.executor_kind not in ("single", "events"):
+            raise StartupError(f"executor must be 'single' or 'events', got {self.executor_kind!r}")
+        path = g("model_file")
+        if not path:
+            raise StartupError("parameter model_file is empty; set it with -p model_file:=PATH")
+        model = load_model(path, expected_obs_dim=g("expected_obs_dim") or None,
+                           expected_action_dim=g("expected_action_dim") or None)
+        self.core = StabilityMonitor(model, self._risk_config({}), kreiss_every=g("kreiss_every"),
+                                     detector=g("detector"), stale_timeout=g("stale_timeout"),
+                                     action_diagnostics=g("action_diagnostics"))
+        in_qos = qos(g("qos_reliability"), g("qos_depth"))
+        out_qos = qos("reliable", g("qos_depth"))
+        pre = g("output_prefix").rstrip("/")
+        self.pub_rho = self.create_publisher(Float64, f"{pre}/spectral_radius", out_qos)
+        self.pub_imag = self.create_publisher(Float64MultiArray, f"{pre}/eig_imag", out_qos)
+        self.pub_risk = self.create_publisher(Bool, f"{pre}/at_risk", out_qos)
+        from salsa_msgs.msg import EpisodeEvent, StabilityReport
+        self._Report = StabilityReport
+        self.pub_report = self.create_publisher(StabilityReport, f"{pre}/report", out_qos)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos("reliable", 10))
+        self.create_subscription(Float64MultiArray, g("observation_topic"), self._on_observation, in_qos)
+        self.create_subscription(Float64MultiArray, g("action_topic"), self._on_action, in_qos)
+        self.create_subscription(EpisodeEvent, g("episode_topic"), self._on_episode, qos("reliable", 10))
+        self._diag_timer = self.create_timer(1.0 / g("diagnostics_rate"), self._publish_diagnostics)
+        self._rho_msg, self._risk_msg = Float64(), Bool()
+        self._last_level = None
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.get_logger().info(f"monitoring model {model.model_id} ({model.metadata.get('env_id')}, "
+                               f"obs_dim={model.obs_dim}, action_dim={model.action_dim}, h={model.latent_dim}) "
+                               f"on {g('observation_topic')} / {g('action_topic')}, detector {g('detector')}")
+
+    # --- parameters -----------------------------------------------------------------------------------------
+    def _risk_config(self, new: dict) -> RiskConfig:
+        v = lambda n: new[n] if n in new else self.get_parameter(n).value  # noqa: E731
+        return RiskConfig(float(v("raise_threshold")), float(v("clear_threshold")),
+                          int(v("raise_steps")), int(v("clear_steps")))
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        new = {p.name: p.value for p in params if p.name in _RUNTIME}
+        if not new:
+            return SetParametersResult(successful=True)
+        try:
+            cfg = self._risk_config(new)
+            self.core.reconfigure(risk_config=cfg, kreiss_every=new.get("kreiss_every"),
+                                  detector=new.get("detector"), stale_timeout=new.get("stale_timeout"),
+                                  action_diagnostics=new.get("action_diagnostics"))
+        except (ValueError, TypeError) as e:
+            return SetParametersResult(successful=False, reason=str(e))
+        if "diagnostics_rate" in new:
+            self.destroy_timer(self._diag_timer)
+            self._diag_timer = self.create_timer(1.0 / float(new["diagnostics_rate"]), self._publish_diagnostics)
+        self.get_logger().info("reconfigured: " + ", ".join(f"{k}={v}" for k, v in sorted(new.items())))
+        return SetParametersResult(successful=True)
+
+    # --- callbacks ---------------------------------------------------------------------------------------------
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_observation(self, msg: Float64MultiArray) -> None:
+        stamp = self.get_clock().now()
+        r = self.core.on_observation(msg.data, stamp.nanoseconds * 1e-9, msg_tag(msg), complete=False)
+        if isinstance(r, Rejection):
+            return self._rejected(r)
+        self._rho_msg.data = r.spectral_radius
+        self.pub_rho.publish(self._rho_msg)
+        self.pub_imag.publish(fill_array(Float64MultiArray(), r.eigenvalues.imag, "eig_imag"))
+        self._risk_msg.data = r.at_risk
+        self.pub_risk.publish(self._risk_msg)
+        self.core.complete(r)
+        self.pub_report.publish(self._report_msg(r, stamp.to_msg()))
+        if r.risk_changed:
+            log = self.get_logger().warn if r.at_risk else self.get_logger().info
+            log(f"at_risk {'RAISED' if r.at_risk else 'cleared'}: {r.detector} score {r.risk_score:.4g} "
+                f"(rho(I+A) {r.spectral_radius:.4f}, {r.regime}) at evaluation {r.seq}")
+
+    def _report_msg(self, r, stamp):
+        m = self._Report()
+        m.header.stamp = stamp
+        m.seq = r.seq
+        m.spectral_radius = r.spectral_radius
+        m.spectral_radius_a = r.spectral_radius_a
+        m.eig_real = as_array(r.eigenvalues.real)
+        m.eig_imag = as_array(r.eigenvalues.imag)
+        m.max_imag = r.max_imag
+        m.regime = r.regime
+        m.kreiss = r.kreiss
+        m.risk_level = r.risk_level
+        m.at_risk = r.at_risk
+        m.detector = r.detector
+        m.risk_score = r.risk_score
+        m.action_spectral_radius = r.action_spectral_radius
+        m.manifold_gap = r.manifold_gap
+        m.predicted_action = as_array(r.predicted_action)
+        m.action_residual = as_array(r.action_residual)
+        m.action_residual_norm = r.action_residual_norm
+        m.compute_time_us = r.compute_time_us
+        m.model_id = r.model_id
+        m.bad_input_count = r.bad_input_count
+        return m
+
+    def _on_action(self, msg: Float64MultiArray) -> None:
+        r = self.core.on_action(msg.data, self._now(), msg_tag(msg))
+        if isinstance(r, Rejection):
+            self._rejected(r)
+
+    def _on_episode(self, msg) -> None:
+        if msg.event == msg.RESET:
+            self.core.on_episode_reset(int(msg.episode))
+
+    def _rejected(self, r: Rejection) -> None:
+        if r.is_bad:
+            self.get_logger().warn(f"rejected {r.source} ({r.kind}): {r.detail}; "
+                                   f"{self.core.bad_input_count} rejected so far", throttle_duration_sec=5.0)
+
+    # --- diagnostics -------------------------------------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        now = self.get_clock().now()
+        h = self.core.status(now.nanoseconds * 1e-9)
+        st = DiagnosticStatus(level=bytes([h.level]), name=f"{self.get_name()}: SALSA stability",
+                              message=h.message, hardware_id=self.core.model_id,
+                              values=[KeyValue(key=k, value=v) for k, v in h.values])
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = now.to_msg()
+        self.pub_diag.publish(arr)
+        if h.level != self._last_level:
+            log = self.get_logger().info if h.level == 0 else self.get_logger().warn
+            log(f"diagnostics {LEVEL_NAMES.get(self._last_level, 'none')} -> {LEVEL_NAMES[h.level]}: {h.message}")
+            self._last_level = h.level
+
+
+def main(args=None) -> int:
+    return spin_main(MonitorNode, args, name="monitor")
+
+
+if __name__ == "__main__":
+    main_exit(main)
