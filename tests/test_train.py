@@ -1,0 +1,145 @@
+"""Training pipeline: autoencoder, SB3 actor export, seeding, a short learning run."""
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("stable_baselines3")
+
+from salsa_ros import load_model, save_model  # noqa: E402
+from salsa_ros.model import SalsaConfig, SalsaNet, pretrain_autoencoder  # noqa: E402
+from salsa_ros.sb3_salsa import PrevActionWrapper, export_salsa_net  # noqa: E402
+from salsa_ros.train import TrainConfig, build_algo, make_raw_env, salsa_config_for, seed_everything, train  # noqa: E402
+
+torch.set_num_threads(1)
+
+
+def _cfg(tmp_path, **kw):
+    base = dict(env_id="Pendulum-v1", steps=600, seed=0, actor=[32, 32], critic=[64, 64], encoder=[16, 16],
+                decoder=[32, 32], ae_steps=300, ae_batch_size=256, learning_starts=200, batch_size=64,
+                eval_freq=0, final_eval_seeds=0, checkpoint_freq=100000, progress_bar=False,
+                out=str(tmp_path / "run"))
+    base.update(kw)
+    return TrainConfig.from_dict(base)
+
+
+def test_autoencoder_reaches_low_mse_on_uniform_actions():
+    torch.manual_seed(0)
+    net = SalsaNet(SalsaConfig(obs_dim=3, action_dim=1, action_low=[-2.0], action_high=[2.0]))
+    info = pretrain_autoencoder(net, steps=1500, batch_size=512, seed=0)
+    assert info["recon_mse"] < 1e-4
+    assert info["zero_latent"]["ok"]
+
+
+def test_wrapper_carries_executed_action():
+    env = PrevActionWrapper(make_raw_env("Pendulum-v1"), reset_action=[1.0])
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (4,) and obs[-1] == pytest.approx(0.5)  # 1.0 N·m of [-2, 2]
+    obs, *_ = env.step(np.array([5.0]))  # clipped to 2.0 before it is executed
+    assert obs[-1] == pytest.approx(1.0)
+    obs, *_ = env.step(np.array([-1.0]))
+    assert obs[-1] == pytest.approx(-0.5)
+    obs, _ = env.reset(seed=1)
+    assert obs[-1] == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("algo", ["td3", "ddpg", "sac"])
+def test_sb3_actor_export_matches_load_model(tmp_path, algo):
+    cfg = _cfg(tmp_path, algo=algo, reset_action=[0.7])
+    env = PrevActionWrapper(make_raw_env(cfg.env_id), reset_action=[0.7])
+    scfg = salsa_config_for(cfg, make_raw_env(cfg.env_id))
+    ae = SalsaNet(scfg)
+    pretrain_autoencoder(ae, steps=200, batch_size=256)
+    model = build_algo(cfg, env, scfg, ae)
+    model.learn(400)  # some gradient steps so the weights are not the initial ones
+    # The frozen autoencoder really is frozen.
+    for a, b in zip(ae.encoder.state_dict().values(), model.actor.salsa.encoder.state_dict().values()):
+        assert torch.equal(a, b)
+    path = tmp_path / "m.pt"
+    save_model(path, export_salsa_net(model), cfg.env_id, provenance={})
+    loaded = load_model(path)
+    assert loaded.reset_action.tolist() == pytest.approx([0.7])
+    obs, _ = env.reset(seed=3)
+    for _ in range(50):
+        a_sb3, _ = model.predict(obs, deterministic=True)
+        s, prev_unit = obs[:3], obs[3:]
+        prev_env = env.prev_action
+        a_lm = loaded.act(s, prev_env)
+        tol = 1e-5 if algo != "sac" else 3e-6 * 2.0 + 1e-5  # SAC mode is u*(1-1e-6)
+        np.testing.assert_allclose(a_sb3, a_lm, atol=tol, rtol=0)
+        assert np.all(np.abs(a_sb3) <= 2.0)
+        obs, *_ = env.step(a_sb3 + 0.3)  # off-policy previous actions too
+    # A batch straight through the actor. load_model evaluates in float64, the SB3 actor in
+    # float32, so the two agree to float32 rounding (1e-5 here), not bit for bit.
+    obs_b = torch.as_tensor(np.random.default_rng(0).uniform(-1, 1, (64, 4)), dtype=torch.float32)
+    with torch.no_grad():
+        if algo == "sac":
+            u = model.actor(obs_b, deterministic=True)
+        else:
+            u = model.actor(obs_b)
+        ref = export_salsa_net(model).step_unit(obs_b[:, :3], obs_b[:, 3:])[0]  # float32, as in the actor
+        ref64 = loaded.net.step_unit(obs_b[:, :3].double(), obs_b[:, 3:].double())[0]  # load_model: float64
+    scale = 1.0 if algo != "sac" else 1 - 1e-6
+    torch.testing.assert_close(u, ref * scale, atol=1e-6 if algo != "sac" else 2e-6, rtol=0)
+    torch.testing.assert_close(u.double(), ref64 * scale, atol=1e-5, rtol=0)
+
+
+def _actions_after_short_run(tmp_path, name):
+    cfg = _cfg(tmp_path, out=str(tmp_path / name))
+    train(cfg, log=lambda *_: None)
+    m = load_model(tmp_path / name / "model.pt")
+    obs = np.random.default_rng(1).uniform(-1, 1, (32, 3))
+    prev = np.random.default_rng(2).uniform(-2, 2, (32, 1))
+    return m.act(obs, prev)
+
+
+def test_seeding_is_deterministic(tmp_path):
+    a = _actions_after_short_run(tmp_path, "a")
+    b = _actions_after_short_run(tmp_path, "b")
+    np.testing.assert_array_equal(a, b)
+
+
+def test_seed_everything_seeds_env_and_action_space():
+    e1, e2 = make_raw_env("Pendulum-v1"), make_raw_env("Pendulum-v1")
+    seed_everything(5, e1)
+    x1 = (np.random.rand(), torch.rand(1).item(), e1.action_space.sample())
+    seed_everything(5, e2)
+    x2 = (np.random.rand(), torch.rand(1).item(), e2.action_space.sample())
+    assert x1[0] == x2[0] and x1[1] == x2[1] and np.array_equal(x1[2], x2[2])
+
+
+def _random_returns(seeds):
+    env = make_raw_env("Pendulum-v1")
+    out = []
+    for s in seeds:
+        env.reset(seed=s)
+        env.action_space.seed(s)
+        done, ret = False, 0.0
+        while not done:
+            _, r, term, trunc, _ = env.step(env.action_space.sample())
+            ret += r
+            done = term or trunc
+        out.append(ret)
+    return np.array(out)
+
+
+@pytest.mark.slow
+def test_short_training_beats_random_policy(tmp_path):
+    seeds = list(range(10))
+    cfg = _cfg(tmp_path, steps=5000, learning_starts=1000, ae_steps=1000, batch_size=128,
+               actor=[64, 64], critic=[64, 64], final_eval_seeds=10)
+    prov = train(cfg, log=lambda *_: None)
+    trained = np.array(prov["evaluation"]["returns"])
+    assert prov["evaluation"]["seeds"] == seeds
+    rand = _random_returns(seeds)
+    # Random Pendulum play scores about -1200; a clear margin is 300 per episode on average.
+    assert trained.mean() > rand.mean() + 300, (trained.mean(), rand.mean())
+
+
+def test_resume_continues_from_checkpoint(tmp_path):
+    cfg = _cfg(tmp_path, steps=400, checkpoint_freq=200)
+    train(cfg, log=lambda *_: None)
+    cfg2 = _cfg(tmp_path, steps=600, checkpoint_freq=200)
+    msgs = []
+    prov = train(cfg2, resume=True, log=msgs.append)
+    assert any("[resume]" in m and "400" in m for m in msgs)
+    assert prov["steps"] == 600
