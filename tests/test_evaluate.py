@@ -1,0 +1,142 @@
+"""salsa-eval: the episode loop, evaluation over seeds, parsing, the command line."""
+import json
+
+import numpy as np
+import pytest
+from salsa_ros import load_model, save_model
+from salsa_ros.envs import make_env
+from salsa_ros.evaluate import (ZOO_HYPERPARAMS, evaluate_model, evaluate_policy, main, parse_env_kwargs,
+                                parse_seeds, run_episode)
+
+
+@pytest.fixture(scope="module")
+def model_path(tmp_path_factory):
+    from conftest import _small_net
+    net, _ = _small_net(ae_steps=300)
+    net.config.reset_action = [0.5]   # off-centre, so the test can see where prev_action starts
+    path = tmp_path_factory.mktemp("m") / "pend.pt"
+    save_model(path, net, "salsa/Pendulum-v0", provenance={"test": True})
+    return path
+
+
+class Recorder:
+    """A policy that records the prev_action it is given and returns a fixed, out-of-box action."""
+
+    def __init__(self, value):
+        self.value, self.prevs = value, []
+
+    def __call__(self, obs, prev):
+        self.prevs.append(np.array(prev))
+        return np.array([self.value])
+
+
+def test_run_episode_shapes_clipping_and_feedback():
+    env = make_env("salsa/Pendulum-v0")
+    pol = Recorder(5.0)   # clipped to 2.0
+    ep = run_episode(pol, env, seed=3)
+    assert ep["length"] == 200 and ep["truncated"] and not ep["terminated"]
+    assert ep["observations"].shape == (201, 3) and ep["actions"].shape == (200, 1)
+    assert ep["rewards"].shape == (200,) and ep["return"] == pytest.approx(ep["rewards"].sum())
+    np.testing.assert_array_equal(ep["actions"], 2.0)
+    np.testing.assert_array_equal(pol.prevs[0], [0.0])           # zeros for a plain callable
+    np.testing.assert_array_equal(np.array(pol.prevs[1:]), 2.0)  # the executed, clipped action
+    first_obs, _ = make_env("salsa/Pendulum-v0").reset(seed=3)
+    np.testing.assert_allclose(ep["observations"][0], first_obs)
+
+
+def test_run_episode_rejects_bad_actions():
+    env = make_env("salsa/Pendulum-v0")
+    with pytest.raises(ValueError, match="expected 1 finite"):
+        run_episode(lambda o, p: np.array([np.nan]), env, seed=0)
+    with pytest.raises(ValueError, match="expected 1 finite"):
+        run_episode(lambda o, p: np.zeros(2), env, seed=0)
+    with pytest.raises(TypeError, match="policy"):
+        run_episode(42, env, seed=0)
+
+
+def test_salsa_model_loop_starts_at_reset_action_and_reencodes_executed(model_path):
+    model = load_model(model_path)
+    env = make_env("salsa/Pendulum-v0")
+    ep = run_episode(model, env, seed=1)
+    prev = model.reset_action
+    assert prev.tolist() == [0.5]
+    for t in range(ep["length"]):   # replay: each action is act(obs_t, executed a_{t-1})
+        a = np.clip(model.act(ep["observations"][t], prev), -2, 2)
+        np.testing.assert_allclose(ep["actions"][t], a, rtol=1e-6, atol=1e-7)
+        prev = ep["actions"][t]
+
+
+def test_evaluate_model_is_deterministic_and_env_kwargs_matter(model_path):
+    r1 = evaluate_model(model_path, None, [0, 1, 2])
+    r2 = evaluate_model(load_model(model_path), "salsa/Pendulum-v0", [0, 1, 2])
+    assert r1["returns"] == r2["returns"] and r1["env_id"] == "salsa/Pendulum-v0"
+    assert set(r1) >= {"mean", "std", "returns", "lengths", "seeds", "env_id", "env_kwargs"}
+    assert r1["mean"] == pytest.approx(np.mean(r1["returns"])) and r1["std"] == pytest.approx(np.std(r1["returns"]))
+    assert r1["lengths"] == [200, 200, 200] and r1["seeds"] == [0, 1, 2]
+    heavy = evaluate_model(model_path, None, [0, 1, 2], env_kwargs={"g": 15.0, "m": 1.1})
+    assert heavy["env_kwargs"] == {"g": 15.0, "m": 1.1} and heavy["returns"] != r1["returns"]
+
+
+def test_same_seeds_give_same_initial_states_for_any_policy():
+    a = evaluate_policy(lambda o, p: np.zeros(1), "salsa/Pendulum-v0", [4, 5], keep_episodes=True)
+    b = evaluate_policy(lambda o, p: np.ones(1), "salsa/Pendulum-v0", [4, 5], keep_episodes=True)
+    for ea, eb in zip(a["episodes"], b["episodes"]):
+        np.testing.assert_array_equal(ea["observations"][0], eb["observations"][0])
+
+
+@pytest.mark.parametrize("text,expected", [("0-4", [0, 1, 2, 3, 4]), ("3", [3]), ("1,5,7", [1, 5, 7]),
+                                           ("0-1,10", [0, 1, 10]), ("-2", [-2])])
+def test_parse_seeds(text, expected):
+    assert parse_seeds(text) == expected
+
+
+@pytest.mark.parametrize("bad", ["", "a-b", "5-1", ","])
+def test_parse_seeds_rejects(bad):
+    with pytest.raises(ValueError, match="--seeds"):
+        parse_seeds(bad)
+
+
+def test_parse_env_kwargs():
+    assert parse_env_kwargs("g=15,m=1.1") == {"g": 15, "m": 1.1}
+    assert parse_env_kwargs("enable_wind=true, wind_power=5.5") == {"enable_wind": True, "wind_power": 5.5}
+    assert parse_env_kwargs(None) == {}
+    with pytest.raises(ValueError, match="key=value"):
+        parse_env_kwargs("g15")
+
+
+def test_cli_model_writes_json(model_path, tmp_path, capsys):
+    out = tmp_path / "r.json"
+    assert main(["--model", str(model_path), "--seeds", "0-2", "--env-kwargs", "g=15,m=1.1",
+                 "--json", str(out), "--quiet"]) == 0
+    assert "mean +- std over 3 episodes" in capsys.readouterr().out
+    d = json.loads(out.read_text())
+    assert d["seeds"] == [0, 1, 2] and d["env_kwargs"] == {"g": 15, "m": 1.1} and len(d["returns"]) == 3
+    assert d["model_id"] == load_model(model_path).model_id and d["command"].startswith("salsa-eval")
+    direct = evaluate_model(model_path, None, [0, 1, 2], env_kwargs={"g": 15, "m": 1.1})
+    assert d["returns"] == direct["returns"]
+
+
+def test_sb3_model_and_baseline_command(tmp_path, capsys):
+    from stable_baselines3 import TD3
+    env = make_env("salsa/Pendulum-v0")
+    zip_path = tmp_path / "td3.zip"
+    TD3("MlpPolicy", env, learning_starts=50, seed=0, device="cpu",
+        policy_kwargs=dict(net_arch=[16, 16])).learn(60).save(str(zip_path))
+    out = tmp_path / "r.json"
+    assert main(["--sb3", str(zip_path), "--algo", "td3", "--env", "salsa/Pendulum-v0", "--seeds", "0-1",
+                 "--json", str(out), "--quiet"]) == 0
+    d = json.loads(out.read_text())
+    model = TD3.load(str(zip_path), device="cpu")
+    direct = evaluate_policy(model, "salsa/Pendulum-v0", [0, 1])
+    assert d["returns"] == direct["returns"] and d["algo"] == "td3"
+    # the baseline command: zoo hyperparameters, results next to the zip, never in a model file
+    base = tmp_path / "bl" / "pend.zip"
+    assert main(["baseline", "--env", "Pendulum-v1", "--algo", "td3", "--steps", "200", "--seed", "0",
+                 "--out", str(base), "--eval-seeds", "0-1", "--no-progress"]) == 0
+    rec = json.loads(base.with_suffix(".json").read_text())
+    hp = ZOO_HYPERPARAMS[("td3", "Pendulum-v1")]
+    assert rec["train_steps"] == 200 and rec["train_seed"] == 0 and base.is_file()
+    assert rec["hyperparams"]["gamma"] == hp["gamma"] == 0.98
+    assert rec["hyperparams"]["policy_kwargs"] == {"net_arch": [400, 300]}
+    assert rec["evaluation"]["seeds"] == [0, 1] and "baseline" in rec["command"]
+
