@@ -53,13 +53,17 @@ SB3_ALGOS = ("td3", "sac", "ddpg", "ppo", "a2c")
 def as_policy(policy) -> tuple[Policy, np.ndarray | None]:
     """(callable policy(obs, prev_action), its reset action or None).
 
-    Accepts a SalsaModel (its ``act`` and ``reset_action``), a loaded SB3
+    Accepts a SalsaModel (its ``act`` and ``reset_action``), a SalsaNet
+    (evaluated on a frozen copy, so a net in training is left untouched), a loaded SB3
     model (deterministic ``predict``; prev_action ignored) or any callable
     ``policy(obs, prev_action) -> action``. A callable with a
     ``reset_action`` attribute (or a bound method of an object with one)
     starts from that action.
     """
+    from .model import SalsaNet
     from .model_file import SalsaModel
+    if isinstance(policy, SalsaNet):
+        policy = _frozen_model(policy)
     if isinstance(policy, SalsaModel):
         return policy.act, np.asarray(policy.reset_action, dtype=np.float64)
     if hasattr(policy, "predict") and hasattr(policy, "policy") and not callable(policy):
@@ -70,6 +74,13 @@ def as_policy(policy) -> tuple[Policy, np.ndarray | None]:
     if reset is None:
         reset = getattr(getattr(policy, "__self__", None), "reset_action", None)
     return policy, None if reset is None else np.asarray(reset, dtype=np.float64)
+
+
+def _frozen_model(net, env_id: str = ""):
+    """A SalsaModel on a deep copy of ``net`` (SalsaModel freezes the net it is given)."""
+    import copy
+    from .model_file import SalsaModel
+    return SalsaModel(copy.deepcopy(net).cpu(), {"env_id": env_id, "model_id": "in-memory"})
 
 
 def sb3_policy(model) -> Policy:
@@ -186,12 +197,20 @@ def evaluate_policy(policy, env_id: str, seeds: Sequence[int], env_kwargs: dict 
 
 def evaluate_model(model_or_path, env_id: str | None, seeds: Sequence[int], env_kwargs: dict | None = None,
                    progress: bool = False) -> dict:
-    """Evaluate a SALSA model (a SalsaModel or a model-file path) over ``seeds``.
+    """Evaluate a SALSA model (a SalsaModel, a SalsaNet or a model-file path) over ``seeds``.
 
-    ``env_id`` None uses the model's own ``env_id`` metadata.
+    ``env_id`` None uses the model's own ``env_id`` metadata (required for a SalsaNet).
     """
+    from .model import SalsaNet
     from .model_file import SalsaModel, load_model
-    model = model_or_path if isinstance(model_or_path, SalsaModel) else load_model(model_or_path)
+    if isinstance(model_or_path, SalsaNet):
+        if env_id is None:
+            raise ValueError("evaluate_model: env_id is required for a SalsaNet")
+        model = _frozen_model(model_or_path, env_id)
+    elif isinstance(model_or_path, SalsaModel):
+        model = model_or_path
+    else:
+        model = load_model(model_or_path)
     if env_id is None:
         env_id = model.metadata["env_id"]
     out = evaluate_policy(model, env_id, seeds, env_kwargs, progress=progress)

@@ -77,6 +77,17 @@ def test_evaluate_model_is_deterministic_and_env_kwargs_matter(model_path):
     assert heavy["env_kwargs"] == {"g": 15.0, "m": 1.1} and heavy["returns"] != r1["returns"]
 
 
+def test_evaluate_salsa_net_leaves_it_trainable(model_path):
+    model = load_model(model_path)
+    from salsa_ros.model import SalsaNet
+    net = SalsaNet(model.config)
+    net.load_state_dict(model.net.state_dict())
+    net.train()
+    r = evaluate_model(net, "salsa/Pendulum-v0", [0, 1])
+    assert r["returns"] == evaluate_model(model, None, [0, 1])["returns"]
+    assert net.training and all(p.requires_grad for p in net.parameters())
+
+
 def test_same_seeds_give_same_initial_states_for_any_policy():
     a = evaluate_policy(lambda o, p: np.zeros(1), "salsa/Pendulum-v0", [4, 5], keep_episodes=True)
     b = evaluate_policy(lambda o, p: np.ones(1), "salsa/Pendulum-v0", [4, 5], keep_episodes=True)
