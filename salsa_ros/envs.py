@@ -93,6 +93,24 @@ class ContinuousCartPole(CartPoleEnv):
         self.force_mag = float(force_mag)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
 
+    _PARAMS = ("gravity", "masscart", "masspole", "length", "force_mag")
+
+    def set_params(self, **params) -> dict:
+        """Change gravity, masscart, masspole, length (half pole) or force_mag now."""
+        for name, value in params.items():
+            if name not in self._PARAMS:
+                raise ValueError(f"cartpole has no parameter {name!r}; settable: {self._PARAMS}")
+            v = float(value)
+            if not math.isfinite(v) or (name != "gravity" and v <= 0):
+                raise ValueError(f"cartpole parameter {name!r} must be finite (and > 0), got {value!r}")
+            setattr(self, name, v)
+        self.total_mass = self.masspole + self.masscart
+        self.polemass_length = self.masspole * self.length
+        return self.get_params()
+
+    def get_params(self) -> dict:
+        return {k: float(getattr(self, k)) for k in self._PARAMS}
+
     def step(self, action):
         assert self.state is not None, "Call reset before using step method."
         a = np.asarray(action, dtype=np.float64).reshape(-1)
@@ -223,6 +241,27 @@ class LunarLanderHover(_LunarLander):
         kwargs.pop("continuous", None)
         super().__init__(continuous=True, **kwargs)
         self._hover_prev_shaping: float | None = None
+
+    def set_params(self, gravity: float | None = None, wind_power: float | None = None,
+                   turbulence_power: float | None = None, enable_wind: bool | None = None) -> dict:
+        """Change gravity (applied to the running world at once) or the wind settings."""
+        if gravity is not None:
+            g = float(gravity)
+            if not (math.isfinite(g) and g < 0):
+                raise ValueError(f"gravity must be a finite negative number, got {gravity!r}")
+            self.gravity = g
+            if getattr(self, "world", None) is not None:
+                self.world.gravity = (0.0, g)
+        for name, value in (("wind_power", wind_power), ("turbulence_power", turbulence_power)):
+            if value is not None:
+                setattr(self, name, float(value))
+        if enable_wind is not None:
+            self.enable_wind = bool(enable_wind)
+        return self.get_params()
+
+    def get_params(self) -> dict:
+        return {"gravity": float(self.gravity), "wind_power": float(self.wind_power),
+                "turbulence_power": float(self.turbulence_power), "enable_wind": bool(self.enable_wind)}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         # LunarLander.reset ends with one step of zero action, which calls

@@ -127,6 +127,24 @@ def test_cartpole_one_step_velocity_change_is_analytic():
         np.testing.assert_allclose(obs, [0, env.tau * xacc, 0, env.tau * thetaacc], rtol=1e-6, atol=1e-9)
 
 
+def test_cartpole_set_params_updates_derived_masses():
+    env = make_env(CARTPOLE_ID).unwrapped
+    p = env.set_params(masspole=0.3, length=0.7)
+    assert p["masspole"] == 0.3 and env.total_mass == pytest.approx(1.3)
+    assert env.polemass_length == pytest.approx(0.21)
+    with pytest.raises(ValueError, match="no parameter"):
+        env.set_params(mass=1.0)
+
+
+def test_hover_set_gravity_changes_the_running_world():
+    env = make_env(HOVER_ID)
+    env.reset(seed=0)
+    assert env.unwrapped.set_params(gravity=-5.0)["gravity"] == -5.0
+    assert tuple(env.unwrapped.world.gravity) == (0.0, -5.0)
+    with pytest.raises(ValueError, match="gravity"):
+        env.unwrapped.set_params(gravity=3.0)
+
+
 def test_cartpole_truncates_at_1000_with_return_1000():
     env = make_env(CARTPOLE_ID)
     env.reset(seed=0)
