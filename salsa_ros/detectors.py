@@ -1,0 +1,603 @@
+"""Early-warning detectors over the monitor's stream (observations and executed actions).
+
+Pure Python/numpy, no ROS: the offline benchmark (``salsa_ros.ew_benchmark``) and
+the monitor node (through ``make_detector``) run the same code.
+
+Two layers
+----------
+``FeatureExtractor(model)`` turns the stream into per-step features. At step t
+(when s_t arrives, before the controller's a_t) it knows s_t and the executed
+actions up to a_{t-1}:
+
+=============  ==================================================================
+rho            rho(I + A_t)
+rho_a          rho(A_t) (paper Algorithm 2)
+max_imag       max |Im lambda(A_t)|
+log_kreiss     log Kreiss constant of A_t where rho(A_t) < 1 (paper Sec. 3.5),
+               held between evaluations (every ``kreiss_every`` steps), capped at
+               KREISS_CAP where rho(A_t) >= 1 (K = inf there)
+jac_rho        rho(d a_t / d a_{t-1}) at fixed s_t (action Jacobian)
+gap            manifold gap ||Enc(Dec(z')) - z'||
+residual       ||a_{t-1} - ahat_{t-1}||: executed minus predicted previous action
+pred_diff      ||ahat_t - a_{t-1}||: the action change SALSA predicts before it happens
+action_diff    ||a_{t-1} - a_{t-2}||: the paper's raw difference-norm baseline
+action_norm    ||a_{t-1}||
+state_*        environment state features (Pendulum: |theta|, |theta_dot|,
+               |theta| + 0.1 |theta_dot|, theta * theta_dot)
+=============  ==================================================================
+
+``step(obs, prev_action)`` is the online form; ``batch(obs, prev_action)`` takes
+(N, T, .) arrays and gives the same numbers (to rounding).
+
+A detector maps the feature stream to a score per step; its alarm is
+``score > threshold``. Persistence and trends are part of the score (a running
+minimum over k steps is above the threshold exactly when k consecutive raw
+scores are), so one threshold sweep calibrates every detector and AUROC is
+computed on the same score that alarms. ``Detector.update(features) ->
+DetectorStep(score, alarm)`` is the online form; ``Detector.run(features) ->
+(scores, alarms)`` the batched one over (..., T) arrays, with the same results.
+The persistence detector's online alarm is ``salsa_ros.risk.RiskFlag`` itself
+(with hysteresis for clearing); it raises exactly when the batched score crosses.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Callable, NamedTuple, Sequence
+
+import numpy as np
+
+from .risk import RISK_ALARM, RISK_OK, RISK_WARN, RiskConfig, RiskFlag
+
+KREISS_CAP = 5.0
+"""log Kreiss constant used where it is infinite (rho(A_t) >= 1) or above the cap (K ~ 150)."""
+
+SALSA_FEATURES = ("rho", "rho_a", "max_imag", "log_kreiss", "jac_rho", "gap", "residual", "pred_diff")
+BASELINE_FEATURES = ("action_diff", "action_norm")
+
+
+# =========================================================================================================
+# features
+# =========================================================================================================
+def _mlp_jac_batch(layers, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Output (B, d_out) and Jacobian (B, d_out, d_in) of a ReLU MLP (linear last layer), batched."""
+    J = None
+    last = len(layers) - 1
+    for i, (wt, b) in enumerate(layers):
+        x = x @ wt + b
+        J = np.broadcast_to(wt.T, (x.shape[0],) + wt.T.shape).copy() if J is None else np.einsum("ij,bjk->bik", wt.T, J)
+        if i < last:
+            mask = x > 0.0
+            x = np.where(mask, x, 0.0)
+            J *= mask[:, :, None]
+    return x, J
+
+
+def _mlp_batch(layers, x):
+    last = len(layers) - 1
+    for i, (wt, b) in enumerate(layers):
+        x = x @ wt + b
+        if i < last:
+            x = np.maximum(x, 0.0)
+    return x
+
+
+def step_quantities(fast, obs: np.ndarray, prev: np.ndarray) -> dict:
+    """rho, rho_a, max_imag, jac_rho, gap, predicted action and A of (obs, prev), batched over B rows.
+
+    The Jacobian and gap follow ``monitor_core.complete_step`` (clipped components
+    have zero Jacobian rows)."""
+    obs = np.asarray(obs, dtype=np.float64).reshape(-1, fast.n)
+    prev = np.asarray(prev, dtype=np.float64).reshape(-1, fast.m)
+    A = fast.dynamics(obs, prev)
+    lam = np.linalg.eigvals(A)
+    rho = np.abs(lam + 1.0).max(-1)
+    rho_a = np.abs(lam).max(-1)
+    max_imag = np.abs(lam.imag).max(-1)
+    u = fast.to_unit(prev)
+    pre_z, Je = _mlp_jac_batch(fast.enc, u)
+    z = np.tanh(pre_z)
+    z_next = z + np.einsum("bij,bj->bi", A, z)
+    raw, Jd = _mlp_jac_batch(fast.dec, z_next)
+    M = A + np.eye(fast.h)
+    dzn = np.einsum("bij,bjk->bik", M, (1.0 - z * z)[:, :, None] * Je)
+    if fast.uses_prev:
+        x = np.concatenate([(obs - fast.obs_offset) * fast.inv_obs_scale, u], axis=-1)
+        _, Jn = _mlp_jac_batch(fast.dyn, x)
+        h, m = fast.h, fast.m
+        dA = (2.0 * (1.0 - (A.reshape(len(A), -1) / 2.0) ** 2))[:, :, None] * Jn[:, :, fast.n:]
+        dzn = dzn + np.einsum("bijk,bj->bik", dA.reshape(len(A), h, h, m), z)
+    J = (0.5 * (fast.high - fast.low))[None, :, None] * np.einsum("bij,bjk->bik", Jd, dzn) \
+        * (2.0 / (fast.high - fast.low))[None, None, :]
+    J = np.where((np.abs(raw) > 1.0)[:, :, None], 0.0, J)
+    jac_rho = np.abs(J[:, 0, 0]) if fast.m == 1 else np.abs(np.linalg.eigvals(J)).max(-1)
+    back = np.tanh(_mlp_batch(fast.enc, raw))
+    gap = np.linalg.norm(back - z_next, axis=-1)
+    action = fast.from_unit(np.clip(raw, -1.0, 1.0))
+    return {"A": A, "rho": rho, "rho_a": rho_a, "max_imag": max_imag, "jac_rho": jac_rho, "gap": gap,
+            "pred_action": action}
+
+
+def log_kreiss(A: np.ndarray, rho_a: float) -> float:
+    """log Kreiss constant of A_t, capped at KREISS_CAP; KREISS_CAP where rho(A_t) >= 1."""
+    if not rho_a < 1.0:
+        return KREISS_CAP
+    try:
+        from .stability.kreiss import kreiss_constant
+        k = float(kreiss_constant(A))
+    except Exception:  # a numerical failure or a missing module must not stop a detector
+        return math.nan
+    return KREISS_CAP if not math.isfinite(k) else min(math.log(max(k, 1.0)), KREISS_CAP)
+
+
+def _state_features_for(env: str) -> Callable[[np.ndarray], dict]:
+    if env == "pendulum":
+        from .ew_scenarios import pendulum_state_features
+        return pendulum_state_features
+    return lambda obs: {}
+
+
+class FeatureExtractor:
+    """Per-step features of the monitor's stream (see the module docstring).
+
+    Parameters
+    ----------
+    model : SalsaModel
+    env : str
+        Which state features to add ('pendulum' or '' for none).
+    kreiss_every : int
+        Evaluate the Kreiss constant every this many steps of an episode
+        (held in between; 0: never, the feature is NaN -> treated as 0).
+    """
+
+    def __init__(self, model, env: str = "pendulum", kreiss_every: int = 10):
+        self.fast = model.fast
+        self.reset_action = np.asarray(model.reset_action, dtype=np.float64)
+        self.env = env
+        self._state = _state_features_for(env)
+        if isinstance(kreiss_every, bool) or int(kreiss_every) < 0:
+            raise ValueError(f"kreiss_every must be an int >= 0, got {kreiss_every!r}")
+        self.kreiss_every = int(kreiss_every)
+        self.reset()
+
+    def reset(self) -> None:
+        """Start of an episode."""
+        self._t = 0
+        self._pred_prev = None  # ahat_{t-1}
+        self._a_prev2 = self.reset_action.copy()  # a_{t-2}
+        self._kreiss = 0.0
+
+    def step(self, obs, prev_action) -> dict:
+        """Features at step t from s_t and the executed a_{t-1} (online form)."""
+        obs = np.asarray(obs, dtype=np.float64)
+        prev = np.asarray(prev_action, dtype=np.float64)
+        q = step_quantities(self.fast, obs[None], prev[None])
+        f = {k: float(q[k][0]) for k in ("rho", "rho_a", "max_imag", "jac_rho", "gap")}
+        if self.kreiss_every and self._t % self.kreiss_every == 0:
+            k = log_kreiss(q["A"][0], f["rho_a"])
+            self._kreiss = 0.0 if math.isnan(k) else k
+        f["log_kreiss"] = self._kreiss
+        pred = q["pred_action"][0]
+        f["residual"] = 0.0 if self._pred_prev is None else float(np.linalg.norm(prev - self._pred_prev))
+        f["pred_diff"] = float(np.linalg.norm(pred - prev))
+        f["action_diff"] = 0.0 if self._t == 0 else float(np.linalg.norm(prev - self._a_prev2))
+        f["action_norm"] = float(np.linalg.norm(prev))
+        for k, v in self._state(obs).items():
+            f["state_" + k] = float(v)
+        self._pred_prev = pred
+        self._a_prev2 = prev
+        self._t += 1
+        return f
+
+    def batch(self, obs, prev_action, chunk: int = 50000) -> dict:
+        """Features of whole episodes: obs (N, T, n), prev_action (N, T, m) -> dict of (N, T)."""
+        obs = np.asarray(obs, dtype=np.float64)
+        prev = np.asarray(prev_action, dtype=np.float64)
+        if obs.ndim == 2:
+            return {k: v[0] for k, v in self.batch(obs[None], prev[None], chunk).items()}
+        N, T = obs.shape[:2]
+        flat_o, flat_p = obs.reshape(N * T, -1), prev.reshape(N * T, -1)
+        parts = [step_quantities(self.fast, flat_o[i:i + chunk], flat_p[i:i + chunk])
+                 for i in range(0, N * T, chunk)]
+        q = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+        f = {k: q[k].reshape(N, T) for k in ("rho", "rho_a", "max_imag", "jac_rho", "gap")}
+        pred = q["pred_action"].reshape(N, T, -1)
+        A = q["A"].reshape(N, T, self.fast.h, self.fast.h)
+        lk = np.zeros((N, T))
+        if self.kreiss_every:
+            for t in range(0, T, self.kreiss_every):
+                vals = np.array([log_kreiss(A[i, t], f["rho_a"][i, t]) for i in range(N)])
+                lk[:, t:t + self.kreiss_every] = np.where(np.isnan(vals), 0.0, vals)[:, None]
+        f["log_kreiss"] = lk
+        res = np.zeros((N, T))
+        res[:, 1:] = np.linalg.norm(prev[:, 1:] - pred[:, :-1], axis=-1)
+        f["residual"] = res
+        f["pred_diff"] = np.linalg.norm(pred - prev, axis=-1)
+        ad = np.zeros((N, T))
+        ad[:, 1:] = np.linalg.norm(prev[:, 1:] - prev[:, :-1], axis=-1)
+        f["action_diff"] = ad
+        f["action_norm"] = np.linalg.norm(prev, axis=-1)
+        for k, v in self._state(obs).items():
+            f["state_" + k] = v
+        return f
+
+
+# =========================================================================================================
+# causal window operations (batched over leading dims, time last)
+# =========================================================================================================
+def running_min(x: np.ndarray, k: int) -> np.ndarray:
+    """min(x[t-k+1..t]) with the window truncated at the start (causal)."""
+    x = np.asarray(x, dtype=np.float64)
+    out = x.copy()
+    for j in range(1, k):
+        out[..., j:] = np.minimum(out[..., j:], x[..., :-j])
+    return out
+
+
+def running_max(x: np.ndarray, k: int) -> np.ndarray:
+    return -running_min(-np.asarray(x, dtype=np.float64), k)
+
+
+def rising_trend(x: np.ndarray, k: int) -> np.ndarray:
+    """x_t - x_{t-k} if x rose at each of the last k steps, else 0 (0 for t < k)."""
+    x = np.asarray(x, dtype=np.float64)
+    out = np.zeros_like(x)
+    if x.shape[-1] <= k:
+        return out
+    d = np.diff(x, axis=-1)  # d[t-1] = x_t - x_{t-1}
+    rising = running_min(d, k) > 0  # rising[t-1]: last k diffs positive (valid from index k-1)
+    rise = x[..., k:] - x[..., :-k]
+    out[..., k:] = np.where(rising[..., k - 1:], rise, 0.0)
+    return out
+
+
+# =========================================================================================================
+# detectors
+# =========================================================================================================
+class DetectorStep(NamedTuple):
+    score: float
+    alarm: bool
+
+
+class Detector:
+    """A score per step and an alarm ``score > threshold``.
+
+    Subclasses implement ``score_batch(features) -> (..., T)`` (causal) and
+    ``window`` (how many past steps a score depends on). ``update`` is the
+    online form: it keeps the last ``window`` feature rows and scores them with
+    the same function, so online and offline agree by construction;
+    ``PersistenceDetector`` overrides it with ``RiskFlag``.
+    """
+
+    name = "detector"
+    needs: tuple = ()
+    window = 1
+
+    def __init__(self, threshold: float = math.inf):
+        self.threshold = float(threshold)
+        self.reset()
+
+    def reset(self) -> None:
+        self._hist: deque = deque(maxlen=self.window)
+        self.alarm = False
+
+    def score_batch(self, f: dict) -> np.ndarray:
+        raise NotImplementedError
+
+    def run(self, f: dict) -> tuple[np.ndarray, np.ndarray]:
+        """(scores, alarms) over (..., T) feature arrays (each row one episode from its start)."""
+        s = self.score_batch(f)
+        return s, s > self.threshold
+
+    def update(self, f: dict) -> DetectorStep:
+        """Feed one step's features (a dict of floats); returns this step's score and alarm."""
+        self._hist.append({k: f[k] for k in self.needs})
+        arr = {k: np.array([h[k] for h in self._hist], dtype=np.float64) for k in self.needs}
+        s = float(self.score_batch(arr)[-1])
+        self.alarm = s > self.threshold
+        return DetectorStep(s, self.alarm)
+
+    def params(self) -> dict:
+        return {"threshold": self.threshold}
+
+
+class FeatureThreshold(Detector):
+    """Threshold on one feature (rho, rho_a, jac_rho, gap, residual, action_diff, ...)."""
+
+    def __init__(self, feature: str, name: str | None = None, threshold: float = math.inf):
+        self.feature = feature
+        self.name = name or feature
+        self.needs = (feature,)
+        super().__init__(threshold)
+
+    def score_batch(self, f):
+        return np.asarray(f[self.feature], dtype=np.float64)
+
+
+class PersistenceDetector(Detector):
+    """A feature above the threshold for k consecutive steps, cleared with hysteresis (RiskFlag).
+
+    Offline score: running minimum over k steps (> threshold iff the last k raw
+    values are). Online: ``RiskFlag(raise_threshold=threshold, raise_steps=k,
+    clear_threshold=threshold - clear_margin, clear_steps)``; its flag is the
+    alarm, so after raising it stays on until the score has been below the
+    clear threshold for clear_steps steps (the offline alarm is the raise
+    condition only; both raise at the same step).
+    """
+
+    def __init__(self, feature: str = "rho", k: int = 3, threshold: float = math.inf,
+                 clear_margin: float = 0.0, clear_steps: int = 5, name: str | None = None):
+        self.feature, self.k = feature, int(k)
+        self.clear_margin, self.clear_steps = float(clear_margin), int(clear_steps)
+        self.name = name or f"{feature}_persistence"
+        self.needs = (feature,)
+        self.window = self.k
+        super().__init__(threshold)
+
+    def reset(self):
+        super().reset()
+        self._flag = RiskFlag(self.risk_config())
+
+    def risk_config(self) -> RiskConfig:
+        thr = self.threshold if math.isfinite(self.threshold) else 1e300
+        return RiskConfig(raise_threshold=thr, clear_threshold=thr - self.clear_margin,
+                          raise_steps=self.k, clear_steps=self.clear_steps)
+
+    def score_batch(self, f):
+        return running_min(f[self.feature], self.k)
+
+    def update(self, f):
+        self._hist.append(float(f[self.feature]))
+        s = min(self._hist)
+        self.alarm = self._flag.update(float(f[self.feature]))
+        return DetectorStep(s, self.alarm)
+
+    def params(self):
+        return {"threshold": self.threshold, "k": self.k, "feature": self.feature,
+                "clear_threshold": self.threshold - self.clear_margin, "clear_steps": self.clear_steps}
+
+
+class TrendDetector(Detector):
+    """rho rising for k consecutive steps: towards the rho = 1 boundary from below (distance
+    shrinking) or further above it (excursion growing). Score: the rise over those k steps."""
+
+    def __init__(self, feature: str = "rho", k: int = 3, threshold: float = math.inf, name: str | None = None):
+        self.feature, self.k = feature, int(k)
+        self.name = name or f"{feature}_trend"
+        self.needs = (feature,)
+        self.window = self.k + 1
+        super().__init__(threshold)
+
+    def score_batch(self, f):
+        return rising_trend(f[self.feature], self.k)
+
+    def params(self):
+        return {"threshold": self.threshold, "k": self.k, "feature": self.feature}
+
+
+def _transform(name: str, x: np.ndarray) -> np.ndarray:
+    """Heavy-tailed features on a log scale before standardising."""
+    if name in ("gap", "residual", "pred_diff", "action_diff", "action_norm", "jac_rho", "max_imag",
+                "state_abs_thdot"):
+        return np.log1p(np.abs(x) * 10.0)
+    return np.asarray(x, dtype=np.float64)
+
+
+class LogisticDetector(Detector):
+    """Logistic combination of features and their running maxima over ``max_window`` steps.
+
+    Fitted by ``fit`` on calibration episodes only (L2-regularised, class-balanced
+    log loss). The score is the linear predictor (the log-odds), monotone in the
+    probability, so thresholds and AUROC are unaffected by the link.
+    """
+
+    def __init__(self, features: Sequence[str], name: str, max_window: int = 10,
+                 threshold: float = math.inf, coef=None, mean=None, scale=None, intercept: float = 0.0):
+        self.features = tuple(features)
+        self.name = name
+        self.needs = self.features
+        self.max_window = int(max_window)
+        self.window = self.max_window
+        self.coef = None if coef is None else np.asarray(coef, dtype=np.float64)
+        self.mean = None if mean is None else np.asarray(mean, dtype=np.float64)
+        self.scale = None if scale is None else np.asarray(scale, dtype=np.float64)
+        self.intercept = float(intercept)
+        super().__init__(threshold)
+
+    @property
+    def columns(self) -> list[str]:
+        return [*self.features, *(f"max{self.max_window}_{k}" for k in self.features)]
+
+    def design(self, f: dict) -> np.ndarray:
+        cols = []
+        for k in self.features:
+            x = _transform(k, np.nan_to_num(np.asarray(f[k], dtype=np.float64)))
+            cols.append(x)
+        for x in list(cols):
+            cols.append(running_max(x, self.max_window))
+        return np.stack(cols, axis=-1)
+
+    def fit(self, f: dict, labels: np.ndarray, mask: np.ndarray, l2: float = 1e-2) -> "LogisticDetector":
+        """Fit on the masked steps of (N, T) features; labels 1 = failure within the horizon."""
+        from scipy.optimize import minimize
+        X = self.design(f)[mask]
+        y = np.asarray(labels, dtype=np.float64)[mask]
+        if y.min() == y.max():
+            raise ValueError("LogisticDetector.fit needs both classes among the masked steps")
+        self.mean = X.mean(0)
+        self.scale = X.std(0) + 1e-9
+        Z = (X - self.mean) / self.scale
+        w_pos = 0.5 / y.mean()
+        w_neg = 0.5 / (1.0 - y.mean())
+        sw = np.where(y > 0, w_pos, w_neg) / len(y)
+
+        def loss(w):
+            eta = Z @ w[1:] + w[0]
+            p = 1.0 / (1.0 + np.exp(-eta))
+            ll = np.logaddexp(0.0, eta) - y * eta
+            g = Z.T @ (sw * (p - y))
+            return float(sw @ ll + 0.5 * l2 * w[1:] @ w[1:]), np.concatenate([[np.sum(sw * (p - y))], g + l2 * w[1:]])
+
+        r = minimize(loss, np.zeros(Z.shape[1] + 1), jac=True, method="L-BFGS-B", options={"maxiter": 500})
+        self.intercept, self.coef = float(r.x[0]), r.x[1:]
+        return self
+
+    def score_batch(self, f):
+        if self.coef is None:
+            raise RuntimeError(f"detector {self.name!r} is not fitted")
+        return ((self.design(f) - self.mean) / self.scale) @ self.coef + self.intercept
+
+    def params(self):
+        return {"threshold": self.threshold, "features": list(self.features), "max_window": self.max_window,
+                "columns": self.columns,
+                "coef": None if self.coef is None else [float(c) for c in self.coef],
+                "mean": None if self.mean is None else [float(c) for c in self.mean],
+                "scale": None if self.scale is None else [float(c) for c in self.scale],
+                "intercept": self.intercept}
+
+
+STATE_FEATURES = ("state_abs_theta", "state_abs_thdot", "state_state_score", "state_away")
+
+
+def default_detectors(k_persist: int = 3, k_trend: int = 3, persist_feature: str = "rho") -> list[Detector]:
+    """The benchmark's detector set (logistic ones unfitted)."""
+    return [
+        FeatureThreshold("rho", "rho"),
+        FeatureThreshold("rho_a", "rho_a"),
+        PersistenceDetector(persist_feature, k_persist, name="rho_persistence"),
+        TrendDetector(persist_feature, k_trend, name="rho_trend"),
+        FeatureThreshold("log_kreiss", "kreiss"),
+        FeatureThreshold("jac_rho", "jac_rho"),
+        FeatureThreshold("gap", "gap"),
+        LogisticDetector(("jac_rho", "gap"), "jac_gap"),
+        FeatureThreshold("residual", "residual"),
+        LogisticDetector(SALSA_FEATURES, "salsa"),
+        FeatureThreshold("action_diff", "action_diff"),
+        FeatureThreshold("action_norm", "action_norm"),
+        FeatureThreshold("state_state_score", "state"),
+        LogisticDetector(STATE_FEATURES, "state_logistic"),
+        LogisticDetector(STATE_FEATURES + SALSA_FEATURES, "state_salsa"),
+    ]
+
+
+DETECTORS = ("rho", "rho_a", "rho_persistence", "rho_trend", "kreiss", "jac_rho", "gap", "jac_gap", "residual",
+             "salsa", "action_diff", "action_norm", "state", "state_logistic", "state_salsa")
+
+
+def detector_from_params(name: str, p: dict) -> Detector:
+    """Rebuild a calibrated detector from its ``params()`` (as written to config/early_warning.yaml)."""
+    proto = {d.name: d for d in default_detectors(p.get("k", 3), p.get("k", 3), p.get("feature", "rho"))}
+    if name not in proto:
+        raise ValueError(f"unknown detector {name!r}; known: {list(DETECTORS)}")
+    d = proto[name]
+    if isinstance(d, LogisticDetector):
+        d = LogisticDetector(p["features"], name, p["max_window"], p["threshold"], p["coef"], p["mean"],
+                             p["scale"], p["intercept"])
+    elif isinstance(d, PersistenceDetector):
+        d = PersistenceDetector(p["feature"], p["k"], p["threshold"],
+                                p["threshold"] - p.get("clear_threshold", p["threshold"]),
+                                p.get("clear_steps", 5), name=name)
+    else:
+        d.threshold = float(p["threshold"])
+        d.reset()
+    return d
+
+
+# =========================================================================================================
+# the monitor seam (salsa_ros.monitor_core.make_detector looks here)
+# =========================================================================================================
+class MonitorDetector:
+    """A detector wired to ``monitor_core.StabilityMonitor``'s report stream.
+
+    ``update(report)`` reads the report's s_t (``report.obs``) and a_{t-1}
+    (``report.prev_action``), i.e. the same stream the benchmark simulates,
+    computes the features and feeds the detector. Needs the model for the
+    action Jacobian, gap and predicted action. The alarm is the detector's,
+    except that the threshold and windows of a persistence detector come from
+    the monitor's RiskConfig.
+    """
+
+    def __init__(self, detector: Detector, model, env: str = "pendulum", kreiss_every: int = 10):
+        self.detector = detector
+        self.name = detector.name
+        self.features = FeatureExtractor(model, env=env, kreiss_every=kreiss_every)
+        self._episode = None
+
+    def update(self, report) -> float:
+        ep = None if report.tag is None else report.tag[0]
+        if ep is not None and ep != self._episode:
+            self._episode = ep
+            self.features.reset()
+            self.detector.reset()
+        f = self.features.step(report.obs, report.prev_action)
+        return self.detector.update(f).score
+
+    @property
+    def at_risk(self) -> bool:
+        return bool(self.detector.alarm)
+
+    @property
+    def level(self) -> int:
+        if self.detector.alarm:
+            return RISK_ALARM
+        if isinstance(self.detector, PersistenceDetector) and self.detector._flag.level == RISK_WARN:
+            return RISK_WARN
+        return RISK_OK
+
+    def reconfigure(self, config: RiskConfig) -> None:
+        config.validate()
+        if isinstance(self.detector, PersistenceDetector):
+            d = self.detector
+            d.threshold, d.k = config.raise_threshold, config.raise_steps
+            d.clear_margin, d.clear_steps = config.raise_threshold - config.clear_threshold, config.clear_steps
+            d.window = d.k
+            d._flag.reconfigure(d.risk_config())
+        else:
+            self.detector.threshold = float(config.raise_threshold)
+
+    def reset(self) -> None:
+        self.features.reset()
+        self.detector.reset()
+
+
+def load_calibration(path=None) -> dict:
+    """The calibrated detectors of config/early_warning.yaml ({name: params})."""
+    import yaml
+    from pathlib import Path
+    p = Path(path) if path else Path(__file__).resolve().parent.parent / "config" / "early_warning.yaml"
+    with open(p) as fh:
+        return (yaml.safe_load(fh) or {}).get("detectors", {})
+
+
+def make_detector(name: str, config: RiskConfig | None = None, model=None, calibration: dict | None = None,
+                  env: str = "pendulum"):
+    """A monitor detector by name (the seam ``monitor_core.make_detector`` calls).
+
+    Calibrated parameters come from ``calibration`` or config/early_warning.yaml;
+    for a persistence detector the monitor's RiskConfig (thresholds, windows)
+    overrides them, for the others ``config.raise_threshold`` is used only when
+    no calibration exists. ``model`` is required (features need the networks).
+    """
+    if name not in DETECTORS:
+        raise ValueError(f"unknown detector {name!r}; known: {list(DETECTORS)}")
+    if model is None:
+        raise ValueError(f"detector {name!r} needs the model (pass model=...; see salsa_ros.detectors)")
+    cal = calibration
+    if cal is None:
+        try:
+            cal = load_calibration()
+        except (OSError, ImportError):
+            cal = {}
+    if name in cal:
+        det = detector_from_params(name, cal[name])
+    elif name in ("salsa", "jac_gap", "state_logistic", "state_salsa"):
+        raise ValueError(f"detector {name!r} needs calibrated weights (config/early_warning.yaml); none found")
+    else:
+        det = {d.name: d for d in default_detectors()}[name]
+        if config is not None:
+            det.threshold = float(config.raise_threshold)
+    md = MonitorDetector(det, model, env=env)
+    if config is not None and isinstance(det, PersistenceDetector) and name not in cal:
+        md.reconfigure(config)
+    return md

@@ -1,0 +1,537 @@
+"""``salsa-benchmark early-warning``: failure scenarios x detectors -> recall, lead time, AUROC.
+
+Protocol (docs/early_warning.md has the full text):
+
+1. every scenario of ``salsa_ros.ew_scenarios`` runs ``n_cal`` calibration and
+   ``n_test`` test episodes with disjoint seeds (scenario i: calibration seeds
+   seed_base + 100000 i + [0, n_cal), test seeds seed_base + 100000 i + 50000 + [0, n_test));
+2. on calibration episodes only: the logistic detectors are fitted (pooled over
+   all scenarios of the environment, labels 'failure within H steps'), the
+   persistence/trend windows are chosen, and every detector's threshold is set
+   at a 5% false-alarm rate of nominal calibration episodes (the upright
+   window for the fault scenarios, the swing-up window for the heavy one);
+3. everything reported is measured on the test episodes with those frozen
+   thresholds (the realised test false-alarm rate is reported next to it).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from . import detectors as D
+from . import ew_metrics as M
+from . import ew_scenarios as S
+
+PENDULUM_SCENARIOS = ("pendulum_nominal", "pendulum_control_loss", "pendulum_gain_loss", "pendulum_bias",
+                      "pendulum_delay", "pendulum_obs_noise", "pendulum_heavy")
+LUNAR_MODEL = "salsa_ros/models/lunarlander_hover_h4.pt"
+DEFAULT_MODEL = "salsa_ros/models/pendulum_h3.pt"
+KEY_DETECTORS = ("salsa", "state_salsa", "state_logistic", "state", "action_diff", "rho", "residual")
+
+
+@dataclass
+class EWConfig:
+    """Settings of one early-warning benchmark run (logged with the results)."""
+
+    model: str = DEFAULT_MODEL
+    """SALSA Pendulum model file."""
+    n_cal: int = 100
+    """Calibration episodes per scenario."""
+    n_test: int = 200
+    """Test episodes per scenario."""
+    horizon: int = 20
+    """H: per-step label 'failure within the next H steps'."""
+    far: float = 0.05
+    """False-alarm rate (fraction of nominal episodes) at which thresholds are set."""
+    kreiss_every: int = 10
+    """Kreiss constant every this many steps (held in between; 0: off)."""
+    seed_base: int = 0
+    """Seeds: seed_base + 100000 * scenario index + offset."""
+    scenarios: list = field(default_factory=lambda: list(PENDULUM_SCENARIOS))
+    """Scenario names (pendulum_nominal is always run)."""
+    persist_k: list = field(default_factory=lambda: [1, 2, 3, 5, 8])
+    """Persistence windows tried on calibration seeds."""
+    trend_k: list = field(default_factory=lambda: [2, 3, 5])
+    """Trend windows tried on calibration seeds."""
+    out: str = "bench/results"
+    """Directory for early_warning.{md,json} and plots/ (early_warning_*.png)."""
+    config_out: str = "config/early_warning.yaml"
+    """Where the calibrated defaults are written ('' to skip)."""
+    plots: bool = True
+    """Write the ROC, lead-time and example-episode plots."""
+
+
+class Split:
+    """Simulated episodes of one scenario and one split, with their features."""
+
+    def __init__(self, ep: S.Episodes, feats: dict):
+        self.ep, self.f = ep, feats
+
+    def view(self, ep: S.Episodes) -> "Split":
+        return Split(ep, self.f)
+
+    @property
+    def ws(self):
+        return self.ep.window_start
+
+    @property
+    def we(self):
+        return self.ep.window_end
+
+
+def _seeds(cfg: EWConfig, name: str, test: bool) -> np.ndarray:
+    i = PENDULUM_SCENARIOS.index(name) if name in PENDULUM_SCENARIOS else 50 + len(name)
+    base = cfg.seed_base + 100000 * i + (50000 if test else 0)
+    return base + np.arange(cfg.n_test if test else cfg.n_cal)
+
+
+def simulate_split(cfg: EWConfig, model, fx: D.FeatureExtractor, name: str, test: bool) -> Split:
+    ep = S.simulate(name, model, _seeds(cfg, name, test))
+    return Split(ep, fx.batch(ep.obs, ep.prev_action))
+
+
+def nominal_reference(splits: dict, scenario: str) -> Split:
+    """The fault-free episodes a scenario's false alarms are measured on (not failed, scored alike)."""
+    nom = splits["pendulum_nominal"]
+    ep = nom.ep
+    if S.SCENARIOS[scenario].window == "swingup":
+        ep = S.nominal_swingup_view(ep)
+    keep = ep.valid & (ep.t_fail < 0)
+    ws = np.where(keep, ep.window_start, -1)
+    return Split(ep._replace(window_start=ws), nom.f)
+
+
+def _concat(splits: Sequence[Split]) -> tuple[dict, np.ndarray, np.ndarray, np.ndarray]:
+    keys = splits[0].f.keys()
+    f = {k: np.concatenate([s.f[k] for s in splits]) for k in keys}
+    ws = np.concatenate([s.ws for s in splits])
+    we = np.concatenate([s.we for s in splits])
+    tf = np.concatenate([s.ep.t_fail for s in splits])
+    return f, ws, we, tf
+
+
+def evaluate(det: D.Detector, sc: Split, nom: Split, threshold: float, horizon: int, dt: float) -> dict:
+    """Test metrics of one detector on one scenario at a frozen threshold."""
+    s_sc = det.score_batch(sc.f)
+    s_nom = det.score_batch(nom.f)
+    ev = M.events(s_sc, threshold, sc.ws, sc.we, sc.ep.t_onset, sc.ep.t_fail)
+    nom_max = M.episode_max(s_nom, nom.ws, nom.we)
+    n_nom = int(np.isfinite(nom_max).sum())
+    out = {"threshold": threshold, "n_events": int(ev.failed.sum()),
+           "recall": float(ev.detected[ev.failed].mean()) if ev.failed.any() else math.nan,
+           "test_far": float((nom_max > threshold).sum() / max(n_nom, 1)),
+           "false_alarms_per_hour": M.false_alarms_per_hour(s_nom, threshold, nom.ws, nom.we, dt),
+           "early_alarm_fraction": float(ev.early_alarm[sc.ep.valid].mean()) if sc.ep.valid.any() else math.nan,
+           "lead": M.lead_stats(ev.lead_steps, dt)}
+    # per-step ranking over the scenario's episodes plus the nominal ones as extra negatives
+    if sc.ep.scenario == "pendulum_nominal":
+        s_all, ws, we, tf = s_sc, sc.ws, sc.we, sc.ep.t_fail
+    else:
+        s_all = np.concatenate([s_sc, s_nom])
+        ws, we = np.concatenate([sc.ws, nom.ws]), np.concatenate([sc.we, nom.we])
+        tf = np.concatenate([sc.ep.t_fail, np.full(len(nom.ws), -1)])
+    out.update(M.step_metrics(s_all, ws, we, tf, horizon))
+    out["_lead_steps"] = ev.lead_steps
+    return out
+
+
+def calibrate(cfg: EWConfig, cal: dict, dets: list) -> tuple[list, dict]:
+    """Fit, choose windows and set thresholds on calibration splits only. Returns (detectors, notes)."""
+    fault = [n for n in cal if n != "pendulum_nominal"]
+    notes = {}
+    # 1. logistic fits, pooled over every scenario's calibration episodes (nominal included)
+    pooled = [cal[n] for n in cal]
+    f, ws, we, tf = _concat(pooled)
+    mask = M.window_mask(ws.shape + (f["rho"].shape[1],), ws, we)
+    labels = M.horizon_labels(mask.shape, tf, cfg.horizon)
+    for d in dets:
+        if isinstance(d, D.LogisticDetector):
+            d.fit(f, labels, mask)
+
+    def thr(det, scen):
+        nom = nominal_reference(cal, scen)
+        return M.threshold_at_far(det.score_batch(nom.f), nom.ws, nom.we, cfg.far)
+
+    def cal_recall(det):
+        rs = []
+        for n in fault:
+            t = thr(det, n)
+            ev = M.events(det.score_batch(cal[n].f), t, cal[n].ws, cal[n].we, cal[n].ep.t_onset, cal[n].ep.t_fail)
+            if ev.failed.any():
+                rs.append(ev.detected[ev.failed].mean())
+        return float(np.mean(rs)) if rs else 0.0
+
+    # 2. windows and the rho variant of the persistence / trend detectors
+    out = []
+    for d in dets:
+        if isinstance(d, (D.PersistenceDetector, D.TrendDetector)):
+            ks = cfg.persist_k if isinstance(d, D.PersistenceDetector) else cfg.trend_k
+            best = None
+            for feat in ("rho", "rho_a"):
+                for k in ks:
+                    c = (D.PersistenceDetector(feat, k, name=d.name) if isinstance(d, D.PersistenceDetector)
+                         else D.TrendDetector(feat, k, name=d.name))
+                    r = cal_recall(c)
+                    if best is None or r > best[0] + 1e-12:
+                        best = (r, c)
+            notes[d.name] = {"chosen": best[1].params(), "calibration_mean_recall": best[0]}
+            d = best[1]
+        out.append(d)
+    # 3. thresholds: one per detector and window type, at the FAR on nominal calibration episodes
+    thresholds = {}
+    for d in out:
+        thresholds[d.name] = {"upright": thr(d, "pendulum_control_loss"), "swingup": thr(d, "pendulum_heavy")}
+        d.threshold = thresholds[d.name]["upright"]
+        if isinstance(d, D.PersistenceDetector):
+            d.clear_margin = 0.0
+            d.reset()
+    notes["thresholds"] = thresholds
+    return out, notes
+
+
+def _bootstrap_auroc_diff(a: D.Detector, b: D.Detector, sc: Split, nom: Split, horizon: int,
+                          n_boot: int = 100, seed: int = 0) -> dict:
+    """AUROC(a) - AUROC(b) on a scenario's test episodes (+ nominal negatives), with a 90% episode bootstrap."""
+    sa = np.concatenate([a.score_batch(sc.f), a.score_batch(nom.f)])
+    sb = np.concatenate([b.score_batch(sc.f), b.score_batch(nom.f)])
+    ws, we = np.concatenate([sc.ws, nom.ws]), np.concatenate([sc.we, nom.we])
+    tf = np.concatenate([sc.ep.t_fail, np.full(len(nom.ws), -1)])
+    m = M.window_mask(sa.shape, ws, we)
+    y = M.horizon_labels(sa.shape, tf, horizon)
+    base = M.auroc(sa[m], y[m]) - M.auroc(sb[m], y[m])
+    rng = np.random.default_rng(seed)
+    ok = np.flatnonzero(ws >= 0)
+    diffs = []
+    for _ in range(n_boot):
+        idx = rng.choice(ok, size=ok.size, replace=True)
+        mm, yy = m[idx], y[idx]
+        if yy[mm].all() or not yy[mm].any():
+            continue
+        diffs.append(M.auroc(sa[idx][mm], yy[mm]) - M.auroc(sb[idx][mm], yy[mm]))
+    lo, hi = (np.percentile(diffs, [5, 95]) if diffs else (math.nan, math.nan))
+    return {"diff": float(base), "ci90": [float(lo), float(hi)]}
+
+
+def run(cfg: EWConfig, log=print) -> dict:
+    from . import load_model
+    t0 = time.time()
+    model = load_model(cfg.model)
+    names = ["pendulum_nominal"] + [n for n in cfg.scenarios if n != "pendulum_nominal"]
+    fx = D.FeatureExtractor(model, env="pendulum", kreiss_every=cfg.kreiss_every)
+    cal, test = {}, {}
+    for n in names:
+        cal[n] = simulate_split(cfg, model, fx, n, test=False)
+        test[n] = simulate_split(cfg, model, fx, n, test=True)
+        log(f"[{time.time() - t0:6.1f}s] {n}: calibration {int(cal[n].ep.failed.sum())}/{int(cal[n].ep.valid.sum())} "
+            f"failed, test {int(test[n].ep.failed.sum())}/{int(test[n].ep.valid.sum())} failed "
+            f"(of {len(test[n].ep.seeds)} episodes)")
+    dets, notes = calibrate(cfg, cal, D.default_detectors())
+    log(f"[{time.time() - t0:6.1f}s] calibrated {len(dets)} detectors")
+    results = {}
+    leads = {}
+    for n in names:
+        nom = nominal_reference(test, n)
+        window = S.SCENARIOS[n].window
+        results[n] = {}
+        for d in dets:
+            thr = notes["thresholds"][d.name][window]
+            r = evaluate(d, test[n], nom, thr, cfg.horizon, S.DT)
+            leads[(n, d.name)] = r.pop("_lead_steps")
+            results[n][d.name] = r
+    # lead over the state baseline (events both detect)
+    lead_vs_state = {}
+    for n in names:
+        ls = leads[(n, "state")]
+        lead_vs_state[n] = {}
+        for d in dets:
+            l = leads[(n, d.name)]
+            both = np.isfinite(l) & np.isfinite(ls)
+            lead_vs_state[n][d.name] = {"n_both": int(both.sum()),
+                                        "median_extra_steps": float(np.median(l[both] - ls[both])) if both.any() else math.nan}
+    # does SALSA add information beyond the state?
+    by = {d.name: d for d in dets}
+    beyond_state = {}
+    for n in names:
+        if n == "pendulum_nominal":
+            continue
+        beyond_state[n] = _bootstrap_auroc_diff(by["state_salsa"], by["state_logistic"], test[n],
+                                                nominal_reference(test, n), cfg.horizon)
+    sc_info = {n: {"description": S.SCENARIOS[n].description, "failure": S.SCENARIOS[n].failure,
+                   "window": S.SCENARIOS[n].window,
+                   "calibration": {"episodes": len(cal[n].ep.seeds), "valid": int(cal[n].ep.valid.sum()),
+                                   "failed": int(cal[n].ep.failed.sum()),
+                                   "seeds": [int(cal[n].ep.seeds[0]), int(cal[n].ep.seeds[-1])]},
+                   "test": {"episodes": len(test[n].ep.seeds), "valid": int(test[n].ep.valid.sum()),
+                            "failed": int(test[n].ep.failed.sum()),
+                            "seeds": [int(test[n].ep.seeds[0]), int(test[n].ep.seeds[-1])]}}
+               for n in names}
+    skipped = {}
+    if not Path(LUNAR_MODEL).exists():
+        skipped["lunarlander_hover_crash"] = f"{LUNAR_MODEL} does not exist in this checkout"
+    out = {"config": asdict(cfg), "model_id": model.model_id, "model_env": model.metadata.get("env_id"),
+           "dt": S.DT, "scenarios": sc_info, "skipped": skipped,
+           "detectors": {d.name: d.params() for d in dets}, "calibration_notes": notes,
+           "results": results, "lead_vs_state": lead_vs_state, "state_salsa_minus_state_auroc": beyond_state,
+           "elapsed_s": time.time() - t0}
+    out_dir = Path(cfg.out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "early_warning.json").write_text(json.dumps(_jsonable(out), indent=1))
+    (out_dir / "early_warning.md").write_text(markdown(out))
+    if cfg.config_out:
+        write_config(cfg, out, Path(cfg.config_out))
+    if cfg.plots:
+        plot_all(cfg, dets, notes, test, leads, out_dir)
+    log(f"[{time.time() - t0:6.1f}s] wrote {out_dir / 'early_warning.md'}")
+    return out
+
+
+def _jsonable(o):
+    if isinstance(o, dict):
+        return {str(k): _jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_jsonable(v) for v in o]
+    if isinstance(o, (np.floating, float)):
+        return None if not math.isfinite(float(o)) else float(o)
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, np.ndarray):
+        return _jsonable(o.tolist())
+    return o
+
+
+def _f(x, fmt="{:.2f}"):
+    return "–" if x is None or (isinstance(x, float) and not math.isfinite(x)) else fmt.format(x)
+
+
+def markdown(out: dict) -> str:
+    cfg = out["config"]
+    names = list(out["results"])
+    dets = list(out["results"][names[0]])
+    L = [f"# Early warning: failure benchmark (model `{out['model_id']}`)", "",
+         f"`python -m salsa_ros.benchmark early-warning --model {cfg['model']}` — {cfg['n_cal']} calibration and "
+         f"{cfg['n_test']} test episodes per scenario (disjoint seeds), H = {cfg['horizon']} steps, thresholds at "
+         f"{cfg['far']:.0%} false alarms of nominal *calibration* episodes, everything below on *test* episodes. "
+         f"dt = {out['dt']} s. Definitions: docs/early_warning.md.", "",
+         "Each cell: recall at the calibrated 5%-FAR threshold / median lead time (steps) / per-step AUROC "
+         "('failure within H steps', nominal test steps included as negatives).", ""]
+    L.append("| scenario | events | " + " | ".join(dets) + " |")
+    L.append("|---|---|" + "---|" * len(dets))
+    for n in names:
+        if n == "pendulum_nominal":
+            continue
+        r = out["results"][n]
+        cells = [f"{_f(r[d]['recall'])} / {_f(r[d]['lead']['median_steps'], '{:.0f}')} / {_f(r[d]['auroc'])}"
+                 for d in dets]
+        L.append(f"| {n} | {r[dets[0]]['n_events']} | " + " | ".join(cells) + " |")
+    L += ["", "Realised false alarms on test nominal episodes (fraction of episodes / alarms per hour):", "",
+          "| reference | " + " | ".join(dets) + " |", "|---|" + "---|" * len(dets)]
+    for n, label in (("pendulum_control_loss", "upright"), ("pendulum_heavy", "swing-up")):
+        if n in out["results"]:
+            r = out["results"][n]
+            L.append(f"| nominal ({label}) | " + " | ".join(
+                f"{_f(r[d]['test_far'])} / {_f(r[d]['false_alarms_per_hour'], '{:.0f}')}" for d in dets) + " |")
+    L += ["", "AUPRC (positive rate in brackets):", "", "| scenario | " + " | ".join(dets) + " |",
+          "|---|" + "---|" * len(dets)]
+    for n in names:
+        if n == "pendulum_nominal":
+            continue
+        r = out["results"][n]
+        pr = r[dets[0]]["n_pos"] / max(r[dets[0]]["n_steps"], 1)
+        L.append(f"| {n} ({pr:.3f}) | " + " | ".join(_f(r[d]["auprc"]) for d in dets) + " |")
+    L += ["", "Lead time over the state baseline (median of per-event differences, events both detect, steps):", "",
+          "| scenario | " + " | ".join(dets) + " |", "|---|" + "---|" * len(dets)]
+    for n in names:
+        if n == "pendulum_nominal":
+            continue
+        r = out["lead_vs_state"][n]
+        L.append(f"| {n} | " + " | ".join(f"{_f(r[d]['median_extra_steps'], '{:+.0f}')} ({r[d]['n_both']})"
+                                          for d in dets) + " |")
+    L += ["", "Information beyond the state: AUROC(state_salsa) − AUROC(state_logistic), 90% episode-bootstrap "
+          "interval:", "", "| scenario | difference | 90% interval |", "|---|---|---|"]
+    for n, v in out["state_salsa_minus_state_auroc"].items():
+        L.append(f"| {n} | {_f(v['diff'], '{:+.3f}')} | [{_f(v['ci90'][0], '{:+.3f}')}, {_f(v['ci90'][1], '{:+.3f}')}] |")
+    L += ["", "Lead-time percentiles (p10 / median / p90, seconds) for the key detectors:", "",
+          "| scenario | " + " | ".join(k for k in KEY_DETECTORS if k in dets) + " |",
+          "|---|" + "---|" * len([k for k in KEY_DETECTORS if k in dets])]
+    for n in names:
+        if n == "pendulum_nominal":
+            continue
+        r = out["results"][n]
+        L.append(f"| {n} | " + " | ".join(
+            f"{_f(r[d]['lead']['p10_s'])} / {_f(r[d]['lead']['median_s'])} / {_f(r[d]['lead']['p90_s'])}"
+            for d in KEY_DETECTORS if d in dets) + " |")
+    L += ["", "Episodes (calibration / test: valid, failed):", ""]
+    for n, s in out["scenarios"].items():
+        L.append(f"- `{n}`: {s['description']}. Failure: {s['failure']}. Calibration {s['calibration']['valid']} "
+                 f"valid, {s['calibration']['failed']} failed; test {s['test']['valid']} valid, {s['test']['failed']} "
+                 f"failed (seeds {s['test']['seeds'][0]}–{s['test']['seeds'][1]}).")
+    for k, v in out["skipped"].items():
+        L.append(f"- `{k}`: skipped — {v}.")
+    ch = {k: v for k, v in out["calibration_notes"].items() if k != "thresholds"}
+    L += ["", "Windows chosen on calibration seeds: " + "; ".join(
+        f"{k}: {v['chosen']['feature']}, k = {v['chosen']['k']}" for k, v in ch.items()), ""]
+    return "\n".join(L) + "\n"
+
+
+def write_config(cfg: EWConfig, out: dict, path: Path) -> None:
+    """config/early_warning.yaml: calibrated detector parameters, with where they came from."""
+    import yaml
+    dets = out["detectors"]
+    th = out["calibration_notes"]["thresholds"]
+    body = {"model_id": out["model_id"], "far": cfg.far, "horizon": cfg.horizon,
+            "recommended_detector": "salsa",
+            "detectors": {}}
+    for name, p in dets.items():
+        p = _jsonable(dict(p))
+        p["threshold"] = _jsonable(th[name]["upright"])
+        p["threshold_swingup"] = _jsonable(th[name]["swingup"])
+        body["detectors"][name] = p
+    header = (f"# Early-warning detector defaults, calibrated by `python -m salsa_ros.benchmark early-warning "
+              f"--model {cfg.model}`\n"
+              f"# on CALIBRATION seeds only ({cfg.n_cal} episodes per scenario; test seeds are disjoint), model_id "
+              f"{out['model_id']}.\n"
+              f"# threshold: {cfg.far:.0%} of nominal upright episodes alarm (threshold_swingup: the same over the "
+              f"swing-up window).\n"
+              f"# Scores are in each detector's own units (rho_persistence: rho(I+A) or rho(A), see 'feature'; logistic "
+              f"detectors: log-odds).\n"
+              f"# For the monitor (config/pendulum.yaml): detector '{'rho_persistence'}' maps to raise_threshold = "
+              f"threshold, raise_steps = k.\n"
+              f"# Regenerated by the benchmark; results in bench/results/early_warning.md.\n")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(header + yaml.safe_dump(body, sort_keys=False, default_flow_style=None, width=120))
+
+
+def plot_all(cfg: EWConfig, dets: list, notes: dict, test: dict, leads: dict, out_dir: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    by = {d.name: d for d in dets}
+    names = [n for n in test if n != "pendulum_nominal"]
+    key = [k for k in KEY_DETECTORS if k in by]
+    nc = 3
+    nr = int(math.ceil(len(names) / nc))
+    # ROC curves
+    fig, axes = plt.subplots(nr, nc, figsize=(4.2 * nc, 3.8 * nr), squeeze=False)
+    for ax, n in zip(axes.flat, names):
+        nom = nominal_reference(test, n)
+        for k in key:
+            d = by[k]
+            s = np.concatenate([d.score_batch(test[n].f), d.score_batch(nom.f)])
+            ws = np.concatenate([test[n].ws, nom.ws])
+            we = np.concatenate([test[n].we, nom.we])
+            tf = np.concatenate([test[n].ep.t_fail, np.full(len(nom.ws), -1)])
+            m = M.window_mask(s.shape, ws, we)
+            y = M.horizon_labels(s.shape, tf, cfg.horizon)
+            if y[m].any() and not y[m].all():
+                fpr, tpr, _ = M.roc_curve(s[m], y[m])
+                ax.plot(fpr, tpr, label=f"{k} ({M.auroc(s[m], y[m]):.2f})", lw=1.2)
+        ax.plot([0, 1], [0, 1], "k:", lw=0.8)
+        ax.set_title(n, fontsize=9)
+        ax.set_xlabel("false positive rate (steps)")
+        ax.set_ylabel("true positive rate")
+        ax.legend(fontsize=6, loc="lower right")
+    for ax in axes.flat[len(names):]:
+        ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(out_dir / "early_warning_roc.png", dpi=110)
+    plt.close(fig)
+    # lead-time histograms
+    fig, axes = plt.subplots(nr, nc, figsize=(4.2 * nc, 3.2 * nr), squeeze=False)
+    bins = np.arange(0, 301, 5) * S.DT
+    for ax, n in zip(axes.flat, names):
+        for k in ("salsa", "state", "action_diff"):
+            l = leads[(n, k)]
+            l = l[np.isfinite(l)] * S.DT
+            if l.size:
+                ax.hist(l, bins=bins, alpha=0.5, label=f"{k} (n={l.size})")
+        ax.set_title(n, fontsize=9)
+        ax.set_xlabel("lead time (s)")
+        ax.legend(fontsize=6)
+    for ax in axes.flat[len(names):]:
+        ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(out_dir / "early_warning_lead_hist.png", dpi=110)
+    plt.close(fig)
+    # one example episode per scenario
+    fig, axes = plt.subplots(2, len(names), figsize=(3.6 * len(names), 5.5), squeeze=False, sharex="col")
+    for j, n in enumerate(names):
+        ep = test[n].ep
+        cand = np.flatnonzero(ep.failed)
+        if cand.size == 0:
+            axes[0, j].set_title(f"{n}: no failure")
+            continue
+        i = int(cand[0])
+        T = ep.theta.shape[1]
+        t = np.arange(T) * S.DT
+        end = min(T, ep.t_fail[i] + 40)
+        ax = axes[0, j]
+        ax.plot(t[:end], ep.theta[i, :end], label="theta (true)")
+        ax.axhline(S.FAIL_ANGLE, color="r", ls=":", lw=0.8)
+        ax.axhline(-S.FAIL_ANGLE, color="r", ls=":", lw=0.8)
+        ax.set_title(n, fontsize=9)
+        ax.set_ylabel("theta (rad)")
+        ax2 = axes[1, j]
+        win = S.SCENARIOS[n].window
+        for k, c in (("salsa", "C0"), ("state", "C1")):
+            d = by[k]
+            s = d.score_batch({kk: v[i:i + 1] for kk, v in test[n].f.items()})[0]
+            thr = notes["thresholds"][k][win]
+            if k == "state":  # rescale to the salsa axis for display: show alarms instead
+                a = s > thr
+                ax2.fill_between(t[:end], 0, 1, where=a[:end], color=c, alpha=0.2, transform=ax2.get_xaxis_transform(),
+                                 label="state alarm")
+            else:
+                ax2.plot(t[:end], s[:end], color=c, label="salsa score (log-odds)")
+                ax2.axhline(thr, color=c, ls="--", lw=0.8, label="salsa threshold")
+        for a_ in (ax, ax2):
+            a_.axvline(ep.t_fail[i] * S.DT, color="k", lw=1.0)
+            if ep.t_onset[i] >= 0:
+                a_.axvline(ep.t_onset[i] * S.DT, color="m", ls="--", lw=0.8)
+            if ep.window_start[i] >= 0:
+                a_.axvspan(0, ep.window_start[i] * S.DT, color="grey", alpha=0.1)
+        ax2.set_xlabel("time (s); black: failure, magenta: onset, grey: not scored")
+        ax2.legend(fontsize=6)
+        ax.legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(out_dir / "early_warning_examples.png", dpi=110)
+    plt.close(fig)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="salsa-benchmark early-warning", description=__doc__.split("\n")[0])
+    d = EWConfig()
+    p.add_argument("--model", default=d.model, help="SALSA Pendulum model file")
+    p.add_argument("--n-cal", type=int, default=d.n_cal, help="calibration episodes per scenario")
+    p.add_argument("--n-test", type=int, default=d.n_test, help="test episodes per scenario")
+    p.add_argument("--horizon", type=int, default=d.horizon, help="H (steps) for per-step labels")
+    p.add_argument("--far", type=float, default=d.far, help="false-alarm rate for thresholds")
+    p.add_argument("--kreiss-every", type=int, default=d.kreiss_every, help="Kreiss constant every N steps (0: off)")
+    p.add_argument("--seed-base", type=int, default=d.seed_base)
+    p.add_argument("--scenarios", default=",".join(d.scenarios), help="comma-separated scenario names")
+    p.add_argument("--out", default=d.out, help="output directory")
+    p.add_argument("--config-out", default=d.config_out, help="calibrated defaults YAML ('' to skip)")
+    p.add_argument("--no-plots", action="store_true")
+    a = p.parse_args(argv)
+    scen = [s for s in a.scenarios.split(",") if s]
+    bad = [s for s in scen if s not in S.SCENARIOS]
+    if bad:
+        p.error(f"unknown scenario(s) {bad}; known: {list(S.SCENARIOS)}")
+    if not Path(a.model).exists():
+        p.error(f"model file {a.model} does not exist")
+    cfg = EWConfig(model=a.model, n_cal=a.n_cal, n_test=a.n_test, horizon=a.horizon, far=a.far,
+                   kreiss_every=a.kreiss_every, seed_base=a.seed_base, scenarios=scen, out=a.out,
+                   config_out=a.config_out, plots=not a.no_plots)
+    run(cfg, log=lambda s: print(s, flush=True))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
