@@ -500,7 +500,7 @@ class StabilityMonitor:
         if isinstance(o, Rejection):
             return o
         if tag is not None:
-            if self._episode is None or tag[0] > self._episode:
+            if tag[0] != self._episode:  # a new episode (or a restarted sim)
                 self._episode = tag[0]
                 self._reset_prev()
             elif tag[1] > 0 and self._prev_tag != (tag[0], tag[1] - 1):

@@ -72,7 +72,7 @@ class ControllerNode(Node):
             if tag == self._last_tag:  # re-published: same answer, no second latent step
                 self.pub.publish(fill_array(Float64MultiArray(), self._last_action, label))
                 return
-            if self._episode is None or tag[0] > self._episode:
+            if tag[0] != self._episode:  # a new episode (or a restarted sim)
                 self._reset(tag[0])
             self._last_tag = tag
         action = self.fast.step(obs, self.prev).action   # clipped, environment units

@@ -143,9 +143,12 @@ class MonitorNode(Node):
         self.core.complete(r)
         self.pub_report.publish(self._report_msg(r, stamp.to_msg()))
         if r.risk_changed:
-            log = self.get_logger().warn if r.at_risk else self.get_logger().info
-            log(f"at_risk {'RAISED' if r.at_risk else 'cleared'}: {r.detector} score {r.risk_score:.4g} "
-                f"(rho(I+A) {r.spectral_radius:.4f}, {r.regime}) at evaluation {r.seq}")
+            text = (f"{r.detector} score {r.risk_score:.4g} (rho(I+A) {r.spectral_radius:.4f}, {r.regime}) "
+                    f"at evaluation {r.seq}")
+            if r.at_risk:  # rclpy: one severity per call site
+                self.get_logger().warn("at_risk RAISED: " + text)
+            else:
+                self.get_logger().info("at_risk cleared: " + text)
 
     def _report_msg(self, r, stamp):
         m = self._Report()
@@ -197,8 +200,11 @@ class MonitorNode(Node):
         arr.header.stamp = now.to_msg()
         self.pub_diag.publish(arr)
         if h.level != self._last_level:
-            log = self.get_logger().info if h.level == 0 else self.get_logger().warn
-            log(f"diagnostics {LEVEL_NAMES.get(self._last_level, 'none')} -> {LEVEL_NAMES[h.level]}: {h.message}")
+            text = f"diagnostics {LEVEL_NAMES.get(self._last_level, 'none')} -> {LEVEL_NAMES[h.level]}: {h.message}"
+            if h.level == 0:  # rclpy: one severity per call site
+                self.get_logger().info(text)
+            else:
+                self.get_logger().warn(text)
             self._last_level = h.level
 
 
