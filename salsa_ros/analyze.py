@@ -408,10 +408,12 @@ def compute_phase_plane(model, run: Run, dims: Sequence[int] = (0, 1), frames: O
 
 
 def compute_kreiss_floquet(model, run: Run, rho: Optional[np.ndarray] = None, period_dim: Optional[int] = None,
-                           kreiss_every: int = 1, min_distance: int = 2) -> dict:
+                           kreiss_every: int = 1, min_distance: int = 2, rel_prominence: float = 0.25) -> dict:
     """Kreiss constant of M_t = I + A_t where rho(M_t) <= 1 (NaN elsewhere / skipped steps), and
     Floquet multipliers/exponents of Phi = prod (I + A_t) over each detected period [t_k, t_{k+1})
-    of the state coordinate ``period_dim`` (default: the one with the largest standard deviation)."""
+    of the state coordinate ``period_dim`` (default: the one with the largest standard deviation
+    over the second half of the run). Peaks must stand out by ``rel_prominence`` of that
+    coordinate's range over the second half (so a swing-up transient does not hide the cycle)."""
     from .stability import detect_period, floquet, kreiss_constant
 
     A = model.dynamics(run.obs, run.prev_action)
@@ -425,11 +427,14 @@ def compute_kreiss_floquet(model, run: Run, rho: Optional[np.ndarray] = None, pe
     idx = idx[rho[idx] <= 1.0]
     if idx.size:
         kreiss[idx] = np.asarray(kreiss_constant(M[idx]), dtype=np.float64).reshape(-1)
+    late = run.obs[T // 2:]  # the steady part: a swing-up transient would dominate the whole run
     if period_dim is None:
-        period_dim = int(np.argmax(run.obs.std(axis=0)))
+        period_dim = int(np.argmax(late.std(axis=0)))
     period_dim = _check_dims(model, [period_dim], "period dim")[0]
     sig = run.obs[:, period_dim]
-    pr = detect_period(sig, min_distance=min_distance, dt=run.dt)
+    span = float(np.ptp(late[:, period_dim])) if T >= 2 else 0.0
+    prom = rel_prominence * span if span > 0 else None
+    pr = detect_period(sig, min_distance=min_distance, prominence=prom, dt=run.dt)
     peaks = np.asarray(pr.peaks if pr is not None else [], dtype=int)
     mult, expo, bounds = [], [], []
     for t1, t2 in zip(peaks[:-1], peaks[1:]):
@@ -535,7 +540,7 @@ def plot_timeseries(model, run: Run, ts: dict, path) -> None:
             for ax in axs:
                 ax.axvline(b, color="0.5", lw=0.8, ls="--")
     fig.suptitle(_title(model, run, "Action, state and local stability"), fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     fig.savefig(path, dpi=100)
 
 
@@ -567,7 +572,7 @@ def plot_contours(model, run: Run, c: dict, path, include_rho_A: bool = True) ->
             if i == len(dims) - 1:
                 ax.set_xlabel(_time_label(run))
     fig.suptitle(_title(model, run, "Neighbourhood stability contours (Alg. 1)"), fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     fig.savefig(path, dpi=100)
 
 
@@ -609,7 +614,7 @@ def plot_phase_plane(model, run: Run, pp: dict, path) -> None:
         axs[2 * r + 1, cidx].set_axis_off()
     fig.suptitle(_title(model, run, "Phase-plane stability maps (white: ρ = 1; red: trajectory so far)"),
                  fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     fig.savefig(path, dpi=100)
 
 
@@ -700,7 +705,7 @@ def plot_kreiss_floquet(model, run: Run, kf: dict, path) -> None:
     ax4.set_xlabel("period centre (time step)")
     ax4.set_ylabel(f"Floquet exponent Re μ ({unit})")
     fig.suptitle(_title(model, run, "Transient growth (Kreiss) and Floquet analysis"), fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     fig.savefig(path, dpi=100)
 
 
@@ -718,13 +723,14 @@ def plot_action_diff(model, run: Run, ad: dict, path) -> None:
     ax2.set_ylabel("action difference ‖a_t − a_{t−1}‖ (env. units)", color="blue")
     ax.set_title(f"lag-1 autocorrelation: ρ {ad['lag1_rho']:.2f}, ‖Δa‖ {ad['lag1_action_diff']:.2f}", fontsize=9)
     axs = fig.add_subplot(gs[0, 1])
-    axs.scatter(ad["action_diff"], ad["rho"], s=6, c=t, cmap="viridis")
+    sc = axs.scatter(ad["action_diff"], ad["rho"], s=6, c=t, cmap="viridis")
+    fig.colorbar(sc, ax=axs).set_label("time step t", fontsize=8)
     axs.axhline(1.0, color="k", ls=":", lw=0.8)
     axs.set_xlabel("‖a_t − a_{t−1}‖ (env. units)")
     axs.set_ylabel("ρ(I + A_t)")
     axs.set_title(f"Pearson r = {ad['pearson']:.3f}, Spearman = {ad['spearman']:.3f}", fontsize=9)
     fig.suptitle(_title(model, run, "Spectral radius vs action-difference norm"), fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     fig.savefig(path, dpi=100)
 
 
