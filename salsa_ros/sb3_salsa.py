@@ -299,7 +299,8 @@ class SalsaSACActor(SACActor):
 
     def action_log_prob(self, obs):
         mean, log_std, extras = self.get_action_dist_params(obs)
-        self._last_extras = extras
+        if torch.is_grad_enabled():  # the actor-loss call, not the no-grad target computation
+            self._last_extras = extras
         return self.action_dist.log_prob_from_params(mean, log_std)
 
 
