@@ -51,9 +51,10 @@ WRONG_LENGTH = "wrong_length"
 NAN = "nan"
 INF = "inf"
 NOT_NUMERIC = "not_numeric"
+OVERFLOW = "overflow"  # finite input, but the model's A_t is not finite (e.g. 1e308 entries)
 ACTION_BEFORE_OBSERVATION = "action_before_observation"
 DUPLICATE = "duplicate"  # a re-published observation (same tag): skipped, not bad input
-BAD_KINDS = (EMPTY, WRONG_LENGTH, NAN, INF, NOT_NUMERIC, ACTION_BEFORE_OBSERVATION)
+BAD_KINDS = (EMPTY, WRONG_LENGTH, NAN, INF, NOT_NUMERIC, OVERFLOW, ACTION_BEFORE_OBSERVATION)
 
 TAG_PREFIX = "salsa:"
 
@@ -421,7 +422,7 @@ class StabilityMonitor:
                        "residuals": 0, "prev_action_mismatch": 0, "episodes": 0,
                        "risk_raised": 0, "kreiss_computed": 0, "kreiss_errors": 0}
         self.rejections = {"observation": {k: 0 for k in BAD_KINDS if k != ACTION_BEFORE_OBSERVATION},
-                           "action": {k: 0 for k in BAD_KINDS}}
+                           "action": {k: 0 for k in BAD_KINDS if k != OVERFLOW}}
         self._bad_at_last_status = 0
         self._bad = 0
         self._seq = 0
@@ -435,6 +436,8 @@ class StabilityMonitor:
 
     # --- validation ------------------------------------------------------------------------------------------
     def _validate(self, x, n: int, source: str):
+        if x is None or isinstance(x, (str, bytes)):
+            return self._reject(source, NOT_NUMERIC, f"{source} is not numeric: {type(x).__name__}")
         try:
             a = np.asarray(x, dtype=np.float64)
         except (TypeError, ValueError) as e:
@@ -445,7 +448,7 @@ class StabilityMonitor:
             return self._reject(source, EMPTY, f"{source} is empty, expected {n} numbers")
         if a.size != n:
             return self._reject(source, WRONG_LENGTH, f"{source} has {a.size} numbers, expected {n}")
-        if not math.isfinite(float(a.sum())) and not np.isfinite(a).all():  # cheap test first
+        if not np.isfinite(a).all():
             if np.isnan(a).any():
                 return self._reject(source, NAN, f"{source} contains NaN at index {int(np.flatnonzero(np.isnan(a))[0])}")
             return self._reject(source, INF, f"{source} contains Inf at index {int(np.flatnonzero(~np.isfinite(a))[0])}")
@@ -506,9 +509,13 @@ class StabilityMonitor:
             elif tag[1] > 0 and self._prev_tag != (tag[0], tag[1] - 1):
                 self.counts["prev_action_mismatch"] += 1
             self._last_obs_tag = tag
-        self.counts["observations_accepted"] += 1
         prev = self._prev
-        A = self.fast.dynamics(o, prev)
+        with np.errstate(all="ignore"):
+            A = self.fast.dynamics(o, prev)
+        if not np.isfinite(A).all():
+            return self._reject("observation", OVERFLOW, "observation gives a non-finite A_t "
+                                f"(max |s| {float(np.abs(o).max()):.3g})")
+        self.counts["observations_accepted"] += 1
         eig = sorted_eigenvalues(self.fast._eye + A)
         rho = float(abs(eig[0]))
         rho_a = float(np.abs(eig - 1.0).max())

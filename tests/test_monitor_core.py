@@ -1,0 +1,192 @@
+import math
+
+import numpy as np
+import pytest
+
+from ros_utils import make_small_model
+from salsa_ros import load_model
+from salsa_ros.monitor_core import (ERROR, OK, STALE, WARN, Rejection, Report, StabilityMonitor, make_detector,
+                                    make_tag, parse_tag)
+from salsa_ros.risk import RiskConfig, RiskFlag
+from salsa_ros.stability import action_jacobian, local_stability, manifold_gap
+
+
+@pytest.fixture(scope="module")
+def model(tmp_path_factory):
+    return load_model(make_small_model(tmp_path_factory.mktemp("core") / "m.pt"))
+
+
+@pytest.fixture(scope="module")
+def model_prev(tmp_path_factory):
+    """A model whose dynamics network also sees a_{t-1}."""
+    import torch
+
+    from salsa_ros import save_model
+    from salsa_ros.model import SalsaConfig, SalsaNet, pretrain_autoencoder
+    torch.manual_seed(1)
+    net = SalsaNet(SalsaConfig(obs_dim=4, action_dim=2, latent_dim=3, encoder_hidden=[16], decoder_hidden=[16],
+                               dynamics_hidden=[16, 16], dynamics_uses_prev_action=True))
+    pretrain_autoencoder(net, steps=100, batch_size=128)
+    p = tmp_path_factory.mktemp("core") / "mp.pt"
+    save_model(p, net, "test")
+    return load_model(p)
+
+
+def _obs(rng, n):
+    return rng.uniform(-2, 2, size=n)
+
+
+@pytest.mark.parametrize("which", ["model", "model_prev"])
+def test_report_matches_reference_functions(which, request):
+    m = request.getfixturevalue(which)
+    rng = np.random.default_rng(0)
+    mon = StabilityMonitor(m, kreiss_every=0)
+    prev = m.reset_action.copy()
+    for _ in range(20):
+        o = _obs(rng, m.obs_dim)
+        r = mon.on_observation(o, 0.0)
+        assert isinstance(r, Report)
+        ref = local_stability(m.fast.dynamics(o, prev))
+        assert r.spectral_radius == pytest.approx(float(ref.spectral_radius), abs=1e-12)
+        assert r.spectral_radius_a == pytest.approx(float(ref.spectral_radius_A), abs=1e-12)
+        assert r.max_imag == pytest.approx(float(ref.max_imag), abs=1e-12)
+        assert r.regime == ref.regime
+        np.testing.assert_allclose(np.abs(r.eigenvalues), np.abs(ref.eigenvalues), atol=1e-12)
+        assert np.all(np.diff(np.abs(r.eigenvalues)) <= 1e-12)
+        np.testing.assert_allclose(r.predicted_action, m.fast.step(o, prev).action, atol=1e-12)
+        np.testing.assert_allclose(r.predicted_action, m.act(o, prev), atol=1e-5)  # torch float32
+        assert r.action_spectral_radius == pytest.approx(float(action_jacobian(m, o, prev).spectral_radius), abs=1e-4)
+        assert r.manifold_gap == pytest.approx(float(manifold_gap(m, o, prev)), abs=1e-5)
+        np.testing.assert_array_equal(r.prev_action, prev)
+        a = rng.uniform(m.action_low, m.action_high)
+        res = mon.on_action(a)
+        np.testing.assert_allclose(res.residual, a - r.predicted_action)
+        prev = a
+
+
+def test_complete_false_defers_the_extras(model):
+    mon = StabilityMonitor(model, kreiss_every=1)
+    r = mon.on_observation([0.1, 0.2, 0.3], 0.0, complete=False)
+    assert r.predicted_action.size == 0 and math.isnan(r.manifold_gap) and math.isnan(r.kreiss)
+    mon.complete(r)
+    assert r.predicted_action.size == 1 and not math.isnan(r.manifold_gap) and not math.isnan(r.kreiss)
+
+
+@pytest.mark.parametrize("obs,kind", [([], "empty"), ([1.0, 2.0], "wrong_length"), ([1, 2, 3, 4], "wrong_length"),
+                                      ([np.nan, 0, 0], "nan"), ([0, np.inf, 0], "inf"), ([0, -np.inf, np.nan], "nan"),
+                                      (["a", "b", "c"], "not_numeric"), (None, "not_numeric")])
+def test_bad_observations_are_typed_rejections(model, obs, kind):
+    mon = StabilityMonitor(model)
+    r = mon.on_observation(obs, 0.0)
+    assert isinstance(r, Rejection) and r.kind == kind and r.source == "observation" and r.is_bad
+    assert mon.bad_input_count == 1 and mon.rejections["observation"][kind] == 1
+    assert mon.last_report is None
+    assert isinstance(mon.on_observation([0.0, 0.0, 0.0], 1.0), Report)  # still works
+
+
+def test_huge_finite_values_never_raise(model):
+    mon = StabilityMonitor(model)
+    r = mon.on_observation([1e308, -1e308, 1e308], 0.0)
+    assert isinstance(r, Report) or r.kind == "overflow"
+    assert isinstance(mon.on_observation([1e6, 1e6, 0.0], 0.0), Report)
+
+
+def test_actions(model):
+    mon = StabilityMonitor(model)
+    r = mon.on_action([0.5])
+    assert isinstance(r, Rejection) and r.kind == "action_before_observation"
+    for a, kind in (([], "empty"), ([1.0, 2.0], "wrong_length"), ([np.nan], "nan"), ([np.inf], "inf")):
+        assert mon.on_action(a).kind == kind
+    assert mon.bad_input_count == 5
+    rep = mon.on_observation([0.0, 0.1, 0.2], 0.0)
+    res = mon.on_action([5.0])  # outside the box: clipped before use as a_{t-1}
+    assert res.clipped and res.residual_norm == pytest.approx(abs(5.0 - rep.predicted_action[0]))
+    assert mon.on_action([0.3]).residual is None  # no pending prediction for a second action
+    nxt = mon.on_observation([0.0, 0.1, 0.2], 0.1)
+    np.testing.assert_array_equal(nxt.prev_action, [0.3])
+    np.testing.assert_allclose(nxt.action_residual, [5.0 - rep.predicted_action[0]])
+    mon.on_episode_reset()
+    np.testing.assert_array_equal(mon.on_observation([0, 0, 0], 0.2).prev_action, model.reset_action)
+
+
+def test_step_tags(model):
+    assert parse_tag(make_tag(3, 17)) == (3, 17)
+    assert parse_tag("eig_imag") is None and parse_tag("salsa:x:1") is None and parse_tag(None) is None
+    mon = StabilityMonitor(model)
+    r0 = mon.on_observation([0, 0, 0], 0.0, tag=(0, 0))
+    dup = mon.on_observation([0, 0, 0], 0.1, tag=(0, 0))
+    assert dup.kind == "duplicate" and not dup.is_bad and mon.bad_input_count == 0
+    assert mon.counts["duplicates"] == 1 and mon.last_obs_time == 0.1
+    mon.on_action([1.0], tag=(0, 0))
+    assert mon.on_observation([0, 0, 1], 0.2, tag=(0, 1)).prev_action[0] == 1.0
+    assert mon.counts["prev_action_mismatch"] == 0
+    mon.on_observation([0, 0, 1], 0.3, tag=(0, 2))  # the action of step 1 not seen yet
+    assert mon.counts["prev_action_mismatch"] == 1
+    mon.on_action([1.5], tag=(0, 2))
+    r = mon.on_observation([0, 0, 1], 0.4, tag=(1, 0))  # new episode: a_{t-1} reset from the tag alone
+    np.testing.assert_array_equal(r.prev_action, model.reset_action)
+    assert not mon.on_episode_reset(1)  # the late RESET event for it is ignored
+    mon.on_action([1.5], tag=(1, 0))
+    assert mon.on_observation([0, 0, 1], 0.5, tag=(1, 1)).prev_action[0] == 1.5
+    assert r0.tag == (0, 0)
+
+
+def test_risk_follows_riskflag_on_rho(model):
+    rng = np.random.default_rng(1)
+    obs = rng.uniform(-3, 3, size=(300, 3))
+    rho = local_stability(model.dynamics(obs)).spectral_radius
+    cfg = RiskConfig(float(np.quantile(rho, 0.6)), float(np.quantile(rho, 0.4)), 2, 3)
+    mon = StabilityMonitor(model, RiskConfig(**vars(cfg)), kreiss_every=0, action_diagnostics=False)
+    flags = [mon.on_observation(o, 0.0).at_risk for o in obs]
+    assert flags == RiskFlag(RiskConfig(**vars(cfg))).run(rho)
+    assert any(flags) and not all(flags)
+
+
+def test_reconfigure_validates_before_changing(model):
+    mon = StabilityMonitor(model)
+    before = mon.risk_config
+    with pytest.raises(ValueError, match="clear_threshold"):
+        mon.reconfigure(risk_config=RiskConfig(1.0, 2.0, 1, 1))
+    with pytest.raises(ValueError, match="unknown detector"):
+        mon.reconfigure(detector="nope", kreiss_every=3)
+    with pytest.raises(ValueError, match="kreiss_every"):
+        mon.reconfigure(kreiss_every=-1)
+    assert mon.risk_config is before and mon.kreiss_every == 50
+    mon.reconfigure(risk_config=RiskConfig(2.0, 1.5, 1, 1), kreiss_every=0, stale_timeout=5.0)
+    assert mon.detector.config.raise_threshold == 2.0 and mon.kreiss_every == 0 and mon.stale_timeout == 5.0
+    with pytest.raises(ValueError):
+        make_detector("nope", RiskConfig())
+
+
+def test_kreiss_schedule_and_absence(model, monkeypatch):
+    mon = StabilityMonitor(model, kreiss_every=3)
+    ks = [mon.on_observation([0.1 * i, 0, 0], 0.0).kreiss for i in range(7)]
+    computed = [not math.isnan(k) for k in ks]
+    assert computed == [True, False, False, True, False, False, True]
+    mon2 = StabilityMonitor(model, kreiss_every=1)
+    mon2._kreiss_missing = True  # as if salsa_ros.stability.kreiss were not there
+    assert math.isnan(mon2.on_observation([0, 0, 0], 0.0).kreiss)
+
+
+def test_status_levels(model):
+    rng = np.random.default_rng(2)
+    obs = rng.uniform(-3, 3, size=(200, 3))
+    rho = local_stability(model.dynamics(obs)).spectral_radius
+    hi, lo = obs[np.argmax(rho)], obs[np.argmin(rho)]
+    thr = float((rho.max() + rho.min()) / 2)
+    mon = StabilityMonitor(model, RiskConfig(thr, thr, 2, 1), stale_timeout=1.0)
+    assert mon.status(0.0).level == STALE
+    mon.on_observation(lo, 10.0)
+    h = mon.status(10.5)
+    assert h.level == OK and dict(h.values)["observations_accepted"] == "1"
+    mon.on_observation(hi, 10.6)
+    assert mon.status(10.7).level == WARN  # counting towards raising
+    mon.on_observation(hi, 10.8)
+    assert mon.status(10.9).level == ERROR
+    mon.on_observation(lo, 11.0)
+    mon.on_observation([np.nan, 0, 0], 11.0)
+    h = mon.status(11.1)
+    assert h.level == WARN and "bad input" in h.message and dict(h.values)["rejected_observation_nan"] == "1"
+    assert mon.status(11.2).level == OK  # only new rejections warn
+    h = mon.status(12.5)
+    assert h.level == STALE and "no observation" in h.message
