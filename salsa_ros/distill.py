@@ -46,6 +46,7 @@ import os
 import shlex
 import sys
 import time
+import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import NamedTuple, Sequence
@@ -323,9 +324,11 @@ def distill(obs, actions, episode_starts, env_id: str, action_low, action_high, 
     if n_uni:
         ae_data = np.vstack([ae_data, rng.uniform(-1, 1, (n_uni, m))])
     bar = _bar(ae_steps + steps, progress)
-    ae = pretrain_autoencoder(net, steps=ae_steps, batch_size=batch_size * 2, actions_unit=ae_data, seed=seed,
-                              min_latent_norm=min_latent_norm,
-                              progress=(lambda i, loss: bar.update(1)) if bar else None)
+    with warnings.catch_warnings():   # pretrain_autoencoder's progress hook calls float() on the loss
+        warnings.filterwarnings("ignore", message=".*requires_grad.*")
+        ae = pretrain_autoencoder(net, steps=ae_steps, batch_size=batch_size * 2, actions_unit=ae_data,
+                                  seed=seed, min_latent_norm=min_latent_norm,
+                                  progress=(lambda i, loss: bar.update(1)) if bar else None)
     for p in list(net.encoder.parameters()) + list(net.decoder.parameters()):
         p.requires_grad_(False)
 
