@@ -761,7 +761,8 @@ def _jsonable(v):
 def analyze_run(model_path, run, out_dir, figures: Sequence[str] = FIGURES, *, model=None,
                 contour_dims: Optional[Sequence[int]] = None, phase_dims: Sequence[int] = (0, 1),
                 frames: Optional[Sequence[int]] = None, ranges: Optional[Mapping[int, tuple]] = None,
-                grid: int = 41, gif: bool = True, period_dim: Optional[int] = None, kreiss_every: int = 1,
+                grid: int = 41, gif: bool = True, gif_frames: int = 40, period_dim: Optional[int] = None,
+                kreiss_every: int = 1,
                 include_rho_A: bool = True, **load_kwargs) -> list[str]:
     """Write the figures (PNG), the numbers behind them (NPZ) and ``summary.json`` for one run.
 
@@ -825,7 +826,7 @@ def analyze_run(model_path, run, out_dir, figures: Sequence[str] = FIGURES, *, m
             emit("phase_plane", pp, plot_phase_plane)
             if gif:
                 T = len(r)
-                gframes = np.unique(np.linspace(0, T - 1, min(T, 40)).round().astype(int))
+                gframes = np.unique(np.linspace(0, T - 1, min(T, gif_frames)).round().astype(int))
                 gp = compute_phase_plane(model, r, phase_dims, gframes, ranges, max(21, grid // 2))
                 gpath = out / "phase_plane.gif"
                 if write_phase_gif(model, r, gp, gpath):
