@@ -46,6 +46,11 @@ ZOO_HYPERPARAMS = {
     ("td3", "salsa/Pendulum-v0"): _TD3_PENDULUM,
     ("td3", "salsa/ContinuousCartPole-v0"): _TD3_PENDULUM,
 }
+_HP_SOURCE = {
+    ("td3", "Pendulum-v1"): "RL Zoo hyperparams/td3.yml, Pendulum-v1",
+    ("td3", "salsa/Pendulum-v0"): "RL Zoo hyperparams/td3.yml, Pendulum-v1",
+    ("td3", "salsa/ContinuousCartPole-v0"): "RL Zoo hyperparams/td3.yml, Pendulum-v1 values reused (no zoo entry)",
+}
 SB3_ALGOS = ("td3", "sac", "ddpg", "ppo", "a2c")
 
 
@@ -394,7 +399,7 @@ def _baseline_main(argv) -> int:
     record = {"kind": "sb3_baseline", "command": "python -m salsa_ros.evaluate baseline " +
               " ".join(shlex.quote(x) for x in argv), "algo": a.algo, "train_env_id": a.env,
               "train_seed": a.seed, "train_steps": steps, "hyperparams": hp,
-              "hyperparams_source": "RL Zoo hyperparams/td3.yml (Pendulum-v1)", "train_wall_s": round(wall, 1),
+              "hyperparams_source": _HP_SOURCE.get((a.algo, a.env), "given"), "train_wall_s": round(wall, 1),
               "model_file": str(out.with_suffix(".zip") if out.suffix != ".zip" else out),
               "evaluation": res, "versions": _versions(),
               "date": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
