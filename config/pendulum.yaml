@@ -1,0 +1,60 @@
+# Parameters of the three salsa_ros nodes on Pendulum, keyed by node name.
+#   ros2 run salsa_ros sim        --ros-args --params-file config/pendulum.yaml
+#   ros2 run salsa_ros controller --ros-args --params-file config/pendulum.yaml
+#   ros2 run salsa_ros monitor    --ros-args --params-file config/pendulum.yaml
+# model_file is relative to the working directory; give an absolute path (or
+# -p model_file:=...) when running from elsewhere.
+monitor:
+  ros__parameters:
+    model_file: salsa_ros/models/pendulum_h3.pt
+    expected_obs_dim: 3
+    expected_action_dim: 1
+    observation_topic: /salsa/observation
+    action_topic: /salsa/action
+    episode_topic: /salsa/episode
+    output_prefix: /salsa
+    qos_reliability: reliable
+    qos_depth: 10
+    detector: rho_persistence
+    raise_threshold: 1.0       # rho(I + A_t) above this counts towards raising at_risk
+    clear_threshold: 0.98      # below this counts towards clearing it
+    raise_steps: 5             # 0.25 s at Pendulum's 20 Hz
+    clear_steps: 10
+    kreiss_every: 20
+    action_diagnostics: true
+    diagnostics_rate: 1.0
+    stale_timeout: 2.0
+    executor: single
+
+controller:
+  ros__parameters:
+    model_file: salsa_ros/models/pendulum_h3.pt
+    expected_obs_dim: 3
+    expected_action_dim: 1
+    observation_topic: /salsa/observation
+    action_topic: /salsa/action
+    episode_topic: /salsa/episode
+    qos_depth: 10
+
+sim:
+  ros__parameters:
+    env_id: salsa/Pendulum-v0
+    env_kwargs: "{}"
+    mode: lockstep             # or realtime (rate_hz, zero-order hold)
+    rate_hz: 20.0              # Pendulum's dt = 0.05 s
+    republish_period: 0.2
+    seed: 0
+    max_episodes: 0            # 0: run until stopped
+    default_action: [0.0]
+    observation_topic: /salsa/observation
+    action_topic: /salsa/action
+    reward_topic: /salsa/reward
+    episode_topic: /salsa/episode
+    qos_depth: 10
+    # Faults (salsa_ros/faults.py); steps within an episode.
+    fault_zero_action: ""      # e.g. "120:160": control loss for steps [120, 160)
+    fault_param_changes: ""    # e.g. "g=15.0@100, m=1.5@100"
+    fault_action_gain: [1.0]
+    fault_action_bias: [0.0]
+    fault_obs_noise_std: 0.0
+    fault_episodes: ""         # e.g. "1, 3"; "" for every episode

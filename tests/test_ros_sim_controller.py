@@ -1,0 +1,117 @@
+"""sim + controller + monitor as processes: lockstep equals an offline loop, faults, realtime."""
+import time
+
+import numpy as np
+import pytest
+
+from ros_utils import REPO, harness_factory, node_cmd, procs, ros_domain, ros_model_path  # noqa: F401
+
+pytestmark = pytest.mark.ros
+
+PARAMS = str(REPO / "config" / "pendulum.yaml")
+
+
+def offline_returns(model, env_id, seed, n_episodes, schedule):
+    """What the lockstep sim + controller must produce, computed in one loop without ROS."""
+    from salsa_ros.envs import make_env, set_env_params
+    from salsa_ros.faults import FaultInjector
+    from salsa_ros.stability import local_stability
+    env = make_env(env_id)
+    inj = FaultInjector(schedule, seed)
+    low, high = env.action_space.low.astype(float), env.action_space.high.astype(float)
+    rets, rhos = [], []
+    for ep in range(n_episodes):
+        nominal = {}
+        obs, _ = env.reset(seed=seed + ep)
+        inj.start_episode(ep)
+        prev, step, ret = model.reset_action.copy(), 0, 0.0
+        while True:
+            o = inj.observation(np.asarray(obs, dtype=np.float64), step)
+            rhos.append(float(local_stability(model.fast.dynamics(o, prev)).spectral_radius))
+            a = model.fast.step(o, prev).action
+            prev = a
+            ch = inj.changes(step)
+            for k in ch:
+                nominal.setdefault(k, getattr(env.unwrapped, k))
+            if ch:
+                set_env_params(env, **ch)
+            ex = np.clip(inj.action(a, step), low, high)
+            obs, r, term, trunc, _ = env.step(ex.reshape(env.action_space.shape).astype(env.action_space.dtype))
+            step += 1
+            ret += float(r)
+            if term or trunc:
+                break
+        if nominal:
+            set_env_params(env, **nominal)
+        rets.append(ret)
+    return rets, np.array(rhos)
+
+
+def test_lockstep_run_equals_offline_loop_with_faults(ros_domain, procs, harness_factory, ros_model_path):
+    from salsa_msgs.msg import EpisodeEvent, StabilityReport
+
+    from salsa_ros import load_model
+    from salsa_ros.faults import FaultSchedule
+    h = harness_factory(ros_domain)
+    events = h.collect(EpisodeEvent, "/salsa/episode")
+    reports = h.collect(StabilityReport, "/salsa/report", depth=1000)
+    seed = 5
+    faults = dict(fault_zero_action="20:60", fault_param_changes="g=15.0@10, m=1.3@30", fault_episodes="1",
+                  fault_obs_noise_std=0.01)
+    sim_args = ["--params-file", PARAMS, "-p", "max_episodes:=2", "-p", f"seed:={seed}"]
+    for k, v in faults.items():
+        sim_args += ["-p", f"{k}:={v}"]
+    # the sim starts first: its first observation is re-published until the controller is there
+    sim = procs(node_cmd("sim_node", *sim_args), ros_domain, "sim")
+    assert sim.wait_for_output("lockstep mode", 60), sim.output()
+    h.spin_for(1.0)
+    model_args = ["--params-file", PARAMS, "-p", f"model_file:={ros_model_path}"]
+    mon = procs(node_cmd("monitor_node", *model_args), ros_domain, "monitor")
+    assert mon.wait_for_output("monitoring model", 60), mon.output()
+    ctl = procs(node_cmd("controller_node", *model_args), ros_domain, "controller")
+    assert h.spin_until(lambda: not sim.alive(), 120), "sim did not finish 2 episodes:\n" + sim.output()
+    assert sim.wait(10) == 0, sim.output()
+    h.spin_for(0.5)
+    ends = [e for e in events if e.event in (EpisodeEvent.TERMINATED, EpisodeEvent.TRUNCATED)]
+    assert [e.episode for e in ends] == [0, 1], events
+    assert [e.seed for e in ends] == [seed, seed + 1]
+    rets, rhos = offline_returns(load_model(ros_model_path), "salsa/Pendulum-v0", seed, 2,
+                                 FaultSchedule.from_strings(**{k[6:]: v for k, v in faults.items()}))
+    np.testing.assert_allclose([e.episode_return for e in ends], rets, rtol=1e-9, atol=1e-9)
+    assert rets[0] != pytest.approx(rets[1])
+    # the monitor saw the run: each published rho is one of the run's rho(I + A_t)
+    assert len(reports) >= 300, len(reports)
+    got = np.array([r.spectral_radius for r in reports])
+    assert np.all(np.min(np.abs(got[:, None] - rhos[None, :]), axis=1) < 1e-9)
+    # the parameter file was applied (raise_steps 5 in pendulum.yaml, default 3)
+    assert h.get_parameters("monitor", ["raise_steps", "clear_threshold"]) == {"raise_steps": 5,
+                                                                               "clear_threshold": 0.98}
+    for p in (ctl, mon):
+        assert p.sigint(20) == 0, p.output()
+        assert "Traceback" not in p.output()
+    assert "Traceback" not in sim.output()
+
+
+def test_realtime_mode_steps_at_its_rate_and_takes_fault_changes(ros_domain, procs, harness_factory):
+    from salsa_msgs.msg import EpisodeEvent
+    from std_msgs.msg import Float64, Float64MultiArray
+    h = harness_factory(ros_domain)
+    events = h.collect(EpisodeEvent, "/salsa/episode")
+    rewards = h.collect(Float64, "/salsa/reward")
+    obs = h.collect(Float64MultiArray, "/salsa/observation")
+    sim = procs(node_cmd("sim_node", "-p", "mode:=realtime", "-p", "rate_hz:=50.0", "-p", "max_episodes:=1",
+                         "-p", "env_id:=Pendulum-v1"), ros_domain, "sim")
+    assert h.spin_until(lambda: len(obs) > 0, 60), sim.output()
+    t0 = time.monotonic()
+    bad = h.set_parameters("sim", {"fault_zero_action": "5"})
+    assert not bad[0].successful and "START:END" in bad[0].reason
+    ok = h.set_parameters("sim", {"fault_zero_action": "0:10", "fault_obs_noise_std": 0.0})
+    assert all(r.successful for r in ok)
+    assert h.spin_until(lambda: not sim.alive(), 60), sim.output()
+    elapsed = time.monotonic() - t0
+    assert sim.wait(5) == 0, sim.output()
+    h.spin_for(0.3)
+    assert [e.event for e in events][-1] == EpisodeEvent.TRUNCATED
+    assert len(rewards) >= 150  # 200 steps; a few may be before the subscription matched
+    assert 2.0 < elapsed < 12.0, elapsed  # 200 steps at 50 Hz = 4 s (less what ran before t0)
+    assert "faults now: zero action [0,10)" in sim.output()
