@@ -131,6 +131,14 @@ def log_kreiss(A: np.ndarray, rho_a: float) -> float:
     return KREISS_CAP if not math.isfinite(k) else min(math.log(max(k, 1.0)), KREISS_CAP)
 
 
+RESIDUAL_FLOOR = 1e-9
+"""Residuals below this are rounding (batched vs single-row BLAS) and read as 0."""
+
+
+def _floor(x):
+    return np.where(np.asarray(x) < RESIDUAL_FLOOR, 0.0, x) if np.ndim(x) else (0.0 if x < RESIDUAL_FLOOR else x)
+
+
 def _state_features_for(env: str) -> Callable[[np.ndarray], dict]:
     if env == "pendulum":
         from .ew_scenarios import pendulum_state_features
@@ -179,7 +187,7 @@ class FeatureExtractor:
             self._kreiss = 0.0 if math.isnan(k) else k
         f["log_kreiss"] = self._kreiss
         pred = q["pred_action"][0]
-        f["residual"] = 0.0 if self._pred_prev is None else float(np.linalg.norm(prev - self._pred_prev))
+        f["residual"] = 0.0 if self._pred_prev is None else _floor(float(np.linalg.norm(prev - self._pred_prev)))
         f["pred_diff"] = float(np.linalg.norm(pred - prev))
         f["action_diff"] = 0.0 if self._t == 0 else float(np.linalg.norm(prev - self._a_prev2))
         f["action_norm"] = float(np.linalg.norm(prev))
@@ -212,7 +220,7 @@ class FeatureExtractor:
         f["log_kreiss"] = lk
         res = np.zeros((N, T))
         res[:, 1:] = np.linalg.norm(prev[:, 1:] - pred[:, :-1], axis=-1)
-        f["residual"] = res
+        f["residual"] = _floor(res)
         f["pred_diff"] = np.linalg.norm(pred - prev, axis=-1)
         ad = np.zeros((N, T))
         ad[:, 1:] = np.linalg.norm(prev[:, 1:] - prev[:, :-1], axis=-1)
@@ -423,10 +431,11 @@ class LogisticDetector(Detector):
         from scipy.optimize import minimize
         X = self.design(f)[mask]
         y = np.asarray(labels, dtype=np.float64)[mask]
-        if y.min() == y.max():
-            raise ValueError("LogisticDetector.fit needs both classes among the masked steps")
-        self.mean = X.mean(0)
-        self.scale = X.std(0) + 1e-9
+        self.mean = X.mean(0) if len(X) else np.zeros(X.shape[1])
+        self.scale = (X.std(0) if len(X) else np.ones(X.shape[1])) + 1e-9
+        if len(y) == 0 or y.min() == y.max():  # nothing to learn: a constant score (never alarms)
+            self.coef, self.intercept = np.zeros(X.shape[1]), 0.0
+            return self
         Z = (X - self.mean) / self.scale
         w_pos = 0.5 / y.mean()
         w_neg = 0.5 / (1.0 - y.mean())

@@ -158,6 +158,8 @@ def calibrate(cfg: EWConfig, cal: dict, dets: list) -> tuple[list, dict]:
 
     def thr(det, scen):
         nom = nominal_reference(cal, scen)
+        if not (nom.ws >= 0).any():  # no fault-free reference episode: never alarm
+            return math.inf
         return M.threshold_at_far(det.score_batch(nom.f), nom.ws, nom.we, cfg.far)
 
     def cal_recall(det):

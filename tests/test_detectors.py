@@ -1,0 +1,221 @@
+"""Early-warning detectors: online == offline, the fault simulator, failure definitions, a benchmark smoke run."""
+import json
+import math
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from salsa_ros import detectors as D
+from salsa_ros import ew_scenarios as S
+from salsa_ros.monitor_core import complete_step
+from salsa_ros.risk import RiskConfig, RiskFlag
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+# --- the simulator -----------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("seed", [0, 3, 17])
+def test_batched_pendulum_matches_gymnasium(seed):
+    gym = pytest.importorskip("gymnasium")
+    env = gym.make("Pendulum-v1")
+    obs, _ = env.reset(seed=seed)
+    th, thd = S.pendulum_reset(seed)
+    np.testing.assert_allclose(S.pendulum_obs(np.array(th), np.array(thd)), obs, atol=1e-6)  # float32 obs
+    rng = np.random.default_rng(seed)
+    th, thd = np.array([th]), np.array([thd])
+    for _ in range(60):
+        u = rng.uniform(-2.5, 2.5, 1)  # outside the box too: both clip
+        obs, *_ = env.step(u.astype(np.float32))
+        th, thd = S.pendulum_step(th, thd, u.astype(np.float32).astype(np.float64))
+        # gymnasium evaluates 3/(m l^2) u in float32 when u is float32 (NEP 50): ~1e-9 per step
+        np.testing.assert_allclose(env.unwrapped.state, [th[0], thd[0]], rtol=0, atol=1e-6)
+
+
+def _label(theta, fault="control_loss", t_arm=None, t_onset=None):
+    sc = S.SCENARIOS["pendulum_heavy" if fault == "heavy" else "pendulum_control_loss"]
+    theta = np.atleast_2d(theta)
+    N, T = theta.shape
+    z = np.zeros((N, T, 3))
+    t_arm = np.array([-1] * N if t_arm is None else t_arm)
+    t_onset = np.array([-1] * N if t_onset is None else t_onset)
+    return S.label_episodes(sc, np.arange(N), z, z[..., :1], z[..., :1], theta, np.zeros((N, T)), t_arm, t_onset,
+                            np.full(N, np.nan))
+
+
+def test_failure_definition_upright_scenarios():
+    T = 100
+    th = np.zeros((3, T))
+    th[0, 70:] = 1.2            # falls at 70, after onset 50
+    th[1, 40:45] = -1.5         # a big excursion before the onset does not count
+    th[2, 60:] = 0.9            # stays below the 1 rad bound: no failure
+    ep = _label(th, t_arm=[30, 30, 30], t_onset=[50, 50, 50])
+    assert ep.t_fail.tolist() == [70, -1, -1]
+    assert ep.window_start.tolist() == [30, 30, 30] and ep.window_end.tolist() == [70, T, T]
+    never = _label(np.ones((1, T)) * 2.0, t_arm=[-1], t_onset=[-1])
+    assert not never.valid[0] and never.t_fail[0] == -1
+
+
+def test_failure_definition_heavy():
+    T = 200
+    ep = _label(np.ones((3, T)) * 2.0, fault="heavy", t_arm=[-1, 60, 40])
+    th = np.zeros((1, T))
+    th[0, 150:] = 1.3
+    ep2 = _label(th, fault="heavy", t_arm=[40])
+    assert ep.t_fail[0] == S.HEAVY_BUDGET                 # never settled
+    assert ep.t_fail[1] == 61 and ep.t_fail[2] == 41       # settled, then |theta| = 2 > 1 right after
+    assert ep2.t_fail[0] == 150 and ep2.window_start[0] == S.HEAVY_WINDOW_START
+
+
+def test_simulate_control_loss_zeroes_executed_action(small_model):
+    ep = S.simulate("pendulum_control_loss", small_model, np.arange(4))
+    for i in range(4):
+        if ep.t_onset[i] >= 0:
+            assert np.all(ep.action[i, ep.t_onset[i]:] == 0.0)
+    np.testing.assert_array_equal(ep.prev_action[:, 1:], ep.action[:, :-1])
+    # episodes are independent of their batch mates
+    one = S.simulate("pendulum_control_loss", small_model, np.arange(2, 3))
+    np.testing.assert_array_equal(one.theta[0], ep.theta[2])
+
+
+# --- window operations ----------------------------------------------------------------------------------------------
+def test_running_min_and_trend():
+    x = np.array([3.0, 1.0, 2.0, 5.0, 4.0])
+    assert D.running_min(x, 2).tolist() == [3, 1, 1, 2, 4]
+    assert D.running_max(x, 3).tolist() == [3, 3, 3, 5, 5]
+    y = np.array([0.5, 0.6, 0.7, 0.9, 0.8, 1.0, 1.1, 1.3])
+    tr = D.rising_trend(y, 2)
+    np.testing.assert_allclose(tr, [0, 0, 0.2, 0.3, 0, 0, 0.3, 0.3], atol=1e-12)
+
+
+# --- features and detectors: online == offline -----------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def episodes(small_model):
+    ep = S.simulate("pendulum_heavy", small_model, np.arange(3))
+    return ep
+
+
+def test_batched_features_match_the_monitor_step(small_model, episodes):
+    fast = small_model.fast
+    o, p = episodes.obs[0, :30], episodes.prev_action[0, :30]
+    q = D.step_quantities(fast, o, p)
+    for t in range(30):
+        A = fast.dynamics(o[t], p[t])
+        ex = complete_step(fast, o[t], p[t], A, True)
+        assert q["jac_rho"][t] == pytest.approx(ex.jac_rho, abs=1e-10)
+        assert q["gap"][t] == pytest.approx(ex.gap, abs=1e-10)
+        np.testing.assert_allclose(q["pred_action"][t], ex.action, atol=1e-12)
+        np.testing.assert_allclose(q["pred_action"][t], fast.step(o[t], p[t]).action, atol=1e-12)
+
+
+def test_online_features_equal_offline(small_model, episodes):
+    fx = D.FeatureExtractor(small_model, kreiss_every=7)
+    off = fx.batch(episodes.obs[:2, :60], episodes.prev_action[:2, :60])
+    for i in range(2):
+        fx.reset()
+        for t in range(60):
+            on = fx.step(episodes.obs[i, t], episodes.prev_action[i, t])
+            for k, v in on.items():
+                assert v == pytest.approx(off[k][i, t], abs=1e-9), (k, i, t)
+
+
+def _fitted_detectors(feats, T):
+    dets = D.default_detectors(k_persist=3, k_trend=2)
+    labels = np.zeros(feats["rho"].shape, bool)
+    labels[:, T - 15:] = True
+    mask = np.ones_like(labels)
+    for d in dets:
+        if isinstance(d, D.LogisticDetector):
+            d.fit(feats, labels, mask)
+        s = d.score_batch(feats)
+        d.threshold = float(np.median(s))  # a threshold that alarms sometimes
+        d.reset()
+    return dets
+
+
+def test_every_detector_online_equals_offline(small_model, episodes):
+    T = 80
+    fx = D.FeatureExtractor(small_model, kreiss_every=5)
+    feats = fx.batch(episodes.obs[:, :T], episodes.prev_action[:, :T])
+    dets = _fitted_detectors(feats, T)
+    assert {d.name for d in dets} == set(D.DETECTORS)
+    for d in dets:
+        scores, alarms = d.run(feats)
+        for i in range(len(episodes.seeds)):
+            d.reset()
+            fx.reset()
+            first_on = None
+            for t in range(T):
+                r = d.update(fx.step(episodes.obs[i, t], episodes.prev_action[i, t]))
+                assert r.score == pytest.approx(scores[i, t], rel=1e-9, abs=1e-9), (d.name, i, t)
+                if isinstance(d, D.PersistenceDetector):
+                    if r.alarm and first_on is None:
+                        first_on = t
+                elif abs(scores[i, t] - d.threshold) > 1e-9:  # rounding decides exact ties
+                    assert r.alarm == alarms[i, t], (d.name, i, t)
+            if isinstance(d, D.PersistenceDetector):  # RiskFlag raises where the batched score crosses
+                first_off = int(np.argmax(alarms[i])) if alarms[i].any() else None
+                assert first_on == first_off
+
+
+def test_persistence_detector_is_riskflag(rng):
+    x = rng.random(200) * 2
+    d = D.PersistenceDetector("rho", k=3, threshold=1.2, clear_margin=0.3, clear_steps=4)
+    flag = RiskFlag(RiskConfig(raise_threshold=1.2, clear_threshold=0.9, raise_steps=3, clear_steps=4))
+    for v in x:
+        assert d.update({"rho": v}).alarm == flag.update(v)
+
+
+def test_detector_params_round_trip(small_model, episodes):
+    T = 80
+    feats = D.FeatureExtractor(small_model, kreiss_every=0).batch(episodes.obs[:, :T], episodes.prev_action[:, :T])
+    for d in _fitted_detectors(feats, T):
+        p = json.loads(json.dumps(d.params()))
+        d2 = D.detector_from_params(d.name, p)
+        np.testing.assert_allclose(d2.score_batch(feats), d.score_batch(feats), rtol=1e-12, atol=1e-12)
+        assert d2.threshold == d.threshold
+
+
+def test_monitor_detector_reads_reports(small_model, episodes):
+    T = 40
+    fx = D.FeatureExtractor(small_model, kreiss_every=10)
+    feats = fx.batch(episodes.obs[:1, :T], episodes.prev_action[:1, :T])
+    cal = {"residual": {"threshold": 0.01}, "rho_persistence": {"threshold": 1.0, "k": 2, "feature": "rho"}}
+    md = D.make_detector("residual", RiskConfig(), model=small_model, calibration=cal)
+    for t in range(T):
+        rep = SimpleNamespace(obs=episodes.obs[0, t], prev_action=episodes.prev_action[0, t], tag=(0, t))
+        assert md.update(rep) == pytest.approx(feats["residual"][0, t], abs=1e-9)
+        assert md.at_risk == (feats["residual"][0, t] > 0.01)
+    with pytest.raises(ValueError, match="needs the model"):
+        D.make_detector("residual", RiskConfig())
+    with pytest.raises(ValueError, match="unknown detector"):
+        D.make_detector("nope", RiskConfig(), model=small_model)
+    # the monitor's RiskConfig sets a persistence detector's thresholds
+    mp = D.make_detector("rho_persistence", RiskConfig(raise_threshold=0.5, clear_threshold=0.4, raise_steps=2),
+                         model=small_model, calibration={})
+    assert mp.detector.threshold == 0.5 and mp.detector.k == 2
+
+
+# --- benchmark smoke run ---------------------------------------------------------------------------------------------
+def test_benchmark_smoke_run(tmp_path, small_model_path):
+    from salsa_ros.ew_benchmark import main
+    t0 = time.time()
+    rc = main(["--model", str(small_model_path), "--n-cal", "6", "--n-test", "6", "--kreiss-every", "0",
+               "--scenarios", "pendulum_nominal,pendulum_heavy", "--out", str(tmp_path),
+               "--config-out", str(tmp_path / "ew.yaml"), "--no-plots"])
+    assert rc == 0
+    assert time.time() - t0 < 60
+    out = json.loads((tmp_path / "early_warning.json").read_text())
+    assert set(out["results"]) == {"pendulum_nominal", "pendulum_heavy"}
+    assert set(out["results"]["pendulum_heavy"]) == set(D.DETECTORS)
+    assert "| pendulum_heavy |" in (tmp_path / "early_warning.md").read_text()
+    assert (tmp_path / "ew.yaml").read_text().startswith("# Early-warning detector defaults")
+
+
+def test_benchmark_cli_rejects_unknown_scenario(capsys):
+    from salsa_ros.benchmark import main
+    with pytest.raises(SystemExit):
+        main(["early-warning", "--scenarios", "nope", "--model", "x.pt"])
+    assert main([]) == 2
