@@ -198,8 +198,14 @@ class FeatureExtractor:
         self._t += 1
         return f
 
-    def batch(self, obs, prev_action, chunk: int = 50000) -> dict:
-        """Features of whole episodes: obs (N, T, n), prev_action (N, T, m) -> dict of (N, T)."""
+    def batch(self, obs, prev_action, chunk: int = 50000, kreiss_from=None) -> dict:
+        """Features of whole episodes: obs (N, T, n), prev_action (N, T, m) -> dict of (N, T).
+
+        ``kreiss_from`` (N,), optional: skip the (costly) Kreiss evaluations of an
+        episode whose held value would only cover steps before this one (they read
+        0 there instead); from that step on the values equal the online ones.
+        Episodes with kreiss_from < 0 get no Kreiss evaluations at all.
+        """
         obs = np.asarray(obs, dtype=np.float64)
         prev = np.asarray(prev_action, dtype=np.float64)
         if obs.ndim == 2:
@@ -214,9 +220,12 @@ class FeatureExtractor:
         A = q["A"].reshape(N, T, self.fast.h, self.fast.h)
         lk = np.zeros((N, T))
         if self.kreiss_every:
+            kf = np.zeros(N, int) if kreiss_from is None else np.asarray(kreiss_from)
             for t in range(0, T, self.kreiss_every):
-                vals = np.array([log_kreiss(A[i, t], f["rho_a"][i, t]) for i in range(N)])
-                lk[:, t:t + self.kreiss_every] = np.where(np.isnan(vals), 0.0, vals)[:, None]
+                todo = np.flatnonzero((kf >= 0) & (t + self.kreiss_every > kf))
+                vals = np.array([log_kreiss(A[i, t], f["rho_a"][i, t]) for i in todo])
+                if todo.size:
+                    lk[todo, t:t + self.kreiss_every] = np.where(np.isnan(vals), 0.0, vals)[:, None]
         f["log_kreiss"] = lk
         res = np.zeros((N, T))
         res[:, 1:] = np.linalg.norm(prev[:, 1:] - pred[:, :-1], axis=-1)

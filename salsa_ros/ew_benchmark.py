@@ -51,8 +51,9 @@ class EWConfig:
     """H: per-step label 'failure within the next H steps'."""
     far: float = 0.05
     """False-alarm rate (fraction of nominal episodes) at which thresholds are set."""
-    kreiss_every: int = 10
-    """Kreiss constant every this many steps (held in between; 0: off)."""
+    kreiss_every: int = 20
+    """Kreiss constant every this many steps (held in between; 0: off). It costs ~20 ms per
+    call where rho(A_t) < 1, so it is evaluated sparsely and only in scored windows."""
     seed_base: int = 0
     """Seeds: seed_base + 100000 * scenario index + offset."""
     scenarios: list = field(default_factory=lambda: list(PENDULUM_SCENARIOS))
@@ -95,7 +96,10 @@ def _seeds(cfg: EWConfig, name: str, test: bool) -> np.ndarray:
 
 def simulate_split(cfg: EWConfig, model, fx: D.FeatureExtractor, name: str, test: bool) -> Split:
     ep = S.simulate(name, model, _seeds(cfg, name, test))
-    return Split(ep, fx.batch(ep.obs, ep.prev_action))
+    kf = ep.window_start
+    if name == "pendulum_nominal":  # also scored over the swing-up window (heavy's reference)
+        kf = np.where(kf >= 0, np.minimum(kf, S.HEAVY_WINDOW_START), -1)
+    return Split(ep, fx.batch(ep.obs, ep.prev_action, kreiss_from=kf))
 
 
 def nominal_reference(splits: dict, scenario: str) -> Split:

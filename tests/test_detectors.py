@@ -119,6 +119,10 @@ def test_online_features_equal_offline(small_model, episodes):
             on = fx.step(episodes.obs[i, t], episodes.prev_action[i, t])
             for k, v in on.items():
                 assert v == pytest.approx(off[k][i, t], abs=1e-9), (k, i, t)
+    # skipping Kreiss evaluations before a window start leaves the window's values unchanged
+    part = fx.batch(episodes.obs[:2, :60], episodes.prev_action[:2, :60], kreiss_from=np.array([23, -1]))
+    np.testing.assert_array_equal(part["log_kreiss"][0, 23:], off["log_kreiss"][0, 23:])
+    assert not part["log_kreiss"][1].any()
 
 
 def _fitted_detectors(feats, T):
