@@ -1,0 +1,95 @@
+"""colcon builds msg_defs and salsa_ros into a temp dir; the installed executables run as `ros2 run` would."""
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from ros_utils import REPO, child_env, harness_factory, procs, ros_domain, ros_model_path  # noqa: F401
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+VENV = Path(sys.prefix)
+COLCON = VENV / "bin" / "colcon"
+
+
+@pytest.fixture(scope="module")
+def install(tmp_path_factory):
+    if not COLCON.exists():
+        pytest.skip("colcon is not installed in this venv")
+    ws = tmp_path_factory.mktemp("colcon_ws")
+    src = ws / "src" / "salsa_ros"
+    # A copy of the package (the repository root also holds .venv, build/ ... which colcon would crawl).
+    shutil.copytree(REPO / "salsa_ros", src / "salsa_ros", ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    for d in ("resource", "config", "launch"):
+        if (REPO / d).exists():
+            shutil.copytree(REPO / d, src / d)
+    for f in ("setup.py", "setup.cfg", "package.xml"):
+        shutil.copy(REPO / f, src / f)
+    shutil.copytree(REPO / "msg_defs", ws / "src" / "msg_defs")
+    env = dict(os.environ, AMENT_PREFIX_PATH=str(VENV), CMAKE_PREFIX_PATH=str(VENV),
+               PATH=f"{VENV / 'bin'}:{os.environ['PATH']}", VIRTUAL_ENV=str(VENV))
+    cmd = [str(COLCON), "--log-base", "log", "build", "--base-paths", "src", "--build-base", "build",
+           "--install-base", "install", "--event-handlers", "console_direct-",
+           "--cmake-args", f"-DPython3_EXECUTABLE={sys.executable}", "-DBUILD_TESTING=OFF"]
+    r = subprocess.run(cmd, cwd=ws, env=env, capture_output=True, text=True, timeout=400)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    return ws / "install"
+
+
+def _ros_env(install: Path, domain_id: int) -> dict:
+    """What `source install/setup.bash` gives, for the two packages built here."""
+    site = f"lib/python{sys.version_info.major}.{sys.version_info.minor}/site-packages"
+    pkgs = [install / "salsa_ros", install / "salsa_msgs"]
+    extra = {
+        "AMENT_PREFIX_PATH": ":".join([str(p) for p in pkgs] + [str(VENV)]),
+        "PYTHONPATH": ":".join(str(p / site) for p in pkgs),
+        "LD_LIBRARY_PATH": ":".join([str(install / "salsa_msgs" / "lib")] +
+                                    [p for p in os.environ.get("LD_LIBRARY_PATH", "").split(":") if p]),
+    }
+    return child_env(domain_id, extra)
+
+
+def test_ros2_run_equivalent_starts_installed_nodes(install, ros_domain, procs, harness_factory, ros_model_path,
+                                                    tmp_path):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from std_msgs.msg import Float64
+    env = _ros_env(install, ros_domain)
+    # what `ros2 run salsa_ros <exe>` resolves, in a process that sees the install like a sourced shell
+    probe = ("from ament_index_python.packages import get_package_prefix, get_package_share_directory;"
+             "print(get_package_prefix('salsa_ros')); print(get_package_share_directory('salsa_ros'))")
+    r = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    prefix, share = (Path(x) for x in r.stdout.split())
+    assert prefix == install / "salsa_ros"
+    assert (share / "package.xml").exists() and (share / "config" / "pendulum.yaml").exists()
+    exes = {name: prefix / "lib" / "salsa_ros" / name for name in ("monitor", "sim", "controller")}
+    for name, exe in exes.items():
+        assert exe.exists() and os.access(exe, os.X_OK), f"{name}: {exe} missing"
+    # the installed package is what runs, not the source tree
+    r = subprocess.run([sys.executable, "-c", "import salsa_ros; print(salsa_ros.__file__)"], env=env,
+                       capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert str(install) in r.stdout, r.stdout + r.stderr
+
+    h = harness_factory(ros_domain)
+    rho = h.collect(Float64, "/salsa/spectral_radius")
+    diag = h.collect(DiagnosticArray, "/diagnostics")
+    params = str(share / "config" / "pendulum.yaml")
+    model = ["-p", f"model_file:={ros_model_path}"]
+    started = []
+    for name, extra in (("monitor", model), ("controller", model), ("sim", ["-p", "max_episodes:=1"])):
+        cmd = [str(exes[name]), "--ros-args", "--params-file", params, *extra]
+        started.append(procs(cmd, ros_domain, name, extra_env={k: env[k] for k in
+                                                               ("AMENT_PREFIX_PATH", "PYTHONPATH", "LD_LIBRARY_PATH")},
+                             cwd=tmp_path))
+    mon, ctl, sim = started
+    assert h.spin_until(lambda: len(diag) > 0, 60), mon.output()
+    assert h.spin_until(lambda: not sim.alive(), 120), sim.output() + ctl.output()
+    assert sim.wait(5) == 0, sim.output()
+    h.spin_for(0.3)
+    assert len(rho) >= 150, (len(rho), mon.output())
+    for p in (mon, ctl):
+        assert p.sigint(20) == 0, p.output()
+        assert "Traceback" not in p.output()
