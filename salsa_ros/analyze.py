@@ -656,7 +656,9 @@ def plot_kreiss_floquet(model, run: Run, kf: dict, path) -> None:
     k = kf["kreiss"]
     ok = np.isfinite(k)
     if ok.any():
-        ax1.semilogy(t[ok], k[ok], ".-", color="C4", ms=3)
+        ax1.plot(t, k, ".-", color="C4", ms=3)  # NaN (rho > 1 or skipped) breaks the line
+        if np.nanmax(k) / max(np.nanmin(k), 1e-300) > 10:
+            ax1.set_yscale("log")
     else:
         ax1.text(0.5, 0.5, "ρ > 1 at every evaluated step: no Kreiss constant", transform=ax1.transAxes,
                  ha="center")
@@ -681,21 +683,28 @@ def plot_kreiss_floquet(model, run: Run, kf: dict, path) -> None:
     ax3 = fig.add_subplot(gs[0:2, 1])
     th = np.linspace(0, 2 * np.pi, 200)
     ax3.plot(np.cos(th), np.sin(th), color="k", lw=0.8, label="|λ| = 1")
-    mu = kf["multipliers"]
-    P = mu.shape[0]
+    # Per-step multipliers e^{mu dt} = lambda^{1/T}: inside the unit circle iff the period contracts,
+    # and bounded whatever the period length (lambda itself spans many decades).
+    P = kf["multipliers"].shape[0]
+    per_step = np.exp(kf["exponents"] * kf["dt"])
     for p in range(P):
         last = p == P - 1
-        ax3.plot(mu[p].real, mu[p].imag, "o" if last else ".", color="C3" if last else "0.6",
+        ax3.plot(per_step[p].real, per_step[p].imag, "o" if last else ".", color="C3" if last else "0.6",
                  ms=6 if last else 4, label="last period" if last else ("earlier periods" if p == 0 else None))
     ax3.set_aspect("equal", adjustable="datalim")
-    ax3.set_xlabel("Re λ (Floquet multiplier)")
-    ax3.set_ylabel("Im λ")
-    ax3.set_title(f"Floquet multipliers, {P} period(s)", fontsize=9)
+    ax3.set_xlabel("Re λ^(1/T) = Re e^(μ dt)")
+    ax3.set_ylabel("Im λ^(1/T)")
+    if P:
+        lam = kf["multipliers"][-1]
+        ax3.set_title(f"Floquet multipliers per step, {P} period(s)\nlast period: |λ|max = {np.abs(lam).max():.3g}",
+                      fontsize=9)
+    else:
+        ax3.set_title("Floquet multipliers: no period detected", fontsize=9)
     ax3.legend(fontsize=8, loc="upper right")
     ax4 = fig.add_subplot(gs[2, 1])
     if P:
         mids = kf["period_bounds"].mean(axis=1)
-        for i in range(mu.shape[1]):
+        for i in range(kf["exponents"].shape[1]):
             ax4.plot(mids, kf["exponents"][:, i].real, "o-", ms=3, label=f"Re μ_{i + 1}")
         ax4.axhline(0, color="k", lw=0.8, ls=":")
         ax4.legend(fontsize=7)
@@ -892,6 +901,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="instead of RUN, roll the model out in ENV_ID (default: the model's env); saves run.npz")
     g.add_argument("--seed", type=int, default=0, help="rollout reset seed")
     g.add_argument("--steps", type=int, default=None, help="rollout step limit")
+    g.add_argument("--env-kwargs", default=None, metavar="K=V,...",
+                   help="rollout env parameters, e.g. g=15,m=1.1 (the paper's Case 2 pendulum)")
+    g.add_argument("--name", default=None, help="run name in titles (default: the file name)")
     f = p.add_argument_group("figures")
     f.add_argument("--figures", default=",".join(FIGURES), help="comma-separated subset")
     f.add_argument("--dims", default=None, help="state coordinates for the contour maps (default first ≤4)")
@@ -918,7 +930,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         if args.rollout is not None:
             if run is not None:
                 raise AnalyzeError("give either RUN or --rollout, not both")
-            arrays = rollout(model, args.rollout or None, args.seed, args.steps)
+            from .evaluate import parse_env_kwargs
+            try:
+                kw = parse_env_kwargs(args.env_kwargs)
+            except ValueError as e:
+                raise AnalyzeError(str(e)) from None
+            arrays = rollout(model, args.rollout or None, args.seed, args.steps, kw)
             Path(args.out).mkdir(parents=True, exist_ok=True)
             rp = Path(args.out) / "run.npz"
             np.savez(rp, **arrays)
@@ -934,7 +951,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                             include_rho_A=not args.no_rho_a, obs_topic=args.obs_topic,
                             action_topic=args.action_topic or None, obs_field=args.obs_field,
                             action_field=args.action_field, obs_index=args.obs_index,
-                            action_index=args.action_index, episode=args.episode, dt=args.dt)
+                            action_index=args.action_index, episode=args.episode, dt=args.dt, name=args.name)
     except (AnalyzeError, ModelFileError) as e:
         print(f"salsa-analyze: error: {e}", file=sys.stderr)
         return 2
