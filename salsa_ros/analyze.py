@@ -913,6 +913,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="sweep range of a coordinate (repeatable; default the data's range + 15%%)")
     f.add_argument("--grid", type=int, default=41, help="grid points per swept coordinate")
     f.add_argument("--no-gif", action="store_true", help="skip the phase-plane GIF")
+    f.add_argument("--gif-frames", type=int, default=40, help="frames of the phase-plane GIF")
     f.add_argument("--period-dim", type=int, default=None, help="state coordinate for period detection")
     f.add_argument("--kreiss-every", type=int, default=1, help="Kreiss constant every N steps")
     f.add_argument("--no-rho-a", action="store_true", help="omit the ρ(A) column of the contour figure")
@@ -947,7 +948,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         files = analyze_run(None, run, args.out, [x for x in args.figures.split(",") if x], model=model,
                             contour_dims=_ints(args.dims, "--dims"), phase_dims=_ints(args.phase_dims, "--phase-dims"),
                             frames=_ints(args.frames, "--frames"), ranges=_parse_ranges(args.range), grid=args.grid,
-                            gif=not args.no_gif, period_dim=args.period_dim, kreiss_every=args.kreiss_every,
+                            gif=not args.no_gif, gif_frames=args.gif_frames, period_dim=args.period_dim, kreiss_every=args.kreiss_every,
                             include_rho_A=not args.no_rho_a, obs_topic=args.obs_topic,
                             action_topic=args.action_topic or None, obs_field=args.obs_field,
                             action_field=args.action_field, obs_index=args.obs_index,
