@@ -491,6 +491,7 @@ def default_detectors(k_persist: int = 3, k_trend: int = 3, persist_feature: str
         LogisticDetector(("jac_rho", "gap"), "jac_gap"),
         FeatureThreshold("residual", "residual"),
         LogisticDetector(SALSA_FEATURES, "salsa"),
+        LogisticDetector(tuple(k for k in SALSA_FEATURES if k != "pred_diff"), "salsa_no_pred"),
         FeatureThreshold("action_diff", "action_diff"),
         FeatureThreshold("action_norm", "action_norm"),
         FeatureThreshold("state_state_score", "state"),
@@ -500,7 +501,7 @@ def default_detectors(k_persist: int = 3, k_trend: int = 3, persist_feature: str
 
 
 DETECTORS = ("rho", "rho_a", "rho_persistence", "rho_trend", "kreiss", "jac_rho", "gap", "jac_gap", "residual",
-             "salsa", "action_diff", "action_norm", "state", "state_logistic", "state_salsa")
+             "salsa", "salsa_no_pred", "action_diff", "action_norm", "state", "state_logistic", "state_salsa")
 
 
 def detector_from_params(name: str, p: dict) -> Detector:
@@ -609,7 +610,7 @@ def make_detector(name: str, config: RiskConfig | None = None, model=None, calib
             cal = {}
     if name in cal:
         det = detector_from_params(name, cal[name])
-    elif name in ("salsa", "jac_gap", "state_logistic", "state_salsa"):
+    elif name in ("salsa", "salsa_no_pred", "jac_gap", "state_logistic", "state_salsa"):
         raise ValueError(f"detector {name!r} needs calibrated weights (config/early_warning.yaml); none found")
     else:
         det = {d.name: d for d in default_detectors()}[name]

@@ -51,9 +51,9 @@ class EWConfig:
     """H: per-step label 'failure within the next H steps'."""
     far: float = 0.05
     """False-alarm rate (fraction of nominal episodes) at which thresholds are set."""
-    kreiss_every: int = 20
-    """Kreiss constant every this many steps (held in between; 0: off). It costs ~20 ms per
-    call where rho(A_t) < 1, so it is evaluated sparsely and only in scored windows."""
+    kreiss_every: int = 40
+    """Kreiss constant every this many steps (held in between, 2 s; 0: off). It costs ~20 ms
+    per call where rho(A_t) < 1, so it is evaluated sparsely and only in scored windows."""
     seed_base: int = 0
     """Seeds: seed_base + 100000 * scenario index + offset."""
     scenarios: list = field(default_factory=lambda: list(PENDULUM_SCENARIOS))
@@ -503,9 +503,11 @@ def plot_all(cfg: EWConfig, dets: list, notes: dict, test: dict, leads: dict, ou
                 a_.axvline(ep.t_onset[i] * S.DT, color="m", ls="--", lw=0.8)
             if ep.window_start[i] >= 0:
                 a_.axvspan(0, ep.window_start[i] * S.DT, color="grey", alpha=0.1)
-        ax2.set_xlabel("time (s); black: failure, magenta: onset, grey: not scored")
+        ax2.set_xlabel("time (s)")
         ax2.legend(fontsize=6)
         ax.legend(fontsize=6)
+    fig.suptitle("First failed test episode per scenario. Black: failure, magenta: fault onset, grey: not scored, "
+                 "orange: state-baseline alarm, blue: salsa score and its 5%-FAR threshold", fontsize=9)
     fig.tight_layout()
     fig.savefig(out_dir / "early_warning_examples.png", dpi=110)
     plt.close(fig)
