@@ -152,8 +152,9 @@ def load_run(run, model, obs_topic: str = "/salsa/observation", action_topic: Op
     episode : int, optional
         Keep only this episode (when the run records episodes).
     dt : float, optional
-        Seconds per step; default from the run (``dt`` key, or the median stamp
-        spacing), else 1 step.
+        Seconds per step; default from the run (``dt`` key of an npz, ``dt`` in a
+        recording's ``salsa_run`` metadata, or the median stamp spacing, which in a
+        lockstep sim is the wall-clock pace, not the env's step), else 1 step.
 
     Raises
     ------
@@ -188,6 +189,10 @@ def load_run(run, model, obs_topic: str = "/salsa/observation", action_topic: Op
         obs, act, prev = run.obs, run.action, run.prev_action
         stamps, ep = run.stamps_ns, run.episode
         rho = run.rho if np.any(np.isfinite(run.rho)) else None
+        try:  # a recorder that knows the env's step (the sim) writes it: lockstep stamps are wall-clock pace
+            dt_run = float(run.metadata.get("salsa_run", {}).get("dt"))
+        except (TypeError, ValueError):
+            dt_run = None
         if act.size == 0:
             act = prev = None
     elif isinstance(run, Mapping):

@@ -158,9 +158,9 @@ def test_recorded_run_from_mcap(tmp_path, small_model_path, small_model, run_arr
     prev = np.vstack([small_model.reset_action[None], act[:-1]])
     ls = local_stability(small_model.dynamics(obs, prev))
     bag = tmp_path / "rec"
-    with RunRecorder(bag) as rec:
+    with RunRecorder(bag, metadata={"dt": "0.05"}) as rec:  # the sim writes its env dt; stamps are wall pace
         for t in range(len(obs)):
-            st = 10**9 + t * 50_000_000
+            st = 10**9 + t * 5_000_000
             rec.observation(st, obs[t], label=f"salsa:0:{t}")
             rec.report(st, {"spectral_radius": ls.spectral_radius[t], "spectral_radius_a": ls.spectral_radius_A[t]})
             rec.action(st + 1_000_000, act[t], label=f"salsa:0:{t}")
