@@ -96,6 +96,10 @@ def spin_main(node_cls, args=None, name: str = "node", until_done: bool = False)
             while rclpy.ok() and not node.done:
                 executor.spin_once(timeout_sec=0.05)
             node.finish(executor)
+        elif kind == "events":
+            # EventsExecutor.spin() does not return on SIGINT here; short spin_once calls do.
+            while rclpy.ok():
+                executor.spin_once(timeout_sec=0.1)
         else:
             executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -1,0 +1,221 @@
+"""End-to-end latency and 1 kHz throughput of the monitor node over DDS, against a raw rclpy echo.
+
+Processes (all on loopback, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, own ROS_DOMAIN_ID):
+
+* the monitor node (salsa_ros.nodes.monitor_node) on a model file;
+* a raw rclpy echo node (this file with --echo): subscribes Float64MultiArray,
+  republishes one Float64, nothing else;
+* this process: publishes an observation and waits for the reply (ping-pong),
+  alternating between echo and monitor in the same run, then publishes at
+  1 kHz for --duration s and counts replies.
+
+Latency = publish -> receipt of /salsa/spectral_radius (or the echo's Float64),
+measured in this process. Overhead = monitor median - echo median.
+
+    .venv/bin/python bench/bench_ros_latency.py                # both executors
+    .venv/bin/python bench/bench_ros_latency.py --executor events --duration 60
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+REPO = Path(__file__).resolve().parents[1]
+SHIPPED = REPO / "salsa_ros" / "models" / "pendulum_h3.pt"
+
+
+def echo_main(executor: str) -> None:
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64, Float64MultiArray
+    rclpy.init()
+    node = rclpy.create_node("raw_echo")
+    q = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    pub = node.create_publisher(Float64, "/bench/echo_out", q)
+    out = Float64()
+
+    def cb(msg):
+        out.data = float(msg.data[0])
+        pub.publish(out)
+    node.create_subscription(Float64MultiArray, "/bench/echo_in", cb, q)
+    if executor == "events":
+        from rclpy.experimental import EventsExecutor
+        ex = EventsExecutor()
+    else:
+        ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    print("echo ready", flush=True)
+    try:
+        while rclpy.ok():  # as the monitor does: EventsExecutor.spin() ignores SIGINT here
+            ex.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def bench_model(path: Path) -> tuple[Path, str]:
+    if SHIPPED.exists():
+        return SHIPPED, "shipped salsa_ros/models/pendulum_h3.pt"
+    import torch
+
+    from salsa_ros import save_model
+    from salsa_ros.model import SalsaConfig, SalsaNet, paper_architecture
+    torch.manual_seed(0)
+    arch = paper_architecture("Pendulum-v1")
+    net = SalsaNet(SalsaConfig(obs_dim=3, action_dim=1, latent_dim=3, action_low=[-2.0], action_high=[2.0],
+                               encoder_hidden=arch["encoder"], decoder_hidden=arch["decoder"],
+                               dynamics_hidden=arch["actor"]))
+    save_model(path, net, "Pendulum-v1", provenance={"command": "bench/bench_ros_latency.py (untrained)"})
+    return path, "untrained model with the paper's Pendulum architecture (shipped model not present)"
+
+
+def stats(x_us) -> dict:
+    x = np.asarray(x_us)
+    return {"n": int(x.size), "median": float(np.median(x)), "p90": float(np.percentile(x, 90)),
+            "p99": float(np.percentile(x, 99)), "max": float(x.max())}
+
+
+def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, domain: int) -> dict:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64, Float64MultiArray
+
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               OMP_NUM_THREADS="1")
+    env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
+    logs = tempfile.mkdtemp(prefix="bench_ros_")
+    mon = subprocess.Popen([sys.executable, "-m", "salsa_ros.nodes.monitor_node", "--ros-args",
+                            "-p", f"model_file:={model}", "-p", f"executor:={executor}",
+                            "-p", "qos_depth:=10"], env=env, cwd=REPO,
+                           stdout=open(f"{logs}/monitor.log", "w"), stderr=subprocess.STDOUT)
+    echo = subprocess.Popen([sys.executable, __file__, "--echo", "--executor", executor], env=env,
+                            stdout=open(f"{logs}/echo.log", "w"), stderr=subprocess.STDOUT)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node("bench_client", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    q = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    pubs = {"monitor": node.create_publisher(Float64MultiArray, "/salsa/observation", q),
+            "echo": node.create_publisher(Float64MultiArray, "/bench/echo_in", q)}
+    got = {"monitor": [], "echo": []}
+    node.create_subscription(Float64, "/salsa/spectral_radius",
+                             lambda m: got["monitor"].append(time.perf_counter()), q)
+    node.create_subscription(Float64, "/bench/echo_out", lambda m: got["echo"].append(time.perf_counter()), q)
+    try:
+        t_end = time.monotonic() + 90
+        while time.monotonic() < t_end and not all(p.get_subscription_count() for p in pubs.values()):
+            ex.spin_once(timeout_sec=0.05)
+        assert all(p.get_subscription_count() for p in pubs.values()), "nodes did not come up"
+        rng = np.random.default_rng(0)
+        obs = [Float64MultiArray(data=list(map(float, [np.cos(t), np.sin(t), w])))
+               for t, w in zip(rng.uniform(-np.pi, np.pi, 256), rng.uniform(-8, 8, 256))]
+
+        def ping(target: str, msg) -> float:
+            n = len(got[target])
+            t0 = time.perf_counter()
+            pubs[target].publish(msg)
+            deadline = t0 + 1.0
+            while len(got[target]) == n and time.perf_counter() < deadline:
+                ex.spin_once(timeout_sec=0.001)
+            return (got[target][-1] - t0) * 1e6 if len(got[target]) > n else float("nan")
+
+        for i in range(200):  # warm-up
+            ping("echo", obs[i % 256])
+            ping("monitor", obs[i % 256])
+        lat = {"echo": [], "monitor": []}
+        for i in range(n_ping):
+            for target in (("echo", "monitor") if i % 2 else ("monitor", "echo")):
+                lat[target].append(ping(target, obs[i % 256]))
+        lost = {k: int(np.isnan(v).sum()) for k, v in lat.items()}
+        res = {k: stats(np.asarray(v)[~np.isnan(v)]) for k, v in lat.items()}
+        res["overhead_median_us"] = res["monitor"]["median"] - res["echo"]["median"]
+        res["ping_lost"] = lost
+
+        # throughput: `rate` Hz for `duration` s to the monitor
+        ex.spin_once(timeout_sec=0.2)
+        n0 = len(got["monitor"])
+        period = 1.0 / rate
+        sent = 0
+        t_start = time.perf_counter()
+        nxt = t_start
+        stop = t_start + duration
+        while True:
+            now = time.perf_counter()
+            if now >= stop:
+                break
+            if now >= nxt:
+                pubs["monitor"].publish(obs[sent % 256])
+                sent += 1
+                nxt += period
+                if nxt < now - 0.05:  # fell far behind: do not burst to catch up
+                    nxt = now
+            else:
+                ex.spin_once(timeout_sec=max(0.0, min(nxt - now, 0.001)))
+        t_sent = time.perf_counter() - t_start
+        drain = time.perf_counter() + 2.0
+        while time.perf_counter() < drain and len(got["monitor"]) - n0 < sent:
+            ex.spin_once(timeout_sec=0.01)
+        recv = len(got["monitor"]) - n0
+        res["throughput"] = {"rate_hz": rate, "duration_s": duration, "sent": sent,
+                             "achieved_send_rate_hz": sent / t_sent, "received": recv, "dropped": sent - recv}
+        return res
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        for p in (mon, echo):
+            p.send_signal(2)
+        for p in (mon, echo):
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--echo", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--executor", choices=["single", "events", "both"], default="both")
+    ap.add_argument("--pings", type=int, default=2000, help="ping-pong round trips per target")
+    ap.add_argument("--duration", type=float, default=60.0, help="throughput phase, s")
+    ap.add_argument("--rate", type=float, default=1000.0, help="throughput phase rate, Hz")
+    ap.add_argument("--domain", type=int, default=int(os.environ.get("BENCH_DOMAIN_ID", 187)))
+    ap.add_argument("--json", type=Path, help="also write the results here")
+    a = ap.parse_args()
+    if a.echo:
+        return echo_main(a.executor)
+    tmp = Path(tempfile.mkdtemp(prefix="bench_model_"))
+    model, what = bench_model(tmp / "bench.pt")
+    print(f"model: {what}\nmachine: {os.cpu_count()} CPUs, load average {os.getloadavg()}")
+    out = {}
+    for ex in (["single", "events"] if a.executor == "both" else [a.executor]):
+        r = run(ex, a.pings, a.duration, a.rate, model, a.domain)
+        out[ex] = r
+        print(f"\nexecutor {ex} (monitor and echo); latency publish -> reply, us, {a.pings} round trips each")
+        print(f"  {'':8s} {'median':>8s} {'p90':>8s} {'p99':>8s} {'max':>8s}")
+        for k in ("echo", "monitor"):
+            s = r[k]
+            print(f"  {k:8s} {s['median']:8.0f} {s['p90']:8.0f} {s['p99']:8.0f} {s['max']:8.0f}")
+        print(f"  median overhead monitor - echo: {r['overhead_median_us']:.0f} us; lost pings {r['ping_lost']}")
+        t = r["throughput"]
+        print(f"  throughput: {t['sent']} sent at {t['achieved_send_rate_hz']:.0f} Hz for {t['duration_s']:.0f} s, "
+              f"{t['received']} rho received, {t['dropped']} dropped")
+    if a.json:
+        a.json.write_text(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
