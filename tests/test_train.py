@@ -125,8 +125,9 @@ def _random_returns(seeds):
 @pytest.mark.slow
 def test_short_training_beats_random_policy(tmp_path):
     seeds = list(range(10))
-    cfg = _cfg(tmp_path, steps=5000, learning_starts=1000, ae_steps=1000, batch_size=128,
-               actor=[64, 64], critic=[64, 64], final_eval_seeds=10)
+    # Measured: -335 on these seeds against about -1150 for uniform random actions.
+    cfg = _cfg(tmp_path, steps=3500, learning_starts=500, ae_steps=1000, batch_size=128, policy_delay=1,
+               learning_rate=2e-3, action_noise=0.2, actor=[64, 64], critic=[64, 64], final_eval_seeds=10)
     prov = train(cfg, log=lambda *_: None)
     trained = np.array(prov["evaluation"]["returns"])
     assert prov["evaluation"]["seeds"] == seeds
