@@ -301,7 +301,7 @@ def pretrain_autoencoder(net: SalsaNet, steps: int = 20000, batch_size: int = 10
         opt.step()
         sched.step()
         if progress is not None:
-            progress(it, float(loss))
+            progress(it, loss.item())
     with torch.no_grad():
         grid = torch.as_tensor(action_grid(m), dtype=torch.float32)
         mse = float(((net.reconstruct(grid) - grid) ** 2).mean())
