@@ -123,6 +123,11 @@ class TrainConfig:
         return cfg
 
 
+AE_FIELDS = ("latent_dim", "encoder", "decoder", "ae_steps", "ae_batch_size", "ae_lr", "min_latent_norm",
+             "centre_latent", "reset_action", "actor", "critic", "seed", "env_id", "env_kwargs", "algo")
+"""Fields fixed by the first run of a run directory (a resume cannot change them)."""
+
+
 # --------------------------------------------------------------------------- seeding / envs
 def seed_everything(seed: int, env=None) -> None:
     """The one seed function: random, numpy, torch, env reset and action space."""
@@ -300,7 +305,16 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
 
     run = Path(cfg.out or f"runs/{cfg.env_id.replace('/', '_')}_{cfg.algo}_s{cfg.seed}")
     run.mkdir(parents=True, exist_ok=True)
-    (run / "config.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
+    if resume and (run / "config.yaml").exists():
+        # The autoencoder comes from the checkpoint: record the settings it was trained with.
+        first = yaml.safe_load((run / "config.yaml").read_text())
+        cfg = TrainConfig.from_dict({**asdict(cfg), **{k: first[k] for k in AE_FIELDS if k in first}})
+        (run / "config_resume.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
+    else:
+        (run / "config.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
+    with open(run / "commands.txt", "a") as f:
+        f.write(command + "\n")
+    commands = (run / "commands.txt").read_text().splitlines()
     t0 = time.time()
     probe = make_raw_env(cfg.env_id, cfg.env_kwargs)
     scfg = salsa_config_for(cfg, probe)
@@ -341,7 +355,8 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
     zl = check_zero_latent(net)._asdict()
     zl = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in zl.items()}
     prov = {
-        "command": command, "algorithm": cfg.algo, "seed": cfg.seed, "steps": cfg.steps,
+        "command": commands[0] if resume and ck is not None else command,
+        "resumed_with": commands[1:] if resume and ck is not None else [], "algorithm": cfg.algo, "seed": cfg.seed, "steps": cfg.steps,
         "shipped_weights": cfg.ship, "best_periodic_eval": state,
         "hyperparameters": asdict(cfg), "ae_recon_mse": ae_stats["recon_mse"],
         "ae_recon_max_mse": ae_stats["recon_max_mse"], "ae_wall_s": ae_stats.get("wall_s"),
