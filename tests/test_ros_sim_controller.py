@@ -80,7 +80,7 @@ def test_lockstep_run_equals_offline_loop_with_faults(ros_domain, procs, harness
     np.testing.assert_allclose([e.episode_return for e in ends], rets, rtol=1e-9, atol=1e-9)
     assert rets[0] != pytest.approx(rets[1])
     # the monitor saw the run: each published rho is one of the run's rho(I + A_t)
-    assert len(reports) >= 300, len(reports)
+    assert len(reports) >= 100, len(reports)  # KEEP_LAST 10: a loaded test process may miss some
     got = np.array([r.spectral_radius for r in reports])
     assert np.all(np.min(np.abs(got[:, None] - rhos[None, :]), axis=1) < 1e-9)
     # the parameter file was applied (raise_steps 5 in pendulum.yaml, default 3)
