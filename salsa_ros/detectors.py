@@ -510,15 +510,16 @@ def detector_from_params(name: str, p: dict) -> Detector:
     if name not in proto:
         raise ValueError(f"unknown detector {name!r}; known: {list(DETECTORS)}")
     d = proto[name]
+    thr = math.inf if p.get("threshold") is None else float(p["threshold"])  # YAML has no inf: null
+    clear = thr if p.get("clear_threshold") is None else float(p["clear_threshold"])
     if isinstance(d, LogisticDetector):
-        d = LogisticDetector(p["features"], name, p["max_window"], p["threshold"], p["coef"], p["mean"],
+        d = LogisticDetector(p["features"], name, p["max_window"], thr, p["coef"], p["mean"],
                              p["scale"], p["intercept"])
     elif isinstance(d, PersistenceDetector):
-        d = PersistenceDetector(p["feature"], p["k"], p["threshold"],
-                                p["threshold"] - p.get("clear_threshold", p["threshold"]),
+        d = PersistenceDetector(p["feature"], p["k"], thr, 0.0 if math.isinf(thr) else thr - clear,
                                 p.get("clear_steps", 5), name=name)
     else:
-        d.threshold = float(p["threshold"])
+        d.threshold = thr
         d.reset()
     return d
 

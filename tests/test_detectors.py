@@ -216,6 +216,11 @@ def test_benchmark_smoke_run(tmp_path, small_model_path):
     assert set(out["results"]["pendulum_heavy"]) == set(D.DETECTORS)
     assert "| pendulum_heavy |" in (tmp_path / "early_warning.md").read_text()
     assert (tmp_path / "ew.yaml").read_text().startswith("# Early-warning detector defaults")
+    cal = D.load_calibration(tmp_path / "ew.yaml")
+    assert set(cal) == set(D.DETECTORS)
+    from salsa_ros import load_model
+    md = D.make_detector("salsa", None, model=load_model(small_model_path), calibration=cal)
+    assert md.detector.threshold == cal["salsa"]["threshold"] or math.isinf(md.detector.threshold)
 
 
 def test_benchmark_cli_rejects_unknown_scenario(capsys):
