@@ -54,6 +54,10 @@ class EWConfig:
     kreiss_every: int = 40
     """Kreiss constant every this many steps (held in between, 2 s; 0: off). It costs ~20 ms
     per call where rho(A_t) < 1, so it is evaluated sparsely and only in scored windows."""
+    torque_noise: float = S.TORQUE_NOISE
+    """Unmeasured torque disturbance std at the plant (N m), every scenario."""
+    sensor_noise: float = S.SENSOR_NOISE
+    """Sensor noise std on theta (rad; theta_dot 5x), every scenario."""
     seed_base: int = 0
     """Seeds: seed_base + 100000 * scenario index + offset."""
     scenarios: list = field(default_factory=lambda: list(PENDULUM_SCENARIOS))
@@ -95,7 +99,7 @@ def _seeds(cfg: EWConfig, name: str, test: bool) -> np.ndarray:
 
 
 def simulate_split(cfg: EWConfig, model, fx: D.FeatureExtractor, name: str, test: bool) -> Split:
-    ep = S.simulate(name, model, _seeds(cfg, name, test))
+    ep = S.simulate(name, model, _seeds(cfg, name, test), cfg.torque_noise, cfg.sensor_noise)
     kf = ep.window_start
     if name == "pendulum_nominal":  # also scored over the swing-up window (heavy's reference)
         kf = np.where(kf >= 0, np.minimum(kf, S.HEAVY_WINDOW_START), -1)
@@ -325,7 +329,8 @@ def markdown(out: dict) -> str:
          f"`python -m salsa_ros.benchmark early-warning --model {cfg['model']}` — {cfg['n_cal']} calibration and "
          f"{cfg['n_test']} test episodes per scenario (disjoint seeds), H = {cfg['horizon']} steps, thresholds at "
          f"{cfg['far']:.0%} false alarms of nominal *calibration* episodes, everything below on *test* episodes. "
-         f"dt = {out['dt']} s. Definitions: docs/early_warning.md.", "",
+         f"dt = {out['dt']} s. Every episode has a torque disturbance N(0, {cfg['torque_noise']}²) N m at the plant "
+         f"and sensor noise N(0, {cfg['sensor_noise']}²) rad on θ (5× on θ̇). Definitions: docs/early_warning.md.", "",
          "Each cell: recall at the calibrated 5%-FAR threshold / median lead time (steps) / per-step AUROC "
          "('failure within H steps', nominal test steps included as negatives).", ""]
     L.append("| scenario | events | " + " | ".join(dets) + " |")
@@ -522,6 +527,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--horizon", type=int, default=d.horizon, help="H (steps) for per-step labels")
     p.add_argument("--far", type=float, default=d.far, help="false-alarm rate for thresholds")
     p.add_argument("--kreiss-every", type=int, default=d.kreiss_every, help="Kreiss constant every N steps (0: off)")
+    p.add_argument("--torque-noise", type=float, default=d.torque_noise, help="torque disturbance std (N m)")
+    p.add_argument("--sensor-noise", type=float, default=d.sensor_noise, help="theta sensor noise std (rad)")
     p.add_argument("--seed-base", type=int, default=d.seed_base)
     p.add_argument("--scenarios", default=",".join(d.scenarios), help="comma-separated scenario names")
     p.add_argument("--out", default=d.out, help="output directory")
@@ -535,7 +542,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not Path(a.model).exists():
         p.error(f"model file {a.model} does not exist")
     cfg = EWConfig(model=a.model, n_cal=a.n_cal, n_test=a.n_test, horizon=a.horizon, far=a.far,
-                   kreiss_every=a.kreiss_every, seed_base=a.seed_base, scenarios=scen, out=a.out,
+                   kreiss_every=a.kreiss_every, torque_noise=a.torque_noise, sensor_noise=a.sensor_noise,
+                   seed_base=a.seed_base, scenarios=scen, out=a.out,
                    config_out=a.config_out, plots=not a.no_plots)
     run(cfg, log=lambda s: print(s, flush=True))
     return 0

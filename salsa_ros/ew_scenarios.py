@@ -189,11 +189,23 @@ def _armed_at(upright_run: np.ndarray) -> np.ndarray:
     return upright_run >= ARM_STEPS
 
 
-def simulate(scenario: Scenario | str, model, seeds) -> Episodes:
+TORQUE_NOISE = 0.1
+"""Default unmeasured torque disturbance std (N m, 5% of the torque limit) added at the plant."""
+SENSOR_NOISE = 0.01
+"""Default sensor noise std on theta (rad); theta_dot gets 5x this (rad/s)."""
+
+
+def simulate(scenario: Scenario | str, model, seeds, torque_noise: float = TORQUE_NOISE,
+             sensor_noise: float = SENSOR_NOISE) -> Episodes:
     """Run len(seeds) episodes of a Pendulum scenario in one batch with the model's fast path.
 
     Each episode's randomness (reset, onset delay, fault magnitude, noise) comes
     from its own seed, so an episode does not depend on which others run with it.
+    Every scenario, nominal included, has an unmeasured torque disturbance
+    N(0, torque_noise^2) added to the executed torque at the plant (not part of the
+    action stream) and sensor noise N(0, sensor_noise^2) on theta, N(0, (5
+    sensor_noise)^2) on theta_dot: without them a settled policy sits at an exact
+    fixed point and any deviation whatsoever is a perfect detector.
     """
     sc = SCENARIOS[scenario] if isinstance(scenario, str) else scenario
     if sc.env != "pendulum":
@@ -225,6 +237,10 @@ def simulate(scenario: Scenario | str, model, seeds) -> Episodes:
         noise = np.stack([r.standard_normal((T, 2)) for r in fault_rngs])  # (N, T, 2)
     else:
         param = np.full(N, np.nan)
+    # third stream per episode: disturbances (torque, theta, theta_dot), independent of the fault draws
+    dist = np.stack([np.random.default_rng([int(s), 104729]).standard_normal((T, 3)) for s in seeds]) \
+        if N else np.zeros((0, T, 3))
+    dist *= np.array([torque_noise, sensor_noise, 5.0 * sensor_noise])
 
     obs = np.empty((N, T, 3))
     prev_a = np.empty((N, T, m_dim))
@@ -249,11 +265,11 @@ def simulate(scenario: Scenario | str, model, seeds) -> Episodes:
             if sc.fault != "none":
                 t_onset[ok] = t + delay[ok]
         active = (t_onset >= 0) & (t >= t_onset)
-        o_th, o_thd = th, thd
+        o_th, o_thd = th + dist[:, t, 1], thd + dist[:, t, 2]
         if sc.fault == "obs_noise":
             on = active & (t < t_onset + burst)
-            o_th = th + np.where(on, param * noise[:, t, 0], 0.0)
-            o_thd = thd + np.where(on, 4.0 * param * noise[:, t, 1], 0.0)
+            o_th = o_th + np.where(on, param * noise[:, t, 0], 0.0)
+            o_thd = o_thd + np.where(on, 4.0 * param * noise[:, t, 1], 0.0)
         o = pendulum_obs(o_th, o_thd)
         cmd = fast.step(o, prev).action
         cmd_hist[:, t] = cmd
@@ -270,7 +286,7 @@ def simulate(scenario: Scenario | str, model, seeds) -> Episodes:
             a[active] = cmd_hist[np.flatnonzero(active), idx[active]]
         a = np.clip(a, -MAX_TORQUE, MAX_TORQUE)
         obs[:, t], prev_a[:, t], act[:, t] = o, prev, a
-        th, thd = pendulum_step(th, thd, a[:, 0], g=sc.g, m=sc.m)
+        th, thd = pendulum_step(th, thd, a[:, 0] + dist[:, t, 0], g=sc.g, m=sc.m)
         prev = a
     return label_episodes(sc, seeds, obs, prev_a, act, theta, thdot, t_arm, t_onset, param)
 
