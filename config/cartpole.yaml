@@ -12,7 +12,7 @@ monitor:
     episode_topic: /salsa/episode
     output_prefix: /salsa
     qos_reliability: reliable
-    qos_depth: 10
+    qos_depth: 100             # deep: a burst is evaluated late rather than dropped
     detector: rho_persistence
     raise_threshold: 1.0
     clear_threshold: 0.98

@@ -51,7 +51,9 @@ class MonitorNode(Node):
                                               read_only=True))
         P("qos_reliability", "reliable", describe("Input subscriptions: reliable or best_effort.",
                                                   additional_constraints="reliable | best_effort", read_only=True))
-        P("qos_depth", 10, describe("KEEP_LAST depth of subscriptions and publishers.", imin=1, imax=10000,
+        P("qos_depth", 100, describe("KEEP_LAST depth of subscriptions and publishers. Deep by default: when "
+                                     "the loop outpaces the monitor for a moment, queued observations are "
+                                     "evaluated late rather than dropped.", imin=1, imax=10000,
                                     read_only=True))
         P("raise_threshold", 1.0, describe("Risk score (rho(I+A_t) for rho_persistence) above which a step "
                                            "counts towards raising the flag.", fmin=0.0, fmax=100.0))
@@ -70,6 +72,8 @@ class MonitorNode(Node):
         P("executor", "single", describe("Executor: single (SingleThreadedExecutor) or events "
                                          "(rclpy.experimental.EventsExecutor).", read_only=True,
                                          additional_constraints="single | events"))
+        P("record_path", "", describe("Record s_t, a_t, reports and episode events to this MCAP file (*.mcap) "
+                                      "or rosbag2 bag directory (other names); '' = off.", read_only=True))
         g = lambda n: self.get_parameter(n).value  # noqa: E731
         self.executor_kind = g("executor")
         if self.executor_kind not in ("single", "events"):
@@ -96,6 +100,16 @@ class MonitorNode(Node):
         self.create_subscription(Float64MultiArray, g("action_topic"), self._on_action, in_qos)
         self.create_subscription(EpisodeEvent, g("episode_topic"), self._on_episode, qos("reliable", 10))
         self._diag_timer = self.create_timer(1.0 / g("diagnostics_rate"), self._publish_diagnostics)
+        self.recorder = None
+        if g("record_path"):
+            from ..recording import RunRecorder
+            self.recorder = RunRecorder(
+                g("record_path"), overwrite=True,
+                topics={"observation": g("observation_topic"), "action": g("action_topic"),
+                        "spectral_radius": f"{pre}/spectral_radius", "report": f"{pre}/report",
+                        "episode": g("episode_topic")},
+                metadata={"model_id": model.model_id, "env_id": str(model.metadata.get("env_id")),
+                          "model_file": path})
         self._rho_msg, self._risk_msg = Float64(), Bool()
         self._last_level = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -142,6 +156,10 @@ class MonitorNode(Node):
         self.pub_risk.publish(self._risk_msg)
         self.core.complete(r)
         self.pub_report.publish(self._report_msg(r, stamp.to_msg()))
+        if self.recorder is not None:
+            label = msg.layout.dim[0].label if msg.layout.dim else ""
+            self.recorder.observation(stamp.nanoseconds, msg.data, label=label)
+            self.recorder.report(stamp.nanoseconds, r)  # also writes /salsa/spectral_radius
         if r.risk_changed:
             text = (f"{r.detector} score {r.risk_score:.4g} (rho(I+A) {r.spectral_radius:.4f}, {r.regime}) "
                     f"at evaluation {r.seq}")
@@ -179,10 +197,21 @@ class MonitorNode(Node):
         r = self.core.on_action(msg.data, self._now(), msg_tag(msg))
         if isinstance(r, Rejection):
             self._rejected(r)
+        elif self.recorder is not None:
+            label = msg.layout.dim[0].label if msg.layout.dim else ""
+            self.recorder.action(self.get_clock().now().nanoseconds, msg.data, label=label)
 
     def _on_episode(self, msg) -> None:
         if msg.event == msg.RESET:
             self.core.on_episode_reset(int(msg.episode))
+        if self.recorder is not None:
+            self.recorder.episode_event(self.get_clock().now().nanoseconds, int(msg.event), int(msg.episode),
+                                        int(msg.step), float(msg.episode_return), int(msg.seed))
+
+    def destroy_node(self):
+        if getattr(self, "recorder", None) is not None:
+            self.recorder.close()  # finish the MCAP file (and metadata.yaml) before exit
+        super().destroy_node()
 
     def _rejected(self, r: Rejection) -> None:
         if r.is_bad:

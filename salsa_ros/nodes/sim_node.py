@@ -76,6 +76,9 @@ class SimNode(Node):
         P("action_topic", "/salsa/action", describe("Subscribed actions.", read_only=True))
         P("reward_topic", "/salsa/reward", describe("Published rewards.", read_only=True))
         P("episode_topic", "/salsa/episode", describe("Published episode events.", read_only=True))
+        P("record_path", "", describe("Record s_t, the executed a_t and episode events to this MCAP file "
+                                      "(*.mcap) or rosbag2 bag directory (other names); '' = off.",
+                                      read_only=True))
         P("qos_depth", 10, describe("KEEP_LAST depth (reliable) of all topics.", imin=1, imax=10000, read_only=True))
         P("fault_zero_action", "", describe("Zero-action intervals, 'START:END, ...' in steps ([start, end)).",
                                             additional_constraints="e.g. 120:160, 300:310"))
@@ -128,6 +131,16 @@ class SimNode(Node):
         self.rejected = 0
         self.ignored = 0
         self._nominal: dict = {}
+        self.recorder = None
+        if g("record_path"):
+            from ..recording import RunRecorder
+            base = self.env.unwrapped
+            self.recorder = RunRecorder(
+                g("record_path"), overwrite=True,
+                topics={"observation": g("observation_topic"), "action": g("action_topic"),
+                        "episode": g("episode_topic")},
+                metadata={"env_id": g("env_id"), "env_kwargs": g("env_kwargs"), "seed": str(g("seed")),
+                          "dt": str(getattr(base, "dt", getattr(base, "tau", "")))})  # env seconds per step
         self._reset()
         if self.mode == "realtime":
             self.create_timer(1.0 / g("rate_hz"), self._tick)
@@ -165,8 +178,11 @@ class SimNode(Node):
     def _event(self, kind: int) -> None:
         e = self._Event(event=kind, episode=max(self.episode, 0), step=self.step, episode_return=self.ret,
                         seed=self.seed + max(self.episode, 0))
-        e.header.stamp = self.get_clock().now().to_msg()
+        now = self.get_clock().now()
+        e.header.stamp = now.to_msg()
         self.pub_event.publish(e)
+        if self.recorder is not None:
+            self.recorder.episode_event(now.nanoseconds, kind, e.episode, e.step, e.episode_return, e.seed)
 
     def _reset(self) -> None:
         if self._nominal:  # undo the previous episode's parameter faults
@@ -186,6 +202,8 @@ class SimNode(Node):
         self._obs_msg = fill_array(Float64MultiArray(), o, make_tag(self.episode, self.step))
         self.pub_obs.publish(self._obs_msg)
         self._waiting_first = self.step == 0
+        if self.recorder is not None:
+            self.recorder.observation(self.get_clock().now().nanoseconds, o, label=make_tag(self.episode, self.step))
 
     def _advance(self, action: np.ndarray) -> None:
         changes = self.injector.changes(self.step)
@@ -199,6 +217,8 @@ class SimNode(Node):
             except (ValueError, TypeError) as e:
                 self.get_logger().warn(f"cannot set {changes}: {e}", throttle_duration_sec=5.0)
         a = np.clip(self.injector.action(action, self.step), self.low, self.high)
+        if self.recorder is not None:  # the executed action, after faults and clipping
+            self.recorder.action(self.get_clock().now().nanoseconds, a, label=make_tag(self.episode, self.step))
         obs, reward, terminated, truncated, _ = self.env.step(a.reshape(self.action_shape).astype(
             self.env.action_space.dtype))
         self.step += 1
@@ -247,6 +267,11 @@ class SimNode(Node):
     def _republish(self) -> None:
         if self._waiting_first and not self.done:
             self.pub_obs.publish(self._obs_msg)
+
+    def destroy_node(self):
+        if getattr(self, "recorder", None) is not None:
+            self.recorder.close()
+        super().destroy_node()
 
     def finish(self, executor) -> None:
         """After max_episodes: let the last messages go out before exiting."""
