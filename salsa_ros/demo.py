@@ -155,6 +155,7 @@ def main(argv=None) -> int:
     ap.add_argument("--domain", type=int, default=int(os.environ.get("SALSA_DEMO_DOMAIN_ID", 142)))
     ap.add_argument("--out", type=Path, default=REPO / "out" / "demo")
     ap.add_argument("--timeout", type=float, default=110.0, help="give up after this many seconds")
+    ap.add_argument("--no-figures", action="store_true", help="skip the salsa-analyze figures at the end")
     a = ap.parse_args(argv)
     if not a.model.exists():
         print(f"demo: model file {a.model} not found. The shipped Pendulum model is trained by "
@@ -190,7 +191,8 @@ def main(argv=None) -> int:
     code = 0
     try:
         model = ["-p", f"model_file:={a.model.resolve()}"]
-        procs["monitor"] = start("monitor_node", *model)
+        bag = a.out / "monitor_bag"  # the monitor's own MCAP recording, analysed at the end
+        procs["monitor"] = start("monitor_node", *model, "-p", f"record_path:={bag.resolve()}")
         procs["controller"] = start("controller_node", *model)
         print(f"demo: starting monitor and controller on {a.model.name} (ROS_DOMAIN_ID {a.domain}, loopback) ...")
         # the sim starts once controller and monitor listen, so no step goes unanswered
@@ -257,7 +259,27 @@ def main(argv=None) -> int:
         print(f"demo: {len(rep)} reports; rho(I+A) median {np.median(rep[:, 2]):.4f}, max {rep[:, 2].max():.4f}; "
               f"at_risk in {100 * rep[:, 5].mean():.1f}% of steps; mean compute {np.mean(rep[:, 11]):.0f} us")
     print(f"demo: wrote {a.out / 'run.npz'} and {a.out / 'demo_timeseries.png'}")
+    if code == 0 and not a.no_figures:
+        code = write_figures(a)
     return code
+
+
+def write_figures(a) -> int:
+    """salsa-analyze on the monitor's MCAP recording of the fault episode."""
+    from .analyze import AnalyzeError, analyze_run
+    t0 = time.monotonic()
+    print(f"demo: salsa-analyze on {a.out / 'monitor_bag'} (episode {a.fault_episode}) ...", flush=True)
+    try:
+        files = analyze_run(a.model, a.out / "monitor_bag", a.out / "figures", episode=a.fault_episode,
+                            dt=0.05, gif=False, kreiss_every=4)
+    except (AnalyzeError, ValueError, OSError) as e:
+        print(f"demo: salsa-analyze failed: {e}", file=sys.stderr)
+        return 1
+    pngs = [f for f in files if f.endswith(".png")]
+    print(f"demo: wrote {len(pngs)} figures in {time.monotonic() - t0:.0f} s:")
+    for f in pngs:
+        print(f"  {f}")
+    return 0
 
 
 if __name__ == "__main__":
