@@ -179,11 +179,32 @@ def _json_default(o):
     raise TypeError(f"metadata value of type {type(o).__name__} is not JSON-serialisable")
 
 
+SHIPPED_MODELS_DIR = Path(__file__).resolve().parent / "models"
+
+
+def resolve_model_path(path) -> Path:
+    """``path`` itself if it exists, else a shipped model of that file name.
+
+    Lets ``model_file: pendulum_h3.pt`` (or the repo-relative
+    ``salsa_ros/models/pendulum_h3.pt`` of config/*.yaml) work from any working
+    directory, including a colcon install where the models sit in site-packages.
+    """
+    p = Path(path).expanduser()
+    if p.exists() or p.is_absolute():  # an absolute path means exactly that file
+        return p
+    for name in (p.name, p.name + ".pt"):
+        cand = SHIPPED_MODELS_DIR / name
+        if p.name and cand.is_file():
+            return cand
+    return p
+
+
 def read_model_file(path) -> tuple[dict, dict]:
     """Read and validate a model file's structure; returns (metadata, state_dict)."""
-    p = Path(path)
+    p = resolve_model_path(path)
     if not p.exists():
-        raise ModelFileError(f"model file not found: {p}")
+        shipped = sorted(f.name for f in SHIPPED_MODELS_DIR.glob("*.pt")) if SHIPPED_MODELS_DIR.is_dir() else []
+        raise ModelFileError(f"model file not found: {p} (shipped models: {', '.join(shipped) or 'none'})")
     if not p.is_file():
         raise ModelFileError(f"model path is not a file: {p}")
     try:
