@@ -479,11 +479,16 @@ STATE_FEATURES = ("state_abs_theta", "state_abs_thdot", "state_state_score", "st
 
 
 def default_detectors(k_persist: int = 3, k_trend: int = 3, persist_feature: str = "rho") -> list[Detector]:
-    """The benchmark's detector set (logistic ones unfitted)."""
+    """The benchmark's detector set (logistic ones unfitted).
+
+    ``rho_persistence`` is on rho(I + A_t), as the monitor's built-in detector of that name;
+    ``rho_a_persistence`` on rho(A_t); ``persist_feature`` is the trend detector's signal.
+    """
     return [
         FeatureThreshold("rho", "rho"),
         FeatureThreshold("rho_a", "rho_a"),
-        PersistenceDetector(persist_feature, k_persist, name="rho_persistence"),
+        PersistenceDetector("rho", k_persist, name="rho_persistence"),
+        PersistenceDetector("rho_a", k_persist, name="rho_a_persistence"),
         TrendDetector(persist_feature, k_trend, name="rho_trend"),
         FeatureThreshold("log_kreiss", "kreiss"),
         FeatureThreshold("jac_rho", "jac_rho"),
@@ -500,7 +505,7 @@ def default_detectors(k_persist: int = 3, k_trend: int = 3, persist_feature: str
     ]
 
 
-DETECTORS = ("rho", "rho_a", "rho_persistence", "rho_trend", "kreiss", "jac_rho", "gap", "jac_gap", "residual",
+DETECTORS = ("rho", "rho_a", "rho_persistence", "rho_a_persistence", "rho_trend", "kreiss", "jac_rho", "gap", "jac_gap", "residual",
              "salsa", "salsa_no_pred", "action_diff", "action_norm", "state", "state_logistic", "state_salsa")
 
 
