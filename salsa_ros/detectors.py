@@ -577,6 +577,7 @@ class MonitorDetector:
             d.threshold, d.k = config.raise_threshold, config.raise_steps
             d.clear_margin, d.clear_steps = config.raise_threshold - config.clear_threshold, config.clear_steps
             d.window = d.k
+            d._hist = deque(d._hist, maxlen=d.k)
             d._flag.reconfigure(d.risk_config())
         else:
             self.detector.threshold = float(config.raise_threshold)
@@ -599,10 +600,11 @@ def make_detector(name: str, config: RiskConfig | None = None, model=None, calib
                   env: str = "pendulum"):
     """A monitor detector by name (the seam ``monitor_core.make_detector`` calls).
 
-    Calibrated parameters come from ``calibration`` or config/early_warning.yaml;
-    for a persistence detector the monitor's RiskConfig (thresholds, windows)
-    overrides them, for the others ``config.raise_threshold`` is used only when
-    no calibration exists. ``model`` is required (features need the networks).
+    The calibration (``calibration``, else config/early_warning.yaml) supplies the
+    fitted weights and windows; the monitor's RiskConfig supplies the threshold
+    (``raise_threshold``; for persistence detectors also the clear threshold and
+    the step counts), as the node's parameters describe. Without a RiskConfig the
+    calibrated threshold is used. ``model`` is required (features need the networks).
     """
     if name not in DETECTORS:
         raise ValueError(f"unknown detector {name!r}; known: {list(DETECTORS)}")
@@ -620,9 +622,7 @@ def make_detector(name: str, config: RiskConfig | None = None, model=None, calib
         raise ValueError(f"detector {name!r} needs calibrated weights (config/early_warning.yaml); none found")
     else:
         det = {d.name: d for d in default_detectors()}[name]
-        if config is not None:
-            det.threshold = float(config.raise_threshold)
     md = MonitorDetector(det, model, env=env)
-    if config is not None and isinstance(det, PersistenceDetector) and name not in cal:
+    if config is not None:
         md.reconfigure(config)
     return md

@@ -188,7 +188,9 @@ def test_monitor_detector_reads_reports(small_model, episodes):
     fx = D.FeatureExtractor(small_model, kreiss_every=10)
     feats = fx.batch(episodes.obs[:1, :T], episodes.prev_action[:1, :T])
     cal = {"residual": {"threshold": 0.01}, "rho_persistence": {"threshold": 1.0, "k": 2, "feature": "rho"}}
-    md = D.make_detector("residual", RiskConfig(), model=small_model, calibration=cal)
+    md = D.make_detector("residual", RiskConfig(raise_threshold=0.01, clear_threshold=0.01), model=small_model,
+                         calibration=cal)
+    assert D.make_detector("residual", None, model=small_model, calibration=cal).detector.threshold == 0.01
     for t in range(T):
         rep = SimpleNamespace(obs=episodes.obs[0, t], prev_action=episodes.prev_action[0, t], tag=(0, t))
         assert md.update(rep) == pytest.approx(feats["residual"][0, t], abs=1e-9)
