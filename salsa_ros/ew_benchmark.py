@@ -333,7 +333,8 @@ def markdown(out: dict) -> str:
          f"dt = {out['dt']} s. Every episode has a torque disturbance N(0, {cfg['torque_noise']}²) N m at the plant "
          f"and sensor noise N(0, {cfg['sensor_noise']}²) rad on θ (5× on θ̇). Definitions: docs/early_warning.md.", "",
          "Each cell: recall at the calibrated 5%-FAR threshold / median lead time (steps) / per-step AUROC "
-         "('failure within H steps', nominal test steps included as negatives).", ""]
+         "('failure within H steps', nominal test steps included as negatives). What the numbers say, targets met "
+         "and missed: docs/early_warning.md, section Results.", ""]
     L.append("| scenario | events | " + " | ".join(dets) + " |")
     L.append("|---|---|" + "---|" * len(dets))
     for n in names:
