@@ -13,6 +13,8 @@ Protocol of one Pendulum episode (step t = 0 .. n_steps-1, dt = 0.05 s)
 * the controller sees o_t (the observation, possibly corrupted by an
   observation fault) and its own executed previous action a_{t-1}
   (the reset action at t = 0) and computes a_cmd_t = SALSA(o_t, a_{t-1});
+* every episode has an unmeasured torque disturbance at the plant and sensor
+  noise on the observation (``TORQUE_NOISE``, ``SENSOR_NOISE``);
 * the actuator applies a_t = fault(a_cmd_t), clipped to [-2, 2]; the
   monitor's action stream carries the *executed* a_t (the torque the plant
   received, e.g. measured at the motor), and so does the controller's
@@ -35,8 +37,8 @@ t_fail), compared with nominal episodes scored over the same window.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Callable, NamedTuple
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
