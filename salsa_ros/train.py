@@ -148,11 +148,11 @@ def make_raw_env(env_id: str, env_kwargs: dict | None = None):
     return make_env(env_id, **(env_kwargs or {}))
 
 
-def make_wrapped_env(cfg: TrainConfig, reset_action, monitor_path: str | None = None):
+def make_wrapped_env(cfg: TrainConfig, reset_action, monitor_path: str | None = None, append: bool = False):
     from stable_baselines3.common.monitor import Monitor
     from .sb3_salsa import PrevActionWrapper
     env = PrevActionWrapper(make_raw_env(cfg.env_id, cfg.env_kwargs), reset_action)
-    return Monitor(env, monitor_path) if monitor_path else env
+    return Monitor(env, monitor_path, override_existing=not append) if monitor_path else env
 
 
 def salsa_config_for(cfg: TrainConfig, env) -> SalsaConfig:
@@ -322,7 +322,7 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
     reset_action = np.asarray(scfg.reset_action)
 
     ck = latest_checkpoint(run) if resume else None
-    env = make_wrapped_env(cfg, reset_action, str(run / "monitor.csv"))
+    env = make_wrapped_env(cfg, reset_action, str(run / "monitor.csv"), append=ck is not None)
     seed_everything(cfg.seed, env)
     state: dict = {"best_mean": -np.inf, "best_step": -1}
     if ck is not None:
@@ -344,8 +344,11 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
     if remaining > 0:
         model.learn(remaining, callback=make_callbacks(cfg, run, reset_action, scfg, state),
                     reset_num_timesteps=ck is None, log_interval=1)
-    train_wall = time.time() - t1
+    train_wall = time.time() - t1 + float(state.get("train_wall_s", 0.0))  # summed over resumes
+    state["train_wall_s"] = train_wall
     (run / "state.json").write_text(json.dumps({k: float(v) for k, v in state.items()}))
+    if cfg.ship == "best" and not (run / "best.pt").exists():
+        raise FileNotFoundError(f"ship=best but {run / 'best.pt'} does not exist (eval_freq 0?)")
     model.save(str(run / "sb3_final.zip"))
 
     net = export_salsa_net(model)
