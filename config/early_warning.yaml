@@ -10,16 +10,16 @@ far: 0.05
 horizon: 20
 recommended_detector: salsa
 detectors:
-  rho: {threshold: 1.1052064231962406, threshold_swingup: 1.2739904899398609}
-  rho_a: {threshold: 1.4129059341377759, threshold_swingup: 1.9565739639928947}
+  rho: {threshold: 1.1052064231962406, threshold_swingup: 1.2739904899398609, kreiss_every: 40}
+  rho_a: {threshold: 1.4129059341377759, threshold_swingup: 1.9565739639928947, kreiss_every: 40}
   rho_persistence: {threshold: 1.0553128936527385, k: 3, feature: rho, clear_threshold: 1.0553128936527385, clear_steps: 5,
-    threshold_swingup: 1.2214321657748326}
+    threshold_swingup: 1.2214321657748326, kreiss_every: 40}
   rho_a_persistence: {threshold: 1.3592574909553858, k: 3, feature: rho_a, clear_threshold: 1.3592574909553858, clear_steps: 5,
-    threshold_swingup: 1.6466110032250971}
-  rho_trend: {threshold: 0.35402553227586075, k: 5, feature: rho_a, threshold_swingup: 0.49692375176258163}
-  kreiss: {threshold: 5.0, threshold_swingup: 5.0}
-  jac_rho: {threshold: 0.5775040654355234, threshold_swingup: 2.7553380408246335}
-  gap: {threshold: 0.09659151142733434, threshold_swingup: 0.27197481109878613}
+    threshold_swingup: 1.6466110032250971, kreiss_every: 40}
+  rho_trend: {threshold: 0.35402553227586075, k: 5, feature: rho_a, threshold_swingup: 0.49692375176258163, kreiss_every: 40}
+  kreiss: {threshold: 5.0, threshold_swingup: 5.0, kreiss_every: 40}
+  jac_rho: {threshold: 0.5775040654355234, threshold_swingup: 2.7553380408246335, kreiss_every: 40}
+  gap: {threshold: 0.09659151142733434, threshold_swingup: 0.27197481109878613, kreiss_every: 40}
   jac_gap:
     threshold: 3.121527527765843
     features: [jac_rho, gap]
@@ -30,7 +30,8 @@ detectors:
     scale: [0.4888724631843615, 0.17406778812655158, 0.5984890009691357, 0.24780245033119555]
     intercept: -0.48361631182225373
     threshold_swingup: 6.9494555093354755
-  residual: {threshold: 0.0, threshold_swingup: 0.0}
+    kreiss_every: 40
+  residual: {threshold: 0.0, threshold_swingup: 0.0, kreiss_every: 40}
   salsa:
     threshold: 0.7485000904630525
     features: [rho, rho_a, max_imag, log_kreiss, jac_rho, gap, residual, pred_diff]
@@ -48,6 +49,7 @@ detectors:
       0.5984890009691357, 0.24780245033119555, 0.9579047881465762, 0.3697263487732976]
     intercept: -0.606451460182025
     threshold_swingup: 5.064798718390521
+    kreiss_every: 40
   salsa_no_pred:
     threshold: 0.7959639465780078
     features: [rho, rho_a, max_imag, log_kreiss, jac_rho, gap, residual]
@@ -65,9 +67,10 @@ detectors:
       0.24780245033119555, 0.9579047881465762]
     intercept: -0.6064342798992791
     threshold_swingup: 5.052345018100987
-  action_diff: {threshold: 2.160409844561674, threshold_swingup: 2.9103858182373004}
-  action_norm: {threshold: 2.0, threshold_swingup: 2.0}
-  state: {threshold: 0.3413904767778838, threshold_swingup: 3.788317625032764}
+    kreiss_every: 40
+  action_diff: {threshold: 2.160409844561674, threshold_swingup: 2.9103858182373004, kreiss_every: 40}
+  action_norm: {threshold: 2.0, threshold_swingup: 2.0, kreiss_every: 40}
+  state: {threshold: 0.3413904767778838, threshold_swingup: 3.788317625032764, kreiss_every: 40}
   state_logistic:
     threshold: 1.4570485544157328
     features: [state_abs_theta, state_abs_thdot, state_state_score, state_away]
@@ -82,6 +85,7 @@ detectors:
       0.8697241541463514, 4.690835105616231]
     intercept: -0.5563245390413235
     threshold_swingup: 3.4862270388942793
+    kreiss_every: 40
   state_salsa:
     threshold: 0.4315975238392423
     features: [state_abs_theta, state_abs_thdot, state_state_score, state_away, rho, rho_a, max_imag, log_kreiss, jac_rho,
@@ -104,3 +108,4 @@ detectors:
       0.2639021988339195, 1.680547859611448, 0.5984890009691357, 0.24780245033119555, 0.9579047881465762, 0.3697263487732976]
     intercept: -0.6255666242904779
     threshold_swingup: 4.739005019450826
+    kreiss_every: 40

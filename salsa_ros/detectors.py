@@ -49,6 +49,10 @@ import numpy as np
 
 from .risk import RISK_ALARM, RISK_OK, RISK_WARN, RiskConfig, RiskFlag
 
+DEFAULT_KREISS_EVERY = 40
+"""Kreiss evaluations every this many steps, unless the calibration says otherwise (it must match the
+calibration: the held log Kreiss value is a feature of the logistic detectors)."""
+
 KREISS_CAP = 5.0
 """log Kreiss constant used where it is infinite (rho(A_t) >= 1) or above the cap (K ~ 150)."""
 
@@ -542,7 +546,7 @@ class MonitorDetector:
     the monitor's RiskConfig.
     """
 
-    def __init__(self, detector: Detector, model, env: str = "pendulum", kreiss_every: int = 10):
+    def __init__(self, detector: Detector, model, env: str = "pendulum", kreiss_every: int = DEFAULT_KREISS_EVERY):
         self.detector = detector
         self.name = detector.name
         self.features = FeatureExtractor(model, env=env, kreiss_every=kreiss_every)
@@ -621,7 +625,8 @@ def make_detector(name: str, config: RiskConfig | None = None, model=None, calib
         raise ValueError(f"detector {name!r} needs calibrated weights (config/early_warning.yaml); none found")
     else:
         det = {d.name: d for d in default_detectors()}[name]
-    md = MonitorDetector(det, model, env=env)
+    ke = int(cal.get(name, {}).get("kreiss_every", DEFAULT_KREISS_EVERY))
+    md = MonitorDetector(det, model, env=env, kreiss_every=ke)
     if config is not None:
         md.reconfigure(config)
     return md

@@ -51,7 +51,7 @@ class EWConfig:
     """H: per-step label 'failure within the next H steps'."""
     far: float = 0.05
     """False-alarm rate (fraction of nominal episodes) at which thresholds are set."""
-    kreiss_every: int = 40
+    kreiss_every: int = D.DEFAULT_KREISS_EVERY
     """Kreiss constant every this many steps (held in between, 2 s; 0: off). It costs ~20 ms
     per call where rho(A_t) < 1, so it is evaluated sparsely and only in scored windows."""
     torque_noise: float = S.TORQUE_NOISE
@@ -406,6 +406,7 @@ def write_config(cfg: EWConfig, out: dict, path: Path) -> None:
         p = _jsonable(dict(p))
         p["threshold"] = _jsonable(th[name]["upright"])
         p["threshold_swingup"] = _jsonable(th[name]["swingup"])
+        p["kreiss_every"] = int(cfg.kreiss_every)  # the features were computed so; the monitor must match
         body["detectors"][name] = p
     header = (f"# Early-warning detector defaults, calibrated by `python -m salsa_ros.benchmark early-warning "
               f"--model {cfg.model}`\n"

@@ -199,6 +199,15 @@ def test_monitor_detector_reads_reports(small_model, episodes):
         D.make_detector("residual", RiskConfig())
     with pytest.raises(ValueError, match="unknown detector"):
         D.make_detector("nope", RiskConfig(), model=small_model)
+    # a fitted logistic detector through the monitor seam equals the offline one (Kreiss sparsity from the file)
+    fx5 = D.FeatureExtractor(small_model, kreiss_every=5)
+    f5 = fx5.batch(episodes.obs[:, :T], episodes.prev_action[:, :T])
+    sal = next(d for d in _fitted_detectors(f5, T) if d.name == "salsa")
+    cal_s = {"salsa": {**json.loads(json.dumps(sal.params())), "kreiss_every": 5}}
+    ms = D.make_detector("salsa", None, model=small_model, calibration=cal_s)
+    on = [ms.update(SimpleNamespace(obs=episodes.obs[1, t], prev_action=episodes.prev_action[1, t], tag=(3, t)))
+          for t in range(T)]
+    np.testing.assert_allclose(on, sal.score_batch(f5)[1], rtol=1e-9, atol=1e-9)
     # the monitor's RiskConfig sets a persistence detector's thresholds
     mp = D.make_detector("rho_persistence", RiskConfig(raise_threshold=0.5, clear_threshold=0.4, raise_steps=2),
                          model=small_model, calibration={})
