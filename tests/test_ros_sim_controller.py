@@ -112,6 +112,10 @@ def test_realtime_mode_steps_at_its_rate_and_takes_fault_changes(ros_domain, pro
     assert sim.wait(5) == 0, sim.output()
     h.spin_for(0.3)
     assert [e.event for e in events][-1] == EpisodeEvent.TRUNCATED
-    assert len(rewards) >= 150  # 200 steps; a few may be before the subscription matched
+    assert events[-1].step == 200  # the sim's own count: Pendulum's 200-step limit
+    # Under load the reward subscription can match seconds after the first observation, so
+    # only some of the 200 rewards reach us; each is a Pendulum reward (in [-16.3, 0]).
+    assert len(rewards) >= 20
+    assert all(-16.3 <= r.data <= 0.0 for r in rewards)
     assert 2.0 < elapsed < 12.0, elapsed  # 200 steps at 50 Hz = 4 s (less what ran before t0)
     assert "faults now: zero action [0,10)" in sim.output()
