@@ -327,7 +327,10 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
     state: dict = {"best_mean": -np.inf, "best_step": -1}
     if ck is not None:
         ae_stats = json.loads((run / "ae.json").read_text())
-        model = algo_class(cfg.algo).load(str(ck), env=env, device="cpu")
+        from stable_baselines3.common.utils import ConstantSchedule
+        # learning_rate may be changed on resume (fine-tuning at a lower rate).
+        model = algo_class(cfg.algo).load(str(ck), env=env, device="cpu", custom_objects={
+            "learning_rate": cfg.learning_rate, "lr_schedule": ConstantSchedule(cfg.learning_rate)})
         rb = ck.with_name(ck.name.replace("sb3_", "sb3_replay_buffer_").replace(".zip", ".pkl"))
         if rb.exists():
             model.load_replay_buffer(str(rb))
@@ -338,6 +341,8 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
         ae_net, ae_stats = train_autoencoder(cfg, scfg, log)
         (run / "ae.json").write_text(json.dumps(ae_stats, indent=1))
         model = build_algo(cfg, env, scfg, ae_net)
+    if ck is not None and (run / "progress.csv").exists():  # SB3's CSV logger truncates: keep the earlier part
+        (run / "progress.csv").rename(run / f"progress_until_{model.num_timesteps}.csv")
     model.set_logger(configure(str(run), ["csv"]))
     remaining = cfg.steps - model.num_timesteps
     t1 = time.time()
