@@ -359,7 +359,7 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
     net = export_salsa_net(model)
     if cfg.ship == "best" and (run / "best.pt").exists():
         from . import load_model
-        net = load_model(run / "best.pt").net
+        net = load_model(run / "best.pt").net.float()  # load_model evaluates in float64; train in float32
     zl = check_zero_latent(net)._asdict()
     zl = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in zl.items()}
     prov = {

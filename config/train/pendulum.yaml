@@ -12,7 +12,7 @@ actor: [100, 100, 100]        # latent-dynamics network N(s) -> A_t (paper: acto
 critic: [100, 100, 100]       # each of TD3's two critics (paper: critic)
 encoder: [40, 40]             # autoencoder encoder hidden layers (tanh output)
 decoder: [100, 100]           # autoencoder decoder hidden layers
-ae_steps: 30000               # autoencoder Adam steps on uniform actions (prototype: MSE 3e-8)
+ae_steps: 10000               # autoencoder Adam steps on uniform actions (500 steps already give ~3e-6)
 ae_batch_size: 1024           # autoencoder batch size
 ae_lr: 0.003                  # autoencoder initial lr (cosine decay to 1e-3 of it)
 min_latent_norm: 0.0          # hinge keeping ||Enc(u)|| above this (0: off)
@@ -29,7 +29,7 @@ train_freq: 1                 # env steps per gradient phase
 gradient_steps: 1             # gradient steps per phase
 policy_delay: 2               # TD3 delayed actor update
 manifold_penalty: 10.0        # lambda * ||Enc(Dec(z')) - z'||^2 (chosen by bench/rho_phase_study.py)
-spectral_penalty: 0.0         # mu * ||A_t||_F^2
+spectral_penalty: 0.5         # mu * ||A_t||_F^2 (Pendulum default chosen by bench/rho_phase_study.py)
 sac_log_std_init: -1.0        # SAC only: initial pre-tanh log std
 eval_freq: 5000               # periodic evaluation every N steps (seeds 1000+)
 eval_episodes: 10             # episodes per periodic evaluation
