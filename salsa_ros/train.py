@@ -384,7 +384,9 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
         prov["evaluation"] = ev
         log(f"[eval] seeds 0-{cfg.final_eval_seeds - 1}: {ev['mean']:.1f} ± {ev['std']:.1f} "
             f"(min {ev['min']:.1f})")
-    prov["wall_s"] = time.time() - t0
+    prov["wall_s"] = time.time() - t0 + float(state.get("wall_s_before", 0.0))  # summed over resumes
+    (run / "state.json").write_text(json.dumps({**{k: float(v) for k, v in state.items()},
+                                                "wall_s_before": prov["wall_s"]}))
     mid = save_model(run / "model.pt", net, cfg.env_id, provenance=prov)
     log(f"[done] {run / 'model.pt'} (model_id {mid}), wall {prov['wall_s']:.0f} s")
     prov["model_id"] = mid
