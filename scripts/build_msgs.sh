@@ -9,8 +9,9 @@ PY="$VENV/bin/python"
 INC=$("$PY" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')
 NPINC=$("$PY" -c 'import numpy; print(numpy.get_include())')
 # Defect 1: the wheels' CMake files name the Python of the container they were built in.
-grep -rlE '/opt/python/cp311-cp311/(include/python3.11|lib/python3.11/site-packages/numpy/_core/include)' \
-    "$VENV/share" --include='*.cmake' 2>/dev/null | while read -r f; do
+# (grep finds nothing once they are fixed: that is not an error on a rebuild.)
+{ grep -rlE '/opt/python/cp311-cp311/(include/python3.11|lib/python3.11/site-packages/numpy/_core/include)' \
+    "$VENV/share" --include='*.cmake' 2>/dev/null || true; } | while read -r f; do
   sed -i -e "s#/opt/python/cp311-cp311/include/python3.11#$INC#g" \
          -e "s#/opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include#$NPINC#g" "$f"
 done
