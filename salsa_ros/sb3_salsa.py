@@ -118,13 +118,16 @@ def _split(salsa: SalsaNet, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tens
     return obs[..., :n], obs[..., n:]
 
 
-def _regulariser(salsa: SalsaNet, A: torch.Tensor, z_next: torch.Tensor,
+def _regulariser(salsa: SalsaNet, A: torch.Tensor, z_next: torch.Tensor, raw: torch.Tensor,
                  manifold_penalty: float, spectral_penalty: float) -> tuple[torch.Tensor, dict]:
-    """The actor-loss extras; returns (loss term, scalars to log)."""
+    """The actor-loss extras; returns (loss term, scalars to log).
+
+    ``raw`` is Dec(z') from the forward pass, so the gap costs one encoder pass.
+    """
     term = torch.zeros((), dtype=A.dtype)
     logs = {}
     if manifold_penalty > 0:
-        gap2 = (salsa.encode(salsa.decode(z_next)) - z_next).pow(2).sum(-1).mean()
+        gap2 = (salsa.encode(raw) - z_next).pow(2).sum(-1).mean()
         term = term + manifold_penalty * gap2
         logs["manifold_gap2"] = float(gap2.detach())
     if spectral_penalty > 0:
@@ -218,10 +221,11 @@ class SalsaTD3(TD3):
             self.critic.optimizer.step()
 
             if self._n_updates % self.policy_delay == 0:
-                u, A, _z, z_next, _raw = self.actor.forward_extras(replay_data.observations)
+                u, A, _z, z_next, raw = self.actor.forward_extras(replay_data.observations)
                 actor_loss = -self.critic.q1_forward(replay_data.observations, u).mean()
                 actor_losses.append(actor_loss.item())
-                reg, logs = _regulariser(self.actor.salsa, A, z_next, self.manifold_penalty, self.spectral_penalty)
+                reg, logs = _regulariser(self.actor.salsa, A, z_next, raw, self.manifold_penalty,
+                                         self.spectral_penalty)
                 for k, v in logs.items():
                     reg_logs.setdefault(k, []).append(v)
                 self.actor.optimizer.zero_grad()
@@ -291,7 +295,7 @@ class SalsaSACActor(SACActor):
         u = u * (1.0 - self.EPS)
         mean = 0.5 * (torch.log1p(u) - torch.log1p(-u))  # atanh
         log_std = self.log_std_head(s).clamp(-20.0, 2.0)
-        return mean, log_std, {"A": A, "z_next": z_next}
+        return mean, log_std, {"A": A, "z_next": z_next, "raw": raw}
 
     def forward(self, obs, deterministic: bool = False):
         mean, log_std, _ = self.get_action_dist_params(obs)
@@ -342,7 +346,7 @@ class SalsaSAC(SAC):
             def step(*a, **k):
                 ex = getattr(actor, "_last_extras", None)
                 if ex is not None:
-                    reg, _ = _regulariser(actor.salsa, ex["A"], ex["z_next"],
+                    reg, _ = _regulariser(actor.salsa, ex["A"], ex["z_next"], ex["raw"],
                                           algo.manifold_penalty, algo.spectral_penalty)
                     if reg.requires_grad:
                         reg.backward()
