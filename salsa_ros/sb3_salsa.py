@@ -278,7 +278,7 @@ class SalsaSACActor(SACActor):
         self.log_std_head = nn.Linear(cfg.obs_dim, cfg.action_dim)
         nn.init.zeros_(self.log_std_head.weight)
         nn.init.constant_(self.log_std_head.bias, float(log_std_init))
-        self._last_extras = None
+        self._last_obs = None
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -304,7 +304,7 @@ class SalsaSACActor(SACActor):
     def action_log_prob(self, obs):
         mean, log_std, extras = self.get_action_dist_params(obs)
         if torch.is_grad_enabled():  # the actor-loss call, not the no-grad target computation
-            self._last_extras = extras
+            self._last_obs = obs
         return self.action_dist.log_prob_from_params(mean, log_std)
 
 
@@ -341,16 +341,18 @@ class SalsaSAC(SAC):
             algo = self
             orig_step = opt.step
 
-            # SAC.train builds the actor loss from action_log_prob; add the
-            # regulariser's gradient just before the actor optimiser steps.
+            # SAC.train builds the actor loss from action_log_prob and has already
+            # back-propagated it (freeing that graph) when the actor optimiser steps;
+            # add the regulariser's gradient from a fresh forward on the same batch.
             def step(*a, **k):
-                ex = getattr(actor, "_last_extras", None)
-                if ex is not None:
-                    reg, _ = _regulariser(actor.salsa, ex["A"], ex["z_next"], ex["raw"],
+                obs = getattr(actor, "_last_obs", None)
+                if obs is not None:
+                    _s, _u, A, _z, z_next, raw = actor.forward_extras(obs)
+                    reg, _ = _regulariser(actor.salsa, A, z_next, raw,
                                           algo.manifold_penalty, algo.spectral_penalty)
                     if reg.requires_grad:
                         reg.backward()
-                    actor._last_extras = None
+                    actor._last_obs = None
                 return orig_step(*a, **k)
             opt.step = step
 

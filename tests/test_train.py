@@ -44,7 +44,7 @@ def test_wrapper_carries_executed_action():
 
 @pytest.mark.parametrize("algo", ["td3", "ddpg", "sac"])
 def test_sb3_actor_export_matches_load_model(tmp_path, algo):
-    cfg = _cfg(tmp_path, algo=algo, reset_action=[0.7])
+    cfg = _cfg(tmp_path, algo=algo, reset_action=[0.7], manifold_penalty=1.0, spectral_penalty=0.1)
     env = PrevActionWrapper(make_raw_env(cfg.env_id), reset_action=[0.7])
     scfg = salsa_config_for(cfg, make_raw_env(cfg.env_id))
     ae = SalsaNet(scfg)
