@@ -146,6 +146,9 @@ def _state_features_for(env: str) -> Callable[[np.ndarray], dict]:
     if env == "pendulum":
         from .ew_scenarios import pendulum_state_features
         return pendulum_state_features
+    if env == "lander":
+        from .ew_scenarios import lander_state_features
+        return lander_state_features
     return lambda obs: {}
 
 
@@ -479,14 +482,19 @@ class LogisticDetector(Detector):
 
 
 STATE_FEATURES = ("state_abs_theta", "state_abs_thdot", "state_state_score", "state_away")
+LANDER_STATE_FEATURES = ("state_abs_angle", "state_descent", "state_abs_vx", "state_height", "state_abs_angvel",
+                         "state_state_score")
 
 
-def default_detectors(k_persist: int = 3, k_trend: int = 3, persist_feature: str = "rho") -> list[Detector]:
+def default_detectors(k_persist: int = 3, k_trend: int = 3, persist_feature: str = "rho",
+                      env: str = "pendulum") -> list[Detector]:
     """The benchmark's detector set (logistic ones unfitted).
 
     ``rho_persistence`` is on rho(I + A_t), as the monitor's built-in detector of that name;
     ``rho_a_persistence`` on rho(A_t); ``persist_feature`` is the trend detector's signal.
+    ``env`` picks the state features ('pendulum' or 'lander').
     """
+    state = LANDER_STATE_FEATURES if env == "lander" else STATE_FEATURES
     return [
         FeatureThreshold("rho", "rho"),
         FeatureThreshold("rho_a", "rho_a"),
@@ -503,8 +511,8 @@ def default_detectors(k_persist: int = 3, k_trend: int = 3, persist_feature: str
         FeatureThreshold("action_diff", "action_diff"),
         FeatureThreshold("action_norm", "action_norm"),
         FeatureThreshold("state_state_score", "state"),
-        LogisticDetector(STATE_FEATURES, "state_logistic"),
-        LogisticDetector(STATE_FEATURES + SALSA_FEATURES, "state_salsa"),
+        LogisticDetector(state, "state_logistic"),
+        LogisticDetector(state + SALSA_FEATURES, "state_salsa"),
     ]
 
 

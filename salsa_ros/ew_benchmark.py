@@ -32,6 +32,7 @@ from . import ew_scenarios as S
 
 PENDULUM_SCENARIOS = ("pendulum_nominal", "pendulum_control_loss", "pendulum_gain_loss", "pendulum_bias",
                       "pendulum_delay", "pendulum_obs_noise", "pendulum_heavy")
+LANDER_SCENARIOS = ("lander_nominal", "lander_main_engine_cut", "lander_side_stuck", "lander_gravity")
 LUNAR_MODEL = "salsa_ros/models/lunarlander_hover_h4.pt"
 DEFAULT_MODEL = "salsa_ros/models/pendulum_h3.pt"
 KEY_DETECTORS = ("salsa", "state_salsa", "state_logistic", "state", "action_diff", "rho", "residual")
@@ -60,8 +61,10 @@ class EWConfig:
     """Sensor noise std on theta (rad; theta_dot 5x), every scenario."""
     seed_base: int = 0
     """Seeds: seed_base + 100000 * scenario index + offset."""
-    scenarios: list = field(default_factory=lambda: list(PENDULUM_SCENARIOS))
-    """Scenario names (pendulum_nominal is always run)."""
+    scenarios: list = field(default_factory=lambda: list(PENDULUM_SCENARIOS) + list(LANDER_SCENARIOS))
+    """Scenario names (each family's nominal scenario is always run with it)."""
+    lander_model: str = LUNAR_MODEL
+    """SALSA LunarLander-hover model file (the lander scenarios are skipped if it does not exist)."""
     persist_k: list = field(default_factory=lambda: [1, 2, 3, 5, 8])
     """Persistence windows tried on calibration seeds."""
     trend_k: list = field(default_factory=lambda: [2, 3, 5])
@@ -93,13 +96,16 @@ class Split:
 
 
 def _seeds(cfg: EWConfig, name: str, test: bool) -> np.ndarray:
-    i = PENDULUM_SCENARIOS.index(name) if name in PENDULUM_SCENARIOS else 50 + len(name)
+    i = PENDULUM_SCENARIOS.index(name) if name in PENDULUM_SCENARIOS else 10 + LANDER_SCENARIOS.index(name)
     base = cfg.seed_base + 100000 * i + (50000 if test else 0)
     return base + np.arange(cfg.n_test if test else cfg.n_cal)
 
 
 def simulate_split(cfg: EWConfig, model, fx: D.FeatureExtractor, name: str, test: bool) -> Split:
-    ep = S.simulate(name, model, _seeds(cfg, name, test), cfg.torque_noise, cfg.sensor_noise)
+    if S.SCENARIOS[name].env == "lander":
+        ep = S.simulate_lander(name, model, _seeds(cfg, name, test))
+    else:
+        ep = S.simulate(name, model, _seeds(cfg, name, test), cfg.torque_noise, cfg.sensor_noise)
     kf = ep.window_start
     if name == "pendulum_nominal":  # also scored over the swing-up window (heavy's reference)
         kf = np.where(kf >= 0, np.minimum(kf, S.HEAVY_WINDOW_START), -1)
@@ -108,7 +114,7 @@ def simulate_split(cfg: EWConfig, model, fx: D.FeatureExtractor, name: str, test
 
 def nominal_reference(splits: dict, scenario: str) -> Split:
     """The fault-free episodes a scenario's false alarms are measured on (not failed, scored alike)."""
-    nom = splits["pendulum_nominal"]
+    nom = splits[f"{S.SCENARIOS[scenario].env}_nominal"]
     ep = nom.ep
     if S.SCENARIOS[scenario].window == "swingup":
         ep = S.nominal_swingup_view(ep)
@@ -126,7 +132,7 @@ def _concat(splits: Sequence[Split]) -> tuple[dict, np.ndarray, np.ndarray, np.n
     return f, ws, we, tf
 
 
-def evaluate(det: D.Detector, sc: Split, nom: Split, threshold: float, horizon: int, dt: float) -> dict:
+def evaluate(det: D.Detector, sc: Split, nom: Split, threshold: float, horizon: int, dt: float) -> dict:  # noqa: C901
     """Test metrics of one detector on one scenario at a frozen threshold."""
     s_sc = det.score_batch(sc.f)
     s_nom = det.score_batch(nom.f)
@@ -140,7 +146,7 @@ def evaluate(det: D.Detector, sc: Split, nom: Split, threshold: float, horizon: 
            "early_alarm_fraction": float(ev.early_alarm[sc.ep.valid].mean()) if sc.ep.valid.any() else math.nan,
            "lead": M.lead_stats(ev.lead_steps, dt)}
     # per-step ranking over the scenario's episodes plus the nominal ones as extra negatives
-    if sc.ep.scenario == "pendulum_nominal":
+    if sc.ep.scenario.endswith("_nominal"):
         s_all, ws, we, tf = s_sc, sc.ws, sc.we, sc.ep.t_fail
     else:
         s_all = np.concatenate([s_sc, s_nom])
@@ -153,7 +159,10 @@ def evaluate(det: D.Detector, sc: Split, nom: Split, threshold: float, horizon: 
 
 def calibrate(cfg: EWConfig, cal: dict, dets: list) -> tuple[list, dict]:
     """Fit, choose windows and set thresholds on calibration splits only. Returns (detectors, notes)."""
-    fault = [n for n in cal if n != "pendulum_nominal"]
+    fault = [n for n in cal if not n.endswith("_nominal")]
+    window_of = {}  # window type -> a scenario scored that way
+    for n in fault:
+        window_of.setdefault(S.SCENARIOS[n].window, n)
     notes = {}
     # 1. logistic fits, pooled over every scenario's calibration episodes (nominal included)
     pooled = [cal[n] for n in cal]
@@ -199,8 +208,8 @@ def calibrate(cfg: EWConfig, cal: dict, dets: list) -> tuple[list, dict]:
     # 3. thresholds: one per detector and window type, at the FAR on nominal calibration episodes
     thresholds = {}
     for d in out:
-        thresholds[d.name] = {"upright": thr(d, "pendulum_control_loss"), "swingup": thr(d, "pendulum_heavy")}
-        d.threshold = thresholds[d.name]["upright"]
+        thresholds[d.name] = {w: thr(d, n) for w, n in window_of.items()}
+        d.threshold = thresholds[d.name].get("upright", next(iter(thresholds[d.name].values()), math.inf))
         if isinstance(d, D.PersistenceDetector):
             d.clear_margin = 0.0
             d.reset()
@@ -231,12 +240,9 @@ def _bootstrap_auroc_diff(a: D.Detector, b: D.Detector, sc: Split, nom: Split, h
     return {"diff": float(base), "ci90": [float(lo), float(hi)]}
 
 
-def run(cfg: EWConfig, log=print) -> dict:
-    from . import load_model
-    t0 = time.time()
-    model = load_model(cfg.model)
-    names = ["pendulum_nominal"] + [n for n in cfg.scenarios if n != "pendulum_nominal"]
-    fx = D.FeatureExtractor(model, env="pendulum", kreiss_every=cfg.kreiss_every)
+def run_family(cfg: EWConfig, family: str, model, names: list, dt: float, log, t0: float) -> dict:
+    """Simulate, calibrate and evaluate one environment family's scenarios."""
+    fx = D.FeatureExtractor(model, env=family, kreiss_every=cfg.kreiss_every)
     cal, test = {}, {}
     for n in names:
         cal[n] = simulate_split(cfg, model, fx, n, test=False)
@@ -244,39 +250,36 @@ def run(cfg: EWConfig, log=print) -> dict:
         log(f"[{time.time() - t0:6.1f}s] {n}: calibration {int(cal[n].ep.failed.sum())}/{int(cal[n].ep.valid.sum())} "
             f"failed, test {int(test[n].ep.failed.sum())}/{int(test[n].ep.valid.sum())} failed "
             f"(of {len(test[n].ep.seeds)} episodes)")
-    dets, notes = calibrate(cfg, cal, D.default_detectors())
-    log(f"[{time.time() - t0:6.1f}s] calibrated {len(dets)} detectors")
-    results = {}
-    leads = {}
+    dets, notes = calibrate(cfg, cal, D.default_detectors(env=family))
+    log(f"[{time.time() - t0:6.1f}s] {family}: calibrated {len(dets)} detectors")
+    results, leads = {}, {}
     for n in names:
         nom = nominal_reference(test, n)
         window = S.SCENARIOS[n].window
         results[n] = {}
         for d in dets:
-            thr = notes["thresholds"][d.name][window]
-            r = evaluate(d, test[n], nom, thr, cfg.horizon, S.DT)
+            thr = notes["thresholds"][d.name].get(window, d.threshold)
+            r = evaluate(d, test[n], nom, thr, cfg.horizon, dt)
             leads[(n, d.name)] = r.pop("_lead_steps")
             results[n][d.name] = r
-    # lead over the state baseline (events both detect)
     lead_vs_state = {}
     for n in names:
         ls = leads[(n, "state")]
         lead_vs_state[n] = {}
         for d in dets:
-            l = leads[(n, d.name)]
-            both = np.isfinite(l) & np.isfinite(ls)
+            ld = leads[(n, d.name)]
+            both = np.isfinite(ld) & np.isfinite(ls)
             lead_vs_state[n][d.name] = {"n_both": int(both.sum()),
-                                        "median_extra_steps": float(np.median(l[both] - ls[both])) if both.any() else math.nan}
-    # does SALSA add information beyond the state?
+                                        "median_extra_steps": float(np.median(ld[both] - ls[both])) if both.any() else math.nan}
     by = {d.name: d for d in dets}
     beyond_state = {}
     for n in names:
-        if n == "pendulum_nominal":
+        if n.endswith("_nominal"):
             continue
         beyond_state[n] = _bootstrap_auroc_diff(by["state_salsa"], by["state_logistic"], test[n],
                                                 nominal_reference(test, n), cfg.horizon)
     sc_info = {n: {"description": S.SCENARIOS[n].description, "failure": S.SCENARIOS[n].failure,
-                   "window": S.SCENARIOS[n].window,
+                   "window": S.SCENARIOS[n].window, "dt": dt,
                    "calibration": {"episodes": len(cal[n].ep.seeds), "valid": int(cal[n].ep.valid.sum()),
                                    "failed": int(cal[n].ep.failed.sum()),
                                    "seeds": [int(cal[n].ep.seeds[0]), int(cal[n].ep.seeds[-1])]},
@@ -284,22 +287,47 @@ def run(cfg: EWConfig, log=print) -> dict:
                             "failed": int(test[n].ep.failed.sum()),
                             "seeds": [int(test[n].ep.seeds[0]), int(test[n].ep.seeds[-1])]}}
                for n in names}
+    return {"model_id": model.model_id, "model_env": model.metadata.get("env_id"), "dt": dt, "scenarios": sc_info,
+            "detectors": {d.name: d.params() for d in dets}, "calibration_notes": notes, "results": results,
+            "lead_vs_state": lead_vs_state, "state_salsa_minus_state_auroc": beyond_state,
+            "_dets": dets, "_test": test, "_leads": leads}
+
+
+def run(cfg: EWConfig, log=print) -> dict:
+    from . import load_model
+    t0 = time.time()
+    fams = {}
     skipped = {}
-    if not Path(LUNAR_MODEL).exists():
-        skipped["lunarlander_hover_crash"] = f"{LUNAR_MODEL} does not exist in this checkout"
-    out = {"config": asdict(cfg), "model_id": model.model_id, "model_env": model.metadata.get("env_id"),
-           "dt": S.DT, "scenarios": sc_info, "skipped": skipped,
-           "detectors": {d.name: d.params() for d in dets}, "calibration_notes": notes,
-           "results": results, "lead_vs_state": lead_vs_state, "state_salsa_minus_state_auroc": beyond_state,
-           "elapsed_s": time.time() - t0}
+    pend = [n for n in cfg.scenarios if S.SCENARIOS[n].env == "pendulum"]
+    lander = [n for n in cfg.scenarios if S.SCENARIOS[n].env == "lander"]
+    if pend:
+        names = ["pendulum_nominal"] + [n for n in pend if n != "pendulum_nominal"]
+        fams["pendulum"] = run_family(cfg, "pendulum", load_model(cfg.model), names, S.DT, log, t0)
+    if lander:
+        if Path(cfg.lander_model).exists():
+            names = ["lander_nominal"] + [n for n in lander if n != "lander_nominal"]
+            fams["lander"] = run_family(cfg, "lander", load_model(cfg.lander_model), names, S.LANDER_DT, log, t0)
+        else:
+            skipped["lander_*"] = f"{cfg.lander_model} does not exist in this checkout"
+    main = fams.get("pendulum") or next(iter(fams.values()))
+    out = {"config": asdict(cfg), "model_id": main["model_id"], "model_env": main["model_env"], "dt": main["dt"],
+           "skipped": skipped,
+           "families": {f: {"model_id": v["model_id"], "model_env": v["model_env"], "dt": v["dt"],
+                            "detectors": v["detectors"], "calibration_notes": v["calibration_notes"]}
+                        for f, v in fams.items()},
+           "detectors": main["detectors"], "calibration_notes": main["calibration_notes"]}
+    for key in ("scenarios", "results", "lead_vs_state", "state_salsa_minus_state_auroc"):
+        out[key] = {k: v for f in fams.values() for k, v in f[key].items()}
+    out["elapsed_s"] = time.time() - t0
     out_dir = Path(cfg.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "early_warning.json").write_text(json.dumps(_jsonable(out), indent=1))
     (out_dir / "early_warning.md").write_text(markdown(out))
-    if cfg.config_out:
+    if cfg.config_out and "pendulum" in fams:
         write_config(cfg, out, Path(cfg.config_out))
-    if cfg.plots:
-        plot_all(cfg, dets, notes, test, leads, out_dir)
+    if cfg.plots and "pendulum" in fams:
+        p = fams["pendulum"]
+        plot_all(cfg, p["_dets"], p["calibration_notes"], p["_test"], p["_leads"], out_dir)
     log(f"[{time.time() - t0:6.1f}s] wrote {out_dir / 'early_warning.md'}")
     return out
 
@@ -326,11 +354,13 @@ def markdown(out: dict) -> str:
     cfg = out["config"]
     names = list(out["results"])
     dets = list(out["results"][names[0]])
-    L = [f"# Early warning: failure benchmark (model `{out['model_id']}`)", "",
+    fam = out.get("families", {})
+    ids = ", ".join(f"{f} `{v['model_id']}`" for f, v in fam.items()) or f"`{out['model_id']}`"
+    L = [f"# Early warning: failure benchmark (models: {ids})", "",
          f"`python -m salsa_ros.benchmark early-warning --model {cfg['model']}` — {cfg['n_cal']} calibration and "
          f"{cfg['n_test']} test episodes per scenario (disjoint seeds), H = {cfg['horizon']} steps, thresholds at "
          f"{cfg['far']:.0%} false alarms of nominal *calibration* episodes, everything below on *test* episodes. "
-         f"dt = {out['dt']} s. Every episode has a torque disturbance N(0, {cfg['torque_noise']}²) N m at the plant "
+         f"dt = {out['dt']} s (lander: {S.LANDER_DT} s, lead times in steps of each environment). Every Pendulum episode has a torque disturbance N(0, {cfg['torque_noise']}²) N m at the plant "
          f"and sensor noise N(0, {cfg['sensor_noise']}²) rad on θ (5× on θ̇). Definitions: docs/early_warning.md.", "",
          "Each cell: recall at the calibrated 5%-FAR threshold / median lead time (steps) / per-step AUROC "
          "('failure within H steps', nominal test steps included as negatives). What the numbers say, targets met "
@@ -338,7 +368,7 @@ def markdown(out: dict) -> str:
     L.append("| scenario | events | " + " | ".join(dets) + " |")
     L.append("|---|---|" + "---|" * len(dets))
     for n in names:
-        if n == "pendulum_nominal":
+        if n.endswith("_nominal"):
             continue
         r = out["results"][n]
         cells = [f"{_f(r[d]['recall'])} / {_f(r[d]['lead']['median_steps'], '{:.0f}')} / {_f(r[d]['auroc'])}"
@@ -346,7 +376,8 @@ def markdown(out: dict) -> str:
         L.append(f"| {n} | {r[dets[0]]['n_events']} | " + " | ".join(cells) + " |")
     L += ["", "Realised false alarms on test nominal episodes (fraction of episodes / alarms per hour):", "",
           "| reference | " + " | ".join(dets) + " |", "|---|" + "---|" * len(dets)]
-    for n, label in (("pendulum_control_loss", "upright"), ("pendulum_heavy", "swing-up")):
+    for n, label in (("pendulum_control_loss", "upright"), ("pendulum_heavy", "swing-up"),
+                     ("lander_main_engine_cut", "lander")):
         if n in out["results"]:
             r = out["results"][n]
             L.append(f"| nominal ({label}) | " + " | ".join(
@@ -354,7 +385,7 @@ def markdown(out: dict) -> str:
     L += ["", "AUPRC (positive rate in brackets):", "", "| scenario | " + " | ".join(dets) + " |",
           "|---|" + "---|" * len(dets)]
     for n in names:
-        if n == "pendulum_nominal":
+        if n.endswith("_nominal"):
             continue
         r = out["results"][n]
         pr = r[dets[0]]["n_pos"] / max(r[dets[0]]["n_steps"], 1)
@@ -362,7 +393,7 @@ def markdown(out: dict) -> str:
     L += ["", "Lead time over the state baseline (median of per-event differences, events both detect, steps):", "",
           "| scenario | " + " | ".join(dets) + " |", "|---|" + "---|" * len(dets)]
     for n in names:
-        if n == "pendulum_nominal":
+        if n.endswith("_nominal"):
             continue
         r = out["lead_vs_state"][n]
         L.append(f"| {n} | " + " | ".join(f"{_f(r[d]['median_extra_steps'], '{:+.0f}')} ({r[d]['n_both']})"
@@ -375,7 +406,7 @@ def markdown(out: dict) -> str:
           "| scenario | " + " | ".join(k for k in KEY_DETECTORS if k in dets) + " |",
           "|---|" + "---|" * len([k for k in KEY_DETECTORS if k in dets])]
     for n in names:
-        if n == "pendulum_nominal":
+        if n.endswith("_nominal"):
             continue
         r = out["results"][n]
         L.append(f"| {n} | " + " | ".join(
@@ -388,9 +419,11 @@ def markdown(out: dict) -> str:
                  f"failed (seeds {s['test']['seeds'][0]}–{s['test']['seeds'][1]}).")
     for k, v in out["skipped"].items():
         L.append(f"- `{k}`: skipped — {v}.")
-    ch = {k: v for k, v in out["calibration_notes"].items() if k != "thresholds"}
-    L += ["", "Windows chosen on calibration seeds: " + "; ".join(
-        f"{k}: {v['chosen']['feature']}, k = {v['chosen']['k']}" for k, v in ch.items()), ""]
+    for f, v in (fam or {"pendulum": out}).items():
+        ch = {k: c for k, c in v["calibration_notes"].items() if k != "thresholds"}
+        L += ["", f"Windows chosen on calibration seeds ({f}): " + "; ".join(
+            f"{k}: {c['chosen']['feature']}, k = {c['chosen']['k']}" for k, c in ch.items())]
+    L.append("")
     return "\n".join(L) + "\n"
 
 
@@ -404,8 +437,9 @@ def write_config(cfg: EWConfig, out: dict, path: Path) -> None:
             "detectors": {}}
     for name, p in dets.items():
         p = _jsonable(dict(p))
-        p["threshold"] = _jsonable(th[name]["upright"])
-        p["threshold_swingup"] = _jsonable(th[name]["swingup"])
+        p["threshold"] = _jsonable(th[name].get("upright", p.get("threshold")))
+        if "swingup" in th[name]:
+            p["threshold_swingup"] = _jsonable(th[name]["swingup"])
         p["kreiss_every"] = int(cfg.kreiss_every)  # the features were computed so; the monitor must match
         body["detectors"][name] = p
     header = (f"# Early-warning detector defaults, calibrated by `python -m salsa_ros.benchmark early-warning "
@@ -525,6 +559,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="salsa-benchmark early-warning", description=__doc__.split("\n")[0])
     d = EWConfig()
     p.add_argument("--model", default=d.model, help="SALSA Pendulum model file")
+    p.add_argument("--lander-model", default=d.lander_model, help="SALSA LunarLander-hover model file")
     p.add_argument("--n-cal", type=int, default=d.n_cal, help="calibration episodes per scenario")
     p.add_argument("--n-test", type=int, default=d.n_test, help="test episodes per scenario")
     p.add_argument("--horizon", type=int, default=d.horizon, help="H (steps) for per-step labels")
@@ -542,9 +577,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     bad = [s for s in scen if s not in S.SCENARIOS]
     if bad:
         p.error(f"unknown scenario(s) {bad}; known: {list(S.SCENARIOS)}")
-    if not Path(a.model).exists():
+    if any(S.SCENARIOS[n].env == "pendulum" for n in scen) and not Path(a.model).exists():
         p.error(f"model file {a.model} does not exist")
-    cfg = EWConfig(model=a.model, n_cal=a.n_cal, n_test=a.n_test, horizon=a.horizon, far=a.far,
+    cfg = EWConfig(model=a.model, lander_model=a.lander_model, n_cal=a.n_cal, n_test=a.n_test, horizon=a.horizon, far=a.far,
                    kreiss_every=a.kreiss_every, torque_noise=a.torque_noise, sensor_noise=a.sensor_noise,
                    seed_base=a.seed_base, scenarios=scen, out=a.out,
                    config_out=a.config_out, plots=not a.no_plots)

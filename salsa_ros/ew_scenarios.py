@@ -328,3 +328,112 @@ def nominal_swingup_view(ep: Episodes) -> Episodes:
     sc = SCENARIOS["pendulum_heavy"]
     return label_episodes(sc, ep.seeds, ep.obs, ep.prev_action, ep.action, ep.theta, ep.thdot,
                           ep.t_arm.copy(), np.full(len(ep.seeds), -1), ep.fault_param)
+
+
+# =========================================================================================================
+# LunarLander hovering (salsa/LunarLanderHover-v0, Box2D: one episode at a time)
+# =========================================================================================================
+LANDER_DT = 0.02
+"""LunarLander runs at 50 FPS."""
+LANDER_STEPS = 500
+"""Lander episode length in steps (10 s)."""
+LANDER_ONSET = (100, 300)
+"""Lander fault onset ~ U{100..300} steps (2-6 s, the lander is hovering by then)."""
+LANDER_WINDOW_START = 50
+"""Lander alarms count from step 50 (1 s) on."""
+
+LANDER_FAILURE = ("the hover environment terminates: the body touches anything, a leg touches the ground, "
+                  "|x| >= 1 or the lander comes to rest (salsa_ros.envs.LunarLanderHover); t_fail = the step "
+                  f"whose state has failed. Scored from step {LANDER_WINDOW_START}; episodes that fail before the "
+                  "onset are excluded")
+
+SCENARIOS.update({s.name: s for s in [
+    Scenario("lander_nominal", "lander", "no fault (false alarms)", "none",
+             "the same termination rule, no fault", window="lander", n_steps=LANDER_STEPS),
+    Scenario("lander_main_engine_cut", "lander", "main engine off (executed a[0] = -1) from onset", "main_cut",
+             LANDER_FAILURE, window="lander", n_steps=LANDER_STEPS),
+    Scenario("lander_side_stuck", "lander", "side engine stuck full on (executed a[1] = +-1, random sign) from "
+             "onset", "side_stuck", LANDER_FAILURE, window="lander", n_steps=LANDER_STEPS),
+    Scenario("lander_gravity", "lander", "gravity -10 -> g ~ U(-30, -15) from onset (heavier world)", "gravity",
+             LANDER_FAILURE, window="lander", n_steps=LANDER_STEPS),
+]})
+
+
+def lander_state_features(obs: np.ndarray) -> dict:
+    """State features for the lander: |angle|, descent speed max(0, -vy), |vx|, height y, |angular velocity|,
+    and the state score |angle| + max(0, -vy)."""
+    o = np.asarray(obs, dtype=np.float64)
+    return {"abs_angle": np.abs(o[..., 4]), "descent": np.maximum(0.0, -o[..., 3]), "abs_vx": np.abs(o[..., 2]),
+            "height": o[..., 1], "abs_angvel": np.abs(o[..., 5]),
+            "state_score": np.abs(o[..., 4]) + np.maximum(0.0, -o[..., 3])}
+
+
+def simulate_lander(scenario: Scenario | str, model, seeds, sensor_noise: float = 0.0) -> Episodes:
+    """Run lander episodes one by one (Box2D) with the model's fast path and a fault from the onset.
+
+    The environment's own dispersion noise makes episodes differ; ``sensor_noise``
+    adds N(0, s^2) to every observation component the controller and monitor see.
+    ``theta``/``thdot`` of the result hold the true body angle and angular velocity.
+    """
+    from .envs import HOVER_ID, make_env
+    sc = SCENARIOS[scenario] if isinstance(scenario, str) else scenario
+    if sc.env != "lander":
+        raise ValueError(f"simulate_lander handles lander scenarios, got env {sc.env!r}")
+    seeds = np.asarray(seeds, dtype=np.int64)
+    N, T = len(seeds), sc.n_steps
+    fast = model.fast
+    env = make_env(HOVER_ID)
+    n, m_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    obs = np.zeros((N, T, n))
+    prev_a = np.zeros((N, T, m_dim))
+    act = np.zeros((N, T, m_dim))
+    theta = np.zeros((N, T))
+    thdot = np.zeros((N, T))
+    t_onset = np.full(N, -1)
+    t_fail = np.full(N, -1)
+    param = np.full(N, np.nan)
+    for i, s in enumerate(seeds):
+        r = np.random.default_rng([int(s), 7919])
+        onset = int(r.integers(LANDER_ONSET[0], LANDER_ONSET[1] + 1))
+        if sc.fault == "side_stuck":
+            param[i] = r.choice([-1.0, 1.0])
+        elif sc.fault == "gravity":
+            param[i] = r.uniform(-30.0, -15.0)
+        if sc.fault != "none":
+            t_onset[i] = onset
+        noise = np.random.default_rng([int(s), 104729]).standard_normal((T, n)) * sensor_noise
+        o, _ = env.reset(seed=int(s))
+        if hasattr(env.unwrapped, "set_params"):
+            env.unwrapped.set_params(gravity=-10.0)
+        prev = np.asarray(model.reset_action, dtype=np.float64).copy()
+        for t in range(T):
+            seen = np.asarray(o, dtype=np.float64) + noise[t]
+            cmd = fast.step(seen, prev).action
+            a = cmd.copy()
+            active = sc.fault != "none" and t >= onset
+            if active and sc.fault == "main_cut":
+                a[0] = -1.0
+            elif active and sc.fault == "side_stuck":
+                a[1] = param[i]
+            if active and sc.fault == "gravity" and t == onset:
+                env.unwrapped.set_params(gravity=float(param[i]))
+            a = np.clip(a, fast.low, fast.high)
+            obs[i, t], prev_a[i, t], act[i, t] = seen, prev, a
+            theta[i, t], thdot[i, t] = o[4], o[5]
+            o, _, term, trunc, _ = env.step(a.astype(np.float32))
+            prev = a
+            if term:
+                t_fail[i] = t + 1 if t + 1 < T else -1
+                if t + 1 < T:  # pad: the rest is never scored
+                    obs[i, t + 1:] = seen
+                    prev_a[i, t + 1:] = a
+                    act[i, t + 1:] = a
+                    theta[i, t + 1:], thdot[i, t + 1:] = o[4], o[5]
+                break
+    env.close()
+    ws = np.full(N, LANDER_WINDOW_START)
+    early = (t_fail >= 0) & (t_fail < np.where(t_onset >= 0, t_onset, 0))
+    early |= (t_fail >= 0) & (t_fail <= LANDER_WINDOW_START)
+    ws[early] = -1
+    we = np.where(t_fail >= 0, t_fail, T)
+    return Episodes(sc.name, seeds, obs, prev_a, act, theta, thdot, np.full(N, -1), t_onset, t_fail, ws, we, param)
