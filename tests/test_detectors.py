@@ -240,3 +240,30 @@ def test_benchmark_cli_rejects_unknown_scenario(capsys):
     with pytest.raises(SystemExit):
         main(["early-warning", "--scenarios", "nope", "--model", "x.pt"])
     assert main([]) == 2
+
+
+@pytest.fixture(scope="module")
+def lander_model(tmp_path_factory):
+    from conftest import _small_net
+    from salsa_ros import load_model, save_model
+    net, _ = _small_net(obs_dim=8, action_dim=2, low=(-1.0, -1.0), high=(1.0, 1.0), ae_steps=200)
+    p = tmp_path_factory.mktemp("lander") / "lander.pt"
+    save_model(p, net, "salsa/LunarLanderHover-v0", provenance={"command": "tests", "seed": 0, "steps": 0})
+    return load_model(p)
+
+
+def test_lander_scenarios_apply_faults_and_label_failures(lander_model):
+    pytest.importorskip("Box2D")
+    ep = S.simulate_lander("lander_main_engine_cut", lander_model, np.arange(3))
+    for i in range(3):
+        on, tf = ep.t_onset[i], ep.t_fail[i]
+        assert S.LANDER_ONSET[0] <= on <= S.LANDER_ONSET[1]
+        end = tf if tf >= 0 else S.LANDER_STEPS
+        assert np.all(ep.action[i, on:end, 0] == -1.0)
+        if ep.valid[i] and tf >= 0:
+            assert ep.window_start[i] == S.LANDER_WINDOW_START and ep.window_end[i] == tf
+    again = S.simulate_lander("lander_main_engine_cut", lander_model, np.arange(1, 2))
+    np.testing.assert_array_equal(again.obs[0], ep.obs[1])
+    f = D.FeatureExtractor(lander_model, env="lander", kreiss_every=0).batch(ep.obs, ep.prev_action)
+    assert "state_descent" in f and f["state_state_score"].shape == ep.theta.shape
+    assert {d.name for d in D.default_detectors(env="lander")} == set(D.DETECTORS)
