@@ -12,7 +12,7 @@ actor: [100, 100]             # latent-dynamics network N(s) -> A_t (paper: acto
 critic: [100, 100]            # each critic (paper: critic)
 encoder: [40, 40]             # autoencoder encoder hidden layers (tanh output)
 decoder: [100, 100]           # autoencoder decoder hidden layers
-ae_steps: 30000               # autoencoder Adam steps on uniform actions (prototype: MSE 3e-8)
+ae_steps: 10000               # autoencoder Adam steps on uniform actions (500 steps already give ~3e-6)
 ae_batch_size: 1024           # autoencoder batch size
 ae_lr: 0.003                  # autoencoder initial lr (cosine decay to 1e-3 of it)
 min_latent_norm: 0.0          # hinge keeping ||Enc(u)|| above this (0: off)
