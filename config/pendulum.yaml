@@ -15,11 +15,19 @@ monitor:
     output_prefix: /salsa
     qos_reliability: reliable
     qos_depth: 100             # deep: a burst is evaluated late rather than dropped
-    detector: rho_persistence
-    raise_threshold: 1.0       # rho(I + A_t) above this counts towards raising at_risk
-    clear_threshold: 0.98      # below this counts towards clearing it
-    raise_steps: 5             # 0.25 s at Pendulum's 20 Hz
-    clear_steps: 10
+    # Risk detector, calibrated for pendulum_h3.pt (model 6757dd0a0057) by
+    # `python -m salsa_ros.benchmark early-warning --model salsa_ros/models/pendulum_h3.pt`
+    # on calibration seeds only (config/early_warning.yaml, results on disjoint test seeds in
+    # bench/results/early_warning.md). 'salsa' is a logistic combination of rho(I+A), rho(A),
+    # Im, Kreiss, action-Jacobian radius, manifold gap and action residual; its score is in
+    # log-odds and 0.565 alarms on 5% of nominal calibration episodes. For the plain rho
+    # threshold use: detector rho_persistence, raise/clear_threshold 1.1315, raise_steps 1
+    # (rho(I+A) of this model sits near 1.0 upright, so 1.0 would alarm all the time).
+    detector: salsa
+    raise_threshold: 0.565
+    clear_threshold: 0.565
+    raise_steps: 1
+    clear_steps: 5
     kreiss_every: 20
     action_diagnostics: true
     diagnostics_rate: 1.0

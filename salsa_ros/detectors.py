@@ -598,13 +598,45 @@ class MonitorDetector:
         self.detector.reset()
 
 
-def load_calibration(path=None) -> dict:
-    """The calibrated detectors of config/early_warning.yaml ({name: params})."""
+def default_calibration_path():
+    """config/early_warning.yaml: in the source tree, else in an installed package's share/ directory."""
+    from pathlib import Path
+    src = Path(__file__).resolve().parent.parent / "config" / "early_warning.yaml"
+    if src.is_file():
+        return src
+    try:  # a colcon install: share/salsa_ros/config/early_warning.yaml
+        from ament_index_python.packages import get_package_share_directory
+        share = Path(get_package_share_directory("salsa_ros")) / "config" / "early_warning.yaml"
+        if share.is_file():
+            return share
+    except Exception:  # noqa: BLE001 - no ament index (pip install): fall through
+        pass
+    return src
+
+
+def load_calibration(path=None, model_id: str | None = None) -> dict:
+    """The calibrated detectors of a calibration file ({name: params}).
+
+    With ``model_id``, refuse a file calibrated for another model: the fitted
+    weights and thresholds are in that model's feature units and mean nothing
+    for another one.
+    """
     import yaml
     from pathlib import Path
-    p = Path(path) if path else Path(__file__).resolve().parent.parent / "config" / "early_warning.yaml"
-    with open(p) as fh:
-        return (yaml.safe_load(fh) or {}).get("detectors", {})
+    p = Path(path) if path else default_calibration_path()
+    try:
+        with open(p) as fh:
+            doc = yaml.safe_load(fh) or {}
+    except OSError as e:
+        raise ValueError(f"cannot read detector calibration {p}: {e.strerror}") from None
+    except yaml.YAMLError as e:
+        raise ValueError(f"detector calibration {p} is not valid YAML: {str(e).splitlines()[0]}") from None
+    cal_id = doc.get("model_id")
+    if model_id is not None and cal_id is not None and str(cal_id) != str(model_id):
+        raise ValueError(f"detector calibration {p} was made for model {cal_id}, not {model_id}; "
+                         f"recalibrate with `salsa-benchmark early-warning --model ...` or use detector "
+                         f"rho_persistence")
+    return doc.get("detectors", {})
 
 
 def make_detector(name: str, config: RiskConfig | None = None, model=None, calibration: dict | None = None,

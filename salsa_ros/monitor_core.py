@@ -212,18 +212,22 @@ def available_detectors() -> list[str]:
     return names
 
 
-def make_detector(name: str, config: RiskConfig):
-    """The risk detector called ``name`` (ValueError naming the known ones if unknown)."""
+def make_detector(name: str, config: RiskConfig, model=None, calibration_file: str | None = None):
+    """The risk detector called ``name`` (ValueError naming the known ones if unknown).
+
+    Detectors other than the built-in ``rho_persistence`` come from
+    ``salsa_ros.detectors``; they need the model (their features use its
+    networks) and the calibration file (``config/early_warning.yaml`` by default),
+    which must have been made for this model.
+    """
     config.validate()
     if name == RhoPersistenceDetector.name:
         return RhoPersistenceDetector(config)
-    try:
-        from . import detectors
-    except ImportError:
-        detectors = None
-    if detectors is not None and hasattr(detectors, "make_detector"):
-        return detectors.make_detector(name, config)
-    raise ValueError(f"unknown detector {name!r}; known: {available_detectors()}")
+    from . import detectors
+    if name not in detectors.DETECTORS:
+        raise ValueError(f"unknown detector {name!r}; known: {available_detectors()}")
+    cal = detectors.load_calibration(calibration_file or None, model_id=getattr(model, "model_id", None))
+    return detectors.make_detector(name, config, model=model, calibration=cal)
 
 
 # --- numpy evaluation of one step ------------------------------------------------------------------------
@@ -351,13 +355,14 @@ class StabilityMonitor:
 
     def __init__(self, model, risk_config: RiskConfig | None = None, kreiss_every: int = 50,
                  detector: str = RhoPersistenceDetector.name, stale_timeout: float = 2.0,
-                 action_diagnostics: bool = True, imag_tol: float = IMAG_TOL):
+                 action_diagnostics: bool = True, imag_tol: float = IMAG_TOL, calibration_file: str | None = None):
         self.model = model
+        self.calibration_file = calibration_file
         self.fast = model.fast
         self.obs_dim, self.action_dim = int(model.obs_dim), int(model.action_dim)
         self.model_id = str(model.model_id)
         self.risk_config = risk_config or RiskConfig()
-        self.detector = make_detector(detector, self.risk_config)
+        self.detector = make_detector(detector, self.risk_config, model, calibration_file)
         self.kreiss_every = self._check_kreiss_every(kreiss_every)
         self.stale_timeout = self._check_stale_timeout(stale_timeout)
         self.action_diagnostics = bool(action_diagnostics)
@@ -407,7 +412,7 @@ class StabilityMonitor:
         st = self._check_stale_timeout(stale_timeout) if stale_timeout is not None else self.stale_timeout
         new_det = None
         if detector is not None and detector != self.detector.name:
-            new_det = make_detector(detector, cfg)
+            new_det = make_detector(detector, cfg, self.model, self.calibration_file)
         if new_det is not None:
             self.detector = new_det
         elif risk_config is not None:

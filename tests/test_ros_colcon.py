@@ -77,9 +77,11 @@ def test_ros2_run_equivalent_starts_installed_nodes(install, ros_domain, procs, 
     rho = h.collect(Float64, "/salsa/spectral_radius")
     diag = h.collect(DiagnosticArray, "/diagnostics")
     params = str(share / "config" / "pendulum.yaml")
-    model = ["-p", f"model_file:={ros_model_path}"]
+    # No model_file override: the parameter file's repo-relative salsa_ros/models/pendulum_h3.pt does
+    # not exist in cwd, so it must resolve to the installed shipped model, and the monitor's calibrated
+    # detector must find config/early_warning.yaml in the install's share/ directory.
     started = []
-    for name, extra in (("monitor", model), ("controller", model), ("sim", ["-p", "max_episodes:=1"])):
+    for name, extra in (("monitor", []), ("controller", []), ("sim", ["-p", "max_episodes:=1"])):
         cmd = [str(exes[name]), "--ros-args", "--params-file", params, *extra]
         started.append(procs(cmd, ros_domain, name, extra_env={k: env[k] for k in
                                                                ("AMENT_PREFIX_PATH", "PYTHONPATH", "LD_LIBRARY_PATH")},
@@ -90,6 +92,7 @@ def test_ros2_run_equivalent_starts_installed_nodes(install, ros_domain, procs, 
     assert sim.wait(5) == 0, sim.output()
     h.spin_for(0.3)
     assert len(rho) >= 30, (len(rho), mon.output())  # it publishes (a loaded test process may miss some)
+    assert "monitoring model 6757dd0a0057" in mon.output() and "detector salsa" in mon.output(), mon.output()
     for p in (mon, ctl):
         assert p.sigint(20) == 0, p.output()
         assert "Traceback" not in p.output()

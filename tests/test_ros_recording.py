@@ -26,7 +26,7 @@ def test_recorded_bags_open_in_analyze_and_match_published(ros_domain, procs, ha
     sim = procs(node_cmd("sim_node", "--params-file", PARAMS, "-p", "max_episodes:=1", "-p", "seed:=3",
                          "-p", f"record_path:={sim_bag}"), ros_domain, "sim")
     assert sim.wait_for_output("lockstep mode", 60), sim.output()
-    margs = ["--params-file", PARAMS, "-p", f"model_file:={ros_model_path}"]
+    margs = ["--params-file", PARAMS, "-p", f"model_file:={ros_model_path}", "-p", "detector:=rho_persistence"]
     mon = procs(node_cmd("monitor_node", *margs, "-p", f"record_path:={mon_bag}"), ros_domain, "monitor")
     assert mon.wait_for_output("monitoring model", 60), mon.output()
     ctl = procs(node_cmd("controller_node", *margs), ros_domain, "controller")

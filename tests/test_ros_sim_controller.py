@@ -65,7 +65,8 @@ def test_lockstep_run_equals_offline_loop_with_faults(ros_domain, procs, harness
     sim = procs(node_cmd("sim_node", *sim_args), ros_domain, "sim")
     assert sim.wait_for_output("lockstep mode", 60), sim.output()
     h.spin_for(1.0)
-    model_args = ["--params-file", PARAMS, "-p", f"model_file:={ros_model_path}"]
+    # a test model: the parameter file's calibrated 'salsa' detector belongs to the shipped model
+    model_args = ["--params-file", PARAMS, "-p", f"model_file:={ros_model_path}", "-p", "detector:=rho_persistence"]
     mon = procs(node_cmd("monitor_node", *model_args), ros_domain, "monitor")
     assert mon.wait_for_output("monitoring model", 60), mon.output()
     ctl = procs(node_cmd("controller_node", *model_args), ros_domain, "controller")
@@ -83,9 +84,9 @@ def test_lockstep_run_equals_offline_loop_with_faults(ros_domain, procs, harness
     assert len(reports) >= 100, len(reports)  # KEEP_LAST 10: a loaded test process may miss some
     got = np.array([r.spectral_radius for r in reports])
     assert np.all(np.min(np.abs(got[:, None] - rhos[None, :]), axis=1) < 1e-9)
-    # the parameter file was applied (raise_steps 5 in pendulum.yaml, default 3)
-    assert h.get_parameters("monitor", ["raise_steps", "clear_threshold"]) == {"raise_steps": 5,
-                                                                               "clear_threshold": 0.98}
+    # the parameter file was applied (clear_steps 5 and clear_threshold 0.565 in pendulum.yaml; defaults 5, 1.0)
+    assert h.get_parameters("monitor", ["raise_steps", "clear_threshold"]) == {"raise_steps": 1,
+                                                                               "clear_threshold": 0.565}
     for p in (ctl, mon):
         assert p.sigint(20) == 0, p.output()
         assert "Traceback" not in p.output()

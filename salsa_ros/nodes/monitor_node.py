@@ -56,9 +56,13 @@ class MonitorNode(Node):
                                      "evaluated late rather than dropped.", imin=1, imax=10000,
                                     read_only=True))
         P("raise_threshold", 1.0, describe("Risk score (rho(I+A_t) for rho_persistence) above which a step "
-                                           "counts towards raising the flag.", fmin=0.0, fmax=100.0))
+                                           "counts towards raising the flag (logistic detectors: log-odds, may be "
+                                           "negative).", fmin=-100.0, fmax=100.0))
         P("clear_threshold", 1.0, describe("Score below which a step counts towards clearing (<= raise_threshold).",
-                                           fmin=0.0, fmax=100.0))
+                                           fmin=-100.0, fmax=100.0))
+        P("calibration_file", "", describe("Detector calibration YAML for detectors other than rho_persistence "
+                                           "('' = config/early_warning.yaml of this package). It must have been "
+                                           "made for the loaded model.", read_only=True))
         P("raise_steps", 3, describe("Consecutive steps above raise_threshold to raise the flag.", imin=1, imax=100000))
         P("clear_steps", 5, describe("Consecutive steps below clear_threshold to clear it.", imin=1, imax=100000))
         P("detector", "rho_persistence", describe("Risk detector driving at_risk.",
@@ -85,7 +89,8 @@ class MonitorNode(Node):
                            expected_action_dim=g("expected_action_dim") or None)
         self.core = StabilityMonitor(model, self._risk_config({}), kreiss_every=g("kreiss_every"),
                                      detector=g("detector"), stale_timeout=g("stale_timeout"),
-                                     action_diagnostics=g("action_diagnostics"))
+                                     action_diagnostics=g("action_diagnostics"),
+                                     calibration_file=g("calibration_file") or None)
         in_qos = qos(g("qos_reliability"), g("qos_depth"))
         out_qos = qos("reliable", g("qos_depth"))
         pre = g("output_prefix").rstrip("/")
