@@ -62,6 +62,14 @@ def as_array(values) -> array:
     return array("d", np.ascontiguousarray(values, dtype=np.float64).reshape(-1).tobytes())
 
 
+def _usage(node_cls, name: str) -> str:
+    import inspect
+    doc = inspect.getdoc(sys.modules[node_cls.__module__]) or ""
+    return (f"usage: ros2 run salsa_ros {name} [--ros-args -p NAME:=VALUE ... | --params-file FILE]\n\n{doc}\n\n"
+            f"Parameters, with descriptions and ranges: `ros2 param describe /{name} <name>` on a running node, "
+            f"or config/*.yaml.")
+
+
 def spin_main(node_cls, args=None, name: str = "node", until_done: bool = False) -> int:
     """Jazzy main(): init, build the node, spin, clean up; returns the exit code.
 
@@ -75,6 +83,12 @@ def spin_main(node_cls, args=None, name: str = "node", until_done: bool = False)
 
     from ..model_file import ModelFileError
 
+    argv = sys.argv[1:] if args is None else list(args)
+    user_args = argv[:argv.index("--ros-args")] if "--ros-args" in argv else argv
+    if "-h" in user_args or "--help" in user_args:
+        # Answer --help without joining the ROS graph: no DDS traffic for a usage question.
+        print(_usage(node_cls, name))
+        return 0
     rclpy.init(args=args)
     node = None
     code = 0
