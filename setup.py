@@ -19,7 +19,7 @@ setup(
     ],
     install_requires=["numpy", "scipy", "torch", "pyyaml"],
     extras_require={"train": ["gymnasium[box2d]", "stable-baselines3", "tqdm"],
-                    "record": ["mcap-ros2-support"], "plot": ["matplotlib"]},
+                    "record": ["mcap-ros2-support", "rosbags"], "plot": ["matplotlib"]},
     zip_safe=False,
     maintainer="salsa_ros developers",
     maintainer_email="salsa-ros@example.com",
