@@ -15,9 +15,9 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- torch, gymnasium, stable-baselines3 and mcap have no rosdep keys on Jazzy; install them with pip (see README). -->
-  <exec_depend>python3-pytorch-pip</exec_depend>
-  <exec_depend>python3-gymnasium-pip</exec_depend>
+  <!-- torch (2.13.0), gymnasium, stable-baselines3, mcap-ros2-support and rosbags are installed
+       with pip (requirements.txt); they are not declared here because we could not verify rosdep
+       keys for them on Jazzy. -->
 
   <test_depend>python3-pytest</test_depend>
 
