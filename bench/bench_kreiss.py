@@ -1,6 +1,8 @@
 """Benchmark kreiss_constant on random non-normal matrices with rho < 1.
 
 Usage: OMP_NUM_THREADS=1 python bench/bench_kreiss.py [--reps 30] [--json out.json]
+       [--module path/to/other/kreiss.py]   (e.g. a baseline from
+       `git show HEAD~:salsa_ros/stability/kreiss.py > /tmp/k0.py`)
 Baselines measured in the same run: one complex n x n SVD, one 2n x 2n
 generalized eigensolve (the level-set certificate), and a naive dense-grid
 estimate (64 radii x 128 angles of batched SVDs, not certified).
@@ -22,9 +24,16 @@ import numpy as np  # noqa: E402
 import scipy.linalg as sla  # noqa: E402
 
 _P = pathlib.Path(__file__).resolve().parents[1] / "salsa_ros" / "stability" / "kreiss.py"
-_spec = importlib.util.spec_from_file_location("_kreiss", _P)  # no torch import needed
-_m = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(_m)
+
+
+def _load(path):
+    spec = importlib.util.spec_from_file_location("_kreiss", path)  # no torch import needed
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+_m = _load(_P)
 
 
 def _matrix(rng, n):
@@ -55,7 +64,13 @@ def main():
     ap.add_argument("--reps", type=int, default=30)
     ap.add_argument("--sizes", type=int, nargs="+", default=[3, 8, 16])
     ap.add_argument("--json", type=str, default=None)
+    ap.add_argument("--module", type=str, default=None,
+                    help="benchmark this kreiss.py file instead of the package's")
     a = ap.parse_args()
+    global _m
+    if a.module:
+        _m = _load(a.module)
+        print(f"module: {a.module}")
     rng = np.random.default_rng(0)
     rows = []
     hdr = (f"{'n':>3} {'median ms':>10} {'p90 ms':>8} {'evals med':>9} {'eigs med':>8} "
@@ -92,7 +107,8 @@ def main():
               f"{row['K_median']:>8.4f} {row['grid_excess_ratio_min']:>9.4f}")
     if a.json:
         with open(a.json, "w") as f:
-            json.dump(dict(rows=rows, omp_threads=os.environ.get("OMP_NUM_THREADS")), f, indent=1)
+            json.dump(dict(rows=rows, omp_threads=os.environ.get("OMP_NUM_THREADS"),
+                           module=str(a.module or _P)), f, indent=1)
 
 
 if __name__ == "__main__":

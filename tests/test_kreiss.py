@@ -175,3 +175,32 @@ def test_kreiss_matrix_theorem(n, rho, skew, seed, cplx):
     assert 1.0 <= K
     assert K <= S * (1 + 1e-6)
     assert S <= math.e * n * K * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("n, seed, cplx", [(3, 11, False), (4, 12, True), (5, 13, False), (6, 14, False),
+                                           (6, 15, True)])
+def test_random_nonnormal_vs_brute_tight(n, seed, cplx):
+    # real inputs take the real-QZ level-set path, complex ones the complex
+    # one; both must meet the brute-force reference to 1e-6 relative
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((n, n)) + 2.0 * np.triu(rng.standard_normal((n, n)), 1)
+    if cplx:
+        A = A + 1j * rng.standard_normal((n, n))
+    A *= 0.9 / np.max(np.abs(np.linalg.eigvals(A)))
+    K = kreiss_constant(A)
+    B = brute_kreiss(A)
+    assert K >= B * (1 - 1e-9)
+    assert K == pytest.approx(B, rel=1e-6)
+
+
+def test_real_and_complex_dtype_agree():
+    rng = np.random.default_rng(21)
+    A = rng.standard_normal((7, 7)) + 3.0 * np.triu(rng.standard_normal((7, 7)), 1)
+    A *= 0.95 / np.max(np.abs(np.linalg.eigvals(A)))
+    r1 = kreiss_constant_details(A)
+    r2 = kreiss_constant_details(A.astype(complex))
+    assert r1.value == pytest.approx(r2.value, rel=1e-9)
+    assert r1.lower <= r1.upper <= r1.lower * (1 + 1e-6)
+    z = r1.z_argmax
+    g = (abs(z) - 1) / np.linalg.svd(z * np.eye(7) - A, compute_uv=False)[-1]
+    assert g == pytest.approx(r1.value, rel=1e-12)

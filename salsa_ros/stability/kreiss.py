@@ -9,11 +9,13 @@ power-bounded but strongly non-normal propagator from a benign one.
 """
 from __future__ import annotations
 
+import cmath
 import math
 from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg as sla
+from scipy.linalg import lapack as _lapack
 
 __all__ = ["KreissResult", "kreiss_constant", "kreiss_constant_details"]
 
@@ -24,6 +26,7 @@ MARGINAL_TOL = 1e-12
 #: Lowest radius r = 1 + MARGINAL_DELTA searched when rho(M) is marginal.
 MARGINAL_DELTA = 1e-6
 _MAX_NODES = 400
+_GRID6 = np.linspace(-np.pi, np.pi, 6, endpoint=False) + np.pi / 6
 
 
 class KreissResult(NamedTuple):
@@ -61,11 +64,21 @@ def _validate(M, name="M") -> np.ndarray:
 class _Problem:
     """sigma_min(zI - T) on circles, for T the complex Schur form of M."""
 
-    def __init__(self, T: np.ndarray):
+    def __init__(self, T: np.ndarray, M0: np.ndarray | None = None):
         self.T = T
         self.n = T.shape[0]
         self.eye = np.eye(self.n)
         self.TH = T.conj().T
+        self.negT = np.asfortranarray(-T)
+        # the level-set pencil is unitarily similar for T and for M itself:
+        # a real M gives a real pencil (real QZ, ~4x cheaper than complex)
+        if M0 is None:
+            M0 = T
+        self.real = not np.iscomplexobj(M0)
+        self.M0 = M0
+        self.M0H = M0.conj().T
+        n2 = 2 * self.n
+        self._lwork = max(64 * n2, 1)
         self.n_evals = 0
         self.n_eigs = 0
         lam = np.diag(T)
@@ -85,14 +98,44 @@ class _Problem:
         return s
 
     def sig_d(self, r: float, th: float):
-        """sigma_min and d sigma / d theta at z = r e^{i th}."""
-        z = r * np.exp(1j * th)
-        U, s, Vh = np.linalg.svd(z * self.eye - self.T)
+        """sigma_min, d sigma/d theta, d sigma/d r and d^2 sigma/d theta^2
+        at z = r e^{i th} (first and second order perturbation theory of a
+        simple singular value, from the full SVD)."""
+        e = cmath.exp(1j * th)
+        z = r * e
+        A = self.negT.copy(order="F")
+        A.flat[:: self.n + 1] += z
+        U, s, Vh, info = _lapack.zgesdd(A, overwrite_a=1)
+        if info != 0:  # pragma: no cover - fall back to numpy's driver
+            U, s, Vh = np.linalg.svd(z * self.eye - self.T)
         self.n_evals += 1
-        w = np.vdot(U[:, -1], Vh[-1].conj())  # u^H v; d sigma = Re(u^H dA v)
-        self._record(r, np.array([th]), s[-1:])
-        e = np.exp(1j * th)
-        return s[-1], float(np.real(1j * z * w)), float(np.real(e * w))
+        vh = Vh[-1]  # conj(v)
+        sn = float(s[-1])
+        iz = 1j * z
+        p = iz * np.conj(vh @ U)  # a_jn = u_j^H A' v_n, A' = i z I
+        q = iz.conjugate() * (Vh @ U[:, -1])  # conj(a_nj), a_nj = u_n^H A' v_j
+        w = p[-1] / iz  # u^H v; d sigma = Re(u^H dA v)
+        self._record1(r, th, sn)
+        if sn > 0.0:
+            sj = s[:-1]
+            pp, qq = p[:-1], q[:-1]
+            t1 = pp + qq
+            t2 = pp - qq
+            d2 = ((-z * w).real
+                  + float(np.dot((t1.real ** 2 + t1.imag ** 2), 0.5 / np.minimum(sn - sj, -1e-300)))
+                  + float(np.dot((t2.real ** 2 + t2.imag ** 2), 0.5 / (sn + sj)))
+                  + p[-1].imag ** 2 / sn)
+        else:
+            d2 = math.nan
+        return sn, (iz * w).real, (e * w).real, d2
+
+    def _record1(self, r, th, s):
+        if r > 1.0 and s > 0.0:
+            g = (r - 1.0) / s
+            if g > self.best[0]:
+                self.best = (g, complex(r * np.exp(1j * th)))
+        elif r > 1.0 and self.best[0] < math.inf:
+            self.best = (math.inf, complex(r * np.exp(1j * th)))
 
     def _record(self, r, th, s):
         # any evaluated point gives a valid lower bound (r-1)/sigma <= K
@@ -105,29 +148,35 @@ class _Problem:
 
     # -- inner problem ---------------------------------------------------------
     def refine_theta(self, r: float, th: float, s0: float):
-        """Local min of sigma_min over theta (safeguarded secant on d/dtheta)."""
-        s, d, dr = self.sig_d(r, th)
-        best_s, best_t, best_dr = s, th, dr
-        step = -np.sign(d) * 1e-4 if d != 0 else 0.0
-        t_prev, d_prev = th, d
-        for _ in range(10):
-            if step == 0.0:
+        """Local min of sigma_min over theta (safeguarded Newton on d/dtheta,
+        exact second derivative from the SVD)."""
+        s, d, dr, d2 = self.sig_d(r, th)
+        t = th
+        walk = 1e-3
+        for _ in range(12):
+            if d == 0.0:
                 break
-            t = t_prev + step
-            s, d, dr = self.sig_d(r, t)
-            if s < best_s:
-                best_s, best_t, best_dr = s, t, dr
-            denom = d - d_prev
-            if denom * step > 0:  # positive curvature: secant (Newton) step
-                new = -d * step / denom
+            if d2 > 0.0 and math.isfinite(d2):
+                step = -d / d2
+                # predicted decrease d^2 / (2 d2) negligible: converged
+                if d * d <= 2e-14 * d2 * s:
+                    break
             else:  # concave locally: walk downhill
-                new = -np.sign(d) * 4 * abs(step)
-            new = float(np.clip(new, -0.3, 0.3))
-            t_prev, d_prev, step = t, d, new
-            if abs(step) < 1e-11:
+                step = -math.copysign(walk, d)
+                walk = min(4.0 * walk, 0.3)
+            step = min(max(step, -0.3), 0.3)
+            if abs(step) < 1e-12:
                 break
-        self.last_dr = best_dr
-        return best_s, best_t
+            for _bt in range(6):
+                sn, dn, drn, d2n = self.sig_d(r, t + step)
+                if sn <= s:
+                    break
+                step *= 0.5
+            if sn > s:
+                break
+            t, s, d, dr, d2 = t + step, sn, dn, drn, d2n
+        self.last_dr = dr
+        return s, t
 
     def crossings(self, r: float, gamma: float) -> np.ndarray:
         """Angles on |z| = r where some singular value of zI - T equals gamma.
@@ -139,18 +188,35 @@ class _Problem:
         row is conj(z) I - T^H = (zI - T)^H applied to v equals gamma u.
         """
         n = self.n
-        A = np.zeros((2 * n, 2 * n), complex)
-        B = np.zeros((2 * n, 2 * n), complex)
-        A[:n, :n] = self.T
-        A[:n, n:] = gamma * self.eye
-        A[n:, n:] = r * r * self.eye
-        B[:n, :n] = self.eye
-        B[n:, :n] = gamma * self.eye
-        B[n:, n:] = self.TH
+        dt = float if self.real else complex
+        A = np.zeros((2 * n, 2 * n), dt, order="F")
+        B = np.zeros((2 * n, 2 * n), dt, order="F")
+        A[:n, :n] = self.M0
+        idx = np.arange(n)
+        A[idx, n + idx] = gamma
+        A[n + idx, n + idx] = r * r
+        B[idx, idx] = 1.0
+        B[n + idx, idx] = gamma
+        B[n:, n:] = self.M0H
         self.n_eigs += 1
-        ab = sla.eigvals(A, B, homogeneous_eigvals=True, check_finite=False,
-                         overwrite_a=True)
-        al, be = ab[0], ab[1]
+        if self.real:
+            ar, ai, be, _, _, _, info = _lapack.dggev(
+                A, B, compute_vl=0, compute_vr=0, lwork=self._lwork, overwrite_a=1, overwrite_b=1)
+            al = ar + 1j * ai
+        else:
+            al, be, _, _, _, info = _lapack.zggev(
+                A, B, compute_vl=0, compute_vr=0, lwork=self._lwork, overwrite_a=1, overwrite_b=1)
+        if info != 0:  # pragma: no cover - QZ failure: retry through scipy
+            A2 = np.zeros((2 * n, 2 * n), complex)
+            B2 = np.zeros((2 * n, 2 * n), complex)
+            A2[:n, :n] = self.T
+            A2[:n, n:] = gamma * self.eye
+            A2[n:, n:] = r * r * self.eye
+            B2[:n, :n] = self.eye
+            B2[n:, :n] = gamma * self.eye
+            B2[n:, n:] = self.TH
+            ab = sla.eigvals(A2, B2, homogeneous_eigvals=True, check_finite=False)
+            al, be = ab[0], ab[1]
         ok = np.abs(be) > 1e-300
         z = al[ok] / be[ok]
         # eigenvalues off the circle come in pairs (z, r^2/conj z); genuine
@@ -158,7 +224,7 @@ class _Problem:
         on = np.abs(np.abs(z) / r - 1.0) < 1e-6
         return np.sort(np.angle(z[on]))
 
-    def h_cert(self, r: float, tau: float, seeds):
+    def h_cert(self, r: float, tau: float, seeds, full: bool = True):
         """(h_est, theta, lower): h_est = sigma_min at theta (>= h(r)) and a
         certified lower bound h(r) >= lower = h_est (1 - tau).
 
@@ -167,8 +233,16 @@ class _Problem:
         positive at theta, hence everywhere; otherwise the midpoints of the
         arcs between crossings contain a point of every sublevel arc.
         """
-        th = np.concatenate([np.asarray(seeds, float), self.eig_angles,
-                             np.linspace(-np.pi, np.pi, 6, endpoint=False) + np.pi / 6])
+        if full or len(seeds) == 0:
+            th = np.concatenate([np.asarray(seeds, float), self.eig_angles, _GRID6])
+        else:
+            # bisection nodes: the neighbours' minimisers are near-optimal
+            # seeds; a wrong local minimum is caught by the level-set test
+            # below (crossings), so globality does not rest on the seeds.
+            th = np.asarray(seeds, float)
+        if self.real:
+            # sigma_min(conj(z) I - M) = sigma_min(z I - M) for real M
+            th = np.unique(np.abs(th))
         s = self.sig_batch(r, th)
         k = int(np.argmin(s))
         h, t = self.refine_theta(r, th[k], s[k])
@@ -321,7 +395,8 @@ def kreiss_constant_details(M, rtol: float = 1e-6) -> KreissResult:
         # normal: ||R(z)|| = 1/dist(z, spec), (r-1)/(r-rho) < 1 -> 1 at inf
         return KreissResult(1.0, inf_z, 1.0, 1.0, 0, 0)
 
-    P = _Problem(T)
+    M0 = a.real.copy() if not np.any(a.imag) else a
+    P = _Problem(T, M0)
     sv = np.linalg.svd(T, compute_uv=False)
     normM = float(sv[0])
     normM2 = float(np.linalg.norm(T @ T, 2))
@@ -334,13 +409,13 @@ def kreiss_constant_details(M, rtol: float = 1e-6) -> KreissResult:
     def L():
         return max(1.0, P.best[0])
 
-    def add(r, seeds=()):
+    def add(r, seeds=(), full=True):
         if r in nodes:
             return
         rs = sorted(nodes)
         j = int(np.searchsorted(rs, r))
         near = [nodes[rs[i]][1] for i in (j - 1, j) if 0 <= i < len(rs)]
-        nodes[r] = P.h_cert(r, tau, list(seeds) + near)
+        nodes[r] = P.h_cert(r, tau, list(seeds) + near, full)
 
     def g_node(r):
         return (r - 1.0) / nodes[r][0] if nodes[r][0] > 0 else math.inf
@@ -424,19 +499,34 @@ def kreiss_constant_details(M, rtol: float = 1e-6) -> KreissResult:
             if rr > r_lo:
                 add(rr)
 
+    iv_cache: dict = {}
+    tail_cache: dict = {}
+
+    def tail(r):
+        v = tail_cache.get(r)
+        if v is None:
+            v = tail_cache[r] = _tail_ub(r, omega, normM, normM2)
+        return v
+
     upper = math.inf
     for _ in range(_MAX_NODES):
         rs = sorted(nodes)
         lows = [nodes[r][2] for r in rs]
         lbest = L()
         thr = lbest * (1.0 + rtol)
-        ivs = [_ub_interval(rs[i], lows[i], rs[i + 1], lows[i + 1]) for i in range(len(rs) - 1)]
+        ivs = []
+        for i in range(len(rs) - 1):  # interval bounds depend on its ends only
+            key = (rs[i], rs[i + 1])
+            v = iv_cache.get(key)
+            if v is None:
+                v = iv_cache[key] = _ub_interval(rs[i], lows[i], rs[i + 1], lows[i + 1])
+            ivs.append(v)
         ubs = [v[0] for v in ivs]
         rm, lm = rs[-1], lows[-1]
         if omega <= 1.0:
             ub_tail = 1.0
         else:
-            ub_tail = _tail_ub(rm, omega, normM, normM2)
+            ub_tail = tail(rm)
             if 0.0 < lm < rm:
                 rc = max(rm, omega / (1.0 - lm / rm))
                 ub_tail = min(ub_tail, (rc - 1.0) / (rc - omega))
@@ -446,7 +536,7 @@ def kreiss_constant_details(M, rtol: float = 1e-6) -> KreissResult:
         if ub_tail > thr and ub_tail >= max(ubs, default=0.0):
             # smallest radius (by doubling) past which the Neumann bound prunes
             r_new = 2.0 * rm
-            while _tail_ub(r_new, omega, normM, normM2) > thr and r_new < 1e15:
+            while tail(r_new) > thr and r_new < 1e15:
                 r_new *= 2.0
             add(r_new)
             continue
@@ -457,7 +547,7 @@ def kreiss_constant_details(M, rtol: float = 1e-6) -> KreissResult:
             break  # cannot split further in floating point
         # Piyavskii-style: split where the bound peaks, kept off the ends
         split = min(max(ivs[i][1], a_ + 0.1 * w), b_ - 0.1 * w)
-        add(split)
+        add(split, full=False)
     zb = P.best[1]
     lower = P.best[0]
     if lower < 1.0:
