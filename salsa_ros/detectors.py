@@ -47,6 +47,7 @@ from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
 
+from .fast_path import _mlp_forward as _mlp_batch  # the one ReLU-MLP forward of the package
 from .risk import RISK_ALARM, RISK_OK, RISK_WARN, RiskConfig, RiskFlag
 
 DEFAULT_KREISS_EVERY = 40
@@ -77,13 +78,6 @@ def _mlp_jac_batch(layers, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return x, J
 
 
-def _mlp_batch(layers, x):
-    last = len(layers) - 1
-    for i, (wt, b) in enumerate(layers):
-        x = x @ wt + b
-        if i < last:
-            x = np.maximum(x, 0.0)
-    return x
 
 
 def step_quantities(fast, obs: np.ndarray, prev: np.ndarray) -> dict:
