@@ -147,7 +147,7 @@ class _Problem:
                 self.best = (float(g[k]), complex(r * np.exp(1j * th[k])))
 
     # -- inner problem ---------------------------------------------------------
-    def refine_theta(self, r: float, th: float, s0: float):
+    def refine_theta(self, r: float, th: float, s0: float, tol: float = 1e-14):
         """Local min of sigma_min over theta (safeguarded Newton on d/dtheta,
         exact second derivative from the SVD)."""
         s, d, dr, d2 = self.sig_d(r, th)
@@ -159,7 +159,7 @@ class _Problem:
             if d2 > 0.0 and math.isfinite(d2):
                 step = -d / d2
                 # predicted decrease d^2 / (2 d2) negligible: converged
-                if d * d <= 2e-14 * d2 * s:
+                if d * d <= 2.0 * tol * d2 * s:
                     break
             else:  # concave locally: walk downhill
                 step = -math.copysign(walk, d)
@@ -233,6 +233,9 @@ class _Problem:
         positive at theta, hence everywhere; otherwise the midpoints of the
         arcs between crossings contain a point of every sublevel arc.
         """
+        # the local minimum only has to be accurate well inside tau (its
+        # excess over the true minimum only makes the certificate fail)
+        rtol_in = 0.05 * tau
         if full or len(seeds) == 0:
             th = np.concatenate([np.asarray(seeds, float), self.eig_angles, _GRID6])
         else:
@@ -243,9 +246,13 @@ class _Problem:
         if self.real:
             # sigma_min(conj(z) I - M) = sigma_min(z I - M) for real M
             th = np.unique(np.abs(th))
-        s = self.sig_batch(r, th)
-        k = int(np.argmin(s))
-        h, t = self.refine_theta(r, th[k], s[k])
+        if not full and th.size and np.ptp(th) < 1e-3:
+            # neighbours agree on the minimiser: refine from it directly
+            h, t = self.refine_theta(r, float(th[0]), math.inf, rtol_in)
+        else:
+            s = self.sig_batch(r, th)
+            k = int(np.argmin(s))
+            h, t = self.refine_theta(r, th[k], s[k], rtol_in)
         for _ in range(30):
             gam = h * (1.0 - tau)
             if gam <= 0.0:
@@ -260,7 +267,7 @@ class _Problem:
                 # every crossing belongs to a larger singular value (or is a
                 # rounding artefact): the sublevel set of sigma_min is empty
                 return h, t, gam
-            h, t = self.refine_theta(r, mids[k], sm[k])
+            h, t = self.refine_theta(r, mids[k], sm[k], rtol_in)
         return h, t, 0.0  # pragma: no cover - BB converges quadratically
 
 
@@ -494,10 +501,17 @@ def kreiss_constant_details(M, rtol: float = 1e-6) -> KreissResult:
             if abs(r1 - r2) > 0:
                 phi2 = abs((r1 * d1 / h1 - r2 * d2 / h2) / math.log(r1 / r2))
         ds = float(np.clip(0.8 * math.sqrt(8 * tau / max(phi2, 1e-12)), 1e-7, 0.2))
-        add(r_star, [math.atan2(z_loc.imag, z_loc.real)])
-        for rr in (r_star * math.exp(-ds), r_star * math.exp(ds)):
-            if rr > r_lo:
-                add(rr)
+        # two nodes at r* e^{+-ds} (not r* itself): the chord over the
+        # whole bracket exceeds the truth by phi'' (2 ds)^2 / 8 <= 0.52 rtol,
+        # which with tau = rtol / 5 still closes the bracket at once.
+        th_star = [math.atan2(z_loc.imag, z_loc.real)]
+        r_left, r_right = r_star * math.exp(-ds), r_star * math.exp(ds)
+        if r_left > r_lo:
+            add(r_left, th_star)
+            add(r_right, th_star)
+        else:
+            add(r_star, th_star)
+            add(r_right)
 
     iv_cache: dict = {}
     tail_cache: dict = {}
