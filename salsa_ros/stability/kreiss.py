@@ -358,9 +358,12 @@ def kreiss_constant_details(M, rtol: float = 1e-6) -> KreissResult:
     Algorithm. M is reduced once to complex Schur form T (unitary, so the
     resolvent norm is unchanged). For a radius r the inner value
     h(r) = min_theta sigma_min(r e^{i theta} I - T) is obtained by a local
-    secant minimisation over theta seeded on a grid plus the eigenvalue
-    angles, then *certified*: a Boyd-Balakrishnan level-set test (one
-    2n x 2n generalized eigenproblem, see ``_Problem.crossings``) at
+    Newton minimisation over theta (exact first and second derivatives of
+    the smallest singular value from one SVD) seeded on a grid plus the
+    eigenvalue angles (bisection nodes: the neighbouring nodes' minimisers),
+    then *certified*: a Boyd-Balakrishnan level-set test (one 2n x 2n
+    generalized eigenproblem, see ``_Problem.crossings``; real QZ through
+    LAPACK when M is real, the pencil being built from M itself) at
     gamma' = h (1 - tau) either proves h(r) >= gamma' or yields arcs whose
     midpoints improve h, quadratically convergent. The outer problem over
     r in (1, inf) is a branch-and-bound on radii using only rigorous facts:
