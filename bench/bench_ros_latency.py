@@ -91,6 +91,7 @@ def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, d
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from diagnostic_msgs.msg import DiagnosticArray
     from std_msgs.msg import Float64, Float64MultiArray
 
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
@@ -115,6 +116,14 @@ def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, d
     node.create_subscription(Float64, "/salsa/spectral_radius",
                              lambda m: got["monitor"].append(time.perf_counter()), q)
     node.create_subscription(Float64, "/bench/echo_out", lambda m: got["echo"].append(time.perf_counter()), q)
+    diag = []  # the monitor's /diagnostics counters: where drops happen (monitor input vs this client)
+
+    def on_diag(m):
+        for st in m.status:
+            vals = {kv.key: kv.value for kv in st.values}
+            if "observations_received" in vals:
+                diag.append(vals)
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, QoSProfile(depth=10))
     try:
         t_end = time.monotonic() + 90
         while time.monotonic() < t_end and not all(p.get_subscription_count() for p in pubs.values()):
@@ -147,6 +156,10 @@ def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, d
 
         # throughput: `rate` Hz for `duration` s to the monitor
         ex.spin_once(timeout_sec=0.2)
+        n_diag = len(diag)
+        while len(diag) == n_diag:  # a fresh counter reading before the throughput phase
+            ex.spin_once(timeout_sec=0.05)
+        seen0 = int(diag[-1]["observations_received"])
         n0 = len(got["monitor"])
         period = 1.0 / rate
         sent = 0
@@ -170,8 +183,15 @@ def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, d
         while time.perf_counter() < drain and len(got["monitor"]) - n0 < sent:
             ex.spin_once(timeout_sec=0.01)
         recv = len(got["monitor"]) - n0
+        n_diag = len(diag)
+        wait_diag = time.perf_counter() + 3.0
+        while len(diag) == n_diag and time.perf_counter() < wait_diag:
+            ex.spin_once(timeout_sec=0.05)
+        seen = int(diag[-1]["observations_received"]) - seen0 if len(diag) > n_diag else -1
         res["throughput"] = {"rate_hz": rate, "duration_s": duration, "sent": sent,
-                             "achieved_send_rate_hz": sent / t_sent, "received": recv, "dropped": sent - recv}
+                             "achieved_send_rate_hz": sent / t_sent, "received": recv, "dropped": sent - recv,
+                             "monitor_evaluated": seen,
+                             "monitor_compute_us_mean": float(diag[-1]["compute_time_us_mean"]) if diag else -1.0}
         return res
     finally:
         node.destroy_node()
@@ -213,6 +233,9 @@ def main() -> None:
         t = r["throughput"]
         print(f"  throughput: {t['sent']} sent at {t['achieved_send_rate_hz']:.0f} Hz for {t['duration_s']:.0f} s, "
               f"{t['received']} rho received, {t['dropped']} dropped")
+        print(f"  (the monitor saw {t['monitor_evaluated']} of them: {t['sent'] - t['monitor_evaluated']} lost on the "
+              f"way in, {t['monitor_evaluated'] - t['received']} on the way back; core compute "
+              f"{t['monitor_compute_us_mean']:.0f} us mean)")
     if a.json:
         a.json.write_text(json.dumps(out, indent=2))
 

@@ -32,7 +32,13 @@ exists.
 from __future__ import annotations
 
 import math
+import os
+import struct
+import subprocess
+import sys
+import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
@@ -138,6 +144,8 @@ class Report:
     """(episode, step) of s_t when the observation carried a step tag."""
     risk_changed: bool = False
     """True when at_risk differs from the previous report's (for log-on-change)."""
+    kreiss_pending: bool = False
+    """True while a Kreiss constant scheduled at this step is being computed elsewhere (deferred)."""
 
     @property
     def eig_real(self) -> np.ndarray:
@@ -383,6 +391,7 @@ class StabilityMonitor:
         self.last_action_time: Optional[float] = None
         self.last_rejection: Optional[Rejection] = None
         self.kreiss_last = math.nan
+        self.kreiss_last_seq = 0
 
     # --- configuration ---------------------------------------------------------------------------------
     @staticmethod
@@ -431,6 +440,7 @@ class StabilityMonitor:
         self._bad_at_last_status = 0
         self._bad = 0
         self._seq = 0
+        self.kreiss_last_seq = 0
         self._compute_us_sum = 0.0
         self._compute_us_max = 0.0
 
@@ -547,21 +557,70 @@ class StabilityMonitor:
             self.complete(r)
         return r
 
-    def complete(self, r: Report) -> Report:
-        """Fill the predicted action, action Jacobian, manifold gap and Kreiss constant of ``r``."""
+    def kreiss_due(self, r: Report) -> bool:
+        """Whether the Kreiss constant is scheduled at ``r``'s evaluation (every ``kreiss_every``-th)."""
+        return bool(self.kreiss_every) and (r.seq - 1) % self.kreiss_every == 0
+
+    def complete(self, r: Report, defer_kreiss: bool = False) -> Report:
+        """Fill the predicted action, action Jacobian, manifold gap and Kreiss constant of ``r``.
+
+        With ``defer_kreiss=True`` a scheduled Kreiss constant is not computed here:
+        ``r.kreiss_pending`` is set and the caller computes it later, elsewhere (the
+        node: in a worker process), and hands it over with ``apply_kreiss``, or calls
+        ``compute_kreiss(r)``. Either way ``r.kreiss`` ends up with the same value as
+        without deferral (same matrix, same function).
+        """
         t0 = time.perf_counter()
         ex = complete_step(self.fast, r.obs, r.prev_action, r.A, self.action_diagnostics)
         r.predicted_action, r.action_spectral_radius, r.manifold_gap = ex.action, ex.jac_rho, ex.gap
-        if self.kreiss_every and (r.seq - 1) % self.kreiss_every == 0:
-            r.kreiss = self._kreiss(r.A)
-            self.kreiss_last = r.kreiss
+        due = self.kreiss_due(r)
         if r is self.last_report:
             self._pending = (ex.action, r.tag)
-        dt_us = r.compute_time_us + (time.perf_counter() - t0) * 1e6
-        r.compute_time_us = dt_us
+        r.compute_time_us += (time.perf_counter() - t0) * 1e6
+        if due and defer_kreiss:
+            r.kreiss_pending = True
+            return r
+        if due:
+            t1 = time.perf_counter()
+            k = self._kreiss(r.A)
+            r.compute_time_us += (time.perf_counter() - t1) * 1e6
+            r.kreiss = k
+            self.kreiss_last, self.kreiss_last_seq = k, r.seq
+        self._account(r)
+        return r
+
+    def kreiss_matrix(self, r: Report) -> np.ndarray:
+        """I + A_t of ``r``: the matrix whose Kreiss constant ``r.kreiss`` holds."""
+        return self.fast._eye + r.A
+
+    def compute_kreiss(self, r: Report) -> Report:
+        """Compute a deferred Kreiss constant of ``r`` here (as ``complete`` would have)."""
+        t1 = time.perf_counter()
+        k = self._kreiss(r.A)
+        return self._finish_kreiss(r, k, (time.perf_counter() - t1) * 1e6)
+
+    def apply_kreiss(self, r: Report, value: float, compute_us: float, ok: bool) -> Report:
+        """Attach a Kreiss constant of ``kreiss_matrix(r)`` computed elsewhere (``ok``: no error)."""
+        if ok:
+            self.counts["kreiss_computed"] += 1
+        else:
+            self.counts["kreiss_errors"] += 1
+            value = math.nan
+        return self._finish_kreiss(r, float(value), compute_us)
+
+    def _finish_kreiss(self, r: Report, k: float, compute_us: float) -> Report:
+        r.kreiss = k
+        r.kreiss_pending = False
+        r.compute_time_us += compute_us
+        if self.kreiss_last_seq <= r.seq:  # results may come back in any order: keep the latest step's
+            self.kreiss_last, self.kreiss_last_seq = k, r.seq
+        self._account(r)
+        return r
+
+    def _account(self, r: Report) -> None:
+        dt_us = r.compute_time_us
         self._compute_us_sum += dt_us
         self._compute_us_max = max(self._compute_us_max, dt_us)
-        return r
 
     def _kreiss(self, A: np.ndarray) -> float:
         if self._kreiss_fn is None and not self._kreiss_missing:
@@ -661,3 +720,127 @@ class StabilityMonitor:
                  ("compute_time_us_max", f"{self._compute_us_max:.1f}"),
                  ("last_rejection", "" if self.last_rejection is None else self.last_rejection.detail)]
         return Health(level, msg, vals)
+
+
+# --- Kreiss constants off the caller's thread ----------------------------------------------------------------
+_JOB = struct.Struct("<qq")       # job id, n; then n*n float64 of the matrix (C order)
+_RESULT = struct.Struct("<qddq")  # job id, value, compute time (us), ok
+
+
+def _read_exact(f, n: int) -> bytes:
+    buf = b""
+    while len(buf) < n:
+        chunk = f.read(n - len(buf))
+        if not chunk:
+            raise EOFError
+        buf += chunk
+    return buf
+
+
+def kreiss_worker_main() -> None:
+    """The worker process of ``KreissWorker``: jobs on stdin, results on stdout, until EOF."""
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop (it closes stdin)
+    from .stability.kreiss import kreiss_constant
+    fin, fout = sys.stdin.buffer, sys.stdout.buffer
+    try:
+        while True:
+            job, n = _JOB.unpack(_read_exact(fin, _JOB.size))
+            M = np.frombuffer(_read_exact(fin, 8 * n * n), dtype=np.float64).reshape(n, n)
+            t0 = time.perf_counter()
+            try:
+                k, ok = float(kreiss_constant(M)), 1
+            except Exception:  # a numerical failure is reported, not fatal
+                k, ok = math.nan, 0
+            fout.write(_RESULT.pack(job, k, (time.perf_counter() - t0) * 1e6, ok))
+            fout.flush()
+    except (EOFError, BrokenPipeError, KeyboardInterrupt):
+        pass
+
+
+class KreissWorker:
+    """Kreiss constants computed in a child process, so that they block neither the caller nor its GIL.
+
+    ``submit(M)`` returns a job id at once; a reader thread puts ``(job, value,
+    compute_us, ok)`` on ``results`` as they come back (in submission order) and
+    calls ``on_result()`` (e.g. a ROS guard condition's ``trigger``). The value
+    is ``salsa_ros.stability.kreiss.kreiss_constant(M)`` of the same float64
+    matrix, so it equals a computation in the caller. ``alive`` turns False if
+    the process cannot be started or dies; callers then compute in place.
+    """
+
+    def __init__(self, on_result=None):
+        self.results: deque = deque()
+        self.on_result = on_result
+        self.outstanding = 0
+        self._next = 0
+        self._lock = threading.Lock()
+        pkg_root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join([pkg_root] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+        try:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-c", "from salsa_ros.monitor_core import kreiss_worker_main; kreiss_worker_main()"],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, close_fds=True)
+        except OSError:
+            self._proc = None
+            self.alive = False
+            return
+        self.alive = True
+        self._reader = threading.Thread(target=self._read, name="kreiss-results", daemon=True)
+        self._reader.start()
+
+    def submit(self, M: np.ndarray) -> Optional[int]:
+        """Queue I + A_t (any square float matrix); the job id, or None if the worker is gone."""
+        if not self.alive:
+            return None
+        M = np.ascontiguousarray(M, dtype=np.float64)
+        with self._lock:
+            job = self._next
+            self._next += 1
+            self.outstanding += 1
+        try:
+            self._proc.stdin.write(_JOB.pack(job, M.shape[0]) + M.tobytes())
+            self._proc.stdin.flush()
+        except (BrokenPipeError, OSError, ValueError):
+            self.alive = False
+            with self._lock:
+                self.outstanding -= 1
+            return None
+        return job
+
+    def _read(self) -> None:
+        out = self._proc.stdout
+        try:
+            while True:
+                job, k, us, ok = _RESULT.unpack(_read_exact(out, _RESULT.size))
+                with self._lock:
+                    self.outstanding -= 1
+                self.results.append((job, k, us, bool(ok)))
+                if self.on_result is not None:
+                    self.on_result()
+        except (EOFError, OSError, ValueError):
+            pass
+        except Exception:  # noqa: BLE001 - e.g. the callback after shutdown; stop reading
+            pass
+        self.alive = False
+        if self.on_result is not None:
+            try:
+                self.on_result()  # let the caller notice (and compute what is still pending)
+            except Exception:  # noqa: BLE001
+                pass
+
+    def close(self, timeout: float = 2.0) -> None:
+        if self._proc is None:
+            return
+        self.alive = False
+        try:
+            self._proc.stdin.close()
+        except OSError:
+            pass
+        try:
+            self._proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait(1.0)
+        self._proc = None

@@ -17,6 +17,7 @@ Run: ``ros2 run salsa_ros monitor --ros-args -p model_file:=model.pt`` (or
 """
 from __future__ import annotations
 
+from collections import deque
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -25,9 +26,17 @@ from rclpy.node import Node
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 
 from ..model_file import load_model
-from ..monitor_core import LEVEL_NAMES, Rejection, StabilityMonitor, available_detectors
+from ..monitor_core import LEVEL_NAMES, KreissWorker, Rejection, StabilityMonitor, available_detectors
 from ..risk import RiskConfig
 from . import StartupError, as_array, describe, fill_array, main_exit, msg_tag, qos, spin_main
+
+#: Kreiss jobs in flight in the worker process before the next one is computed in the callback instead
+_KREISS_MAX_IN_FLIGHT = 4
+#: reports waiting (in order) behind an unfinished Kreiss constant before the callback computes them in place
+_MAX_HELD_REPORTS = 1000
+
+#: poll period for Kreiss results while a report is held
+_FLUSH_PERIOD_S = 0.002
 
 #: parameters that change the risk detector / core at runtime
 _RUNTIME = ("raise_threshold", "clear_threshold", "raise_steps", "clear_steps", "kreiss_every",
@@ -116,6 +125,20 @@ class MonitorNode(Node):
                 metadata={"model_id": model.model_id, "env_id": str(model.metadata.get("env_id")),
                           "model_file": path})
         self._rho_msg, self._risk_msg = Float64(), Bool()
+        self._imag_msg = Float64MultiArray()
+        self._imag_len = -1
+        self._report_msg_obj = StabilityReport()
+        # Kreiss constants (tens of ms each for some A_t) run in a worker process: the callback
+        # publishes the fast topics and the report of every step at once, except that a report
+        # whose Kreiss constant is being computed (and any report after it, to keep their order)
+        # is held until the value comes back. Published values are those of the in-place path.
+        self._held: deque = deque()   # (Report, stamp, observation msg), in evaluation order
+        self._jobs: dict = {}          # worker job id -> Report
+        self._kreiss_worker = KreissWorker()  # also for kreiss_every=0 (it can be raised at runtime);
+        # idle, it costs no CPU. Held reports are flushed by the next observation or by this timer,
+        # which runs only while something is held (guard conditions: EventsExecutor has none).
+        self._flush_timer = self.create_timer(_FLUSH_PERIOD_S, self._on_flush_timer)
+        self._flush_timer.cancel()
         self._last_level = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(f"monitoring model {model.model_id} ({model.metadata.get('env_id')}, "
@@ -156,15 +179,32 @@ class MonitorNode(Node):
             return self._rejected(r)
         self._rho_msg.data = r.spectral_radius
         self.pub_rho.publish(self._rho_msg)
-        self.pub_imag.publish(fill_array(Float64MultiArray(), r.eigenvalues.imag, "eig_imag"))
+        imag = r.eigenvalues.imag
+        if imag.size != self._imag_len:
+            fill_array(self._imag_msg, imag, "eig_imag")
+            self._imag_len = imag.size
+        else:
+            self._imag_msg.data = as_array(imag)
+        self.pub_imag.publish(self._imag_msg)
         self._risk_msg.data = r.at_risk
         self.pub_risk.publish(self._risk_msg)
-        self.core.complete(r)
-        self.pub_report.publish(self._report_msg(r, stamp.to_msg()))
-        if self.recorder is not None:
-            label = msg.layout.dim[0].label if msg.layout.dim else ""
-            self.recorder.observation(stamp.nanoseconds, msg.data, label=label)
-            self.recorder.report(stamp.nanoseconds, r)  # also writes /salsa/spectral_radius
+        worker = self._kreiss_worker
+        self.core.complete(r, defer_kreiss=worker is not None)
+        if r.kreiss_pending:
+            job = None
+            if worker.alive and worker.outstanding < _KREISS_MAX_IN_FLIGHT and len(self._held) < _MAX_HELD_REPORTS:
+                job = worker.submit(self.core.kreiss_matrix(r))
+            if job is None:
+                self.core.compute_kreiss(r)
+            else:
+                self._jobs[job] = r
+        if not self._held and not r.kreiss_pending:
+            self._emit(r, stamp, msg)  # the common case: nothing held, publish now
+        else:
+            self._held.append((r, stamp, msg))
+            self._flush_reports()
+            if self._held and self._flush_timer.is_canceled():
+                self._flush_timer.reset()
         if r.risk_changed:
             text = (f"{r.detector} score {r.risk_score:.4g} (rho(I+A) {r.spectral_radius:.4f}, {r.regime}) "
                     f"at evaluation {r.seq}")
@@ -173,8 +213,45 @@ class MonitorNode(Node):
             else:
                 self.get_logger().info("at_risk cleared: " + text)
 
+    def _on_flush_timer(self) -> None:
+        self._flush_reports()
+        if not self._held:
+            self._flush_timer.cancel()
+
+    def _flush_reports(self, compute_now: bool = False) -> None:
+        """Attach Kreiss constants that came back; publish held reports up to the first still pending.
+
+        ``compute_now`` (or a dead worker, or too many held reports) computes the
+        pending ones here instead.
+        """
+        worker = self._kreiss_worker
+        if worker is None:
+            return
+        res = worker.results
+        while res:
+            job, k, us, ok = res.popleft()
+            r = self._jobs.pop(job, None)
+            if r is not None and r.kreiss_pending:
+                self.core.apply_kreiss(r, k, us, ok)
+        if self._jobs and (compute_now or not worker.alive or len(self._held) >= _MAX_HELD_REPORTS):
+            for r in self._jobs.values():
+                if r.kreiss_pending:
+                    self.core.compute_kreiss(r)
+            self._jobs.clear()
+        held = self._held
+        while held and not held[0][0].kreiss_pending:
+            self._emit(*held.popleft())
+
+    def _emit(self, r, stamp, msg) -> None:
+        """Publish the report of one evaluation (and record the step)."""
+        self.pub_report.publish(self._report_msg(r, stamp.to_msg()))
+        if self.recorder is not None:
+            label = msg.layout.dim[0].label if msg.layout.dim else ""
+            self.recorder.observation(stamp.nanoseconds, msg.data, label=label)
+            self.recorder.report(stamp.nanoseconds, r)  # also writes /salsa/spectral_radius
+
     def _report_msg(self, r, stamp):
-        m = self._Report()
+        m = self._report_msg_obj  # reused: publish() serialises it at once
         m.header.stamp = stamp
         m.seq = r.seq
         m.spectral_radius = r.spectral_radius
@@ -214,6 +291,20 @@ class MonitorNode(Node):
                                         int(msg.step), float(msg.episode_return), int(msg.seed))
 
     def destroy_node(self):
+        if getattr(self, "_kreiss_worker", None) is not None:
+            try:  # held reports: compute what is missing here and publish / record them
+                self._flush_reports(compute_now=True)
+            except Exception:  # noqa: BLE001 - e.g. publishing after the context shut down
+                while self._held:
+                    r, stamp, msg = self._held.popleft()
+                    if self.recorder is not None:
+                        if r.kreiss_pending:
+                            self.core.compute_kreiss(r)
+                        label = msg.layout.dim[0].label if msg.layout.dim else ""
+                        self.recorder.observation(stamp.nanoseconds, msg.data, label=label)
+                        self.recorder.report(stamp.nanoseconds, r)
+            self._kreiss_worker.close()
+            self._kreiss_worker = None
         if getattr(self, "recorder", None) is not None:
             self.recorder.close()  # finish the MCAP file (and metadata.yaml) before exit
         super().destroy_node()
