@@ -87,6 +87,9 @@ def stats(x_us) -> dict:
             "p99": float(np.percentile(x, 99)), "max": float(x.max())}
 
 
+QOS_DEPTH = 100  # set from --qos-depth
+
+
 def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, domain: int) -> dict:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -100,7 +103,7 @@ def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, d
     logs = tempfile.mkdtemp(prefix="bench_ros_")
     mon = subprocess.Popen([sys.executable, "-m", "salsa_ros.nodes.monitor_node", "--ros-args",
                             "-p", f"model_file:={model}", "-p", f"executor:={executor}",
-                            "-p", "qos_depth:=10"], env=env, cwd=REPO,
+                            "-p", f"qos_depth:={QOS_DEPTH}"], env=env, cwd=REPO,
                            stdout=open(f"{logs}/monitor.log", "w"), stderr=subprocess.STDOUT)
     echo = subprocess.Popen([sys.executable, __file__, "--echo", "--executor", executor], env=env,
                             stdout=open(f"{logs}/echo.log", "w"), stderr=subprocess.STDOUT)
@@ -214,7 +217,11 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=1000.0, help="throughput phase rate, Hz")
     ap.add_argument("--domain", type=int, default=int(os.environ.get("BENCH_DOMAIN_ID", 187)))
     ap.add_argument("--json", type=Path, help="also write the results here")
+    ap.add_argument("--qos-depth", type=int, default=100,
+                    help="the monitor's subscription depth (its default is 100; earlier runs used 10)")
     a = ap.parse_args()
+    global QOS_DEPTH
+    QOS_DEPTH = a.qos_depth
     if a.echo:
         return echo_main(a.executor)
     tmp = Path(tempfile.mkdtemp(prefix="bench_model_"))
