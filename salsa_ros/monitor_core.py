@@ -44,6 +44,7 @@ from typing import Any, Optional
 
 import numpy as np
 
+from .fast_path import _mlp_forward as _mlp  # the one ReLU-MLP forward of the package
 from .risk import RISK_ALARM, RISK_OK, RISK_WARN, RiskConfig, RiskFlag  # noqa: F401
 from .stability.local import IMAG_TOL
 
@@ -251,15 +252,6 @@ def _mlp_with_jac(layers, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             x = np.where(mask, x, 0.0)
             J *= mask[:, None]
     return x, J
-
-
-def _mlp(layers, x: np.ndarray) -> np.ndarray:
-    last = len(layers) - 1
-    for i, (wt, b) in enumerate(layers):
-        x = x @ wt + b
-        if i < last:
-            x = np.maximum(x, 0.0)
-    return x
 
 
 @dataclass
