@@ -41,6 +41,30 @@ def qos(reliability: str, depth: int):
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(depth), reliability=rel)
 
 
+def declare_model_parameters(node, description: str) -> None:
+    """model_file and the two expected dimensions, shared by the monitor and the controller."""
+    P = node.declare_parameter
+    P("model_file", "", describe(description, read_only=True))
+    P("expected_obs_dim", 0, describe("Refuse a model whose obs_dim differs (0: accept any).",
+                                      imin=0, imax=100000, read_only=True))
+    P("expected_action_dim", 0, describe("Refuse a model whose action_dim differs (0: accept any).",
+                                         imin=0, imax=100000, read_only=True))
+
+
+def load_model_from_parameters(node):
+    """load_model() of the node's model_file, checked against its expected dimensions.
+
+    Raises StartupError for an empty model_file and ModelFileError (one clear line,
+    turned into exit code 1 by spin_main) for a bad or mismatched file.
+    """
+    from ..model_file import load_model
+    g = lambda n: node.get_parameter(n).value  # noqa: E731
+    if not g("model_file"):
+        raise StartupError("parameter model_file is empty; set it with -p model_file:=PATH")
+    return load_model(g("model_file"), expected_obs_dim=g("expected_obs_dim") or None,
+                      expected_action_dim=g("expected_action_dim") or None)
+
+
 def msg_tag(msg):
     """(episode, step) from a Float64MultiArray's first dimension label, or None."""
     from ..monitor_core import parse_tag

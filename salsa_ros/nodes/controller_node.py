@@ -15,29 +15,22 @@ import numpy as np
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from ..model_file import load_model
-from . import StartupError, describe, fill_array, main_exit, msg_tag, qos, spin_main
+from . import (declare_model_parameters, describe, fill_array, load_model_from_parameters, main_exit, msg_tag,
+               qos, spin_main)
 
 
 class ControllerNode(Node):
     def __init__(self):
         super().__init__("controller")
         P = self.declare_parameter
-        P("model_file", "", describe("Path of the salsa_ros model file (.pt).", read_only=True))
-        P("expected_obs_dim", 0, describe("Refuse a model whose obs_dim differs (0: accept any).",
-                                          imin=0, imax=100000, read_only=True))
-        P("expected_action_dim", 0, describe("Refuse a model whose action_dim differs (0: accept any).",
-                                             imin=0, imax=100000, read_only=True))
+        declare_model_parameters(self, "Path of the salsa_ros model file (.pt).")
         P("observation_topic", "/salsa/observation", describe("Subscribed observations.", read_only=True))
         P("action_topic", "/salsa/action", describe("Published actions.", read_only=True))
         P("episode_topic", "/salsa/episode", describe("Episode events; RESET resets a_{t-1}.", read_only=True))
         P("qos_depth", 10, describe("KEEP_LAST depth (reliable).", imin=1, imax=10000, read_only=True))
         g = lambda n: self.get_parameter(n).value  # noqa: E731
         self.executor_kind = "single"
-        if not g("model_file"):
-            raise StartupError("parameter model_file is empty; set it with -p model_file:=PATH")
-        self.model = load_model(g("model_file"), expected_obs_dim=g("expected_obs_dim") or None,
-                                expected_action_dim=g("expected_action_dim") or None)
+        self.model = load_model_from_parameters(self)
         self.fast = self.model.fast
         self.prev = self.model.reset_action.copy()
         self._episode = None          # last episode seen in a step tag or event

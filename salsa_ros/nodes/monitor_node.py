@@ -25,10 +25,10 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 
-from ..model_file import load_model
 from ..monitor_core import LEVEL_NAMES, KreissWorker, Rejection, StabilityMonitor, available_detectors
 from ..risk import RiskConfig
-from . import StartupError, as_array, describe, fill_array, main_exit, msg_tag, qos, spin_main
+from . import (StartupError, as_array, declare_model_parameters, describe, fill_array, load_model_from_parameters,
+               main_exit, msg_tag, qos, spin_main)
 
 #: Kreiss jobs in flight in the worker process before the next one is computed in the callback instead
 _KREISS_MAX_IN_FLIGHT = 4
@@ -47,11 +47,7 @@ class MonitorNode(Node):
     def __init__(self):
         super().__init__("monitor")
         P = self.declare_parameter
-        P("model_file", "", describe("Path of the salsa_ros model file (.pt) to monitor.", read_only=True))
-        P("expected_obs_dim", 0, describe("Refuse a model whose obs_dim differs (0: accept any).",
-                                          imin=0, imax=100000, read_only=True))
-        P("expected_action_dim", 0, describe("Refuse a model whose action_dim differs (0: accept any).",
-                                             imin=0, imax=100000, read_only=True))
+        declare_model_parameters(self, "Path of the salsa_ros model file (.pt) to monitor.")
         P("observation_topic", "/salsa/observation", describe("Observations s_t (Float64MultiArray).", read_only=True))
         P("action_topic", "/salsa/action", describe("Executed actions a_t (Float64MultiArray).", read_only=True))
         P("episode_topic", "/salsa/episode", describe("Episode events (salsa_msgs/EpisodeEvent); a reset "
@@ -91,11 +87,7 @@ class MonitorNode(Node):
         self.executor_kind = g("executor")
         if self.executor_kind not in ("single", "events"):
             raise StartupError(f"executor must be 'single' or 'events', got {self.executor_kind!r}")
-        path = g("model_file")
-        if not path:
-            raise StartupError("parameter model_file is empty; set it with -p model_file:=PATH")
-        model = load_model(path, expected_obs_dim=g("expected_obs_dim") or None,
-                           expected_action_dim=g("expected_action_dim") or None)
+        model = load_model_from_parameters(self)
         self.core = StabilityMonitor(model, self._risk_config({}), kreiss_every=g("kreiss_every"),
                                      detector=g("detector"), stale_timeout=g("stale_timeout"),
                                      action_diagnostics=g("action_diagnostics"),
@@ -123,7 +115,7 @@ class MonitorNode(Node):
                         "spectral_radius": f"{pre}/spectral_radius", "report": f"{pre}/report",
                         "episode": g("episode_topic")},
                 metadata={"model_id": model.model_id, "env_id": str(model.metadata.get("env_id")),
-                          "model_file": path})
+                          "model_file": g("model_file")})
         self._rho_msg, self._risk_msg = Float64(), Bool()
         self._imag_msg = Float64MultiArray()
         self._imag_len = -1
