@@ -1,20 +1,9 @@
 """Floquet multipliers/exponents and peak-to-peak period detection."""
-import importlib.util
-import pathlib
-
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-_P = pathlib.Path(__file__).resolve().parents[1] / "salsa_ros" / "stability" / "floquet.py"
-try:
-    from salsa_ros.stability import floquet as _fm_pkg  # noqa: F401
-    from salsa_ros.stability.floquet import detect_period, floquet, floquet_details
-except Exception:  # package __init__ still in flux: load the module file directly
-    _spec = importlib.util.spec_from_file_location("_floquet", _P)
-    _m = importlib.util.module_from_spec(_spec)
-    _spec.loader.exec_module(_m)
-    floquet, floquet_details, detect_period = _m.floquet, _m.floquet_details, _m.detect_period
+from salsa_ros.stability.floquet import detect_period, floquet, floquet_details
 
 
 def _sorted(z):

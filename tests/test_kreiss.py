@@ -1,21 +1,12 @@
 """Discrete-time Kreiss constant: known values, brute force, Kreiss matrix theorem."""
-import importlib.util
 import math
-import pathlib
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 from scipy.optimize import minimize
 
-_P = pathlib.Path(__file__).resolve().parents[1] / "salsa_ros" / "stability" / "kreiss.py"
-try:
-    from salsa_ros.stability.kreiss import kreiss_constant, kreiss_constant_details
-except Exception:  # package __init__ still in flux: load the module file directly
-    _spec = importlib.util.spec_from_file_location("_kreiss", _P)
-    _m = importlib.util.module_from_spec(_spec)
-    _spec.loader.exec_module(_m)
-    kreiss_constant, kreiss_constant_details = _m.kreiss_constant, _m.kreiss_constant_details
+from salsa_ros.stability.kreiss import kreiss_constant, kreiss_constant_details
 
 
 def brute_kreiss(M, nr=240, nt=360):
