@@ -12,6 +12,8 @@ from typing import NamedTuple, Optional
 import numpy as np
 from scipy.signal import find_peaks
 
+from .local import as_square_batch
+
 __all__ = ["FloquetResult", "PeriodResult", "floquet", "floquet_details", "detect_period"]
 
 
@@ -50,12 +52,7 @@ def _validate_seq(A_seq, dt):
     a = np.asarray(A_seq)
     if a.ndim != 3 or a.shape[1] != a.shape[2] or a.shape[0] == 0 or a.shape[1] == 0:
         raise ValueError(f"A_seq must have shape (T, h, h) with T, h >= 1, got {a.shape}")
-    if not np.issubdtype(a.dtype, np.number):
-        raise ValueError(f"A_seq must be numeric, got dtype {a.dtype}")
-    if not np.issubdtype(a.dtype, np.complexfloating):
-        a = a.astype(np.float64)
-    if not np.all(np.isfinite(a)):
-        raise ValueError("A_seq contains NaN or Inf")
+    a = as_square_batch(a, "A_seq")  # numeric and finite, float64 or complex
     if not (np.isscalar(dt) and np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a positive finite scalar, got {dt!r}")
     return a

@@ -17,6 +17,8 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.linalg import lapack as _lapack
 
+from .local import as_square_batch
+
 __all__ = ["KreissResult", "kreiss_constant", "kreiss_constant_details"]
 
 #: |rho(M) - 1| below this is treated as "on the unit circle" (see Notes of
@@ -51,14 +53,12 @@ class KreissResult(NamedTuple):
 
 def _validate(M, name="M") -> np.ndarray:
     a = np.asarray(M)
-    if a.ndim < 2 or a.shape[-1] != a.shape[-2] or a.shape[-1] == 0:
+    if a.dtype == bool:  # a 0/1 matrix is a matrix too
+        a = a.astype(np.float64)
+    a = as_square_batch(a, name)  # shape, numeric, finite: the checks local_stability makes
+    if a.shape[-1] == 0:
         raise ValueError(f"{name} must have shape (n, n) or (..., n, n) with n >= 1, got {a.shape}")
-    if not (np.issubdtype(a.dtype, np.number) or a.dtype == bool):
-        raise ValueError(f"{name} must be numeric, got dtype {a.dtype}")
-    a = a.astype(np.complex128)
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} contains NaN or Inf")
-    return a
+    return a.astype(np.complex128)
 
 
 class _Problem:
