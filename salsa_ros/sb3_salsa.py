@@ -170,21 +170,33 @@ class SalsaActor(Actor):
         return self.forward_extras(obs)[0]
 
 
-class SalsaTD3Policy(TD3Policy):
-    """TD3Policy with :class:`SalsaActor`. Extra kwarg: ``salsa_config`` (dict)."""
+class _SalsaPolicyMixin:
+    """An SB3 policy whose actor is ``actor_class``, built with the extra kwarg ``salsa_config`` (dict).
+
+    Put before the SB3 policy class in the bases: only ``make_actor`` and the
+    constructor parameters (so that save/load keep ``salsa_config``) change.
+    """
+
+    actor_class: type
 
     def __init__(self, *args, salsa_config: dict | None = None, **kwargs):
         self.salsa_config = salsa_config  # before super().__init__: _build runs inside it
         super().__init__(*args, **kwargs)
 
-    def make_actor(self, features_extractor=None) -> SalsaActor:
+    def make_actor(self, features_extractor=None):
         actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
-        return SalsaActor(**actor_kwargs, salsa_config=self.salsa_config).to(self.device)
+        return self.actor_class(**actor_kwargs, salsa_config=self.salsa_config).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data.update(salsa_config=self.salsa_config)
         return data
+
+
+class SalsaTD3Policy(_SalsaPolicyMixin, TD3Policy):
+    """TD3Policy (also DDPG's) with :class:`SalsaActor`. Extra kwarg: ``salsa_config`` (dict)."""
+
+    actor_class = SalsaActor
 
 
 class SalsaTD3(TD3):
@@ -308,21 +320,10 @@ class SalsaSACActor(SACActor):
         return self.action_dist.log_prob_from_params(mean, log_std)
 
 
-class SalsaSACPolicy(SACPolicy):
+class SalsaSACPolicy(_SalsaPolicyMixin, SACPolicy):
     """SACPolicy with :class:`SalsaSACActor`. Extra kwarg: ``salsa_config``."""
 
-    def __init__(self, *args, salsa_config: dict | None = None, **kwargs):
-        self.salsa_config = salsa_config
-        super().__init__(*args, **kwargs)
-
-    def make_actor(self, features_extractor=None) -> SalsaSACActor:
-        actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
-        return SalsaSACActor(**actor_kwargs, salsa_config=self.salsa_config).to(self.device)
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(salsa_config=self.salsa_config)
-        return data
+    actor_class = SalsaSACActor
 
 
 class SalsaSAC(SAC):
