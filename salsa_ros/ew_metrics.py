@@ -148,7 +148,7 @@ def events(scores, threshold: float, window_start, window_end, t_onset, t_fail) 
     """Event-level detection and lead time of each episode at one threshold."""
     s = np.asarray(scores, dtype=np.float64)
     N, T = s.shape
-    ws, we = np.asarray(window_start), np.asarray(window_end)
+    ws = np.asarray(window_start)  # detection is scored up to t_fail; window_end matters only for false alarms
     on = np.where(np.asarray(t_onset) >= 0, np.maximum(t_onset, ws), ws)
     tf = np.asarray(t_fail)
     failed = (ws >= 0) & (tf >= 0)

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import random
 import shlex
 import sys
@@ -31,7 +30,7 @@ import torch
 import yaml
 
 from . import save_model
-from .model import SalsaConfig, SalsaNet, check_zero_latent, paper_architecture, pretrain_autoencoder
+from .model import SalsaConfig, SalsaNet, check_zero_latent, pretrain_autoencoder
 
 
 @dataclass
