@@ -5,13 +5,13 @@ import sys
 
 import pytest
 
-from ros_utils import REPO
+from ros_utils import REPO, ros_domain  # noqa: F401
 
 
 @pytest.mark.parametrize("module,first", [("monitor_node", "stability monitor"), ("sim_node", "gymnasium"),
                                           ("controller_node", "SALSA model")])
-def test_help_prints_usage_and_exits(module, first):
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID="199")
+def test_help_prints_usage_and_exits(module, first, ros_domain):
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(ros_domain))
     env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
     r = subprocess.run([sys.executable, "-m", f"salsa_ros.nodes.{module}", "--help"], env=env, cwd=REPO,
                        capture_output=True, text=True, timeout=60)
