@@ -42,13 +42,39 @@ class ParamPendulum(PendulumEnv):
     ----------
     g, m, l : float
         Gravity, mass and length (Pendulum-v1 defaults 10, 1, 1).
+    randomize : dict or None
+        Domain randomisation for training, e.g. ``{"g": [9, 13], "m": [0.8, 1.5]}``:
+        at every reset each named parameter is drawn uniformly from its range
+        with the environment's own seeded generator (so a seeded reset is
+        reproducible). Parameters not named keep ``g``/``m``/``l``.
     render_mode : str or None
         Passed to PendulumEnv.
     """
 
-    def __init__(self, g: float = 10.0, m: float = 1.0, l: float = 1.0, render_mode: str | None = None):
+    def __init__(self, g: float = 10.0, m: float = 1.0, l: float = 1.0,
+                 randomize: dict | None = None, render_mode: str | None = None):
         super().__init__(render_mode=render_mode, g=10.0)
         self.set_params(g=g, m=m, l=l)
+        self._nominal = self.get_params()
+        self._randomize = {}
+        for name, bounds in (randomize or {}).items():
+            if name not in ("g", "m", "l"):
+                raise ValueError(f"randomize: unknown pendulum parameter {name!r} (g, m or l)")
+            lo, hi = (float(b) for b in bounds)
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+                raise ValueError(f"randomize: {name} needs finite [low, high] with low <= high, got {bounds!r}")
+            if name in ("m", "l") and lo <= 0:
+                raise ValueError(f"randomize: {name} must stay > 0, got {bounds!r}")
+            self._randomize[name] = (lo, hi)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs, info = super().reset(seed=seed, options=options)
+        if self._randomize:
+            # Drawn after the state so the initial state of a seed is the same with and without randomisation.
+            drawn = {k: float(self.np_random.uniform(lo, hi)) for k, (lo, hi) in self._randomize.items()}
+            self.set_params(**{**self._nominal, **drawn})
+            info = {**info, "params": self.get_params()}
+        return obs, info
 
     def set_params(self, g: float | None = None, m: float | None = None, l: float | None = None) -> dict:
         """Change physical parameters now (takes effect on the next step).
