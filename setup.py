@@ -9,7 +9,7 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(include=["salsa_ros", "salsa_ros.*"]),
-    package_data={"salsa_ros": ["models/*.pt", "models/*.json"]},
+    package_data={"salsa_ros": ["models/*.npz", "models/*.json"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
@@ -17,8 +17,9 @@ setup(
         ("share/" + package_name + "/config/train", glob("config/train/*.yaml")),
         ("share/" + package_name + "/launch", glob("launch/*.py")),
     ],
-    install_requires=["numpy", "scipy", "torch", "pyyaml"],
-    extras_require={"train": ["gymnasium[box2d]", "stable-baselines3", "tqdm"],
+    # The monitor (runtime) needs numpy, scipy and pyyaml only; torch is for training and distillation.
+    install_requires=["numpy", "scipy", "pyyaml"],
+    extras_require={"train": ["torch", "gymnasium[box2d]", "stable-baselines3", "tqdm"],
                     "record": ["mcap-ros2-support", "rosbags"], "plot": ["matplotlib"]},
     zip_safe=False,
     maintainer="salsa_ros developers",
@@ -36,6 +37,7 @@ setup(
             "salsa-distill = salsa_ros.distill:main",
             "salsa-benchmark = salsa_ros.benchmark:main",
             "salsa-analyze = salsa_ros.analyze:main",
+            "salsa-convert-model = salsa_ros.model_file:convert_main",
         ],
     },
 )

@@ -54,8 +54,8 @@ def main():
         for h in (3, 8, 16):
             torch.manual_seed(h)
             net = SalsaNet(SalsaConfig(obs_dim=3, action_dim=1, latent_dim=h, action_low=[-2.0], action_high=[2.0]))
-            save_model(f"{d}/m{h}.pt", net, "Pendulum-v1")
-            model = load_model(f"{d}/m{h}.pt")
+            save_model(f"{d}/m{h}.npz", net, "Pendulum-v1")
+            model = load_model(f"{d}/m{h}.npz")
             fast = model.fast
             obs = rng.normal(size=3)
             eye = np.eye(h)

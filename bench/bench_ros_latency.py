@@ -30,7 +30,7 @@ import numpy as np
 
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 REPO = Path(__file__).resolve().parents[1]
-SHIPPED = REPO / "salsa_ros" / "models" / "pendulum_h3.pt"
+SHIPPED = REPO / "salsa_ros" / "models" / "pendulum_h3.npz"
 
 
 def echo_main(executor: str) -> None:
@@ -67,7 +67,7 @@ def echo_main(executor: str) -> None:
 
 def bench_model(path: Path) -> tuple[Path, str]:
     if SHIPPED.exists():
-        return SHIPPED, "shipped salsa_ros/models/pendulum_h3.pt"
+        return SHIPPED, "shipped salsa_ros/models/pendulum_h3.npz"
     import torch
 
     from salsa_ros import save_model
@@ -225,7 +225,7 @@ def main() -> None:
     if a.echo:
         return echo_main(a.executor)
     tmp = Path(tempfile.mkdtemp(prefix="bench_model_"))
-    model, what = bench_model(tmp / "bench.pt")
+    model, what = bench_model(tmp / "bench.npz")
     print(f"model: {what}\nmachine: {os.cpu_count()} CPUs, load average {os.getloadavg()}")
     out = {}
     for ex in (["single", "events"] if a.executor == "both" else [a.executor]):

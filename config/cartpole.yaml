@@ -4,7 +4,7 @@
 # train one with salsa-train and point model_file at it).
 monitor:
   ros__parameters:
-    model_file: salsa_ros/models/cartpole_h3.pt
+    model_file: salsa_ros/models/cartpole_h3.npz
     expected_obs_dim: 4
     expected_action_dim: 1
     observation_topic: /salsa/observation
@@ -26,7 +26,7 @@ monitor:
 
 controller:
   ros__parameters:
-    model_file: salsa_ros/models/cartpole_h3.pt
+    model_file: salsa_ros/models/cartpole_h3.npz
     expected_obs_dim: 4
     expected_action_dim: 1
     observation_topic: /salsa/observation

@@ -6,7 +6,7 @@
 # -p model_file:=...) when running from elsewhere.
 monitor:
   ros__parameters:
-    model_file: salsa_ros/models/pendulum_h3.pt
+    model_file: salsa_ros/models/pendulum_h3.npz
     expected_obs_dim: 3
     expected_action_dim: 1
     observation_topic: /salsa/observation
@@ -15,17 +15,12 @@ monitor:
     output_prefix: /salsa
     qos_reliability: reliable
     qos_depth: 100             # deep: a burst is evaluated late rather than dropped
-    # Risk detector, calibrated for pendulum_h3.pt (model 6757dd0a0057) by
-    # `python -m salsa_ros.benchmark early-warning --model salsa_ros/models/pendulum_h3.pt`
-    # on calibration seeds only (config/early_warning.yaml, results on disjoint test seeds in
-    # bench/results/early_warning.md). 'salsa' is a logistic combination of rho(I+A), rho(A),
-    # Im, Kreiss, action-Jacobian radius, manifold gap and action residual; its score is in
-    # log-odds and 0.565 alarms on 5% of nominal calibration episodes. For the plain rho
-    # threshold use: detector rho_persistence, raise/clear_threshold 1.1315, raise_steps 1
-    # (rho(I+A) of this model sits near 1.0 upright, so 1.0 would alarm all the time).
-    detector: salsa
-    raise_threshold: 0.565
-    clear_threshold: 0.565
+    # Risk detector: rho(I+A) above 1.1315 (calibrated for model 6757dd0a0057: 5% of nominal calibration
+    # episodes alarm; config/early_warning.yaml). The combined 'salsa' detector is being recalibrated
+    # without its Kreiss feature (the monitor no longer computes a Kreiss constant per step).
+    detector: rho_persistence
+    raise_threshold: 1.1315
+    clear_threshold: 1.1315
     raise_steps: 1
     clear_steps: 5
     kreiss_every: 20
@@ -36,7 +31,7 @@ monitor:
 
 controller:
   ros__parameters:
-    model_file: salsa_ros/models/pendulum_h3.pt
+    model_file: salsa_ros/models/pendulum_h3.npz
     expected_obs_dim: 3
     expected_action_dim: 1
     observation_topic: /salsa/observation

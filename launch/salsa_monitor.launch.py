@@ -1,7 +1,7 @@
 """Launch sim, controller and monitor with one parameter file (real ROS 2 installs only).
 
     ros2 launch salsa_ros salsa_monitor.launch.py
-    ros2 launch salsa_ros salsa_monitor.launch.py params_file:=/path/cartpole.yaml model_file:=/path/model.pt
+    ros2 launch salsa_ros salsa_monitor.launch.py params_file:=/path/cartpole.yaml model_file:=/path/model.npz
 
 DDS discovery is kept on this host (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless
 discovery_range:=SUBNET is given.

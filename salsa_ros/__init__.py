@@ -1,7 +1,8 @@
 """salsa_ros: an online stability monitor for SALSA latent-action controllers.
 
-The core (this package minus ``salsa_ros.nodes``) is plain Python on torch,
-numpy and scipy and imports nothing from ROS.
+The runtime (model-file reading, the per-step kernel, stability maths,
+detectors, the monitor core) is plain Python on numpy and scipy: it imports
+neither torch nor ROS. Training, distillation and the SB3 integration use torch.
 """
 __version__ = "0.1.0"
 

@@ -890,7 +890,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="salsa-analyze", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog="Figures: " + ", ".join(FIGURES) + ". See docs/analyze.md.")
-    p.add_argument("model", help="SALSA model file (.pt)")
+    p.add_argument("model", help="SALSA model file (.npz)")
     p.add_argument("run", nargs="?", help="run: .npz (obs, action), .mcap file or rosbag2 (mcap) bag directory")
     p.add_argument("-o", "--out", default="out/analyze", help="output directory (default out/analyze)")
     g = p.add_argument_group("run input")

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-SHIPPED = Path(__file__).resolve().parent / "models" / "pendulum_h3.pt"
+SHIPPED = Path(__file__).resolve().parent / "models" / "pendulum_h3.npz"
 PARAMS = REPO / "config" / "pendulum.yaml"
 
 

@@ -47,7 +47,6 @@ from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
 
-from .fast_path import _mlp_forward as _mlp_batch  # the one ReLU-MLP forward of the package
 from .risk import RISK_ALARM, RISK_OK, RISK_WARN, RiskConfig, RiskFlag
 
 DEFAULT_KREISS_EVERY = 40
@@ -57,73 +56,44 @@ calibration: the held log Kreiss value is a feature of the logistic detectors)."
 KREISS_CAP = 5.0
 """log Kreiss constant used where it is infinite (rho(A_t) >= 1) or above the cap (K ~ 150)."""
 
-SALSA_FEATURES = ("rho", "rho_a", "max_imag", "log_kreiss", "jac_rho", "gap", "residual", "pred_diff")
+STABILITY_FEATURES = ("rho", "rho_a", "max_imag", "jac_rho", "gap")
+"""The stability channel: what the latent propagator and the action Jacobian say (no comparison with the plant)."""
+MISMATCH_FEATURES = ("residual",)
+"""The command/execution mismatch channel: executed minus predicted action, an actuator check. It is 0 on every
+nominal step, so it alarms at once on any actuator fault; it says nothing about the policy's stability."""
+SALSA_FEATURES = STABILITY_FEATURES + MISMATCH_FEATURES + ("pred_diff",)
+"""The combined SALSA detector: stability + mismatch + the predicted action change."""
 BASELINE_FEATURES = ("action_diff", "action_norm")
+OFFLINE_ONLY_FEATURES = ("log_kreiss",)
+"""Features the monitor does not compute per step (a Kreiss constant costs milliseconds): benchmark only."""
 
 
 # =========================================================================================================
 # features
 # =========================================================================================================
-def _mlp_jac_batch(layers, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Output (B, d_out) and Jacobian (B, d_out, d_in) of a ReLU MLP (linear last layer), batched."""
-    J = None
-    last = len(layers) - 1
-    for i, (wt, b) in enumerate(layers):
-        x = x @ wt + b
-        J = np.broadcast_to(wt.T, (x.shape[0],) + wt.T.shape).copy() if J is None else np.einsum("ij,bjk->bik", wt.T, J)
-        if i < last:
-            mask = x > 0.0
-            x = np.where(mask, x, 0.0)
-            J *= mask[:, :, None]
-    return x, J
-
-
-
-
-def step_quantities(fast, obs: np.ndarray, prev: np.ndarray) -> dict:
+def step_quantities(fast, obs: np.ndarray, prev: np.ndarray, step=None) -> dict:
     """rho, rho_a, max_imag, jac_rho, gap, predicted action and A of (obs, prev), batched over B rows.
 
-    The Jacobian and gap follow ``monitor_core.complete_step`` (clipped components
-    have zero Jacobian rows)."""
-    obs = np.asarray(obs, dtype=np.float64).reshape(-1, fast.n)
-    prev = np.asarray(prev, dtype=np.float64).reshape(-1, fast.m)
-    A = fast.dynamics(obs, prev)
-    lam = np.linalg.eigvals(A)
-    rho = np.abs(lam + 1.0).max(-1)
-    rho_a = np.abs(lam).max(-1)
-    max_imag = np.abs(lam.imag).max(-1)
-    u = fast.to_unit(prev)
-    pre_z, Je = _mlp_jac_batch(fast.enc, u)
-    z = np.tanh(pre_z)
-    z_next = z + np.einsum("bij,bj->bi", A, z)
-    raw, Jd = _mlp_jac_batch(fast.dec, z_next)
-    M = A + np.eye(fast.h)
-    dzn = np.einsum("bij,bjk->bik", M, (1.0 - z * z)[:, :, None] * Je)
-    if fast.uses_prev:
-        x = np.concatenate([(obs - fast.obs_offset) * fast.inv_obs_scale, u], axis=-1)
-        _, Jn = _mlp_jac_batch(fast.dyn, x)
-        h, m = fast.h, fast.m
-        dA = (2.0 * (1.0 - (A.reshape(len(A), -1) / 2.0) ** 2))[:, :, None] * Jn[:, :, fast.n:]
-        dzn = dzn + np.einsum("bijk,bj->bik", dA.reshape(len(A), h, h, m), z)
-    J = (0.5 * (fast.high - fast.low))[None, :, None] * np.einsum("bij,bjk->bik", Jd, dzn) \
-        * (2.0 / (fast.high - fast.low))[None, None, :]
-    J = np.where((np.abs(raw) > 1.0)[:, :, None], 0.0, J)
-    jac_rho = np.abs(J[:, 0, 0]) if fast.m == 1 else np.abs(np.linalg.eigvals(J)).max(-1)
-    back = np.tanh(_mlp_batch(fast.enc, raw))
-    gap = np.linalg.norm(back - z_next, axis=-1)
-    action = fast.from_unit(np.clip(raw, -1.0, 1.0))
-    return {"A": A, "rho": rho, "rho_a": rho_a, "max_imag": max_imag, "jac_rho": jac_rho, "gap": gap,
-            "pred_action": action}
+    One pass of the kernel (``salsa_ros.kernel.Kernel.evaluate``), or ``step``
+    when the caller already has it (the monitor passes its own pass: nothing is
+    recomputed).
+    """
+    if step is None:
+        obs = np.asarray(obs, dtype=np.float64).reshape(-1, fast.n)
+        prev = np.asarray(prev, dtype=np.float64).reshape(-1, fast.m)
+        step = fast.evaluate(obs, prev, diagnostics=True)
+    return {"A": step.A, "rho": step.spectral_radius, "rho_a": step.spectral_radius_a, "max_imag": step.max_imag,
+            "jac_rho": step.action_spectral_radius, "gap": step.manifold_gap, "pred_action": step.action}
 
 
 def log_kreiss(A: np.ndarray, rho_a: float) -> float:
-    """log Kreiss constant of A_t, capped at KREISS_CAP; KREISS_CAP where rho(A_t) >= 1."""
+    """log Kreiss constant of A_t, capped at KREISS_CAP; KREISS_CAP where rho(A_t) >= 1 (benchmark only)."""
     if not rho_a < 1.0:
         return KREISS_CAP
     try:
         from .stability.kreiss import kreiss_constant
         k = float(kreiss_constant(A))
-    except Exception:  # a numerical failure or a missing module must not stop a detector
+    except Exception:  # noqa: BLE001 - a numerical failure must not stop a detector
         return math.nan
     return KREISS_CAP if not math.isfinite(k) else min(math.log(max(k, 1.0)), KREISS_CAP)
 
@@ -136,12 +106,28 @@ def _floor(x):
     return np.where(np.asarray(x) < RESIDUAL_FLOOR, 0.0, x) if np.ndim(x) else (0.0 if x < RESIDUAL_FLOOR else x)
 
 
+def pendulum_state_features(obs: np.ndarray) -> dict:
+    """State-only features for the state logistic detectors: |theta|, |theta_dot|, the score,
+    and theta * theta_dot (positive when moving away from upright)."""
+    o = np.asarray(obs, dtype=np.float64)
+    th = np.arctan2(o[..., 1], o[..., 0])
+    return {"abs_theta": np.abs(th), "abs_thdot": np.abs(o[..., 2]),
+            "state_score": np.abs(th) + 0.1 * np.abs(o[..., 2]), "away": th * o[..., 2]}
+
+
+def lander_state_features(obs: np.ndarray) -> dict:
+    """State features for the lander: |angle|, descent speed max(0, -vy), |vx|, height y, |angular velocity|,
+    and the state score |angle| + max(0, -vy)."""
+    o = np.asarray(obs, dtype=np.float64)
+    return {"abs_angle": np.abs(o[..., 4]), "descent": np.maximum(0.0, -o[..., 3]), "abs_vx": np.abs(o[..., 2]),
+            "height": o[..., 1], "abs_angvel": np.abs(o[..., 5]),
+            "state_score": np.abs(o[..., 4]) + np.maximum(0.0, -o[..., 3])}
+
+
 def _state_features_for(env: str) -> Callable[[np.ndarray], dict]:
     if env == "pendulum":
-        from .ew_scenarios import pendulum_state_features
         return pendulum_state_features
     if env == "lander":
-        from .ew_scenarios import lander_state_features
         return lander_state_features
     return lambda obs: {}
 
@@ -176,11 +162,15 @@ class FeatureExtractor:
         self._a_prev2 = self.reset_action.copy()  # a_{t-2}
         self._kreiss = 0.0
 
-    def step(self, obs, prev_action) -> dict:
-        """Features at step t from s_t and the executed a_{t-1} (online form)."""
+    def step(self, obs, prev_action, kernel_step=None) -> dict:
+        """Features at step t from s_t and the executed a_{t-1} (online form).
+
+        ``kernel_step``: the kernel's pass for (s_t, a_{t-1}) with batch one, if
+        the caller has it (the monitor does), so nothing is computed twice.
+        """
         obs = np.asarray(obs, dtype=np.float64)
         prev = np.asarray(prev_action, dtype=np.float64)
-        q = step_quantities(self.fast, obs[None], prev[None])
+        q = step_quantities(self.fast, obs[None], prev[None], kernel_step)
         f = {k: float(q[k][0]) for k in ("rho", "rho_a", "max_imag", "jac_rho", "gap")}
         if self.kreiss_every and self._t % self.kreiss_every == 0:
             k = log_kreiss(q["A"][0], f["rho_a"])
@@ -393,12 +383,25 @@ class TrendDetector(Detector):
         return {"threshold": self.threshold, "k": self.k, "feature": self.feature}
 
 
+_LOG_SCALED = frozenset(("gap", "residual", "pred_diff", "action_diff", "action_norm", "jac_rho", "max_imag",
+                         "state_abs_thdot"))
+
+
 def _transform(name: str, x: np.ndarray) -> np.ndarray:
     """Heavy-tailed features on a log scale before standardising."""
-    if name in ("gap", "residual", "pred_diff", "action_diff", "action_norm", "jac_rho", "max_imag",
-                "state_abs_thdot"):
+    if name in _LOG_SCALED:
         return np.log1p(np.abs(x) * 10.0)
     return np.asarray(x, dtype=np.float64)
+
+
+def _transform_scalar(name: str, x: float) -> float:
+    """``_transform(name, nan_to_num(x))`` for one float."""
+    x = float(x)
+    if x != x:
+        x = 0.0
+    elif math.isinf(x):
+        x = math.copysign(np.finfo(np.float64).max, x)
+    return math.log1p(abs(x) * 10.0) if name in _LOG_SCALED else x
 
 
 class LogisticDetector(Detector):
@@ -466,6 +469,28 @@ class LogisticDetector(Detector):
             raise RuntimeError(f"detector {self.name!r} is not fitted")
         return ((self.design(f) - self.mean) / self.scale) @ self.coef + self.intercept
 
+    def reset(self) -> None:
+        super().reset()
+        self._rows: deque = deque(maxlen=self.max_window)
+        self._w = None
+
+    def update(self, f: dict) -> DetectorStep:
+        """Online score: the same design row as ``score_batch`` (running maxima over the last
+        ``max_window`` rows), in plain Python floats: a dozen features cost less so than as arrays."""
+        if self.coef is None:
+            raise RuntimeError(f"detector {self.name!r} is not fitted")
+        if self._w is None:  # score = row . (coef / scale) + (intercept - mean . coef / scale)
+            w = self.coef / self.scale
+            self._w = [float(v) for v in w]
+            self._b = float(self.intercept - self.mean @ w)
+        x = [_transform_scalar(k, f[k]) for k in self.features]
+        rows = self._rows
+        rows.append(x)
+        row = x + ([max(c) for c in zip(*rows)] if len(rows) > 1 else x)
+        s = self._b + math.fsum(a * b for a, b in zip(row, self._w))
+        self.alarm = s > self.threshold
+        return DetectorStep(s, self.alarm)
+
     def params(self):
         return {"threshold": self.threshold, "features": list(self.features), "max_window": self.max_window,
                 "columns": self.columns,
@@ -500,18 +525,46 @@ def default_detectors(k_persist: int = 3, k_trend: int = 3, persist_feature: str
         FeatureThreshold("gap", "gap"),
         LogisticDetector(("jac_rho", "gap"), "jac_gap"),
         FeatureThreshold("residual", "residual"),
+        LogisticDetector(STABILITY_FEATURES, "stability"),
+        LogisticDetector(STABILITY_FEATURES + ("log_kreiss",), "stability_kreiss"),
         LogisticDetector(SALSA_FEATURES, "salsa"),
         LogisticDetector(tuple(k for k in SALSA_FEATURES if k != "pred_diff"), "salsa_no_pred"),
         FeatureThreshold("action_diff", "action_diff"),
         FeatureThreshold("action_norm", "action_norm"),
         FeatureThreshold("state_state_score", "state"),
         LogisticDetector(state, "state_logistic"),
+        LogisticDetector(state + STABILITY_FEATURES, "state_stability"),
         LogisticDetector(state + SALSA_FEATURES, "state_salsa"),
     ]
 
 
-DETECTORS = ("rho", "rho_a", "rho_persistence", "rho_a_persistence", "rho_trend", "kreiss", "jac_rho", "gap", "jac_gap", "residual",
-             "salsa", "salsa_no_pred", "action_diff", "action_norm", "state", "state_logistic", "state_salsa")
+DETECTORS = ("rho", "rho_a", "rho_persistence", "rho_a_persistence", "rho_trend", "kreiss", "jac_rho", "gap", "jac_gap",
+             "stability", "stability_kreiss", "residual", "salsa", "salsa_no_pred", "action_diff", "action_norm",
+             "state", "state_logistic", "state_stability", "state_salsa")
+
+CHANNELS = {
+    "stability": ("rho", "rho_a", "rho_persistence", "rho_a_persistence", "rho_trend", "kreiss", "jac_rho", "gap",
+                  "jac_gap", "stability", "stability_kreiss"),
+    "mismatch": ("residual",),
+    "combined": ("salsa", "salsa_no_pred"),
+    "action baseline": ("action_diff", "action_norm"),
+    "state": ("state", "state_logistic"),
+    "state + stability": ("state_stability",),
+    "state + combined": ("state_salsa",),
+}
+"""Which signal each detector reads, for every table that reports them (attribution)."""
+
+
+def channel_of(name: str) -> str:
+    for ch, names in CHANNELS.items():
+        if name in names:
+            return ch
+    return "other"
+
+
+def needs_offline_features(det: "Detector") -> list:
+    """Features of ``det`` the monitor does not compute per step (see OFFLINE_ONLY_FEATURES)."""
+    return [k for k in det.needs if k in OFFLINE_ONLY_FEATURES]
 
 
 def detector_from_params(name: str, p: dict) -> Detector:
@@ -548,10 +601,16 @@ class MonitorDetector:
     the monitor's RiskConfig.
     """
 
-    def __init__(self, detector: Detector, model, env: str = "pendulum", kreiss_every: int = DEFAULT_KREISS_EVERY):
+    def __init__(self, detector: Detector, model, env: str = "pendulum"):
+        offline = needs_offline_features(detector)
+        if offline:
+            raise ValueError(f"detector {detector.name!r} reads {offline}, which the monitor does not compute per "
+                             f"step (a Kreiss constant takes milliseconds); it is for the offline benchmark only")
         self.detector = detector
         self.name = detector.name
-        self.features = FeatureExtractor(model, env=env, kreiss_every=kreiss_every)
+        # state features only for detectors that read them (they cost a few microseconds per step)
+        needs_state = any(k.startswith("state_") for k in detector.needs)
+        self.features = FeatureExtractor(model, env=env if needs_state else "", kreiss_every=0)
         self._episode = None
 
     def update(self, report) -> float:
@@ -560,7 +619,7 @@ class MonitorDetector:
             self._episode = ep
             self.features.reset()
             self.detector.reset()
-        f = self.features.step(report.obs, report.prev_action)
+        f = self.features.step(report.obs, report.prev_action, getattr(report, "step", None))
         return self.detector.update(f).score
 
     @property
@@ -655,12 +714,11 @@ def make_detector(name: str, config: RiskConfig | None = None, model=None, calib
             cal = {}
     if name in cal:
         det = detector_from_params(name, cal[name])
-    elif name in ("salsa", "salsa_no_pred", "jac_gap", "state_logistic", "state_salsa"):
-        raise ValueError(f"detector {name!r} needs calibrated weights (config/early_warning.yaml); none found")
     else:
         det = {d.name: d for d in default_detectors()}[name]
-    ke = int(cal.get(name, {}).get("kreiss_every", DEFAULT_KREISS_EVERY))
-    md = MonitorDetector(det, model, env=env, kreiss_every=ke)
+        if isinstance(det, LogisticDetector):
+            raise ValueError(f"detector {name!r} needs calibrated weights (config/early_warning.yaml); none found")
+    md = MonitorDetector(det, model, env=env)
     if config is not None:
         md.reconfigure(config)
     return md

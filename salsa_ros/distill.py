@@ -35,8 +35,8 @@ CSV: a header naming columns ``obs_0..obs_{n-1}``, ``action_0..``, and
 Command line::
 
     salsa-distill --sb3 results/baselines/pendulum_td3.zip --algo td3 --env Pendulum-v1 \\
-        --episodes 60 --noise 0.1 --out runs/distill/pendulum_td3_h3.pt
-    salsa-distill --npz logs.npz --env Pendulum-v1 --out model.pt
+        --episodes 60 --noise 0.1 --out runs/distill/pendulum_td3_h3.npz
+    salsa-distill --npz logs.npz --env Pendulum-v1 --out model.npz
 """
 from __future__ import annotations
 
@@ -408,7 +408,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--algo", default="td3", help="SB3 algorithm of --sb3")
     p.add_argument("--env", required=True, help="environment id (action box, evaluation)")
     p.add_argument("--env-kwargs", default=None, help="e.g. g=15,m=1.1 (collection and evaluation)")
-    p.add_argument("--out", required=True, help="model file to write (.pt)")
+    p.add_argument("--out", required=True, help="model file to write (.npz)")
     p.add_argument("--episodes", type=int, default=60, help="episodes to collect with --sb3")
     p.add_argument("--noise", type=float, default=0.1,
                    help="exploration noise std (fraction of the half action range) for --sb3 collection")

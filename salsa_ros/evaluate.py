@@ -8,7 +8,7 @@ policies evaluated on the same seeds start from the same states.
 
 Command line::
 
-    salsa-eval --model salsa_ros/models/pendulum_h3.pt --seeds 0-99 [--env ID]
+    salsa-eval --model salsa_ros/models/pendulum_h3.npz --seeds 0-99 [--env ID]
                [--env-kwargs g=15,m=1.1] [--json out.json]
     salsa-eval --sb3 results/baselines/pendulum_td3.zip --algo td3 --env Pendulum-v1 --seeds 0-99
     salsa-eval baseline --env Pendulum-v1 --algo td3 --steps 20000 --seed 0 \\
@@ -82,10 +82,9 @@ def as_policy(policy) -> tuple[Policy, np.ndarray | None]:
 
 
 def _frozen_model(net, env_id: str = ""):
-    """A SalsaModel on a deep copy of ``net`` (SalsaModel freezes the net it is given)."""
-    import copy
+    """A SalsaModel of ``net``'s current weights (copied: the net stays trainable)."""
     from .model_file import SalsaModel
-    return SalsaModel(copy.deepcopy(net).cpu(), {"env_id": env_id, "model_id": "in-memory"})
+    return SalsaModel.from_net(net, {"env_id": env_id, "model_id": "in-memory"})
 
 
 def sb3_policy(model) -> Policy:
@@ -421,7 +420,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="salsa-eval", description="Evaluate a SALSA or SB3 policy over seeds.",
                                 epilog="Also: salsa-eval baseline --help")
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--model", help="SALSA model file (.pt)")
+    src.add_argument("--model", help="SALSA model file (.npz)")
     src.add_argument("--sb3", help="Stable-Baselines3 model file (.zip)")
     p.add_argument("--algo", default="td3", choices=SB3_ALGOS, help="SB3 algorithm of --sb3")
     p.add_argument("--env", default=None, help="environment id (default: the model's env_id)")

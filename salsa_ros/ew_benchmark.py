@@ -33,8 +33,8 @@ from . import ew_scenarios as S
 PENDULUM_SCENARIOS = ("pendulum_nominal", "pendulum_control_loss", "pendulum_gain_loss", "pendulum_bias",
                       "pendulum_delay", "pendulum_obs_noise", "pendulum_heavy")
 LANDER_SCENARIOS = ("lander_nominal", "lander_main_engine_cut", "lander_side_stuck", "lander_gravity")
-LUNAR_MODEL = "salsa_ros/models/lunarlander_hover_h4.pt"
-DEFAULT_MODEL = "salsa_ros/models/pendulum_h3.pt"
+LUNAR_MODEL = "salsa_ros/models/lunarlander_hover_h4.npz"
+DEFAULT_MODEL = "salsa_ros/models/pendulum_h3.npz"
 KEY_DETECTORS = ("salsa", "state_salsa", "state_logistic", "state", "action_diff", "rho", "residual")
 
 

@@ -42,6 +42,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .detectors import lander_state_features, pendulum_state_features  # noqa: F401  (features live with the detectors)
+
 # --- Pendulum-v1 constants (gymnasium/envs/classic_control/pendulum.py) ---------------------------------
 DT = 0.05
 MAX_SPEED = 8.0
@@ -94,15 +96,6 @@ def pendulum_state_score(obs: np.ndarray) -> np.ndarray:
     """The plain state baseline |theta| + 0.1 |theta_dot| from an observation (cos, sin, thdot)."""
     o = np.asarray(obs, dtype=np.float64)
     return np.abs(np.arctan2(o[..., 1], o[..., 0])) + 0.1 * np.abs(o[..., 2])
-
-
-def pendulum_state_features(obs: np.ndarray) -> dict:
-    """State-only features for the state logistic detectors: |theta|, |theta_dot|, the score,
-    and theta * theta_dot (positive when moving away from upright)."""
-    o = np.asarray(obs, dtype=np.float64)
-    th = np.arctan2(o[..., 1], o[..., 0])
-    return {"abs_theta": np.abs(th), "abs_thdot": np.abs(o[..., 2]),
-            "state_score": np.abs(th) + 0.1 * np.abs(o[..., 2]), "away": th * o[..., 2]}
 
 
 # --- faults --------------------------------------------------------------------------------------------------
@@ -357,15 +350,6 @@ SCENARIOS.update({s.name: s for s in [
     Scenario("lander_gravity", "lander", "gravity -10 -> g ~ U(-30, -15) from onset (heavier world)", "gravity",
              LANDER_FAILURE, window="lander", n_steps=LANDER_STEPS),
 ]})
-
-
-def lander_state_features(obs: np.ndarray) -> dict:
-    """State features for the lander: |angle|, descent speed max(0, -vy), |vx|, height y, |angular velocity|,
-    and the state score |angle| + max(0, -vy)."""
-    o = np.asarray(obs, dtype=np.float64)
-    return {"abs_angle": np.abs(o[..., 4]), "descent": np.maximum(0.0, -o[..., 3]), "abs_vx": np.abs(o[..., 2]),
-            "height": o[..., 1], "abs_angvel": np.abs(o[..., 5]),
-            "state_score": np.abs(o[..., 4]) + np.maximum(0.0, -o[..., 3])}
 
 
 def simulate_lander(scenario: Scenario | str, model, seeds, sensor_noise: float = 0.0) -> Episodes:

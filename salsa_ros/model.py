@@ -12,12 +12,13 @@ converted from and to environment units with the action box's bounds.
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
 from typing import NamedTuple, Sequence
 
 import numpy as np
 import torch
 from torch import nn
+
+from .model_file import SalsaConfig, StepResult  # noqa: F401  (the schema lives with the file format)
 
 # The paper's network-architecture table (appendix 'Experimental and
 # Implementation Details'). Keys are the environment families.
@@ -36,75 +37,6 @@ def paper_architecture(env_id: str) -> dict:
         if family.lower() in env_id.lower():
             return {k: list(v) for k, v in arch.items()}
     return {k: list(v) for k, v in PAPER_ARCHITECTURES["Pendulum"].items()}
-
-
-@dataclass
-class SalsaConfig:
-    """Everything needed to rebuild the networks; stored in the model file."""
-
-    obs_dim: int
-    """Length of the observation vector s_t."""
-    action_dim: int
-    """Length of the action vector a_t (m)."""
-    latent_dim: int = 3
-    """Latent size h; A_t is h x h."""
-    action_low: list = field(default_factory=list)
-    """Lower action bounds in environment units (length m)."""
-    action_high: list = field(default_factory=list)
-    """Upper action bounds in environment units (length m)."""
-    encoder_hidden: list = field(default_factory=lambda: [40, 40])
-    """Encoder hidden sizes (ReLU); the output layer has tanh."""
-    decoder_hidden: list = field(default_factory=lambda: [100, 100])
-    """Decoder hidden sizes (ReLU); the output layer is linear."""
-    dynamics_hidden: list = field(default_factory=lambda: [100, 100, 100])
-    """Latent-dynamics network hidden sizes (ReLU)."""
-    dynamics_uses_prev_action: bool = False
-    """Whether N sees [s_t, u_{t-1}] instead of s_t alone."""
-    obs_offset: list = field(default_factory=list)
-    """Observations are fed to N as (s - obs_offset) / obs_scale (empty: identity)."""
-    obs_scale: list = field(default_factory=list)
-    """See obs_offset."""
-    reset_action: list = field(default_factory=list)
-    """a_{-1} in environment units used at episode start (empty: box centre)."""
-
-    def __post_init__(self):
-        m = int(self.action_dim)
-        if not self.action_low:
-            self.action_low = [-1.0] * m
-        if not self.action_high:
-            self.action_high = [1.0] * m
-        if not self.obs_offset:
-            self.obs_offset = [0.0] * int(self.obs_dim)
-        if not self.obs_scale:
-            self.obs_scale = [1.0] * int(self.obs_dim)
-        if not self.reset_action:
-            self.reset_action = [(lo + hi) / 2 for lo, hi in zip(self.action_low, self.action_high)]
-        self.validate()
-
-    def validate(self):
-        def _pos_int(name):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"config field {name!r} must be a positive int, got {v!r}")
-        for name in ("obs_dim", "action_dim", "latent_dim"):
-            _pos_int(name)
-        for name, n in (("action_low", self.action_dim), ("action_high", self.action_dim),
-                        ("reset_action", self.action_dim), ("obs_offset", self.obs_dim),
-                        ("obs_scale", self.obs_dim)):
-            v = getattr(self, name)
-            if len(v) != n or not all(np.isfinite(float(x)) for x in v):
-                raise ValueError(f"config field {name!r} must be {n} finite numbers, got {v!r}")
-        if not all(hi > lo for lo, hi in zip(self.action_low, self.action_high)):
-            raise ValueError("config: every action_high must exceed action_low")
-        if not all(float(s) > 0 for s in self.obs_scale):
-            raise ValueError("config: obs_scale entries must be > 0")
-        for name in ("encoder_hidden", "decoder_hidden", "dynamics_hidden"):
-            v = getattr(self, name)
-            if not isinstance(v, list) or not all(isinstance(x, int) and x > 0 for x in v):
-                raise ValueError(f"config field {name!r} must be a list of positive ints, got {v!r}")
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 def mlp(sizes: Sequence[int], out_activation: nn.Module | None = None) -> nn.Sequential:
@@ -148,21 +80,6 @@ def clamp_unit(x: torch.Tensor, straight_through: bool = True) -> torch.Tensor:
     if straight_through and x.requires_grad:
         return _OneSidedStraightThroughClamp.apply(x)
     return x.clamp(-1.0, 1.0)
-
-
-class StepResult(NamedTuple):
-    """One SALSA control step; tensors are batched over the leading dimensions."""
-
-    action: torch.Tensor
-    """Executed (clipped) action in environment units, (..., m)."""
-    A: torch.Tensor
-    """A_t = 2 tanh(N(s_t)), (..., h, h)."""
-    z: torch.Tensor
-    """Enc(a_{t-1}), (..., h)."""
-    z_next: torch.Tensor
-    """z' = (I + A_t) z, (..., h)."""
-    raw_action_unit: torch.Tensor
-    """Dec(z') before clipping, normalised units, (..., m)."""
 
 
 class SalsaNet(nn.Module):

@@ -44,7 +44,6 @@ from typing import Any, Optional
 
 import numpy as np
 
-from .fast_path import _mlp_forward as _mlp  # the one ReLU-MLP forward of the package
 from .risk import RISK_ALARM, RISK_OK, RISK_WARN, RiskConfig, RiskFlag  # noqa: F401
 from .stability.local import IMAG_TOL
 
@@ -146,7 +145,9 @@ class Report:
     risk_changed: bool = False
     """True when at_risk differs from the previous report's (for log-on-change)."""
     kreiss_pending: bool = False
-    """True while a Kreiss constant scheduled at this step is being computed elsewhere (deferred)."""
+    """True while a Kreiss constant scheduled at this step is not yet attached."""
+    step: Any = None
+    """The kernel's output for this step (salsa_ros.kernel.KernelStep, batch of one): what detectors read."""
 
     @property
     def eig_real(self) -> np.ndarray:
@@ -239,96 +240,11 @@ def make_detector(name: str, config: RiskConfig, model=None, calibration_file: s
     return detectors.make_detector(name, config, model=model, calibration=cal)
 
 
-# --- numpy evaluation of one step ------------------------------------------------------------------------
-def _mlp_with_jac(layers, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Output and Jacobian d out / d x of a ReLU MLP (linear last layer) at one input x."""
-    J = None
-    last = len(layers) - 1
-    for i, (wt, b) in enumerate(layers):
-        x = x @ wt + b
-        J = wt.T.copy() if J is None else wt.T @ J
-        if i < last:
-            mask = x > 0.0
-            x = np.where(mask, x, 0.0)
-            J *= mask[:, None]
-    return x, J
-
-
-@dataclass
-class _Eval:
-    A: np.ndarray
-    eig: np.ndarray
-    action: np.ndarray
-    z_next: np.ndarray
-    raw: np.ndarray
-    jac_rho: float
-    gap: float
-
-
 def _regime(rho: float, max_imag: float, imag_tol: float) -> str:
     """classify_regime for one step, without numpy's string arrays (same rule)."""
     if rho > 1.0:
         return "unstable"
     return "oscillatory" if max_imag > imag_tol * max(1.0, rho) else "stable"
-
-
-@dataclass
-class StepExtras:
-    """What ``complete_step`` adds to the fast part of an evaluation."""
-
-    action: np.ndarray
-    """Predicted (clipped) a_t, environment units."""
-    z_next: np.ndarray
-    raw: np.ndarray
-    """Dec(z') in normalised units, before clipping."""
-    jac_rho: float
-    """rho(d a_t / d a_{t-1}), environment units; NaN if not computed."""
-    gap: float
-    """||Enc(Dec(z')) - z'||; NaN if not computed."""
-
-
-def complete_step(fast, obs: np.ndarray, prev: np.ndarray, A: np.ndarray,
-                  action_diagnostics: bool = True) -> StepExtras:
-    """The rest of one SALSA step once A_t is known, numpy only (float64).
-
-    The predicted action equals ``FastSalsa.step(obs, prev).action``; the
-    Jacobian radius and the gap equal ``stability.action_jacobian`` and
-    ``stability.manifold_gap`` up to float32 rounding of those torch versions.
-    Clipped components of a_t have zero rows in the Jacobian.
-    """
-    u = fast.to_unit(prev)
-    if action_diagnostics:
-        M = fast._eye + A
-        pre_z, Je = _mlp_with_jac(fast.enc, u)
-        z = np.tanh(pre_z)
-        z_next = z + A @ z
-        raw, Jd = _mlp_with_jac(fast.dec, z_next)
-        dzn_du = M @ ((1.0 - z * z)[:, None] * Je)               # (h, m)
-        if fast.uses_prev:  # the path through A_t(s_t, u_{t-1})
-            x = np.concatenate([(obs - fast.obs_offset) * fast.inv_obs_scale, u])
-            _, Jn = _mlp_with_jac(fast.dyn, x)
-            h, m = fast.h, fast.m
-            dA = (2.0 * (1.0 - (A.reshape(-1) / 2.0) ** 2))[:, None] * Jn[:, fast.n:]  # (h*h, m)
-            dzn_du = dzn_du + np.einsum("ijk,j->ik", dA.reshape(h, h, m), z)
-        # d a / d a_prev = diag((hi-lo)/2) . d raw / d u . diag(2/(hi-lo))
-        J = (0.5 * (fast.high - fast.low))[:, None] * (Jd @ dzn_du) * (2.0 / (fast.high - fast.low))[None, :]
-        J[np.abs(raw) > 1.0] = 0.0
-        jac_rho = float(np.abs(np.linalg.eigvals(J)).max()) if J.shape[0] > 1 else float(abs(J[0, 0]))
-        back = np.tanh(_mlp(fast.enc, raw))
-        gap = float(np.linalg.norm(back - z_next))
-    else:
-        z = np.tanh(_mlp(fast.enc, u))
-        z_next = z + A @ z
-        raw = _mlp(fast.dec, z_next)
-        jac_rho = gap = math.nan
-    action = fast.from_unit(np.clip(raw, -1.0, 1.0))
-    return StepExtras(action, z_next, raw, jac_rho, gap)
-
-
-def sorted_eigenvalues(M: np.ndarray) -> np.ndarray:
-    """Eigenvalues of M, complex, by descending modulus (stable order, as local_stability)."""
-    eig = np.linalg.eigvals(M).astype(np.complex128, copy=False)
-    return eig[np.argsort(-np.abs(eig), kind="stable")]
 
 
 # --- the monitor -----------------------------------------------------------------------------------------------
@@ -367,8 +283,6 @@ class StabilityMonitor:
         self.stale_timeout = self._check_stale_timeout(stale_timeout)
         self.action_diagnostics = bool(action_diagnostics)
         self.imag_tol = float(imag_tol)
-        self._kreiss_fn = None
-        self._kreiss_missing = False
         self._low, self._high = self.fast.low, self.fast.high
         self.reset_counters()
         self._prev = np.array(model.reset_action, dtype=np.float64)
@@ -426,7 +340,7 @@ class StabilityMonitor:
         self.counts = {"observations_received": 0, "observations_accepted": 0, "actions_received": 0,
                        "actions_accepted": 0, "duplicates": 0, "actions_clipped": 0,
                        "residuals": 0, "prev_action_mismatch": 0, "episodes": 0,
-                       "risk_raised": 0, "kreiss_computed": 0, "kreiss_errors": 0}
+                       "risk_raised": 0, "kreiss_computed": 0, "kreiss_errors": 0, "kreiss_skipped": 0}
         self.rejections = {"observation": {k: 0 for k in BAD_KINDS if k != ACTION_BEFORE_OBSERVATION},
                            "action": {k: 0 for k in BAD_KINDS if k != OVERFLOW}}
         self._bad_at_last_status = 0
@@ -494,11 +408,12 @@ class StabilityMonitor:
                        complete: bool = True):
         """Evaluate s_t with the latest a_{t-1}; returns a Report, or a Rejection (never raises).
 
-        With ``complete=False`` only the fields needed first are filled (rho,
-        eigenvalues, regime, risk); call ``complete(report)`` afterwards for the
-        predicted action, action Jacobian, manifold gap and Kreiss constant. The
-        node publishes the fast topics in between, so their latency does not
-        include the rest.
+        One kernel pass (salsa_ros.kernel) fills every field: radii, eigenvalues,
+        regime, predicted action, action Jacobian, manifold gap; the detector
+        reads the same pass. The Kreiss constant is the one costly field: when
+        it is due (every ``kreiss_every``-th evaluation) ``r.kreiss_pending`` is
+        set, and with ``complete=True`` (offline use) it is computed here; the
+        node's ``MonitorPipeline`` has a worker process compute it instead.
         """
         t0 = time.perf_counter()
         self.counts["observations_received"] += 1
@@ -518,21 +433,21 @@ class StabilityMonitor:
             self._last_obs_tag = tag
         prev = self._prev
         with np.errstate(all="ignore"):
-            A = self.fast.dynamics(o, prev)
+            k = self.fast.evaluate(o[None], prev[None], self.action_diagnostics)
+        A = k.A[0]
         if not np.isfinite(A).all():
             return self._reject("observation", OVERFLOW, "observation gives a non-finite A_t "
                                 f"(max |s| {float(np.abs(o).max()):.3g})")
         self.counts["observations_accepted"] += 1
-        eig = sorted_eigenvalues(self.fast._eye + A)
-        rho = float(abs(eig[0]))
-        rho_a = float(np.abs(eig - 1.0).max())
-        max_imag = float(np.abs(eig.imag).max())
+        rho, max_imag = float(k.spectral_radius[0]), float(k.max_imag[0])
         self._seq += 1
-        r = Report(seq=self._seq, stamp=float(stamp), spectral_radius=rho, spectral_radius_a=rho_a,
-                   eigenvalues=eig, max_imag=max_imag, regime=_regime(rho, max_imag, self.imag_tol),
-                   kreiss=math.nan, action_residual=self.last_residual,
-                   action_residual_norm=self.last_residual_norm, model_id=self.model_id,
-                   obs=o, prev_action=prev, A=A, tag=tag)
+        r = Report(seq=self._seq, stamp=float(stamp), spectral_radius=rho,
+                   spectral_radius_a=float(k.spectral_radius_a[0]), eigenvalues=k.eigenvalues[0],
+                   max_imag=max_imag, regime=_regime(rho, max_imag, self.imag_tol), kreiss=math.nan,
+                   action_spectral_radius=float(k.action_spectral_radius[0]),
+                   manifold_gap=float(k.manifold_gap[0]), predicted_action=k.action[0],
+                   action_residual=self.last_residual, action_residual_norm=self.last_residual_norm,
+                   model_id=self.model_id, obs=o, prev_action=prev, A=A, tag=tag, step=k)
         was = self.detector.at_risk
         r.risk_score = float(self.detector.update(r))
         r.at_risk = bool(self.detector.at_risk)
@@ -544,49 +459,25 @@ class StabilityMonitor:
         r.bad_input_count = self.bad_input_count
         self.last_obs_time = float(stamp)
         self.last_report = r
+        self._pending = (r.predicted_action, tag)
+        r.kreiss_pending = self.kreiss_due(r)
         r.compute_time_us = (time.perf_counter() - t0) * 1e6
-        if complete:
-            self.complete(r)
+        if not r.kreiss_pending:
+            self._account(r)
+        elif complete:
+            self.compute_kreiss(r)
         return r
 
     def kreiss_due(self, r: Report) -> bool:
         """Whether the Kreiss constant is scheduled at ``r``'s evaluation (every ``kreiss_every``-th)."""
         return bool(self.kreiss_every) and (r.seq - 1) % self.kreiss_every == 0
 
-    def complete(self, r: Report, defer_kreiss: bool = False) -> Report:
-        """Fill the predicted action, action Jacobian, manifold gap and Kreiss constant of ``r``.
-
-        With ``defer_kreiss=True`` a scheduled Kreiss constant is not computed here:
-        ``r.kreiss_pending`` is set and the caller computes it later, elsewhere (the
-        node: in a worker process), and hands it over with ``apply_kreiss``, or calls
-        ``compute_kreiss(r)``. Either way ``r.kreiss`` ends up with the same value as
-        without deferral (same matrix, same function).
-        """
-        t0 = time.perf_counter()
-        ex = complete_step(self.fast, r.obs, r.prev_action, r.A, self.action_diagnostics)
-        r.predicted_action, r.action_spectral_radius, r.manifold_gap = ex.action, ex.jac_rho, ex.gap
-        due = self.kreiss_due(r)
-        if r is self.last_report:
-            self._pending = (ex.action, r.tag)
-        r.compute_time_us += (time.perf_counter() - t0) * 1e6
-        if due and defer_kreiss:
-            r.kreiss_pending = True
-            return r
-        if due:
-            t1 = time.perf_counter()
-            k = self._kreiss(r.A)
-            r.compute_time_us += (time.perf_counter() - t1) * 1e6
-            r.kreiss = k
-            self.kreiss_last, self.kreiss_last_seq = k, r.seq
-        self._account(r)
-        return r
-
     def kreiss_matrix(self, r: Report) -> np.ndarray:
         """I + A_t of ``r``: the matrix whose Kreiss constant ``r.kreiss`` holds."""
         return self.fast._eye + r.A
 
     def compute_kreiss(self, r: Report) -> Report:
-        """Compute a deferred Kreiss constant of ``r`` here (as ``complete`` would have)."""
+        """Compute ``r``'s pending Kreiss constant here, in the caller (offline use)."""
         t1 = time.perf_counter()
         k = self._kreiss(r.A)
         return self._finish_kreiss(r, k, (time.perf_counter() - t1) * 1e6)
@@ -600,11 +491,16 @@ class StabilityMonitor:
             value = math.nan
         return self._finish_kreiss(r, float(value), compute_us)
 
+    def skip_kreiss(self, r: Report) -> Report:
+        """Give up ``r``'s pending Kreiss constant (NaN, counted): no worker was free to compute it."""
+        self.counts["kreiss_skipped"] += 1
+        return self._finish_kreiss(r, math.nan, 0.0)
+
     def _finish_kreiss(self, r: Report, k: float, compute_us: float) -> Report:
         r.kreiss = k
         r.kreiss_pending = False
         r.compute_time_us += compute_us
-        if self.kreiss_last_seq <= r.seq:  # results may come back in any order: keep the latest step's
+        if self.kreiss_last_seq <= r.seq and not math.isnan(k):  # results may come back in any order
             self.kreiss_last, self.kreiss_last_seq = k, r.seq
         self._account(r)
         return r
@@ -615,19 +511,12 @@ class StabilityMonitor:
         self._compute_us_max = max(self._compute_us_max, dt_us)
 
     def _kreiss(self, A: np.ndarray) -> float:
-        if self._kreiss_fn is None and not self._kreiss_missing:
-            try:
-                from .stability.kreiss import kreiss_constant
-                self._kreiss_fn = kreiss_constant
-            except ImportError:
-                self._kreiss_missing = True
-        if self._kreiss_fn is None:
-            return math.nan
+        from .stability.kreiss import kreiss_constant
         try:
-            k = float(self._kreiss_fn(self.fast._eye + A))
+            k = float(kreiss_constant(self.fast._eye + A))
             self.counts["kreiss_computed"] += 1
             return k
-        except Exception:  # a numerical failure must not stop the monitor
+        except Exception:  # noqa: BLE001 - a numerical failure must not stop the monitor
             self.counts["kreiss_errors"] += 1
             return math.nan
 
@@ -836,3 +725,98 @@ class KreissWorker:
             self._proc.kill()
             self._proc.wait(1.0)
         self._proc = None
+
+
+# --- one pass per observation ----------------------------------------------------------------------------------
+class MonitorPipeline:
+    """What the node calls once per message: evaluation, publication order and Kreiss bookkeeping, without ROS.
+
+    ``observation(obs, stamp, tag, context)`` evaluates s_t (``StabilityMonitor``),
+    calls ``on_fast(report)`` at once (the node publishes rho, Im lambda and the
+    risk flag there) and ``on_report(report, context)`` when the report is
+    complete, always in evaluation order. A report whose Kreiss constant is due
+    waits for it, computed by a ``KreissWorker`` process, and so do the reports
+    after it (order is kept); ``flush()`` hands out what has come back (the node
+    calls it from a short timer while ``held`` is non-zero). No Kreiss constant
+    is ever computed in the caller: when the worker is busy (``max_in_flight``
+    jobs) or gone, the report goes out with kreiss NaN and counts["kreiss_skipped"]
+    counts it. With ``worker=False`` (offline use) Kreiss constants are computed
+    in the caller and nothing is held.
+    """
+
+    def __init__(self, monitor: StabilityMonitor, on_fast=None, on_report=None, worker: bool = True,
+                 max_in_flight: int = 4, max_held: int = 1000, on_worker_result=None):
+        self.monitor = monitor
+        self.on_fast = on_fast or (lambda r: None)
+        self.on_report = on_report or (lambda r, ctx: None)
+        self.max_in_flight, self.max_held = int(max_in_flight), int(max_held)
+        self._held: deque = deque()   # (Report, context), in evaluation order
+        self._jobs: dict = {}         # worker job id -> Report
+        self.worker = KreissWorker(on_result=on_worker_result) if worker else None
+
+    @property
+    def held(self) -> int:
+        """Reports evaluated but not yet handed to on_report (waiting for a Kreiss constant)."""
+        return len(self._held)
+
+    def observation(self, obs, stamp: float, tag=None, context=None):
+        """One observation through the monitor; returns the Report (or the Rejection)."""
+        mon = self.monitor
+        r = mon.on_observation(obs, stamp, tag, complete=self.worker is None)
+        if isinstance(r, Rejection):
+            return r
+        self.on_fast(r)
+        if r.kreiss_pending:
+            w = self.worker
+            job = None
+            if w.alive and w.outstanding < self.max_in_flight and len(self._held) < self.max_held:
+                job = w.submit(mon.kreiss_matrix(r))
+            if job is None:
+                mon.skip_kreiss(r)
+            else:
+                self._jobs[job] = r
+        if not self._held and not r.kreiss_pending:
+            self.on_report(r, context)  # the common case: nothing held, hand it out now
+        else:
+            self._held.append((r, context))
+            self.flush()
+        return r
+
+    def action(self, action, stamp: float | None = None, tag=None):
+        return self.monitor.on_action(action, stamp, tag)
+
+    def flush(self, wait: float = 0.0) -> int:
+        """Attach Kreiss constants that came back, hand out held reports up to the first still pending.
+
+        ``wait`` > 0 waits up to that many seconds for outstanding results (shutdown);
+        what is still missing then goes out with kreiss NaN. Returns how many are still held.
+        """
+        w = self.worker
+        if w is None:
+            return 0
+        deadline = time.monotonic() + wait
+        while True:
+            while w.results:
+                job, k, us, ok = w.results.popleft()
+                r = self._jobs.pop(job, None)
+                if r is not None and r.kreiss_pending:
+                    self.monitor.apply_kreiss(r, k, us, ok)
+            if not self._jobs or time.monotonic() >= deadline or not w.alive:
+                break
+            time.sleep(0.001)
+        if self._jobs and (wait > 0 or not w.alive):
+            for r in self._jobs.values():
+                if r.kreiss_pending:
+                    self.monitor.skip_kreiss(r)
+            self._jobs.clear()
+        held = self._held
+        while held and not held[0][0].kreiss_pending:
+            self.on_report(*held.popleft())
+        return len(held)
+
+    def close(self, wait: float = 0.5) -> None:
+        """Hand out every held report (waiting up to ``wait`` s for Kreiss results), stop the worker."""
+        self.flush(wait=wait)
+        if self.worker is not None:
+            self.worker.close()
+            self.worker = None

@@ -11,8 +11,8 @@ the observation carries the previous executed action.
 The run directory holds ``config.yaml`` (the resolved configuration),
 ``ae.json`` (stage-1 figures), ``progress.csv`` (SB3 losses and the periodic
 evaluation), ``monitor.csv`` (training episode returns), ``checkpoints/``
-(SB3 zip plus replay buffer, for ``--resume``), ``model.pt`` (the final
-salsa_ros model file) and ``best.pt`` (the best periodic evaluation).
+(SB3 zip plus replay buffer, for ``--resume``), ``model.npz`` (the final
+salsa_ros model file) and ``best.npz`` (the best periodic evaluation).
 """
 from __future__ import annotations
 
@@ -104,7 +104,7 @@ class TrainConfig:
     checkpoint_freq: int = 10000
     """Steps between SB3 checkpoints (with replay buffer) for --resume."""
     ship: str = "final"
-    """Which weights model.pt holds: final or best (by periodic evaluation)."""
+    """Which weights model.npz holds: final or best (by periodic evaluation)."""
     out: str = ""
     """Run directory (default runs/<env>_<algo>_s<seed>)."""
     progress_bar: bool = True
@@ -264,7 +264,7 @@ def make_callbacks(cfg: TrainConfig, run: Path, reset_action, scfg, state: dict)
                 self.logger.record("eval/std_return", float(np.std(rets)))
                 if mean > state.get("best_mean", -np.inf):
                     state.update(best_mean=mean, best_step=int(self.num_timesteps))
-                    save_model(run / "best.pt", export_salsa_net(self.model), cfg.env_id,
+                    save_model(run / "best.npz", export_salsa_net(self.model), cfg.env_id,
                                provenance={"note": "intermediate best", "step": int(self.num_timesteps),
                                            "eval_seeds_1000": mean})
                 print(f"[eval] step {self.num_timesteps}: {mean:.1f} ± {np.std(rets):.1f} "
@@ -351,14 +351,14 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
     train_wall = time.time() - t1 + float(state.get("train_wall_s", 0.0))  # summed over resumes
     state["train_wall_s"] = train_wall
     (run / "state.json").write_text(json.dumps({k: float(v) for k, v in state.items()}))
-    if cfg.ship == "best" and not (run / "best.pt").exists():
-        raise FileNotFoundError(f"ship=best but {run / 'best.pt'} does not exist (eval_freq 0?)")
+    if cfg.ship == "best" and not (run / "best.npz").exists():
+        raise FileNotFoundError(f"ship=best but {run / 'best.npz'} does not exist (eval_freq 0?)")
     model.save(str(run / "sb3_final.zip"))
 
     net = export_salsa_net(model)
-    if cfg.ship == "best" and (run / "best.pt").exists():
+    if cfg.ship == "best" and (run / "best.npz").exists():
         from . import load_model
-        net = load_model(run / "best.pt").net.float()  # load_model evaluates in float64; train in float32
+        net = load_model(run / "best.npz").net.float()  # load_model evaluates in float64; train in float32
     zl = check_zero_latent(net)._asdict()
     zl = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in zl.items()}
     prov = {
@@ -369,11 +369,11 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
         "ae_recon_max_mse": ae_stats["recon_max_mse"], "ae_wall_s": ae_stats.get("wall_s"),
         "zero_latent": zl, "train_wall_s": train_wall, "torch_threads": 1,
     }
-    save_model(run / "model.pt", net, cfg.env_id, provenance=dict(prov, evaluation=None))
+    save_model(run / "model.npz", net, cfg.env_id, provenance=dict(prov, evaluation=None))
     t2 = time.time()
     if cfg.final_eval_seeds > 0:
         try:
-            ev = final_evaluation(str(run / "model.pt"), cfg, range(cfg.final_eval_seeds))
+            ev = final_evaluation(str(run / "model.npz"), cfg, range(cfg.final_eval_seeds))
         except ImportError:  # the project evaluator is missing: fall back to the SB3 loop
             rets = quick_eval(model, cfg, reset_action, range(cfg.final_eval_seeds))
             ev = {"seeds": list(range(cfg.final_eval_seeds)), "mean": float(np.mean(rets)),
@@ -386,8 +386,8 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
     prov["wall_s"] = time.time() - t0 + float(state.get("wall_s_before", 0.0))  # summed over resumes
     (run / "state.json").write_text(json.dumps({**{k: float(v) for k, v in state.items()},
                                                 "wall_s_before": prov["wall_s"]}))
-    mid = save_model(run / "model.pt", net, cfg.env_id, provenance=prov)
-    log(f"[done] {run / 'model.pt'} (model_id {mid}), wall {prov['wall_s']:.0f} s")
+    mid = save_model(run / "model.npz", net, cfg.env_id, provenance=prov)
+    log(f"[done] {run / 'model.npz'} (model_id {mid}), wall {prov['wall_s']:.0f} s")
     prov["model_id"] = mid
     return prov
 

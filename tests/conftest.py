@@ -32,7 +32,7 @@ def small_net():
 def small_model_path(tmp_path_factory, small_net):
     from salsa_ros import save_model
     net, info = small_net
-    p = tmp_path_factory.mktemp("models") / "small.pt"
+    p = tmp_path_factory.mktemp("models") / "small.npz"
     save_model(p, net, "Pendulum-v1", provenance={"command": "tests", "seed": 0, "steps": 0,
                                                   "recon_mse": info["recon_mse"]})
     return p

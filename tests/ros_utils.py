@@ -273,4 +273,4 @@ def harness_factory():
 
 @pytest.fixture(scope="session")
 def ros_model_path(tmp_path_factory):
-    return make_small_model(tmp_path_factory.mktemp("ros_models") / "small.pt")
+    return make_small_model(tmp_path_factory.mktemp("ros_models") / "small.npz")

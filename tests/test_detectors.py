@@ -10,7 +10,6 @@ import pytest
 
 from salsa_ros import detectors as D
 from salsa_ros import ew_scenarios as S
-from salsa_ros.monitor_core import complete_step
 from salsa_ros.risk import RiskConfig, RiskFlag
 
 REPO = Path(__file__).resolve().parent.parent
@@ -98,17 +97,17 @@ def episodes(small_model):
     return ep
 
 
-def test_batched_features_match_the_monitor_step(small_model, episodes):
+def test_features_from_the_monitors_kernel_pass_equal_a_fresh_pass(small_model, episodes):
+    """The monitor hands its own kernel pass to the detector; the features must be those of a fresh pass."""
     fast = small_model.fast
-    o, p = episodes.obs[0, :30], episodes.prev_action[0, :30]
-    q = D.step_quantities(fast, o, p)
+    fx_a, fx_b = D.FeatureExtractor(small_model, kreiss_every=0), D.FeatureExtractor(small_model, kreiss_every=0)
     for t in range(30):
-        A = fast.dynamics(o[t], p[t])
-        ex = complete_step(fast, o[t], p[t], A, True)
-        assert q["jac_rho"][t] == pytest.approx(ex.jac_rho, abs=1e-10)
-        assert q["gap"][t] == pytest.approx(ex.gap, abs=1e-10)
-        np.testing.assert_allclose(q["pred_action"][t], ex.action, atol=1e-12)
-        np.testing.assert_allclose(q["pred_action"][t], fast.step(o[t], p[t]).action, atol=1e-12)
+        o, p = episodes.obs[0, t], episodes.prev_action[0, t]
+        a = fx_a.step(o, p)
+        b = fx_b.step(o, p, fast.evaluate(o[None], p[None]))
+        assert a == b
+        assert a["pred_diff"] == pytest.approx(float(np.abs(fast.step(o[None], p[None]).action[0] - p).sum()),
+                                               abs=1e-12)
 
 
 def test_online_features_equal_offline(small_model, episodes):
@@ -199,15 +198,19 @@ def test_monitor_detector_reads_reports(small_model, episodes):
         D.make_detector("residual", RiskConfig())
     with pytest.raises(ValueError, match="unknown detector"):
         D.make_detector("nope", RiskConfig(), model=small_model)
-    # a fitted logistic detector through the monitor seam equals the offline one (Kreiss sparsity from the file)
-    fx5 = D.FeatureExtractor(small_model, kreiss_every=5)
-    f5 = fx5.batch(episodes.obs[:, :T], episodes.prev_action[:, :T])
-    sal = next(d for d in _fitted_detectors(f5, T) if d.name == "salsa")
-    cal_s = {"salsa": {**json.loads(json.dumps(sal.params())), "kreiss_every": 5}}
+    # a fitted logistic detector through the monitor seam equals the offline one
+    f0 = D.FeatureExtractor(small_model, kreiss_every=0).batch(episodes.obs[:, :T], episodes.prev_action[:, :T])
+    sal = next(d for d in _fitted_detectors(f0, T) if d.name == "salsa")
+    cal_s = {"salsa": json.loads(json.dumps(sal.params()))}
     ms = D.make_detector("salsa", None, model=small_model, calibration=cal_s)
     on = [ms.update(SimpleNamespace(obs=episodes.obs[1, t], prev_action=episodes.prev_action[1, t], tag=(3, t)))
           for t in range(T)]
-    np.testing.assert_allclose(on, sal.score_batch(f5)[1], rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(on, sal.score_batch(f0)[1], rtol=1e-9, atol=1e-9)
+    # a detector that reads the Kreiss feature is refused by the monitor (no Kreiss constant per step)
+    sk = next(d for d in _fitted_detectors(f0, T) if d.name == "stability_kreiss")
+    with pytest.raises(ValueError, match="log_kreiss.*offline benchmark only"):
+        D.make_detector("stability_kreiss", None, model=small_model,
+                        calibration={"stability_kreiss": json.loads(json.dumps(sk.params()))})
     # the monitor's RiskConfig sets a persistence detector's thresholds
     mp = D.make_detector("rho_persistence", RiskConfig(raise_threshold=0.5, clear_threshold=0.4, raise_steps=2),
                          model=small_model, calibration={})
@@ -238,7 +241,7 @@ def test_benchmark_smoke_run(tmp_path, small_model_path):
 def test_benchmark_cli_rejects_unknown_scenario(capsys):
     from salsa_ros.benchmark import main
     with pytest.raises(SystemExit):
-        main(["early-warning", "--scenarios", "nope", "--model", "x.pt"])
+        main(["early-warning", "--scenarios", "nope", "--model", "x.npz"])
     assert main([]) == 2
 
 
@@ -247,7 +250,7 @@ def lander_model(tmp_path_factory):
     from conftest import _small_net
     from salsa_ros import load_model, save_model
     net, _ = _small_net(obs_dim=8, action_dim=2, low=(-1.0, -1.0), high=(1.0, 1.0), ae_steps=200)
-    p = tmp_path_factory.mktemp("lander") / "lander.pt"
+    p = tmp_path_factory.mktemp("lander") / "lander.npz"
     save_model(p, net, "salsa/LunarLanderHover-v0", provenance={"command": "tests", "seed": 0, "steps": 0})
     return load_model(p)
 

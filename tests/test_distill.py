@@ -125,7 +125,7 @@ def test_collect_rollouts_logs_clean_actions_and_noisy_prev():
 def test_cli_npz_writes_model_with_provenance(tmp_path, teacher_data):
     obs, acts, starts = (x[:1600] for x in teacher_data)
     np.savez(tmp_path / "log.npz", obs=obs, action=acts, episode_start=starts)
-    out = tmp_path / "student.pt"
+    out = tmp_path / "student.npz"
     assert main(["--npz", str(tmp_path / "log.npz"), "--env", "salsa/Pendulum-v0", "--out", str(out),
                  "--steps", "50", "--ae-steps", "50", "--eval-seeds", "0-1", "--no-progress"]) == 0
     model = load_model(out)

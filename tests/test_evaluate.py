@@ -14,7 +14,7 @@ def model_path(tmp_path_factory):
     from conftest import _small_net
     net, _ = _small_net(ae_steps=300)
     net.config.reset_action = [0.5]   # off-centre, so the test can see where prev_action starts
-    path = tmp_path_factory.mktemp("m") / "pend.pt"
+    path = tmp_path_factory.mktemp("m") / "pend.npz"
     save_model(path, net, "salsa/Pendulum-v0", provenance={"test": True})
     return path
 

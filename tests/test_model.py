@@ -56,8 +56,8 @@ def test_executed_action_is_clipped_to_bounds(rng):
     from salsa_ros import load_model, save_model
     import tempfile, os
     with tempfile.TemporaryDirectory() as d:
-        save_model(os.path.join(d, "m.pt"), net, "Pendulum-v1")
-        m = load_model(os.path.join(d, "m.pt"))
+        save_model(os.path.join(d, "m.npz"), net, "Pendulum-v1")
+        m = load_model(os.path.join(d, "m.npz"))
     r = m.step(rng.normal(size=(5, 3)), np.zeros((5, 1)))
     np.testing.assert_allclose(r.action, 2.0)
     assert np.all(r.raw_action_unit > 1.0)

@@ -58,8 +58,8 @@ def _fd_jacobian(model, obs, prev, eps=1e-6):  # small: the ReLU nets are piecew
 def test_action_jacobian_matches_finite_differences(tmp_path, rng, uses_prev):
     net, _ = _small_net(action_dim=2, latent_dim=3, uses_prev=uses_prev, low=(-2.0, 0.0), high=(2.0, 3.0),
                         ae_steps=300, seed=1)
-    save_model(tmp_path / "m.pt", net, "test")
-    model = load_model(tmp_path / "m.pt")
+    save_model(tmp_path / "m.npz", net, "test")
+    model = load_model(tmp_path / "m.npz")
     obs = rng.normal(size=(6, 3))
     prev = np.stack([rng.uniform(-1.5, 1.5, 6), rng.uniform(0.5, 2.5, 6)], axis=-1)
     r = action_jacobian(model, obs, prev)
@@ -78,8 +78,8 @@ def test_action_jacobian_zero_rows_where_clipped(tmp_path, rng):
     net, _ = _small_net(action_dim=2, ae_steps=0, low=(-1.0, -1.0), high=(1.0, 1.0))
     with torch.no_grad():
         net.decoder[-1].bias.copy_(torch.tensor([6.0, 0.0]))  # first component always clipped
-    save_model(tmp_path / "m.pt", net, "test")
-    model = load_model(tmp_path / "m.pt")
+    save_model(tmp_path / "m.npz", net, "test")
+    model = load_model(tmp_path / "m.npz")
     r = action_jacobian(model, rng.normal(size=(4, 3)), np.zeros((4, 2)))
     assert r.clipped[:, 0].all() and not r.clipped[:, 1].any()
     np.testing.assert_array_equal(r.jacobian[:, 0, :], 0.0)

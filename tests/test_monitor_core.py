@@ -13,7 +13,7 @@ from salsa_ros.stability import action_jacobian, local_stability, manifold_gap
 
 @pytest.fixture(scope="module")
 def model(tmp_path_factory):
-    return load_model(make_small_model(tmp_path_factory.mktemp("core") / "m.pt"))
+    return load_model(make_small_model(tmp_path_factory.mktemp("core") / "m.npz"))
 
 
 @pytest.fixture(scope="module")
@@ -27,13 +27,28 @@ def model_prev(tmp_path_factory):
     net = SalsaNet(SalsaConfig(obs_dim=4, action_dim=2, latent_dim=3, encoder_hidden=[16], decoder_hidden=[16],
                                dynamics_hidden=[16, 16], dynamics_uses_prev_action=True))
     pretrain_autoencoder(net, steps=100, batch_size=128)
-    p = tmp_path_factory.mktemp("core") / "mp.pt"
+    p = tmp_path_factory.mktemp("core") / "mp.npz"
     save_model(p, net, "test")
     return load_model(p)
 
 
 def _obs(rng, n):
     return rng.uniform(-2, 2, size=n)
+
+
+def _ref_A(m, o, prev):
+    """A_t written out here from the file's arrays (not the kernel): 2 tanh(W_k relu(... W_0 x + b_0) + b_k)."""
+    w = {k: np.asarray(v, dtype=np.float64) for k, v in m.arrays.items()}
+    x = (np.asarray(o, float) - w["obs_offset"]) / w["obs_scale"]
+    if m.config.dynamics_uses_prev_action:
+        x = np.concatenate([x, 2 * (prev - w["action_low"]) / (w["action_high"] - w["action_low"]) - 1])
+    layers = sorted({int(k.split(".")[1]) for k in w if k.startswith("dynamics_net.")})
+    for j, i in enumerate(layers):
+        x = w[f"dynamics_net.{i}.weight"] @ x + w[f"dynamics_net.{i}.bias"]
+        if j < len(layers) - 1:
+            x = np.maximum(x, 0)
+    h = m.latent_dim
+    return 2 * np.tanh(x).reshape(h, h)
 
 
 @pytest.mark.parametrize("which", ["model", "model_prev"])
@@ -46,6 +61,11 @@ def test_report_matches_reference_functions(which, request):
         o = _obs(rng, m.obs_dim)
         r = mon.on_observation(o, 0.0)
         assert isinstance(r, Report)
+        A = _ref_A(m, o, prev)
+        lam = np.linalg.eigvals(np.eye(m.latent_dim) + A)
+        assert r.spectral_radius == pytest.approx(np.abs(lam).max(), abs=1e-12)
+        assert r.spectral_radius_a == pytest.approx(np.abs(np.linalg.eigvals(A)).max(), abs=1e-12)
+        assert r.max_imag == pytest.approx(np.abs(lam.imag).max(), abs=1e-12)
         ref = local_stability(m.fast.dynamics(o, prev))
         assert r.spectral_radius == pytest.approx(float(ref.spectral_radius), abs=1e-12)
         assert r.spectral_radius_a == pytest.approx(float(ref.spectral_radius_A), abs=1e-12)
@@ -64,12 +84,16 @@ def test_report_matches_reference_functions(which, request):
         prev = a
 
 
-def test_complete_false_defers_the_extras(model):
+def test_complete_false_leaves_only_the_kreiss_constant_pending(model):
+    from salsa_ros.stability import kreiss_constant
     mon = StabilityMonitor(model, kreiss_every=1)
     r = mon.on_observation([0.1, 0.2, 0.3], 0.0, complete=False)
-    assert r.predicted_action.size == 0 and math.isnan(r.manifold_gap) and math.isnan(r.kreiss)
-    mon.complete(r)
-    assert r.predicted_action.size == 1 and not math.isnan(r.manifold_gap) and not math.isnan(r.kreiss)
+    assert r.kreiss_pending and math.isnan(r.kreiss)
+    assert r.predicted_action.size == 1 and not math.isnan(r.manifold_gap)  # one kernel pass filled the rest
+    mon.compute_kreiss(r)
+    A = _ref_A(model, [0.1, 0.2, 0.3], model.reset_action)
+    assert not r.kreiss_pending and r.kreiss == kreiss_constant(np.eye(3) + A)  # of I + A_t, not of A_t
+    assert r.kreiss != kreiss_constant(A)
 
 
 @pytest.mark.parametrize("obs,kind", [([], "empty"), ([1.0, 2.0], "wrong_length"), ([1, 2, 3, 4], "wrong_length"),
@@ -163,9 +187,6 @@ def test_kreiss_schedule_and_absence(model, monkeypatch):
     ks = [mon.on_observation([0.1 * i, 0, 0], 0.0).kreiss for i in range(7)]
     computed = [not math.isnan(k) for k in ks]
     assert computed == [True, False, False, True, False, False, True]
-    mon2 = StabilityMonitor(model, kreiss_every=1)
-    mon2._kreiss_missing = True  # as if salsa_ros.stability.kreiss were not there
-    assert math.isnan(mon2.on_observation([0, 0, 0], 0.0).kreiss)
 
 
 def test_status_levels(model):
@@ -190,3 +211,58 @@ def test_status_levels(model):
     assert mon.status(11.2).level == OK  # only new rejections warn
     h = mon.status(12.5)
     assert h.level == STALE and "no observation" in h.message
+
+
+# --- the pipeline: one pass per observation, Kreiss constants from the worker, in order -----------------------------
+def _pipeline_run(model, n, kreiss_every, **kw):
+    from salsa_ros.monitor_core import MonitorPipeline
+    mon = StabilityMonitor(model, kreiss_every=kreiss_every)
+    fast, done = [], []
+    pipe = MonitorPipeline(mon, on_fast=lambda r: fast.append(r.seq), on_report=lambda r, ctx: done.append((r, ctx)),
+                           **kw)
+    rng = np.random.default_rng(4)
+    obs = rng.uniform(-2, 2, size=(n, 3))
+    return mon, pipe, obs, fast, done
+
+
+def test_pipeline_hands_out_every_report_in_order_with_the_workers_kreiss(model):
+    from salsa_ros.stability import kreiss_constant
+    mon, pipe, obs, fast, done = _pipeline_run(model, 40, 5, max_in_flight=100)
+    # the caller never computes a Kreiss constant itself
+    mon._kreiss = lambda A: (_ for _ in ()).throw(AssertionError("Kreiss computed in the caller"))
+    prev = model.reset_action
+    for i, o in enumerate(obs):
+        r = pipe.observation(o, float(i), None, context=i)
+        assert fast[-1] == r.seq == i + 1  # fast outputs at once, before the report
+        pipe.action(prev, float(i))
+    assert pipe.flush(wait=10.0) == 0
+    pipe.close()
+    assert [ctx for _, ctx in done] == list(range(40))
+    assert [r.seq for r, _ in done] == list(range(1, 41))
+    for r, i in done:
+        if i % 5 == 0:
+            assert r.kreiss == kreiss_constant(np.eye(3) + r.A), i
+        else:
+            assert math.isnan(r.kreiss), i
+    assert mon.counts["kreiss_computed"] == 8 and mon.counts["kreiss_skipped"] == 0
+
+
+def test_pipeline_without_a_worker_skips_instead_of_blocking(model):
+    mon, pipe, obs, fast, done = _pipeline_run(model, 12, 2)
+    mon._kreiss = lambda A: (_ for _ in ()).throw(AssertionError("Kreiss computed in the caller"))
+    pipe.worker.close()  # the worker is gone (as if it had died)
+    for i, o in enumerate(obs):
+        pipe.observation(o, float(i), None, context=i)
+    assert pipe.flush() == 0
+    assert [ctx for _, ctx in done] == list(range(12))
+    assert all(math.isnan(r.kreiss) for r, _ in done)
+    assert mon.counts["kreiss_skipped"] == 6
+
+
+def test_pipeline_offline_computes_in_place(model):
+    from salsa_ros.stability import kreiss_constant
+    mon, pipe, obs, fast, done = _pipeline_run(model, 6, 3, worker=False)
+    for i, o in enumerate(obs):
+        pipe.observation(o, float(i), None, context=i)
+    assert [ctx for _, ctx in done] == list(range(6))  # nothing held
+    assert done[3][0].kreiss == kreiss_constant(np.eye(3) + done[3][0].A)

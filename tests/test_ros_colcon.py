@@ -77,7 +77,7 @@ def test_ros2_run_equivalent_starts_installed_nodes(install, ros_domain, procs, 
     rho = h.collect(Float64, "/salsa/spectral_radius")
     diag = h.collect(DiagnosticArray, "/diagnostics")
     params = str(share / "config" / "pendulum.yaml")
-    # No model_file override: the parameter file's repo-relative salsa_ros/models/pendulum_h3.pt does
+    # No model_file override: the parameter file's repo-relative salsa_ros/models/pendulum_h3.npz does
     # not exist in cwd, so it must resolve to the installed shipped model, and the monitor's calibrated
     # detector must find config/early_warning.yaml in the install's share/ directory.
     started = []

@@ -18,7 +18,7 @@ from ros_utils import DomainLease, Harness, NodeProcess, child_env, node_cmd  # 
 pytestmark = pytest.mark.ros
 
 REPO = Path(__file__).resolve().parents[1]
-MODEL = Path(os.environ.get("SALSA_EW_MODEL", REPO / "salsa_ros" / "models" / "pendulum_h3.pt"))
+MODEL = Path(os.environ.get("SALSA_EW_MODEL", REPO / "salsa_ros" / "models" / "pendulum_h3.npz"))
 K = 3
 
 

@@ -21,7 +21,7 @@ STALE = 1.0
 
 @pytest.fixture(scope="module")
 def model_path(tmp_path_factory):
-    return make_small_model(tmp_path_factory.mktemp("mon_model") / "small.pt")
+    return make_small_model(tmp_path_factory.mktemp("mon_model") / "small.npz")
 
 
 @pytest.fixture(scope="module")
@@ -218,7 +218,7 @@ def test_runtime_reconfiguration_is_validated(rig):
     assert not bad[0].successful and "clear_threshold" in bad[0].reason
     out_of_range = h.set_parameters("monitor", {"raise_threshold": 1000.0})
     assert not out_of_range[0].successful
-    read_only = h.set_parameters("monitor", {"model_file": "/nope.pt"})
+    read_only = h.set_parameters("monitor", {"model_file": "/nope.npz"})
     assert not read_only[0].successful
     unknown = h.set_parameters("monitor", {"detector": "no_such_detector"})
     assert not unknown[0].successful and "unknown detector" in unknown[0].reason
@@ -240,11 +240,11 @@ def test_sigint_exits_cleanly(rig):
 
 @pytest.mark.parametrize("case", ["missing", "mismatched", "corrupt", "empty_param"])
 def test_bad_model_file_fails_at_start_with_one_clear_line(case, model_path, tmp_path, ros_domain, procs):
-    args = {"missing": ["-p", f"model_file:={tmp_path / 'nope.pt'}"],
+    args = {"missing": ["-p", f"model_file:={tmp_path / 'nope.npz'}"],
             "mismatched": ["-p", f"model_file:={model_path}", "-p", "expected_obs_dim:=5"],
-            "corrupt": ["-p", f"model_file:={tmp_path / 'corrupt.pt'}"],
+            "corrupt": ["-p", f"model_file:={tmp_path / 'corrupt.npz'}"],
             "empty_param": []}[case]
-    (tmp_path / "corrupt.pt").write_bytes(b"\x00not a model" * 100)
+    (tmp_path / "corrupt.npz").write_bytes(b"\x00not a model" * 100)
     p = procs(node_cmd("monitor_node", *args) if args else node_cmd("monitor_node"), ros_domain, case)
     rc = p.wait(90)
     out = p.output()

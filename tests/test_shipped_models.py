@@ -6,14 +6,14 @@ import pytest
 
 from salsa_ros import load_model
 
-MODELS = sorted((Path(__file__).resolve().parents[1] / "salsa_ros" / "models").glob("*.pt"))
+MODELS = sorted((Path(__file__).resolve().parents[1] / "salsa_ros" / "models").glob("*.npz"))
 REQUIRED = ("command", "seed", "steps", "algorithm", "hyperparameters", "ae_recon_mse", "zero_latent",
             "evaluation", "wall_s", "train_wall_s")
 
 
 def test_required_models_are_shipped():
     names = {p.name for p in MODELS}
-    assert {"pendulum_h3.pt", "cartpole_h3.pt"} <= names, names
+    assert {"pendulum_h3.npz", "cartpole_h3.npz"} <= names, names
 
 
 @pytest.mark.parametrize("path", MODELS, ids=[p.name for p in MODELS])

@@ -54,7 +54,7 @@ def test_sb3_actor_export_matches_load_model(tmp_path, algo):
     # The frozen autoencoder really is frozen.
     for a, b in zip(ae.encoder.state_dict().values(), model.actor.salsa.encoder.state_dict().values()):
         assert torch.equal(a, b)
-    path = tmp_path / "m.pt"
+    path = tmp_path / "m.npz"
     save_model(path, export_salsa_net(model), cfg.env_id, provenance={})
     loaded = load_model(path)
     assert loaded.reset_action.tolist() == pytest.approx([0.7])
@@ -86,7 +86,7 @@ def test_sb3_actor_export_matches_load_model(tmp_path, algo):
 def _actions_after_short_run(tmp_path, name):
     cfg = _cfg(tmp_path, out=str(tmp_path / name))
     train(cfg, log=lambda *_: None)
-    m = load_model(tmp_path / name / "model.pt")
+    m = load_model(tmp_path / name / "model.npz")
     obs = np.random.default_rng(1).uniform(-1, 1, (32, 3))
     prev = np.random.default_rng(2).uniform(-2, 2, (32, 1))
     return m.act(obs, prev)

@@ -23,7 +23,7 @@ class ControllerNode(Node):
     def __init__(self):
         super().__init__("controller")
         P = self.declare_parameter
-        declare_model_parameters(self, "Path of the salsa_ros model file (.pt).")
+        declare_model_parameters(self, "Path of the salsa_ros model file (.npz).")
         P("observation_topic", "/salsa/observation", describe("Subscribed observations.", read_only=True))
         P("action_topic", "/salsa/action", describe("Published actions.", read_only=True))
         P("episode_topic", "/salsa/episode", describe("Episode events; RESET resets a_{t-1}.", read_only=True))

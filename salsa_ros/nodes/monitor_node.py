@@ -12,27 +12,20 @@ observation it publishes, in this order:
 and ``/diagnostics`` (DiagnosticArray) at ``diagnostics_rate`` Hz: OK / WARN /
 ERROR (at risk) / STALE (no input for ``stale_timeout`` s), with figures and counters.
 
-Run: ``ros2 run salsa_ros monitor --ros-args -p model_file:=model.pt`` (or
+Run: ``ros2 run salsa_ros monitor --ros-args -p model_file:=model.npz`` (or
 ``--params-file config/pendulum.yaml``).
 """
 from __future__ import annotations
-
-from collections import deque
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 
-from ..monitor_core import LEVEL_NAMES, KreissWorker, Rejection, StabilityMonitor, available_detectors
+from ..monitor_core import LEVEL_NAMES, MonitorPipeline, Rejection, StabilityMonitor, available_detectors
 from ..risk import RiskConfig
 from . import (StartupError, as_array, declare_model_parameters, describe, fill_array, load_model_from_parameters,
                main_exit, msg_tag, qos, spin_main)
-
-#: Kreiss jobs in flight in the worker process before the next one is computed in the callback instead
-_KREISS_MAX_IN_FLIGHT = 4
-#: reports waiting (in order) behind an unfinished Kreiss constant before the callback computes them in place
-_MAX_HELD_REPORTS = 1000
 
 #: poll period for Kreiss results while a report is held
 _FLUSH_PERIOD_S = 0.002
@@ -46,7 +39,7 @@ class MonitorNode(Node):
     def __init__(self):
         super().__init__("monitor")
         P = self.declare_parameter
-        declare_model_parameters(self, "Path of the salsa_ros model file (.pt) to monitor.")
+        declare_model_parameters(self, "Path of the salsa_ros model file (.npz) to monitor.")
         P("observation_topic", "/salsa/observation", describe("Observations s_t (Float64MultiArray).", read_only=True))
         P("action_topic", "/salsa/action", describe("Executed actions a_t (Float64MultiArray).", read_only=True))
         P("episode_topic", "/salsa/episode", describe("Episode events (salsa_msgs/EpisodeEvent); a reset "
@@ -119,15 +112,10 @@ class MonitorNode(Node):
         self._imag_msg = Float64MultiArray()
         self._imag_len = -1
         self._report_msg_obj = StabilityReport()
-        # Kreiss constants (tens of ms each for some A_t) run in a worker process: the callback
-        # publishes the fast topics and the report of every step at once, except that a report
-        # whose Kreiss constant is being computed (and any report after it, to keep their order)
-        # is held until the value comes back. Published values are those of the in-place path.
-        self._held: deque = deque()   # (Report, stamp, observation msg), in evaluation order
-        self._jobs: dict = {}          # worker job id -> Report
-        self._kreiss_worker = KreissWorker()  # also for kreiss_every=0 (it can be raised at runtime);
-        # idle, it costs no CPU. Held reports are flushed by the next observation or by this timer,
-        # which runs only while something is held (guard conditions: EventsExecutor has none).
+        # One pass per observation (monitor_core.MonitorPipeline): the fast topics go out at once, the
+        # report when its Kreiss constant is back from the worker process (in order); held reports are
+        # flushed by the next observation or by this timer, which runs only while something is held.
+        self.pipeline = MonitorPipeline(self.core, on_fast=self._publish_fast, on_report=self._emit)
         self._flush_timer = self.create_timer(_FLUSH_PERIOD_S, self._on_flush_timer)
         self._flush_timer.cancel()
         self._last_level = None
@@ -165,9 +153,20 @@ class MonitorNode(Node):
 
     def _on_observation(self, msg: Float64MultiArray) -> None:
         stamp = self.get_clock().now()
-        r = self.core.on_observation(msg.data, stamp.nanoseconds * 1e-9, msg_tag(msg), complete=False)
+        r = self.pipeline.observation(msg.data, stamp.nanoseconds * 1e-9, msg_tag(msg), (stamp, msg))
         if isinstance(r, Rejection):
             return self._rejected(r)
+        if self.pipeline.held and self._flush_timer.is_canceled():
+            self._flush_timer.reset()
+        if r.risk_changed:
+            text = (f"{r.detector} score {r.risk_score:.4g} (rho(I+A) {r.spectral_radius:.4f}, {r.regime}) "
+                    f"at evaluation {r.seq}")
+            if r.at_risk:  # rclpy: one severity per call site
+                self.get_logger().warning("at_risk RAISED: " + text)
+            else:
+                self.get_logger().info("at_risk cleared: " + text)
+
+    def _publish_fast(self, r) -> None:
         self._rho_msg.data = r.spectral_radius
         self.pub_rho.publish(self._rho_msg)
         imag = r.eigenvalues.imag
@@ -179,67 +178,19 @@ class MonitorNode(Node):
         self.pub_imag.publish(self._imag_msg)
         self._risk_msg.data = r.at_risk
         self.pub_risk.publish(self._risk_msg)
-        worker = self._kreiss_worker
-        self.core.complete(r, defer_kreiss=worker is not None)
-        if r.kreiss_pending:
-            job = None
-            if worker.alive and worker.outstanding < _KREISS_MAX_IN_FLIGHT and len(self._held) < _MAX_HELD_REPORTS:
-                job = worker.submit(self.core.kreiss_matrix(r))
-            if job is None:
-                self.core.compute_kreiss(r)
-            else:
-                self._jobs[job] = r
-        if not self._held and not r.kreiss_pending:
-            self._emit(r, stamp, msg)  # the common case: nothing held, publish now
-        else:
-            self._held.append((r, stamp, msg))
-            self._flush_reports()
-            if self._held and self._flush_timer.is_canceled():
-                self._flush_timer.reset()
-        if r.risk_changed:
-            text = (f"{r.detector} score {r.risk_score:.4g} (rho(I+A) {r.spectral_radius:.4f}, {r.regime}) "
-                    f"at evaluation {r.seq}")
-            if r.at_risk:  # rclpy: one severity per call site
-                self.get_logger().warn("at_risk RAISED: " + text)
-            else:
-                self.get_logger().info("at_risk cleared: " + text)
 
     def _on_flush_timer(self) -> None:
-        self._flush_reports()
-        if not self._held:
+        if not self.pipeline.flush():
             self._flush_timer.cancel()
 
-    def _flush_reports(self, compute_now: bool = False) -> None:
-        """Attach Kreiss constants that came back; publish held reports up to the first still pending.
-
-        ``compute_now`` (or a dead worker, or too many held reports) computes the
-        pending ones here instead.
-        """
-        worker = self._kreiss_worker
-        if worker is None:
-            return
-        res = worker.results
-        while res:
-            job, k, us, ok = res.popleft()
-            r = self._jobs.pop(job, None)
-            if r is not None and r.kreiss_pending:
-                self.core.apply_kreiss(r, k, us, ok)
-        if self._jobs and (compute_now or not worker.alive or len(self._held) >= _MAX_HELD_REPORTS):
-            for r in self._jobs.values():
-                if r.kreiss_pending:
-                    self.core.compute_kreiss(r)
-            self._jobs.clear()
-        held = self._held
-        while held and not held[0][0].kreiss_pending:
-            self._emit(*held.popleft())
-
-    def _emit(self, r, stamp, msg) -> None:
+    def _emit(self, r, context) -> None:
         """Publish the report of one evaluation (and record the step)."""
-        self.pub_report.publish(self._report_msg(r, stamp.to_msg()))
-        if self.recorder is not None:
+        stamp, msg = context
+        if self.recorder is not None:  # first: at shutdown publishing may fail, the recording must not
             label = msg.layout.dim[0].label if msg.layout.dim else ""
             self.recorder.observation(stamp.nanoseconds, msg.data, label=label)
             self.recorder.report(stamp.nanoseconds, r)  # also writes /salsa/spectral_radius
+        self.pub_report.publish(self._report_msg(r, stamp.to_msg()))
 
     def _report_msg(self, r, stamp):
         m = self._report_msg_obj  # reused: publish() serialises it at once
@@ -282,27 +233,19 @@ class MonitorNode(Node):
                                         int(msg.step), float(msg.episode_return), int(msg.seed))
 
     def destroy_node(self):
-        if getattr(self, "_kreiss_worker", None) is not None:
-            try:  # held reports: compute what is missing here and publish / record them
-                self._flush_reports(compute_now=True)
+        if getattr(self, "pipeline", None) is not None:
+            try:  # held reports: wait briefly for their Kreiss constants, then publish / record them
+                self.pipeline.close()
             except Exception:  # noqa: BLE001 - e.g. publishing after the context shut down
-                while self._held:
-                    r, stamp, msg = self._held.popleft()
-                    if self.recorder is not None:
-                        if r.kreiss_pending:
-                            self.core.compute_kreiss(r)
-                        label = msg.layout.dim[0].label if msg.layout.dim else ""
-                        self.recorder.observation(stamp.nanoseconds, msg.data, label=label)
-                        self.recorder.report(stamp.nanoseconds, r)
-            self._kreiss_worker.close()
-            self._kreiss_worker = None
+                pass
+            self.pipeline = None
         if getattr(self, "recorder", None) is not None:
             self.recorder.close()  # finish the MCAP file (and metadata.yaml) before exit
         super().destroy_node()
 
     def _rejected(self, r: Rejection) -> None:
         if r.is_bad:
-            self.get_logger().warn(f"rejected {r.source} ({r.kind}): {r.detail}; "
+            self.get_logger().warning(f"rejected {r.source} ({r.kind}): {r.detail}; "
                                    f"{self.core.bad_input_count} rejected so far", throttle_duration_sec=5.0)
 
     # --- diagnostics -------------------------------------------------------------------------------------------
@@ -320,7 +263,7 @@ class MonitorNode(Node):
             if h.level == 0:  # rclpy: one severity per call site
                 self.get_logger().info(text)
             else:
-                self.get_logger().warn(text)
+                self.get_logger().warning(text)
             self._last_level = h.level
 
 

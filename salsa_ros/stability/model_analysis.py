@@ -4,7 +4,6 @@ from __future__ import annotations
 from typing import NamedTuple, Sequence
 
 import numpy as np
-import torch
 
 from .local import local_stability
 
@@ -91,29 +90,12 @@ def action_jacobian(model, obs, prev_action) -> ActionJacobian:
 
     ρ(J_t) is the basis-free counterpart of ρ(I + A_t): latent coordinates are
     fixed only up to a nonlinear change of variables, the action space is physical.
+    Computed analytically by the kernel (salsa_ros.kernel); tests compare it with
+    autograd through the torch model.
     """
     o, p = model._obs_prev(obs, prev_action)
-    lead = o.shape[:-1]
-    m = model.action_dim
-    net = model.net
-    ot = torch.from_numpy(np.array(o.reshape(-1, model.obs_dim), dtype=np.float64))
-    pt = torch.from_numpy(np.array(p.reshape(-1, m), dtype=np.float64))
-
-    def raw_out(obs_i, prev_env_i):  # one sample: env units -> unclipped normalised output
-        return net.step_unit(obs_i, net.to_unit(prev_env_i), straight_through=False)[4]
-
-    with torch.no_grad():
-        raw_all = raw_out(ot, pt).double().numpy()
-    # One batched pass: vmap over samples of the Jacobian w.r.t. the previous action.
-    jac = torch.func.vmap(torch.func.jacrev(raw_out, argnums=1))(ot, pt).double().numpy()
-    # d a_env / d u = (high - low)/2 on the output side.
-    scale = 0.5 * (model.action_high - model.action_low)
-    jac = jac * scale[None, :, None]
-    clipped = np.abs(raw_all) > 1.0
-    jac[clipped] = 0.0
-    jac = jac.reshape(lead + (m, m))
-    rho = np.abs(np.linalg.eigvals(jac)).max(axis=-1)
-    return ActionJacobian(jac, rho, clipped.reshape(lead + (m,)))
+    k = model.fast.evaluate(o, p, diagnostics=True)
+    return ActionJacobian(k.jacobian, k.action_spectral_radius, np.abs(k.raw_action_unit) > 1.0)
 
 
 def manifold_gap(model, obs, prev_action) -> np.ndarray:
@@ -124,10 +106,4 @@ def manifold_gap(model, obs, prev_action) -> np.ndarray:
     actions evolve (z' is not re-encoded to itself at the next step).
     """
     o, p = model._obs_prev(obs, prev_action)
-    net = model.net
-    with torch.no_grad():
-        ot = torch.from_numpy(np.array(o, dtype=np.float64))
-        pt = torch.from_numpy(np.array(p, dtype=np.float64))
-        _, _, _, z_next, _ = net.step_unit(ot, net.to_unit(pt), straight_through=False)
-        back = net.encode(net.decode(z_next))
-        return (back - z_next).norm(dim=-1).double().numpy()
+    return model.fast.evaluate(o, p, diagnostics=True).manifold_gap

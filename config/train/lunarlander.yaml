@@ -1,0 +1,39 @@
+# SALSA-TD3 on LunarLanderContinuous-v3 (the paper's reward table; salsa_ros.train.TrainConfig documents every field).
+# Architecture: the paper's LunarLander row ([40, 40, 40]); hyperparameters: RL Zoo TD3 for LunarLanderContinuous
+# (gamma 0.98, buffer 200k, 10k random steps, normal noise 0.1, lr 1e-3, 3e5 steps) except the network size.
+env_id: LunarLanderContinuous-v3   # gymnasium's own reward (the paper table's row)
+env_kwargs: {}                # e.g. {g: 10.0, m: 1.0}
+algo: td3                     # td3 | ddpg | sac
+steps: 300000                 # actor-critic environment steps (RL Zoo TD3: 3e5)
+seed: 0                       # one seed for random/numpy/torch/env/action space
+latent_dim: 3                 # h (the paper's table has h = 3 and h = 4)
+actor: [40, 40, 40]           # latent-dynamics network N(s) -> A_t (paper: actor)
+critic: [40, 40, 40]          # each critic (paper: critic)
+encoder: [40, 40]             # autoencoder encoder hidden layers (tanh output)
+decoder: [100, 100]           # autoencoder decoder hidden layers
+ae_steps: 10000               # autoencoder Adam steps on uniform actions (500 steps already give ~3e-6)
+ae_batch_size: 1024           # autoencoder batch size
+ae_lr: 0.003                  # autoencoder initial lr (cosine decay to 1e-3 of it)
+min_latent_norm: 0.0          # hinge keeping ||Enc(u)|| above this (0: off)
+centre_latent: false          # anchor Enc(0 torque) = 0 (then set a non-zero reset_action)
+reset_action: []              # a_{-1} in env units (empty: box centre, 0 torque)
+learning_rate: 0.001          # Adam lr, actor and critic
+buffer_size: 200000           # replay buffer capacity
+learning_starts: 10000        # uniform-random steps before learning
+batch_size: 256               # minibatch size (paper: 256)
+gamma: 0.98                   # discount (RL Zoo TD3 LunarLanderContinuous)
+tau: 0.005                    # target polyak coefficient (paper: 0.001-0.005)
+action_noise: 0.1             # Gaussian exploration std, normalised units
+train_freq: 1                 # env steps per gradient phase
+gradient_steps: 1             # gradient steps per phase
+policy_delay: 2               # TD3 delayed actor update
+manifold_penalty: 10.0        # lambda * ||Enc(Dec(z')) - z'||^2 (chosen by bench/rho_phase_study.py)
+spectral_penalty: 0.0         # mu * ||A_t||_F^2
+sac_log_std_init: -1.0        # SAC only: initial pre-tanh log std
+eval_freq: 20000              # periodic evaluation every N steps (seeds 1000+)
+eval_episodes: 10             # episodes per periodic evaluation
+final_eval_seeds: 100         # final evaluation on seeds 0..99
+checkpoint_freq: 10000        # SB3 checkpoint + replay buffer for --resume
+ship: best                    # the best periodic evaluation (seeds 1000+, disjoint from the reported 0-99)
+out: ""                       # run dir (default runs/<env>_<algo>_s<seed>)
+progress_bar: true            # tqdm progress bar
