@@ -1,16 +1,21 @@
-"""Single-step evaluation cost: A_t plus the eigenvalues of I + A_t.
+"""In-process cost per observation of the monitor as shipped, against the code before the lean runtime.
 
-Times, in one process on one core, three ways of doing what the monitor does
-per observation, at latent sizes h = 3, 8, 16 (Pendulum-sized networks:
-obs 3, dynamics [100, 100, 100]):
+    OMP_NUM_THREADS=1 .venv/bin/python bench/bench_core.py [--baseline-rev ef277c6] [--n 3000] [--json out.json]
 
-  fast   - FastSalsa.eig_step: numpy matmuls on weights exported at load time
-  torch  - SalsaModel.dynamics (torch forward, float64) + np.linalg.eigvals
-  eig    - np.linalg.eigvals of an h x h matrix alone (the floor / baseline)
+What is timed, one observation at a time on one core (time.perf_counter_ns around the call):
 
-Target (issue 2): fast median <= 30 us at h <= 8.
+  shipped   MonitorPipeline.observation with the shipped model and config/pendulum.yaml's monitor
+            parameters (detector, thresholds, action diagnostics, kreiss_every; the Kreiss worker
+            process on, as in the node), fed a recorded closed-loop run (tests/fixtures/pre_lean_run.npz)
+            with its executed actions in between (on_action is not timed)
+  kernel    Kernel.evaluate alone (one row, diagnostics on): the floor of the above
+  h8, h16   the same pipeline on an untrained model with h = 8 / 16 (Pendulum-sized networks),
+            detector rho_persistence (calibrated detectors exist for the shipped model only)
+  baseline  with --baseline-rev: StabilityMonitor.on_observation(complete=True) of that revision
+            (a temporary git worktree, its own shipped model and config), same observations, same
+            process settings, run as a child process in the same session
 
-    OMP_NUM_THREADS=1 .venv/bin/python bench/bench_core.py [--json out.json]
+Target (lean-runtime issue): shipped median <= 50 us and p99 <= 150 us at h = 3.
 """
 from __future__ import annotations
 
@@ -18,69 +23,140 @@ import argparse
 import json
 import os
 import platform
+import subprocess
+import sys
 import tempfile
 import time
+from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
-import torch  # noqa: E402
+import yaml  # noqa: E402
 
-torch.set_num_threads(1)
+FIXTURE = REPO / "tests" / "fixtures" / "pre_lean_run.npz"
 
-from salsa_ros import load_model, save_model  # noqa: E402
-from salsa_ros.model import SalsaConfig, SalsaNet  # noqa: E402
+# Runs in the baseline revision's tree (argv: repo, n, model, out.json): its own API of that time.
+BASELINE_CODE = r"""
+import json, sys, time, numpy as np, yaml
+sys.path.insert(0, sys.argv[1])
+from salsa_ros import load_model
+from salsa_ros.monitor_core import StabilityMonitor
+from salsa_ros.risk import RiskConfig
+p = yaml.safe_load(open(sys.argv[1] + '/config/pendulum.yaml'))['monitor']['ros__parameters']
+m = load_model(sys.argv[1] + '/' + p['model_file'])
+mon = StabilityMonitor(m, RiskConfig(p['raise_threshold'], p['clear_threshold'], p['raise_steps'], p['clear_steps']),
+                       kreiss_every=p['kreiss_every'], detector=p['detector'], action_diagnostics=p['action_diagnostics'])
+d = np.load(sys.argv[4]); obs, act = d['obs'], d['act']
+n = int(sys.argv[2]); ts = []
+for i in range(n + 200):
+    o, a = obs[i % len(obs)], act[i % len(obs)]
+    t0 = time.perf_counter_ns(); mon.on_observation(o, i * 0.05); t = time.perf_counter_ns() - t0
+    mon.on_action(a, i * 0.05)
+    if i >= 200: ts.append(t / 1e3)
+json.dump({'detector': p['detector'], 'kreiss_every': p['kreiss_every'], 'times_us': ts}, open(sys.argv[3], 'w'))
+"""
 
 
-def timeit(fn, n: int, warmup: int = 200) -> np.ndarray:
-    for _ in range(warmup):
-        fn()
-    out = np.empty(n)
-    for i in range(n):
+def stats(t) -> dict:
+    t = np.asarray(t, dtype=float)
+    return {"median_us": float(np.median(t)), "mean_us": float(t.mean()), "p99_us": float(np.percentile(t, 99)),
+            "max_us": float(t.max()), "n": int(t.size)}
+
+
+def shipped_params() -> dict:
+    return yaml.safe_load((REPO / "config" / "pendulum.yaml").read_text())["monitor"]["ros__parameters"]
+
+
+def time_pipeline(model, params: dict, obs, act, n: int, warmup: int = 200) -> list:
+    from salsa_ros.monitor_core import MonitorPipeline, StabilityMonitor
+    from salsa_ros.risk import RiskConfig
+    mon = StabilityMonitor(model, RiskConfig(params["raise_threshold"], params["clear_threshold"],
+                                             params["raise_steps"], params["clear_steps"]),
+                           kreiss_every=params["kreiss_every"], detector=params["detector"],
+                           action_diagnostics=params["action_diagnostics"],
+                           calibration_file=params.get("calibration_file") or None)
+    pipe = MonitorPipeline(mon)
+    ts = []
+    for i in range(n + warmup):
+        o, a = obs[i % len(obs)], act[i % len(obs)]
         t0 = time.perf_counter_ns()
-        fn()
-        out[i] = time.perf_counter_ns() - t0
-    return out / 1e3  # microseconds
+        pipe.observation(o, i * 0.05)
+        t = time.perf_counter_ns() - t0
+        pipe.action(a, i * 0.05)
+        if i >= warmup:
+            ts.append(t / 1e3)
+    pipe.close()
+    return ts
+
+
+def random_model(h: int, d: str):
+    import torch
+    from salsa_ros import load_model, save_model
+    from salsa_ros.model import SalsaConfig, SalsaNet
+    torch.manual_seed(h)
+    net = SalsaNet(SalsaConfig(obs_dim=3, action_dim=1, latent_dim=h, action_low=[-2.0], action_high=[2.0]))
+    save_model(f"{d}/m{h}.npz", net, "Pendulum-v1")
+    return load_model(f"{d}/m{h}.npz")
+
+
+def baseline(rev: str, n: int) -> dict:
+    with tempfile.TemporaryDirectory() as d:
+        tree = Path(d) / "tree"
+        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "-q", str(tree), rev], check=True)
+        try:
+            out = Path(d) / "base.json"
+            env = dict(os.environ, PYTHONPATH=str(tree))
+            subprocess.run([sys.executable, "-c", BASELINE_CODE, str(tree), str(n), str(out), str(FIXTURE)],
+                           check=True, env=env, cwd=d)
+            res = json.loads(out.read_text())
+        finally:
+            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(tree)], check=False)
+    return {"rev": rev, "detector": res["detector"], "kreiss_every": res["kreiss_every"], **stats(res["times_us"])}
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--n", type=int, default=5000, help="timed calls per case")
+    ap.add_argument("--n", type=int, default=3000, help="timed observations per case")
+    ap.add_argument("--baseline-rev", default=None, help="git revision to time as the baseline (e.g. ef277c6)")
     ap.add_argument("--json", help="write results here")
     args = ap.parse_args()
-    rng = np.random.default_rng(0)
-    rows = []
-    with tempfile.TemporaryDirectory() as d:
-        for h in (3, 8, 16):
-            torch.manual_seed(h)
-            net = SalsaNet(SalsaConfig(obs_dim=3, action_dim=1, latent_dim=h, action_low=[-2.0], action_high=[2.0]))
-            save_model(f"{d}/m{h}.npz", net, "Pendulum-v1")
-            model = load_model(f"{d}/m{h}.npz")
-            fast = model.fast
-            obs = rng.normal(size=3)
-            eye = np.eye(h)
-            M = eye + model.dynamics(obs)
-            cases = {
-                "fast": lambda: fast.eig_step(obs),
-                "torch": lambda: np.linalg.eigvals(eye + model.dynamics(obs)),
-                "eig": lambda: np.linalg.eigvals(M),
-            }
-            for name, fn in cases.items():
-                t = timeit(fn, args.n)
-                rows.append(dict(h=h, case=name, median_us=float(np.median(t)), p90_us=float(np.percentile(t, 90)),
-                                 p99_us=float(np.percentile(t, 99))))
-    print(f"machine: {platform.machine()} {platform.processor() or ''} cpus={os.cpu_count()} "
-          f"numpy {np.__version__} torch {torch.__version__}")
-    print(f"{'h':>3} {'case':>6} {'median us':>10} {'p90 us':>8} {'p99 us':>8}")
-    for r in rows:
-        print(f"{r['h']:>3} {r['case']:>6} {r['median_us']:>10.1f} {r['p90_us']:>8.1f} {r['p99_us']:>8.1f}")
-    for h in (3, 8, 16):
-        f = next(r for r in rows if r["h"] == h and r["case"] == "fast")["median_us"]
-        t = next(r for r in rows if r["h"] == h and r["case"] == "torch")["median_us"]
-        print(f"h={h}: torch/fast = {t / f:.1f}x")
+    from salsa_ros import load_model
+    d = np.load(FIXTURE)
+    obs, act = d["obs"], d["act"]
+    p = shipped_params()
+    model = load_model(REPO / p["model_file"])
+    rows = {"shipped": {"detector": p["detector"], "kreiss_every": p["kreiss_every"], "model_id": model.model_id,
+                        **stats(time_pipeline(model, p, obs, act, args.n))}}
+    k = model.fast
+    kt = []
+    for i in range(args.n):
+        o, a = obs[i % len(obs)][None], act[i % len(obs)][None]
+        t0 = time.perf_counter_ns()
+        k.evaluate(o, a, True)
+        kt.append((time.perf_counter_ns() - t0) / 1e3)
+    rows["kernel"] = stats(kt)
+    with tempfile.TemporaryDirectory() as td:
+        for h in (8, 16):
+            m = random_model(h, td)
+            ph = dict(p, detector="rho_persistence", raise_threshold=1.1315, clear_threshold=1.1315, calibration_file="")
+            rows[f"h{h}"] = {"detector": "rho_persistence", **stats(time_pipeline(m, ph, obs, act, args.n))}
+    if args.baseline_rev:
+        rows["baseline"] = baseline(args.baseline_rev, args.n)
+    machine = f"{platform.machine()} {platform.processor() or ''} cpus={os.cpu_count()} numpy {np.__version__}"
+    print(f"machine: {machine}")
+    print(f"{'case':>9} {'median us':>10} {'mean us':>8} {'p99 us':>8}  notes")
+    for name, r in rows.items():
+        note = ", ".join(f"{k}={r[k]}" for k in ("detector", "kreiss_every", "rev") if k in r)
+        print(f"{name:>9} {r['median_us']:>10.1f} {r['mean_us']:>8.1f} {r['p99_us']:>8.1f}  {note}")
+    if "baseline" in rows:
+        print(f"baseline/shipped median: {rows['baseline']['median_us'] / rows['shipped']['median_us']:.1f}x, "
+              f"p99: {rows['baseline']['p99_us'] / rows['shipped']['p99_us']:.1f}x")
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(rows, fh, indent=2)
+        Path(args.json).write_text(json.dumps({"command": " ".join(sys.argv), "machine": machine, "rows": rows},
+                                              indent=1))
 
 
 if __name__ == "__main__":
