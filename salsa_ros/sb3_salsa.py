@@ -25,7 +25,16 @@ Regularisers (added to the actor loss by :class:`SalsaTD3` / :class:`SalsaSAC`):
 * ``manifold_penalty`` λ: λ·‖Enc(Dec(z')) − z'‖², keeps z' on the
   autoencoder's image so that ρ(I + A_t) describes how actions evolve.
 * ``spectral_penalty`` μ: μ·‖A_t‖_F², a cheap upper bound on ρ(A_t)² that
-  pulls A_t towards 0 wherever the return does not need it.
+  pulls A_t towards 0 wherever the return does not need it. It also pulls
+  I + A_t towards I, so it pins ρ(I + A_t) near 1 by construction.
+* ``free_penalty`` ν: ν·‖A_t (I − ẑẑᵀ)‖_F², ẑ = z/‖z‖. The step
+  z' = (I + A_t) z depends on A_t only through A_t z, so A_t's action on the
+  directions orthogonal to z is not determined by the policy at all: its
+  eigenvalues are whatever training left there, and they make ρ(A_t) differ
+  from seed to seed with the same actions. This removes that free part and
+  leaves every action unchanged (the gradient never touches A_t z). With it
+  A_t tends to the rank-one (A_t z) ẑᵀ/‖z‖, whose only non-zero eigenvalue is
+  ⟨ẑ, z' − z⟩/‖z‖: ρ(A_t) becomes the latent step relative to the latent.
 
 SAC (stochastic actor): the deterministic SALSA action u = clip(Dec(z')) is
 the mode; the sample is tanh(atanh(u·(1−ε)) + σ(s)·ξ), ξ ~ N(0, I), i.e. SB3's
@@ -119,7 +128,8 @@ def _split(salsa: SalsaNet, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tens
 
 
 def _regulariser(salsa: SalsaNet, A: torch.Tensor, z_next: torch.Tensor, raw: torch.Tensor,
-                 manifold_penalty: float, spectral_penalty: float) -> tuple[torch.Tensor, dict]:
+                 manifold_penalty: float, spectral_penalty: float, free_penalty: float = 0.0,
+                 z: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
     """The actor-loss extras; returns (loss term, scalars to log).
 
     ``raw`` is Dec(z') from the forward pass, so the gap costs one encoder pass.
@@ -134,6 +144,12 @@ def _regulariser(salsa: SalsaNet, A: torch.Tensor, z_next: torch.Tensor, raw: to
         fro2 = A.pow(2).sum((-2, -1)).mean()
         term = term + spectral_penalty * fro2
         logs["A_fro2"] = float(fro2.detach())
+    if free_penalty > 0:
+        zh = z / z.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+        free = A - (A @ zh.unsqueeze(-1)) * zh.unsqueeze(-2)     # A (I - zh zh^T)
+        free2 = free.pow(2).sum((-2, -1)).mean()
+        term = term + free_penalty * free2
+        logs["A_free_fro2"] = float(free2.detach())
     return term, logs
 
 
@@ -205,9 +221,11 @@ class SalsaTD3(TD3):
     Only the actor loss differs from ``stable_baselines3.TD3.train``.
     """
 
-    def __init__(self, *args, manifold_penalty: float = 0.0, spectral_penalty: float = 0.0, **kwargs):
+    def __init__(self, *args, manifold_penalty: float = 0.0, spectral_penalty: float = 0.0,
+                 free_penalty: float = 0.0, **kwargs):
         self.manifold_penalty = float(manifold_penalty)
         self.spectral_penalty = float(spectral_penalty)
+        self.free_penalty = float(free_penalty)
         super().__init__(*args, **kwargs)
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
@@ -233,11 +251,11 @@ class SalsaTD3(TD3):
             self.critic.optimizer.step()
 
             if self._n_updates % self.policy_delay == 0:
-                u, A, _z, z_next, raw = self.actor.forward_extras(replay_data.observations)
+                u, A, z, z_next, raw = self.actor.forward_extras(replay_data.observations)
                 actor_loss = -self.critic.q1_forward(replay_data.observations, u).mean()
                 actor_losses.append(actor_loss.item())
                 reg, logs = _regulariser(self.actor.salsa, A, z_next, raw, self.manifold_penalty,
-                                         self.spectral_penalty)
+                                         self.spectral_penalty, self.free_penalty, z)
                 for k, v in logs.items():
                     reg_logs.setdefault(k, []).append(v)
                 self.actor.optimizer.zero_grad()
@@ -329,14 +347,16 @@ class SalsaSACPolicy(_SalsaPolicyMixin, SACPolicy):
 class SalsaSAC(SAC):
     """SAC whose actor loss carries the SALSA regularisers."""
 
-    def __init__(self, *args, manifold_penalty: float = 0.0, spectral_penalty: float = 0.0, **kwargs):
+    def __init__(self, *args, manifold_penalty: float = 0.0, spectral_penalty: float = 0.0,
+                 free_penalty: float = 0.0, **kwargs):
         self.manifold_penalty = float(manifold_penalty)
         self.spectral_penalty = float(spectral_penalty)
+        self.free_penalty = float(free_penalty)
         super().__init__(*args, **kwargs)
 
     def _setup_model(self) -> None:
         super()._setup_model()
-        if self.manifold_penalty > 0 or self.spectral_penalty > 0:
+        if self.manifold_penalty > 0 or self.spectral_penalty > 0 or self.free_penalty > 0:
             opt = self.actor.optimizer
             actor = self.actor
             algo = self
@@ -348,9 +368,9 @@ class SalsaSAC(SAC):
             def step(*a, **k):
                 obs = getattr(actor, "_last_obs", None)
                 if obs is not None:
-                    _s, _u, A, _z, z_next, raw = actor.forward_extras(obs)
-                    reg, _ = _regulariser(actor.salsa, A, z_next, raw,
-                                          algo.manifold_penalty, algo.spectral_penalty)
+                    _s, _u, A, z, z_next, raw = actor.forward_extras(obs)
+                    reg, _ = _regulariser(actor.salsa, A, z_next, raw, algo.manifold_penalty,
+                                          algo.spectral_penalty, algo.free_penalty, z)
                     if reg.requires_grad:
                         reg.backward()
                     actor._last_obs = None

@@ -92,7 +92,9 @@ class TrainConfig:
     manifold_penalty: float = 0.0
     """λ in λ·||Enc(Dec(z')) − z'||² on the actor loss."""
     spectral_penalty: float = 0.0
-    """μ in μ·||A_t||_F² on the actor loss."""
+    """μ in μ·||A_t||_F² on the actor loss (pins rho(I+A) near 1 by construction)."""
+    free_penalty: float = 0.0
+    """ν in ν·||A_t (I - ẑẑᵀ)||_F²: removes the part of A_t the policy does not use (salsa_ros.sb3_salsa)."""
     sac_log_std_init: float = -1.0
     """SAC only: initial log std of the exploration Gaussian (pre-tanh)."""
     eval_freq: int = 5000
@@ -201,7 +203,7 @@ def build_algo(cfg: TrainConfig, env, scfg: SalsaConfig, ae_net: SalsaNet | None
                   learning_starts=cfg.learning_starts, batch_size=cfg.batch_size, gamma=cfg.gamma,
                   tau=cfg.tau, train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
                   seed=cfg.seed, verbose=0, device="cpu", manifold_penalty=cfg.manifold_penalty,
-                  spectral_penalty=cfg.spectral_penalty)
+                  spectral_penalty=cfg.spectral_penalty, free_penalty=cfg.free_penalty)
     pk = dict(net_arch=dict(pi=[], qf=list(cfg.critic)), salsa_config=scfg.to_dict())
     if cfg.algo == "sac":
         pk["log_std_init"] = cfg.sac_log_std_init
@@ -410,6 +412,7 @@ def parse_args(argv=None):
     p.add_argument("--latent-dim", type=int, dest="latent_dim")
     p.add_argument("--manifold-penalty", type=float, dest="manifold_penalty")
     p.add_argument("--spectral-penalty", type=float, dest="spectral_penalty")
+    p.add_argument("--free-penalty", type=float, dest="free_penalty")
     p.add_argument("--ae-steps", type=int, dest="ae_steps")
     p.add_argument("--out")
     p.add_argument("--set", action="append", default=[], metavar="KEY=YAML",
@@ -422,7 +425,7 @@ def parse_args(argv=None):
 def main(argv=None) -> int:
     args = parse_args(argv)
     ov = {k: getattr(args, k) for k in ("algo", "steps", "seed", "latent_dim", "manifold_penalty",
-                                        "spectral_penalty", "ae_steps", "out")}
+                                        "spectral_penalty", "free_penalty", "ae_steps", "out")}
     for kv in args.set:
         k, _, v = kv.partition("=")
         ov[k.strip()] = yaml.safe_load(v)
