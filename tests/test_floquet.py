@@ -131,3 +131,66 @@ def test_period_too_few_peaks():
         detect_period(np.array([0.0, np.nan, 1.0]))
     with pytest.raises(ValueError, match="min_distance"):
         detect_period(np.zeros(10), min_distance=0)
+
+
+# --- long periods: every mode against a high-precision product ---------------------------------------------------
+def _graded_factors(T, scales, seed):
+    """I + A_t = U_t diag(scales) V_t^T with random orthogonal U_t, V_t: non-commuting, strongly graded."""
+    rng = np.random.default_rng(seed)
+    h = len(scales)
+    out = []
+    for _ in range(T):
+        U, _ = np.linalg.qr(rng.normal(size=(h, h)))
+        V, _ = np.linalg.qr(rng.normal(size=(h, h)))
+        out.append(U @ np.diag(scales) @ V.T)
+    return np.array(out)
+
+
+def _mp_log_moduli(M, dps):
+    import mpmath as mp
+    mp.mp.dps = dps
+    h = M.shape[1]
+    P = mp.eye(h)
+    for Mt in M:  # Phi = M_{T-1} ... M_0, each float64 factor exactly
+        P = mp.matrix([[mp.mpf(float(x)) for x in row] for row in Mt]) * P
+    ev = mp.eig(P, left=False, right=False)
+    return sorted((float(mp.log(abs(e))) for e in ev), reverse=True)
+
+
+def _mp_phases(M, dps):
+    import mpmath as mp
+    mp.mp.dps = dps
+    P = mp.eye(M.shape[1])
+    for Mt in M:
+        P = mp.matrix([[mp.mpf(float(x)) for x in row] for row in Mt]) * P
+    ev = sorted(mp.eig(P, left=False, right=False), key=lambda e: -float(mp.log(abs(e))))
+    return [float(mp.arg(e)) for e in ev]
+
+
+@pytest.mark.parametrize("T,scales,seed,dps", [
+    (40, (1.2, 0.05, 1e-4), 0, 400),      # ln-moduli spread ~ 380
+    (300, (1.1, 0.2, 1e-3), 1, 1200),     # spread ~ 2100 (the case that came back as +232 before)
+    (25, (1.05, 1.0, 0.9, 1e-6), 2, 300),
+])
+def test_every_floquet_modulus_matches_a_high_precision_product(T, scales, seed, dps):
+    M = _graded_factors(T, scales, seed)
+    ref = _mp_log_moduli(M, dps)
+    r = floquet_details(M - np.eye(M.shape[1]))
+    assert r.log_abs_resolved.all()
+    np.testing.assert_allclose(r.log_abs_multipliers, ref, rtol=1e-8, atol=1e-6)
+    assert r.exponents[-1].real == pytest.approx(ref[-1] / T, rel=1e-8)
+    # phases: where flagged resolved, equal to the high-precision product's (real modes here: 0 or pi)
+    ref_phase = _mp_phases(M, dps)
+    for i in np.flatnonzero(r.phase_resolved):  # |arg|: the two members of a conjugate pair may come either way
+        assert abs(np.angle(r.multipliers[i])) == pytest.approx(abs(ref_phase[i]), abs=1e-6), i
+    assert np.isnan(r.exponents.imag[~r.phase_resolved]).all()
+
+
+def test_resolvable_modes_keep_their_phase():
+    """A rotation times a contraction: both modes resolved directly, phases kept."""
+    th = 0.3
+    R = 0.97 * np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    r = floquet_details(np.repeat((R - np.eye(2))[None], 10, axis=0))
+    assert r.phase_resolved.all() and r.log_abs_resolved.all()
+    np.testing.assert_allclose(sorted(np.abs(np.angle(r.multipliers))), [10 * th - 0, 10 * th], atol=1e-9)
+    np.testing.assert_allclose(r.log_abs_multipliers, 10 * np.log(0.97), atol=1e-12)

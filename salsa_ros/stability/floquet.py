@@ -26,12 +26,18 @@ class FloquetResult(NamedTuple):
     log_abs_multipliers : (h,) float ln|lambda| (finite even when |lambda|
                                       over/underflows)
     period : float                   T * dt
+    log_abs_resolved, phase_resolved : (h,) bool, see below
     """
 
     multipliers: np.ndarray
     exponents: np.ndarray
     log_abs_multipliers: np.ndarray
     period: float
+    log_abs_resolved: Optional[np.ndarray] = None
+    """(h,) bool: ln|lambda_i| is accurate (from eig of the product, or a converged QR iteration)."""
+    phase_resolved: Optional[np.ndarray] = None
+    """(h,) bool: arg(lambda_i) is accurate too (only where eig of the rescaled product resolves the mode);
+    where False the multiplier's phase and the exponent's imaginary part are NaN."""
 
 
 class PeriodResult(NamedTuple):
@@ -58,7 +64,55 @@ def _validate_seq(A_seq, dt):
     return a
 
 
-def floquet_details(A_seq, dt: float = 1.0) -> FloquetResult:
+SUBDOMINANT_RATIO = 1e-8
+"""Modes with |lambda_i / lambda_max| below this are not taken from eig of the rescaled product (its
+absolute error is ~1e-16 |lambda_max|, so their relative error would exceed ~1e-8)."""
+
+
+def _qr_log_moduli(M: np.ndarray, max_periods: int = 200, tol: float = 1e-10):
+    """ln|lambda_i(Phi)| for every mode by QR accumulation over repeated periods.
+
+    Returns (ln-moduli desc, converged, phase): phase is 0 or pi for a real mode whose Schur vector has
+    settled (real factors: the sign of the mode is the product of the signs along the period), NaN
+    otherwise (a complex pair's vectors keep rotating).
+    """
+    T, h = M.shape[0], M.shape[1]
+    Q = np.eye(h, dtype=M.dtype)
+    per = []
+    est = prev = None
+    conv = np.zeros(h, bool)
+    phase = np.full(h, np.nan)
+    for k in range(max_periods):
+        logs = np.zeros(h)
+        Q0 = Q
+        sign = np.ones(h)
+        for t in range(T):
+            Q, R = np.linalg.qr(M[t] @ Q)
+            d = np.diagonal(R)
+            sign = sign * np.sign(d.real) if not np.iscomplexobj(d) else sign
+            with np.errstate(divide="ignore"):
+                logs += np.log(np.abs(d))
+        per.append(logs)
+        if k >= 3:
+            # Cesaro mean over the second half: converges for real modes and complex pairs alike
+            est = np.mean(per[len(per) // 2:], axis=0)
+            if prev is not None:
+                with np.errstate(invalid="ignore"):
+                    conv = (np.abs(est - prev) <= tol * np.maximum(1.0, np.abs(est))) | (np.isneginf(est) & np.isneginf(prev))
+                if conv.all() and k >= 8:
+                    break
+            prev = est
+    if est is None:
+        est = np.mean(per, axis=0)
+    if not np.iscomplexobj(M):
+        align = np.einsum("ij,ij->j", Q0, Q)  # column i before and after the last period
+        settled = np.abs(np.abs(align) - 1.0) < 1e-6
+        phase = np.where(settled, np.where(sign * np.sign(align) > 0, 0.0, np.pi), np.nan)
+    order = np.argsort(-est, kind="stable")
+    return est[order], conv[order], phase[order]
+
+
+def floquet_details(A_seq, dt: float = 1.0, max_periods: int = 200) -> FloquetResult:
     """Floquet multipliers/exponents of Phi = (I + A_{T-1}) ... (I + A_0).
 
     Parameters
@@ -82,10 +136,18 @@ def floquet_details(A_seq, dt: float = 1.0) -> FloquetResult:
     0.95 never over/underflow, and ln|lambda| = c + ln|eig(P)| is exact even
     when lambda itself is not representable.
 
-    Limitation: eig(P) has absolute accuracy ~ eps ||P||, so multipliers far
-    below the dominant one (|lambda_i / lambda_max| < ~1e-13 after T steps)
-    lose relative accuracy; a periodic Schur decomposition would be needed
-    for those. The dominant modes, which decide stability, are accurate.
+    Subdominant modes. eig(P) has absolute accuracy ~ eps ||P||, so a mode
+    far below the dominant one (|lambda_i / lambda_max| < SUBDOMINANT_RATIO)
+    comes out of it as rounding noise (a mode with ln|lambda| = -2107 read as
+    +232). Those moduli come from a QR accumulation instead: Q_{t+1} R_t =
+    M_t Q_t over repeated periods is orthogonal iteration on Phi, and the mean
+    of sum_t ln|diag R_t| per period converges to ln|lambda_i| for every mode
+    (a complex pair shares one modulus), without ever forming the product. A
+    mode whose QR estimate has not settled after ``max_periods`` periods is
+    flagged (``log_abs_resolved`` False). A subdominant real mode of real
+    factors gets its sign (phase 0 or pi) from the settled QR vectors; a
+    subdominant complex pair's phase is resolved by neither method and is NaN
+    (``phase_resolved`` False).
     A singular factor I + A_t makes Phi = 0: multipliers 0, ln|lambda| = -inf.
     """
     a = _validate_seq(A_seq, dt)
@@ -112,7 +174,24 @@ def floquet_details(A_seq, dt: float = 1.0) -> FloquetResult:
     exps.real = log_abs / period
     exps.imag = ang / period
     order = np.argsort(-log_abs, kind="stable")  # dominant first
-    return FloquetResult(mult[order], exps[order], log_abs[order], period)
+    mult, exps, log_abs = mult[order], exps[order], log_abs[order]
+    h_res = np.ones(h, bool)
+    p_res = np.ones(h, bool)
+    top = log_abs[0]
+    if np.isfinite(top):
+        sub = ~(log_abs - top > math.log(SUBDOMINANT_RATIO))
+        if sub.any():
+            qr_log, qr_conv, qr_phase = _qr_log_moduli(eye + a, max_periods=max_periods)
+            log_abs = np.where(sub, qr_log, log_abs)
+            h_res = np.where(sub, qr_conv, True)
+            p_res = ~sub | ~np.isnan(qr_phase)
+            ph = np.where(sub, qr_phase, np.angle(mult))
+            with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+                mult = np.where(sub, np.exp(log_abs) * np.exp(1j * ph), mult)
+            exps = exps.copy()
+            exps.real = np.where(sub, log_abs / period, exps.real)
+            exps.imag = np.where(sub, ph / period, exps.imag)
+    return FloquetResult(mult, exps, log_abs, period, h_res, p_res)
 
 
 def floquet(A_seq, dt: float = 1.0):
