@@ -54,7 +54,7 @@ from typing import NamedTuple, Sequence
 import numpy as np
 import torch
 
-from .model import SalsaConfig, SalsaNet, check_zero_latent, paper_architecture, pretrain_autoencoder
+from .model import SalsaConfig, SalsaNet, check_zero_latent, paper_architecture, pretrain_autoencoder, salsa_regulariser
 
 
 class SequenceData(NamedTuple):
@@ -92,6 +92,10 @@ class DistillReport:
     """Autoencoder MSE over a grid of the action box."""
     zero_latent_ok: bool
     """min ||Enc(u)|| over the box and ||Enc(reset)|| stay above the threshold."""
+    heldout_gap_median: float
+    """Median manifold gap ||Enc(Dec(z')) - z'|| on the held-out steps (readouts mean something below ~0.05)."""
+    manifold_penalty: float
+    free_penalty: float
     steps: int
     ae_steps: int
     latent_dim: int
@@ -244,6 +248,7 @@ def distill(obs, actions, episode_starts, env_id: str, action_low, action_high, 
             steps: int = 4000, seed: int = 0, prev_actions=None, ae_steps: int = 3000,
             ae_uniform_frac: float = 0.25, min_latent_norm: float = 0.2, holdout: float = 0.2,
             batch_size: int = 256, lr: float = 1e-3, arch: dict | None = None,
+            manifold_penalty: float = 10.0, free_penalty: float = 1.0,
             progress: bool = False) -> tuple[SalsaNet, DistillReport]:
     """Fit a SalsaNet to logged (obs, action) sequences.
 
@@ -269,6 +274,12 @@ def distill(obs, actions, episode_starts, env_id: str, action_low, action_high, 
         Fraction of episodes (the last ones) held out for the RMSE.
     arch : dict, optional
         ``encoder``, ``decoder``, ``actor`` hidden sizes.
+    manifold_penalty, free_penalty : float
+        λ and ν of salsa_ros.model.salsa_regulariser, added to the action loss.
+        Without the manifold condition (λ = 0) a fit reaches the same actions
+        with z' off the autoencoder's image, and rho(I + A_t) then reads about
+        2 on every step (measured: gap 0.70, rho 2.05); ν removes the part of
+        A_t the step never uses, so rho(A_t) is not seed noise.
 
     Returns
     -------
@@ -341,8 +352,9 @@ def distill(obs, actions, episode_starts, env_id: str, action_low, action_high, 
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, steps), eta_min=lr * 0.02)
     for it in range(steps):
         b = idx_tr[torch.randint(0, len(idx_tr), (batch_size,), generator=gen)]
-        pred = net.step_unit(S[b], Up[b], straight_through=True)[0]
-        loss = ((pred - U[b]) ** 2).mean()
+        pred, A, z, z_next, raw = net.step_unit(S[b], Up[b], straight_through=True)
+        reg, _ = salsa_regulariser(net, A, z_next, raw, manifold_penalty, 0.0, free_penalty, z)
+        loss = ((pred - U[b]) ** 2).mean() + reg
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -360,7 +372,9 @@ def distill(obs, actions, episode_starts, env_id: str, action_low, action_high, 
     net.eval()
 
     with torch.no_grad():
-        pred = net.step_unit(S, Up, straight_through=False)[0].numpy().astype(np.float64)
+        pred, _, _, z_next, raw = net.step_unit(S, Up, straight_through=False)
+        gap = (net.encode(raw) - z_next).norm(dim=-1).numpy().astype(np.float64)
+        pred = pred.numpy().astype(np.float64)
     err = pred - u
     hold = ~train_mask if n_hold else train_mask
     rmse = lambda mask: float(np.sqrt(np.mean(err[mask] ** 2)))  # noqa: E731
@@ -372,6 +386,8 @@ def distill(obs, actions, episode_starts, env_id: str, action_low, action_high, 
         copy_prev_rmse=float(np.sqrt(np.mean(copy_err ** 2))), n_train=int(train_mask.sum()),
         n_heldout=int((~train_mask).sum()), n_episodes_train=n_ep - n_hold, n_episodes_heldout=n_hold,
         ae_recon_mse=float(ae["recon_mse"]), zero_latent_ok=bool(check_zero_latent(net).ok),
+        heldout_gap_median=float(np.median(gap[hold])), manifold_penalty=float(manifold_penalty),
+        free_penalty=float(free_penalty),
         steps=int(steps), ae_steps=int(ae_steps), latent_dim=int(latent_dim), seed=int(seed),
         wall_s=round(time.time() - t0, 1))
     return net, report
@@ -421,6 +437,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--lr", type=float, default=1e-3)
     p.add_argument("--batch-size", type=int, default=256)
     p.add_argument("--holdout", type=float, default=0.2, help="fraction of episodes held out")
+    p.add_argument("--manifold-penalty", type=float, default=10.0,
+                   help="λ on ||Enc(Dec(z')) - z'||^2 (keeps the readouts meaningful; 0 turns it off)")
+    p.add_argument("--free-penalty", type=float, default=1.0, help="ν on ||A_t (I - ẑẑᵀ)||_F^2 (0 turns it off)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--eval-seeds", default="0-19", help="closed-loop comparison seeds ('' to skip)")
     p.add_argument("--no-progress", action="store_true")
@@ -463,15 +482,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     net, report = distill(data.obs, data.actions, data.episode_starts, a.env, low, high,
                           latent_dim=a.latent_dim, steps=a.steps, seed=a.seed, prev_actions=data.prev_actions,
                           ae_steps=a.ae_steps, holdout=a.holdout, batch_size=a.batch_size, lr=a.lr,
-                          progress=progress)
+                          manifold_penalty=a.manifold_penalty, free_penalty=a.free_penalty, progress=progress)
     log(f"held-out action RMSE {report.heldout_rmse:.4f} (normalised; train {report.train_rmse:.4f}, "
-        f"repeat-previous {report.copy_prev_rmse:.4f}); AE recon MSE {report.ae_recon_mse:.2e}")
+        f"repeat-previous {report.copy_prev_rmse:.4f}); AE recon MSE {report.ae_recon_mse:.2e}; "
+        f"held-out manifold gap median {report.heldout_gap_median:.4f}")
+    if report.heldout_gap_median > 0.05:
+        log(f"WARNING: manifold gap {report.heldout_gap_median:.3f} > 0.05: rho(I+A_t) of this model does not "
+            f"describe how its actions evolve; raise --manifold-penalty")
 
     provenance = {"tool": "salsa-distill", "command": "salsa-distill " + " ".join(shlex.quote(x) for x in argv),
                   "seed": a.seed, "source": source, "env_kwargs": env_kwargs, "report": report.to_dict(),
                   "heldout_rmse": report.heldout_rmse,
                   "distill": {"steps": a.steps, "ae_steps": a.ae_steps, "lr": a.lr, "batch_size": a.batch_size,
-                              "holdout": a.holdout}}
+                              "holdout": a.holdout, "manifold_penalty": a.manifold_penalty,
+                              "free_penalty": a.free_penalty}}
     out = Path(a.out)
     save_model(out, net, a.env, provenance=provenance)
     if a.eval_seeds:

@@ -41,14 +41,19 @@ Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
 _TD3_PENDULUM = dict(gamma=0.98, buffer_size=200_000, learning_starts=10_000, noise_type="normal",
                      noise_std=0.1, gradient_steps=1, train_freq=1, learning_rate=1e-3,
                      policy_kwargs=dict(net_arch=[400, 300]), n_timesteps=20_000)
+_SAC_PENDULUM = {"n_timesteps": 20000, "learning_rate": 1e-3}  # RL Zoo hyperparams/sac.yml, Pendulum-v1
 ZOO_HYPERPARAMS = {
     ("td3", "Pendulum-v1"): _TD3_PENDULUM,
     ("td3", "salsa/Pendulum-v0"): _TD3_PENDULUM,
+    ("sac", "Pendulum-v1"): _SAC_PENDULUM,
+    ("sac", "salsa/Pendulum-v0"): _SAC_PENDULUM,
     ("td3", "salsa/ContinuousCartPole-v0"): _TD3_PENDULUM,
 }
 _HP_SOURCE = {
     ("td3", "Pendulum-v1"): "RL Zoo hyperparams/td3.yml, Pendulum-v1",
     ("td3", "salsa/Pendulum-v0"): "RL Zoo hyperparams/td3.yml, Pendulum-v1",
+    ("sac", "Pendulum-v1"): "RL Zoo hyperparams/sac.yml, Pendulum-v1",
+    ("sac", "salsa/Pendulum-v0"): "RL Zoo hyperparams/sac.yml, Pendulum-v1",
     ("td3", "salsa/ContinuousCartPole-v0"): "RL Zoo hyperparams/td3.yml, Pendulum-v1 values reused (no zoo entry)",
 }
 SB3_ALGOS = ("td3", "sac", "ddpg", "ppo", "a2c")
@@ -330,7 +335,7 @@ class _TqdmCallback:
         return Cb()
 
 
-def train_baseline(env_id: str, algo: str, steps: int, seed: int, out, hyperparams: dict | None = None,
+def train_baseline(env_id: str, algo: str, steps: int, seed: int, out, hyperparams: dict | None = None, env_kwargs=None,
                    progress: bool = True):
     """Train an SB3 baseline with RL Zoo hyperparameters and save it to ``out``.
 
@@ -351,7 +356,7 @@ def train_baseline(env_id: str, algo: str, steps: int, seed: int, out, hyperpara
         hyperparams = ZOO_HYPERPARAMS[(algo, env_id)]
     hp = {k: v for k, v in hyperparams.items() if k != "n_timesteps"}
     kwargs = dict(hp)
-    env = make_env(env_id)
+    env = make_env(env_id, **dict(env_kwargs or {}))
     noise_type, noise_std = kwargs.pop("noise_type", None), kwargs.pop("noise_std", None)
     if noise_type == "normal":
         m = env.action_space.shape[0]
@@ -370,6 +375,14 @@ def train_baseline(env_id: str, algo: str, steps: int, seed: int, out, hyperpara
     return model, hp, wall
 
 
+def _yaml_kwargs(text: str) -> dict:
+    import yaml
+    v = yaml.safe_load(text)
+    if not isinstance(v, dict):
+        raise argparse.ArgumentTypeError(f"expected a YAML mapping, got {text!r}")
+    return v
+
+
 def _baseline_main(argv) -> int:
     p = argparse.ArgumentParser(prog="salsa-eval baseline",
                                 description="Train an SB3 baseline with RL Zoo hyperparameters and evaluate it.")
@@ -380,6 +393,8 @@ def _baseline_main(argv) -> int:
     p.add_argument("--out", required=True, help="SB3 .zip to write; results go to <out without .zip>.json")
     p.add_argument("--eval-seeds", default="0-99", help="evaluation seeds (default 0-99)")
     p.add_argument("--eval-env", default=None, help="evaluate on this id instead of --env")
+    p.add_argument("--env-kwargs", default=None, type=_yaml_kwargs,
+                   help="training env keyword arguments as YAML, e.g. '{randomize: {g: [9, 13]}}' (evaluation: nominal)")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     hp_all = ZOO_HYPERPARAMS.get((a.algo, a.env))
@@ -390,14 +405,15 @@ def _baseline_main(argv) -> int:
     out = Path(a.out)
     print(f"[salsa-eval baseline] training {a.algo} on {a.env} for {steps} steps, seed {a.seed} -> {out}",
           file=sys.stderr)
-    model, hp, wall = train_baseline(a.env, a.algo, steps, a.seed, out, progress=not a.no_progress)
+    model, hp, wall = train_baseline(a.env, a.algo, steps, a.seed, out, progress=not a.no_progress,
+                                     env_kwargs=a.env_kwargs)
     print(f"[salsa-eval baseline] trained in {wall:.0f} s; evaluating on {len(seeds)} seeds", file=sys.stderr)
     eval_env = a.eval_env or a.env
     res = evaluate_policy(model, eval_env, seeds, progress=not a.no_progress)
     print(format_table(res, f"{a.algo} baseline"))
     record = {"kind": "sb3_baseline", "command": "python -m salsa_ros.evaluate baseline " +
               " ".join(shlex.quote(x) for x in argv), "algo": a.algo, "train_env_id": a.env,
-              "train_seed": a.seed, "train_steps": steps, "hyperparams": hp,
+              "train_seed": a.seed, "train_steps": steps, "hyperparams": hp, "train_env_kwargs": a.env_kwargs or {},
               "hyperparams_source": _HP_SOURCE.get((a.algo, a.env), "given"), "train_wall_s": round(wall, 1),
               "model_file": str(out.with_suffix(".zip") if out.suffix != ".zip" else out),
               "evaluation": res, "versions": _versions(),

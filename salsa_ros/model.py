@@ -148,6 +148,32 @@ class SalsaNet(nn.Module):
         return self.decode(self.encode(u))
 
 
+def salsa_regulariser(salsa: SalsaNet, A: torch.Tensor, z_next: torch.Tensor, raw: torch.Tensor,
+                      manifold_penalty: float, spectral_penalty: float, free_penalty: float = 0.0,
+                      z: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
+    """The SALSA regularisers (salsa_ros.sb3_salsa describes each); returns (loss term, scalars to log).
+
+    ``raw`` is Dec(z') from the forward pass, so the gap costs one encoder pass.
+    """
+    term = torch.zeros((), dtype=A.dtype)
+    logs = {}
+    if manifold_penalty > 0:
+        gap2 = (salsa.encode(raw) - z_next).pow(2).sum(-1).mean()
+        term = term + manifold_penalty * gap2
+        logs["manifold_gap2"] = float(gap2.detach())
+    if spectral_penalty > 0:
+        fro2 = A.pow(2).sum((-2, -1)).mean()
+        term = term + spectral_penalty * fro2
+        logs["A_fro2"] = float(fro2.detach())
+    if free_penalty > 0:
+        zh = z / z.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+        free = A - (A @ zh.unsqueeze(-1)) * zh.unsqueeze(-2)     # A (I - zh zh^T)
+        free2 = free.pow(2).sum((-2, -1)).mean()
+        term = term + free_penalty * free2
+        logs["A_free_fro2"] = float(free2.detach())
+    return term, logs
+
+
 def action_grid(action_dim: int, points_per_dim: int | None = None, max_points: int = 20000) -> np.ndarray:
     """A regular grid over [-1, 1]^m (normalised units), at most ``max_points``."""
     if points_per_dim is None:

@@ -59,7 +59,7 @@ from stable_baselines3.sac.policies import SACPolicy
 from stable_baselines3.td3.policies import Actor, TD3Policy
 from torch import nn
 
-from .model import SalsaConfig, SalsaNet
+from .model import SalsaConfig, SalsaNet, salsa_regulariser
 
 __all__ = ["PrevActionWrapper", "SalsaActor", "SalsaTD3Policy", "SalsaTD3", "SalsaDDPG",
            "SalsaSACActor", "SalsaSACPolicy", "SalsaSAC", "export_salsa_net", "install_autoencoder",
@@ -125,32 +125,6 @@ def freeze_autoencoder(net: SalsaNet) -> SalsaNet:
 def _split(salsa: SalsaNet, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     n = salsa.config.obs_dim
     return obs[..., :n], obs[..., n:]
-
-
-def _regulariser(salsa: SalsaNet, A: torch.Tensor, z_next: torch.Tensor, raw: torch.Tensor,
-                 manifold_penalty: float, spectral_penalty: float, free_penalty: float = 0.0,
-                 z: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
-    """The actor-loss extras; returns (loss term, scalars to log).
-
-    ``raw`` is Dec(z') from the forward pass, so the gap costs one encoder pass.
-    """
-    term = torch.zeros((), dtype=A.dtype)
-    logs = {}
-    if manifold_penalty > 0:
-        gap2 = (salsa.encode(raw) - z_next).pow(2).sum(-1).mean()
-        term = term + manifold_penalty * gap2
-        logs["manifold_gap2"] = float(gap2.detach())
-    if spectral_penalty > 0:
-        fro2 = A.pow(2).sum((-2, -1)).mean()
-        term = term + spectral_penalty * fro2
-        logs["A_fro2"] = float(fro2.detach())
-    if free_penalty > 0:
-        zh = z / z.norm(dim=-1, keepdim=True).clamp_min(1e-6)
-        free = A - (A @ zh.unsqueeze(-1)) * zh.unsqueeze(-2)     # A (I - zh zh^T)
-        free2 = free.pow(2).sum((-2, -1)).mean()
-        term = term + free_penalty * free2
-        logs["A_free_fro2"] = float(free2.detach())
-    return term, logs
 
 
 # --------------------------------------------------------------------------- TD3 / DDPG actor
@@ -254,7 +228,7 @@ class SalsaTD3(TD3):
                 u, A, z, z_next, raw = self.actor.forward_extras(replay_data.observations)
                 actor_loss = -self.critic.q1_forward(replay_data.observations, u).mean()
                 actor_losses.append(actor_loss.item())
-                reg, logs = _regulariser(self.actor.salsa, A, z_next, raw, self.manifold_penalty,
+                reg, logs = salsa_regulariser(self.actor.salsa, A, z_next, raw, self.manifold_penalty,
                                          self.spectral_penalty, self.free_penalty, z)
                 for k, v in logs.items():
                     reg_logs.setdefault(k, []).append(v)
@@ -369,7 +343,7 @@ class SalsaSAC(SAC):
                 obs = getattr(actor, "_last_obs", None)
                 if obs is not None:
                     _s, _u, A, z, z_next, raw = actor.forward_extras(obs)
-                    reg, _ = _regulariser(actor.salsa, A, z_next, raw, algo.manifold_penalty,
+                    reg, _ = salsa_regulariser(actor.salsa, A, z_next, raw, algo.manifold_penalty,
                                           algo.spectral_penalty, algo.free_penalty, z)
                     if reg.requires_grad:
                         reg.backward()

@@ -43,8 +43,10 @@ def teacher_data():
 
 def test_distill_recovers_synthetic_teacher(teacher_data):
     obs, acts, starts = teacher_data
+    # the teacher's dynamics are random (its z' leaves its autoencoder's image), so the fit is checked
+    # without the readout regularisers here; test_the_manifold_condition_keeps_the_gap_small has them
     net, rep = distill(obs, acts, starts, "Pendulum-v1", [-2.0], [2.0], latent_dim=3, steps=2000,
-                       ae_steps=800, seed=0, arch=SMALL)
+                       ae_steps=800, seed=0, arch=SMALL, manifold_penalty=0.0, free_penalty=0.0)
     assert rep.copy_prev_rmse > 0.1            # the teacher's actions really move
     assert rep.n_episodes_heldout == 12 and rep.n_heldout == 960
     assert rep.heldout_rmse < RMSE_BOUND, rep
@@ -135,3 +137,13 @@ def test_cli_npz_writes_model_with_provenance(tmp_path, teacher_data):
     assert prov["seed"] == 0 and "--npz" in prov["command"]
     assert prov["heldout_rmse"] == prov["report"]["heldout_rmse"] > 0
     assert prov["returns"]["seeds"] == [0, 1] and len(prov["returns"]["distilled"]["returns"]) == 2
+
+
+def test_the_manifold_condition_keeps_the_gap_small(teacher_data):
+    """Same data, same seed: the default penalties bring the held-out gap down where λ = 0 leaves it large."""
+    obs, acts, starts = teacher_data
+    kw = dict(latent_dim=3, steps=1500, ae_steps=600, seed=0, arch=SMALL)
+    _, off = distill(obs, acts, starts, "Pendulum-v1", [-2.0], [2.0], manifold_penalty=0.0, free_penalty=0.0, **kw)
+    _, on = distill(obs, acts, starts, "Pendulum-v1", [-2.0], [2.0], **kw)
+    assert on.manifold_penalty == 10.0 and on.free_penalty == 1.0
+    assert on.heldout_gap_median < 0.05 < off.heldout_gap_median, (on.heldout_gap_median, off.heldout_gap_median)
