@@ -81,6 +81,25 @@ def bench_model(path: Path) -> tuple[Path, str]:
     return path, "untrained model with the paper's Pendulum architecture (shipped model not present)"
 
 
+def process_memory(pid: int) -> dict:
+    """RSS and PSS (shared library pages split between the processes that map them) of a process and its
+    children (the monitor and its Kreiss worker), MB; and whether any of them maps torch."""
+    def one(p):
+        rss = pss = 0.0
+        for line in open(f"/proc/{p}/smaps_rollup"):
+            if line.startswith("Rss:"):
+                rss = float(line.split()[1]) / 1024
+            elif line.startswith("Pss:"):
+                pss = float(line.split()[1]) / 1024
+        torch = any("torch" in line for line in open(f"/proc/{p}/maps"))
+        return rss, pss, torch
+    kids = [int(x) for x in subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout.split()]
+    rows = {p: one(p) for p in [pid] + kids}
+    return {"processes": len(rows), "rss_mb": sum(r[0] for r in rows.values()),
+            "pss_mb": sum(r[1] for r in rows.values()), "per_process_rss_mb": [r[0] for r in rows.values()],
+            "torch_mapped": any(r[2] for r in rows.values())}
+
+
 def stats(x_us) -> dict:
     x = np.asarray(x_us)
     return {"n": int(x.size), "median": float(np.median(x)), "p90": float(np.percentile(x, 90)),
@@ -101,7 +120,11 @@ def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, d
                OMP_NUM_THREADS="1")
     env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
     logs = tempfile.mkdtemp(prefix="bench_ros_")
+    # The shipped configuration (config/pendulum.yaml: detector, action diagnostics, kreiss_every, ...),
+    # with the model, executor and queue depth of this run.
+    t_spawn = time.perf_counter()
     mon = subprocess.Popen([sys.executable, "-m", "salsa_ros.nodes.monitor_node", "--ros-args",
+                            "--params-file", str(REPO / "config" / "pendulum.yaml"),
                             "-p", f"model_file:={model}", "-p", f"executor:={executor}",
                             "-p", f"qos_depth:={QOS_DEPTH}"], env=env, cwd=REPO,
                            stdout=open(f"{logs}/monitor.log", "w"), stderr=subprocess.STDOUT)
@@ -119,6 +142,10 @@ def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, d
     node.create_subscription(Float64, "/salsa/spectral_radius",
                              lambda m: got["monitor"].append(time.perf_counter()), q)
     node.create_subscription(Float64, "/bench/echo_out", lambda m: got["echo"].append(time.perf_counter()), q)
+    from salsa_msgs.msg import StabilityReport
+    reports = []
+    node.create_subscription(StabilityReport, "/salsa/report", lambda m: reports.append(time.perf_counter()),
+                             QoSProfile(depth=QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE))
     diag = []  # the monitor's /diagnostics counters: where drops happen (monitor input vs this client)
 
     def on_diag(m):
@@ -135,6 +162,10 @@ def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, d
         rng = np.random.default_rng(0)
         obs = [Float64MultiArray(data=list(map(float, [np.cos(t), np.sin(t), w])))
                for t, w in zip(rng.uniform(-np.pi, np.pi, 256), rng.uniform(-8, 8, 256))]
+        while not reports:  # start -> first report (process start, imports, model load, DDS discovery)
+            pubs["monitor"].publish(obs[0])
+            ex.spin_once(timeout_sec=0.005)
+        first_report_s = reports[0] - t_spawn
 
         def ping(target: str, msg) -> float:
             n = len(got[target])
@@ -154,6 +185,8 @@ def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, d
                 lat[target].append(ping(target, obs[i % 256]))
         lost = {k: int(np.isnan(v).sum()) for k, v in lat.items()}
         res = {k: stats(np.asarray(v)[~np.isnan(v)]) for k, v in lat.items()}
+        res["start_to_first_report_s"] = first_report_s
+        res["memory"] = process_memory(mon.pid)
         res["overhead_median_us"] = res["monitor"]["median"] - res["echo"]["median"]
         res["ping_lost"] = lost
 
@@ -164,6 +197,7 @@ def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, d
             ex.spin_once(timeout_sec=0.05)
         seen0 = int(diag[-1]["observations_received"])
         n0 = len(got["monitor"])
+        r0 = len(reports)
         period = 1.0 / rate
         sent = 0
         t_start = time.perf_counter()
@@ -183,9 +217,10 @@ def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, d
                 ex.spin_once(timeout_sec=max(0.0, min(nxt - now, 0.001)))
         t_sent = time.perf_counter() - t_start
         drain = time.perf_counter() + 2.0
-        while time.perf_counter() < drain and len(got["monitor"]) - n0 < sent:
+        while time.perf_counter() < drain and (len(got["monitor"]) - n0 < sent or len(reports) - r0 < sent):
             ex.spin_once(timeout_sec=0.01)
         recv = len(got["monitor"]) - n0
+        recv_reports = len(reports) - r0
         n_diag = len(diag)
         wait_diag = time.perf_counter() + 3.0
         while len(diag) == n_diag and time.perf_counter() < wait_diag:
@@ -193,6 +228,7 @@ def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, d
         seen = int(diag[-1]["observations_received"]) - seen0 if len(diag) > n_diag else -1
         res["throughput"] = {"rate_hz": rate, "duration_s": duration, "sent": sent,
                              "achieved_send_rate_hz": sent / t_sent, "received": recv, "dropped": sent - recv,
+                             "reports_received": recv_reports, "reports_dropped": sent - recv_reports,
                              "monitor_evaluated": seen,
                              "monitor_compute_us_mean": float(diag[-1]["compute_time_us_mean"]) if diag else -1.0}
         return res
@@ -215,7 +251,7 @@ def main() -> None:
     ap.add_argument("--pings", type=int, default=2000, help="ping-pong round trips per target")
     ap.add_argument("--duration", type=float, default=60.0, help="throughput phase, s")
     ap.add_argument("--rate", type=float, default=1000.0, help="throughput phase rate, Hz")
-    ap.add_argument("--domain", type=int, default=int(os.environ.get("BENCH_DOMAIN_ID", 187)))
+    ap.add_argument("--domain", type=int, default=int(os.environ.get("BENCH_DOMAIN_ID", 87)))
     ap.add_argument("--json", type=Path, help="also write the results here")
     ap.add_argument("--qos-depth", type=int, default=100,
                     help="the monitor's subscription depth (its default is 100; earlier runs used 10)")
@@ -239,7 +275,12 @@ def main() -> None:
         print(f"  median overhead monitor - echo: {r['overhead_median_us']:.0f} us; lost pings {r['ping_lost']}")
         t = r["throughput"]
         print(f"  throughput: {t['sent']} sent at {t['achieved_send_rate_hz']:.0f} Hz for {t['duration_s']:.0f} s, "
-              f"{t['received']} rho received, {t['dropped']} dropped")
+              f"{t['received']} rho received, {t['dropped']} dropped; {t['reports_received']} reports received, "
+              f"{t['reports_dropped']} dropped")
+        mem = r["memory"]
+        print(f"  monitor processes: {mem['processes']}, RSS {mem['rss_mb']:.0f} MB in all "
+              f"({', '.join(f'{x:.0f}' for x in mem['per_process_rss_mb'])}), PSS {mem['pss_mb']:.0f} MB, "
+              f"torch mapped: {mem['torch_mapped']}; start to first report {r['start_to_first_report_s']:.2f} s")
         print(f"  (the monitor saw {t['monitor_evaluated']} of them: {t['sent'] - t['monitor_evaluated']} lost on the "
               f"way in, {t['monitor_evaluated'] - t['received']} on the way back; core compute "
               f"{t['monitor_compute_us_mean']:.0f} us mean)")

@@ -349,6 +349,7 @@ class StabilityMonitor:
         self.kreiss_last_seq = 0
         self._compute_us_sum = 0.0
         self._compute_us_max = 0.0
+        self._kreiss_us_sum = 0.0
 
     @property
     def bad_input_count(self) -> int:
@@ -483,13 +484,18 @@ class StabilityMonitor:
         return self._finish_kreiss(r, k, (time.perf_counter() - t1) * 1e6)
 
     def apply_kreiss(self, r: Report, value: float, compute_us: float, ok: bool) -> Report:
-        """Attach a Kreiss constant of ``kreiss_matrix(r)`` computed elsewhere (``ok``: no error)."""
+        """Attach a Kreiss constant of ``kreiss_matrix(r)`` computed elsewhere (``ok``: no error).
+
+        ``compute_us`` (the worker's time) is not added to ``r.compute_time_us``, which counts the
+        caller's time only; it goes to ``kreiss_worker_us`` in the diagnostics.
+        """
         if ok:
             self.counts["kreiss_computed"] += 1
+            self._kreiss_us_sum += float(compute_us)
         else:
             self.counts["kreiss_errors"] += 1
             value = math.nan
-        return self._finish_kreiss(r, float(value), compute_us)
+        return self._finish_kreiss(r, float(value), 0.0)
 
     def skip_kreiss(self, r: Report) -> Report:
         """Give up ``r``'s pending Kreiss constant (NaN, counted): no worker was free to compute it."""
@@ -599,6 +605,8 @@ class StabilityMonitor:
         vals += [(f"rejected_action_{k}", str(v)) for k, v in self.rejections["action"].items()]
         vals += [("compute_time_us_mean", f"{self._compute_us_sum / acc:.1f}" if acc else "nan"),
                  ("compute_time_us_max", f"{self._compute_us_max:.1f}"),
+                 ("kreiss_worker_us_mean", f"{self._kreiss_us_sum / c['kreiss_computed']:.1f}"
+                  if c["kreiss_computed"] and self._kreiss_us_sum else "nan"),
                  ("last_rejection", "" if self.last_rejection is None else self.last_rejection.detail)]
         return Health(level, msg, vals)
 

@@ -47,7 +47,7 @@ def wait_until(pred, timeout: float, interval: float = 0.05) -> bool:
 class DomainLease:
     """Hold a ROS_DOMAIN_ID in [lo, hi] exclusively (among processes using this lock dir)."""
 
-    def __init__(self, lo: int = 100, hi: int = 200):
+    def __init__(self, lo: int = 20, hi: int = 101):  # ROS 2 documents 0-101 as safe on Linux
         LOCK_DIR.mkdir(parents=True, exist_ok=True)
         ids = list(range(lo, hi + 1))
         random.Random(os.getpid() ^ time.monotonic_ns()).shuffle(ids)

@@ -9,10 +9,16 @@ parameters, the step-tag helpers on Float64MultiArray, and the Jazzy ``main``.
 """
 from __future__ import annotations
 
+import os
 import sys
 from array import array
 
-import numpy as np
+# The per-step maths is on 3x3 to 16x16 matrices: BLAS threads add latency jitter and memory, never speed.
+# Set before numpy loads its BLAS; a user's explicit setting wins.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
 
 
 class StartupError(RuntimeError):

@@ -10,7 +10,6 @@ import math
 from typing import NamedTuple, Optional
 
 import numpy as np
-from scipy.signal import find_peaks
 
 from .local import as_square_batch
 
@@ -270,6 +269,7 @@ def detect_period(signal, min_distance: int = 1, prominence: Optional[float] = N
         raise ValueError(f"prominence must be finite and >= 0, got {prominence!r}")
     if prominence == 0.0 and np.ptp(x) == 0.0:
         return None  # constant signal: no peaks
+    from scipy.signal import find_peaks  # here, not at import: scipy.signal costs the monitor ~45 MB
     peaks, _ = find_peaks(x, distance=int(min_distance), prominence=prominence)
     if peaks.size < 2:
         return None

@@ -1,0 +1,39 @@
+"""The running monitor node (shipped configuration) has no torch in any of its processes, and reports."""
+import pytest
+
+from ros_utils import Harness, child_env, node_cmd, procs, ros_domain, wait_until  # noqa: F401
+
+pytestmark = pytest.mark.ros
+
+
+def _maps(pid):
+    with open(f"/proc/{pid}/maps") as fh:
+        return fh.read()
+
+
+def _children(pid):
+    import subprocess
+    out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout
+    return [int(x) for x in out.split()]
+
+
+def test_shipped_monitor_runs_without_torch(procs, ros_domain):
+    from salsa_msgs.msg import StabilityReport
+    from std_msgs.msg import Float64MultiArray
+    mon = procs(node_cmd("monitor_node", "--params-file", "config/pendulum.yaml"), ros_domain, "monitor")
+    h = Harness(ros_domain)
+    try:
+        reports = h.collect(StabilityReport, "/salsa/report")
+        pub = h.publisher(Float64MultiArray, "/salsa/observation")
+        assert h.wait_for_subscribers(pub, 1, timeout=60), mon.output()
+        ok = h.spin_until(lambda: (pub.publish(Float64MultiArray(data=[1.0, 0.0, 0.0])) or bool(reports)), 30)
+        assert ok, mon.output()
+        kids = _children(mon.pid)
+        assert len(kids) == 1, kids  # the Kreiss worker
+        for pid in [mon.pid] + kids:
+            maps = _maps(pid)
+            assert "torch" not in maps, f"process {pid} maps torch"
+            assert "numpy" in maps  # the check reads the right thing
+        assert reports[0].model_id and reports[0].spectral_radius > 0
+    finally:
+        h.close()
