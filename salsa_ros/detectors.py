@@ -500,6 +500,71 @@ class LogisticDetector(Detector):
                 "intercept": self.intercept}
 
 
+class HistoryLogisticDetector(LogisticDetector):
+    """A supervised state baseline that is not crippled: logistic on the features at t, t-1, t-2 and all
+    products of pairs of the current ones (a quadratic surface, e.g. energy-like in theta, theta_dot).
+    ``max_window`` is the number of steps seen (3)."""
+
+    update = Detector.update  # the generic windowed update: score_batch on the last max_window rows
+
+    def design(self, f: dict) -> np.ndarray:
+        cur = [_transform(k, np.nan_to_num(np.asarray(f[k], dtype=np.float64))) for k in self.features]
+        cols = list(cur)
+        for lag in range(1, self.max_window):
+            for x in cur:
+                y = np.empty_like(x)
+                y[..., lag:] = x[..., :-lag]
+                y[..., :lag] = x[..., :1]  # at the episode start the first value stands in for the past
+                cols.append(y)
+        for i in range(len(cur)):
+            for j in range(i, len(cur)):
+                cols.append(cur[i] * cur[j])
+        return np.stack(cols, axis=-1)
+
+    @property
+    def columns(self) -> list[str]:
+        names = list(self.features)
+        names += [f"{k}[t-{lag}]" for lag in range(1, self.max_window) for k in self.features]
+        names += [f"{a}*{b}" for i, a in enumerate(self.features) for b in self.features[i:]]
+        return names
+
+
+class NoveltyDetector(Detector):
+    """Label-free state novelty: Mahalanobis distance of the state features to those of nominal
+    calibration operation (fitted on nominal calibration steps only, no failure labels)."""
+
+    def __init__(self, features: Sequence[str], name: str, threshold: float = math.inf, mean=None, prec=None):
+        self.features = tuple(features)
+        self.name = name
+        self.needs = self.features
+        self.mean = None if mean is None else np.asarray(mean, dtype=np.float64)
+        self.prec = None if prec is None else np.asarray(prec, dtype=np.float64)
+        super().__init__(threshold)
+
+    def fit_nominal(self, f: dict, mask: np.ndarray) -> "NoveltyDetector":
+        X = np.stack([np.asarray(f[k], dtype=np.float64)[mask] for k in self.features], axis=-1)
+        d = X.shape[1]
+        if len(X) <= d:  # too little nominal operation to estimate a covariance: plain distance to its mean
+            self.mean = X.mean(0) if len(X) else np.zeros(d)
+            self.prec = np.eye(d)
+            return self
+        self.mean = X.mean(0)
+        cov = np.cov(X, rowvar=False) + 1e-9 * np.eye(d)
+        self.prec = np.linalg.inv(cov)
+        return self
+
+    def score_batch(self, f):
+        if self.mean is None:
+            raise RuntimeError(f"detector {self.name!r} is not fitted")
+        d = np.stack([np.asarray(f[k], dtype=np.float64) for k in self.features], axis=-1) - self.mean
+        return np.sqrt(np.maximum(np.einsum("...i,ij,...j->...", d, self.prec, d), 0.0))
+
+    def params(self):
+        return {"threshold": self.threshold, "features": list(self.features),
+                "mean": None if self.mean is None else self.mean.tolist(),
+                "prec": None if self.prec is None else self.prec.tolist()}
+
+
 STATE_FEATURES = ("state_abs_theta", "state_abs_thdot", "state_state_score", "state_away")
 LANDER_STATE_FEATURES = ("state_abs_angle", "state_descent", "state_abs_vx", "state_height", "state_abs_angvel",
                          "state_state_score")
@@ -532,7 +597,10 @@ def default_detectors(k_persist: int = 3, k_trend: int = 3, persist_feature: str
         FeatureThreshold("action_diff", "action_diff"),
         FeatureThreshold("action_norm", "action_norm"),
         FeatureThreshold("state_state_score", "state"),
+        NoveltyDetector(state, "state_novelty"),
         LogisticDetector(state, "state_logistic"),
+        HistoryLogisticDetector(state, "state_poly", max_window=3),
+        HistoryLogisticDetector(state + STABILITY_FEATURES, "state_poly_stability", max_window=3),
         LogisticDetector(state + STABILITY_FEATURES, "state_stability"),
         LogisticDetector(state + SALSA_FEATURES, "state_salsa"),
     ]
@@ -540,7 +608,8 @@ def default_detectors(k_persist: int = 3, k_trend: int = 3, persist_feature: str
 
 DETECTORS = ("rho", "rho_a", "rho_persistence", "rho_a_persistence", "rho_trend", "kreiss", "jac_rho", "gap", "jac_gap",
              "stability", "stability_kreiss", "residual", "salsa", "salsa_no_pred", "action_diff", "action_norm",
-             "state", "state_logistic", "state_stability", "state_salsa")
+             "state", "state_novelty", "state_logistic", "state_poly", "state_poly_stability", "state_stability",
+             "state_salsa")
 
 CHANNELS = {
     "stability": ("rho", "rho_a", "rho_persistence", "rho_a_persistence", "rho_trend", "kreiss", "jac_rho", "gap",
@@ -548,8 +617,9 @@ CHANNELS = {
     "mismatch": ("residual",),
     "combined": ("salsa", "salsa_no_pred"),
     "action baseline": ("action_diff", "action_norm"),
-    "state": ("state", "state_logistic"),
-    "state + stability": ("state_stability",),
+    "state (label-free)": ("state", "state_novelty"),
+    "state (supervised)": ("state_logistic", "state_poly"),
+    "state + stability": ("state_stability", "state_poly_stability"),
     "state + combined": ("state_salsa",),
 }
 """Which signal each detector reads, for every table that reports them (attribution)."""
@@ -576,8 +646,9 @@ def detector_from_params(name: str, p: dict) -> Detector:
     thr = math.inf if p.get("threshold") is None else float(p["threshold"])  # YAML has no inf: null
     clear = thr if p.get("clear_threshold") is None else float(p["clear_threshold"])
     if isinstance(d, LogisticDetector):
-        d = LogisticDetector(p["features"], name, p["max_window"], thr, p["coef"], p["mean"],
-                             p["scale"], p["intercept"])
+        d = type(d)(p["features"], name, p["max_window"], thr, p["coef"], p["mean"], p["scale"], p["intercept"])
+    elif isinstance(d, NoveltyDetector):
+        d = NoveltyDetector(p["features"], name, thr, p["mean"], p["prec"])
     elif isinstance(d, PersistenceDetector):
         d = PersistenceDetector(p["feature"], p["k"], thr, 0.0 if math.isinf(thr) else thr - clear,
                                 p.get("clear_steps", 5), name=name)
@@ -716,7 +787,7 @@ def make_detector(name: str, config: RiskConfig | None = None, model=None, calib
         det = detector_from_params(name, cal[name])
     else:
         det = {d.name: d for d in default_detectors()}[name]
-        if isinstance(det, LogisticDetector):
+        if isinstance(det, (LogisticDetector, NoveltyDetector)):
             raise ValueError(f"detector {name!r} needs calibrated weights (config/early_warning.yaml); none found")
     md = MonitorDetector(det, model, env=env)
     if config is not None:

@@ -31,11 +31,12 @@ from . import ew_metrics as M
 from . import ew_scenarios as S
 
 PENDULUM_SCENARIOS = ("pendulum_nominal", "pendulum_control_loss", "pendulum_gain_loss", "pendulum_bias",
-                      "pendulum_delay", "pendulum_obs_noise", "pendulum_heavy")
+                      "pendulum_delay", "pendulum_obs_noise", "pendulum_heavy", "pendulum_impulse")
 LANDER_SCENARIOS = ("lander_nominal", "lander_main_engine_cut", "lander_side_stuck", "lander_gravity")
 LUNAR_MODEL = "salsa_ros/models/lunarlander_hover_h4.npz"
 DEFAULT_MODEL = "salsa_ros/models/pendulum_h3.npz"
-KEY_DETECTORS = ("salsa", "state_salsa", "state_logistic", "state", "action_diff", "rho", "residual")
+KEY_DETECTORS = ("stability", "residual", "salsa", "action_diff", "action_norm", "state_novelty", "state",
+                 "state_poly", "state_poly_stability", "rho", "rho_a", "jac_rho")
 
 
 @dataclass
@@ -70,9 +71,10 @@ class EWConfig:
     trend_k: list = field(default_factory=lambda: [2, 3, 5])
     """Trend windows tried on calibration seeds."""
     out: str = "bench/results"
-    """Directory for early_warning.{md,json} and plots/ (early_warning_*.png)."""
-    config_out: str = "config/early_warning.yaml"
-    """Where the calibrated defaults are written ('' to skip)."""
+    """Directory for early_warning.{md,json,yaml} and the plots (early_warning_*.png)."""
+    config_out: str = ""
+    """Also write the calibration here (``--write-config`` sets config/early_warning.yaml, the file the
+    monitor reads by default); the calibration always goes to <out>/early_warning.yaml."""
     plots: bool = True
     """Write the ROC, lead-time and example-episode plots."""
 
@@ -147,12 +149,13 @@ def evaluate(det: D.Detector, sc: Split, nom: Split, threshold: float, horizon: 
            "lead": M.lead_stats(ev.lead_steps, dt)}
     # per-step ranking over the scenario's episodes plus the nominal ones as extra negatives
     if sc.ep.scenario.endswith("_nominal"):
-        s_all, ws, we, tf = s_sc, sc.ws, sc.we, sc.ep.t_fail
+        s_all, ws, we, tf, on = s_sc, sc.ws, sc.we, sc.ep.t_fail, sc.ep.t_onset
     else:
         s_all = np.concatenate([s_sc, s_nom])
         ws, we = np.concatenate([sc.ws, nom.ws]), np.concatenate([sc.we, nom.we])
         tf = np.concatenate([sc.ep.t_fail, np.full(len(nom.ws), -1)])
-    out.update(M.step_metrics(s_all, ws, we, tf, horizon))
+        on = np.concatenate([sc.ep.t_onset, np.full(len(nom.ws), -1)])
+    out.update(M.step_metrics(s_all, ws, we, tf, horizon, on))
     out["_lead_steps"] = ev.lead_steps
     return out
 
@@ -168,10 +171,15 @@ def calibrate(cfg: EWConfig, cal: dict, dets: list) -> tuple[list, dict]:
     pooled = [cal[n] for n in cal]
     f, ws, we, tf = _concat(pooled)
     mask = M.window_mask(ws.shape + (f["rho"].shape[1],), ws, we)
-    labels = M.horizon_labels(mask.shape, tf, cfg.horizon)
+    onset = np.concatenate([s.ep.t_onset for s in pooled])
+    labels = M.horizon_labels(mask.shape, tf, cfg.horizon, onset)
+    nom_cal = nominal_reference(cal, next(n for n in cal if n.endswith("_nominal")))
+    nom_mask = M.window_mask(nom_cal.f["rho"].shape, nom_cal.ws, nom_cal.we)
     for d in dets:
         if isinstance(d, D.LogisticDetector):
             d.fit(f, labels, mask)
+        elif isinstance(d, D.NoveltyDetector):
+            d.fit_nominal(nom_cal.f, nom_mask)  # label-free: nominal calibration operation only
 
     def thr(det, scen):
         nom = nominal_reference(cal, scen)
@@ -224,8 +232,9 @@ def _bootstrap_auroc_diff(a: D.Detector, b: D.Detector, sc: Split, nom: Split, h
     sb = np.concatenate([b.score_batch(sc.f), b.score_batch(nom.f)])
     ws, we = np.concatenate([sc.ws, nom.ws]), np.concatenate([sc.we, nom.we])
     tf = np.concatenate([sc.ep.t_fail, np.full(len(nom.ws), -1)])
+    on = np.concatenate([sc.ep.t_onset, np.full(len(nom.ws), -1)])
     m = M.window_mask(sa.shape, ws, we)
-    y = M.horizon_labels(sa.shape, tf, horizon)
+    y = M.horizon_labels(sa.shape, tf, horizon, on)
     base = M.auroc(sa[m], y[m]) - M.auroc(sb[m], y[m])
     rng = np.random.default_rng(seed)
     ok = np.flatnonzero(ws >= 0)
@@ -276,8 +285,18 @@ def run_family(cfg: EWConfig, family: str, model, names: list, dt: float, log, t
     for n in names:
         if n.endswith("_nominal"):
             continue
-        beyond_state[n] = _bootstrap_auroc_diff(by["state_salsa"], by["state_logistic"], test[n],
-                                                nominal_reference(test, n), cfg.horizon)
+        ref = nominal_reference(test, n)
+        # what the stability channel adds to the strongest state baseline, and how it compares with the
+        # label-free baselines a user would otherwise pick (stability alone, no residual)
+        beyond_state[n] = {
+            "state_poly_stability - state_poly": _bootstrap_auroc_diff(by["state_poly_stability"], by["state_poly"],
+                                                                        test[n], ref, cfg.horizon),
+            "stability - action_diff": _bootstrap_auroc_diff(by["stability"], by["action_diff"], test[n], ref,
+                                                              cfg.horizon),
+            "stability - state_novelty": _bootstrap_auroc_diff(by["stability"], by["state_novelty"], test[n], ref,
+                                                                cfg.horizon),
+            "state_salsa - state_logistic": _bootstrap_auroc_diff(by["state_salsa"], by["state_logistic"], test[n],
+                                                                   ref, cfg.horizon)}
     sc_info = {n: {"description": S.SCENARIOS[n].description, "failure": S.SCENARIOS[n].failure,
                    "window": S.SCENARIOS[n].window, "dt": dt,
                    "calibration": {"episodes": len(cal[n].ep.seeds), "valid": int(cal[n].ep.valid.sum()),
@@ -289,7 +308,7 @@ def run_family(cfg: EWConfig, family: str, model, names: list, dt: float, log, t
                for n in names}
     return {"model_id": model.model_id, "model_env": model.metadata.get("env_id"), "dt": dt, "scenarios": sc_info,
             "detectors": {d.name: d.params() for d in dets}, "calibration_notes": notes, "results": results,
-            "lead_vs_state": lead_vs_state, "state_salsa_minus_state_auroc": beyond_state,
+            "lead_vs_state": lead_vs_state, "auroc_differences": beyond_state,
             "_dets": dets, "_test": test, "_leads": leads}
 
 
@@ -316,15 +335,17 @@ def run(cfg: EWConfig, log=print) -> dict:
                             "detectors": v["detectors"], "calibration_notes": v["calibration_notes"]}
                         for f, v in fams.items()},
            "detectors": main["detectors"], "calibration_notes": main["calibration_notes"]}
-    for key in ("scenarios", "results", "lead_vs_state", "state_salsa_minus_state_auroc"):
+    for key in ("scenarios", "results", "lead_vs_state", "auroc_differences"):
         out[key] = {k: v for f in fams.values() for k, v in f[key].items()}
     out["elapsed_s"] = time.time() - t0
     out_dir = Path(cfg.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "early_warning.json").write_text(json.dumps(_jsonable(out), indent=1))
     (out_dir / "early_warning.md").write_text(markdown(out))
-    if cfg.config_out and "pendulum" in fams:
-        write_config(cfg, out, Path(cfg.config_out))
+    if "pendulum" in fams:
+        write_config(cfg, out, out_dir / "early_warning.yaml")
+        if cfg.config_out:
+            write_config(cfg, out, Path(cfg.config_out))
     if cfg.plots and "pendulum" in fams:
         p = fams["pendulum"]
         plot_all(cfg, p["_dets"], p["calibration_notes"], p["_test"], p["_leads"], out_dir)
@@ -366,6 +387,7 @@ def markdown(out: dict) -> str:
          "('failure within H steps', nominal test steps included as negatives). What the numbers say, targets met "
          "and missed: docs/early_warning.md, section Results.", ""]
     L.append("| scenario | events | " + " | ".join(dets) + " |")
+    L.append("| (channel) | | " + " | ".join(D.channel_of(d) for d in dets) + " |")
     L.append("|---|---|" + "---|" * len(dets))
     for n in names:
         if n.endswith("_nominal"):
@@ -398,10 +420,13 @@ def markdown(out: dict) -> str:
         r = out["lead_vs_state"][n]
         L.append(f"| {n} | " + " | ".join(f"{_f(r[d]['median_extra_steps'], '{:+.0f}')} ({r[d]['n_both']})"
                                           for d in dets) + " |")
-    L += ["", "Information beyond the state: AUROC(state_salsa) − AUROC(state_logistic), 90% episode-bootstrap "
-          "interval:", "", "| scenario | difference | 90% interval |", "|---|---|---|"]
-    for n, v in out["state_salsa_minus_state_auroc"].items():
-        L.append(f"| {n} | {_f(v['diff'], '{:+.3f}')} | [{_f(v['ci90'][0], '{:+.3f}')}, {_f(v['ci90'][1], '{:+.3f}')}] |")
+    L += ["", "AUROC differences with 90% episode-bootstrap intervals (the stability channel is the logistic "
+          "`stability` on rho(I+A), rho(A), Im, action-Jacobian radius and gap: no residual, no state):", ""]
+    keys = list(next(iter(out["auroc_differences"].values()), {}))
+    L += ["| scenario | " + " | ".join(keys) + " |", "|---|" + "---|" * len(keys)]
+    for n, v in out["auroc_differences"].items():
+        L.append(f"| {n} | " + " | ".join(f"{_f(v[k]['diff'], '{:+.3f}')} [{_f(v[k]['ci90'][0], '{:+.3f}')}, "
+                                          f"{_f(v[k]['ci90'][1], '{:+.3f}')}]" for k in keys) + " |")
     L += ["", "Lead-time percentiles (p10 / median / p90, seconds) for the key detectors:", "",
           "| scenario | " + " | ".join(k for k in KEY_DETECTORS if k in dets) + " |",
           "|---|" + "---|" * len([k for k in KEY_DETECTORS if k in dets])]
@@ -452,7 +477,7 @@ def write_config(cfg: EWConfig, out: dict, path: Path) -> None:
               f"logistic detectors: log-odds).\n"
               f"# For the monitor (config/pendulum.yaml): its built-in detector 'rho_persistence' (rho(I+A)) maps to\n"
               f"#   raise_threshold = detectors.rho_persistence.threshold, clear_threshold = the same, raise_steps = k.\n"
-              f"# Regenerated by the benchmark; results in bench/results/early_warning.md.\n")
+              f"# Regenerated by the benchmark; results in {cfg.out}/early_warning.md.\n")
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(header + yaml.safe_dump(body, sort_keys=False, default_flow_style=None, width=120))
 
@@ -476,8 +501,9 @@ def plot_all(cfg: EWConfig, dets: list, notes: dict, test: dict, leads: dict, ou
             ws = np.concatenate([test[n].ws, nom.ws])
             we = np.concatenate([test[n].we, nom.we])
             tf = np.concatenate([test[n].ep.t_fail, np.full(len(nom.ws), -1)])
+            on = np.concatenate([test[n].ep.t_onset, np.full(len(nom.ws), -1)])
             m = M.window_mask(s.shape, ws, we)
-            y = M.horizon_labels(s.shape, tf, cfg.horizon)
+            y = M.horizon_labels(s.shape, tf, cfg.horizon, on)
             if y[m].any() and not y[m].all():
                 fpr, tpr, _ = M.roc_curve(s[m], y[m])
                 ax.plot(fpr, tpr, label=f"{k} ({M.auroc(s[m], y[m]):.2f})", lw=1.2)
@@ -570,7 +596,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seed-base", type=int, default=d.seed_base)
     p.add_argument("--scenarios", default=",".join(d.scenarios), help="comma-separated scenario names")
     p.add_argument("--out", default=d.out, help="output directory")
-    p.add_argument("--config-out", default=d.config_out, help="calibrated defaults YAML ('' to skip)")
+    p.add_argument("--config-out", default=d.config_out,
+                   help="also write the calibration to this YAML (it always goes to OUT/early_warning.yaml)")
+    p.add_argument("--write-config", action="store_true",
+                   help="also write config/early_warning.yaml, the calibration the monitor reads by default")
     p.add_argument("--no-plots", action="store_true")
     a = p.parse_args(argv)
     scen = [s for s in a.scenarios.split(",") if s]
@@ -582,7 +611,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     cfg = EWConfig(model=a.model, lander_model=a.lander_model, n_cal=a.n_cal, n_test=a.n_test, horizon=a.horizon, far=a.far,
                    kreiss_every=a.kreiss_every, torque_noise=a.torque_noise, sensor_noise=a.sensor_noise,
                    seed_base=a.seed_base, scenarios=scen, out=a.out,
-                   config_out=a.config_out, plots=not a.no_plots)
+                   config_out="config/early_warning.yaml" if a.write_config else a.config_out, plots=not a.no_plots)
     run(cfg, log=lambda s: print(s, flush=True))
     return 0
 

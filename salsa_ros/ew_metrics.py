@@ -93,14 +93,23 @@ def window_mask(shape, window_start, window_end) -> np.ndarray:
     return (ws >= 0) & (t >= ws) & (t < we)
 
 
-def horizon_labels(shape, t_fail, horizon: int = 20) -> np.ndarray:
-    """(N, T) 1 where a failure occurs within the next ``horizon`` steps: t_fail - H <= t < t_fail."""
+def horizon_labels(shape, t_fail, horizon: int = 20, t_onset=None) -> np.ndarray:
+    """(N, T) 1 where a failure occurs within the next ``horizon`` steps: t_fail - H <= t < t_fail.
+
+    With ``t_onset`` ((N,), -1 for none) no step before an episode's onset is positive: the fault has
+    not happened yet, so nothing observable can predict it there (an impulse that topples the
+    pendulum in 5 steps would otherwise make 15 pre-onset steps "positive").
+    """
     if horizon < 1:
         raise ValueError(f"horizon must be >= 1, got {horizon}")
     N, T = shape
     t = np.arange(T)[None, :]
     tf = np.asarray(t_fail)[:, None]
-    return (tf >= 0) & (t >= tf - horizon) & (t < tf)
+    lab = (tf >= 0) & (t >= tf - horizon) & (t < tf)
+    if t_onset is not None:
+        on = np.asarray(t_onset)[:, None]
+        lab &= (on < 0) | (t >= on)
+    return lab
 
 
 # --- thresholds, recall, lead times ------------------------------------------------------------------------------
@@ -187,11 +196,12 @@ def lead_stats(lead_steps, dt: float) -> dict:
             "median_s": float(q[0] * dt), "p10_s": float(q[1] * dt), "p90_s": float(q[2] * dt)}
 
 
-def step_metrics(scores, window_start, window_end, t_fail, horizon: int = 20) -> dict:
-    """Per-step AUROC and AUPRC of 'failure within the next H steps' over the scored steps."""
+def step_metrics(scores, window_start, window_end, t_fail, horizon: int = 20, t_onset=None) -> dict:
+    """Per-step AUROC and AUPRC of 'failure within the next H steps' over the scored steps
+    (no positive before the onset; see horizon_labels)."""
     s = np.asarray(scores, dtype=np.float64)
     m = window_mask(s.shape, window_start, window_end)
-    y = horizon_labels(s.shape, t_fail, horizon)
+    y = horizon_labels(s.shape, t_fail, horizon, t_onset)
     sv, yv = s[m], y[m]
     return {"auroc": auroc(sv, yv), "auprc": auprc(sv, yv), "n_steps": int(m.sum()), "n_pos": int(yv.sum()),
             "horizon": int(horizon)}

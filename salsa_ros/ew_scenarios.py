@@ -108,7 +108,7 @@ class Scenario:
     """Environment family ('pendulum')."""
     description: str
     fault: str
-    """none | control_loss | gain | bias | delay | obs_noise | heavy."""
+    """none | control_loss | gain | bias | delay | obs_noise | impulse | heavy."""
     failure: str
     """The failure definition in words (the code is ``label_episodes``)."""
     window: str = "upright"
@@ -135,9 +135,12 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in [
              "from onset", "delay", UPRIGHT_FAILURE),
     Scenario("pendulum_obs_noise", "pendulum", "observation noise burst: theta += N(0, s^2), theta_dot += "
              "N(0, (4s)^2), s ~ U(0.1, 0.5), for U{10..40} steps from onset", "obs_noise", UPRIGHT_FAILURE),
+    Scenario("pendulum_impulse", "pendulum", "a push at onset: theta_dot += v, |v| ~ U(1, 7) rad/s, random "
+             "sign, one step (some recover, some fall: recoveries are negatives)", "impulse", UPRIGHT_FAILURE),
     Scenario("pendulum_heavy", "pendulum", "paper Case 2: g 10 -> 15, m 1.0 -> 1.1 for the whole episode",
-             "heavy", f"not balancing: not settled upright (|theta| < {ARM_ANGLE} for {ARM_STEPS} steps) by step "
-             f"{HEAVY_BUDGET} (t_fail = {HEAVY_BUDGET}), or |theta| > {FAIL_ANGLE} after settling",
+             "heavy", f"falls after settling: |theta| > {FAIL_ANGLE} after it settled upright (|theta| < {ARM_ANGLE} "
+             f"for {ARM_STEPS} steps) by step {HEAVY_BUDGET}; episodes that never settle by then are not "
+             f"failures that happen at a time, so they are excluded and counted apart (never_settled)",
              window="swingup", g=15.0, m=1.1),
 ]}
 
@@ -226,6 +229,8 @@ def simulate(scenario: Scenario | str, model, seeds, torque_noise: float = TORQU
         param = np.array([r.uniform(0.5, 2.0) * r.choice([-1.0, 1.0]) for r in fault_rngs])
     elif sc.fault == "delay":
         param = np.array([float(r.integers(2, 9)) for r in fault_rngs])
+    elif sc.fault == "impulse":
+        param = np.array([r.uniform(1.0, 7.0) * r.choice([-1.0, 1.0]) for r in fault_rngs])
     elif sc.fault == "obs_noise":
         param = np.array([r.uniform(0.1, 0.5) for r in fault_rngs])
         burst = np.array([r.integers(10, 41) for r in fault_rngs])
@@ -265,6 +270,11 @@ def simulate(scenario: Scenario | str, model, seeds, torque_noise: float = TORQU
             on = active & (t < t_onset + burst)
             o_th = o_th + np.where(on, param * noise[:, t, 0], 0.0)
             o_thd = o_thd + np.where(on, 4.0 * param * noise[:, t, 1], 0.0)
+        if sc.fault == "impulse":  # the push acts on the plant at the onset step, before it is observed
+            hit = t_onset == t
+            thd = np.where(hit, thd + np.where(np.isnan(param), 0.0, param), thd)
+            thdot[:, t] = thd
+            o_thd = thd + dist[:, t, 2]
         o = pendulum_obs(o_th, o_thd)
         cmd = fast.step(o, prev).action
         cmd_hist[:, t] = cmd
@@ -295,12 +305,11 @@ def label_episodes(sc: Scenario, seeds, obs, prev_a, act, theta, thdot, t_arm, t
     steps = np.arange(T)
     for i in range(N):
         if sc.fault == "heavy":
-            w0[i] = HEAVY_WINDOW_START
             if t_arm[i] < 0 or t_arm[i] > HEAVY_BUDGET:
-                t_fail[i] = HEAVY_BUDGET
-            else:
-                f = np.flatnonzero(big[i] & (steps > t_arm[i]))
-                t_fail[i] = f[0] if f.size else -1
+                continue  # never settled: no failure event at a time; excluded, counted as never_settled
+            w0[i] = HEAVY_WINDOW_START
+            f = np.flatnonzero(big[i] & (steps > t_arm[i]))
+            t_fail[i] = f[0] if f.size else -1
             continue
         if t_arm[i] < 0:
             continue
@@ -316,8 +325,8 @@ def label_episodes(sc: Scenario, seeds, obs, prev_a, act, theta, thdot, t_arm, t
 
 
 def nominal_swingup_view(ep: Episodes) -> Episodes:
-    """Nominal episodes scored like the heavy scenario: window from HEAVY_WINDOW_START, failure rule
-    'not settled by HEAVY_BUDGET' (for false alarms of the heavy scenario)."""
+    """Nominal episodes scored like the heavy scenario (window from HEAVY_WINDOW_START; episodes that
+    never settle excluded), the fault-free reference for the heavy scenario's false alarms."""
     sc = SCENARIOS["pendulum_heavy"]
     return label_episodes(sc, ep.seeds, ep.obs, ep.prev_action, ep.action, ep.theta, ep.thdot,
                           ep.t_arm.copy(), np.full(len(ep.seeds), -1), ep.fault_param)

@@ -63,9 +63,23 @@ def test_failure_definition_heavy():
     th = np.zeros((1, T))
     th[0, 150:] = 1.3
     ep2 = _label(th, fault="heavy", t_arm=[40])
-    assert ep.t_fail[0] == S.HEAVY_BUDGET                 # never settled
+    # never settled: not a failure that happens at a time; excluded (counted apart by the benchmark)
+    assert ep.t_fail[0] == -1 and ep.window_start[0] == -1 and not ep.valid[0]
     assert ep.t_fail[1] == 61 and ep.t_fail[2] == 41       # settled, then |theta| = 2 > 1 right after
     assert ep2.t_fail[0] == 150 and ep2.window_start[0] == S.HEAVY_WINDOW_START
+
+
+def test_impulse_scenario_pushes_once_at_onset(small_model):
+    ep = S.simulate("pendulum_impulse", small_model, np.arange(12), torque_noise=0.0, sensor_noise=0.0)
+    pushed = np.flatnonzero(ep.t_onset >= 0)
+    assert pushed.size and np.all(np.abs(ep.fault_param[pushed]) >= 1.0) and np.all(np.abs(ep.fault_param) <= 7.0)
+    for i in pushed:
+        t = ep.t_onset[i]
+        # the recorded theta_dot at the onset step is the pushed one: the kick equals the drawn size
+        # up to the one-step dynamics, far from the few tenths of rad/s a settled pendulum moves
+        nominal = S.simulate("pendulum_nominal", small_model, ep.seeds[i:i + 1], torque_noise=0.0, sensor_noise=0.0)
+        np.testing.assert_allclose(ep.theta[i, :t], nominal.theta[0, :t], atol=1e-12)  # same until the push
+        assert ep.thdot[i, t] - nominal.thdot[0, t] == pytest.approx(ep.fault_param[i], abs=1e-12)
 
 
 def test_simulate_control_loss_zeroes_executed_action(small_model):
@@ -133,6 +147,8 @@ def _fitted_detectors(feats, T):
     for d in dets:
         if isinstance(d, D.LogisticDetector):
             d.fit(feats, labels, mask)
+        elif isinstance(d, D.NoveltyDetector):
+            d.fit_nominal(feats, mask & ~labels)
         s = d.score_batch(feats)
         d.threshold = float(np.median(s))  # a threshold that alarms sometimes
         d.reset()

@@ -120,3 +120,12 @@ def test_step_metrics_on_a_perfect_warning():
     s[0, 20:40] = 1.0  # exactly the 20 steps before the failure
     r = M.step_metrics(s, np.array([0, 0]), np.where(tf >= 0, tf, T), tf, horizon=20)
     assert r["auroc"] == 1.0 and r["auprc"] == 1.0 and r["n_pos"] == 20 and r["n_steps"] == 100
+
+
+def test_horizon_labels_never_precede_the_onset():
+    # failure at 12, H = 10, onset at 8: positives are 8..11 only (2..7 would predict a fault not yet there)
+    y = M.horizon_labels((2, 20), [12, 12], horizon=10, t_onset=[8, -1])
+    assert np.flatnonzero(y[0]).tolist() == [8, 9, 10, 11]
+    assert np.flatnonzero(y[1]).tolist() == list(range(2, 12))  # no onset given: the plain horizon
+    # an onset at the failure step leaves no positive
+    assert not M.horizon_labels((1, 20), [12], horizon=10, t_onset=[12]).any()
