@@ -60,7 +60,12 @@ NOT_NUMERIC = "not_numeric"
 OVERFLOW = "overflow"  # finite input, but the model's A_t is not finite (e.g. 1e308 entries)
 ACTION_BEFORE_OBSERVATION = "action_before_observation"
 DUPLICATE = "duplicate"  # a re-published observation (same tag): skipped, not bad input
-BAD_KINDS = (EMPTY, WRONG_LENGTH, NAN, INF, NOT_NUMERIC, OVERFLOW, ACTION_BEFORE_OBSERVATION)
+BAD_EVENT = "bad_event"  # an episode event with an unknown event value or an episode/step out of bounds
+BAD_KINDS = (EMPTY, WRONG_LENGTH, NAN, INF, NOT_NUMERIC, OVERFLOW, ACTION_BEFORE_OBSERVATION, BAD_EVENT)
+
+EVENT_RESET, EVENT_TERMINATED, EVENT_TRUNCATED = 0, 1, 2  # salsa_msgs/EpisodeEvent
+MAX_EPISODE = 2 ** 53
+"""Episode and step numbers at or above this are refused (a corrupt uint64 would otherwise disable resets)."""
 
 TAG_PREFIX = "salsa:"
 
@@ -341,8 +346,9 @@ class StabilityMonitor:
                        "actions_accepted": 0, "duplicates": 0, "actions_clipped": 0,
                        "residuals": 0, "prev_action_mismatch": 0, "episodes": 0,
                        "risk_raised": 0, "kreiss_computed": 0, "kreiss_errors": 0, "kreiss_skipped": 0}
-        self.rejections = {"observation": {k: 0 for k in BAD_KINDS if k != ACTION_BEFORE_OBSERVATION},
-                           "action": {k: 0 for k in BAD_KINDS if k != OVERFLOW}}
+        self.rejections = {"observation": {k: 0 for k in BAD_KINDS if k not in (ACTION_BEFORE_OBSERVATION, BAD_EVENT)},
+                           "action": {k: 0 for k in BAD_KINDS if k not in (OVERFLOW, BAD_EVENT)},
+                           "episode": {BAD_EVENT: 0}}
         self._bad_at_last_status = 0
         self._bad = 0
         self._seq = 0
@@ -385,13 +391,31 @@ class StabilityMonitor:
         return r
 
     # --- episodes -------------------------------------------------------------------------------------------
+    def on_episode_event(self, event, episode, step=0):
+        """An EpisodeEvent: validated, then a RESET resets a_{t-1}. Returns True (used), False (a reset
+        already seen through step tags) or a Rejection (unknown event value, episode or step out of bounds)."""
+        try:
+            ev, epi, st = int(event), int(episode), int(step)
+        except (TypeError, ValueError):
+            return self._reject("episode", BAD_EVENT, f"episode event fields are not integers: {event!r}, {episode!r}")
+        if ev not in (EVENT_RESET, EVENT_TERMINATED, EVENT_TRUNCATED):
+            return self._reject("episode", BAD_EVENT, f"unknown episode event value {ev} (0 reset, 1 terminated, "
+                                                      f"2 truncated)")
+        if not (0 <= epi < MAX_EPISODE and 0 <= st < MAX_EPISODE):
+            return self._reject("episode", BAD_EVENT, f"episode {epi} / step {st} out of bounds [0, 2^53)")
+        if ev != EVENT_RESET:
+            return True
+        return self.on_episode_reset(epi)
+
     def on_episode_reset(self, episode: Optional[int] = None) -> bool:
         """a_{t-1} back to the model's reset action at an episode start.
 
         Returns False (and does nothing) if step tags already showed that
         episode, i.e. the reset event arrived after the episode's first observation.
+        An episode number below the current one is a restarted sim: it resets.
         """
-        if episode is not None and self._episode is not None and int(episode) <= self._episode:
+        if episode is not None and self._episode is not None and int(episode) == self._episode \
+                and self._last_obs_tag is not None and self._last_obs_tag[0] == int(episode):
             return False
         if episode is not None:
             self._episode = int(episode)
@@ -402,6 +426,7 @@ class StabilityMonitor:
         self._prev = np.array(self.model.reset_action, dtype=np.float64)
         self._prev_tag = None
         self._pending = None
+        self.detector.reset()  # a new episode starts the detector afresh (as the calibration's episodes do)
         self.counts["episodes"] += 1
 
     # --- the hot path ----------------------------------------------------------------------------------------
@@ -426,7 +451,9 @@ class StabilityMonitor:
         if isinstance(o, Rejection):
             return o
         if tag is not None:
-            if tag[0] != self._episode:  # a new episode (or a restarted sim)
+            last = self._last_obs_tag
+            if tag[0] != self._episode or (tag[1] == 0 and last is not None and last[0] == tag[0] and last[1] > 0):
+                # a new episode, or a restarted sim (step 0 again within the same episode number)
                 self._episode = tag[0]
                 self._reset_prev()
             elif tag[1] > 0 and self._prev_tag != (tag[0], tag[1] - 1):
@@ -580,6 +607,8 @@ class StabilityMonitor:
             level, msg = WARN, f"{new_bad} bad input message(s) rejected since last report"
         else:
             level, msg = OK, f"{r.regime}, rho(I+A) {r.spectral_radius:.4f}"
+        if level == STALE and bad:  # STALE must not hide why nothing is evaluated
+            msg += f"; {bad} input message(s) rejected, last: {self.last_rejection.detail}"
         c = self.counts
         acc = c["observations_accepted"]
         vals = [
@@ -603,6 +632,7 @@ class StabilityMonitor:
         vals += [(k, str(v)) for k, v in c.items()]
         vals += [(f"rejected_observation_{k}", str(v)) for k, v in self.rejections["observation"].items()]
         vals += [(f"rejected_action_{k}", str(v)) for k, v in self.rejections["action"].items()]
+        vals += [(f"rejected_episode_{k}", str(v)) for k, v in self.rejections["episode"].items()]
         vals += [("compute_time_us_mean", f"{self._compute_us_sum / acc:.1f}" if acc else "nan"),
                  ("compute_time_us_max", f"{self._compute_us_max:.1f}"),
                  ("kreiss_worker_us_mean", f"{self._kreiss_us_sum / c['kreiss_computed']:.1f}"

@@ -266,3 +266,34 @@ def test_pipeline_offline_computes_in_place(model):
         pipe.observation(o, float(i), None, context=i)
     assert [ctx for _, ctx in done] == list(range(6))  # nothing held
     assert done[3][0].kreiss == kreiss_constant(np.eye(3) + done[3][0].A)
+
+
+# --- episode events: validated, counted, never fatal -------------------------------------------------------------
+def test_episode_events_are_validated_and_restarts_recognised(model):
+    mon = StabilityMonitor(model, kreiss_every=0)
+    mon.on_observation([0.1, 0.2, 0.3], 0.0, (0, 0))
+    mon.on_action([1.5], 0.0, (0, 0))
+    r = mon.on_episode_event(7, 1, 0)  # unknown event value
+    assert isinstance(r, Rejection) and r.kind == "bad_event" and mon.rejections["episode"]["bad_event"] == 1
+    r = mon.on_episode_event(0, 2 ** 64 - 1, 0)  # a corrupt episode number is refused, not stored
+    assert isinstance(r, Rejection) and mon.bad_input_count == 2
+    assert mon.on_episode_event(0, 1, 0) is True  # the next genuine reset still works
+    np.testing.assert_array_equal(mon._prev, model.reset_action)
+    # a sim restarted in episode 1: step 0 again after step 5 evaluates with the reset action
+    for t in range(6):
+        mon.on_observation([0.1 * t, 0.2, 0.3], 0.0, (1, t))
+        mon.on_action([1.5], 0.0, (1, t))
+    r = mon.on_observation([0.0, 0.2, 0.3], 0.0, (1, 0))
+    np.testing.assert_array_equal(r.prev_action, model.reset_action)
+    # a lower episode number (restarted sim) also resets
+    mon.on_action([1.5], 0.0, (1, 0))
+    assert mon.on_episode_event(0, 0, 0) is True
+    np.testing.assert_array_equal(mon._prev, model.reset_action)
+
+
+def test_stale_does_not_hide_rejected_input(model):
+    mon = StabilityMonitor(model, kreiss_every=0)
+    for _ in range(160):
+        mon.on_observation([1.0, 2.0], 0.0)  # wrong length, never accepted
+    h = mon.status(1.0)
+    assert h.level == STALE and "160 input message(s) rejected" in h.message and "expected 3" in h.message

@@ -226,8 +226,9 @@ class MonitorNode(Node):
             self.recorder.action(self.get_clock().now().nanoseconds, msg.data, label=label)
 
     def _on_episode(self, msg) -> None:
-        if msg.event == msg.RESET:
-            self.core.on_episode_reset(int(msg.episode))
+        r = self.core.on_episode_event(msg.event, msg.episode, msg.step)
+        if isinstance(r, Rejection):
+            return self._rejected(r)  # counted and shown in diagnostics; never reaches the recorder
         if self.recorder is not None:
             self.recorder.episode_event(self.get_clock().now().nanoseconds, int(msg.event), int(msg.episode),
                                         int(msg.step), float(msg.episode_return), int(msg.seed))
