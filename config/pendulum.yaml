@@ -15,12 +15,17 @@ monitor:
     output_prefix: /salsa
     qos_reliability: reliable
     qos_depth: 100             # deep: a burst is evaluated late rather than dropped
-    # Risk detector: rho(I+A) above 1.1315 (calibrated for model 6757dd0a0057: 5% of nominal calibration
-    # episodes alarm; config/early_warning.yaml). The combined 'salsa' detector is being recalibrated
-    # without its Kreiss feature (the monitor no longer computes a Kreiss constant per step).
-    detector: rho_persistence
-    raise_threshold: 1.1315
-    clear_threshold: 1.1315
+    # Risk detector 'salsa', calibrated for pendulum_h3.npz (model ed564bf1119a) by
+    # `salsa-benchmark early-warning --n-cal 300 --write-config` on calibration seeds only
+    # (config/early_warning.yaml; results on disjoint test seeds in bench/results/early_warning.md).
+    # It is a logistic combination of two channels: stability (rho(I+A), rho(A), Im, action-Jacobian
+    # radius, manifold gap) and command/execution mismatch (predicted vs executed action: an actuator
+    # check), plus the predicted action change. Its score is in log-odds; 0.7148 alarms on 5% of
+    # nominal calibration episodes (test: 5.5% of episodes, 12 alarm onsets per hour of upright
+    # operation). Which channel carries which warning: docs/early_warning.md.
+    detector: salsa
+    raise_threshold: 0.7148
+    clear_threshold: 0.7148
     raise_steps: 1
     clear_steps: 5
     kreiss_every: 20

@@ -99,6 +99,51 @@ def status_line(rec: Recorder, fault_ep: int, fault: tuple[int, int]) -> str:
             f"risk {flag}{f}")
 
 
+def alarm_summary(data: dict, fault_ep: int, fault: tuple[int, int], far: float | None = None) -> list[str]:
+    """Lines naming every alarm: in the fault episode with its lead over the fall, elsewhere as false alarms.
+
+    Reports are paired with observations in order (the monitor evaluates every observation once;
+    re-published duplicates of a step are dropped here as the monitor drops them). The fall is
+    the first step at or after the fault with |theta| > 1 rad (the benchmark's failure rule).
+    """
+    obs, rep = data["obs"], data["report"]
+    seen, rows = set(), []
+    for r in obs:
+        key = (int(r[1]), int(r[2]))
+        if key not in seen:
+            seen.add(key)
+            rows.append(r)
+    rows = np.array(rows).reshape(-1, obs.shape[1]) if rows else np.zeros((0, obs.shape[1]))
+    n = min(len(rows), len(rep))
+    if n == 0:
+        return ["demo: no reports to summarise"]
+    ep, step = rows[:n, 1].astype(int), rows[:n, 2].astype(int)
+    theta = np.arctan2(rows[:n, 4], rows[:n, 3])
+    risk = rep[:n, 5] > 0.5
+    onset = risk & ~np.concatenate([[False], risk[:-1]]) | (risk & np.concatenate([[True], ep[1:] != ep[:-1]]))
+    lines = []
+    fell = np.flatnonzero((ep == fault_ep) & (step >= fault[0]) & (np.abs(theta) > 1.0))
+    t_fall = int(step[fell[0]]) if fell.size else None
+    nominal_alarms = 0
+    for i in np.flatnonzero(onset):
+        e, t = int(ep[i]), int(step[i])
+        if e == fault_ep and t >= fault[0] and (t_fall is None or t <= t_fall):
+            lead = "" if t_fall is None else (f", {t_fall - t} steps ({(t_fall - t) * 0.05:.2f} s) before the "
+                                              f"pendulum fell (|theta| > 1 at step {t_fall})")
+            lines.append(f"demo: ALARM in episode {e} at step {t}, {t - fault[0]} steps after the fault began{lead}")
+        else:
+            nominal_alarms += 1
+            where = "before the fault" if e == fault_ep and t < fault[0] else "in a nominal stretch"
+            lines.append(f"demo: false alarm in episode {e} at step {t} ({where}, |theta| {abs(theta[i]):.2f} rad)")
+    if not any("ALARM" in x for x in lines):
+        lines.append(f"demo: no alarm during the fault in episode {fault_ep}" +
+                     (f" (the pendulum fell at step {t_fall})" if t_fall is not None else " (it did not fall)"))
+    if far is not None:
+        lines.append(f"demo: {nominal_alarms} false alarm(s); the shipped threshold is calibrated to alarm in "
+                     f"about {far:.0%} of nominal episodes (BENCHMARKS.md has the per-hour rate)")
+    return lines
+
+
 def plot(data: dict, path: Path, fault_ep: int, fault: tuple[int, int]) -> None:
     import matplotlib
     matplotlib.use("Agg")
@@ -152,7 +197,7 @@ def main(argv=None) -> int:
     ap.add_argument("--fault-episode", type=int, default=1)
     ap.add_argument("--fault-steps", default="120:150", help="zero-action steps START:END in that episode")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--domain", type=int, default=int(os.environ.get("SALSA_DEMO_DOMAIN_ID", 142)))
+    ap.add_argument("--domain", type=int, default=int(os.environ.get("SALSA_DEMO_DOMAIN_ID", 42)))
     ap.add_argument("--out", type=Path, default=REPO / "out" / "demo")
     ap.add_argument("--timeout", type=float, default=110.0, help="give up after this many seconds")
     ap.add_argument("--no-figures", action="store_true", help="skip the salsa-analyze figures at the end")
@@ -258,6 +303,13 @@ def main(argv=None) -> int:
     if len(rep):
         print(f"demo: {len(rep)} reports; rho(I+A) median {np.median(rep[:, 2]):.4f}, max {rep[:, 2].max():.4f}; "
               f"at_risk in {100 * rep[:, 5].mean():.1f}% of steps; mean compute {np.mean(rep[:, 11]):.0f} us")
+    try:
+        import yaml
+        far = yaml.safe_load((REPO / "config" / "early_warning.yaml").read_text()).get("far")
+    except (OSError, ValueError):
+        far = None
+    for line in alarm_summary(data, a.fault_episode, fault, far):
+        print(line)
     print(f"demo: wrote {a.out / 'run.npz'} and {a.out / 'demo_timeseries.png'}")
     if code == 0 and not a.no_figures:
         code = write_figures(a)

@@ -135,7 +135,7 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in [
              "from onset", "delay", UPRIGHT_FAILURE),
     Scenario("pendulum_obs_noise", "pendulum", "observation noise burst: theta += N(0, s^2), theta_dot += "
              "N(0, (4s)^2), s ~ U(0.1, 0.5), for U{10..40} steps from onset", "obs_noise", UPRIGHT_FAILURE),
-    Scenario("pendulum_impulse", "pendulum", "a push at onset: theta_dot += v, |v| ~ U(1, 7) rad/s, random "
+    Scenario("pendulum_impulse", "pendulum", "a push at onset: theta_dot += v, |v| ~ U(0.5, 3) rad/s, random "
              "sign, one step (some recover, some fall: recoveries are negatives)", "impulse", UPRIGHT_FAILURE),
     Scenario("pendulum_heavy", "pendulum", "paper Case 2: g 10 -> 15, m 1.0 -> 1.1 for the whole episode",
              "heavy", f"falls after settling: |theta| > {FAIL_ANGLE} after it settled upright (|theta| < {ARM_ANGLE} "
@@ -230,7 +230,7 @@ def simulate(scenario: Scenario | str, model, seeds, torque_noise: float = TORQU
     elif sc.fault == "delay":
         param = np.array([float(r.integers(2, 9)) for r in fault_rngs])
     elif sc.fault == "impulse":
-        param = np.array([r.uniform(1.0, 7.0) * r.choice([-1.0, 1.0]) for r in fault_rngs])
+        param = np.array([r.uniform(0.5, 3.0) * r.choice([-1.0, 1.0]) for r in fault_rngs])
     elif sc.fault == "obs_noise":
         param = np.array([r.uniform(0.1, 0.5) for r in fault_rngs])
         burst = np.array([r.integers(10, 41) for r in fault_rngs])
