@@ -102,6 +102,11 @@ RESIDUAL_FLOOR = 1e-9
 """Residuals below this are rounding (batched vs single-row BLAS) and read as 0."""
 
 
+def _norm(v: np.ndarray) -> float:
+    """Euclidean norm of a short vector (np.linalg.norm costs a few microseconds of dispatch per call)."""
+    return math.sqrt(float(v @ v))
+
+
 def _floor(x):
     return np.where(np.asarray(x) < RESIDUAL_FLOOR, 0.0, x) if np.ndim(x) else (0.0 if x < RESIDUAL_FLOOR else x)
 
@@ -177,10 +182,10 @@ class FeatureExtractor:
             self._kreiss = 0.0 if math.isnan(k) else k
         f["log_kreiss"] = self._kreiss
         pred = q["pred_action"][0]
-        f["residual"] = 0.0 if self._pred_prev is None else _floor(float(np.linalg.norm(prev - self._pred_prev)))
-        f["pred_diff"] = float(np.linalg.norm(pred - prev))
-        f["action_diff"] = 0.0 if self._t == 0 else float(np.linalg.norm(prev - self._a_prev2))
-        f["action_norm"] = float(np.linalg.norm(prev))
+        f["residual"] = 0.0 if self._pred_prev is None else _floor(_norm(prev - self._pred_prev))
+        f["pred_diff"] = _norm(pred - prev)
+        f["action_diff"] = 0.0 if self._t == 0 else _norm(prev - self._a_prev2)
+        f["action_norm"] = _norm(prev)
         for k, v in self._state(obs).items():
             f["state_" + k] = float(v)
         self._pred_prev = pred

@@ -570,14 +570,15 @@ class StabilityMonitor:
             pred, ptag = self._pending
             if tag is None or ptag is None or tag == ptag:
                 residual = a - pred
-                norm = float(np.linalg.norm(residual))
+                norm = math.sqrt(float(residual @ residual))
                 self.last_residual, self.last_residual_norm = residual, norm
                 self.counts["residuals"] += 1
                 self._pending = None
-        clipped = bool(np.any(a < self._low) or np.any(a > self._high))
+        inside = np.minimum(np.maximum(a, self._low), self._high)  # np.clip costs more in dispatch than this
+        clipped = not np.array_equal(inside, a)
         if clipped:
             self.counts["actions_clipped"] += 1
-        self._prev = np.clip(a, self._low, self._high)
+        self._prev = inside
         self._prev_tag = tag
         return ActionResult(residual, norm, clipped)
 

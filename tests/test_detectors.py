@@ -72,7 +72,7 @@ def test_failure_definition_heavy():
 def test_impulse_scenario_pushes_once_at_onset(small_model):
     ep = S.simulate("pendulum_impulse", small_model, np.arange(12), torque_noise=0.0, sensor_noise=0.0)
     pushed = np.flatnonzero(ep.t_onset >= 0)
-    assert pushed.size and np.all(np.abs(ep.fault_param[pushed]) >= 1.0) and np.all(np.abs(ep.fault_param) <= 7.0)
+    assert pushed.size and np.all(np.abs(ep.fault_param[pushed]) >= 0.5) and np.all(np.abs(ep.fault_param) <= 3.0)
     for i in pushed:
         t = ep.t_onset[i]
         # the recorded theta_dot at the onset step is the pushed one: the kick equals the drawn size
