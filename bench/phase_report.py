@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -171,7 +172,7 @@ def main(argv=None) -> int:
             rows.append(row)
             print(f"{name}: {run} return {row['phase']['return_mean']:.1f}", flush=True)
         variants[name] = {"runs": rows, "summary": summarise(rows)}
-    cmd = "python bench/phase_report.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    cmd = "python bench/phase_report.py " + " ".join(shlex.quote(x) for x in (sys.argv[1:] if argv is None else argv))
     md = markdown(variants, a.robust)
     print(md)
     out = Path(a.out)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -49,7 +50,7 @@ def main(argv=None) -> int:
         rows[name] = row
         print(f"{name}: nominal {row['nominal']['mean']:.1f} " +
               " ".join(f"{ch} {row[ch]['mean']:.1f}" for ch in a.robust), flush=True)
-    cmd = "python bench/robustness.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    cmd = "python bench/robustness.py " + " ".join(shlex.quote(x) for x in (sys.argv[1:] if argv is None else argv))
     lines = [f"Command: `{cmd}`", "",
              f"Deterministic episodes on {a.env}; nominal on seeds {a.seeds}, changed physics (whole episode) on "
              f"seeds {a.robust_seeds}. Mean ± std of the return.", "",
