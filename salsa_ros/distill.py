@@ -248,7 +248,7 @@ def distill(obs, actions, episode_starts, env_id: str, action_low, action_high, 
             steps: int = 4000, seed: int = 0, prev_actions=None, ae_steps: int = 3000,
             ae_uniform_frac: float = 0.25, min_latent_norm: float = 0.2, holdout: float = 0.2,
             batch_size: int = 256, lr: float = 1e-3, arch: dict | None = None,
-            manifold_penalty: float = 10.0, free_penalty: float = 1.0,
+            manifold_penalty: float = 10.0, free_penalty: float = 1.0, uses_prev: bool = True,
             progress: bool = False) -> tuple[SalsaNet, DistillReport]:
     """Fit a SalsaNet to logged (obs, action) sequences.
 
@@ -274,6 +274,12 @@ def distill(obs, actions, episode_starts, env_id: str, action_low, action_high, 
         Fraction of episodes (the last ones) held out for the RMSE.
     arch : dict, optional
         ``encoder``, ``decoder``, ``actor`` hidden sizes.
+    uses_prev : bool
+        Let the dynamics network see a_{t-1} as well as s_t (SalsaConfig.dynamics_uses_prev_action).
+        A source policy's a_t does not depend on a_{t-1}; with z' held on the autoencoder's image,
+        (I + A(s)) z = Enc(pi(s)) must hold for every z the data visits at s, which a matrix of s
+        alone cannot do (measured: held-out RMSE 0.16 and a closed-loop return of -510 against the
+        source's -141); A(s, a_{t-1}) can.
     manifold_penalty, free_penalty : float
         λ and ν of salsa_ros.model.salsa_regulariser, added to the action loss.
         Without the manifold condition (λ = 0) a fit reaches the same actions
@@ -326,6 +332,7 @@ def distill(obs, actions, episode_starts, env_id: str, action_low, action_high, 
     cfg = SalsaConfig(obs_dim=n, action_dim=m, latent_dim=int(latent_dim), action_low=low.tolist(),
                       action_high=high.tolist(), encoder_hidden=list(a["encoder"]),
                       decoder_hidden=list(a["decoder"]), dynamics_hidden=list(a["actor"]),
+                      dynamics_uses_prev_action=bool(uses_prev),
                       obs_offset=offset.tolist(), obs_scale=scale.tolist())
     net = SalsaNet(cfg)
 
@@ -440,6 +447,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--manifold-penalty", type=float, default=10.0,
                    help="λ on ||Enc(Dec(z')) - z'||^2 (keeps the readouts meaningful; 0 turns it off)")
     p.add_argument("--free-penalty", type=float, default=1.0, help="ν on ||A_t (I - ẑẑᵀ)||_F^2 (0 turns it off)")
+    p.add_argument("--state-only-dynamics", action="store_true",
+                   help="A_t from s_t alone (default: from s_t and a_{t-1}; see salsa_ros.distill.distill)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--eval-seeds", default="0-19", help="closed-loop comparison seeds ('' to skip)")
     p.add_argument("--no-progress", action="store_true")
@@ -482,7 +491,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     net, report = distill(data.obs, data.actions, data.episode_starts, a.env, low, high,
                           latent_dim=a.latent_dim, steps=a.steps, seed=a.seed, prev_actions=data.prev_actions,
                           ae_steps=a.ae_steps, holdout=a.holdout, batch_size=a.batch_size, lr=a.lr,
-                          manifold_penalty=a.manifold_penalty, free_penalty=a.free_penalty, progress=progress)
+                          manifold_penalty=a.manifold_penalty, free_penalty=a.free_penalty,
+                          uses_prev=not a.state_only_dynamics, progress=progress)
     log(f"held-out action RMSE {report.heldout_rmse:.4f} (normalised; train {report.train_rmse:.4f}, "
         f"repeat-previous {report.copy_prev_rmse:.4f}); AE recon MSE {report.ae_recon_mse:.2e}; "
         f"held-out manifold gap median {report.heldout_gap_median:.4f}")
@@ -495,7 +505,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                   "heldout_rmse": report.heldout_rmse,
                   "distill": {"steps": a.steps, "ae_steps": a.ae_steps, "lr": a.lr, "batch_size": a.batch_size,
                               "holdout": a.holdout, "manifold_penalty": a.manifold_penalty,
-                              "free_penalty": a.free_penalty}}
+                              "free_penalty": a.free_penalty, "uses_prev": not a.state_only_dynamics}}
     out = Path(a.out)
     save_model(out, net, a.env, provenance=provenance)
     if a.eval_seeds:
