@@ -153,7 +153,7 @@ float64[] action_residual       # observed a_t minus predicted a_t (of the previ
 float64 action_residual_norm    # ||action_residual||, NaN until one is seen
 
 # Bookkeeping
-float64 compute_time_us         # time spent computing this report
+float64 compute_time_us         # time spent in the monitor's callback on this report (not the Kreiss worker's)
 string model_id                 # id of the loaded model file
 uint64 bad_input_count          # rejected messages so far (NaN/Inf, wrong size, ...)
 """
