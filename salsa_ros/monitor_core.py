@@ -781,16 +781,28 @@ class MonitorPipeline:
     jobs) or gone, the report goes out with kreiss NaN and counts["kreiss_skipped"]
     counts it. With ``worker=False`` (offline use) Kreiss constants are computed
     in the caller and nothing is held.
+
+    Pairing. s_t must be evaluated with the a_{t-1} executed before it, whatever order the two
+    topics deliver in. When step tags show that s_t = (e, t) arrived before the action of (e, t-1)
+    (the monitor evaluated (e, t-1) and has no action for it yet), s_t waits: the matching action
+    evaluates it at once; another observation, or ``pair_timeout`` seconds (``flush``), evaluate it
+    with the latest action instead (counted as ``prev_action_mismatch``). Untagged streams are
+    paired in arrival order.
     """
 
     def __init__(self, monitor: StabilityMonitor, on_fast=None, on_report=None, worker: bool = True,
-                 max_in_flight: int = 4, max_held: int = 1000, on_worker_result=None):
+                 max_in_flight: int = 4, max_held: int = 1000, on_worker_result=None, pair_timeout: float = 0.05,
+                 clock=time.monotonic, on_action=None):
         self.monitor = monitor
         self.on_fast = on_fast or (lambda r: None)
         self.on_report = on_report or (lambda r, ctx: None)
+        self.on_action = on_action or (lambda res, ctx: None)
         self.max_in_flight, self.max_held = int(max_in_flight), int(max_held)
+        self.pair_timeout = float(pair_timeout)
+        self._clock = clock
         self._held: deque = deque()   # (Report, context), in evaluation order
         self._jobs: dict = {}         # worker job id -> Report
+        self._waiting = None          # a tagged observation waiting for the action of its previous step
         self.worker = KreissWorker(on_result=on_worker_result) if worker else None
 
     @property
@@ -799,7 +811,25 @@ class MonitorPipeline:
         return len(self._held)
 
     def observation(self, obs, stamp: float, tag=None, context=None):
-        """One observation through the monitor; returns the Report (or the Rejection)."""
+        """One observation through the monitor; returns the Report, the Rejection, or None while it waits
+        for the action of its previous step (see Pairing)."""
+        if self._waiting is not None:  # a newer observation: the waiting one goes with what we have
+            self._evaluate(*self._waiting[:4])
+            self._waiting = None
+        mon = self.monitor
+        last = mon._last_obs_tag
+        if (tag is not None and tag[1] > 0 and last is not None and last == (tag[0], tag[1] - 1)
+                and mon._prev_tag != last and mon.last_report is not None):
+            self._waiting = (obs, stamp, tag, context, self._clock())
+            return None
+        return self._evaluate(obs, stamp, tag, context)
+
+    @property
+    def waiting(self) -> bool:
+        """An observation is waiting for its previous step's action."""
+        return self._waiting is not None
+
+    def _evaluate(self, obs, stamp, tag, context):
         mon = self.monitor
         r = mon.on_observation(obs, stamp, tag, complete=self.worker is None)
         if isinstance(r, Rejection):
@@ -821,8 +851,17 @@ class MonitorPipeline:
             self.flush()
         return r
 
-    def action(self, action, stamp: float | None = None, tag=None):
-        return self.monitor.on_action(action, stamp, tag)
+    def action(self, action, stamp: float | None = None, tag=None, context=None):
+        """Record a_t (``on_action(result, context)`` once accepted); then, if an observation waits for
+        exactly this action, evaluate it."""
+        res = self.monitor.on_action(action, stamp, tag)
+        if not isinstance(res, Rejection):
+            self.on_action(res, context)
+        w = self._waiting
+        if w is not None and not isinstance(res, Rejection) and tag is not None and tag == (w[2][0], w[2][1] - 1):
+            self._waiting = None
+            self._evaluate(*w[:4])
+        return res
 
     def flush(self, wait: float = 0.0) -> int:
         """Attach Kreiss constants that came back, hand out held reports up to the first still pending.
@@ -830,6 +869,10 @@ class MonitorPipeline:
         ``wait`` > 0 waits up to that many seconds for outstanding results (shutdown);
         what is still missing then goes out with kreiss NaN. Returns how many are still held.
         """
+        wt = self._waiting
+        if wt is not None and (wait > 0 or self._clock() - wt[4] >= self.pair_timeout):
+            self._waiting = None  # its action did not come in time: evaluate with the latest one
+            self._evaluate(*wt[:4])
         w = self.worker
         if w is None:
             return 0

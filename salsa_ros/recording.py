@@ -239,6 +239,19 @@ _REPORT_FIELDS: dict[str, tuple[str, Any]] = {
 _REPORT_ALIASES = {"spectral_radius_A": "spectral_radius_a"}
 
 
+def free_path(path) -> Path:
+    """``path`` if nothing is there yet, else the first of ``<stem>_1``, ``<stem>_2``, ... that is free
+    (a second monitor must not clobber the first one's bag)."""
+    p = Path(path)
+    if not p.exists():
+        return p
+    for i in range(1, 10000):
+        cand = p.with_name(f"{p.stem}_{i}{p.suffix}")
+        if not cand.exists():
+            return cand
+    raise RecordingError(f"no free name next to {p}")
+
+
 class RecordingError(ValueError):
     """A run file cannot be written or read as asked (bad path, missing topic, bad message)."""
 

@@ -297,3 +297,28 @@ def test_stale_does_not_hide_rejected_input(model):
         mon.on_observation([1.0, 2.0], 0.0)  # wrong length, never accepted
     h = mon.status(1.0)
     assert h.level == STALE and "160 input message(s) rejected" in h.message and "expected 3" in h.message
+
+
+def test_pipeline_pairs_each_observation_with_its_previous_action_whatever_the_arrival_order(model):
+    """s_(0,1) arrives before a_(0,0): it waits for it, and is evaluated with a_(0,0), not the reset action."""
+    from salsa_ros.monitor_core import MonitorPipeline
+    now = [0.0]
+    mon = StabilityMonitor(model, kreiss_every=0)
+    out = []
+    pipe = MonitorPipeline(mon, on_report=lambda r, ctx: out.append((ctx, r.prev_action.copy())), worker=False,
+                           clock=lambda: now[0], pair_timeout=0.05)
+    assert pipe.observation([0.1, 0.2, 0.3], 0.0, (0, 0), "s0") is not None
+    assert pipe.observation([0.2, 0.2, 0.3], 0.0, (0, 1), "s1") is None and pipe.waiting  # a_0 not there yet
+    pipe.action([1.25], 0.0, (0, 0))
+    assert [c for c, _ in out] == ["s0", "s1"] and out[1][1][0] == 1.25
+    # the action of step 1 never comes: the timeout evaluates s2 with the latest action (a_0), counted
+    assert pipe.observation([0.3, 0.2, 0.3], 0.0, (0, 2), "s2") is None
+    now[0] = 0.01
+    pipe.flush()
+    assert pipe.waiting
+    now[0] = 0.06
+    pipe.flush()
+    assert not pipe.waiting and out[-1][0] == "s2" and out[-1][1][0] == 1.25
+    assert mon.counts["prev_action_mismatch"] == 1
+    # untagged streams are paired in arrival order, nothing waits
+    assert pipe.observation([0.1, 0.1, 0.1], 0.0, None, "u") is not None

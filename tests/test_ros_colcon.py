@@ -92,7 +92,9 @@ def test_ros2_run_equivalent_starts_installed_nodes(install, ros_domain, procs, 
     assert sim.wait(5) == 0, sim.output()
     h.spin_for(0.3)
     assert len(rho) >= 30, (len(rho), mon.output())  # it publishes (a loaded test process may miss some)
-    assert "monitoring model 6757dd0a0057" in mon.output() and "detector salsa" in mon.output(), mon.output()
+    from salsa_ros import load_model
+    shipped = load_model(REPO / "salsa_ros" / "models" / "pendulum_h3.npz").model_id
+    assert f"monitoring model {shipped}" in mon.output() and "detector salsa" in mon.output(), mon.output()
     for p in (mon, ctl):
         assert p.sigint(20) == 0, p.output()
         assert "Traceback" not in p.output()

@@ -1,10 +1,15 @@
 """sim + controller + monitor as processes: lockstep equals an offline loop, faults, realtime."""
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from ros_utils import REPO, harness_factory, node_cmd, procs, ros_domain, ros_model_path  # noqa: F401
+
+PENDULUM_MONITOR = yaml.safe_load((Path(__file__).resolve().parents[1] / "config" / "pendulum.yaml").read_text())[
+    "monitor"]["ros__parameters"]
 
 pytestmark = pytest.mark.ros
 
@@ -84,9 +89,9 @@ def test_lockstep_run_equals_offline_loop_with_faults(ros_domain, procs, harness
     assert len(reports) >= 100, len(reports)  # KEEP_LAST 10: a loaded test process may miss some
     got = np.array([r.spectral_radius for r in reports])
     assert np.all(np.min(np.abs(got[:, None] - rhos[None, :]), axis=1) < 1e-9)
-    # the parameter file was applied (clear_steps 5 and clear_threshold 0.565 in pendulum.yaml; defaults 5, 1.0)
-    assert h.get_parameters("monitor", ["raise_steps", "clear_threshold"]) == {"raise_steps": 1,
-                                                                               "clear_threshold": 0.565}
+    # the parameter file was applied (raise_steps and clear_threshold of pendulum.yaml; defaults 3, 1.0)
+    assert h.get_parameters("monitor", ["raise_steps", "clear_threshold"]) == {
+        "raise_steps": PENDULUM_MONITOR["raise_steps"], "clear_threshold": PENDULUM_MONITOR["clear_threshold"]}
     for p in (ctl, mon):
         assert p.sigint(20) == 0, p.output()
         assert "Traceback" not in p.output()

@@ -99,15 +99,21 @@ class MonitorNode(Node):
         self.create_subscription(EpisodeEvent, g("episode_topic"), self._on_episode, qos("reliable", 10))
         self._diag_timer = self.create_timer(1.0 / g("diagnostics_rate"), self._publish_diagnostics)
         self.recorder = None
+        self.recording_error = ""
         if g("record_path"):
-            from ..recording import RunRecorder
-            self.recorder = RunRecorder(
-                g("record_path"), overwrite=True,
-                topics={"observation": g("observation_topic"), "action": g("action_topic"),
-                        "spectral_radius": f"{pre}/spectral_radius", "report": f"{pre}/report",
-                        "episode": g("episode_topic")},
-                metadata={"model_id": model.model_id, "env_id": str(model.metadata.get("env_id")),
-                          "model_file": g("model_file")})
+            from ..recording import RecordingError, RunRecorder, free_path
+            path = free_path(g("record_path"))  # an existing bag is never overwritten: a new name instead
+            try:
+                self.recorder = RunRecorder(
+                    path, topics={"observation": g("observation_topic"), "action": g("action_topic"),
+                                  "spectral_radius": f"{pre}/spectral_radius", "report": f"{pre}/report",
+                                  "episode": g("episode_topic")},
+                    metadata={"model_id": model.model_id, "env_id": str(model.metadata.get("env_id")),
+                              "model_file": g("model_file")})
+            except (RecordingError, OSError) as e:
+                raise StartupError(f"cannot record to {path}: {getattr(e, 'strerror', None) or e}") from None
+            if str(path) != g("record_path"):
+                self.get_logger().warning(f"record_path {g('record_path')} exists; recording to {path}")
         self._rho_msg, self._risk_msg = Float64(), Bool()
         self._imag_msg = Float64MultiArray()
         self._imag_len = -1
@@ -115,7 +121,8 @@ class MonitorNode(Node):
         # One pass per observation (monitor_core.MonitorPipeline): the fast topics go out at once, the
         # report when its Kreiss constant is back from the worker process (in order); held reports are
         # flushed by the next observation or by this timer, which runs only while something is held.
-        self.pipeline = MonitorPipeline(self.core, on_fast=self._publish_fast, on_report=self._emit)
+        self.pipeline = MonitorPipeline(self.core, on_fast=self._publish_fast, on_report=self._emit,
+                                        on_action=self._record_action)
         self._flush_timer = self.create_timer(_FLUSH_PERIOD_S, self._on_flush_timer)
         self._flush_timer.cancel()
         self._last_level = None
@@ -156,8 +163,10 @@ class MonitorNode(Node):
         r = self.pipeline.observation(msg.data, stamp.nanoseconds * 1e-9, msg_tag(msg), (stamp, msg))
         if isinstance(r, Rejection):
             return self._rejected(r)
-        if self.pipeline.held and self._flush_timer.is_canceled():
+        if (self.pipeline.held or self.pipeline.waiting) and self._flush_timer.is_canceled():
             self._flush_timer.reset()
+
+    def _publish_fast(self, r) -> None:
         if r.risk_changed:
             text = (f"{r.detector} score {r.risk_score:.4g} (rho(I+A) {r.spectral_radius:.4f}, {r.regime}) "
                     f"at evaluation {r.seq}")
@@ -165,8 +174,6 @@ class MonitorNode(Node):
                 self.get_logger().warning("at_risk RAISED: " + text)
             else:
                 self.get_logger().info("at_risk cleared: " + text)
-
-    def _publish_fast(self, r) -> None:
         self._rho_msg.data = r.spectral_radius
         self.pub_rho.publish(self._rho_msg)
         imag = r.eigenvalues.imag
@@ -180,7 +187,7 @@ class MonitorNode(Node):
         self.pub_risk.publish(self._risk_msg)
 
     def _on_flush_timer(self) -> None:
-        if not self.pipeline.flush():
+        if not self.pipeline.flush() and not self.pipeline.waiting:
             self._flush_timer.cancel()
 
     def _emit(self, r, context) -> None:
@@ -188,9 +195,22 @@ class MonitorNode(Node):
         stamp, msg = context
         if self.recorder is not None:  # first: at shutdown publishing may fail, the recording must not
             label = msg.layout.dim[0].label if msg.layout.dim else ""
-            self.recorder.observation(stamp.nanoseconds, msg.data, label=label)
-            self.recorder.report(stamp.nanoseconds, r)  # also writes /salsa/spectral_radius
+            self._record(lambda rec: (rec.observation(stamp.nanoseconds, msg.data, label=label),
+                                      rec.report(stamp.nanoseconds, r)))  # report also writes spectral_radius
         self.pub_report.publish(self._report_msg(r, stamp.to_msg()))
+
+    def _record(self, write) -> None:
+        """Run one recorder write; an I/O error (full disk, file removed, ...) stops recording, never monitoring."""
+        try:
+            write(self.recorder)
+        except Exception as e:  # noqa: BLE001 - RecordingError, OSError (ENOSPC), mcap/zstd errors
+            self.recording_error = f"{type(e).__name__}: {getattr(e, 'strerror', None) or e}"
+            self.get_logger().error(f"recording stopped: {self.recording_error}; monitoring goes on")
+            rec, self.recorder = self.recorder, None
+            try:
+                rec.close()
+            except Exception:  # noqa: BLE001 - the file may be unusable; what was flushed stays readable
+                pass
 
     def _report_msg(self, r, stamp):
         m = self._report_msg_obj  # reused: publish() serialises it at once
@@ -218,20 +238,25 @@ class MonitorNode(Node):
         return m
 
     def _on_action(self, msg: Float64MultiArray) -> None:
-        r = self.core.on_action(msg.data, self._now(), msg_tag(msg))
+        r = self.pipeline.action(msg.data, self._now(), msg_tag(msg), msg)
         if isinstance(r, Rejection):
             self._rejected(r)
-        elif self.recorder is not None:
+
+    def _record_action(self, result, msg) -> None:
+        """An accepted action, recorded before the observation that waited for it is evaluated."""
+        if self.recorder is not None:
             label = msg.layout.dim[0].label if msg.layout.dim else ""
-            self.recorder.action(self.get_clock().now().nanoseconds, msg.data, label=label)
+            now = self.get_clock().now().nanoseconds
+            self._record(lambda rec: rec.action(now, msg.data, label=label))
 
     def _on_episode(self, msg) -> None:
         r = self.core.on_episode_event(msg.event, msg.episode, msg.step)
         if isinstance(r, Rejection):
             return self._rejected(r)  # counted and shown in diagnostics; never reaches the recorder
         if self.recorder is not None:
-            self.recorder.episode_event(self.get_clock().now().nanoseconds, int(msg.event), int(msg.episode),
-                                        int(msg.step), float(msg.episode_return), int(msg.seed))
+            now = self.get_clock().now().nanoseconds
+            self._record(lambda rec: rec.episode_event(now, int(msg.event), int(msg.episode), int(msg.step),
+                                                       float(msg.episode_return), int(msg.seed)))
 
     def destroy_node(self):
         if getattr(self, "pipeline", None) is not None:
@@ -241,7 +266,10 @@ class MonitorNode(Node):
                 pass
             self.pipeline = None
         if getattr(self, "recorder", None) is not None:
-            self.recorder.close()  # finish the MCAP file (and metadata.yaml) before exit
+            try:
+                self.recorder.close()  # finish the MCAP file (and metadata.yaml) before exit
+            except Exception as e:  # noqa: BLE001 - e.g. the disk filled up: report, exit cleanly
+                self.get_logger().error(f"closing the recording failed: {e}")
         super().destroy_node()
 
     def _rejected(self, r: Rejection) -> None:
@@ -253,9 +281,14 @@ class MonitorNode(Node):
     def _publish_diagnostics(self) -> None:
         now = self.get_clock().now()
         h = self.core.status(now.nanoseconds * 1e-9)
-        st = DiagnosticStatus(level=bytes([h.level]), name=f"{self.get_name()}: SALSA stability",
-                              message=h.message, hardware_id=self.core.model_id,
-                              values=[KeyValue(key=k, value=v) for k, v in h.values])
+        level, message, values = h.level, h.message, list(h.values)
+        if getattr(self, "recording_error", ""):
+            level = max(level, 1)
+            message += f"; recording stopped ({self.recording_error})"
+            values.append(("recording_error", self.recording_error))
+        st = DiagnosticStatus(level=bytes([level]), name=f"{self.get_name()}: SALSA stability",
+                              message=message, hardware_id=self.core.model_id,
+                              values=[KeyValue(key=k, value=v) for k, v in values])
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = now.to_msg()
         self.pub_diag.publish(arr)
