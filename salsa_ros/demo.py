@@ -65,7 +65,7 @@ class Recorder:
     def _on_rep(self, m):
         self.rep.append((self._t(), m.seq, m.spectral_radius, m.spectral_radius_a, m.max_imag, float(m.at_risk),
                          m.risk_level, m.kreiss, m.action_spectral_radius, m.manifold_gap,
-                         m.action_residual_norm, m.compute_time_us))
+                         m.action_residual_norm, m.compute_time_us, m.episode, m.step))
 
     def _on_event(self, m):
         self.events.append((self._t(), m.event, m.episode, m.step, m.episode_return, m.seed))
@@ -79,10 +79,11 @@ class Recorder:
                                                                       [f"s{i}" for i in range(n_obs - 3)]),
                 "act": arr(self.act, n_act), "act_columns": np.array(["t", "episode", "step"] +
                                                                       [f"a{i}" for i in range(n_act - 3)]),
-                "report": arr(self.rep, 12),
+                "report": arr(self.rep, 14),
                 "report_columns": np.array(["t", "seq", "spectral_radius", "spectral_radius_a", "max_imag",
                                             "at_risk", "risk_level", "kreiss", "action_spectral_radius",
-                                            "manifold_gap", "action_residual_norm", "compute_time_us"]),
+                                            "manifold_gap", "action_residual_norm", "compute_time_us",
+                                            "episode", "step"]),
                 "events": arr(self.events, 6),
                 "event_columns": np.array(["t", "event", "episode", "step", "episode_return", "seed"]),
                 "reward": arr(self.rewards, 2)}
@@ -102,45 +103,66 @@ def status_line(rec: Recorder, fault_ep: int, fault: tuple[int, int]) -> str:
 def alarm_summary(data: dict, fault_ep: int, fault: tuple[int, int], far: float | None = None) -> list[str]:
     """Lines naming every alarm: in the fault episode with its lead over the fall, elsewhere as false alarms.
 
-    Reports are paired with observations in order (the monitor evaluates every observation once;
-    re-published duplicates of a step are dropped here as the monitor drops them). The fall is
-    the first step at or after the fault with |theta| > 1 rad (the benchmark's failure rule).
+    Reports carry the (episode, step) of the observation they evaluated; the state at that step
+    comes from the observations this process received (steps it missed are skipped). The fall is the first step at or after the fault with |theta| > 1 rad, and an
+    episode counts as upright from its first 20 consecutive steps with |theta| < 0.3 rad (the
+    benchmark's rules; the shipped threshold is calibrated on upright operation).
     """
     obs, rep = data["obs"], data["report"]
     seen, rows = set(), []
     for r in obs:
         key = (int(r[1]), int(r[2]))
-        if key not in seen:
+        if key not in seen:  # the sim re-publishes a step in realtime mode; the monitor skips the repeats
             seen.add(key)
             rows.append(r)
-    rows = np.array(rows).reshape(-1, obs.shape[1]) if rows else np.zeros((0, obs.shape[1]))
-    n = min(len(rows), len(rep))
-    if n == 0:
+    if not rows or not len(rep):
         return ["demo: no reports to summarise"]
-    ep, step = rows[:n, 1].astype(int), rows[:n, 2].astype(int)
-    theta = np.arctan2(rows[:n, 4], rows[:n, 3])
-    risk = rep[:n, 5] > 0.5
-    onset = risk & ~np.concatenate([[False], risk[:-1]]) | (risk & np.concatenate([[True], ep[1:] != ep[:-1]]))
+    rows = np.array(rows)
+    where = {(int(r[1]), int(r[2])): i for i, r in enumerate(rows)}
+    idx = np.array([where.get((int(r[12]), int(r[13])), -1) for r in rep])
+    ok = idx >= 0
+    rep, idx = rep[ok], idx[ok]
+    if not len(rep):
+        return ["demo: no reports to summarise"]
+    ep, step = rows[idx, 1].astype(int), rows[idx, 2].astype(int)
+    theta_all = np.arctan2(rows[:, 4], rows[:, 3])
+    theta = theta_all[idx]
+    t_arm = {}
+    for e in np.unique(rows[:, 1].astype(int)):
+        th = np.abs(theta_all[rows[:, 1].astype(int) == e]) < 0.3
+        run = 0
+        for t, up in enumerate(th):
+            run = run + 1 if up else 0
+            if run >= 20:
+                t_arm[e] = t
+                break
+    risk = rep[:, 5] > 0.5
+    new_ep = np.concatenate([[True], ep[1:] != ep[:-1]])
+    onset = risk & (~np.concatenate([[False], risk[:-1]]) | new_ep)
     lines = []
     fell = np.flatnonzero((ep == fault_ep) & (step >= fault[0]) & (np.abs(theta) > 1.0))
     t_fall = int(step[fell[0]]) if fell.size else None
-    nominal_alarms = 0
+    upright_false = 0
     for i in np.flatnonzero(onset):
         e, t = int(ep[i]), int(step[i])
         if e == fault_ep and t >= fault[0] and (t_fall is None or t <= t_fall):
             lead = "" if t_fall is None else (f", {t_fall - t} steps ({(t_fall - t) * 0.05:.2f} s) before the "
                                               f"pendulum fell (|theta| > 1 at step {t_fall})")
             lines.append(f"demo: ALARM in episode {e} at step {t}, {t - fault[0]} steps after the fault began{lead}")
+        elif e not in t_arm or t < t_arm[e]:
+            lines.append(f"demo: alarm in episode {e} at step {t} during the swing-up (|theta| {abs(theta[i]):.2f} rad;"
+                         f" outside the calibrated upright operation)")
+        elif e == fault_ep and t_fall is not None and t > t_fall:
+            lines.append(f"demo: alarm in episode {e} at step {t} after the fall (the new swing-up)")
         else:
-            nominal_alarms += 1
-            where = "before the fault" if e == fault_ep and t < fault[0] else "in a nominal stretch"
-            lines.append(f"demo: false alarm in episode {e} at step {t} ({where}, |theta| {abs(theta[i]):.2f} rad)")
-    if not any("ALARM" in x for x in lines):
+            upright_false += 1
+            lines.append(f"demo: FALSE ALARM in episode {e} at step {t} while upright (|theta| {abs(theta[i]):.2f} rad)")
+    if not any("ALARM in" in x and "FALSE" not in x for x in lines):
         lines.append(f"demo: no alarm during the fault in episode {fault_ep}" +
                      (f" (the pendulum fell at step {t_fall})" if t_fall is not None else " (it did not fall)"))
     if far is not None:
-        lines.append(f"demo: {nominal_alarms} false alarm(s); the shipped threshold is calibrated to alarm in "
-                     f"about {far:.0%} of nominal episodes (BENCHMARKS.md has the per-hour rate)")
+        lines.append(f"demo: {upright_false} false alarm(s) in upright operation; the shipped threshold is "
+                     f"calibrated to alarm in about {far:.0%} of nominal upright episodes")
     return lines
 
 

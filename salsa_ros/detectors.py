@@ -695,7 +695,7 @@ class MonitorDetector:
             self._episode = ep
             self.features.reset()
             self.detector.reset()
-        f = self.features.step(report.obs, report.prev_action, getattr(report, "step", None))
+        f = self.features.step(report.obs, report.prev_action, getattr(report, "kernel", None))
         return self.detector.update(f).score
 
     @property

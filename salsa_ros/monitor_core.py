@@ -151,8 +151,18 @@ class Report:
     """True when at_risk differs from the previous report's (for log-on-change)."""
     kreiss_pending: bool = False
     """True while a Kreiss constant scheduled at this step is not yet attached."""
-    step: Any = None
+    kernel: Any = None
     """The kernel's output for this step (salsa_ros.kernel.KernelStep, batch of one): what detectors read."""
+
+    @property
+    def episode(self) -> int:
+        """Episode of s_t from its step tag, -1 if untagged (StabilityReport.episode)."""
+        return -1 if self.tag is None else int(self.tag[0])
+
+    @property
+    def step(self) -> int:
+        """Step of s_t within its episode, -1 if untagged (StabilityReport.step)."""
+        return -1 if self.tag is None else int(self.tag[1])
 
     @property
     def eig_real(self) -> np.ndarray:
@@ -475,7 +485,7 @@ class StabilityMonitor:
                    action_spectral_radius=float(k.action_spectral_radius[0]),
                    manifold_gap=float(k.manifold_gap[0]), predicted_action=k.action[0],
                    action_residual=self.last_residual, action_residual_norm=self.last_residual_norm,
-                   model_id=self.model_id, obs=o, prev_action=prev, A=A, tag=tag, step=k)
+                   model_id=self.model_id, obs=o, prev_action=prev, A=A, tag=tag, kernel=k)
         was = self.detector.at_risk
         r.risk_score = float(self.detector.update(r))
         r.at_risk = bool(self.detector.at_risk)

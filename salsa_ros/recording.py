@@ -126,6 +126,8 @@ STABILITY_REPORT_MSG = """\
 # made when observation s_t arrived, before the controller acted on it.
 std_msgs/Header header          # stamp: when s_t was received
 uint64 seq                      # evaluations since the monitor started
+int64 episode                   # episode of s_t from its step tag (salsa:<episode>:<step>); -1 if untagged
+int64 step                      # step of s_t within that episode; -1 if untagged
 
 # Local stability
 float64 spectral_radius         # rho(I + A_t): > 1 means the latent update is locally unstable
@@ -226,9 +228,9 @@ _QOS_TAIL = {"deadline": {"sec": 9223372036, "nsec": 854775807},
              "liveliness_lease_duration": {"sec": 9223372036, "nsec": 854775807},
              "avoid_ros_namespace_conventions": False}
 
-# Report fields: name -> (kind, default). Kinds: f float, u uint, b bool, s str, a float array.
+# Report fields: name -> (kind, default). Kinds: f float, u uint, i int, b bool, s str, a float array.
 _REPORT_FIELDS: dict[str, tuple[str, Any]] = {
-    "seq": ("u", 0), "spectral_radius": ("f", math.nan), "spectral_radius_a": ("f", math.nan),
+    "seq": ("u", 0), "episode": ("i", -1), "step": ("i", -1), "spectral_radius": ("f", math.nan), "spectral_radius_a": ("f", math.nan),
     "eig_real": ("a", ()), "eig_imag": ("a", ()), "max_imag": ("f", math.nan), "regime": ("s", ""),
     "kreiss": ("f", math.nan), "risk_level": ("u", 0), "at_risk": ("b", False), "detector": ("s", ""),
     "risk_score": ("f", math.nan), "action_spectral_radius": ("f", math.nan),
@@ -315,6 +317,8 @@ def _report_msg(stamp_ns: int, fields, frame_id: str = "") -> dict:
                 v = int(v)
                 if v < 0:
                     raise ValueError("negative")
+            elif kind == "i":
+                v = int(v)
             elif kind == "b":
                 v = bool(v)
             elif kind == "s":
@@ -782,7 +786,7 @@ def read_run(path, obs_topic: str = "/salsa/observation", action_topic: Optional
             act.append(_to_vec(msg, action_field, ai, topic)); a_st.append(t); a_lab.append(_label(msg))
         elif topic == report_topic:
             d = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in
-                 ((k, getattr(msg, k)) for k in _REPORT_FIELDS)}
+                 ((k, getattr(msg, k, _REPORT_FIELDS[k][1])) for k in _REPORT_FIELDS)}  # older bags lack some
             st = msg.header.stamp
             d["stamp_ns"] = int(st.sec) * 1_000_000_000 + int(st.nanosec)
             d["frame_id"] = msg.header.frame_id

@@ -23,13 +23,19 @@ def test_recorded_bags_open_in_analyze_and_match_published(ros_domain, procs, ha
     h = harness_factory(ros_domain)
     published = h.collect(Float64, "/salsa/spectral_radius", depth=1000)
     mon_bag, sim_bag = tmp_path / "mon_bag", tmp_path / "sim_bag"
+    margs = ["--params-file", PARAMS, "-p", f"model_file:={ros_model_path}", "-p", "detector:=rho_persistence"]
+    mon = procs(node_cmd("monitor_node", *margs, "-p", f"record_path:={mon_bag}"), ros_domain, "monitor")
+    ctl = procs(node_cmd("controller_node", *margs), ros_domain, "controller")
+    assert mon.wait_for_output("monitoring model", 60), mon.output()
+    # The sim starts last, once monitor and controller are in the graph on both topics: a lockstep
+    # episode takes well under a second, less than DDS discovery can take on a loaded machine.
+    node = h.node
+    assert h.spin_until(lambda: node.count_subscribers("/salsa/observation") >= 2
+                        and node.count_subscribers("/salsa/action") >= 1
+                        and node.count_publishers("/salsa/action") >= 1, 60), mon.output() + ctl.output()
     sim = procs(node_cmd("sim_node", "--params-file", PARAMS, "-p", "max_episodes:=1", "-p", "seed:=3",
                          "-p", f"record_path:={sim_bag}"), ros_domain, "sim")
     assert sim.wait_for_output("lockstep mode", 60), sim.output()
-    margs = ["--params-file", PARAMS, "-p", f"model_file:={ros_model_path}", "-p", "detector:=rho_persistence"]
-    mon = procs(node_cmd("monitor_node", *margs, "-p", f"record_path:={mon_bag}"), ros_domain, "monitor")
-    assert mon.wait_for_output("monitoring model", 60), mon.output()
-    ctl = procs(node_cmd("controller_node", *margs), ros_domain, "controller")
     assert h.spin_until(lambda: not sim.alive(), 120), sim.output()
     assert sim.wait(10) == 0, sim.output()
     h.spin_for(0.5)

@@ -2,6 +2,8 @@
 # made when observation s_t arrived, before the controller acted on it.
 std_msgs/Header header          # stamp: when s_t was received
 uint64 seq                      # evaluations since the monitor started
+int64 episode                   # episode of s_t from its step tag (salsa:<episode>:<step>); -1 if untagged
+int64 step                      # step of s_t within that episode; -1 if untagged
 
 # Local stability
 float64 spectral_radius         # rho(I + A_t): > 1 means the latent update is locally unstable

@@ -216,6 +216,7 @@ class MonitorNode(Node):
         m = self._report_msg_obj  # reused: publish() serialises it at once
         m.header.stamp = stamp
         m.seq = r.seq
+        m.episode, m.step = r.episode, r.step
         m.spectral_radius = r.spectral_radius
         m.spectral_radius_a = r.spectral_radius_a
         m.eig_real = as_array(r.eigenvalues.real)
