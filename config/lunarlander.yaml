@@ -1,0 +1,60 @@
+# Parameters of the three salsa_ros nodes on LunarLanderContinuous-v3, keyed by node name.
+#   ros2 run salsa_ros {sim,controller,monitor} --ros-args --params-file config/lunarlander.yaml
+# The shipped model: salsa_ros/models/lunarlander_h3.npz (MODELS.md). No early-warning calibration
+# exists for it: the monitor runs the built-in rho_persistence detector on rho(I+A), with a threshold
+# above every nominal step seen on 20 episodes (seeds 2000-2019, not the evaluation seeds): per-episode
+# maxima of rho(I+A) there are 1.106 (median) to 1.129 (max), so 1.13 for 3 steps flags departures
+# from nominal landings, not a calibrated false-alarm rate.
+monitor:
+  ros__parameters:
+    model_file: salsa_ros/models/lunarlander_h3.npz
+    expected_obs_dim: 8
+    expected_action_dim: 2
+    observation_topic: /salsa/observation
+    action_topic: /salsa/action
+    episode_topic: /salsa/episode
+    output_prefix: /salsa
+    qos_reliability: reliable
+    qos_depth: 100             # deep: a burst is evaluated late rather than dropped
+    detector: rho_persistence
+    raise_threshold: 1.13
+    clear_threshold: 1.10
+    raise_steps: 3             # 0.06 s at LunarLander's 50 Hz
+    clear_steps: 25
+    kreiss_every: 50
+    action_diagnostics: true
+    diagnostics_rate: 1.0
+    stale_timeout: 2.0
+    executor: single
+
+controller:
+  ros__parameters:
+    model_file: salsa_ros/models/lunarlander_h3.npz
+    expected_obs_dim: 8
+    expected_action_dim: 2
+    observation_topic: /salsa/observation
+    action_topic: /salsa/action
+    episode_topic: /salsa/episode
+    qos_depth: 10
+
+sim:
+  ros__parameters:
+    env_id: LunarLanderContinuous-v3
+    env_kwargs: "{}"
+    mode: lockstep
+    rate_hz: 50.0              # LunarLander runs at 50 FPS
+    republish_period: 0.2
+    seed: 0
+    max_episodes: 0
+    default_action: [0.0, 0.0]
+    observation_topic: /salsa/observation
+    action_topic: /salsa/action
+    reward_topic: /salsa/reward
+    episode_topic: /salsa/episode
+    qos_depth: 10
+    fault_zero_action: ""
+    fault_param_changes: ""
+    fault_action_gain: [1.0, 1.0]
+    fault_action_bias: [0.0, 0.0]
+    fault_obs_noise_std: 0.0
+    fault_episodes: ""

@@ -1,0 +1,48 @@
+"""The shipped LunarLander model runs through the monitor core with config/lunarlander.yaml."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from salsa_ros import load_model
+from salsa_ros.monitor_core import Report, StabilityMonitor
+from salsa_ros.risk import RiskConfig
+
+REPO = Path(__file__).resolve().parents[1]
+CFG = yaml.safe_load((REPO / "config" / "lunarlander.yaml").read_text())
+
+
+def test_config_matches_the_model_and_the_env():
+    mon, sim = CFG["monitor"]["ros__parameters"], CFG["sim"]["ros__parameters"]
+    m = load_model(REPO / mon["model_file"], expected_obs_dim=mon["expected_obs_dim"],
+                   expected_action_dim=mon["expected_action_dim"], expected_env_id=sim["env_id"])
+    assert CFG["controller"]["ros__parameters"]["model_file"] == mon["model_file"]
+    assert len(sim["default_action"]) == m.action_dim == len(sim["fault_action_gain"])
+
+
+def test_shipped_model_through_the_monitor_core():
+    """One closed-loop episode (seed 7, fixed in advance) evaluated step by step with the config's
+    detector: every report's rho(I+A) equals numpy's eigenvalues of I + A from the file's arrays."""
+    from salsa_ros.envs import make_env
+    p = CFG["monitor"]["ros__parameters"]
+    m = load_model(REPO / p["model_file"])
+    mon = StabilityMonitor(m, RiskConfig(p["raise_threshold"], p["clear_threshold"], p["raise_steps"],
+                                         p["clear_steps"]), kreiss_every=0, detector=p["detector"])
+    env = make_env(CFG["sim"]["ros__parameters"]["env_id"])
+    obs, _ = env.reset(seed=7)
+    prev = m.reset_action.copy()
+    n, done = 0, False
+    while not done and n < 1000:
+        r = mon.on_observation(obs, float(n), (0, n))
+        assert isinstance(r, Report), r
+        A = m.dynamics(obs)
+        assert r.spectral_radius == pytest.approx(np.abs(np.linalg.eigvals(np.eye(3) + A)).max(), abs=1e-9)
+        a = r.predicted_action
+        np.testing.assert_allclose(a, m.act(obs, prev), atol=1e-12)
+        mon.on_action(a, float(n), (0, n))
+        obs, _, term, trunc, _ = env.step(a.astype(np.float32))
+        done = term or trunc
+        prev, n = a, n + 1
+    assert n > 50 and mon.bad_input_count == 0 and mon.counts["prev_action_mismatch"] == 0
+    assert np.isfinite(r.manifold_gap) and r.manifold_gap < 0.5
