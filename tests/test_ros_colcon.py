@@ -81,13 +81,22 @@ def test_ros2_run_equivalent_starts_installed_nodes(install, ros_domain, procs, 
     # not exist in cwd, so it must resolve to the installed shipped model, and the monitor's calibrated
     # detector must find config/early_warning.yaml in the install's share/ directory.
     started = []
-    for name, extra in (("monitor", []), ("controller", []), ("sim", ["-p", "max_episodes:=1"])):
+
+    def start(name, *extra):
         cmd = [str(exes[name]), "--ros-args", "--params-file", params, *extra]
         started.append(procs(cmd, ros_domain, name, extra_env={k: env[k] for k in
                                                                ("AMENT_PREFIX_PATH", "PYTHONPATH", "LD_LIBRARY_PATH")},
                              cwd=tmp_path))
-    mon, ctl, sim = started
+        return started[-1]
+    mon, ctl = start("monitor"), start("controller")
     assert h.spin_until(lambda: len(diag) > 0, 60), mon.output()
+    # the sim last, once the others are in the graph: its lockstep episode is shorter than discovery can be
+    node = h.node
+    assert h.spin_until(lambda: node.count_subscribers("/salsa/observation") >= 2
+                        and node.count_publishers("/salsa/action") >= 1
+                        and node.count_publishers("/salsa/spectral_radius") >= 1, 60), mon.output() + ctl.output()
+    h.spin_for(0.5)
+    sim = start("sim", "-p", "max_episodes:=1")
     assert h.spin_until(lambda: not sim.alive(), 120), sim.output() + ctl.output()
     assert sim.wait(5) == 0, sim.output()
     h.spin_for(0.3)
