@@ -37,3 +37,43 @@ def test_shipped_monitor_runs_without_torch(procs, ros_domain):
         assert reports[0].model_id and reports[0].spectral_radius > 0
     finally:
         h.close()
+
+
+def test_sigterm_under_load_exits_cleanly(procs, ros_domain):
+    """SIGTERM while observations stream in at about 1 kHz: exit code 0, no traceback, worker gone."""
+    import signal
+    import time
+
+    from std_msgs.msg import Float64MultiArray
+    mon = procs(node_cmd("monitor_node", "--params-file", "config/pendulum.yaml"), ros_domain, "monitor")
+    h = Harness(ros_domain)
+    try:
+        pub = h.publisher(Float64MultiArray, "/salsa/observation", depth=100)
+        assert h.wait_for_subscribers(pub, 1, timeout=60), mon.output()
+        kids = []
+        t_end = time.monotonic() + 2.0
+        while time.monotonic() < t_end:
+            pub.publish(Float64MultiArray(data=[1.0, 0.0, 0.1]))
+            time.sleep(0.001)
+            kids = kids or _children(mon.pid)
+        mon.proc.send_signal(signal.SIGTERM)
+        code = mon.wait(15)
+        assert code == 0, mon.output()
+        assert "Traceback" not in mon.output()
+        for k in kids:  # the Kreiss worker went with it
+            assert wait_until(lambda: not _alive(k), 5), f"worker {k} still running"
+    finally:
+        h.close()
+
+
+def _alive(pid):
+    import os
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().split()[2] != "Z"
+    except OSError:
+        return False
