@@ -8,7 +8,7 @@ VPY := $(VENV)/bin/python
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export OMP_NUM_THREADS ?= 1
 
-.PHONY: venv msgs test test-core demo bench clean
+.PHONY: venv msgs test test-core demo bench mutation clean
 
 venv: $(VENV)/.ready
 $(VENV)/.ready: requirements.txt setup.py
@@ -35,6 +35,10 @@ demo: msgs
 
 bench: msgs
 	$(VPY) bench/bench_core.py
+
+mutation: venv
+	$(VPY) -m pip install -q mutmut
+	bash scripts/mutation.sh
 
 clean:
 	rm -rf build install log $(VENV)

@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# `make mutation`: mutmut over the runtime's core modules, each exercised by its own test files.
+# Runs in a scratch copy (mutmut writes mutants/ next to the sources); prints the survivors.
+#   scripts/mutation.sh [OUT_DIR]      (default out/mutation; results in OUT_DIR/results.txt)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+REPO=$(pwd)
+OUT=${1:-$REPO/out/mutation}
+mkdir -p "$OUT"
+WORK=$(mktemp -d)
+trap 'rm -rf "$WORK"' EXIT
+cp -r salsa_ros tests setup.py "$WORK"/
+cat > "$WORK/setup.cfg" <<'CFG'
+[tool:pytest]
+testpaths = tests
+markers =
+    ros: starts real ROS 2 nodes as processes
+    slow: longer than ~20 s
+
+[mutmut]
+source_paths=salsa_ros/stability/local.py,salsa_ros/risk.py,salsa_ros/ew_metrics.py,salsa_ros/monitor_core.py,salsa_ros/kernel.py
+pytest_add_cli_args_test_selection=tests/test_local_stability.py,tests/test_risk.py,tests/test_ew_metrics.py,tests/test_monitor_core.py,tests/test_kernel.py,tests/test_lean_runtime.py
+CFG
+cd "$WORK"
+export OMP_NUM_THREADS=1
+"$REPO/.venv/bin/mutmut" run > "$OUT/run.log" 2>&1 || true
+"$REPO/.venv/bin/mutmut" results > "$OUT/results.txt" 2>&1 || true
+python3 - "$OUT" <<'PY'
+import re, sys, pathlib
+out = pathlib.Path(sys.argv[1])
+log = (out / "run.log").read_text(errors="replace")
+m = re.findall(r"(\d+)/(\d+)\s+🎉 (\d+) 🫥 (\d+)\s+⏰ (\d+)\s+🤔 (\d+)\s+🙁 (\d+)\s+🔇 (\d+)", log)
+if m:
+    done, total, killed, no_tests, timeout, suspicious, survived, skipped = map(int, m[-1])
+    line = (f"mutants {total}: killed {killed}, survived {survived}, no tests {no_tests}, timeout {timeout}, "
+            f"suspicious {suspicious}; killed share {killed / max(killed + survived + no_tests, 1):.1%}")
+    print(line)
+    (out / "summary.txt").write_text(line + "\n")
+PY
+echo "survivors: $OUT/results.txt"
