@@ -5,7 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REPO=$(pwd)
-OUT=${1:-$REPO/out/mutation}
+OUT=$(realpath -m "${1:-$REPO/out/mutation}")
 mkdir -p "$OUT"
 WORK=$(mktemp -d)
 trap 'rm -rf "$WORK"' EXIT
@@ -18,8 +18,41 @@ markers =
     slow: longer than ~20 s
 
 [mutmut]
-source_paths=salsa_ros/stability/local.py,salsa_ros/risk.py,salsa_ros/ew_metrics.py,salsa_ros/monitor_core.py,salsa_ros/kernel.py
-pytest_add_cli_args_test_selection=tests/test_local_stability.py,tests/test_risk.py,tests/test_ew_metrics.py,tests/test_monitor_core.py,tests/test_kernel.py,tests/test_lean_runtime.py
+source_paths=
+    salsa_ros
+# mutate only stability/local.py, risk.py, ew_metrics.py, monitor_core.py and kernel.py
+do_not_mutate=
+    salsa_ros/__init__.py
+    salsa_ros/analyze.py
+    salsa_ros/benchmark.py
+    salsa_ros/demo.py
+    salsa_ros/detectors.py
+    salsa_ros/distill.py
+    salsa_ros/envs.py
+    salsa_ros/evaluate.py
+    salsa_ros/ew_benchmark.py
+    salsa_ros/ew_scenarios.py
+    salsa_ros/faults.py
+    salsa_ros/model.py
+    salsa_ros/model_file.py
+    salsa_ros/nodes/__init__.py
+    salsa_ros/nodes/controller_node.py
+    salsa_ros/nodes/monitor_node.py
+    salsa_ros/nodes/sim_node.py
+    salsa_ros/recording.py
+    salsa_ros/sb3_salsa.py
+    salsa_ros/stability/__init__.py
+    salsa_ros/stability/floquet.py
+    salsa_ros/stability/kreiss.py
+    salsa_ros/stability/model_analysis.py
+    salsa_ros/train.py
+pytest_add_cli_args_test_selection=
+    tests/test_local_stability.py
+    tests/test_risk.py
+    tests/test_ew_metrics.py
+    tests/test_monitor_core.py
+    tests/test_kernel.py
+    tests/test_lean_runtime.py
 CFG
 cd "$WORK"
 export OMP_NUM_THREADS=1
