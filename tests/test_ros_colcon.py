@@ -1,6 +1,5 @@
-"""colcon builds msg_defs and salsa_ros into a temp dir; the installed executables run as `ros2 run` would."""
+"""The README's colcon build in a fresh workspace builds salsa_msgs and salsa_ros; the installed executables run as `ros2 run` would."""
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -20,19 +19,15 @@ def install(tmp_path_factory):
     if not COLCON.exists():
         pytest.skip("colcon is not installed in this venv")
     ws = tmp_path_factory.mktemp("colcon_ws")
-    src = ws / "src" / "salsa_ros"
-    # A copy of the package (the repository root also holds .venv, build/ ... which colcon would crawl).
-    shutil.copytree(REPO / "salsa_ros", src / "salsa_ros", ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-    for d in ("resource", "config", "launch"):
-        if (REPO / d).exists():
-            shutil.copytree(REPO / d, src / d)
-    for f in ("setup.py", "setup.cfg", "package.xml"):
-        shutil.copy(REPO / f, src / f)
-    shutil.copytree(REPO / "msg_defs", ws / "src" / "msg_defs")
+    # The README's lines: a clone of the repository in src/salsa_ros, then its `colcon build` line verbatim
+    # (committed files only, as a user's clone would have).
+    r = subprocess.run(["git", "clone", "-q", str(REPO), str(ws / "src" / "salsa_ros")], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    line = next(x.strip() for x in (REPO / "README.md").read_text().splitlines() if x.strip().startswith("colcon build"))
     env = dict(os.environ, AMENT_PREFIX_PATH=str(VENV), CMAKE_PREFIX_PATH=str(VENV),
                PATH=f"{VENV / 'bin'}:{os.environ['PATH']}", VIRTUAL_ENV=str(VENV))
-    cmd = [str(COLCON), "--log-base", "log", "build", "--base-paths", "src", "--build-base", "build",
-           "--install-base", "install", "--event-handlers", "console_direct-",
+    cmd = [str(COLCON), *line.split()[1:], "--event-handlers", "console_direct-",
            "--cmake-args", f"-DPython3_EXECUTABLE={sys.executable}", "-DBUILD_TESTING=OFF"]
     r = subprocess.run(cmd, cwd=ws, env=env, capture_output=True, text=True, timeout=400)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
