@@ -67,7 +67,8 @@ def stats(t) -> dict:
 
 
 def shipped_params() -> dict:
-    return yaml.safe_load((REPO / "config" / "pendulum.yaml").read_text())["monitor"]["ros__parameters"]
+    from salsa_ros.nodes import node_params
+    return node_params(REPO / "config" / "pendulum.yaml", "monitor")
 
 
 def time_pipeline(model, params: dict, obs, act, n: int, warmup: int = 200) -> list:

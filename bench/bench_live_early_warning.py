@@ -61,7 +61,8 @@ def run(args) -> dict:
     from salsa_ros import load_model
     from salsa_ros.ew_benchmark import EWConfig, _seeds
     from salsa_ros.monitor_core import make_tag
-    params = yaml.safe_load((REPO / "config" / "pendulum.yaml").read_text())["monitor"]["ros__parameters"]
+    from salsa_ros.nodes import node_params
+    params = node_params(REPO / "config" / "pendulum.yaml", "monitor")
     model = load_model(REPO / params["model_file"])
     cal = D.load_calibration(None, model.model_id)
     det = D.detector_from_params(params["detector"], cal[params["detector"]])

@@ -2,15 +2,15 @@
 #   ros2 run salsa_ros {sim,controller,monitor} --ros-args --params-file config/cartpole.yaml
 # model_file is relative to the working directory (no CartPole model ships yet:
 # train one with salsa-train and point model_file at it).
-monitor:
+/**/monitor:
   ros__parameters:
     model_file: salsa_ros/models/cartpole_h3.npz
     expected_obs_dim: 4
     expected_action_dim: 1
-    observation_topic: /salsa/observation
-    action_topic: /salsa/action
-    episode_topic: /salsa/episode
-    output_prefix: /salsa
+    observation_topic: salsa/observation
+    action_topic: salsa/action
+    episode_topic: salsa/episode
+    output_prefix: salsa
     qos_reliability: reliable
     qos_depth: 100             # deep: a burst is evaluated late rather than dropped
     detector: rho_persistence
@@ -24,17 +24,17 @@ monitor:
     stale_timeout: 2.0
     executor: single
 
-controller:
+/**/controller:
   ros__parameters:
     model_file: salsa_ros/models/cartpole_h3.npz
     expected_obs_dim: 4
     expected_action_dim: 1
-    observation_topic: /salsa/observation
-    action_topic: /salsa/action
-    episode_topic: /salsa/episode
+    observation_topic: salsa/observation
+    action_topic: salsa/action
+    episode_topic: salsa/episode
     qos_depth: 10
 
-sim:
+/**/sim:
   ros__parameters:
     env_id: salsa/ContinuousCartPole-v0
     env_kwargs: "{}"
@@ -44,10 +44,10 @@ sim:
     seed: 0
     max_episodes: 0
     default_action: [0.0]
-    observation_topic: /salsa/observation
-    action_topic: /salsa/action
-    reward_topic: /salsa/reward
-    episode_topic: /salsa/episode
+    observation_topic: salsa/observation
+    action_topic: salsa/action
+    reward_topic: salsa/reward
+    episode_topic: salsa/episode
     qos_depth: 10
     fault_zero_action: ""
     fault_param_changes: ""

@@ -5,15 +5,15 @@
 # above every nominal step seen on 20 episodes (seeds 2000-2019, not the evaluation seeds): per-episode
 # maxima of rho(I+A) there are 1.106 (median) to 1.129 (max), so 1.13 for 3 steps flags departures
 # from nominal landings, not a calibrated false-alarm rate.
-monitor:
+/**/monitor:
   ros__parameters:
     model_file: salsa_ros/models/lunarlander_h3.npz
     expected_obs_dim: 8
     expected_action_dim: 2
-    observation_topic: /salsa/observation
-    action_topic: /salsa/action
-    episode_topic: /salsa/episode
-    output_prefix: /salsa
+    observation_topic: salsa/observation
+    action_topic: salsa/action
+    episode_topic: salsa/episode
+    output_prefix: salsa
     qos_reliability: reliable
     qos_depth: 100             # deep: a burst is evaluated late rather than dropped
     detector: rho_persistence
@@ -27,17 +27,17 @@ monitor:
     stale_timeout: 2.0
     executor: single
 
-controller:
+/**/controller:
   ros__parameters:
     model_file: salsa_ros/models/lunarlander_h3.npz
     expected_obs_dim: 8
     expected_action_dim: 2
-    observation_topic: /salsa/observation
-    action_topic: /salsa/action
-    episode_topic: /salsa/episode
+    observation_topic: salsa/observation
+    action_topic: salsa/action
+    episode_topic: salsa/episode
     qos_depth: 10
 
-sim:
+/**/sim:
   ros__parameters:
     env_id: LunarLanderContinuous-v3
     env_kwargs: "{}"
@@ -47,10 +47,10 @@ sim:
     seed: 0
     max_episodes: 0
     default_action: [0.0, 0.0]
-    observation_topic: /salsa/observation
-    action_topic: /salsa/action
-    reward_topic: /salsa/reward
-    episode_topic: /salsa/episode
+    observation_topic: salsa/observation
+    action_topic: salsa/action
+    reward_topic: salsa/reward
+    episode_topic: salsa/episode
     qos_depth: 10
     fault_zero_action: ""
     fault_param_changes: ""

@@ -4,15 +4,15 @@
 #   ros2 run salsa_ros monitor    --ros-args --params-file config/pendulum.yaml
 # model_file is relative to the working directory; give an absolute path (or
 # -p model_file:=...) when running from elsewhere.
-monitor:
+/**/monitor:
   ros__parameters:
     model_file: salsa_ros/models/pendulum_h3.npz
     expected_obs_dim: 3
     expected_action_dim: 1
-    observation_topic: /salsa/observation
-    action_topic: /salsa/action
-    episode_topic: /salsa/episode
-    output_prefix: /salsa
+    observation_topic: salsa/observation
+    action_topic: salsa/action
+    episode_topic: salsa/episode
+    output_prefix: salsa
     qos_reliability: reliable
     qos_depth: 100             # deep: a burst is evaluated late rather than dropped
     # Risk detector 'salsa', calibrated for pendulum_h3.npz (model ed564bf1119a) by
@@ -34,17 +34,17 @@ monitor:
     stale_timeout: 2.0
     executor: single
 
-controller:
+/**/controller:
   ros__parameters:
     model_file: salsa_ros/models/pendulum_h3.npz
     expected_obs_dim: 3
     expected_action_dim: 1
-    observation_topic: /salsa/observation
-    action_topic: /salsa/action
-    episode_topic: /salsa/episode
+    observation_topic: salsa/observation
+    action_topic: salsa/action
+    episode_topic: salsa/episode
     qos_depth: 10
 
-sim:
+/**/sim:
   ros__parameters:
     env_id: salsa/Pendulum-v0
     env_kwargs: "{}"
@@ -54,10 +54,10 @@ sim:
     seed: 0
     max_episodes: 0            # 0: run until stopped
     default_action: [0.0]
-    observation_topic: /salsa/observation
-    action_topic: /salsa/action
-    reward_topic: /salsa/reward
-    episode_topic: /salsa/episode
+    observation_topic: salsa/observation
+    action_topic: salsa/action
+    reward_topic: salsa/reward
+    episode_topic: salsa/episode
     qos_depth: 10
     # Faults (salsa_ros/faults.py); steps within an episode.
     fault_zero_action: ""      # e.g. "120:160": control loss for steps [120, 160)

@@ -7,17 +7,18 @@ import yaml
 
 from salsa_ros import load_model
 from salsa_ros.monitor_core import Report, StabilityMonitor
+from salsa_ros.nodes import node_params
 from salsa_ros.risk import RiskConfig
 
 REPO = Path(__file__).resolve().parents[1]
-CFG = yaml.safe_load((REPO / "config" / "lunarlander.yaml").read_text())
+CFG = REPO / "config" / "lunarlander.yaml"
 
 
 def test_config_matches_the_model_and_the_env():
-    mon, sim = CFG["monitor"]["ros__parameters"], CFG["sim"]["ros__parameters"]
+    mon, sim = node_params(CFG, "monitor"), node_params(CFG, "sim")
     m = load_model(REPO / mon["model_file"], expected_obs_dim=mon["expected_obs_dim"],
                    expected_action_dim=mon["expected_action_dim"], expected_env_id=sim["env_id"])
-    assert CFG["controller"]["ros__parameters"]["model_file"] == mon["model_file"]
+    assert node_params(CFG, "controller")["model_file"] == mon["model_file"]
     assert len(sim["default_action"]) == m.action_dim == len(sim["fault_action_gain"])
 
 
@@ -25,11 +26,11 @@ def test_shipped_model_through_the_monitor_core():
     """One closed-loop episode (seed 7, fixed in advance) evaluated step by step with the config's
     detector: every report's rho(I+A) equals numpy's eigenvalues of I + A from the file's arrays."""
     from salsa_ros.envs import make_env
-    p = CFG["monitor"]["ros__parameters"]
+    p = node_params(CFG, "monitor")
     m = load_model(REPO / p["model_file"])
     mon = StabilityMonitor(m, RiskConfig(p["raise_threshold"], p["clear_threshold"], p["raise_steps"],
                                          p["clear_steps"]), kreiss_every=0, detector=p["detector"])
-    env = make_env(CFG["sim"]["ros__parameters"]["env_id"])
+    env = make_env(node_params(CFG, "sim")["env_id"])
     obs, _ = env.reset(seed=7)
     prev = m.reset_action.copy()
     n, done = 0, False

@@ -15,11 +15,12 @@ import pytest
 import yaml
 
 from ros_utils import DomainLease, Harness, NodeProcess, child_env, node_cmd  # noqa: F401
+from salsa_ros.nodes import node_params
 
 pytestmark = pytest.mark.ros
 
 REPO = Path(__file__).resolve().parents[1]
-PARAMS = yaml.safe_load((REPO / "config" / "pendulum.yaml").read_text())["monitor"]["ros__parameters"]
+PARAMS = node_params(REPO / "config" / "pendulum.yaml", "monitor")
 MODEL = REPO / PARAMS["model_file"]
 FAULT_SEEDS = 910000 + np.arange(50)
 NOMINAL_SEEDS = 920000 + np.arange(10)

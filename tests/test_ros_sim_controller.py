@@ -4,12 +4,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from ros_utils import REPO, harness_factory, node_cmd, procs, ros_domain, ros_model_path  # noqa: F401
+from salsa_ros.nodes import node_params
 
-PENDULUM_MONITOR = yaml.safe_load((Path(__file__).resolve().parents[1] / "config" / "pendulum.yaml").read_text())[
-    "monitor"]["ros__parameters"]
+PENDULUM_MONITOR = node_params(Path(__file__).resolve().parents[1] / "config" / "pendulum.yaml", "monitor")
 
 pytestmark = pytest.mark.ros
 

@@ -71,6 +71,18 @@ def load_model_from_parameters(node):
                       expected_action_dim=g("expected_action_dim") or None)
 
 
+def node_params(path, node: str) -> dict:
+    """The ``ros__parameters`` a params file gives a node called ``node`` (any namespace): the
+    ``/**`` entry, then ``/**/<node>``, then ``<node>``, later ones winning, as rcl applies them."""
+    import yaml
+    with open(path) as fh:
+        doc = yaml.safe_load(fh) or {}
+    out = {}
+    for key in ("/**", f"/**/{node}", node, f"/{node}"):
+        out.update((doc.get(key) or {}).get("ros__parameters", {}))
+    return out
+
+
 def msg_tag(msg):
     """(episode, step) from a Float64MultiArray's first dimension label, or None."""
     from ..monitor_core import parse_tag

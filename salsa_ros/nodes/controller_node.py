@@ -24,9 +24,9 @@ class ControllerNode(Node):
         super().__init__("controller")
         P = self.declare_parameter
         declare_model_parameters(self, "Path of the salsa_ros model file (.npz).")
-        P("observation_topic", "/salsa/observation", describe("Subscribed observations.", read_only=True))
-        P("action_topic", "/salsa/action", describe("Published actions.", read_only=True))
-        P("episode_topic", "/salsa/episode", describe("Episode events; RESET resets a_{t-1}.", read_only=True))
+        P("observation_topic", "salsa/observation", describe("Subscribed observations.", read_only=True))
+        P("action_topic", "salsa/action", describe("Published actions.", read_only=True))
+        P("episode_topic", "salsa/episode", describe("Episode events; RESET resets a_{t-1}.", read_only=True))
         P("qos_depth", 10, describe("KEEP_LAST depth (reliable).", imin=1, imax=10000, read_only=True))
         g = lambda n: self.get_parameter(n).value  # noqa: E731
         self.executor_kind = "single"

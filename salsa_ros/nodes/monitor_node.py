@@ -40,11 +40,11 @@ class MonitorNode(Node):
         super().__init__("monitor")
         P = self.declare_parameter
         declare_model_parameters(self, "Path of the salsa_ros model file (.npz) to monitor.")
-        P("observation_topic", "/salsa/observation", describe("Observations s_t (Float64MultiArray).", read_only=True))
-        P("action_topic", "/salsa/action", describe("Executed actions a_t (Float64MultiArray).", read_only=True))
-        P("episode_topic", "/salsa/episode", describe("Episode events (salsa_msgs/EpisodeEvent); a reset "
+        P("observation_topic", "salsa/observation", describe("Observations s_t (Float64MultiArray).", read_only=True))
+        P("action_topic", "salsa/action", describe("Executed actions a_t (Float64MultiArray).", read_only=True))
+        P("episode_topic", "salsa/episode", describe("Episode events (salsa_msgs/EpisodeEvent); a reset "
                                                       "sets a_{t-1} to the model's reset action.", read_only=True))
-        P("output_prefix", "/salsa", describe("Namespace of spectral_radius, eig_imag, at_risk and report.",
+        P("output_prefix", "salsa", describe("Namespace of spectral_radius, eig_imag, at_risk and report.",
                                               read_only=True))
         P("qos_reliability", "reliable", describe("Input subscriptions: reliable or best_effort.",
                                                   additional_constraints="reliable | best_effort", read_only=True))
@@ -105,9 +105,10 @@ class MonitorNode(Node):
             path = free_path(g("record_path"))  # an existing bag is never overwritten: a new name instead
             try:
                 self.recorder = RunRecorder(
-                    path, topics={"observation": g("observation_topic"), "action": g("action_topic"),
-                                  "spectral_radius": f"{pre}/spectral_radius", "report": f"{pre}/report",
-                                  "episode": g("episode_topic")},
+                    path, topics={k: self.resolve_topic_name(v) for k, v in (
+                        ("observation", g("observation_topic")), ("action", g("action_topic")),
+                        ("spectral_radius", f"{pre}/spectral_radius"), ("report", f"{pre}/report"),
+                        ("episode", g("episode_topic")))},
                     metadata={"model_id": model.model_id, "env_id": str(model.metadata.get("env_id")),
                               "model_file": g("model_file")})
             except (RecordingError, OSError) as e:

@@ -72,10 +72,10 @@ class SimNode(Node):
                                       imin=0, imax=10**9, read_only=True))
         P("default_action", [0.0], describe("Action held in realtime mode before the first action of an "
                                             "episode (one value broadcast, or one per dimension).", read_only=True))
-        P("observation_topic", "/salsa/observation", describe("Published observations.", read_only=True))
-        P("action_topic", "/salsa/action", describe("Subscribed actions.", read_only=True))
-        P("reward_topic", "/salsa/reward", describe("Published rewards.", read_only=True))
-        P("episode_topic", "/salsa/episode", describe("Published episode events.", read_only=True))
+        P("observation_topic", "salsa/observation", describe("Published observations.", read_only=True))
+        P("action_topic", "salsa/action", describe("Subscribed actions.", read_only=True))
+        P("reward_topic", "salsa/reward", describe("Published rewards.", read_only=True))
+        P("episode_topic", "salsa/episode", describe("Published episode events.", read_only=True))
         P("record_path", "", describe("Record s_t, the executed a_t and episode events to this MCAP file "
                                       "(*.mcap) or rosbag2 bag directory (other names); '' = off.",
                                       read_only=True))
@@ -137,8 +137,7 @@ class SimNode(Node):
             base = self.env.unwrapped
             self.recorder = RunRecorder(
                 g("record_path"), overwrite=True,
-                topics={"observation": g("observation_topic"), "action": g("action_topic"),
-                        "episode": g("episode_topic")},
+                topics={k: self.resolve_topic_name(g(f"{k}_topic")) for k in ("observation", "action", "episode")},
                 metadata={"env_id": g("env_id"), "env_kwargs": g("env_kwargs"), "seed": str(g("seed")),
                           "dt": str(getattr(base, "dt", getattr(base, "tau", "")))})  # env seconds per step
         self._reset()
