@@ -31,10 +31,10 @@ def test_two_namespaced_robots_side_by_side(ros_domain, procs, harness_factory):
     assert h.spin_until(lambda: all(node.count_subscribers(f"/{ns}/salsa/observation") >= 2
                                     and node.count_publishers(f"/{ns}/salsa/report") >= 1 for ns in ("r1", "r2")),
                         60), started["r1", "monitor"].output()
-    h.spin_for(1.0)  # matching follows discovery; the lockstep episodes below take about a second
+    h.spin_for(1.0)  # matching follows discovery; two episodes so that a late match still leaves one
     for ns, seed in (("r1", 11), ("r2", 12)):
         started[ns, "sim"] = procs(node_cmd("sim_node", "--params-file", PARAMS, "-r", f"__ns:=/{ns}",
-                                            "-p", "max_episodes:=1", "-p", f"seed:={seed}"), ros_domain, f"sim_{ns}")
+                                            "-p", "max_episodes:=2", "-p", f"seed:={seed}"), ros_domain, f"sim_{ns}")
     assert h.spin_until(lambda: not started["r1", "sim"].alive() and not started["r2", "sim"].alive(), 120)
     h.spin_for(0.5)
     model = load_model(REPO / "salsa_ros" / "models" / "pendulum_h3.npz")
