@@ -61,7 +61,10 @@ OVERFLOW = "overflow"  # finite input, but the model's A_t is not finite (e.g. 1
 ACTION_BEFORE_OBSERVATION = "action_before_observation"
 DUPLICATE = "duplicate"  # a re-published observation (same tag): skipped, not bad input
 BAD_EVENT = "bad_event"  # an episode event with an unknown event value or an episode/step out of bounds
-BAD_KINDS = (EMPTY, WRONG_LENGTH, NAN, INF, NOT_NUMERIC, OVERFLOW, ACTION_BEFORE_OBSERVATION, BAD_EVENT)
+TOO_LARGE = "too_large"  # more elements than max_message_size: refused before it is copied
+BAD_KINDS = (EMPTY, WRONG_LENGTH, NAN, INF, NOT_NUMERIC, OVERFLOW, TOO_LARGE, ACTION_BEFORE_OBSERVATION, BAD_EVENT)
+MAX_MESSAGE_SIZE = 4096
+"""Default limit on the elements of an input vector (a flood of 1e6-element messages must not grow memory)."""
 
 EVENT_RESET, EVENT_TERMINATED, EVENT_TRUNCATED = 0, 1, 2  # salsa_msgs/EpisodeEvent
 MAX_EPISODE = 2 ** 53
@@ -286,7 +289,8 @@ class StabilityMonitor:
 
     def __init__(self, model, risk_config: RiskConfig | None = None, kreiss_every: int = 50,
                  detector: str = RhoPersistenceDetector.name, stale_timeout: float = 2.0,
-                 action_diagnostics: bool = True, imag_tol: float = IMAG_TOL, calibration_file: str | None = None):
+                 action_diagnostics: bool = True, imag_tol: float = IMAG_TOL, calibration_file: str | None = None,
+                 max_message_size: int = MAX_MESSAGE_SIZE):
         self.model = model
         self.calibration_file = calibration_file
         self.fast = model.fast
@@ -298,6 +302,9 @@ class StabilityMonitor:
         self.stale_timeout = self._check_stale_timeout(stale_timeout)
         self.action_diagnostics = bool(action_diagnostics)
         self.imag_tol = float(imag_tol)
+        if isinstance(max_message_size, bool) or int(max_message_size) < 1:
+            raise ValueError(f"max_message_size must be an int >= 1, got {max_message_size!r}")
+        self.max_message_size = int(max_message_size)
         self._low, self._high = self.fast.low, self.fast.high
         self.reset_counters()
         self._prev = np.array(model.reset_action, dtype=np.float64)
@@ -376,6 +383,10 @@ class StabilityMonitor:
     def _validate(self, x, n: int, source: str):
         if x is None or isinstance(x, (str, bytes)):
             return self._reject(source, NOT_NUMERIC, f"{source} is not numeric: {type(x).__name__}")
+        size = len(x) if hasattr(x, "__len__") else None
+        if size is not None and size > self.max_message_size:  # before anything is copied
+            return self._reject(source, TOO_LARGE, f"{source} has {size} elements, more than max_message_size "
+                                                   f"{self.max_message_size}")
         try:
             a = np.asarray(x, dtype=np.float64)
         except (TypeError, ValueError) as e:

@@ -322,3 +322,15 @@ def test_pipeline_pairs_each_observation_with_its_previous_action_whatever_the_a
     assert mon.counts["prev_action_mismatch"] == 1
     # untagged streams are paired in arrival order, nothing waits
     assert pipe.observation([0.1, 0.1, 0.1], 0.0, None, "u") is not None
+
+
+def test_oversized_messages_are_refused_before_they_are_copied(model):
+    mon = StabilityMonitor(model, kreiss_every=0, max_message_size=100)
+    r = mon.on_observation(np.zeros(10 ** 6), 0.0)
+    assert isinstance(r, Rejection) and r.kind == "too_large" and "1000000 elements" in r.detail
+    assert mon.rejections["observation"]["too_large"] == 1
+    assert isinstance(mon.on_observation(np.zeros(3), 0.0), Report)  # normal input still works
+    r = mon.on_action(np.zeros(101), 0.0)
+    assert isinstance(r, Rejection) and r.kind == "too_large"
+    with pytest.raises(ValueError, match="max_message_size"):
+        StabilityMonitor(model, max_message_size=0)

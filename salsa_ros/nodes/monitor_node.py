@@ -67,6 +67,8 @@ class MonitorNode(Node):
         P("kreiss_every", 50, describe("Compute the Kreiss constant of I + A_t every N evaluations (0: never).",
                                        imin=0, imax=1000000))
         P("action_diagnostics", True, describe("Compute the action-Jacobian radius and manifold gap per step."))
+        P("max_message_size", 4096, describe("Input vectors with more elements are rejected (too_large) before "
+                                             "they are copied.", imin=1, imax=10000000, read_only=True))
         P("diagnostics_rate", 1.0, describe("/diagnostics publication rate, Hz.", fmin=0.01, fmax=100.0))
         P("stale_timeout", 2.0, describe("Seconds without an observation before diagnostics turn STALE.",
                                          fmin=0.01, fmax=3600.0))
@@ -83,7 +85,8 @@ class MonitorNode(Node):
         self.core = StabilityMonitor(model, self._risk_config({}), kreiss_every=g("kreiss_every"),
                                      detector=g("detector"), stale_timeout=g("stale_timeout"),
                                      action_diagnostics=g("action_diagnostics"),
-                                     calibration_file=g("calibration_file") or None)
+                                     calibration_file=g("calibration_file") or None,
+                                     max_message_size=g("max_message_size"))
         in_qos = qos(g("qos_reliability"), g("qos_depth"))
         out_qos = qos("reliable", g("qos_depth"))
         pre = g("output_prefix").rstrip("/")
