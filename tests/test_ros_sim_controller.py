@@ -73,6 +73,9 @@ def test_lockstep_run_equals_offline_loop_with_faults(ros_domain, procs, harness
     model_args = ["--params-file", PARAMS, "-p", f"model_file:={ros_model_path}", "-p", "detector:=rho_persistence"]
     mon = procs(node_cmd("monitor_node", *model_args), ros_domain, "monitor")
     assert mon.wait_for_output("monitoring model", 60), mon.output()
+    # the controller (which lets the sim step) once this harness can hear the monitor's reports
+    assert h.spin_until(lambda: h.node.count_publishers("/salsa/report") >= 1, 60), mon.output()
+    h.spin_for(1.0)
     ctl = procs(node_cmd("controller_node", *model_args), ros_domain, "controller")
     assert h.spin_until(lambda: not sim.alive(), 120), "sim did not finish 2 episodes:\n" + sim.output()
     assert sim.wait(10) == 0, sim.output()
