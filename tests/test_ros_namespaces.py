@@ -34,7 +34,8 @@ def test_two_namespaced_robots_side_by_side(ros_domain, procs, harness_factory):
     h.spin_for(1.0)  # matching follows discovery; two episodes so that a late match still leaves one
     for ns, seed in (("r1", 11), ("r2", 12)):
         started[ns, "sim"] = procs(node_cmd("sim_node", "--params-file", PARAMS, "-r", f"__ns:=/{ns}",
-                                            "-p", "max_episodes:=2", "-p", f"seed:={seed}"), ros_domain, f"sim_{ns}")
+                                            "-p", "max_episodes:=2", "-p", f"seed:={seed}",
+                                            "-p", "wait_for_subscribers:=3"), ros_domain, f"sim_{ns}")
     assert h.spin_until(lambda: not started["r1", "sim"].alive() and not started["r2", "sim"].alive(), 120)
     h.spin_for(0.5)
     model = load_model(REPO / "salsa_ros" / "models" / "pendulum_h3.npz")

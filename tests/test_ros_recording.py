@@ -34,7 +34,7 @@ def test_recorded_bags_open_in_analyze_and_match_published(ros_domain, procs, ha
                         and node.count_subscribers("/salsa/action") >= 1
                         and node.count_publishers("/salsa/action") >= 1, 60), mon.output() + ctl.output()
     sim = procs(node_cmd("sim_node", "--params-file", PARAMS, "-p", "max_episodes:=1", "-p", "seed:=3",
-                         "-p", f"record_path:={sim_bag}"), ros_domain, "sim")
+                         "-p", "wait_for_subscribers:=2", "-p", f"record_path:={sim_bag}"), ros_domain, "sim")
     assert sim.wait_for_output("lockstep mode", 60), sim.output()
     assert h.spin_until(lambda: not sim.alive(), 120), sim.output()
     assert sim.wait(10) == 0, sim.output()

@@ -291,7 +291,7 @@ class MonitorNode(Node):
             level = max(level, 1)
             message += f"; recording stopped ({self.recording_error})"
             values.append(("recording_error", self.recording_error))
-        st = DiagnosticStatus(level=bytes([level]), name=f"{self.get_name()}: SALSA stability",
+        st = DiagnosticStatus(level=bytes([level]), name=f"{self.get_fully_qualified_name()}: SALSA stability",
                               message=message, hardware_id=self.core.model_id,
                               values=[KeyValue(key=k, value=v) for k, v in values])
         arr = DiagnosticArray(status=[st])

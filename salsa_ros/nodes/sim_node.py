@@ -70,6 +70,10 @@ class SimNode(Node):
         P("seed", 0, describe("Episode k is reset with seed + k.", imin=0, imax=2**31 - 1, read_only=True))
         P("max_episodes", 0, describe("Exit with code 0 after this many episodes (0: run forever).",
                                       imin=0, imax=10**9, read_only=True))
+        P("wait_for_subscribers", 0, describe("Start the first episode only once this many subscriptions are "
+                                              "matched on the observation topic (0: at once). Its RESET event "
+                                              "and first observation are not lost to late joiners then.",
+                                              imin=0, imax=1000, read_only=True))
         P("default_action", [0.0], describe("Action held in realtime mode before the first action of an "
                                             "episode (one value broadcast, or one per dimension).", read_only=True))
         P("observation_topic", "salsa/observation", describe("Published observations.", read_only=True))
@@ -140,7 +144,13 @@ class SimNode(Node):
                 topics={k: self.resolve_topic_name(g(f"{k}_topic")) for k in ("observation", "action", "episode")},
                 metadata={"env_id": g("env_id"), "env_kwargs": g("env_kwargs"), "seed": str(g("seed")),
                           "dt": str(getattr(base, "dt", getattr(base, "tau", "")))})  # env seconds per step
-        self._reset()
+        self._wait_for = g("wait_for_subscribers")
+        self._started = False
+        self._waiting_first = False
+        if self._wait_for <= 0:
+            self._start()
+        else:
+            self._start_timer = self.create_timer(0.02, self._maybe_start)
         if self.mode == "realtime":
             self.create_timer(1.0 / g("rate_hz"), self._tick)
         else:
@@ -245,7 +255,7 @@ class SimNode(Node):
         return a
 
     def _on_action(self, msg: Float64MultiArray) -> None:
-        if self.done:
+        if self.done or not self._started:
             return
         a = self._valid_action(msg)
         if a is None:
@@ -259,8 +269,18 @@ class SimNode(Node):
             return
         self._advance(a)
 
+    def _start(self) -> None:
+        self._started = True
+        self._reset()
+
+    def _maybe_start(self) -> None:
+        # get_subscription_count() counts *matched* subscriptions, not just ones in the graph
+        if not self._started and self.pub_obs.get_subscription_count() >= self._wait_for:
+            self.destroy_timer(self._start_timer)
+            self._start()
+
     def _tick(self) -> None:
-        if not self.done:
+        if not self.done and self._started:
             self._advance(self.held)
 
     def _republish(self) -> None:
