@@ -268,7 +268,8 @@ def main(argv=None) -> int:
             for n, p in procs.items():
                 if p.poll() is not None:
                     raise RuntimeError(f"{n} exited with {p.returncode}; see {a.out / (n + '.log')}")
-        procs["sim"] = start("sim_node", "-p", f"mode:={a.mode}", "-p", f"rate_hz:={a.rate}", "-p", "wait_for_subscribers:=3",
+        procs["sim"] = start("sim_node", "-p", f"mode:={a.mode}", "-p", f"rate_hz:={a.rate}",
+                             "-p", "wait_for_subscribers:=3",
                              "-p", f"max_episodes:={a.episodes}", "-p", f"seed:={a.seed}",
                              "-p", f"fault_zero_action:={fault[0]}:{fault[1]}",
                              "-p", f"fault_episodes:={a.fault_episode}")
