@@ -71,6 +71,8 @@ def test_ros2_run_equivalent_starts_installed_nodes(install, ros_domain, procs, 
     h = harness_factory(ros_domain)
     rho = h.collect(Float64, "/salsa/spectral_radius")
     diag = h.collect(DiagnosticArray, "/diagnostics")
+    from std_msgs.msg import Float64MultiArray
+    h.collect(Float64MultiArray, "/salsa/observation")  # the sim waits for this match too (below)
     params = str(share / "config" / "pendulum.yaml")
     # No model_file override: the parameter file's repo-relative salsa_ros/models/pendulum_h3.npz does
     # not exist in cwd, so it must resolve to the installed shipped model, and the monitor's calibrated
@@ -87,11 +89,11 @@ def test_ros2_run_equivalent_starts_installed_nodes(install, ros_domain, procs, 
     assert h.spin_until(lambda: len(diag) > 0, 60), mon.output()
     # the sim last, once the others are in the graph: its lockstep episode is shorter than discovery can be
     node = h.node
-    assert h.spin_until(lambda: node.count_subscribers("/salsa/observation") >= 2
+    assert h.spin_until(lambda: node.count_subscribers("/salsa/observation") >= 3
                         and node.count_publishers("/salsa/action") >= 1
                         and node.count_publishers("/salsa/spectral_radius") >= 1, 60), mon.output() + ctl.output()
     h.spin_for(0.5)
-    sim = start("sim", "-p", "max_episodes:=1")
+    sim = start("sim", "-p", "max_episodes:=2", "-p", "wait_for_subscribers:=3")
     assert h.spin_until(lambda: not sim.alive(), 120), sim.output() + ctl.output()
     assert sim.wait(5) == 0, sim.output()
     h.spin_for(0.3)
