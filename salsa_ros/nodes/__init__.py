@@ -160,6 +160,12 @@ def spin_main(node_cls, args=None, name: str = "node", until_done: bool = False)
             executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception as e:  # noqa: BLE001
+        # SIGTERM: rclpy's handler shuts the context down; an executor caught between its ok() check and
+        # building the next wait set raises RCLError ("context is not valid") instead of
+        # ExternalShutdownException. That is the same shutdown, not a failure.
+        if type(e).__name__ != "RCLError" or rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()
