@@ -438,7 +438,7 @@ def _parse_config(p, meta: dict) -> SalsaConfig:
         _fail(p, f"invalid config: {str(e)[:300]}")
 
 
-def _read_npz(p: Path, zf: zipfile.ZipFile) -> tuple[dict, dict]:
+def _read_npz(p: Path, zf: zipfile.ZipFile) -> tuple[SalsaConfig, dict, dict]:
     infos = {i.filename: i for i in zf.infolist()}
     fmt = _parse_json(p, _read_member(zf, infos["__format__.npy"], p, 4096).tobytes(), "format header")
     if fmt.get("format") != FORMAT:
@@ -459,11 +459,11 @@ def _read_npz(p: Path, zf: zipfile.ZipFile) -> tuple[dict, dict]:
     arrays = {}
     for name, shape in shapes.items():
         arrays[name] = _read_member(zf, infos[name + ".npy"], p, 8 * int(np.prod(shape)) + 4096, shape)
-    return meta, arrays
+    return cfg, meta, arrays
 
 
-def _read_torch(p: Path) -> tuple[dict, dict]:
-    """Schema 1 (torch file): needs torch; returns (metadata, numpy arrays in their stored dtype)."""
+def _read_torch(p: Path) -> tuple[SalsaConfig, dict, dict]:
+    """Schema 1 (torch file): needs torch; returns (config, metadata, numpy arrays in their stored dtype)."""
     try:
         import torch
     except ImportError:
@@ -500,7 +500,7 @@ def _read_torch(p: Path) -> tuple[dict, dict]:
         if tuple(t.shape) != shape:
             _fail(p, f"weight {k!r} has shape {tuple(t.shape)}, its config implies {shape}")
         arrays[k] = t.detach().cpu().contiguous().numpy().copy()
-    return meta, arrays
+    return cfg, meta, arrays
 
 
 def read_model_file(path) -> tuple[SalsaConfig, dict, dict]:
@@ -516,19 +516,17 @@ def read_model_file(path) -> tuple[SalsaConfig, dict, dict]:
             _fail(p, f"{size} bytes, more than the {LIMITS['file_bytes']} a model file may have")
         with open(p, "rb") as fh, zipfile.ZipFile(fh) as zf:
             names = zf.namelist()
-            if "__format__.npy" in names:
-                meta, arrays = _read_npz(p, zf)
-            elif any(n.endswith("data.pkl") for n in names):
-                meta, arrays = None, None
-            else:
+            legacy = "__format__.npy" not in names
+            if not legacy:
+                cfg, meta, arrays = _read_npz(p, zf)
+            elif not any(n.endswith("data.pkl") for n in names):
                 _fail(p, "not a salsa_ros model (a zip without its format entry)")
-        if meta is None:
-            meta, arrays = _read_torch(p)
+        if legacy:  # torch.load opens the file itself
+            cfg, meta, arrays = _read_torch(p)
     except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, OSError, NotImplementedError, KeyError,
             RuntimeError) as e:
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise ModelFileError(f"model file {p} is corrupt, truncated or not a salsa_ros model ({first[:200]})") from None
-    cfg = _parse_config(p, meta)
     for k, v in arrays.items():
         if not np.isfinite(v).all():
             _fail(p, f"weight {k!r} contains NaN or Inf")
