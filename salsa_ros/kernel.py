@@ -109,15 +109,24 @@ class KernelStep(NamedTuple):
     policy's command (before the actuator limit) is amplifying."""
 
 
+def _sorted_eigenvalues_one(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(eigenvalues by descending modulus, their moduli) of one real n x n matrix.
+
+    LAPACK's dgeev directly: np.linalg.eigvals spends most of its time on a 3x3 matrix in
+    argument checks and dispatch.
+    """
+    wr, wi, _, _, info = dgeev(M, compute_vl=0, compute_vr=0, overwrite_a=0)
+    eig = wr + 1j * wi if info == 0 else np.linalg.eigvals(M)
+    mod = np.abs(eig)
+    order = np.argsort(-mod, kind="stable")
+    return eig[order], mod[order]
+
+
 def sorted_eigenvalues(M: np.ndarray) -> np.ndarray:
     """Eigenvalues of (..., n, n) matrices, complex, descending modulus (stable order)."""
-    if M.ndim == 3 and M.shape[0] == 1:
-        # One matrix: LAPACK's dgeev directly; np.linalg.eigvals spends most of its time on a 3x3
-        # matrix in argument checks and dispatch.
-        wr, wi, _, _, info = dgeev(M[0], compute_vl=0, compute_vr=0, overwrite_a=0)
-        eig = (wr + 1j * wi)[None] if info == 0 else np.linalg.eigvals(M)
-    else:
-        eig = np.linalg.eigvals(M).astype(np.complex128, copy=False)
+    if M.ndim == 3 and M.shape[0] == 1 and not np.iscomplexobj(M):
+        return _sorted_eigenvalues_one(M[0])[0][None]
+    eig = np.linalg.eigvals(M).astype(np.complex128, copy=False)
     order = np.argsort(-np.abs(eig), axis=-1, kind="stable")
     return np.take_along_axis(eig, order, axis=-1)
 
@@ -271,11 +280,8 @@ class Kernel:
         u = (prev - self.low) * self._to_unit_scale - 1.0
         A = 2.0 * np.tanh(mlp_forward(self.dyn, (obs - self.obs_offset) * self.inv_obs_scale)).reshape(h, h)
         M = A + self._eye
-        wr, wi, _, _, info = dgeev(M, compute_vl=0, compute_vr=0, overwrite_a=0)
-        eig = wr + 1j * wi if info == 0 else np.linalg.eigvals(M)
-        mod = np.abs(eig)
-        eig = eig[np.argsort(-mod, kind="stable")]
-        rho = mod.max()
+        eig, mod = _sorted_eigenvalues_one(M)
+        rho = mod[0]
         rho_a = np.abs(eig - 1.0).max()
         max_imag = np.abs(eig.imag).max()
         if diagnostics:
