@@ -674,7 +674,7 @@ class MonitorDetector:
     computes the features and feeds the detector. Needs the model for the
     action Jacobian, gap and predicted action. The alarm is the detector's,
     except that the threshold and windows of a persistence detector come from
-    the monitor's RiskConfig.
+    the monitor's RiskConfig. The monitor resets it at every episode start.
     """
 
     def __init__(self, detector: Detector, model, env: str = "pendulum"):
@@ -687,14 +687,10 @@ class MonitorDetector:
         # state features only for detectors that read them (they cost a few microseconds per step)
         needs_state = any(k.startswith("state_") for k in detector.needs)
         self.features = FeatureExtractor(model, env=env if needs_state else "", kreiss_every=0)
-        self._episode = None
 
     def update(self, report) -> float:
-        ep = None if report.tag is None else report.tag[0]
-        if ep is not None and ep != self._episode:
-            self._episode = ep
-            self.features.reset()
-            self.detector.reset()
+        # Episode starts: the monitor calls reset() (StabilityMonitor._reset_prev), from step tags and
+        # episode events alike, so this detector keeps no episode bookkeeping of its own.
         f = self.features.step(report.obs, report.prev_action, getattr(report, "kernel", None))
         return self.detector.update(f).score
 
