@@ -517,6 +517,13 @@ class StabilityMonitor:
             self.compute_kreiss(r)
         return r
 
+    def awaits_previous_action(self, tag: Optional[tuple[int, int]]) -> bool:
+        """Whether s_t with step tag ``tag`` = (e, t) would be evaluated with a stale a_{t-1}: step (e, t-1)
+        was the last one evaluated and its executed action has not arrived yet."""
+        last = self._last_obs_tag
+        return (tag is not None and tag[1] > 0 and last == (tag[0], tag[1] - 1) and self._prev_tag != last
+                and self.last_report is not None)
+
     def kreiss_due(self, r: Report) -> bool:
         """Whether the Kreiss constant is scheduled at ``r``'s evaluation (every ``kreiss_every``-th)."""
         return bool(self.kreiss_every) and (r.seq - 1) % self.kreiss_every == 0
@@ -837,10 +844,7 @@ class MonitorPipeline:
         if self._waiting is not None:  # a newer observation: the waiting one goes with what we have
             self._evaluate(*self._waiting[:4])
             self._waiting = None
-        mon = self.monitor
-        last = mon._last_obs_tag
-        if (tag is not None and tag[1] > 0 and last is not None and last == (tag[0], tag[1] - 1)
-                and mon._prev_tag != last and mon.last_report is not None):
+        if self.monitor.awaits_previous_action(tag):
             self._waiting = (obs, stamp, tag, context, self._clock())
             return None
         return self._evaluate(obs, stamp, tag, context)
