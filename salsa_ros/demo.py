@@ -104,10 +104,13 @@ def alarm_summary(data: dict, fault_ep: int, fault: tuple[int, int], far: float 
     """Lines naming every alarm: in the fault episode with its lead over the fall, elsewhere as false alarms.
 
     Reports carry the (episode, step) of the observation they evaluated; the state at that step
-    comes from the observations this process received (steps it missed are skipped). The fall is the first step at or after the fault with |theta| > 1 rad, and an
-    episode counts as upright from its first 20 consecutive steps with |theta| < 0.3 rad (the
-    benchmark's rules; the shipped threshold is calibrated on upright operation).
+    comes from the observations this process received (steps it missed are skipped). The
+    benchmark's rules (salsa_ros.ew_scenarios) say what a fall and upright operation are: the fall
+    is the first step at or after the fault with |theta| > FAIL_ANGLE, and an episode counts as
+    upright from its first ARM_STEPS consecutive steps with |theta| < ARM_ANGLE (the shipped
+    threshold is calibrated on upright operation).
     """
+    from .ew_scenarios import ARM_ANGLE, ARM_STEPS, DT, FAIL_ANGLE
     obs, rep = data["obs"], data["report"]
     seen, rows = set(), []
     for r in obs:
@@ -129,25 +132,25 @@ def alarm_summary(data: dict, fault_ep: int, fault: tuple[int, int], far: float 
     theta = theta_all[idx]
     t_arm = {}
     for e in np.unique(rows[:, 1].astype(int)):
-        th = np.abs(theta_all[rows[:, 1].astype(int) == e]) < 0.3
+        th = np.abs(theta_all[rows[:, 1].astype(int) == e]) < ARM_ANGLE
         run = 0
         for t, up in enumerate(th):
             run = run + 1 if up else 0
-            if run >= 20:
+            if run >= ARM_STEPS:
                 t_arm[e] = t
                 break
     risk = rep[:, 5] > 0.5
     new_ep = np.concatenate([[True], ep[1:] != ep[:-1]])
     onset = risk & (~np.concatenate([[False], risk[:-1]]) | new_ep)
     lines = []
-    fell = np.flatnonzero((ep == fault_ep) & (step >= fault[0]) & (np.abs(theta) > 1.0))
+    fell = np.flatnonzero((ep == fault_ep) & (step >= fault[0]) & (np.abs(theta) > FAIL_ANGLE))
     t_fall = int(step[fell[0]]) if fell.size else None
     upright_false = 0
     for i in np.flatnonzero(onset):
         e, t = int(ep[i]), int(step[i])
         if e == fault_ep and t >= fault[0] and (t_fall is None or t <= t_fall):
-            lead = "" if t_fall is None else (f", {t_fall - t} steps ({(t_fall - t) * 0.05:.2f} s) before the "
-                                              f"pendulum fell (|theta| > 1 at step {t_fall})")
+            lead = "" if t_fall is None else (f", {t_fall - t} steps ({(t_fall - t) * DT:.2f} s) before the "
+                                              f"pendulum fell (|theta| > {FAIL_ANGLE:g} at step {t_fall})")
             lines.append(f"demo: ALARM in episode {e} at step {t}, {t - fault[0]} steps after the fault began{lead}")
         elif e not in t_arm or t < t_arm[e]:
             lines.append(f"demo: alarm in episode {e} at step {t} during the swing-up (|theta| {abs(theta[i]):.2f} rad;"
