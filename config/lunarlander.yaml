@@ -14,6 +14,8 @@
     action_topic: salsa/action
     episode_topic: salsa/episode
     output_prefix: salsa
+    # reliable here: with our own sim in lockstep every observation must arrive. The node's default,
+    # best_effort, also accepts sensor-data (best-effort) publishers of other stacks.
     qos_reliability: reliable
     qos_depth: 100             # deep: a burst is evaluated late rather than dropped
     detector: rho_persistence
@@ -35,6 +37,7 @@
     observation_topic: salsa/observation
     action_topic: salsa/action
     episode_topic: salsa/episode
+    qos_reliability: reliable
     qos_depth: 10
 
 /**/sim:

@@ -13,6 +13,8 @@
     action_topic: salsa/action
     episode_topic: salsa/episode
     output_prefix: salsa
+    # reliable here: with our own sim in lockstep every observation must arrive. The node's default,
+    # best_effort, also accepts sensor-data (best-effort) publishers of other stacks.
     qos_reliability: reliable
     qos_depth: 100             # deep: a burst is evaluated late rather than dropped
     # Risk detector 'salsa', calibrated for pendulum_h3.npz (model ed564bf1119a) by
@@ -42,6 +44,7 @@
     observation_topic: salsa/observation
     action_topic: salsa/action
     episode_topic: salsa/episode
+    qos_reliability: reliable
     qos_depth: 10
 
 /**/sim:

@@ -62,7 +62,9 @@ ACTION_BEFORE_OBSERVATION = "action_before_observation"
 DUPLICATE = "duplicate"  # a re-published observation (same tag): skipped, not bad input
 BAD_EVENT = "bad_event"  # an episode event with an unknown event value or an episode/step out of bounds
 TOO_LARGE = "too_large"  # more elements than max_message_size: refused before it is copied
-BAD_KINDS = (EMPTY, WRONG_LENGTH, NAN, INF, NOT_NUMERIC, OVERFLOW, TOO_LARGE, ACTION_BEFORE_OBSERVATION, BAD_EVENT)
+OUT_OF_RANGE = "out_of_range"  # finite, but outside the configured plausible range: a sensor fault, not instability
+BAD_KINDS = (EMPTY, WRONG_LENGTH, NAN, INF, NOT_NUMERIC, OVERFLOW, TOO_LARGE, OUT_OF_RANGE,
+             ACTION_BEFORE_OBSERVATION, BAD_EVENT)
 MAX_MESSAGE_SIZE = 4096
 """Default limit on the elements of an input vector (a flood of 1e6-element messages must not grow memory)."""
 
@@ -290,7 +292,7 @@ class StabilityMonitor:
     def __init__(self, model, risk_config: RiskConfig | None = None, kreiss_every: int = 50,
                  detector: str = RhoPersistenceDetector.name, stale_timeout: float = 2.0,
                  action_diagnostics: bool = True, imag_tol: float = IMAG_TOL, calibration_file: str | None = None,
-                 max_message_size: int = MAX_MESSAGE_SIZE):
+                 max_message_size: int = MAX_MESSAGE_SIZE, observation_range=None):
         self.model = model
         self.calibration_file = calibration_file
         self.fast = model.fast
@@ -305,6 +307,7 @@ class StabilityMonitor:
         if isinstance(max_message_size, bool) or int(max_message_size) < 1:
             raise ValueError(f"max_message_size must be an int >= 1, got {max_message_size!r}")
         self.max_message_size = int(max_message_size)
+        self.observation_range = self._check_range(observation_range, self.obs_dim)
         self._low, self._high = self.fast.low, self.fast.high
         self.reset_counters()
         self._prev = np.array(model.reset_action, dtype=np.float64)
@@ -312,6 +315,7 @@ class StabilityMonitor:
         self._pending: Optional[tuple[np.ndarray, Optional[tuple[int, int]]]] = None
         self._episode: Optional[int] = None
         self._last_obs_tag: Optional[tuple[int, int]] = None
+        self._top_step: Optional[tuple[int, int]] = None  # the highest step tag seen in the current episode
         self.last_report: Optional[Report] = None
         self.last_residual = np.zeros(0)
         self.last_residual_norm = math.nan
@@ -327,6 +331,22 @@ class StabilityMonitor:
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
             raise ValueError(f"kreiss_every must be an int >= 0, got {n!r}")
         return int(n)
+
+    @staticmethod
+    def _check_range(rng, n: int):
+        """``None`` or (low, high): two length-n vectors with low <= high (+-inf allowed: no bound)."""
+        if rng is None:
+            return None
+        try:
+            low, high = (np.asarray(v, dtype=np.float64).reshape(-1) for v in rng)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"observation_range must be (low, high), two vectors of {n} numbers: {e}") from None
+        if low.size != n or high.size != n:
+            raise ValueError(f"observation_range needs {n} lows and {n} highs (the model's obs_dim), "
+                             f"got {low.size} and {high.size}")
+        if np.isnan(low).any() or np.isnan(high).any() or not (low <= high).all():
+            raise ValueError(f"observation_range must have low <= high in every dimension, got {low} / {high}")
+        return low, high
 
     @staticmethod
     def _check_stale_timeout(t) -> float:
@@ -362,11 +382,13 @@ class StabilityMonitor:
         self.counts = {"observations_received": 0, "observations_accepted": 0, "actions_received": 0,
                        "actions_accepted": 0, "duplicates": 0, "actions_clipped": 0,
                        "residuals": 0, "prev_action_mismatch": 0, "episodes": 0,
-                       "risk_raised": 0, "kreiss_computed": 0, "kreiss_errors": 0, "kreiss_skipped": 0}
+                       "risk_raised": 0, "kreiss_computed": 0, "kreiss_errors": 0, "kreiss_skipped": 0,
+                       "observations_missed": 0, "observations_out_of_order": 0}
         self.rejections = {"observation": {k: 0 for k in BAD_KINDS if k not in (ACTION_BEFORE_OBSERVATION, BAD_EVENT)},
-                           "action": {k: 0 for k in BAD_KINDS if k not in (OVERFLOW, BAD_EVENT)},
+                           "action": {k: 0 for k in BAD_KINDS if k not in (OVERFLOW, OUT_OF_RANGE, BAD_EVENT)},
                            "episode": {BAD_EVENT: 0}}
         self._bad_at_last_status = 0
+        self._status_prev = None  # (time, accepted observations) at the last status(): the evaluation rate
         self._bad = 0
         self._seq = 0
         self.kreiss_last_seq = 0
@@ -443,6 +465,19 @@ class StabilityMonitor:
         self._reset_prev()
         return True
 
+    def reset(self) -> None:
+        """Start afresh (the node's reset service): a_{t-1} back to the reset action, the detector's state,
+        the episode/step tracking, the last report and every counter cleared. Settings stay."""
+        self._reset_prev()
+        self.reset_counters()
+        self._episode = None
+        self._last_obs_tag = self._top_step = None
+        self.last_report = None
+        self.last_residual, self.last_residual_norm = np.zeros(0), math.nan
+        self.last_obs_time = self.last_action_time = None
+        self.last_rejection = None
+        self.kreiss_last = math.nan
+
     def _reset_prev(self) -> None:
         self._prev = np.array(self.model.reset_action, dtype=np.float64)
         self._prev_tag = None
@@ -471,15 +506,32 @@ class StabilityMonitor:
         o = self._validate(obs, self.obs_dim, "observation")
         if isinstance(o, Rejection):
             return o
+        if self.observation_range is not None:
+            low, high = self.observation_range
+            out = (o < low) | (o > high)
+            if out.any():
+                i = int(np.flatnonzero(out)[0])
+                return self._reject("observation", OUT_OF_RANGE, f"observation[{i}] = {o[i]:.6g} outside the "
+                                    f"plausible range [{low[i]:g}, {high[i]:g}]")
         if tag is not None:
             last = self._last_obs_tag
             if tag[0] != self._episode or (tag[1] == 0 and last is not None and last[0] == tag[0] and last[1] > 0):
                 # a new episode, or a restarted sim (step 0 again within the same episode number)
                 self._episode = tag[0]
                 self._reset_prev()
-            elif tag[1] > 0 and self._prev_tag != (tag[0], tag[1] - 1):
-                self.counts["prev_action_mismatch"] += 1
+            else:
+                top = self._top_step
+                if top is not None and top[0] == tag[0]:
+                    if tag[1] > top[1] + 1:  # steps that have not arrived (dropped on the way, or rejected)
+                        self.counts["observations_missed"] += tag[1] - top[1] - 1
+                    elif tag[1] < top[1]:  # one of them after all, late
+                        self.counts["observations_out_of_order"] += 1
+                        self.counts["observations_missed"] = max(0, self.counts["observations_missed"] - 1)
+                if tag[1] > 0 and self._prev_tag != (tag[0], tag[1] - 1):
+                    self.counts["prev_action_mismatch"] += 1
             self._last_obs_tag = tag
+            if self._top_step is None or self._top_step[0] != tag[0] or tag[1] > self._top_step[1]:
+                self._top_step = tag
         prev = self._prev
         with np.errstate(all="ignore"):
             k = self.fast.evaluate(o[None], prev[None], self.action_diagnostics)
@@ -622,6 +674,9 @@ class StabilityMonitor:
         bad = self.bad_input_count
         new_bad = bad - self._bad_at_last_status
         self._bad_at_last_status = bad
+        acc_now, prev = self.counts["observations_accepted"], self._status_prev
+        rate = (acc_now - prev[1]) / (float(now) - prev[0]) if prev is not None and float(now) > prev[0] else math.nan
+        self._status_prev = (float(now), acc_now)
         r = self.last_report
         age = math.inf if self.last_obs_time is None else float(now) - self.last_obs_time
         if self.last_obs_time is None:
@@ -656,6 +711,7 @@ class StabilityMonitor:
             ("manifold_gap", "nan" if r is None else repr(r.manifold_gap)),
             ("action_residual_norm", repr(self.last_residual_norm)),
             ("seconds_since_observation", f"{age:.3f}" if math.isfinite(age) else "inf"),
+            ("evaluation_rate_hz", f"{rate:.1f}"),
             ("bad_input_count", str(bad)),
         ]
         vals += [(k, str(v)) for k, v in c.items()]

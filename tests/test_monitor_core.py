@@ -334,3 +334,64 @@ def test_oversized_messages_are_refused_before_they_are_copied(model):
     assert isinstance(r, Rejection) and r.kind == "too_large"
     with pytest.raises(ValueError, match="max_message_size"):
         StabilityMonitor(model, max_message_size=0)
+
+
+# --- plausible ranges, sequence gaps, reset, evaluation rate ---------------------------------------------------
+def test_observation_outside_plausible_range_is_rejected_not_evaluated(model):
+    low, high = [-1.0, -1.0, -8.0], [1.0, 1.0, 8.0]
+    mon = StabilityMonitor(model, kreiss_every=0, observation_range=(low, high))
+    r = mon.on_observation([0.5, 0.2, 8.5], 0.0)
+    assert isinstance(r, Rejection) and r.kind == "out_of_range"
+    assert "observation[2] = 8.5" in r.detail
+    assert mon.rejections["observation"]["out_of_range"] == 1 and mon.bad_input_count == 1
+    assert mon.last_report is None and mon.counts["observations_accepted"] == 0
+    edge = [1.0, -1.0, 8.0]  # on the bounds: inside
+    r = mon.on_observation(edge, 0.1)
+    assert isinstance(r, Report) and r.seq == 1
+    want = np.abs(np.linalg.eigvals(np.eye(3) + _ref_A(model, edge, model.reset_action))).max()
+    assert r.spectral_radius == pytest.approx(want, abs=1e-12)
+    st = dict(mon.status(0.2).values)
+    assert st["rejected_observation_out_of_range"] == "1"
+
+
+@pytest.mark.parametrize("rng_", [([0, 0], [1, 1, 1]), ([0, 0, 2], [1, 1, 1]), ([0, np.nan, 0], [1, 1, 1]), "ab"])
+def test_bad_plausible_range_refused(model, rng_):
+    with pytest.raises(ValueError, match="observation_range"):
+        StabilityMonitor(model, observation_range=rng_)
+
+
+def test_step_tags_count_missed_and_out_of_order_observations(model):
+    mon = StabilityMonitor(model, kreiss_every=0)
+    o = [0.1, 0.2, 0.3]
+    for step in (0, 1, 4, 5, 3, 9):
+        mon.on_observation(o, float(step), tag=(7, step))
+    # steps 2, 3 missing at 4; 3 arrives late (out of order, no longer missing); 6, 7, 8 missing at 9
+    assert mon.counts["observations_missed"] == 2 - 1 + 3
+    assert mon.counts["observations_out_of_order"] == 1
+    mon.on_observation(o, 10.0, tag=(8, 3))  # a new episode joined at step 3: nothing missed within an episode
+    mon.on_observation(o, 11.0, tag=(8, 4))
+    assert mon.counts["observations_missed"] == 4
+
+
+def test_reset_clears_previous_action_detector_and_counters(model):
+    mon = StabilityMonitor(model, kreiss_every=0, risk_config=RiskConfig(0.0, 0.0, 1, 1))
+    o = np.array([0.3, -0.4, 1.0])
+    mon.on_observation(o, 0.0, tag=(0, 0))
+    mon.on_action([1.7], 0.01, tag=(0, 0))
+    mon.on_observation([np.nan, 0, 0], 0.02)
+    assert mon.detector.at_risk and mon.counts["observations_accepted"] == 1 and mon.bad_input_count == 1
+    mon.reset()
+    assert mon.bad_input_count == 0 and mon.counts["observations_accepted"] == 0 and not mon.detector.at_risk
+    assert mon.status(0.03).level == STALE
+    r = mon.on_observation(o, 0.04, tag=(0, 1))  # a_{t-1} is the reset action again, not 1.7
+    np.testing.assert_array_equal(r.prev_action, model.reset_action)
+    assert r.seq == 1 and mon.counts["episodes"] == 1  # the episode tracking restarted: joined at step 1
+
+
+def test_status_reports_evaluation_rate(model):
+    mon = StabilityMonitor(model, kreiss_every=0)
+    assert dict(mon.status(0.0).values)["evaluation_rate_hz"] == "nan"
+    for i in range(10):
+        mon.on_observation([0.1, 0.2, 0.3], 0.1 * i)
+    assert dict(mon.status(2.0).values)["evaluation_rate_hz"] == "5.0"
+    assert dict(mon.status(3.0).values)["evaluation_rate_hz"] == "0.0"

@@ -38,19 +38,34 @@ def describe(description: str, *, fmin=None, fmax=None, imin=None, imax=None, re
     return d
 
 
-def qos(reliability: str, depth: int):
-    """QoS profile from parameter values: 'reliable' or 'best_effort', KEEP_LAST depth."""
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+def qos(reliability: str, depth: int, durability: str = "volatile"):
+    """QoS profile from parameter values: 'reliable' or 'best_effort', KEEP_LAST depth, durability
+    'volatile' or 'transient_local' (late joiners get the last ``depth`` messages)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     rel = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}.get(reliability)
     if rel is None:
         raise StartupError(f"qos_reliability must be 'reliable' or 'best_effort', got {reliability!r}")
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(depth), reliability=rel)
+    dur = {"volatile": DurabilityPolicy.VOLATILE, "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}[durability]
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(depth), reliability=rel, durability=dur)
 
 
-def declare_model_parameters(node, description: str) -> None:
+def qos_overrides():
+    """rclpy's standard QoS override parameters (``qos_overrides.<topic>.<publisher|subscription>.<policy>``,
+    set at start with -p or a params file) for a publisher or subscription: they win over our defaults."""
+    from rclpy.qos_overriding_options import QoSOverridingOptions
+    return QoSOverridingOptions.with_default_policies()
+
+
+def steady_clock():
+    """A steady clock for timers and timeouts: with use_sim_time a dead sim freezes ROS time, not this."""
+    from rclpy.clock import Clock, ClockType
+    return Clock(clock_type=ClockType.STEADY_TIME)
+
+
+def declare_model_parameters(node, description: str, model_read_only: bool = True) -> None:
     """model_file and the two expected dimensions, shared by the monitor and the controller."""
     P = node.declare_parameter
-    P("model_file", "", describe(description, read_only=True))
+    P("model_file", "", describe(description, read_only=model_read_only))
     P("expected_obs_dim", 0, describe("Refuse a model whose obs_dim differs (0: accept any).",
                                       imin=0, imax=100000, read_only=True))
     P("expected_action_dim", 0, describe("Refuse a model whose action_dim differs (0: accept any).",

@@ -16,7 +16,7 @@ from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from . import (declare_model_parameters, describe, fill_array, load_model_from_parameters, main_exit, msg_tag,
-               qos, spin_main)
+               qos, qos_overrides, spin_main)
 
 
 class ControllerNode(Node):
@@ -27,7 +27,10 @@ class ControllerNode(Node):
         P("observation_topic", "salsa/observation", describe("Subscribed observations.", read_only=True))
         P("action_topic", "salsa/action", describe("Published actions.", read_only=True))
         P("episode_topic", "salsa/episode", describe("Episode events; RESET resets a_{t-1}.", read_only=True))
-        P("qos_depth", 10, describe("KEEP_LAST depth (reliable).", imin=1, imax=10000, read_only=True))
+        P("qos_reliability", "best_effort", describe("Observation subscription: best_effort (default: accepts "
+                                                     "best-effort and reliable publishers) or reliable.",
+                                                     additional_constraints="reliable | best_effort", read_only=True))
+        P("qos_depth", 10, describe("KEEP_LAST depth.", imin=1, imax=10000, read_only=True))
         g = lambda n: self.get_parameter(n).value  # noqa: E731
         self.executor_kind = "single"
         self.model = load_model_from_parameters(self)
@@ -39,9 +42,11 @@ class ControllerNode(Node):
         self.rejected = 0
         from salsa_msgs.msg import EpisodeEvent
         q = qos("reliable", g("qos_depth"))
-        self.pub = self.create_publisher(Float64MultiArray, g("action_topic"), q)
-        self.create_subscription(Float64MultiArray, g("observation_topic"), self._on_observation, q)
-        self.create_subscription(EpisodeEvent, g("episode_topic"), self._on_episode, q)
+        ov = qos_overrides()
+        self.pub = self.create_publisher(Float64MultiArray, g("action_topic"), q, qos_overriding_options=ov)
+        self.create_subscription(Float64MultiArray, g("observation_topic"), self._on_observation,
+                                 qos(g("qos_reliability"), g("qos_depth")), qos_overriding_options=ov)
+        self.create_subscription(EpisodeEvent, g("episode_topic"), self._on_episode, q, qos_overriding_options=ov)
         self.get_logger().info(f"controlling with model {self.model.model_id} ({self.model.metadata.get('env_id')})")
 
     def _reset(self, episode) -> None:
@@ -56,7 +61,7 @@ class ControllerNode(Node):
         obs = np.asarray(msg.data, dtype=np.float64)
         if obs.size != self.model.obs_dim or not np.all(np.isfinite(obs)):
             self.rejected += 1
-            self.get_logger().warn(f"rejected observation of {obs.size} values (expected {self.model.obs_dim} "
+            self.get_logger().warning(f"rejected observation of {obs.size} values (expected {self.model.obs_dim} "
                                    f"finite); {self.rejected} so far", throttle_duration_sec=5.0)
             return
         tag = msg_tag(msg)

@@ -10,22 +10,38 @@ observation it publishes, in this order:
 * ``<output_prefix>/report`` (salsa_msgs/StabilityReport): everything, incl. the predicted action;
 
 and ``/diagnostics`` (DiagnosticArray) at ``diagnostics_rate`` Hz: OK / WARN /
-ERROR (at risk) / STALE (no input for ``stale_timeout`` s), with figures and counters.
+ERROR (at risk) / STALE (no input for ``stale_timeout`` s, on a steady clock), with
+figures and counters; ``<output_prefix>/eigenvalue_markers`` (visualization_msgs/MarkerArray)
+at ``marker_rate`` Hz: the eigenvalues of I + A_t against the unit circle, for RViz and Foxglove.
+
+QoS: the inputs are subscribed best-effort by default (sensor-data style), so best-effort and
+reliable publishers both reach the monitor; at_risk is reliable + transient-local depth 1 (a late
+subscriber gets the current flag). Every publisher and subscription takes rclpy's standard
+``qos_overrides.<topic>.<publisher|subscription>.<policy>`` parameters.
+
+Services: ``~/reset`` (std_srvs/Trigger) clears a_{t-1}, the detector's state and the
+counters. ``model_file`` is writable: setting it loads and checks the new model (dimensions,
+calibration) and swaps it in, or refuses with the reason.
 
 Run: ``ros2 run salsa_ros monitor --ros-args -p model_file:=model.npz`` (or
 ``--params-file config/pendulum.yaml``).
 """
 from __future__ import annotations
 
+import math
+import time
+
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 
 from ..monitor_core import LEVEL_NAMES, MonitorPipeline, Rejection, StabilityMonitor, available_detectors
 from ..risk import RiskConfig
 from . import (StartupError, as_array, declare_model_parameters, describe, fill_array, load_model_from_parameters,
-               main_exit, msg_tag, qos, spin_main)
+               main_exit, msg_tag, qos, qos_overrides, spin_main, steady_clock)
 
 #: poll period for Kreiss results while a report is held
 _FLUSH_PERIOD_S = 0.002
@@ -39,15 +55,19 @@ class MonitorNode(Node):
     def __init__(self):
         super().__init__("monitor")
         P = self.declare_parameter
-        declare_model_parameters(self, "Path of the salsa_ros model file (.npz) to monitor.")
+        declare_model_parameters(self, "Path of the salsa_ros model file (.npz) to monitor. Writable: a new "
+                                       "path is loaded, checked (dimensions, calibration) and swapped in.",
+                                 model_read_only=False)
         P("observation_topic", "salsa/observation", describe("Observations s_t (Float64MultiArray).", read_only=True))
         P("action_topic", "salsa/action", describe("Executed actions a_t (Float64MultiArray).", read_only=True))
         P("episode_topic", "salsa/episode", describe("Episode events (salsa_msgs/EpisodeEvent); a reset "
                                                       "sets a_{t-1} to the model's reset action.", read_only=True))
         P("output_prefix", "salsa", describe("Namespace of spectral_radius, eig_imag, at_risk and report.",
                                               read_only=True))
-        P("qos_reliability", "reliable", describe("Input subscriptions: reliable or best_effort.",
-                                                  additional_constraints="reliable | best_effort", read_only=True))
+        P("qos_reliability", "best_effort", describe("Input subscriptions: best_effort (default: accepts best-effort "
+                                                     "and reliable publishers) or reliable (then only reliable "
+                                                     "publishers match). qos_overrides.* parameters win.",
+                                                     additional_constraints="reliable | best_effort", read_only=True))
         P("qos_depth", 100, describe("KEEP_LAST depth of subscriptions and publishers. Deep by default: when "
                                      "the loop outpaces the monitor for a moment, queued observations are "
                                      "evaluated late rather than dropped.", imin=1, imax=10000,
@@ -69,6 +89,16 @@ class MonitorNode(Node):
         P("action_diagnostics", True, describe("Compute the action-Jacobian radius and manifold gap per step."))
         P("max_message_size", 4096, describe("Input vectors with more elements are rejected (too_large) before "
                                              "they are copied.", imin=1, imax=10000000, read_only=True))
+        P("observation_low", Parameter.Type.DOUBLE_ARRAY,
+          describe("Plausible range of s_t: lower bound per dimension (.inf / -.inf: none); observations "
+                   "outside it are rejected as out_of_range (a sensor fault, not instability). Unset: no check.",
+                   read_only=True))
+        P("observation_high", Parameter.Type.DOUBLE_ARRAY,
+          describe("Plausible range of s_t: upper bound per dimension (see observation_low).", read_only=True))
+        P("marker_rate", 5.0, describe("Rate of the eigenvalue MarkerArray (I + A_t against the unit circle), Hz; "
+                                       "0: off.", fmin=0.0, fmax=100.0, read_only=True))
+        P("marker_frame_id", "salsa_eigenplane", describe("frame_id of the eigenvalue markers (x: Re, y: Im).",
+                                                          read_only=True))
         P("diagnostics_rate", 1.0, describe("/diagnostics publication rate, Hz.", fmin=0.01, fmax=100.0))
         P("stale_timeout", 2.0, describe("Seconds without an observation before diagnostics turn STALE.",
                                          fmin=0.01, fmax=3600.0))
@@ -82,25 +112,42 @@ class MonitorNode(Node):
         if self.executor_kind not in ("single", "events"):
             raise StartupError(f"executor must be 'single' or 'events', got {self.executor_kind!r}")
         model = load_model_from_parameters(self)
-        self.core = StabilityMonitor(model, self._risk_config({}), kreiss_every=g("kreiss_every"),
-                                     detector=g("detector"), stale_timeout=g("stale_timeout"),
-                                     action_diagnostics=g("action_diagnostics"),
-                                     calibration_file=g("calibration_file") or None,
-                                     max_message_size=g("max_message_size"))
+        self._obs_range = self._observation_range(model.obs_dim)
+        self.core = self._make_core(model, {})
+        self.messages_lost = 0
         in_qos = qos(g("qos_reliability"), g("qos_depth"))
         out_qos = qos("reliable", g("qos_depth"))
+        ov = qos_overrides()
+        lost = SubscriptionEventCallbacks(message_lost=self._on_message_lost)
         pre = g("output_prefix").rstrip("/")
-        self.pub_rho = self.create_publisher(Float64, f"{pre}/spectral_radius", out_qos)
-        self.pub_imag = self.create_publisher(Float64MultiArray, f"{pre}/eig_imag", out_qos)
-        self.pub_risk = self.create_publisher(Bool, f"{pre}/at_risk", out_qos)
+        self.pub_rho = self.create_publisher(Float64, f"{pre}/spectral_radius", out_qos, qos_overriding_options=ov)
+        self.pub_imag = self.create_publisher(Float64MultiArray, f"{pre}/eig_imag", out_qos, qos_overriding_options=ov)
+        self.pub_risk = self.create_publisher(Bool, f"{pre}/at_risk", qos("reliable", 1, "transient_local"),
+                                              qos_overriding_options=ov)
         from salsa_msgs.msg import EpisodeEvent, StabilityReport
         self._Report = StabilityReport
-        self.pub_report = self.create_publisher(StabilityReport, f"{pre}/report", out_qos)
+        self.pub_report = self.create_publisher(StabilityReport, f"{pre}/report", out_qos, qos_overriding_options=ov)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos("reliable", 10))
-        self.create_subscription(Float64MultiArray, g("observation_topic"), self._on_observation, in_qos)
-        self.create_subscription(Float64MultiArray, g("action_topic"), self._on_action, in_qos)
-        self.create_subscription(EpisodeEvent, g("episode_topic"), self._on_episode, qos("reliable", 10))
-        self._diag_timer = self.create_timer(1.0 / g("diagnostics_rate"), self._publish_diagnostics)
+        self.create_subscription(Float64MultiArray, g("observation_topic"), self._on_observation, in_qos,
+                                 qos_overriding_options=ov, event_callbacks=lost)
+        self.create_subscription(Float64MultiArray, g("action_topic"), self._on_action, in_qos,
+                                 qos_overriding_options=ov, event_callbacks=lost)
+        # volatile: matches volatile and transient-local event publishers alike (the sim's is transient-local)
+        self.create_subscription(EpisodeEvent, g("episode_topic"), self._on_episode, qos("reliable", 10),
+                                 qos_overriding_options=ov, event_callbacks=lost)
+        self._steady = steady_clock()  # timers and staleness: a frozen /clock (use_sim_time) must not stop them
+        self._diag_timer = self.create_timer(1.0 / g("diagnostics_rate"), self._publish_diagnostics,
+                                             clock=self._steady)
+        from std_srvs.srv import Trigger
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.pub_markers = None
+        self._marker_seq = 0
+        if g("marker_rate") > 0:
+            from visualization_msgs.msg import MarkerArray
+            self.pub_markers = self.create_publisher(MarkerArray, f"{pre}/eigenvalue_markers", qos("reliable", 1),
+                                                     qos_overriding_options=ov)
+            self.create_timer(1.0 / g("marker_rate"), self._publish_markers, clock=self._steady)
+        self._duplicate_name = ""
         self.recorder = None
         self.recording_error = ""
         if g("record_path"):
@@ -127,10 +174,12 @@ class MonitorNode(Node):
         # flushed by the next observation or by this timer, which runs only while something is held.
         self.pipeline = MonitorPipeline(self.core, on_fast=self._publish_fast, on_report=self._emit,
                                         on_action=self._record_action)
-        self._flush_timer = self.create_timer(_FLUSH_PERIOD_S, self._on_flush_timer)
+        self._flush_timer = self.create_timer(_FLUSH_PERIOD_S, self._on_flush_timer, clock=self._steady)
         self._flush_timer.cancel()
         self._last_level = None
+        self._pending_core = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
         self.get_logger().info(f"monitoring model {model.model_id} ({model.metadata.get('env_id')}, "
                                f"obs_dim={model.obs_dim}, action_dim={model.action_dim}, h={model.latent_dim}) "
                                f"on {g('observation_topic')} / {g('action_topic')}, detector {g('detector')}")
@@ -141,30 +190,90 @@ class MonitorNode(Node):
         return RiskConfig(float(v("raise_threshold")), float(v("clear_threshold")),
                           int(v("raise_steps")), int(v("clear_steps")))
 
+    def _observation_range(self, obs_dim: int):
+        """(low, high) from observation_low/high, or None when both are unset."""
+        low, high = (self.get_parameter_or(n, Parameter(n, value=None)).value for n in ("observation_low",
+                                                                                         "observation_high"))
+        if low is None and high is None:
+            return None
+        low, high = list(low or []), list(high or [])
+        if len(low) != obs_dim or len(high) != obs_dim:
+            raise StartupError(f"observation_low/high need {obs_dim} values each (the model's obs_dim), "
+                               f"got {len(low)} and {len(high)}")
+        return low, high
+
+    def _make_core(self, model, new: dict) -> StabilityMonitor:
+        """A StabilityMonitor of ``model`` with the current parameters updated by ``new``; raises on a bad one."""
+        v = lambda n: new[n] if n in new else self.get_parameter(n).value  # noqa: E731
+        return StabilityMonitor(model, self._risk_config(new), kreiss_every=v("kreiss_every"),
+                                detector=v("detector"), stale_timeout=v("stale_timeout"),
+                                action_diagnostics=v("action_diagnostics"),
+                                calibration_file=v("calibration_file") or None,
+                                max_message_size=v("max_message_size"), observation_range=self._obs_range)
+
     def _on_set_parameters(self, params) -> SetParametersResult:
+        """Validate only (rclpy: no side effects here); _on_parameters_set applies what passed."""
         new = {p.name: p.value for p in params if p.name in _RUNTIME}
+        self._pending_core = None
+        if "model_file" in {p.name for p in params}:
+            path = next(p.value for p in params if p.name == "model_file")
+            try:
+                from ..model_file import load_model
+                model = load_model(path, expected_obs_dim=self.core.obs_dim, expected_action_dim=self.core.action_dim)
+                self._pending_core = self._make_core(model, new)
+            except Exception as e:  # noqa: BLE001 - ModelFileError, a calibration made for another model, ...
+                return SetParametersResult(successful=False, reason=f"model_file {path!r} refused: {e}")
+            return SetParametersResult(successful=True)
         if not new:
             return SetParametersResult(successful=True)
         try:
             cfg = self._risk_config(new)
-            self.core.reconfigure(risk_config=cfg, kreiss_every=new.get("kreiss_every"),
-                                  detector=new.get("detector"), stale_timeout=new.get("stale_timeout"),
-                                  action_diagnostics=new.get("action_diagnostics"))
+            cfg.validate()
+            StabilityMonitor._check_kreiss_every(new.get("kreiss_every", 0))
+            StabilityMonitor._check_stale_timeout(new.get("stale_timeout", 1.0))
+            if new.get("detector", self.core.detector.name) != self.core.detector.name:
+                self._make_core(self.core.model, new)  # builds (and so checks) the detector and its calibration
         except (ValueError, TypeError) as e:
             return SetParametersResult(successful=False, reason=str(e))
-        if "diagnostics_rate" in new:
-            self.destroy_timer(self._diag_timer)
-            self._diag_timer = self.create_timer(1.0 / float(new["diagnostics_rate"]), self._publish_diagnostics)
-        self.get_logger().info("reconfigured: " + ", ".join(f"{k}={v}" for k, v in sorted(new.items())))
         return SetParametersResult(successful=True)
 
-    # --- callbacks ---------------------------------------------------------------------------------------------
-    def _now(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+    def _on_parameters_set(self, params) -> None:
+        names = {p.name for p in params}
+        if self._pending_core is not None:
+            core, self._pending_core = self._pending_core, None
+            self.pipeline.flush(wait=0.5)  # reports of the old model go out first
+            old = self.core.model_id
+            self.core = self.pipeline.monitor = core
+            self.get_logger().info(f"model_file {self.get_parameter('model_file').value}: now monitoring model "
+                                   f"{core.model_id} (was {old})")
+            return
+        new = {p.name: p.value for p in params if p.name in _RUNTIME}
+        if not new:
+            return
+        self.core.reconfigure(risk_config=self._risk_config({}), kreiss_every=new.get("kreiss_every"),
+                              detector=new.get("detector"), stale_timeout=new.get("stale_timeout"),
+                              action_diagnostics=new.get("action_diagnostics"))
+        if "diagnostics_rate" in names:
+            self.destroy_timer(self._diag_timer)
+            self._diag_timer = self.create_timer(1.0 / float(new["diagnostics_rate"]), self._publish_diagnostics,
+                                                 clock=self._steady)
+        self.get_logger().info("reconfigured: " + ", ".join(f"{k}={v}" for k, v in sorted(new.items())))
 
+    def _on_reset(self, request, response):
+        self.pipeline.flush(wait=0.5)
+        self.core.reset()
+        self.messages_lost = 0
+        response.success, response.message = True, "a_{t-1}, detector state and counters reset"
+        self.get_logger().info("reset by service call")
+        return response
+
+    def _on_message_lost(self, info) -> None:
+        self.messages_lost += int(info.total_count_change)
+
+    # --- callbacks ---------------------------------------------------------------------------------------------
     def _on_observation(self, msg: Float64MultiArray) -> None:
-        stamp = self.get_clock().now()
-        r = self.pipeline.observation(msg.data, stamp.nanoseconds * 1e-9, msg_tag(msg), (stamp, msg))
+        stamp = self.get_clock().now()  # ROS time (sim time with use_sim_time): the report's header stamp
+        r = self.pipeline.observation(msg.data, time.monotonic(), msg_tag(msg), (stamp, msg))
         if isinstance(r, Rejection):
             return self._rejected(r)
         if (self.pipeline.held or self.pipeline.waiting) and self._flush_timer.is_canceled():
@@ -243,7 +352,7 @@ class MonitorNode(Node):
         return m
 
     def _on_action(self, msg: Float64MultiArray) -> None:
-        r = self.pipeline.action(msg.data, self._now(), msg_tag(msg), msg)
+        r = self.pipeline.action(msg.data, time.monotonic(), msg_tag(msg), msg)
         if isinstance(r, Rejection):
             self._rejected(r)
 
@@ -285,12 +394,18 @@ class MonitorNode(Node):
     # --- diagnostics -------------------------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
         now = self.get_clock().now()
-        h = self.core.status(now.nanoseconds * 1e-9)
+        h = self.core.status(time.monotonic())  # staleness on the steady clock the core's stamps use
         level, message, values = h.level, h.message, list(h.values)
+        values.append(("input_messages_lost", str(self.messages_lost)))  # the middleware's message_lost events
         if getattr(self, "recording_error", ""):
             level = max(level, 1)
             message += f"; recording stopped ({self.recording_error})"
             values.append(("recording_error", self.recording_error))
+        dup = self._check_duplicate_name()
+        if dup:
+            level = max(level, 2)
+            message = f"{dup}; {message}"
+            values.append(("duplicate_node_name", dup))
         st = DiagnosticStatus(level=bytes([level]), name=f"{self.get_fully_qualified_name()}: SALSA stability",
                               message=message, hardware_id=self.core.model_id,
                               values=[KeyValue(key=k, value=v) for k, v in values])
@@ -304,6 +419,57 @@ class MonitorNode(Node):
             else:
                 self.get_logger().warning(text)
             self._last_level = h.level
+
+    def _check_duplicate_name(self) -> str:
+        """Another node with this fully qualified name in the graph: its parameters, services and diagnostics
+        would be confused with ours. Checked at every diagnostics tick (discovery takes a moment)."""
+        me = (self.get_name(), self.get_namespace())
+        n = sum(1 for x in self.get_node_names_and_namespaces() if tuple(x) == me)
+        if n <= 1:
+            return ""
+        text = (f"{n} nodes are named {self.get_fully_qualified_name()}: start each monitor with its own name "
+                f"or namespace (-r __node:=NAME or -r __ns:=/ROBOT)")
+        if text != self._duplicate_name:
+            self.get_logger().error(text)
+        self._duplicate_name = text
+        return text
+
+    def _publish_markers(self) -> None:
+        r = self.core.last_report
+        if r is None or r.seq == self._marker_seq:
+            return
+        self._marker_seq = r.seq
+        self.pub_markers.publish(eigenvalue_markers(r.eigenvalues, self.get_parameter("marker_frame_id").value,
+                                                    self.get_clock().now().to_msg(), r.spectral_radius))
+
+
+def eigenvalue_markers(eigenvalues, frame_id: str, stamp, rho: float = math.nan):
+    """visualization_msgs/MarkerArray: the unit circle (id 0), the eigenvalues of I + A_t as spheres in the
+    complex plane (id 1; x = Re, y = Im; red outside the circle, green inside) and a text label (id 2)."""
+    from geometry_msgs.msg import Point
+    from std_msgs.msg import ColorRGBA
+    from visualization_msgs.msg import Marker, MarkerArray
+    ns = "salsa_eigenvalues"
+    circle = Marker(ns=ns, id=0, type=Marker.LINE_STRIP, action=Marker.ADD, frame_locked=False)
+    circle.scale.x = 0.01
+    circle.color = ColorRGBA(r=0.6, g=0.6, b=0.6, a=1.0)
+    circle.points = [Point(x=math.cos(2 * math.pi * k / 64), y=math.sin(2 * math.pi * k / 64)) for k in range(65)]
+    circle.pose.orientation.w = 1.0
+    eig = Marker(ns=ns, id=1, type=Marker.SPHERE_LIST, action=Marker.ADD)
+    eig.scale.x = eig.scale.y = eig.scale.z = 0.06
+    eig.pose.orientation.w = 1.0
+    for lam in eigenvalues:
+        eig.points.append(Point(x=float(lam.real), y=float(lam.imag)))
+        outside = abs(lam) > 1.0
+        eig.colors.append(ColorRGBA(r=1.0 if outside else 0.1, g=0.2 if outside else 0.8, b=0.1, a=1.0))
+    text = Marker(ns=ns, id=2, type=Marker.TEXT_VIEW_FACING, action=Marker.ADD, text=f"rho(I+A) = {rho:.4f}")
+    text.pose.position.x, text.pose.position.y = 0.0, 1.25
+    text.pose.orientation.w = 1.0
+    text.scale.z = 0.12
+    text.color = ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0)
+    for m in (circle, eig, text):
+        m.header.frame_id, m.header.stamp = frame_id, stamp
+    return MarkerArray(markers=[circle, eig, text])
 
 
 def main(args=None) -> int:

@@ -31,7 +31,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 
 from ..faults import FaultInjector, FaultSchedule
 from ..monitor_core import make_tag
-from . import StartupError, describe, fill_array, main_exit, msg_tag, qos, spin_main
+from . import StartupError, describe, fill_array, main_exit, msg_tag, qos, qos_overrides, spin_main
 
 _FAULT_PARAMS = ("fault_zero_action", "fault_param_changes", "fault_action_gain", "fault_action_bias",
                  "fault_obs_noise_std", "fault_episodes")
@@ -83,7 +83,12 @@ class SimNode(Node):
         P("record_path", "", describe("Record s_t, the executed a_t and episode events to this MCAP file "
                                       "(*.mcap) or rosbag2 bag directory (other names); '' = off.",
                                       read_only=True))
-        P("qos_depth", 10, describe("KEEP_LAST depth (reliable) of all topics.", imin=1, imax=10000, read_only=True))
+        P("qos_depth", 10, describe("KEEP_LAST depth (reliable) of all topics. Episode events are also "
+                                    "transient-local: a late subscriber asking for it gets the last qos_depth.",
+                                    imin=1, imax=10000, read_only=True))
+        P("publish_clock", False, describe("Publish the environment's time (steps x dt) on /clock "
+                                           "(rosgraph_msgs/Clock), for nodes run with use_sim_time:=true.",
+                                           read_only=True))
         P("fault_zero_action", "", describe("Zero-action intervals, 'START:END, ...' in steps ([start, end)).",
                                             additional_constraints="e.g. 120:160, 300:310"))
         P("fault_param_changes", "", describe("Physical parameter changes, 'NAME=VALUE@STEP, ...' "
@@ -125,10 +130,21 @@ class SimNode(Node):
         q = qos("reliable", g("qos_depth"))
         from salsa_msgs.msg import EpisodeEvent
         self._Event = EpisodeEvent
-        self.pub_obs = self.create_publisher(Float64MultiArray, g("observation_topic"), q)
-        self.pub_reward = self.create_publisher(Float64, g("reward_topic"), q)
-        self.pub_event = self.create_publisher(EpisodeEvent, g("episode_topic"), q)
-        self.create_subscription(Float64MultiArray, g("action_topic"), self._on_action, q)
+        ov = qos_overrides()
+        self.pub_obs = self.create_publisher(Float64MultiArray, g("observation_topic"), q, qos_overriding_options=ov)
+        self.pub_reward = self.create_publisher(Float64, g("reward_topic"), q, qos_overriding_options=ov)
+        self.pub_event = self.create_publisher(EpisodeEvent, g("episode_topic"),
+                                               qos("reliable", g("qos_depth"), "transient_local"),
+                                               qos_overriding_options=ov)
+        self.create_subscription(Float64MultiArray, g("action_topic"), self._on_action, q, qos_overriding_options=ov)
+        base = self.env.unwrapped
+        self.dt = float(getattr(base, "dt", None) or getattr(base, "tau", None) or 1.0 / g("rate_hz"))
+        self.total_steps = 0
+        self.pub_clock = None
+        if g("publish_clock"):
+            from rosgraph_msgs.msg import Clock
+            self._Clock = Clock
+            self.pub_clock = self.create_publisher(Clock, "/clock", qos("reliable", 10))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.done = False
         self.episode = -1
@@ -137,10 +153,12 @@ class SimNode(Node):
         self._nominal: dict = {}
         self.recorder = None
         if g("record_path"):
-            from ..recording import RunRecorder
-            base = self.env.unwrapped
+            from ..recording import RunRecorder, free_path
+            path = free_path(g("record_path"))  # never over an existing bag: a new name instead
+            if str(path) != g("record_path"):
+                self.get_logger().warning(f"record_path {g('record_path')} exists; recording to {path}")
             self.recorder = RunRecorder(
-                g("record_path"), overwrite=True,
+                path,
                 topics={k: self.resolve_topic_name(g(f"{k}_topic")) for k in ("observation", "action", "episode")},
                 metadata={"env_id": g("env_id"), "env_kwargs": g("env_kwargs"), "seed": str(g("seed")),
                           "dt": str(getattr(base, "dt", getattr(base, "tau", "")))})  # env seconds per step
@@ -204,7 +222,15 @@ class SimNode(Node):
         self.injector.start_episode(self.episode)
         self.held = self.default_action.copy()
         self._event(self._Event.RESET)
+        self._publish_clock()
         self._publish_obs(obs)
+
+    def _publish_clock(self) -> None:
+        if self.pub_clock is not None:
+            ns = int(round(self.total_steps * self.dt * 1e9))
+            m = self._Clock()
+            m.clock.sec, m.clock.nanosec = divmod(ns, 1_000_000_000)
+            self.pub_clock.publish(m)
 
     def _publish_obs(self, obs) -> None:
         o = self.injector.observation(np.asarray(obs, dtype=np.float64).reshape(-1), self.step)
@@ -224,13 +250,15 @@ class SimNode(Node):
                 set_env_params(self.env, changes)
                 self.get_logger().info(f"episode {self.episode} step {self.step}: set {changes}")
             except (ValueError, TypeError) as e:
-                self.get_logger().warn(f"cannot set {changes}: {e}", throttle_duration_sec=5.0)
+                self.get_logger().warning(f"cannot set {changes}: {e}", throttle_duration_sec=5.0)
         a = np.clip(self.injector.action(action, self.step), self.low, self.high)
         if self.recorder is not None:  # the executed action, after faults and clipping
             self.recorder.action(self.get_clock().now().nanoseconds, a, label=make_tag(self.episode, self.step))
         obs, reward, terminated, truncated, _ = self.env.step(a.reshape(self.action_shape).astype(
             self.env.action_space.dtype))
         self.step += 1
+        self.total_steps += 1
+        self._publish_clock()
         self.ret += float(reward)
         self.pub_reward.publish(Float64(data=float(reward)))
         if terminated or truncated:
@@ -249,7 +277,7 @@ class SimNode(Node):
         a = np.asarray(msg.data, dtype=np.float64)
         if a.size != self.action_dim or not np.all(np.isfinite(a)):
             self.rejected += 1
-            self.get_logger().warn(f"rejected action of {a.size} values (expected {self.action_dim} finite); "
+            self.get_logger().warning(f"rejected action of {a.size} values (expected {self.action_dim} finite); "
                                    f"{self.rejected} so far", throttle_duration_sec=5.0)
             return None
         return a
