@@ -41,12 +41,12 @@ class ControllerNode(Node):
         self._last_action = None
         self.rejected = 0
         from salsa_msgs.msg import EpisodeEvent
-        q = qos("reliable", g("qos_depth"))
+        q = lambda: qos("reliable", g("qos_depth"))  # noqa: E731 - fresh per endpoint: overrides apply in place
         ov = qos_overrides()
-        self.pub = self.create_publisher(Float64MultiArray, g("action_topic"), q, qos_overriding_options=ov)
+        self.pub = self.create_publisher(Float64MultiArray, g("action_topic"), q(), qos_overriding_options=ov)
         self.create_subscription(Float64MultiArray, g("observation_topic"), self._on_observation,
                                  qos(g("qos_reliability"), g("qos_depth")), qos_overriding_options=ov)
-        self.create_subscription(EpisodeEvent, g("episode_topic"), self._on_episode, q, qos_overriding_options=ov)
+        self.create_subscription(EpisodeEvent, g("episode_topic"), self._on_episode, q(), qos_overriding_options=ov)
         self.get_logger().info(f"controlling with model {self.model.model_id} ({self.model.metadata.get('env_id')})")
 
     def _reset(self, episode) -> None:

@@ -115,22 +115,23 @@ class MonitorNode(Node):
         self._obs_range = self._observation_range(model.obs_dim)
         self.core = self._make_core(model, {})
         self.messages_lost = 0
-        in_qos = qos(g("qos_reliability"), g("qos_depth"))
-        out_qos = qos("reliable", g("qos_depth"))
+        # a fresh profile per endpoint: rclpy applies qos_overrides to the profile object in place
+        in_qos = lambda: qos(g("qos_reliability"), g("qos_depth"))  # noqa: E731
+        out_qos = lambda: qos("reliable", g("qos_depth"))  # noqa: E731
         ov = qos_overrides()
         lost = SubscriptionEventCallbacks(message_lost=self._on_message_lost)
         pre = g("output_prefix").rstrip("/")
-        self.pub_rho = self.create_publisher(Float64, f"{pre}/spectral_radius", out_qos, qos_overriding_options=ov)
-        self.pub_imag = self.create_publisher(Float64MultiArray, f"{pre}/eig_imag", out_qos, qos_overriding_options=ov)
+        self.pub_rho = self.create_publisher(Float64, f"{pre}/spectral_radius", out_qos(), qos_overriding_options=ov)
+        self.pub_imag = self.create_publisher(Float64MultiArray, f"{pre}/eig_imag", out_qos(), qos_overriding_options=ov)
         self.pub_risk = self.create_publisher(Bool, f"{pre}/at_risk", qos("reliable", 1, "transient_local"),
                                               qos_overriding_options=ov)
         from salsa_msgs.msg import EpisodeEvent, StabilityReport
         self._Report = StabilityReport
-        self.pub_report = self.create_publisher(StabilityReport, f"{pre}/report", out_qos, qos_overriding_options=ov)
+        self.pub_report = self.create_publisher(StabilityReport, f"{pre}/report", out_qos(), qos_overriding_options=ov)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos("reliable", 10))
-        self.create_subscription(Float64MultiArray, g("observation_topic"), self._on_observation, in_qos,
+        self.create_subscription(Float64MultiArray, g("observation_topic"), self._on_observation, in_qos(),
                                  qos_overriding_options=ov, event_callbacks=lost)
-        self.create_subscription(Float64MultiArray, g("action_topic"), self._on_action, in_qos,
+        self.create_subscription(Float64MultiArray, g("action_topic"), self._on_action, in_qos(),
                                  qos_overriding_options=ov, event_callbacks=lost)
         # volatile: matches volatile and transient-local event publishers alike (the sim's is transient-local)
         self.create_subscription(EpisodeEvent, g("episode_topic"), self._on_episode, qos("reliable", 10),

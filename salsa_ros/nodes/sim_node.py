@@ -131,12 +131,13 @@ class SimNode(Node):
         from salsa_msgs.msg import EpisodeEvent
         self._Event = EpisodeEvent
         ov = qos_overrides()
-        self.pub_obs = self.create_publisher(Float64MultiArray, g("observation_topic"), q, qos_overriding_options=ov)
-        self.pub_reward = self.create_publisher(Float64, g("reward_topic"), q, qos_overriding_options=ov)
+        q = lambda: qos("reliable", g("qos_depth"))  # noqa: E731 - fresh per endpoint: overrides apply in place
+        self.pub_obs = self.create_publisher(Float64MultiArray, g("observation_topic"), q(), qos_overriding_options=ov)
+        self.pub_reward = self.create_publisher(Float64, g("reward_topic"), q(), qos_overriding_options=ov)
         self.pub_event = self.create_publisher(EpisodeEvent, g("episode_topic"),
                                                qos("reliable", g("qos_depth"), "transient_local"),
                                                qos_overriding_options=ov)
-        self.create_subscription(Float64MultiArray, g("action_topic"), self._on_action, q, qos_overriding_options=ov)
+        self.create_subscription(Float64MultiArray, g("action_topic"), self._on_action, q(), qos_overriding_options=ov)
         base = self.env.unwrapped
         self.dt = float(getattr(base, "dt", None) or getattr(base, "tau", None) or 1.0 / g("rate_hz"))
         self.total_steps = 0
