@@ -42,12 +42,15 @@ _TD3_PENDULUM = dict(gamma=0.98, buffer_size=200_000, learning_starts=10_000, no
                      noise_std=0.1, gradient_steps=1, train_freq=1, learning_rate=1e-3,
                      policy_kwargs=dict(net_arch=[400, 300]), n_timesteps=20_000)
 _SAC_PENDULUM = {"n_timesteps": 20000, "learning_rate": 1e-3}  # RL Zoo hyperparams/sac.yml, Pendulum-v1
+# RL Zoo hyperparams/td3.yml, LunarLanderContinuous-v3 entry (= its Pendulum-v1 values, 3e5 steps)
+_TD3_LUNAR = dict(_TD3_PENDULUM, n_timesteps=300_000)
 ZOO_HYPERPARAMS = {
     ("td3", "Pendulum-v1"): _TD3_PENDULUM,
     ("td3", "salsa/Pendulum-v0"): _TD3_PENDULUM,
     ("sac", "Pendulum-v1"): _SAC_PENDULUM,
     ("sac", "salsa/Pendulum-v0"): _SAC_PENDULUM,
     ("td3", "salsa/ContinuousCartPole-v0"): _TD3_PENDULUM,
+    ("td3", "LunarLanderContinuous-v3"): _TD3_LUNAR,
 }
 _HP_SOURCE = {
     ("td3", "Pendulum-v1"): "RL Zoo hyperparams/td3.yml, Pendulum-v1",
@@ -55,6 +58,7 @@ _HP_SOURCE = {
     ("sac", "Pendulum-v1"): "RL Zoo hyperparams/sac.yml, Pendulum-v1",
     ("sac", "salsa/Pendulum-v0"): "RL Zoo hyperparams/sac.yml, Pendulum-v1",
     ("td3", "salsa/ContinuousCartPole-v0"): "RL Zoo hyperparams/td3.yml, Pendulum-v1 values reused (no zoo entry)",
+    ("td3", "LunarLanderContinuous-v3"): "RL Zoo hyperparams/td3.yml, LunarLanderContinuous-v3",
 }
 SB3_ALGOS = ("td3", "sac", "ddpg", "ppo", "a2c")
 
