@@ -347,6 +347,11 @@ class RunRecorder:
     metadata : mapping of str to str, optional
         Written as an MCAP metadata record ``salsa_run`` (e.g. model_id, env_id).
     compression : "zstd", "lz4" or "none"
+    flush_period : float
+        Seconds between chunk flushes (default 1.0): the chunk in memory is written out by the first
+        write after that long, or by ``flush_if_due()`` (the nodes call it from a timer), so a crash
+        (SIGKILL, power loss before the OS writes back aside) loses about a second. ``read_run`` recovers
+        a file whose footer was never written.
 
     Examples
     --------
@@ -361,7 +366,7 @@ class RunRecorder:
     """
 
     def __init__(self, path, topics: Optional[Mapping[str, str]] = None, overwrite: bool = False,
-                 metadata: Optional[Mapping[str, str]] = None, compression: str = "zstd"):
+                 metadata: Optional[Mapping[str, str]] = None, compression: str = "zstd", flush_period: float = 1.0):
         from mcap.writer import CompressionType
         from mcap_ros2.writer import Writer
 
@@ -408,6 +413,11 @@ class RunRecorder:
         self._t0: Optional[int] = None
         self._t1: Optional[int] = None
         self._closed = False
+        if not (float(flush_period) >= 0.0):
+            raise RecordingError(f"flush_period must be >= 0 s, got {flush_period!r}")
+        self.flush_period = float(flush_period)
+        self._last_flush = time.monotonic()
+        self._unflushed = 0
         if metadata:
             self._writer.add_metadata("salsa_run", {str(k): str(v) for k, v in metadata.items()})
 
@@ -433,6 +443,26 @@ class RunRecorder:
             self._counts[topic] = self._counts.get(topic, 0) + 1
             self._t0 = s if self._t0 is None else min(self._t0, s)
             self._t1 = s if self._t1 is None else max(self._t1, s)
+            self._unflushed += 1
+            if time.monotonic() - self._last_flush >= self.flush_period:
+                self._flush_locked()
+
+    def flush_if_due(self) -> bool:
+        """Write out the chunk in memory if it holds messages older than ``flush_period``; True if it did."""
+        with self._lock:
+            if self._closed or not self._unflushed or time.monotonic() - self._last_flush < self.flush_period:
+                return False
+            self._flush_locked()
+            return True
+
+    def _flush_locked(self) -> None:
+        # mcap's Writer.flush() ends the chunk in progress and flushes the stream; mcap_ros2 keeps that
+        # writer as ``_writer`` (the channel registration below relies on it too)
+        inner = getattr(self._writer, "_writer", None)
+        if inner is not None and hasattr(inner, "flush"):
+            inner.flush()
+        self._last_flush = time.monotonic()
+        self._unflushed = 0
 
     def _register_channel(self, topic: str, typ: str, schema) -> None:
         """Register the channel with the metadata rosbag2_storage_mcap writes
@@ -669,6 +699,12 @@ def list_topics(path) -> dict[str, str]:
 
     out = {}
     for f in _bag_files(path):
+        if not _has_footer(f):  # no summary to read: the stream's channel records
+            schemas, channels, _ = _stream_records(f)
+            for ch in channels.values():
+                sch = schemas.get(ch.schema_id)
+                out[ch.topic] = sch.name if sch is not None else ""
+            continue
         with open(f, "rb") as fh:
             try:
                 summary = make_reader(fh).get_summary()
@@ -691,12 +727,70 @@ def _field(msg, path: str):
     return cur
 
 
+def _has_footer(f: Path) -> bool:
+    """Whether an MCAP file ends in its footer and closing magic (a recorder that was killed leaves neither)."""
+    with open(f, "rb") as fh:
+        fh.seek(0, 2)
+        if fh.tell() < 8 + 8 + 20:
+            return False
+        fh.seek(-8, 2)
+        return fh.read(8) == b"\x89MCAP0\r\n"
+
+
+def _stream_records(f: Path):
+    """(schemas, channels, messages) of an MCAP file read as a stream, up to where it breaks off."""
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+    import warnings
+    schemas, channels, messages = {}, {}, []
+    with open(f, "rb") as fh:
+        head = fh.read(8)
+        if not head:
+            raise RecordingError(f"{f} is empty: its recorder stopped before anything was flushed")
+        if head != b"\x89MCAP0\r\n":
+            raise RecordingError(f"{f} is not a readable MCAP file (no MCAP magic at its start)")
+        fh.seek(0)
+        try:
+            for rec in StreamReader(fh).records:  # chunks are opened and their records yielded
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                elif isinstance(rec, Message):
+                    messages.append(rec)
+        except Exception:  # noqa: BLE001 - the cut-off end: a partial record or chunk
+            pass
+    warnings.warn(f"{f} has no footer (its recorder did not close it): recovered {len(messages)} messages by "
+                  f"reading it as a stream", RuntimeWarning, stacklevel=4)
+    return schemas, channels, messages
+
+
+def _recover(f: Path, topics) -> list:
+    """Every complete message of an MCAP file without a footer, read as a stream up to where it breaks off."""
+    from mcap_ros2.decoder import DecoderFactory
+    schemas, channels, messages = _stream_records(f)
+    factory, decoders, out = DecoderFactory(), {}, []
+    for m in messages:
+        ch = channels.get(m.channel_id)
+        if ch is None or (topics and ch.topic not in topics):
+            continue
+        dec = decoders.get(ch.schema_id)
+        if dec is None:
+            dec = decoders[ch.schema_id] = factory.decoder_for(ch.message_encoding, schemas[ch.schema_id])
+        out.append((ch.topic, int(m.log_time), dec(m.data)))
+    out.sort(key=lambda x: x[1])
+    return out
+
+
 def _iter(path, topics: Sequence[str]):
     """(topic, log_time_ns, decoded message) of the given topics, in log-time order."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
     for f in _bag_files(path):
+        if not _has_footer(f):
+            yield from _recover(f, topics)
+            continue
         with open(f, "rb") as fh:
             reader = make_reader(fh, decoder_factories=[DecoderFactory()])
             try:

@@ -261,3 +261,40 @@ def test_reader_errors(tmp_path, rng):
     (tmp_path / "junk.mcap").write_bytes(b"not an mcap file")
     with pytest.raises(RecordingError, match="not a readable MCAP"):
         list_topics(tmp_path / "junk.mcap")
+
+
+# --- crash safety: time-bounded flushes and recovery of a file without its footer --------------------------
+@pytest.mark.parametrize("flush_period, recovered", [(0.0, 40), (3600.0, 0)])
+def test_unclosed_file_recovers_what_was_flushed(tmp_path, flush_period, recovered):
+    """A copy of the file taken while the recorder is still open is what a SIGKILL leaves on disk."""
+    import shutil
+    rec = RunRecorder(tmp_path / "run.mcap", flush_period=flush_period)
+    for i in range(40):
+        rec.observation(1_000 + i, [float(i), 0.0, 1.0], label=f"salsa:0:{i}")
+    shutil.copy(tmp_path / "run.mcap", tmp_path / "killed.mcap")
+    rec.close()
+    if recovered:
+        with pytest.warns(RuntimeWarning, match="no footer"):
+            r = read_run(tmp_path / "killed.mcap", action_topic=None, report_topic=None, rho_topic=None)
+        assert r.obs[:, 0].tolist() == [float(i) for i in range(40)]
+    else:  # the one chunk was still in memory, the header in the file buffer: nothing on disk
+        with pytest.raises(RecordingError, match="is empty: its recorder stopped before anything was flushed"):
+            read_run(tmp_path / "killed.mcap", action_topic=None, report_topic=None, rho_topic=None)
+    assert len(read_run(tmp_path / "run.mcap", action_topic=None, report_topic=None, rho_topic=None).obs) == 40
+
+
+def test_flush_if_due_writes_the_pending_chunk_after_the_period(tmp_path):
+    import shutil
+    import time as _time
+    rec = RunRecorder(tmp_path / "run.mcap", flush_period=0.2)
+    rec.observation(1_000, [1.0, 2.0, 3.0])
+    assert not rec.flush_if_due()  # younger than the period
+    _time.sleep(0.25)
+    assert rec.flush_if_due() and not rec.flush_if_due()  # flushed once; nothing new since
+    shutil.copy(tmp_path / "run.mcap", tmp_path / "killed.mcap")
+    rec.close()
+    with pytest.warns(RuntimeWarning):
+        r = read_run(tmp_path / "killed.mcap", action_topic=None, report_topic=None, rho_topic=None)
+    assert r.obs.tolist() == [[1.0, 2.0, 3.0]]
+    with pytest.raises(RecordingError, match="flush_period"):
+        RunRecorder(tmp_path / "x.mcap", flush_period=-1)

@@ -394,6 +394,8 @@ class MonitorNode(Node):
 
     # --- diagnostics -------------------------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
+        if self.recorder is not None:  # a quiet spell must not keep the last chunk in memory only
+            self._record(lambda rec: rec.flush_if_due())
         now = self.get_clock().now()
         h = self.core.status(time.monotonic())  # staleness on the steady clock the core's stamps use
         level, message, values = h.level, h.message, list(h.values)
