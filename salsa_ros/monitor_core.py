@@ -421,8 +421,10 @@ class StabilityMonitor:
             return self._reject(source, WRONG_LENGTH, f"{source} has {a.size} numbers, expected {n}")
         if not np.isfinite(a).all():
             if np.isnan(a).any():
-                return self._reject(source, NAN, f"{source} contains NaN at index {int(np.flatnonzero(np.isnan(a))[0])}")
-            return self._reject(source, INF, f"{source} contains Inf at index {int(np.flatnonzero(~np.isfinite(a))[0])}")
+                i = int(np.flatnonzero(np.isnan(a))[0])
+                return self._reject(source, NAN, f"{source} contains NaN at index {i}")
+            i = int(np.flatnonzero(~np.isfinite(a))[0])
+            return self._reject(source, INF, f"{source} contains Inf at index {i}")
         return a
 
     def _reject(self, source: str, kind: str, detail: str) -> Rejection:

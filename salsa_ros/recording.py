@@ -136,7 +136,7 @@ float64[] eig_real              # Re of the eigenvalues of I + A_t (descending m
 float64[] eig_imag              # Im of the eigenvalues of I + A_t
 float64 max_imag                # max |Im lambda(I + A_t)|
 string regime                   # stable | oscillatory | unstable (paper Section 3.4)
-float64 kreiss                  # discrete-time Kreiss constant of I + A_t; NaN when not computed at this step, Inf when rho > 1
+float64 kreiss                  # discrete Kreiss constant of I + A_t; NaN: not computed at this step; Inf: rho > 1
 
 # Risk
 uint8 RISK_OK=0
@@ -230,7 +230,8 @@ _QOS_TAIL = {"deadline": {"sec": 9223372036, "nsec": 854775807},
 
 # Report fields: name -> (kind, default). Kinds: f float, u uint, i int, b bool, s str, a float array.
 _REPORT_FIELDS: dict[str, tuple[str, Any]] = {
-    "seq": ("u", 0), "episode": ("i", -1), "step": ("i", -1), "spectral_radius": ("f", math.nan), "spectral_radius_a": ("f", math.nan),
+    "seq": ("u", 0), "episode": ("i", -1), "step": ("i", -1), "spectral_radius": ("f", math.nan),
+    "spectral_radius_a": ("f", math.nan),
     "eig_real": ("a", ()), "eig_imag": ("a", ()), "max_imag": ("f", math.nan), "regime": ("s", ""),
     "kreiss": ("f", math.nan), "risk_level": ("u", 0), "at_risk": ("b", False), "detector": ("s", ""),
     "risk_score": ("f", math.nan), "action_spectral_radius": ("f", math.nan),
@@ -510,9 +511,9 @@ class RunRecorder:
             raise RecordingError(f"event must be one of {EPISODE_EVENTS} or its value, got {event!r}")
         s = _stamp(stamp_ns)
         self.write(self.topics["episode"], s, {"header": _header(s, frame_id), "event": int(ev),
-                                                "episode": int(episode), "step": int(step),
-                                                "episode_return": float(episode_return),
-                                                "seed": int(-1 if seed is None else seed)})
+                                               "episode": int(episode), "step": int(step),
+                                               "episode_return": float(episode_return),
+                                               "seed": int(-1 if seed is None else seed)})
 
     # --- closing ----------------------------------------------------------------------------
     @property
@@ -875,9 +876,13 @@ def read_run(path, obs_topic: str = "/salsa/observation", action_topic: Optional
     reports, r_st, rho_f, rho_f_st, events = [], [], [], [], []
     for topic, t, msg in _iter(path, want):
         if topic == obs_topic:
-            obs.append(_to_vec(msg, obs_field, oi, topic)); o_st.append(t); o_lab.append(_label(msg))
+            obs.append(_to_vec(msg, obs_field, oi, topic))
+            o_st.append(t)
+            o_lab.append(_label(msg))
         elif topic == action_topic:
-            act.append(_to_vec(msg, action_field, ai, topic)); a_st.append(t); a_lab.append(_label(msg))
+            act.append(_to_vec(msg, action_field, ai, topic))
+            a_st.append(t)
+            a_lab.append(_label(msg))
         elif topic == report_topic:
             d = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in
                  ((k, getattr(msg, k, _REPORT_FIELDS[k][1])) for k in _REPORT_FIELDS)}  # older bags lack some
@@ -888,7 +893,8 @@ def read_run(path, obs_topic: str = "/salsa/observation", action_topic: Optional
             reports.append(d)
             r_st.append(d["stamp_ns"])
         elif topic == rho_topic:
-            rho_f.append(float(msg.data)); rho_f_st.append(t)
+            rho_f.append(float(msg.data))
+            rho_f_st.append(t)
         elif topic == episode_topic:
             st = msg.header.stamp
             events.append({"stamp_ns": int(st.sec) * 1_000_000_000 + int(st.nanosec), "log_time_ns": t,
@@ -896,8 +902,8 @@ def read_run(path, obs_topic: str = "/salsa/observation", action_topic: Optional
                            "episode_return": float(msg.episode_return), "seed": int(msg.seed)})
     if not obs:
         raise RecordingError(f"{path}: topic {obs_topic!r} has no messages (empty run)")
-    O = _stack(obs, obs_topic)
-    T = O.shape[0]
+    obs_arr = _stack(obs, obs_topic)
+    T = obs_arr.shape[0]
     stamps = np.asarray(o_st, dtype=np.int64)
     from .monitor_core import parse_tag  # plain Python, no ROS
 
@@ -957,7 +963,7 @@ def read_run(path, obs_topic: str = "/salsa/observation", action_topic: Optional
                     meta[rec.name] = dict(rec.metadata)
     except Exception:  # noqa: BLE001  (metadata is optional)
         pass
-    return RunData(O, action, prev, stamps, rho, rho_a, episode, step, present, reports, events, meta, str(path))
+    return RunData(obs_arr, action, prev, stamps, rho, rho_a, episode, step, present, reports, events, meta, str(path))
 
 
 def now_ns() -> int:

@@ -175,8 +175,8 @@ def test_sim_time_stamps_and_steady_staleness(ros_domain, procs, harness_factory
     from salsa_msgs.msg import StabilityReport
     from ros_utils import REPO
     params = str(REPO / "config" / "pendulum.yaml")
-    mon = procs(node_cmd("monitor_node", "--params-file", params, "-p", "use_sim_time:=true", "-p", "stale_timeout:=1.0",
-                         "-p", "diagnostics_rate:=5.0"), ros_domain, "monitor")
+    mon = procs(node_cmd("monitor_node", "--params-file", params, "-p", "use_sim_time:=true",
+                         "-p", "stale_timeout:=1.0", "-p", "diagnostics_rate:=5.0"), ros_domain, "monitor")
     ctl = procs(node_cmd("controller_node", "--params-file", params), ros_domain, "controller")
     assert mon.wait_for_output("monitoring model", 60) and ctl.wait_for_output("controlling", 60)
     h = harness_factory(ros_domain)

@@ -12,7 +12,7 @@ float64[] eig_real              # Re of the eigenvalues of I + A_t (descending m
 float64[] eig_imag              # Im of the eigenvalues of I + A_t
 float64 max_imag                # max |Im lambda(I + A_t)|
 string regime                   # stable | oscillatory | unstable (paper Section 3.4)
-float64 kreiss                  # discrete-time Kreiss constant of I + A_t; NaN when not computed at this step, Inf when rho > 1
+float64 kreiss                  # discrete Kreiss constant of I + A_t; NaN: not computed at this step; Inf: rho > 1
 
 # Risk
 uint8 RISK_OK=0

@@ -62,7 +62,7 @@ class ControllerNode(Node):
         if obs.size != self.model.obs_dim or not np.all(np.isfinite(obs)):
             self.rejected += 1
             self.get_logger().warning(f"rejected observation of {obs.size} values (expected {self.model.obs_dim} "
-                                   f"finite); {self.rejected} so far", throttle_duration_sec=5.0)
+                                      f"finite); {self.rejected} so far", throttle_duration_sec=5.0)
             return
         tag = msg_tag(msg)
         label = msg.layout.dim[0].label if len(msg.layout.dim) else ""

@@ -61,9 +61,9 @@ class MonitorNode(Node):
         P("observation_topic", "salsa/observation", describe("Observations s_t (Float64MultiArray).", read_only=True))
         P("action_topic", "salsa/action", describe("Executed actions a_t (Float64MultiArray).", read_only=True))
         P("episode_topic", "salsa/episode", describe("Episode events (salsa_msgs/EpisodeEvent); a reset "
-                                                      "sets a_{t-1} to the model's reset action.", read_only=True))
+                                                     "sets a_{t-1} to the model's reset action.", read_only=True))
         P("output_prefix", "salsa", describe("Namespace of spectral_radius, eig_imag, at_risk and report.",
-                                              read_only=True))
+                                             read_only=True))
         P("qos_reliability", "best_effort", describe("Input subscriptions: best_effort (default: accepts best-effort "
                                                      "and reliable publishers) or reliable (then only reliable "
                                                      "publishers match). qos_overrides.* parameters win.",
@@ -71,7 +71,7 @@ class MonitorNode(Node):
         P("qos_depth", 100, describe("KEEP_LAST depth of subscriptions and publishers. Deep by default: when "
                                      "the loop outpaces the monitor for a moment, queued observations are "
                                      "evaluated late rather than dropped.", imin=1, imax=10000,
-                                    read_only=True))
+                                     read_only=True))
         P("raise_threshold", 1.0, describe("Risk score (rho(I+A_t) for rho_persistence) above which a step "
                                            "counts towards raising the flag (logistic detectors: log-odds, may be "
                                            "negative).", fmin=-100.0, fmax=100.0))
@@ -122,7 +122,8 @@ class MonitorNode(Node):
         lost = SubscriptionEventCallbacks(message_lost=self._on_message_lost)
         pre = g("output_prefix").rstrip("/")
         self.pub_rho = self.create_publisher(Float64, f"{pre}/spectral_radius", out_qos(), qos_overriding_options=ov)
-        self.pub_imag = self.create_publisher(Float64MultiArray, f"{pre}/eig_imag", out_qos(), qos_overriding_options=ov)
+        self.pub_imag = self.create_publisher(Float64MultiArray, f"{pre}/eig_imag", out_qos(),
+                                              qos_overriding_options=ov)
         self.pub_risk = self.create_publisher(Bool, f"{pre}/at_risk", qos("reliable", 1, "transient_local"),
                                               qos_overriding_options=ov)
         from salsa_msgs.msg import EpisodeEvent, StabilityReport
@@ -134,7 +135,7 @@ class MonitorNode(Node):
         self.create_subscription(Float64MultiArray, g("action_topic"), self._on_action, in_qos(),
                                  qos_overriding_options=ov, event_callbacks=lost)
         # volatile: matches volatile and transient-local event publishers alike (the sim's is transient-local)
-        self.create_subscription(EpisodeEvent, g("episode_topic"), self._on_episode, qos("reliable", 10),
+        self.create_subscription(EpisodeEvent, g("episode_topic"), self._on_episode, qos("reliable", g("qos_depth")),
                                  qos_overriding_options=ov, event_callbacks=lost)
         self._steady = steady_clock()  # timers and staleness: a frozen /clock (use_sim_time) must not stop them
         self._diag_timer = self.create_timer(1.0 / g("diagnostics_rate"), self._publish_diagnostics,
@@ -193,8 +194,8 @@ class MonitorNode(Node):
 
     def _observation_range(self, obs_dim: int):
         """(low, high) from observation_low/high, or None when both are unset."""
-        low, high = (self.get_parameter_or(n, Parameter(n, value=None)).value for n in ("observation_low",
-                                                                                         "observation_high"))
+        names = ("observation_low", "observation_high")
+        low, high = (self.get_parameter_or(n, Parameter(n, value=None)).value for n in names)
         if low is None and high is None:
             return None
         low, high = list(low or []), list(high or [])
@@ -390,7 +391,7 @@ class MonitorNode(Node):
     def _rejected(self, r: Rejection) -> None:
         if r.is_bad:
             self.get_logger().warning(f"rejected {r.source} ({r.kind}): {r.detail}; "
-                                   f"{self.core.bad_input_count} rejected so far", throttle_duration_sec=5.0)
+                                      f"{self.core.bad_input_count} rejected so far", throttle_duration_sec=5.0)
 
     # --- diagnostics -------------------------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:

@@ -279,7 +279,7 @@ class SimNode(Node):
         if a.size != self.action_dim or not np.all(np.isfinite(a)):
             self.rejected += 1
             self.get_logger().warning(f"rejected action of {a.size} values (expected {self.action_dim} finite); "
-                                   f"{self.rejected} so far", throttle_duration_sec=5.0)
+                                      f"{self.rejected} so far", throttle_duration_sec=5.0)
             return None
         return a
 
