@@ -30,6 +30,7 @@ setup(
     entry_points={
         "console_scripts": [
             "monitor = salsa_ros.nodes.monitor_node:main",
+            "managed_monitor = salsa_ros.nodes.managed_monitor_node:main",
             "sim = salsa_ros.nodes.sim_node:main",
             "controller = salsa_ros.nodes.controller_node:main",
             "salsa-train = salsa_ros.train:main",

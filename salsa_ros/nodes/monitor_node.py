@@ -51,9 +51,21 @@ _RUNTIME = ("raise_threshold", "clear_threshold", "raise_steps", "clear_steps", 
             "detector", "stale_timeout", "action_diagnostics", "diagnostics_rate")
 
 
-class MonitorNode(Node):
-    def __init__(self):
-        super().__init__("monitor")
+class MonitorBase:
+    """What the plain and the managed monitor share; the host class is a Node or a LifecycleNode.
+
+    ``_declare_parameters()`` once; ``_setup()`` loads the model and creates the core, publishers,
+    subscriptions, timers and the reset service; ``_teardown()`` closes the pipeline (held reports go
+    out) and the recording and destroys what ``_setup`` created. Callbacks evaluate only while
+    ``evaluating`` is set (the managed monitor clears it when deactivated; counters are kept).
+    """
+
+    core = None
+    pipeline = None
+    recorder = None
+    evaluating = True
+
+    def _declare_parameters(self) -> None:
         P = self.declare_parameter
         declare_model_parameters(self, "Path of the salsa_ros model file (.npz) to monitor. Writable: a new "
                                        "path is loaded, checked (dimensions, calibration) and swapped in.",
@@ -111,6 +123,18 @@ class MonitorNode(Node):
         self.executor_kind = g("executor")
         if self.executor_kind not in ("single", "events"):
             raise StartupError(f"executor must be 'single' or 'events', got {self.executor_kind!r}")
+        self._pending_core = None
+        self.inactive_dropped = 0
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
+
+    def _endpoints(self) -> dict:
+        return {"publisher": list(self.publishers), "subscription": list(self.subscriptions),
+                "timer": list(self.timers), "service": list(self.services)}
+
+    def _setup(self) -> None:
+        g = lambda n: self.get_parameter(n).value  # noqa: E731
+        before = {k: {id(x) for x in v} for k, v in self._endpoints().items()}
         model = load_model_from_parameters(self)
         self._obs_range = self._observation_range(model.obs_dim)
         self.core = self._make_core(model, {})
@@ -179,9 +203,7 @@ class MonitorNode(Node):
         self._flush_timer = self.create_timer(_FLUSH_PERIOD_S, self._on_flush_timer, clock=self._steady)
         self._flush_timer.cancel()
         self._last_level = None
-        self._pending_core = None
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.add_post_set_parameters_callback(self._on_parameters_set)
+        self._owned = {k: [x for x in v if id(x) not in before[k]] for k, v in self._endpoints().items()}
         self.get_logger().info(f"monitoring model {model.model_id} ({model.metadata.get('env_id')}, "
                                f"obs_dim={model.obs_dim}, action_dim={model.action_dim}, h={model.latent_dim}) "
                                f"on {g('observation_topic')} / {g('action_topic')}, detector {g('detector')}")
@@ -217,6 +239,8 @@ class MonitorNode(Node):
         """Validate only (rclpy: no side effects here); _on_parameters_set applies what passed."""
         new = {p.name: p.value for p in params if p.name in _RUNTIME}
         self._pending_core = None
+        if self.core is None:  # a managed monitor not configured yet: configure reads and checks them
+            return SetParametersResult(successful=True)
         if "model_file" in {p.name for p in params}:
             path = next(p.value for p in params if p.name == "model_file")
             try:
@@ -240,6 +264,8 @@ class MonitorNode(Node):
         return SetParametersResult(successful=True)
 
     def _on_parameters_set(self, params) -> None:
+        if self.core is None:
+            return
         names = {p.name for p in params}
         if self._pending_core is not None:
             core, self._pending_core = self._pending_core, None
@@ -274,6 +300,9 @@ class MonitorNode(Node):
 
     # --- callbacks ---------------------------------------------------------------------------------------------
     def _on_observation(self, msg: Float64MultiArray) -> None:
+        if not self.evaluating:
+            self.inactive_dropped += 1
+            return
         stamp = self.get_clock().now()  # ROS time (sim time with use_sim_time): the report's header stamp
         r = self.pipeline.observation(msg.data, time.monotonic(), msg_tag(msg), (stamp, msg))
         if isinstance(r, Rejection):
@@ -354,6 +383,9 @@ class MonitorNode(Node):
         return m
 
     def _on_action(self, msg: Float64MultiArray) -> None:
+        if not self.evaluating:
+            self.inactive_dropped += 1
+            return
         r = self.pipeline.action(msg.data, time.monotonic(), msg_tag(msg), msg)
         if isinstance(r, Rejection):
             self._rejected(r)
@@ -366,6 +398,9 @@ class MonitorNode(Node):
             self._record(lambda rec: rec.action(now, msg.data, label=label))
 
     def _on_episode(self, msg) -> None:
+        if not self.evaluating:
+            self.inactive_dropped += 1
+            return
         r = self.core.on_episode_event(msg.event, msg.episode, msg.step)
         if isinstance(r, Rejection):
             return self._rejected(r)  # counted and shown in diagnostics; never reaches the recorder
@@ -374,19 +409,24 @@ class MonitorNode(Node):
             self._record(lambda rec: rec.episode_event(now, int(msg.event), int(msg.episode), int(msg.step),
                                                        float(msg.episode_return), int(msg.seed)))
 
-    def destroy_node(self):
-        if getattr(self, "pipeline", None) is not None:
+    def _teardown(self) -> None:
+        if self.pipeline is not None:
             try:  # held reports: wait briefly for their Kreiss constants, then publish / record them
                 self.pipeline.close()
             except Exception:  # noqa: BLE001 - e.g. publishing after the context shut down
                 pass
             self.pipeline = None
-        if getattr(self, "recorder", None) is not None:
+        if self.recorder is not None:
             try:
                 self.recorder.close()  # finish the MCAP file (and metadata.yaml) before exit
             except Exception as e:  # noqa: BLE001 - e.g. the disk filled up: report, exit cleanly
                 self.get_logger().error(f"closing the recording failed: {e}")
-        super().destroy_node()
+            self.recorder = None
+        for kind, items in getattr(self, "_owned", {}).items():
+            for x in items:
+                getattr(self, f"destroy_{kind}")(x)
+        self._owned = {}
+        self.core = None
 
     def _rejected(self, r: Rejection) -> None:
         if r.is_bad:
@@ -400,6 +440,9 @@ class MonitorNode(Node):
         now = self.get_clock().now()
         h = self.core.status(time.monotonic())  # staleness on the steady clock the core's stamps use
         level, message, values = h.level, h.message, list(h.values)
+        if not self.evaluating:
+            message = f"inactive (lifecycle): not evaluating, {self.inactive_dropped} messages ignored; {message}"
+        values.append(("inactive_ignored", str(self.inactive_dropped)))
         values.append(("input_messages_lost", str(self.messages_lost)))  # the middleware's message_lost events
         if getattr(self, "recording_error", ""):
             level = max(level, 1)
@@ -445,6 +488,19 @@ class MonitorNode(Node):
         self._marker_seq = r.seq
         self.pub_markers.publish(eigenvalue_markers(r.eigenvalues, self.get_parameter("marker_frame_id").value,
                                                     self.get_clock().now().to_msg(), r.spectral_radius))
+
+
+class MonitorNode(MonitorBase, Node):
+    """The plain monitor: configured and evaluating from construction to shutdown."""
+
+    def __init__(self, node_name: str = "monitor"):
+        Node.__init__(self, node_name)
+        self._declare_parameters()
+        self._setup()
+
+    def destroy_node(self):
+        self._teardown()
+        super().destroy_node()
 
 
 def eigenvalue_markers(eigenvalues, frame_id: str, stamp, rho: float = math.nan):
