@@ -383,7 +383,7 @@ class StabilityMonitor:
                        "actions_accepted": 0, "duplicates": 0, "actions_clipped": 0,
                        "residuals": 0, "prev_action_mismatch": 0, "episodes": 0,
                        "risk_raised": 0, "kreiss_computed": 0, "kreiss_errors": 0, "kreiss_skipped": 0,
-                       "observations_missed": 0, "observations_out_of_order": 0}
+                       "observations_missed": 0, "observations_out_of_order": 0, "episode_events_received": 0}
         self.rejections = {"observation": {k: 0 for k in BAD_KINDS if k not in (ACTION_BEFORE_OBSERVATION, BAD_EVENT)},
                            "action": {k: 0 for k in BAD_KINDS if k not in (OVERFLOW, OUT_OF_RANGE, BAD_EVENT)},
                            "episode": {BAD_EVENT: 0}}
@@ -439,6 +439,7 @@ class StabilityMonitor:
     def on_episode_event(self, event, episode, step=0):
         """An EpisodeEvent: validated, then a RESET resets a_{t-1}. Returns True (used), False (a reset
         already seen through step tags) or a Rejection (unknown event value, episode or step out of bounds)."""
+        self.counts["episode_events_received"] += 1
         try:
             ev, epi, st = int(event), int(episode), int(step)
         except (TypeError, ValueError):
