@@ -427,6 +427,11 @@ class StabilityMonitor:
             return self._reject(source, INF, f"{source} contains Inf at index {i}")
         return a
 
+    def reject(self, source: str, kind: str, detail: str) -> Rejection:
+        """Count a message the caller could not even turn into a vector (e.g. a missing JointState entry)."""
+        self.counts[f"{source}s_received" if source != "episode" else "episode_events_received"] += 1
+        return self._reject(source, kind, detail)
+
     def _reject(self, source: str, kind: str, detail: str) -> Rejection:
         r = Rejection(source, kind, detail)
         if r.is_bad:

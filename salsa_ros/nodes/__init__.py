@@ -146,7 +146,13 @@ def spin_main(node_cls, args=None, name: str = "node", until_done: bool = False)
         # Answer --help without joining the ROS graph: no DDS traffic for a usage question.
         print(_usage(node_cls, name))
         return 0
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except Exception as e:  # noqa: BLE001 - RCLError: e.g. a -p value that is not valid YAML
+        first = str(e).splitlines()[0] if str(e) else type(e).__name__
+        print(f"[FATAL] [{name}]: cannot start: bad --ros-args ({first}); quote list items that contain "
+              f"brackets, e.g. -p \"observation_fields:=['position[0]', 'velocity[0]']\"", file=sys.stderr)
+        return 1
     node = None
     code = 0
     try:

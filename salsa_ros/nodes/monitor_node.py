@@ -38,8 +38,10 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 
-from ..monitor_core import LEVEL_NAMES, MonitorPipeline, Rejection, StabilityMonitor, available_detectors
+from ..monitor_core import (LEVEL_NAMES, WRONG_LENGTH, MonitorPipeline, Rejection, StabilityMonitor,
+                            available_detectors)
 from ..risk import RiskConfig
+from .inputs import InputPathError
 from . import (StartupError, as_array, declare_model_parameters, describe, fill_array, load_model_from_parameters,
                main_exit, msg_tag, qos, qos_overrides, spin_main, steady_clock)
 
@@ -76,6 +78,17 @@ class MonitorBase:
                                                      "sets a_{t-1} to the model's reset action.", read_only=True))
         P("output_prefix", "salsa", describe("Namespace of spectral_radius, eig_imag, at_risk and report.",
                                              read_only=True))
+        P("observation_type", "std_msgs/msg/Float64MultiArray",
+          describe("Message type of observation_topic: std_msgs/msg/Float64MultiArray, sensor_msgs/msg/JointState, "
+                   "nav_msgs/msg/Odometry, geometry_msgs/msg/Twist, ... (salsa_ros.nodes.inputs).", read_only=True))
+        P("observation_fields", ["data"],
+          describe("Field paths whose numbers, concatenated, are s_t: e.g. [data], [position[0], velocity[0]], "
+                   "[position[hip], velocity[hip]] (JointState by joint name), [pose.pose.position.x, "
+                   "twist.twist.linear.x]. Checked against the type at start.", read_only=True))
+        P("action_type", "std_msgs/msg/Float64MultiArray",
+          describe("Message type of action_topic (e.g. sensor_msgs/msg/JointState).", read_only=True))
+        P("action_fields", ["data"], describe("Field paths of a_t, e.g. [effort[0]] (see observation_fields).",
+                                              read_only=True))
         P("qos_reliability", "best_effort", describe("Input subscriptions: best_effort (default: accepts best-effort "
                                                      "and reliable publishers) or reliable (then only reliable "
                                                      "publishers match). qos_overrides.* parameters win.",
@@ -154,9 +167,14 @@ class MonitorBase:
         self._Report = StabilityReport
         self.pub_report = self.create_publisher(StabilityReport, f"{pre}/report", out_qos(), qos_overriding_options=ov)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos("reliable", 10))
-        self.create_subscription(Float64MultiArray, g("observation_topic"), self._on_observation, in_qos(),
+        from .inputs import make_extractor
+        obs_cls, self._obs_vec = make_extractor(g("observation_type"), g("observation_fields"))
+        act_cls, self._act_vec = make_extractor(g("action_type"), g("action_fields"))
+        self._obs_tagged = obs_cls is Float64MultiArray  # step tags live in Float64MultiArray layouts
+        self._act_tagged = act_cls is Float64MultiArray
+        self.create_subscription(obs_cls, g("observation_topic"), self._on_observation, in_qos(),
                                  qos_overriding_options=ov, event_callbacks=lost)
-        self.create_subscription(Float64MultiArray, g("action_topic"), self._on_action, in_qos(),
+        self.create_subscription(act_cls, g("action_topic"), self._on_action, in_qos(),
                                  qos_overriding_options=ov, event_callbacks=lost)
         # volatile: matches volatile and transient-local event publishers alike (the sim's is transient-local)
         self.create_subscription(EpisodeEvent, g("episode_topic"), self._on_episode, qos("reliable", g("qos_depth")),
@@ -304,7 +322,12 @@ class MonitorBase:
             self.inactive_dropped += 1
             return
         stamp = self.get_clock().now()  # ROS time (sim time with use_sim_time): the report's header stamp
-        r = self.pipeline.observation(msg.data, time.monotonic(), msg_tag(msg), (stamp, msg))
+        try:
+            vec = self._obs_vec(msg)
+        except InputPathError as e:
+            return self._rejected(self.core.reject("observation", WRONG_LENGTH, str(e)))
+        tag = msg_tag(msg) if self._obs_tagged else None
+        r = self.pipeline.observation(vec, time.monotonic(), tag, (stamp, vec, self._label(msg)))
         if isinstance(r, Rejection):
             return self._rejected(r)
         if (self.pipeline.held or self.pipeline.waiting) and self._flush_timer.is_canceled():
@@ -334,12 +357,16 @@ class MonitorBase:
         if not self.pipeline.flush() and not self.pipeline.waiting:
             self._flush_timer.cancel()
 
+    @staticmethod
+    def _label(msg) -> str:
+        layout = getattr(msg, "layout", None)
+        return layout.dim[0].label if layout is not None and layout.dim else ""
+
     def _emit(self, r, context) -> None:
         """Publish the report of one evaluation (and record the step)."""
-        stamp, msg = context
+        stamp, vec, label = context
         if self.recorder is not None:  # first: at shutdown publishing may fail, the recording must not
-            label = msg.layout.dim[0].label if msg.layout.dim else ""
-            self._record(lambda rec: (rec.observation(stamp.nanoseconds, msg.data, label=label),
+            self._record(lambda rec: (rec.observation(stamp.nanoseconds, vec, label=label),
                                       rec.report(stamp.nanoseconds, r)))  # report also writes spectral_radius
         self.pub_report.publish(self._report_msg(r, stamp.to_msg()))
 
@@ -386,16 +413,21 @@ class MonitorBase:
         if not self.evaluating:
             self.inactive_dropped += 1
             return
-        r = self.pipeline.action(msg.data, time.monotonic(), msg_tag(msg), msg)
+        try:
+            vec = self._act_vec(msg)
+        except InputPathError as e:
+            return self._rejected(self.core.reject("action", WRONG_LENGTH, str(e)))
+        tag = msg_tag(msg) if self._act_tagged else None
+        r = self.pipeline.action(vec, time.monotonic(), tag, (vec, self._label(msg)))
         if isinstance(r, Rejection):
             self._rejected(r)
 
-    def _record_action(self, result, msg) -> None:
-        """An accepted action, recorded before the observation that waited for it is evaluated."""
+    def _record_action(self, result, context) -> None:
+        """Record an accepted action before the observation that waited for it is evaluated."""
         if self.recorder is not None:
-            label = msg.layout.dim[0].label if msg.layout.dim else ""
+            vec, label = context
             now = self.get_clock().now().nanoseconds
-            self._record(lambda rec: rec.action(now, msg.data, label=label))
+            self._record(lambda rec: rec.action(now, vec, label=label))
 
     def _on_episode(self, msg) -> None:
         if not self.evaluating:
