@@ -34,7 +34,6 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
-import yaml  # noqa: E402
 
 FIXTURE = REPO / "tests" / "fixtures" / "pre_lean_run.npz"
 
@@ -48,7 +47,8 @@ from salsa_ros.risk import RiskConfig
 p = yaml.safe_load(open(sys.argv[1] + '/config/pendulum.yaml'))['monitor']['ros__parameters']
 m = load_model(sys.argv[1] + '/' + p['model_file'])
 mon = StabilityMonitor(m, RiskConfig(p['raise_threshold'], p['clear_threshold'], p['raise_steps'], p['clear_steps']),
-                       kreiss_every=p['kreiss_every'], detector=p['detector'], action_diagnostics=p['action_diagnostics'])
+                       kreiss_every=p['kreiss_every'], detector=p['detector'],
+                       action_diagnostics=p['action_diagnostics'])
 d = np.load(sys.argv[4]); obs, act = d['obs'], d['act']
 n = int(sys.argv[2]); ts = []
 for i in range(n + 200):
@@ -142,7 +142,8 @@ def main():
     with tempfile.TemporaryDirectory() as td:
         for h in (8, 16):
             m = random_model(h, td)
-            ph = dict(p, detector="rho_persistence", raise_threshold=1.1315, clear_threshold=1.1315, calibration_file="")
+            ph = dict(p, detector="rho_persistence", raise_threshold=1.1315, clear_threshold=1.1315,
+                      calibration_file="")
             rows[f"h{h}"] = {"detector": "rho_persistence", **stats(time_pipeline(m, ph, obs, act, args.n))}
     if args.baseline_rev:
         rows["baseline"] = baseline(args.baseline_rev, args.n)

@@ -82,8 +82,11 @@ def bench_model(path: Path) -> tuple[Path, str]:
 
 
 def process_memory(pid: int) -> dict:
-    """RSS and PSS (shared library pages split between the processes that map them) of a process and its
-    children (the monitor and its Kreiss worker), MB; and whether any of them maps torch."""
+    """Return RSS and PSS, in MB, of a process and its children (the monitor and its Kreiss worker).
+
+    PSS splits shared library pages between the processes that map them. Also returned: whether any of
+    them maps torch.
+    """
     def one(p):
         rss = pss = 0.0
         for line in open(f"/proc/{p}/smaps_rollup"):

@@ -29,7 +29,8 @@ torch.set_num_threads(1)
 from stable_baselines3 import TD3  # noqa: E402
 from stable_baselines3.common.noise import NormalActionNoise  # noqa: E402
 
-from salsa_ros.train import TrainConfig, build_algo, make_raw_env, make_wrapped_env, salsa_config_for, train_autoencoder  # noqa: E402
+from salsa_ros.train import (TrainConfig, build_algo, make_raw_env, make_wrapped_env, salsa_config_for,  # noqa: E402
+                             train_autoencoder)
 
 
 def main(argv=None) -> int:
@@ -38,8 +39,10 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=3000, help="learning steps per algorithm")
     p.add_argument("--rounds", type=int, default=4)
     p.add_argument("--learning-starts", type=int, default=1000)
-    p.add_argument("--manifold-penalty", type=float, default=10.0, help="SALSA actor regulariser (shipped Pendulum: 10)")
-    p.add_argument("--spectral-penalty", type=float, default=0.5, help="SALSA actor regulariser (shipped Pendulum: 0.5)")
+    p.add_argument("--manifold-penalty", type=float, default=10.0,
+                   help="SALSA actor regulariser (shipped Pendulum: 10)")
+    p.add_argument("--spectral-penalty", type=float, default=0.5,
+                   help="SALSA actor regulariser (shipped Pendulum: 0.5)")
     p.add_argument("--out", default="bench/results/train_throughput.json")
     a = p.parse_args(argv)
     cfg = TrainConfig.from_dict(dict(env_id=a.env, learning_starts=a.learning_starts, ae_steps=200,
@@ -68,7 +71,8 @@ def main(argv=None) -> int:
     cmd = "python bench/bench_train_throughput.py " + " ".join(sys.argv[1:] if argv is None else argv)
     res = {"command": cmd, "env": a.env, "learning_steps_each": chunk * a.rounds, "rounds": a.rounds,
            "actor_hidden": cfg.actor, "critic_hidden": cfg.critic, "batch_size": cfg.batch_size,
-           "steps_per_s": sps, "manifold_penalty": a.manifold_penalty, "spectral_penalty": a.spectral_penalty, "ratio_salsa_over_plain": ratio, "torch_threads": 1}
+           "steps_per_s": sps, "manifold_penalty": a.manifold_penalty, "spectral_penalty": a.spectral_penalty,
+           "ratio_salsa_over_plain": ratio, "torch_threads": 1}
     print(cmd)
     print(f"plain TD3: {sps['plain']:.1f} steps/s, SALSA-TD3: {sps['salsa']:.1f} steps/s, "
           f"ratio {ratio:.2f} (target >= 0.8)")

@@ -109,13 +109,16 @@ def hover(seeds, out_png: Path) -> dict:
         vals = []
         for i in range(len(seeds)):
             if nom.valid[i] and nom.t_fail[i] < 0:
-                vals.append(readouts(m, nom.obs[i, S.LANDER_WINDOW_START:], nom.prev_action[i, S.LANDER_WINDOW_START:])[k])
+                vals.append(readouts(m, nom.obs[i, S.LANDER_WINDOW_START:],
+                                     nom.prev_action[i, S.LANDER_WINDOW_START:])[k])
         nominal[k] = float((np.concatenate(vals) > 1).mean()) if vals else float("nan")
     with np.errstate(invalid="ignore"):
         share = {k: (fr[k] / cnt) for k in READOUTS}
     res.update({"events": n_events, "nominal_share_above_1": nominal,
-                "share_above_1_last_0.5s": {k: float(np.nansum(fr[k][-25:]) / max(cnt[-25:].sum(), 1)) for k in READOUTS},
-                "share_above_1_1to2s_before": {k: float(np.nansum(fr[k][:50]) / max(cnt[:50].sum(), 1)) for k in READOUTS}})
+                "share_above_1_last_0.5s": {k: float(np.nansum(fr[k][-25:]) / max(cnt[-25:].sum(), 1))
+                                            for k in READOUTS},
+                "share_above_1_1to2s_before": {k: float(np.nansum(fr[k][:50]) / max(cnt[:50].sum(), 1))
+                                               for k in READOUTS}})
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

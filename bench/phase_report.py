@@ -102,10 +102,11 @@ def picture(st: dict, name: str) -> tuple[float, float]:
 
 
 def summarise(runs: list[dict]) -> dict:
-    """mean and std over a variant's runs of every scalar the table shows."""
+    """Compute the mean and std over a variant's runs of every scalar the table shows."""
     def agg(vals):
         v = np.array([x for x in vals if x is not None], dtype=float)
-        return {"mean": float(v.mean()) if v.size else None, "std": float(v.std()) if v.size else None, "n": int(v.size)}
+        return {"mean": float(v.mean()) if v.size else None, "std": float(v.std()) if v.size else None,
+                "n": int(v.size)}
     s = {"return": agg([r["phase"]["return_mean"] for r in runs]),
          "gap_median_upright": agg([r["phase"]["phases"]["upright"]["gap"]["median"] for r in runs]),
          "gap_median_swingup": agg([r["phase"]["phases"]["swing-up"]["gap"]["median"] for r in runs])}
@@ -136,11 +137,13 @@ def markdown(variants: dict, changes: list[str]) -> str:
         rob = [fmt(s[f"robust_{c}"]) if f"robust_{c}" in s else "–" for c in changes]
         lines.append(f"| {name} | {len(v['runs'])} | {fmt(s['return'])} | " + " | ".join(cells) + f" | {gap} | "
                      + " | ".join(rob) + " |")
-    lines += ["", "Per run:", "", "| variant | run | model_id | return | " + " | ".join(f"{n} up<1 / sw>1" for n in READOUTS)
+    lines += ["", "Per run:", "",
+              "| variant | run | model_id | return | " + " | ".join(f"{n} up<1 / sw>1" for n in READOUTS)
               + " | " + " | ".join(["nominal"] + changes) + " |", "|---" * (5 + len(READOUTS) + 1 + len(changes)) + "|"]
     for name, v in variants.items():
         for r in v["runs"]:
-            cells = [f"{100 * picture(r['phase'], n)[0]:.0f}% / {100 * picture(r['phase'], n)[1]:.0f}%" for n in READOUTS]
+            cells = [f"{100 * picture(r['phase'], n)[0]:.0f}% / {100 * picture(r['phase'], n)[1]:.0f}%"
+                     for n in READOUTS]
             rob = [f"{r['robust'][c]['mean']:.1f}" for c in ["nominal"] + changes] if r.get("robust") else []
             lines.append(f"| {name} | {r['run']} | {r['model_id']} | {r['phase']['return_mean']:.1f} | "
                          + " | ".join(cells) + " | " + " | ".join(rob) + " |")
@@ -182,7 +185,8 @@ def main(argv=None) -> int:
                                                     "wall_s": time.time() - t0}, indent=1))
     out.with_suffix(".md").write_text(f"Command: `{cmd}`\n\nUpright = from the first step with |θ| < {UPRIGHT} rad "
                                       f"on; deterministic episodes, seeds {a.seeds}; robustness on seeds "
-                                      f"{a.robust_seeds}. Cells: mean ± std over the variant's training seeds.\n\n" + md)
+                                      f"{a.robust_seeds}. Cells: mean ± std over the variant's training seeds.\n\n"
+                                      + md)
     return 0
 
 

@@ -146,6 +146,8 @@ def load_run(run, model, obs_topic: str = "/salsa/observation", action_topic: Op
         ``rho``, ``stamps_ns``, ``episode``, ``dt``; ``observations`` /
         ``actions`` are accepted too), ``.mcap`` file or bag directory.
     model : SalsaModel
+        The model the run is validated against (``obs_dim``, ``action_dim``); its reset action is
+        a_{t-1} at episode starts.
     obs_topic, action_topic, obs_field, action_field, obs_index, action_index
         Where the vectors are in a bag (see ``salsa_ros.recording.read_run``).
         ``obs_index``/``action_index`` also select components of npz arrays.
@@ -155,12 +157,15 @@ def load_run(run, model, obs_topic: str = "/salsa/observation", action_topic: Op
         Seconds per step; default from the run (``dt`` key of an npz, ``dt`` in a
         recording's ``salsa_run`` metadata, or the median stamp spacing, which in a
         lockstep sim is the wall-clock pace, not the env's step), else 1 step.
+    name : str, optional
+        Name of the run in messages and in the result; default the file's stem, else "run".
 
     Raises
     ------
     AnalyzeError
         Missing file, missing topic (the message names it and lists the topics
         present), vectors of the wrong size for the model, an empty run, NaN/Inf.
+
     """
     from .recording import RecordingError, RunData, parse_index, read_run
 
@@ -285,9 +290,11 @@ def load_run(run, model, obs_topic: str = "/salsa/observation", action_topic: Op
 
 def rollout(model, env_id: Optional[str] = None, seed: int = 0, max_steps: Optional[int] = None,
             env_kwargs: Optional[dict] = None) -> dict:
-    """Roll the model out in a gymnasium env (a_{-1} = reset action; the executed,
-    clipped action is fed back). Returns arrays for an ``.npz`` run: obs (T, n)
-    (the T observations the policy acted on), action (T, m), reward (T,), dt."""
+    """Roll the model out in a gymnasium env (a_{-1} = reset action; the executed, clipped action is fed back).
+
+    Returns arrays for an ``.npz`` run: obs (T, n) (the T observations the policy acted on), action (T, m),
+    reward (T,), dt.
+    """
     from .envs import make_env
     from .evaluate import run_episode
 
@@ -297,7 +304,7 @@ def rollout(model, env_id: Optional[str] = None, seed: int = 0, max_steps: Optio
         ep = run_episode(model, env, seed, max_steps=max_steps, reset_action=model.reset_action)
         base = env.unwrapped
         dt = float(getattr(base, "dt", getattr(base, "tau", 1.0 / env.metadata.get("render_fps", 1) if
-                                                  env.metadata.get("render_fps") else 1.0)))
+                                               env.metadata.get("render_fps") else 1.0)))
     finally:
         env.close()
     T = ep["length"]
@@ -328,7 +335,7 @@ def compute_timeseries(model, run: Run) -> dict:
 
 
 def default_range(values: np.ndarray, pad: float = 0.15) -> tuple[float, float]:
-    """The data's range widened by ``pad`` of its span (at least ±0.1 around a constant)."""
+    """Return the data's range widened by ``pad`` of its span (at least ±0.1 around a constant)."""
     lo, hi = float(np.min(values)), float(np.max(values))
     span = hi - lo
     if span < 1e-9:
@@ -389,8 +396,10 @@ def compute_contours(model, run: Run, dims: Optional[Sequence[int]] = None,
 
 def compute_phase_plane(model, run: Run, dims: Sequence[int] = (0, 1), frames: Optional[Sequence[int]] = None,
                         ranges: Optional[Mapping[int, tuple]] = None, n: int = 41, n_frames: int = 6) -> dict:
-    """2-D rho(I + A) and max |Im lambda| maps over coordinates ``dims`` = (x, y) at steps ``frames``,
-    the other coordinates (and a_{t-1}) held at their values at that step."""
+    """Compute 2-D rho(I + A) and max |Im lambda| maps over coordinates ``dims`` = (x, y) at steps ``frames``.
+
+    The other coordinates (and a_{t-1}) are held at their values at that step.
+    """
     from .stability import sweep
 
     dims = _check_dims(model, dims, "phase-plane dims")
@@ -414,11 +423,14 @@ def compute_phase_plane(model, run: Run, dims: Sequence[int] = (0, 1), frames: O
 
 def compute_kreiss_floquet(model, run: Run, rho: Optional[np.ndarray] = None, period_dim: Optional[int] = None,
                            kreiss_every: int = 1, min_distance: int = 2, rel_prominence: float = 0.25) -> dict:
-    """Kreiss constant of M_t = I + A_t where rho(M_t) <= 1 (NaN elsewhere / skipped steps), and
+    """Compute Kreiss constants of M_t = I + A_t and Floquet multipliers/exponents per detected period.
+
+    The Kreiss constant of M_t = I + A_t where rho(M_t) <= 1 (NaN elsewhere / skipped steps), and
     Floquet multipliers/exponents of Phi = prod (I + A_t) over each detected period [t_k, t_{k+1})
     of the state coordinate ``period_dim`` (default: the one with the largest standard deviation
     over the second half of the run). Peaks must stand out by ``rel_prominence`` of that
-    coordinate's range over the second half (so a swing-up transient does not hide the cycle)."""
+    coordinate's range over the second half (so a swing-up transient does not hide the cycle).
+    """
     from .stability import detect_period, floquet, kreiss_constant
 
     A = model.dynamics(run.obs, run.prev_action)
@@ -477,8 +489,10 @@ def _lag1(x) -> float:
 
 
 def compute_action_diff(model, run: Run, rho: Optional[np.ndarray] = None) -> dict:
-    """rho(I + A_t) against ||a_t - a_{t-1}|| (a_{-1} = the reset action), with Pearson and
-    Spearman correlation and each signal's lag-1 autocorrelation (smoothness)."""
+    """Compare rho(I + A_t) with ||a_t - a_{t-1}|| (a_{-1} = the reset action).
+
+    Also computes the Pearson and Spearman correlation and each signal's lag-1 autocorrelation (smoothness).
+    """
     if rho is None:
         rho = _local(model, run.obs, run.prev_action).spectral_radius
     diff = np.linalg.norm(run.action - run.prev_action, axis=1)  # NaN where a_t unknown
@@ -789,6 +803,29 @@ def analyze_run(model_path, run, out_dir, figures: Sequence[str] = FIGURES, *, m
     out_dir : path
         Created if needed.
     figures : subset of ``FIGURES``
+        The figures to make (default all).
+    model : SalsaModel, optional
+        A loaded model, used instead of ``model_path``.
+    contour_dims : sequence of int, optional
+        State coordinates of the contour figure (default the first four at most).
+    phase_dims : (int, int)
+        The two coordinates (x, y) of the phase-plane maps.
+    frames : sequence of int, optional
+        Steps of the phase-plane frames (default six evenly spaced).
+    ranges : mapping of int to (lo, hi), optional
+        Sweep range per coordinate; default the data's range, widened (``default_range``).
+    grid : int
+        Grid points per swept coordinate (the GIF uses max(21, grid // 2)).
+    gif : bool
+        Also write the phase-plane GIF (``phase_plane.gif``; skipped without pillow).
+    gif_frames : int
+        Frames of the phase-plane GIF (at most; evenly spaced steps).
+    period_dim : int, optional
+        State coordinate for period detection (see ``compute_kreiss_floquet``).
+    kreiss_every : int
+        Kreiss constant every N steps.
+    include_rho_A : bool
+        Add the rho(A) column to the contour figure.
     load_kwargs
         Passed to ``load_run`` (``obs_topic``, ``action_topic``, ``obs_index``, ``episode``, ``dt``, ...).
 
@@ -796,6 +833,7 @@ def analyze_run(model_path, run, out_dir, figures: Sequence[str] = FIGURES, *, m
     -------
     list of str
         The files written, PNGs first.
+
     """
     from . import load_model
 
@@ -953,7 +991,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         files = analyze_run(None, run, args.out, [x for x in args.figures.split(",") if x], model=model,
                             contour_dims=_ints(args.dims, "--dims"), phase_dims=_ints(args.phase_dims, "--phase-dims"),
                             frames=_ints(args.frames, "--frames"), ranges=_parse_ranges(args.range), grid=args.grid,
-                            gif=not args.no_gif, gif_frames=args.gif_frames, period_dim=args.period_dim, kreiss_every=args.kreiss_every,
+                            gif=not args.no_gif, gif_frames=args.gif_frames, period_dim=args.period_dim,
+                            kreiss_every=args.kreiss_every,
                             include_rho_A=not args.no_rho_a, obs_topic=args.obs_topic,
                             action_topic=args.action_topic or None, obs_field=args.obs_field,
                             action_field=args.action_field, obs_index=args.obs_index,

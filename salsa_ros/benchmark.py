@@ -1,5 +1,7 @@
 """``salsa-benchmark``: benchmark subcommands.
 
+Usage::
+
     python -m salsa_ros.benchmark early-warning [options]   (salsa_ros.ew_benchmark)
 """
 from __future__ import annotations

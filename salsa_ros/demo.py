@@ -76,9 +76,9 @@ class Recorder:
         n_obs = len(self.obs[0]) if self.obs else 6
         n_act = len(self.act[0]) if self.act else 4
         return {"obs": arr(self.obs, n_obs), "obs_columns": np.array(["t", "episode", "step"] +
-                                                                      [f"s{i}" for i in range(n_obs - 3)]),
+                                                                     [f"s{i}" for i in range(n_obs - 3)]),
                 "act": arr(self.act, n_act), "act_columns": np.array(["t", "episode", "step"] +
-                                                                      [f"a{i}" for i in range(n_act - 3)]),
+                                                                     [f"a{i}" for i in range(n_act - 3)]),
                 "report": arr(self.rep, 14),
                 "report_columns": np.array(["t", "seq", "spectral_radius", "spectral_radius_a", "max_imag",
                                             "at_risk", "risk_level", "kreiss", "action_spectral_radius",
@@ -159,7 +159,8 @@ def alarm_summary(data: dict, fault_ep: int, fault: tuple[int, int], far: float 
             lines.append(f"demo: alarm in episode {e} at step {t} after the fall (the new swing-up)")
         else:
             upright_false += 1
-            lines.append(f"demo: FALSE ALARM in episode {e} at step {t} while upright (|theta| {abs(theta[i]):.2f} rad)")
+            lines.append(f"demo: FALSE ALARM in episode {e} at step {t} while upright "
+                         f"(|theta| {abs(theta[i]):.2f} rad)")
     if not any("ALARM in" in x and "FALSE" not in x for x in lines):
         lines.append(f"demo: no alarm during the fault in episode {fault_ep}" +
                      (f" (the pendulum fell at step {t_fall})" if t_fall is not None else " (it did not fall)"))

@@ -87,7 +87,10 @@ def step_quantities(fast, obs: np.ndarray, prev: np.ndarray, step=None) -> dict:
 
 
 def log_kreiss(A: np.ndarray, rho_a: float) -> float:
-    """log Kreiss constant of A_t, capped at KREISS_CAP; KREISS_CAP where rho(A_t) >= 1 (benchmark only)."""
+    """Return the log Kreiss constant of A_t, capped at KREISS_CAP; KREISS_CAP where rho(A_t) >= 1.
+
+    Benchmark only.
+    """
     if not rho_a < 1.0:
         return KREISS_CAP
     try:
@@ -112,8 +115,10 @@ def _floor(x):
 
 
 def pendulum_state_features(obs: np.ndarray) -> dict:
-    """State-only features for the state logistic detectors: |theta|, |theta_dot|, the score,
-    and theta * theta_dot (positive when moving away from upright)."""
+    """State-only features for the state logistic detectors.
+
+    |theta|, |theta_dot|, the score, and theta * theta_dot (positive when moving away from upright).
+    """
     o = np.asarray(obs, dtype=np.float64)
     th = np.arctan2(o[..., 1], o[..., 0])
     return {"abs_theta": np.abs(th), "abs_thdot": np.abs(o[..., 2]),
@@ -121,8 +126,11 @@ def pendulum_state_features(obs: np.ndarray) -> dict:
 
 
 def lander_state_features(obs: np.ndarray) -> dict:
-    """State features for the lander: |angle|, descent speed max(0, -vy), |vx|, height y, |angular velocity|,
-    and the state score |angle| + max(0, -vy)."""
+    """State features for the lander.
+
+    |angle|, descent speed max(0, -vy), |vx|, height y, |angular velocity|, and the state score
+    |angle| + max(0, -vy).
+    """
     o = np.asarray(obs, dtype=np.float64)
     return {"abs_angle": np.abs(o[..., 4]), "descent": np.maximum(0.0, -o[..., 3]), "abs_vx": np.abs(o[..., 2]),
             "height": o[..., 1], "abs_angvel": np.abs(o[..., 5]),
@@ -148,6 +156,7 @@ class FeatureExtractor:
     kreiss_every : int
         Evaluate the Kreiss constant every this many steps of an episode
         (held in between; 0: never, the feature is NaN -> treated as 0).
+
     """
 
     def __init__(self, model, env: str = "pendulum", kreiss_every: int = 10):
@@ -371,8 +380,11 @@ class PersistenceDetector(Detector):
 
 
 class TrendDetector(Detector):
-    """rho rising for k consecutive steps: towards the rho = 1 boundary from below (distance
-    shrinking) or further above it (excursion growing). Score: the rise over those k steps."""
+    """Detect rho rising for k consecutive steps.
+
+    Rising: towards the rho = 1 boundary from below (distance shrinking) or further above it
+    (excursion growing). Score: the rise over those k steps.
+    """
 
     def __init__(self, feature: str = "rho", k: int = 3, threshold: float = math.inf, name: str | None = None):
         self.feature, self.k = feature, int(k)
@@ -480,8 +492,11 @@ class LogisticDetector(Detector):
         self._w = None
 
     def update(self, f: dict) -> DetectorStep:
-        """Online score: the same design row as ``score_batch`` (running maxima over the last
-        ``max_window`` rows), in plain Python floats: a dozen features cost less so than as arrays."""
+        """Online score: the same design row as ``score_batch``, in plain Python floats.
+
+        The row holds running maxima over the last ``max_window`` rows. Plain floats because a dozen
+        features cost less so than as arrays.
+        """
         if self.coef is None:
             raise RuntimeError(f"detector {self.name!r} is not fitted")
         if self._w is None:  # score = row . (coef / scale) + (intercept - mean . coef / scale)
@@ -506,9 +521,11 @@ class LogisticDetector(Detector):
 
 
 class HistoryLogisticDetector(LogisticDetector):
-    """A supervised state baseline that is not crippled: logistic on the features at t, t-1, t-2 and all
-    products of pairs of the current ones (a quadratic surface, e.g. energy-like in theta, theta_dot).
-    ``max_window`` is the number of steps seen (3)."""
+    """A supervised state baseline that is not crippled.
+
+    Logistic on the features at t, t-1, t-2 and all products of pairs of the current ones (a quadratic
+    surface, e.g. energy-like in theta, theta_dot). ``max_window`` is the number of steps seen (3).
+    """
 
     update = Detector.update  # the generic windowed update: score_batch on the last max_window rows
 
@@ -535,8 +552,10 @@ class HistoryLogisticDetector(LogisticDetector):
 
 
 class NoveltyDetector(Detector):
-    """Label-free state novelty: Mahalanobis distance of the state features to those of nominal
-    calibration operation (fitted on nominal calibration steps only, no failure labels)."""
+    """Label-free state novelty: Mahalanobis distance of the state features to those of nominal operation.
+
+    Nominal: calibration operation (fitted on nominal calibration steps only, no failure labels).
+    """
 
     def __init__(self, features: Sequence[str], name: str, threshold: float = math.inf, mean=None, prec=None):
         self.features = tuple(features)
@@ -577,7 +596,7 @@ LANDER_STATE_FEATURES = ("state_abs_angle", "state_descent", "state_abs_vx", "st
 
 def default_detectors(k_persist: int = 3, k_trend: int = 3, persist_feature: str = "rho",
                       env: str = "pendulum") -> list[Detector]:
-    """The benchmark's detector set (logistic ones unfitted).
+    """Return the benchmark's detector set (logistic ones unfitted).
 
     ``rho_persistence`` is on rho(I + A_t), as the monitor's built-in detector of that name;
     ``rho_a_persistence`` on rho(A_t); ``persist_feature`` is the trend detector's signal.
@@ -740,7 +759,7 @@ def default_calibration_path():
 
 
 def load_calibration(path=None, model_id: str | None = None) -> dict:
-    """The calibrated detectors of a calibration file ({name: params}).
+    """Load the calibrated detectors of a calibration file ({name: params}).
 
     With ``model_id``, refuse a file calibrated for another model: the fitted
     weights and thresholds are in that model's feature units and mean nothing
@@ -766,7 +785,7 @@ def load_calibration(path=None, model_id: str | None = None) -> dict:
 
 def make_detector(name: str, config: RiskConfig | None = None, model=None, calibration: dict | None = None,
                   env: str = "pendulum"):
-    """A monitor detector by name (the seam ``monitor_core.make_detector`` calls).
+    """Build a monitor detector by name (the seam ``monitor_core.make_detector`` calls).
 
     The calibration (``calibration``, else config/early_warning.yaml) supplies the
     fitted weights and windows; the monitor's RiskConfig supplies the threshold

@@ -1,4 +1,4 @@
-"""Fit a SALSA model to an existing policy, non-invasively; ``salsa-distill``.
+r"""Fit a SALSA model to an existing policy, non-invasively; ``salsa-distill``.
 
 The source policy is only observed: (obs, action) sequences are collected by
 rolling out a Stable-Baselines3 model, or read from logs (npz or CSV). Then
@@ -34,7 +34,7 @@ CSV: a header naming columns ``obs_0..obs_{n-1}``, ``action_0..``, and
 
 Command line::
 
-    salsa-distill --sb3 results/baselines/pendulum_td3.zip --algo td3 --env Pendulum-v1 \\
+    salsa-distill --sb3 results/baselines/pendulum_td3.zip --algo td3 --env Pendulum-v1 \
         --episodes 60 --noise 0.1 --out runs/distill/pendulum_td3_h3.npz
     salsa-distill --npz logs.npz --env Pendulum-v1 --out model.npz
 """
@@ -266,6 +266,16 @@ def distill(obs, actions, episode_starts, env_id: str, action_low, action_high, 
         h.
     steps, ae_steps : int
         Adam steps for the dynamics network and the autoencoder.
+    ae_uniform_frac : float
+        Share of uniform actions in [-1, 1] (normalised units) in the autoencoder's training data,
+        the rest being the logged actions of the training episodes.
+    min_latent_norm : float
+        Hinge on ||Enc(u)|| below this value in the autoencoder pretraining (see
+        ``salsa_ros.model.pretrain_autoencoder``), away from the absorbing latent 0.
+    batch_size : int
+        Minibatch size of the dynamics fit (the autoencoder's is twice this).
+    lr : float
+        Adam learning rate of the dynamics fit (cosine decay to 2% of it).
     seed : int
         Seeds torch and numpy; equal seeds give equal models.
     prev_actions : array_like, optional
@@ -286,6 +296,8 @@ def distill(obs, actions, episode_starts, env_id: str, action_low, action_high, 
         with z' off the autoencoder's image, and rho(I + A_t) then reads about
         2 on every step (measured: gap 0.70, rho 2.05); ν removes the part of
         A_t the step never uses, so rho(A_t) is not seed noise.
+    progress : bool
+        Show a progress bar (tqdm, on stderr).
 
     Returns
     -------
@@ -295,6 +307,7 @@ def distill(obs, actions, episode_starts, env_id: str, action_low, action_high, 
     -----
     The autoencoder is frozen while the dynamics network is fitted, as in
     SALSA training, so the latent keeps the meaning it was pretrained with.
+
     """
     t0 = time.time()
     data = validate_sequences(obs, actions, episode_starts, prev_actions)
@@ -513,7 +526,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         student = load_model(out)
         res_s = evaluate_policy(student, a.env, eval_seeds, env_kwargs, progress=progress)
         returns = {"seeds": eval_seeds, "distilled": {"mean": res_s["mean"], "std": res_s["std"],
-                                                       "returns": res_s["returns"]}}
+                                                      "returns": res_s["returns"]}}
         line = f"closed-loop return on {len(eval_seeds)} seeds: distilled {res_s['mean']:.1f} +- {res_s['std']:.1f}"
         if source_model is not None:
             res_o = evaluate_policy(source_model, a.env, eval_seeds, env_kwargs, progress=progress)

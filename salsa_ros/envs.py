@@ -49,9 +49,10 @@ class ParamPendulum(PendulumEnv):
         reproducible). Parameters not named keep ``g``/``m``/``l``.
     render_mode : str or None
         Passed to PendulumEnv.
+
     """
 
-    def __init__(self, g: float = 10.0, m: float = 1.0, l: float = 1.0,
+    def __init__(self, g: float = 10.0, m: float = 1.0, l: float = 1.0,  # noqa: E741 (Pendulum-v1's keyword)
                  randomize: dict | None = None, render_mode: str | None = None):
         super().__init__(render_mode=render_mode, g=10.0)
         self.set_params(g=g, m=m, l=l)
@@ -76,7 +77,8 @@ class ParamPendulum(PendulumEnv):
             info = {**info, "params": self.get_params()}
         return obs, info
 
-    def set_params(self, g: float | None = None, m: float | None = None, l: float | None = None) -> dict:
+    def set_params(self, g: float | None = None, m: float | None = None,
+                   l: float | None = None) -> dict:  # noqa: E741 (Pendulum-v1's keyword)
         """Change physical parameters now (takes effect on the next step).
 
         Arguments left as None keep their value. Returns the parameters in force.
@@ -110,6 +112,7 @@ class ContinuousCartPole(CartPoleEnv):
         Force at |a| = 1 in newtons (CartPole's 10).
     render_mode : str or None
         Passed to CartPoleEnv.
+
     """
 
     def __init__(self, force_mag: float = 10.0, render_mode: str | None = None):
@@ -185,12 +188,12 @@ HOVER_FAILURE_PENALTY = -300.0
 
 
 def hover_shaping(x: float, y: float) -> float:
-    """The hovering potential: -100 sqrt(x^2 + (y - 0.2)^2) (observation units)."""
+    """Return the hovering potential: -100 sqrt(x^2 + (y - 0.2)^2) (observation units)."""
     return -100.0 * math.sqrt(x * x + (y - HOVER_TARGET_Y) ** 2)
 
 
 def engine_powers(action) -> tuple[float, float]:
-    """(main, side) engine power LunarLanderContinuous uses for ``action``.
+    """Return the (main, side) engine power LunarLanderContinuous uses for ``action``.
 
     Main fires for a[0] > 0 at (clip(a[0], 0, 1) + 1) / 2 in [0.5, 1]; the side
     engines fire for |a[1]| > 0.5 at clip(|a[1]|, 0.5, 1). Same as
@@ -261,6 +264,7 @@ class LunarLanderHover(_LunarLander):
     **kwargs
         LunarLander's (gravity, enable_wind, wind_power, turbulence_power,
         render_mode); ``continuous`` is always True.
+
     """
 
     def __init__(self, **kwargs):

@@ -1,4 +1,4 @@
-"""Closed-loop evaluation of SALSA and Stable-Baselines3 policies; ``salsa-eval``.
+r"""Closed-loop evaluation of SALSA and Stable-Baselines3 policies; ``salsa-eval``.
 
 Every policy, SALSA or not, is run through the same loop (``run_episode``):
 the policy sees (obs, prev_action), its action is clipped to the action box,
@@ -11,7 +11,7 @@ Command line::
     salsa-eval --model salsa_ros/models/pendulum_h3.npz --seeds 0-99 [--env ID]
                [--env-kwargs g=15,m=1.1] [--json out.json]
     salsa-eval --sb3 results/baselines/pendulum_td3.zip --algo td3 --env Pendulum-v1 --seeds 0-99
-    salsa-eval baseline --env Pendulum-v1 --algo td3 --steps 20000 --seed 0 \\
+    salsa-eval baseline --env Pendulum-v1 --algo td3 --steps 20000 --seed 0 \
                --out results/baselines/pendulum_td3.zip
 
 The baseline command trains an SB3 agent with RL Zoo hyperparameters, then
@@ -91,13 +91,13 @@ def as_policy(policy) -> tuple[Policy, np.ndarray | None]:
 
 
 def _frozen_model(net, env_id: str = ""):
-    """A SalsaModel of ``net``'s current weights (copied: the net stays trainable)."""
+    """Return a SalsaModel of ``net``'s current weights (copied: the net stays trainable)."""
     from .model_file import SalsaModel
     return SalsaModel.from_net(net, {"env_id": env_id, "model_id": "in-memory"})
 
 
 def sb3_policy(model) -> Policy:
-    """A policy(obs, prev_action) that calls ``model.predict(obs, deterministic=True)``."""
+    """Return a policy(obs, prev_action) that calls ``model.predict(obs, deterministic=True)``."""
     def policy(obs, prev_action):
         action, _ = model.predict(np.asarray(obs, dtype=np.float32), deterministic=True)
         return action
@@ -140,6 +140,7 @@ def run_episode(policy, env, seed: int | None, max_steps: int | None = None,
         ``return`` (float), ``length`` (T), ``observations`` (T+1, n),
         ``actions`` (T, m: the executed, clipped actions), ``rewards`` (T,),
         ``terminated``, ``truncated``, ``seed``.
+
     """
     fn, default_reset = as_policy(policy)
     low = np.asarray(env.action_space.low, dtype=np.float64)
@@ -398,7 +399,8 @@ def _baseline_main(argv) -> int:
     p.add_argument("--eval-seeds", default="0-99", help="evaluation seeds (default 0-99)")
     p.add_argument("--eval-env", default=None, help="evaluate on this id instead of --env")
     p.add_argument("--env-kwargs", default=None, type=_yaml_kwargs,
-                   help="training env keyword arguments as YAML, e.g. '{randomize: {g: [9, 13]}}' (evaluation: nominal)")
+                   help="training env keyword arguments as YAML, e.g. '{randomize: {g: [9, 13]}}' "
+                        "(evaluation: nominal)")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     hp_all = ZOO_HYPERPARAMS.get((a.algo, a.env))

@@ -44,6 +44,7 @@ def auroc(scores, labels) -> float:
     --------
     >>> auroc([0.1, 0.2, 0.8, 0.9], [0, 0, 1, 1]), auroc([1, 1, 1, 1], [0, 1, 0, 1])
     (1.0, 0.5)
+
     """
     from scipy.stats import rankdata
     s, y = _check_scores_labels(scores, labels)
@@ -131,6 +132,7 @@ def threshold_at_far(nominal_scores, window_start, window_end, far: float = 0.05
     >>> s = np.arange(1.0, 21.0)[:, None] * np.ones((1, 5))
     >>> threshold_at_far(s, np.zeros(20, int), np.full(20, 5), 0.05)
     19.0
+
     """
     if not 0.0 <= far < 1.0:
         raise ValueError(f"far must be in [0, 1), got {far}")
@@ -172,8 +174,10 @@ def events(scores, threshold: float, window_start, window_end, t_onset, t_fail) 
 
 
 def false_alarms_per_hour(nominal_scores, threshold: float, window_start, window_end, dt: float) -> float:
-    """Alarm onsets (rising edges of score > threshold, one if already on at the window start) per
-    hour of scored nominal operation."""
+    """Count alarm onsets per hour of scored nominal operation.
+
+    Onsets are rising edges of score > threshold (one if already on at the window start).
+    """
     s = np.asarray(nominal_scores, dtype=np.float64)
     m = window_mask(s.shape, window_start, window_end)
     a = (s > threshold) & m
@@ -197,8 +201,10 @@ def lead_stats(lead_steps, dt: float) -> dict:
 
 
 def step_metrics(scores, window_start, window_end, t_fail, horizon: int = 20, t_onset=None) -> dict:
-    """Per-step AUROC and AUPRC of 'failure within the next H steps' over the scored steps
-    (no positive before the onset; see horizon_labels)."""
+    """Per-step AUROC and AUPRC of 'failure within the next H steps' over the scored steps.
+
+    No positive before the onset; see horizon_labels.
+    """
     s = np.asarray(scores, dtype=np.float64)
     m = window_mask(s.shape, window_start, window_end)
     y = horizon_labels(s.shape, t_fail, horizon, t_onset)

@@ -74,7 +74,7 @@ def angle_normalize(x):
     return ((x + np.pi) % (2 * np.pi)) - np.pi
 
 
-def pendulum_step(th, thdot, u, g=10.0, m=1.0, l=1.0):
+def pendulum_step(th, thdot, u, g=10.0, m=1.0, l=1.0):  # noqa: E741 (Pendulum-v1's keyword)
     """One Pendulum-v1 step (semi-implicit Euler), batched. Returns (th', thdot')."""
     u = np.clip(u, -MAX_TORQUE, MAX_TORQUE)
     newthdot = thdot + (3.0 * g / (2.0 * l) * np.sin(th) + 3.0 / (m * l * l) * u) * DT
@@ -93,7 +93,7 @@ def pendulum_reset(seed: int) -> tuple[float, float]:
 
 
 def pendulum_state_score(obs: np.ndarray) -> np.ndarray:
-    """The plain state baseline |theta| + 0.1 |theta_dot| from an observation (cos, sin, thdot)."""
+    """Compute the plain state baseline |theta| + 0.1 |theta_dot| from an observation (cos, sin, thdot)."""
     o = np.asarray(obs, dtype=np.float64)
     return np.abs(np.arctan2(o[..., 1], o[..., 0])) + 0.1 * np.abs(o[..., 2])
 
@@ -325,8 +325,10 @@ def label_episodes(sc: Scenario, seeds, obs, prev_a, act, theta, thdot, t_arm, t
 
 
 def nominal_swingup_view(ep: Episodes) -> Episodes:
-    """Nominal episodes scored like the heavy scenario (window from HEAVY_WINDOW_START; episodes that
-    never settle excluded), the fault-free reference for the heavy scenario's false alarms."""
+    """Nominal episodes scored like the heavy scenario: the fault-free reference for its false alarms.
+
+    Window from HEAVY_WINDOW_START; episodes that never settle excluded.
+    """
     sc = SCENARIOS["pendulum_heavy"]
     return label_episodes(sc, ep.seeds, ep.obs, ep.prev_action, ep.action, ep.theta, ep.thdot,
                           ep.t_arm.copy(), np.full(len(ep.seeds), -1), ep.fault_param)

@@ -74,7 +74,7 @@ class FaultSchedule:
 
     @property
     def empty(self) -> bool:
-        """True when the schedule changes nothing."""
+        """Return True when the schedule changes nothing."""
         return (not self.zero_action and not self.param_changes and self.obs_noise_std == 0.0
                 and all(g == 1.0 for g in self.action_gain) and all(b == 0.0 for b in self.action_bias))
 
@@ -127,7 +127,7 @@ def _items(text: str) -> list[str]:
 
 
 def parse_intervals(text: str) -> list[tuple[int, int]]:
-    """"120:160, 300:310" -> [(120, 160), (300, 310)] ([start, end) steps)."""
+    """Parse "120:160, 300:310" -> [(120, 160), (300, 310)] ([start, end) steps)."""
     out = []
     for item in _items(text):
         try:
@@ -139,7 +139,7 @@ def parse_intervals(text: str) -> list[tuple[int, int]]:
 
 
 def parse_param_changes(text: str) -> list[tuple[int, dict]]:
-    """"g=15.0@100, m=1.5@150" -> [(100, {'g': 15.0}), (150, {'m': 1.5})]."""
+    """Parse "g=15.0@100, m=1.5@150" -> [(100, {'g': 15.0}), (150, {'m': 1.5})]."""
     out = []
     for item in _items(text):
         try:

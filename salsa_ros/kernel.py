@@ -30,7 +30,7 @@ Layers = list  # [(W^T (d_in, d_out), b (d_out,)), ...], float64
 
 
 def mlp_forward(layers: Layers, x: np.ndarray) -> np.ndarray:
-    """ReLU MLP with a linear last layer, batched over leading dimensions of x."""
+    """Evaluate a ReLU MLP with a linear last layer, batched over leading dimensions of x."""
     last = len(layers) - 1
     for i, (wt, b) in enumerate(layers):
         x = x @ wt
@@ -177,7 +177,7 @@ class Kernel:
         return self.low + (u + 1.0) * self._half_range
 
     def dynamics_input(self, obs, prev_action=None) -> np.ndarray:
-        """The dynamics network's input: (s - obs_offset) / obs_scale, then u_{t-1} if N sees it."""
+        """Build the dynamics network's input: (s - obs_offset) / obs_scale, then u_{t-1} if N sees it."""
         x = (np.asarray(obs, dtype=np.float64) - self.obs_offset) * self.inv_obs_scale
         if self.uses_prev:
             if prev_action is None:

@@ -40,7 +40,7 @@ def paper_architecture(env_id: str) -> dict:
 
 
 def mlp(sizes: Sequence[int], out_activation: nn.Module | None = None) -> nn.Sequential:
-    """ReLU MLP through ``sizes``; the last layer is linear unless ``out_activation``."""
+    """Build a ReLU MLP through ``sizes``; the last layer is linear unless ``out_activation``."""
     layers: list[nn.Module] = []
     for i in range(len(sizes) - 1):
         layers.append(nn.Linear(sizes[i], sizes[i + 1]))
@@ -52,8 +52,10 @@ def mlp(sizes: Sequence[int], out_activation: nn.Module | None = None) -> nn.Seq
 
 
 class _OneSidedStraightThroughClamp(torch.autograd.Function):
-    """clamp(x, -1, 1) whose backward passes the gradient unless x is already
-    outside the box and the descent step would push it further out.
+    """clamp(x, -1, 1) with a one-sided straight-through backward.
+
+    The backward passes the gradient unless x is already outside the box and
+    the descent step would push it further out.
 
     A hard clamp has zero gradient outside [-1, 1], so once the decoder
     overshoots the critic can no longer pull it back (the prototype saw 16-22%
@@ -130,8 +132,9 @@ class SalsaNet(nn.Module):
         return 2.0 * torch.tanh(out).reshape(*out.shape[:-1], h, h)
 
     def step_unit(self, obs: torch.Tensor, prev_unit: torch.Tensor,
-                  straight_through: bool = True) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The latent step in normalised units: (u_t, A, z, z', raw u_t)."""
+                  straight_through: bool = True
+                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Take the latent step in normalised units; return (u_t, A, z, z', raw u_t)."""
         z = self.encode(prev_unit)
         A = self.dynamics_matrix(obs, prev_unit)
         z_next = z + (A @ z.unsqueeze(-1)).squeeze(-1)
@@ -151,7 +154,7 @@ class SalsaNet(nn.Module):
 def salsa_regulariser(salsa: SalsaNet, A: torch.Tensor, z_next: torch.Tensor, raw: torch.Tensor,
                       manifold_penalty: float, spectral_penalty: float, free_penalty: float = 0.0,
                       z: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
-    """The SALSA regularisers (salsa_ros.sb3_salsa describes each); returns (loss term, scalars to log).
+    """Compute the SALSA regularisers (salsa_ros.sb3_salsa describes each); return (loss term, scalars to log).
 
     ``raw`` is Dec(z') from the forward pass, so the gap costs one encoder pass.
     """
@@ -175,7 +178,7 @@ def salsa_regulariser(salsa: SalsaNet, A: torch.Tensor, z_next: torch.Tensor, ra
 
 
 def action_grid(action_dim: int, points_per_dim: int | None = None, max_points: int = 20000) -> np.ndarray:
-    """A regular grid over [-1, 1]^m (normalised units), at most ``max_points``."""
+    """Return a regular grid over [-1, 1]^m (normalised units), at most ``max_points``."""
     if points_per_dim is None:
         points_per_dim = max(2, int(np.floor(max_points ** (1.0 / action_dim))))
     axes = [np.linspace(-1.0, 1.0, points_per_dim)] * action_dim

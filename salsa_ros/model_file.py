@@ -162,7 +162,7 @@ class SalsaConfig:
         return shapes
 
     def n_parameters(self) -> int:
-        """Number of weights the config implies (computed from the sizes, nothing allocated)."""
+        """Count the weights the config implies (computed from the sizes, nothing allocated)."""
         total = 0
         for sizes in self.layer_sizes().values():
             total += sum((int(a) + 1) * int(b) for a, b in zip(sizes[:-1], sizes[1:]))
@@ -170,7 +170,6 @@ class SalsaConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
-
 
 
 class StepResult(NamedTuple):
@@ -214,7 +213,7 @@ class SalsaModel:
 
     @classmethod
     def from_net(cls, net, metadata: dict | None = None) -> "SalsaModel":
-        """A SalsaModel of a torch SalsaNet's current weights (copied; the net stays trainable)."""
+        """Build a SalsaModel of a torch SalsaNet's current weights (copied; the net stays trainable)."""
         arrays = {k: v.detach().cpu().numpy().copy() for k, v in net.state_dict().items()}
         return cls(net.config, arrays, dict(metadata or {}))
 
@@ -233,7 +232,7 @@ class SalsaModel:
         return self._check(prev_action, self.action_dim, "prev_action")
 
     def _obs_prev(self, obs, prev_action) -> tuple[np.ndarray, np.ndarray]:
-        """Validated obs and prev_action broadcast to one leading shape."""
+        """Validate obs and prev_action and broadcast them to one leading shape."""
         o = self._check(obs, self.obs_dim, "obs")
         p = self._prev(o, prev_action)
         try:
@@ -254,7 +253,7 @@ class SalsaModel:
         return StepResult(k.action, k.A, k.z, k.z_next, k.raw_action_unit)
 
     def act(self, obs, prev_action=None) -> np.ndarray:
-        """The executed action a_t in environment units, (..., m)."""
+        """Return the executed action a_t in environment units, (..., m)."""
         return self.step(obs, prev_action).action
 
     def dynamics(self, obs, prev_action=None) -> np.ndarray:
@@ -274,7 +273,7 @@ class SalsaModel:
 
     @property
     def net(self):
-        """The torch SalsaNet of these weights, float64, frozen (tools only: imports torch)."""
+        """Return the torch SalsaNet of these weights, float64, frozen (tools only: imports torch)."""
         if self._net is None:
             import torch
             from .model import SalsaNet
@@ -301,7 +300,7 @@ def _json_default(o):
 
 
 def _meta_json(meta: dict) -> str:
-    """The canonical metadata text the model id is computed over (everything but the id)."""
+    """Return the canonical metadata text the model id is computed over (everything but the id)."""
     return json.dumps({k: v for k, v in meta.items() if k != "model_id"}, sort_keys=True, default=_json_default)
 
 
@@ -463,7 +462,7 @@ def _read_npz(p: Path, zf: zipfile.ZipFile) -> tuple[SalsaConfig, dict, dict]:
 
 
 def _read_torch(p: Path) -> tuple[SalsaConfig, dict, dict]:
-    """Schema 1 (torch file): needs torch; returns (config, metadata, numpy arrays in their stored dtype)."""
+    """Read schema 1 (torch file): needs torch; return (config, metadata, numpy arrays in their stored dtype)."""
     try:
         import torch
     except ImportError:
@@ -588,7 +587,7 @@ def convert_main(argv=None) -> int:
 
 
 def model_summary(model: SalsaModel) -> dict[str, Any]:
-    """The metadata a user wants to see at a glance."""
+    """Return the metadata a user wants to see at a glance."""
     m = model.metadata
     return {"model_id": model.model_id, "env_id": m.get("env_id"), "obs_dim": model.obs_dim,
             "action_dim": model.action_dim, "latent_dim": model.latent_dim,

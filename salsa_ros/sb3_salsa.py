@@ -75,6 +75,7 @@ class PrevActionWrapper(gym.Wrapper):
     env : gymnasium.Env with a Box observation and a Box action space.
     reset_action : array_like, optional
         a_{-1} in environment units (default: the action box centre).
+
     """
 
     def __init__(self, env: gym.Env, reset_action=None):
@@ -229,7 +230,7 @@ class SalsaTD3(TD3):
                 actor_loss = -self.critic.q1_forward(replay_data.observations, u).mean()
                 actor_losses.append(actor_loss.item())
                 reg, logs = salsa_regulariser(self.actor.salsa, A, z_next, raw, self.manifold_penalty,
-                                         self.spectral_penalty, self.free_penalty, z)
+                                              self.spectral_penalty, self.free_penalty, z)
                 for k, v in logs.items():
                     reg_logs.setdefault(k, []).append(v)
                 self.actor.optimizer.zero_grad()
@@ -344,7 +345,7 @@ class SalsaSAC(SAC):
                 if obs is not None:
                     _s, _u, A, z, z_next, raw = actor.forward_extras(obs)
                     reg, _ = salsa_regulariser(actor.salsa, A, z_next, raw, algo.manifold_penalty,
-                                          algo.spectral_penalty, algo.free_penalty, z)
+                                               algo.spectral_penalty, algo.free_penalty, z)
                     if reg.requires_grad:
                         reg.backward()
                     actor._last_obs = None
@@ -354,7 +355,7 @@ class SalsaSAC(SAC):
 
 # --------------------------------------------------------------------------- export
 def export_salsa_net(model) -> SalsaNet:
-    """A standalone copy of the trained actor's SalsaNet (same module names)."""
+    """Return a standalone copy of the trained actor's SalsaNet (same module names)."""
     actor = model.actor if hasattr(model, "actor") else model
     src = actor.salsa
     net = SalsaNet(SalsaConfig(**src.config.to_dict()))

@@ -131,7 +131,7 @@ AE_FIELDS = ("latent_dim", "encoder", "decoder", "ae_steps", "ae_batch_size", "a
 
 # --------------------------------------------------------------------------- seeding / envs
 def seed_everything(seed: int, env=None) -> None:
-    """The one seed function: random, numpy, torch, env reset and action space."""
+    """Seed random, numpy, torch and, given ``env``, its reset and action space: the one seed function."""
     random.seed(seed)
     np.random.seed(seed)
     torch.manual_seed(seed)
@@ -186,7 +186,8 @@ def train_autoencoder(cfg: TrainConfig, scfg: SalsaConfig, log=print) -> tuple[S
     else:
         stats = pretrain_autoencoder(net, steps=cfg.ae_steps, batch_size=cfg.ae_batch_size, lr=cfg.ae_lr,
                                      seed=cfg.seed, min_latent_norm=cfg.min_latent_norm)
-    stats["zero_latent"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in stats["zero_latent"].items()}
+    stats["zero_latent"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v)
+                            for k, v in stats["zero_latent"].items()}
     stats["wall_s"] = time.time() - t0
     log(f"[ae] grid MSE {stats['recon_mse']:.2e} (max {stats['recon_max_mse']:.2e}), "
         f"min ||Enc(u)|| {stats['zero_latent']['min_norm']:.3f}, ||Enc(reset)|| "
@@ -365,7 +366,8 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
     zl = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in zl.items()}
     prov = {
         "command": commands[0] if resume and ck is not None else command,
-        "resumed_with": commands[1:] if resume and ck is not None else [], "algorithm": cfg.algo, "seed": cfg.seed, "steps": cfg.steps,
+        "resumed_with": commands[1:] if resume and ck is not None else [],
+        "algorithm": cfg.algo, "seed": cfg.seed, "steps": cfg.steps,
         "shipped_weights": cfg.ship, "best_periodic_eval": state,
         "hyperparameters": asdict(cfg), "ae_recon_mse": ae_stats["recon_mse"],
         "ae_recon_max_mse": ae_stats["recon_max_mse"], "ae_wall_s": ae_stats.get("wall_s"),

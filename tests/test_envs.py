@@ -48,18 +48,18 @@ def test_seeded_rollouts_are_reproducible(env_id):
 
 
 # --- Pendulum -------------------------------------------------------------------
-def _pendulum_expected(th, thdot, u, g, m, l, dt=0.05):
-    newthdot = np.clip(thdot + (3 * g / (2 * l) * math.sin(th) + 3.0 / (m * l ** 2) * u) * dt, -8, 8)
+def _pendulum_expected(th, thdot, u, g, m, length, dt=0.05):
+    newthdot = np.clip(thdot + (3 * g / (2 * length) * math.sin(th) + 3.0 / (m * length ** 2) * u) * dt, -8, 8)
     return th + newthdot * dt, newthdot
 
 
-@pytest.mark.parametrize("g,m,l", [(10.0, 1.0, 1.0), (15.0, 1.1, 1.0), (9.81, 1.4, 0.8)])
-def test_pendulum_one_step_matches_equation(g, m, l):
-    env = make_env(PENDULUM_ID, g=g, m=m, l=l)
+@pytest.mark.parametrize("g,m,length", [(10.0, 1.0, 1.0), (15.0, 1.1, 1.0), (9.81, 1.4, 0.8)])
+def test_pendulum_one_step_matches_equation(g, m, length):
+    env = make_env(PENDULUM_ID, g=g, m=m, l=length)
     env.reset(seed=0)
     env.unwrapped.state = np.array([0.7, -1.3])
     obs, *_ = env.step(np.array([1.5], dtype=np.float32))
-    th, thdot = _pendulum_expected(0.7, -1.3, 1.5, g, m, l)
+    th, thdot = _pendulum_expected(0.7, -1.3, 1.5, g, m, length)
     np.testing.assert_allclose(env.unwrapped.state, [th, thdot], rtol=1e-6)  # gymnasium mixes float32
     np.testing.assert_allclose(obs, [math.cos(th), math.sin(th), thdot], rtol=1e-6)
 
@@ -118,12 +118,12 @@ def test_cartpole_one_step_velocity_change_is_analytic():
     env.reset(seed=0)
     # At rest and upright: x_acc = (F / M) (1 + (m_p / M) / (4/3 - m_p / M)), M = m_c + m_p;
     # theta_acc = -(F / M) / (l (4/3 - m_p / M)). Euler updates the velocities by tau * acc.
-    M, mp, l = 1.1, 0.1, 0.5
+    M, mp, length = 1.1, 0.1, 0.5
     for a, force in ((0.5, 5.0), (-0.25, -2.5), (3.0, 10.0)):   # 3.0 is clipped to 1
         env.state = np.zeros(4)
         obs, *_ = env.step(np.array([a], dtype=np.float32))
         xacc = force / M * (1 + (mp / M) / (4 / 3 - mp / M))
-        thetaacc = -force / M / (l * (4 / 3 - mp / M))
+        thetaacc = -force / M / (length * (4 / 3 - mp / M))
         np.testing.assert_allclose(obs, [0, env.tau * xacc, 0, env.tau * thetaacc], rtol=1e-6, atol=1e-9)
 
 

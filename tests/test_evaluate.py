@@ -150,4 +150,3 @@ def test_sb3_model_and_baseline_command(tmp_path, capsys):
     assert rec["hyperparams"]["gamma"] == hp["gamma"] == 0.98
     assert rec["hyperparams"]["policy_kwargs"] == {"net_arch": [400, 300]}
     assert rec["evaluation"]["seeds"] == [0, 1] and "baseline" in rec["command"]
-

@@ -1,7 +1,8 @@
 """Behaviour kept through the lean-runtime change: a run recorded with the code before it, replayed now.
 
 tests/fixtures/pre_lean_run.npz was written by tests/fixtures/make_pre_lean_run.py at commit ef277c6
-(model 6757dd0a0057, kept here converted as pendulum_h3_v1.npz with its calibration; torch model file, three numpy copies of the step, Kreiss in the callback). Replaying its inputs through
+(model 6757dd0a0057, kept here converted as pendulum_h3_v1.npz with its calibration; torch model file,
+three numpy copies of the step, Kreiss in the callback). Replaying its inputs through
 today's core must give the same published values to 1e-9: rho(I+A), rho(A), Im and Re of the eigenvalues,
 max |Im|, the Kreiss constant (every 20th evaluation), action-Jacobian radius, manifold gap, predicted
 action, residual, and the scores, flags and levels of three calibrated detectors. The `salsa` detector is

@@ -3,7 +3,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
 from salsa_ros import load_model
 from salsa_ros.monitor_core import Report, StabilityMonitor

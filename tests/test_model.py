@@ -54,7 +54,8 @@ def test_executed_action_is_clipped_to_bounds(rng):
     with torch.no_grad():
         net.decoder[-1].bias.fill_(5.0)  # decoder far past the upper bound
     from salsa_ros import load_model, save_model
-    import tempfile, os
+    import tempfile
+    import os
     with tempfile.TemporaryDirectory() as d:
         save_model(os.path.join(d, "m.npz"), net, "Pendulum-v1")
         m = load_model(os.path.join(d, "m.npz"))

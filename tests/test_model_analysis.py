@@ -30,7 +30,8 @@ def test_sweep_2d_and_relative(small_model, rng):
     for i, j in [(0, 0), (4, 6), (2, 3)]:
         s = obs.copy()
         s[0], s[2] = r.grid[0][i], r.grid[1][j]
-        assert r.spectral_radius[i, j] == pytest.approx(float(local_stability(small_model.dynamics(s)).spectral_radius), abs=1e-9)
+        assert r.spectral_radius[i, j] == pytest.approx(float(local_stability(small_model.dynamics(s)).spectral_radius),
+                                                        abs=1e-9)
 
 
 def test_sweep_rejects_bad_arguments(small_model):

@@ -174,7 +174,7 @@ def test_metadata_problems(small_model_path, tmp_path):
     ("dynamics_uses_prev_action", "yes", "true or false"),
 ])
 def test_config_that_would_allocate_or_lie_is_refused_before_anything_is_built(small_model_path, tmp_path,
-                                                                                field, value, fragment):
+                                                                               field, value, fragment):
     e = _entries(small_model_path)
     meta = _meta(e)
     meta["config"][field] = value

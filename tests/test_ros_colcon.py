@@ -1,4 +1,7 @@
-"""The README's colcon build in a fresh workspace builds salsa_msgs and salsa_ros; the installed executables run as `ros2 run` would."""
+"""The README's colcon build in a fresh workspace builds salsa_msgs and salsa_ros.
+
+The installed executables run as `ros2 run` would.
+"""
 import os
 import subprocess
 import sys
@@ -24,7 +27,8 @@ def install(tmp_path_factory):
     r = subprocess.run(["git", "clone", "-q", str(REPO), str(ws / "src" / "salsa_ros")], capture_output=True,
                        text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    line = next(x.strip() for x in (REPO / "README.md").read_text().splitlines() if x.strip().startswith("colcon build"))
+    line = next(x.strip() for x in (REPO / "README.md").read_text().splitlines()
+                if x.strip().startswith("colcon build"))
     env = dict(os.environ, AMENT_PREFIX_PATH=str(VENV), CMAKE_PREFIX_PATH=str(VENV),
                PATH=f"{VENV / 'bin'}:{os.environ['PATH']}", VIRTUAL_ENV=str(VENV))
     cmd = [str(COLCON), *line.split()[1:], "--event-handlers", "console_direct-",

@@ -142,7 +142,8 @@ def test_published_values_equal_core_and_risk_flag_raises_and_clears(rig):
                   "manifold_gap", "action_residual_norm"):
             a, b = getattr(rep, f), getattr(mine, f)
             assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b, abs=1e-9), f
-        assert (math.isnan(rep.kreiss) and math.isnan(mine.kreiss)) or rep.kreiss == pytest.approx(mine.kreiss, rel=1e-9)
+        assert ((math.isnan(rep.kreiss) and math.isnan(mine.kreiss))
+                or rep.kreiss == pytest.approx(mine.kreiss, rel=1e-9))
         np.testing.assert_allclose(rep.predicted_action, mine.predicted_action, atol=1e-9, rtol=0)
         np.testing.assert_allclose(rep.action_residual, mine.action_residual, atol=1e-9, rtol=0)
         assert (rep.regime, rep.at_risk, rep.risk_level, rep.detector, rep.model_id, rep.seq) == \
@@ -249,7 +250,7 @@ def test_bad_model_file_fails_at_start_with_one_clear_line(case, model_path, tmp
     rc = p.wait(90)
     out = p.output()
     assert rc not in (None, 0), out
-    lines = [l for l in out.splitlines() if l.strip()]
+    lines = [x for x in out.splitlines() if x.strip()]
     assert "Traceback" not in out, out
     assert len(lines) == 1 and "cannot start" in lines[0], out
     want = {"missing": "not found", "mismatched": "obs_dim=3, expected 5", "corrupt": "corrupt",

@@ -24,7 +24,8 @@ def test_two_namespaced_robots_side_by_side(ros_domain, procs, harness_factory):
     started = {}
     for ns in ("r1", "r2"):
         remap = ["-r", f"__ns:=/{ns}"]
-        started[ns, "monitor"] = procs(node_cmd("monitor_node", "--params-file", PARAMS, *remap), ros_domain, f"mon_{ns}")
+        started[ns, "monitor"] = procs(node_cmd("monitor_node", "--params-file", PARAMS, *remap), ros_domain,
+                                       f"mon_{ns}")
         started[ns, "controller"] = procs(node_cmd("controller_node", "--params-file", PARAMS, *remap), ros_domain,
                                           f"ctl_{ns}")
     node = h.node

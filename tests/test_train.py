@@ -8,7 +8,8 @@ pytest.importorskip("stable_baselines3")
 from salsa_ros import load_model, save_model  # noqa: E402
 from salsa_ros.model import SalsaConfig, SalsaNet, pretrain_autoencoder  # noqa: E402
 from salsa_ros.sb3_salsa import PrevActionWrapper, export_salsa_net  # noqa: E402
-from salsa_ros.train import TrainConfig, build_algo, make_raw_env, salsa_config_for, seed_everything, train  # noqa: E402
+from salsa_ros.train import (TrainConfig, build_algo, make_raw_env, salsa_config_for, seed_everything,  # noqa: E402
+                             train)
 
 torch.set_num_threads(1)
 
@@ -61,7 +62,7 @@ def test_sb3_actor_export_matches_load_model(tmp_path, algo):
     obs, _ = env.reset(seed=3)
     for _ in range(50):
         a_sb3, _ = model.predict(obs, deterministic=True)
-        s, prev_unit = obs[:3], obs[3:]
+        s = obs[:3]
         prev_env = env.prev_action
         a_lm = loaded.act(s, prev_env)
         tol = 1e-5 if algo != "sac" else 3e-6 * 2.0 + 1e-5  # SAC mode is u*(1-1e-6)

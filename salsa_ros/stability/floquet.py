@@ -97,7 +97,8 @@ def _qr_log_moduli(M: np.ndarray, max_periods: int = 200, tol: float = 1e-10):
             est = np.mean(per[len(per) // 2:], axis=0)
             if prev is not None:
                 with np.errstate(invalid="ignore"):
-                    conv = (np.abs(est - prev) <= tol * np.maximum(1.0, np.abs(est))) | (np.isneginf(est) & np.isneginf(prev))
+                    conv = ((np.abs(est - prev) <= tol * np.maximum(1.0, np.abs(est)))
+                            | (np.isneginf(est) & np.isneginf(prev)))
                 if conv.all() and k >= 8:
                     break
             prev = est
@@ -120,6 +121,9 @@ def floquet_details(A_seq, dt: float = 1.0, max_periods: int = 200) -> FloquetRe
         The per-step A_t (not I + A_t), in time order.
     dt : float
         Time step; the period is T * dt.
+    max_periods : int
+        Most periods of the QR accumulation for subdominant modes (see Notes); a mode whose
+        estimate has not settled by then is flagged.
 
     Returns
     -------
@@ -148,6 +152,7 @@ def floquet_details(A_seq, dt: float = 1.0, max_periods: int = 200) -> FloquetRe
     subdominant complex pair's phase is resolved by neither method and is NaN
     (``phase_resolved`` False).
     A singular factor I + A_t makes Phi = 0: multipliers 0, ln|lambda| = -inf.
+
     """
     a = _validate_seq(A_seq, dt)
     T, h = a.shape[0], a.shape[1]
@@ -216,6 +221,7 @@ def floquet(A_seq, dt: float = 1.0):
     -----
     See :func:`floquet_details` (which also returns ln|lambda| and the
     period) for the rescaled accumulation and its accuracy limits.
+
     """
     r = floquet_details(A_seq, dt)
     return r.multipliers, r.exponents
@@ -246,6 +252,7 @@ def detect_period(signal, min_distance: int = 1, prominence: Optional[float] = N
         (t1, t2, period, peaks) for the last two peaks, or None when fewer
         than two peaks are found (no period to analyse yet; not an error in
         an online monitor).
+
     """
     x = np.asarray(signal)
     if x.ndim != 1:

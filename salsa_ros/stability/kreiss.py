@@ -98,9 +98,11 @@ class _Problem:
         return s
 
     def sig_d(self, r: float, th: float):
-        """sigma_min, d sigma/d theta, d sigma/d r and d^2 sigma/d theta^2
-        at z = r e^{i th} (first and second order perturbation theory of a
-        simple singular value, from the full SVD)."""
+        """Compute sigma_min, d sigma/d theta, d sigma/d r and d^2 sigma/d theta^2 at z = r e^{i th}.
+
+        First and second order perturbation theory of a simple singular value,
+        from the full SVD.
+        """
         e = cmath.exp(1j * th)
         z = r * e
         A = self.negT.copy(order="F")
@@ -148,8 +150,10 @@ class _Problem:
 
     # -- inner problem ---------------------------------------------------------
     def refine_theta(self, r: float, th: float, s0: float, tol: float = 1e-14):
-        """Local min of sigma_min over theta (safeguarded Newton on d/dtheta,
-        exact second derivative from the SVD)."""
+        """Find a local min of sigma_min over theta.
+
+        Safeguarded Newton on d/dtheta, exact second derivative from the SVD.
+        """
         s, d, dr, d2 = self.sig_d(r, th)
         t = th
         walk = 1e-3
@@ -225,8 +229,9 @@ class _Problem:
         return np.sort(np.angle(z[on]))
 
     def h_cert(self, r: float, tau: float, seeds, full: bool = True):
-        """(h_est, theta, lower): h_est = sigma_min at theta (>= h(r)) and a
-        certified lower bound h(r) >= lower = h_est (1 - tau).
+        """Return (h_est, theta, lower): h_est = sigma_min at theta (>= h(r)) and a certified lower bound.
+
+        The certified bound is h(r) >= lower = h_est (1 - tau).
 
         Boyd-Balakrishnan: if the pencil at gamma' = h_est (1 - tau) has no
         eigenvalue on the circle, sigma_min - gamma' has no zero on it and is
@@ -387,6 +392,7 @@ def kreiss_constant_details(M, rtol: float = 1e-6) -> KreissResult:
     unimodular spectrum gives a finite K (1 for I or a rotation).
     Normal M (Schur form diagonal to 1e-14) with rho <= 1 returns K = 1
     exactly without search.
+
     """
     a = _validate(M)
     if a.ndim != 2:
@@ -593,6 +599,7 @@ def kreiss_constant(M, rtol: float = 1e-6):
     K >= 1 always (the |z| -> inf limit), K = 1 for normal M with rho <= 1,
     and 1 <= K <= sup_k ||M^k|| <= e n K (Kreiss matrix theorem). See
     :func:`kreiss_constant_details` for the algorithm and the certificate.
+
     """
     a = _validate(M)
     if a.ndim == 2:

@@ -97,6 +97,7 @@ def local_stability(A, imag_tol: float = IMAG_TOL) -> LocalStability:
     >>> r = local_stability(np.array([[-0.5, 0.0], [0.0, -1.5]]))
     >>> float(r.spectral_radius), float(r.spectral_radius_A), r.regime
     (0.5, 1.5, 'stable')
+
     """
     a = as_square_batch(A)
     lam_a = np.linalg.eigvals(a)

@@ -31,6 +31,7 @@ def sweep(model, obs, dims: int | Sequence[int], ranges, n: int | Sequence[int] 
     Parameters
     ----------
     model : SalsaModel
+        The model whose dynamics network gives A at every grid state.
     obs : array_like, shape (obs_dim,)
         The observed state s_t the neighbourhood is centred on.
     dims : int or sequence of 1 or 2 ints
@@ -41,11 +42,14 @@ def sweep(model, obs, dims: int | Sequence[int], ranges, n: int | Sequence[int] 
         Grid points per dim.
     prev_action : array_like, optional
         Used only if the model's dynamics network takes the previous action.
+    relative : bool
+        ``ranges`` are offsets from ``obs`` (True) or absolute values (False).
 
     Returns
     -------
     SweepResult, evaluated in one batched pass through the network and one
     batched eigendecomposition.
+
     """
     o = np.asarray(obs, dtype=np.float64)
     if o.shape != (model.obs_dim,):
@@ -66,7 +70,8 @@ def sweep(model, obs, dims: int | Sequence[int], ranges, n: int | Sequence[int] 
     states = np.broadcast_to(o, mesh[0].shape + (model.obs_dim,)).copy()
     for d, g in zip(dims, mesh):
         states[..., d] = g
-    prev = None if prev_action is None else np.broadcast_to(np.asarray(prev_action, float), mesh[0].shape + (model.action_dim,))
+    prev = None if prev_action is None else np.broadcast_to(np.asarray(prev_action, float),
+                                                            mesh[0].shape + (model.action_dim,))
     r = local_stability(model.dynamics(states, prev))
     return SweepResult(grid, states, r.spectral_radius, r.spectral_radius_A, r.max_imag, dims)
 
