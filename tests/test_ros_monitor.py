@@ -1,8 +1,11 @@
 """The monitor node as a separate process, driven over DDS by a test harness.
 
-One monitor process serves the tests of this module in order (its start costs
-seconds on 2 cores): a mirror StabilityMonitor in the test process is fed the
-same messages, so published values can be compared with the core's exactly.
+One monitor process serves the tests of this module (its start costs seconds on 2 cores);
+before each test the ``fresh`` fixture restores it through its own interfaces: the
+``~/reset`` service (a_{t-1}, detector state, counters), the risk parameters, and empty
+collectors, so every test sees the same starting state in any order. A mirror
+StabilityMonitor in the test process is fed the same messages, so published values can be
+compared with the core's exactly.
 """
 import math
 import time
@@ -11,7 +14,7 @@ import numpy as np
 import pytest
 
 from ros_utils import (DomainLease, Harness, NodeProcess, child_env, node_cmd, make_small_model,  # noqa: F401
-                       procs, ros_domain, wait_until)
+                       harness_factory, procs, ros_domain, wait_until)
 
 pytestmark = pytest.mark.ros
 
@@ -60,7 +63,8 @@ def rig(model_path, levels, tmp_path_factory):
     proc = NodeProcess(cmd, child_env(lease.domain_id), log)
     h = Harness(lease.domain_id)
     try:
-        rig = dict(proc=proc, h=h, levels=levels,
+        rig = dict(proc=proc, h=h, levels=levels, params=params,
+                   risk_config=RiskConfig(params["raise_threshold"], params["clear_threshold"], 3, 4),
                    rho=h.collect(Float64, "/salsa/spectral_radius"),
                    imag=h.collect(Float64MultiArray, "/salsa/eig_imag"),
                    risk=h.collect(Bool, "/salsa/at_risk"),
@@ -81,9 +85,37 @@ def rig(model_path, levels, tmp_path_factory):
         lease.release()
 
 
-def _arr(values):
+def _arr(values, tag=None):
+    from salsa_ros.monitor_core import make_tag
+    from salsa_ros.nodes import fill_array
     from std_msgs.msg import Float64MultiArray
+    if tag is not None:
+        return fill_array(Float64MultiArray(), [float(v) for v in values], make_tag(*tag))
     return Float64MultiArray(data=[float(v) for v in values])
+
+
+@pytest.fixture(autouse=True)
+def fresh(request):
+    """Restore the shared monitor before each test that uses it (reset service + default parameters)."""
+    if "rig" not in request.fixturenames:
+        yield
+        return
+    rig = request.getfixturevalue("rig")
+    from std_srvs.srv import Trigger
+    h = rig["h"]
+    res = h.set_parameters("monitor", dict(rig["params"]))
+    assert all(r.successful for r in res)
+    cli = h.node.create_client(Trigger, "/monitor/reset")
+    assert h.spin_until(cli.service_is_ready, 20)
+    fut = cli.call_async(Trigger.Request())
+    assert h.spin_until(fut.done, 10) and fut.result().success
+    h.node.destroy_client(cli)
+    h.spin_for(0.3)  # messages published by the previous test are in by now
+    for k in ("rho", "imag", "risk", "report", "diag"):
+        del rig[k][:]
+    rig["mirror"].reset()
+    rig["mirror"].reconfigure(risk_config=rig["risk_config"])
+    yield
 
 
 def _diag_values(msg) -> dict:
@@ -125,12 +157,16 @@ def test_published_values_equal_core_and_risk_flag_raises_and_clears(rig):
     expected_risk = [False] * 7 + [True] * 13 + [False]
     rng = np.random.default_rng(0)
     h, mirror = rig["h"], rig["mirror"]
+    rig["act"].publish(_arr([0.5]))  # before any observation: rejected and counted
+    mirror.on_action([0.5])
+    assert _wait_diag(rig, lambda d: d["rejected_action_action_before_observation"] == "1") is not None
     flags = []
     for k, name in enumerate(seq):
         obs = L[name]
         n_rep = len(rig["report"])
-        rig["obs"].publish(_arr(obs))
-        mine = mirror.on_observation(obs, 0.0)
+        # step tags pair s_k with a_{k-1} whatever order the two topics deliver in: no sleep needed
+        rig["obs"].publish(_arr(obs, (0, k)))
+        mine = mirror.on_observation(obs, 0.0, tag=(0, k))
         assert h.spin_until(lambda: len(rig["report"]) > n_rep and len(rig["rho"]) > n_rep
                             and len(rig["imag"]) > n_rep and len(rig["risk"]) > n_rep, 10), f"no report for {k}"
         rep = rig["report"][n_rep]
@@ -151,9 +187,8 @@ def test_published_values_equal_core_and_risk_flag_raises_and_clears(rig):
         assert rig["risk"][n_rep].data == rep.at_risk
         flags.append(rep.at_risk)
         a = rng.uniform(-2, 2, size=1)
-        rig["act"].publish(_arr(a))
-        mirror.on_action(a)
-        h.spin_for(0.1)  # the action is handled before the next observation
+        rig["act"].publish(_arr(a, (0, k)))
+        mirror.on_action(a, tag=(0, k))
     assert flags == expected_risk
     assert rep.bad_input_count == 1  # the action before the first observation
     assert any(not math.isnan(r.kreiss) for r in rig["report"]), "kreiss_every=5 never computed"
@@ -167,7 +202,7 @@ def test_bad_observation_is_rejected_counted_and_diagnosed(rig, case):
     rig["obs"].publish(_arr(obs))
     d = _wait_diag(rig, lambda d: int(d[f"rejected_observation_{case}"]) >= 1)
     assert d is not None, f"diagnostics never counted {case}"
-    assert int(d["bad_input_count"]) >= 2
+    assert int(d["bad_input_count"]) == 1
     assert len(rig["report"]) == before, "a bad observation produced a report"
     assert rig["proc"].alive()
 
@@ -219,8 +254,8 @@ def test_runtime_reconfiguration_is_validated(rig):
     assert not bad[0].successful and "clear_threshold" in bad[0].reason
     out_of_range = h.set_parameters("monitor", {"raise_threshold": 1000.0})
     assert not out_of_range[0].successful
-    read_only = h.set_parameters("monitor", {"model_file": "/nope.npz"})
-    assert not read_only[0].successful
+    missing = h.set_parameters("monitor", {"model_file": "/nope.npz"})  # writable, but the file must load
+    assert not missing[0].successful and "/nope.npz" in missing[0].reason
     unknown = h.set_parameters("monitor", {"detector": "no_such_detector"})
     assert not unknown[0].successful and "unknown detector" in unknown[0].reason
     got = h.get_parameters("monitor", ["raise_threshold", "clear_threshold"])
@@ -230,8 +265,15 @@ def test_runtime_reconfiguration_is_validated(rig):
     assert rig["proc"].alive()
 
 
-def test_sigint_exits_cleanly(rig):
-    proc = rig["proc"]
+def test_sigint_exits_cleanly(model_path, ros_domain, procs, harness_factory):
+    proc = procs(node_cmd("monitor_node", "-p", f"model_file:={model_path}"), ros_domain, "sigint")
+    assert proc.wait_for_output("monitoring model", 60), proc.output()
+    h = harness_factory(ros_domain)
+    pub = h.publisher(type(_arr([0.0])), "/salsa/observation", 100)
+    assert h.wait_for_subscribers(pub, 1, 30)
+    for _ in range(200):
+        pub.publish(_arr([0.1, 0.2, 0.3]))
+    h.spin_for(0.5)
     assert proc.sigint(20) == 0, proc.output()
     out = proc.output()
     assert "Traceback" not in out, out
