@@ -48,6 +48,42 @@ def metrics(scores, ep, thr, ref_ws=None):
     return out
 
 
+def alarm_onsets(flags: np.ndarray, window_start: np.ndarray) -> int:
+    """Rising edges of the risk flag inside the scored window of each episode (a flag up at the window's
+    first step counts as one onset)."""
+    n = 0
+    for f, ws in zip(flags, window_start):
+        if ws < 0:
+            continue
+        f = np.nan_to_num(f[ws:], nan=0.0) > 0.5
+        n += int(f[0]) + int(np.sum(f[1:] & ~f[:-1]))
+    return n
+
+
+def rate_per_hour(k: int, hours: float) -> dict:
+    """Alarm onsets per hour of operation with the exact (Garwood) 95% Poisson interval."""
+    from scipy.stats import chi2
+    lo = 0.0 if k == 0 else chi2.ppf(0.025, 2 * k) / 2
+    hi = chi2.ppf(0.975, 2 * k + 2) / 2
+    return {"onsets": k, "hours": round(hours, 4), "per_hour": k / hours if hours else None,
+            "ci95": [lo / hours, hi / hours] if hours else None}
+
+
+def offline_flags(scores: np.ndarray, params: dict) -> np.ndarray:
+    """The shipped risk flag (raise/clear thresholds and steps of config/pendulum.yaml) over offline scores."""
+    from salsa_ros.risk import RiskConfig, RiskFlag
+    cfg = RiskConfig(float(params["raise_threshold"]), float(params["clear_threshold"]),
+                     int(params["raise_steps"]), int(params["clear_steps"]))
+    out = np.zeros(scores.shape)
+    for i, row in enumerate(scores):
+        flag = RiskFlag(cfg)
+        for t, s in enumerate(row):
+            if np.isfinite(s):
+                flag.update(float(s))
+            out[i, t] = float(flag.at_risk)
+    return out
+
+
 def run(args) -> dict:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -79,9 +115,13 @@ def run(args) -> dict:
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     q = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    got = {}
-    node.create_subscription(StabilityReport, "/salsa/report",
-                             lambda m: got.__setitem__((int(m.episode), int(m.step)), float(m.risk_score)), q)
+    got, flags = {}, {}
+
+    def on_report(m):
+        key = (int(m.episode), int(m.step))
+        got[key] = float(m.risk_score)
+        flags[key] = float(m.at_risk)
+    node.create_subscription(StabilityReport, "/salsa/report", on_report, q)
     po = node.create_publisher(Float64MultiArray, "/salsa/observation", q)
     pa = node.create_publisher(Float64MultiArray, "/salsa/action", q)
 
@@ -102,6 +142,7 @@ def run(args) -> dict:
             ep = S.simulate(name, model, _seeds(cfg, name, True))
             off = offline(model, ep, det)
             live = np.full(off.shape, np.nan)
+            live_flag = np.full(off.shape, np.nan)
             t0 = time.monotonic()
             for i in range(len(ep.seeds)):
                 ep_id += 1
@@ -126,6 +167,7 @@ def run(args) -> dict:
                     ex.spin_once(timeout_sec=0.01)
                 for t in range(T):
                     live[i, t] = got.get((ep_id, t), np.nan)
+                    live_flag[i, t] = flags.get((ep_id, t), np.nan)
             wall = time.monotonic() - t0
             ref = None
             if name.endswith("_nominal"):
@@ -137,6 +179,11 @@ def run(args) -> dict:
                 "episodes": len(ep.seeds), "wall_s": wall, "steps_scored": int(m_win.sum()), "missing_reports": missing,
                 "max_abs_score_diff": float(np.abs(live[both] - off[both]).max()) if both.any() else None,
                 "offline": metrics(off, ep, thr, ref), "live": metrics(np.nan_to_num(live, nan=-np.inf), ep, thr, ref)}
+            if name.endswith("_nominal"):  # false alarms per hour of operation (dt 0.05 s per step)
+                hours = float(m_win.sum()) * 0.05 / 3600.0
+                out["scenarios"][name]["false_alarms_live"] = rate_per_hour(alarm_onsets(live_flag, ref), hours)
+                out["scenarios"][name]["false_alarms_offline"] = rate_per_hour(
+                    alarm_onsets(offline_flags(off, params), ref), hours)
             print(name, json.dumps(out["scenarios"][name]), flush=True)
     finally:
         node.destroy_node()

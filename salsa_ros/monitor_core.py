@@ -525,6 +525,10 @@ class StabilityMonitor:
             last = self._last_obs_tag
             if tag[0] != self._episode or (tag[1] == 0 and last is not None and last[0] == tag[0] and last[1] > 0):
                 # a new episode, or a restarted sim (step 0 again within the same episode number)
+                if self._top_step is not None and tag[1] > 0:
+                    # its first steps never came (a lower bound of the loss: an earlier episode's
+                    # tail cannot be counted, its length is unknown); joining mid-episode at start is no loss
+                    self.counts["observations_missed"] += tag[1]
                 self._episode = tag[0]
                 self._reset_prev()
             else:

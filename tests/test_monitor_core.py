@@ -368,9 +368,12 @@ def test_step_tags_count_missed_and_out_of_order_observations(model):
     # steps 2, 3 missing at 4; 3 arrives late (out of order, no longer missing); 6, 7, 8 missing at 9
     assert mon.counts["observations_missed"] == 2 - 1 + 3
     assert mon.counts["observations_out_of_order"] == 1
-    mon.on_observation(o, 10.0, tag=(8, 3))  # a new episode joined at step 3: nothing missed within an episode
+    mon.on_observation(o, 10.0, tag=(8, 3))  # the next episode's steps 0-2 never came
     mon.on_observation(o, 11.0, tag=(8, 4))
-    assert mon.counts["observations_missed"] == 4
+    assert mon.counts["observations_missed"] == 4 + 3
+    fresh = StabilityMonitor(model, kreiss_every=0)
+    fresh.on_observation(o, 0.0, tag=(5, 40))  # joined mid-episode at start: no loss
+    assert fresh.counts["observations_missed"] == 0
 
 
 def test_reset_clears_previous_action_detector_and_counters(model):
