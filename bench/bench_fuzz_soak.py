@@ -157,8 +157,9 @@ def fuzz(n: int, seed: int, domain: int, out: Path) -> dict:
     received["episode"] = int(vals.get("episode_events_received", -1))
     rejected = {t: sum(int(v) for k, v in vals.items() if k.startswith(f"rejected_{t}_")) for t in sent}
     res = {"kind": "fuzz", "n_per_topic": n, "seed": seed, "sent": sent, "bad_sent": n_bad,
-           "bad_input_count": int(vals.get("bad_input_count", -1)), "received": received, "rejected": rejected, "accepted": acc,
-           "input_messages_lost": int(vals.get("input_messages_lost", -1)), "alive_at_end": alive, "exit_code": code, "send_s": round(send_s, 1),
+           "bad_input_count": int(vals.get("bad_input_count", -1)), "received": received, "rejected": rejected,
+           "accepted": acc, "input_messages_lost": int(vals.get("input_messages_lost", -1)), "alive_at_end": alive,
+           "exit_code": code, "send_s": round(send_s, 1),
            "pass": alive and code == 0 and int(vals.get("bad_input_count", -1)) == n_bad
            and all(acc[t] + rejected[t] == sum(sent[t]) for t in acc)}
     return res

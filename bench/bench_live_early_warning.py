@@ -49,8 +49,10 @@ def metrics(scores, ep, thr, ref_ws=None):
 
 
 def alarm_onsets(flags: np.ndarray, window_start: np.ndarray) -> int:
-    """Rising edges of the risk flag inside the scored window of each episode (a flag up at the window's
-    first step counts as one onset)."""
+    """Count rising edges of the risk flag inside the scored window of each episode.
+
+    A flag up at the window's first step counts as one onset.
+    """
     n = 0
     for f, ws in zip(flags, window_start):
         if ws < 0:
@@ -70,7 +72,7 @@ def rate_per_hour(k: int, hours: float) -> dict:
 
 
 def offline_flags(scores: np.ndarray, params: dict) -> np.ndarray:
-    """The shipped risk flag (raise/clear thresholds and steps of config/pendulum.yaml) over offline scores."""
+    """Run the shipped risk flag (raise/clear thresholds and steps of config/pendulum.yaml) over offline scores."""
     from salsa_ros.risk import RiskConfig, RiskFlag
     cfg = RiskConfig(float(params["raise_threshold"]), float(params["clear_threshold"]),
                      int(params["raise_steps"]), int(params["clear_steps"]))

@@ -76,7 +76,7 @@ TAG_PREFIX = "salsa:"
 
 
 def make_tag(episode: int, step: int) -> str:
-    """The step tag the sim puts in ``layout.dim[0].label``."""
+    """Return the step tag the sim puts in ``layout.dim[0].label``."""
     return f"{TAG_PREFIX}{int(episode)}:{int(step)}"
 
 
@@ -243,7 +243,7 @@ def available_detectors() -> list[str]:
 
 
 def make_detector(name: str, config: RiskConfig, model=None, calibration_file: str | None = None):
-    """The risk detector called ``name`` (ValueError naming the known ones if unknown).
+    """Return the risk detector called ``name`` (ValueError naming the known ones if unknown).
 
     Detectors other than the built-in ``rho_persistence`` come from
     ``salsa_ros.detectors``; they need the model (their features use its
@@ -287,6 +287,7 @@ class StabilityMonitor:
         Compute the action-Jacobian radius and the manifold gap per step.
     imag_tol : float
         Relative tolerance on |Im lambda| for the oscillatory regime.
+
     """
 
     def __init__(self, model, risk_config: RiskConfig | None = None, kreiss_every: int = 50,
@@ -442,8 +443,11 @@ class StabilityMonitor:
 
     # --- episodes -------------------------------------------------------------------------------------------
     def on_episode_event(self, event, episode, step=0):
-        """An EpisodeEvent: validated, then a RESET resets a_{t-1}. Returns True (used), False (a reset
-        already seen through step tags) or a Rejection (unknown event value, episode or step out of bounds)."""
+        """Handle an EpisodeEvent: validated, then a RESET resets a_{t-1}.
+
+        Returns True (used), False (a reset already seen through step tags) or a
+        Rejection (unknown event value, episode or step out of bounds).
+        """
         self.counts["episode_events_received"] += 1
         try:
             ev, epi, st = int(event), int(episode), int(step)
@@ -474,8 +478,11 @@ class StabilityMonitor:
         return True
 
     def reset(self) -> None:
-        """Start afresh (the node's reset service): a_{t-1} back to the reset action, the detector's state,
-        the episode/step tracking, the last report and every counter cleared. Settings stay."""
+        """Start afresh (the node's reset service).
+
+        a_{t-1} back to the reset action, the detector's state, the episode/step
+        tracking, the last report and every counter cleared. Settings stay.
+        """
         self._reset_prev()
         self.reset_counters()
         self._episode = None
@@ -582,8 +589,11 @@ class StabilityMonitor:
         return r
 
     def awaits_previous_action(self, tag: Optional[tuple[int, int]]) -> bool:
-        """Whether s_t with step tag ``tag`` = (e, t) would be evaluated with a stale a_{t-1}: step (e, t-1)
-        was the last one evaluated and its executed action has not arrived yet."""
+        """Tell whether s_t with step tag ``tag`` = (e, t) would be evaluated with a stale a_{t-1}.
+
+        That is: step (e, t-1) was the last one evaluated and its executed
+        action has not arrived yet.
+        """
         last = self._last_obs_tag
         return (tag is not None and tag[1] > 0 and last == (tag[0], tag[1] - 1) and self._prev_tag != last
                 and self.last_report is not None)
@@ -754,7 +764,7 @@ def _read_exact(f, n: int) -> bytes:
 
 
 def kreiss_worker_main() -> None:
-    """The worker process of ``KreissWorker``: jobs on stdin, results on stdout, until EOF."""
+    """Run the worker process of ``KreissWorker``: jobs on stdin, results on stdout, until EOF."""
     import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop (it closes stdin)
     from .stability.kreiss import kreiss_constant
@@ -903,12 +913,15 @@ class MonitorPipeline:
 
     @property
     def held(self) -> int:
-        """Reports evaluated but not yet handed to on_report (waiting for a Kreiss constant)."""
+        """Count the reports evaluated but not yet handed to on_report (waiting for a Kreiss constant)."""
         return len(self._held)
 
     def observation(self, obs, stamp: float, tag=None, context=None):
-        """One observation through the monitor; returns the Report, the Rejection, or None while it waits
-        for the action of its previous step (see Pairing)."""
+        """Pass one observation through the monitor.
+
+        Returns the Report, the Rejection, or None while it waits for the
+        action of its previous step (see Pairing).
+        """
         if self._waiting is not None:  # a newer observation: the waiting one goes with what we have
             self._evaluate(*self._waiting[:4])
             self._waiting = None
@@ -919,7 +932,7 @@ class MonitorPipeline:
 
     @property
     def waiting(self) -> bool:
-        """An observation is waiting for its previous step's action."""
+        """Tell whether an observation is waiting for its previous step's action."""
         return self._waiting is not None
 
     def _evaluate(self, obs, stamp, tag, context):
@@ -945,8 +958,10 @@ class MonitorPipeline:
         return r
 
     def action(self, action, stamp: float | None = None, tag=None, context=None):
-        """Record a_t (``on_action(result, context)`` once accepted); then, if an observation waits for
-        exactly this action, evaluate it."""
+        """Record a_t, then evaluate the observation that waits for exactly this action, if any.
+
+        ``on_action(result, context)`` is called once the action is accepted.
+        """
         res = self.monitor.on_action(action, stamp, tag)
         if not isinstance(res, Rejection):
             self.on_action(res, context)

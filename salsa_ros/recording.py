@@ -243,8 +243,10 @@ _REPORT_ALIASES = {"spectral_radius_A": "spectral_radius_a"}
 
 
 def free_path(path) -> Path:
-    """``path`` if nothing is there yet, else the first of ``<stem>_1``, ``<stem>_2``, ... that is free
-    (a second monitor must not clobber the first one's bag)."""
+    """Return ``path`` if nothing is there yet, else the first of ``<stem>_1``, ``<stem>_2``, ... that is free.
+
+    A second monitor must not clobber the first one's bag.
+    """
     p = Path(path)
     if not p.exists():
         return p
@@ -288,8 +290,10 @@ def _multiarray(vec, name: str, label: str = "") -> dict:
 
 
 def _report_msg(stamp_ns: int, fields, frame_id: str = "") -> dict:
-    """A StabilityReport dict from a dict of fields or an object with those attributes
-    (e.g. ``salsa_ros.monitor_core.Report``: its ``eigenvalues`` fill eig_real/eig_imag)."""
+    """Build a StabilityReport dict from a dict of fields or an object with those attributes.
+
+    E.g. ``salsa_ros.monitor_core.Report``: its ``eigenvalues`` fill eig_real/eig_imag.
+    """
     if isinstance(fields, Mapping):
         src = {_REPORT_ALIASES.get(k, k): v for k, v in fields.items()}
         unknown = sorted(set(src) - set(_REPORT_FIELDS) - {"eigenvalues", "header", "stamp"})
@@ -364,6 +368,7 @@ class RunRecorder:
     >>> r = read_run(os.path.join(d, "run.mcap"))
     >>> r.obs.tolist(), r.action.tolist()
     ([[1.0, 0.0, 0.0]], [[0.5]])
+
     """
 
     def __init__(self, path, topics: Optional[Mapping[str, str]] = None, overwrite: bool = False,
@@ -466,9 +471,11 @@ class RunRecorder:
         self._unflushed = 0
 
     def _register_channel(self, topic: str, typ: str, schema) -> None:
-        """Register the channel with the metadata rosbag2_storage_mcap writes
-        (offered_qos_profiles, topic_type_hash): rosbags matches a bag's
-        connections to its MCAP channels by them, and ``ros2 bag play`` uses the QoS."""
+        """Register the channel with the metadata rosbag2_storage_mcap writes.
+
+        That is offered_qos_profiles and topic_type_hash: rosbags matches a bag's
+        connections to its MCAP channels by them, and ``ros2 bag play`` uses the QoS.
+        """
         inner = getattr(self._writer, "_writer", None)
         ids = getattr(self._writer, "_channel_ids", None)
         if inner is None or not isinstance(ids, dict):  # mcap_ros2 changed: fall back to a bare channel
@@ -493,11 +500,13 @@ class RunRecorder:
         self.write(self.topics["spectral_radius"], stamp_ns, {"data": float(value)})
 
     def report(self, stamp_ns: int, fields, frame_id: str = "", spectral_radius: bool = True) -> None:
-        """A StabilityReport from a dict of its fields (or an object with them, e.g.
-        ``monitor_core.Report``); unset fields take the message's neutral defaults
-        (NaN for floats). ``stamp_ns`` is the header stamp (when s_t was received).
+        """Write a StabilityReport from a dict of its fields (or an object with them, e.g. ``monitor_core.Report``).
+
+        Unset fields take the message's neutral defaults (NaN for floats).
+        ``stamp_ns`` is the header stamp (when s_t was received).
         Also writes the report's spectral_radius on the Float64 topic unless
-        ``spectral_radius=False`` (use that when the node records that topic itself)."""
+        ``spectral_radius=False`` (use that when the node records that topic itself).
+        """
         msg = _report_msg(_stamp(stamp_ns), fields, frame_id)
         self.write(self.topics["report"], stamp_ns, msg)
         if spectral_radius:
@@ -505,7 +514,7 @@ class RunRecorder:
 
     def episode_event(self, stamp_ns: int, event, episode: int, step: int = 0,
                       episode_return: float = math.nan, seed: int = -1, frame_id: str = "") -> None:
-        """An EpisodeEvent; ``event`` is 0/1/2 or 'reset'/'terminated'/'truncated'."""
+        """Write an EpisodeEvent; ``event`` is 0/1/2 or 'reset'/'terminated'/'truncated'."""
         ev = EPISODE_EVENTS.get(event, event) if isinstance(event, str) else event
         if ev not in (0, 1, 2):
             raise RecordingError(f"event must be one of {EPISODE_EVENTS} or its value, got {event!r}")
@@ -524,7 +533,9 @@ class RunRecorder:
 
     def close(self) -> None:
         """Finish the MCAP file (summary, indexes, footer) and, for a bag, write metadata.yaml.
-        Idempotent."""
+
+        Idempotent.
+        """
         with self._lock:
             if self._closed:
                 return
@@ -574,7 +585,7 @@ class RunRecorder:
 
 
 def _qos(typ: str) -> dict:
-    """The offered QoS of a topic of type ``typ``, in metadata.yaml (v9) form."""
+    """Return the offered QoS of a topic of type ``typ``, in metadata.yaml (v9) form."""
     q = dict(_QOS_RELIABLE if typ in ("salsa_msgs/msg/EpisodeEvent", "salsa_msgs/msg/StabilityReport")
              else _QOS_SENSOR)
     q.update(copy.deepcopy(_QOS_TAIL))
@@ -614,7 +625,7 @@ def _type_hashes() -> dict[str, str]:
 
 
 def typestore_with_salsa_msgs():
-    """A rosbags Jazzy typestore with salsa_msgs/StabilityReport and EpisodeEvent registered."""
+    """Return a rosbags Jazzy typestore with salsa_msgs/StabilityReport and EpisodeEvent registered."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     ts = get_typestore(Stores.ROS2_JAZZY)
@@ -695,7 +706,7 @@ def _bag_files(path) -> list[Path]:
 
 
 def list_topics(path) -> dict[str, str]:
-    """topic -> message type of an MCAP file or bag directory."""
+    """Map topic -> message type of an MCAP file or bag directory."""
     from mcap.reader import make_reader
 
     out = {}
@@ -863,6 +874,7 @@ def read_run(path, obs_topic: str = "/salsa/observation", action_topic: Optional
     a_{t-1} is the latest action logged strictly before s_t. A report belongs to
     the observation with the same stamp (header stamp = when s_t was received),
     else to the latest observation logged at or before it.
+
     """
     present = list_topics(path)
     listing = ", ".join(f"{t} [{ty}]" for t, ty in sorted(present.items())) or "none"

@@ -27,7 +27,7 @@ class StartupError(RuntimeError):
 
 def describe(description: str, *, fmin=None, fmax=None, imin=None, imax=None, read_only=False,
              additional_constraints: str = "", dynamic_typing: bool = False):
-    """A ParameterDescriptor with a description and, where given, a range."""
+    """Make a ParameterDescriptor with a description and, where given, a range."""
     from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
     d = ParameterDescriptor(description=description, read_only=read_only,
                             additional_constraints=additional_constraints, dynamic_typing=dynamic_typing)
@@ -39,8 +39,11 @@ def describe(description: str, *, fmin=None, fmax=None, imin=None, imax=None, re
 
 
 def qos(reliability: str, depth: int, durability: str = "volatile"):
-    """QoS profile from parameter values: 'reliable' or 'best_effort', KEEP_LAST depth, durability
-    'volatile' or 'transient_local' (late joiners get the last ``depth`` messages)."""
+    """Make a QoS profile from parameter values.
+
+    Reliability 'reliable' or 'best_effort', KEEP_LAST ``depth``, durability
+    'volatile' or 'transient_local' (late joiners get the last ``depth`` messages).
+    """
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     rel = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}.get(reliability)
     if rel is None:
@@ -50,14 +53,17 @@ def qos(reliability: str, depth: int, durability: str = "volatile"):
 
 
 def qos_overrides():
-    """rclpy's standard QoS override parameters (``qos_overrides.<topic>.<publisher|subscription>.<policy>``,
-    set at start with -p or a params file) for a publisher or subscription: they win over our defaults."""
+    """Return rclpy's standard QoS override options for a publisher or subscription.
+
+    The parameters ``qos_overrides.<topic>.<publisher|subscription>.<policy>``,
+    set at start with -p or a params file, win over our defaults.
+    """
     from rclpy.qos_overriding_options import QoSOverridingOptions
     return QoSOverridingOptions.with_default_policies()
 
 
 def steady_clock():
-    """A steady clock for timers and timeouts: with use_sim_time a dead sim freezes ROS time, not this."""
+    """Return a steady clock for timers and timeouts: with use_sim_time a dead sim freezes ROS time, not this."""
     from rclpy.clock import Clock, ClockType
     return Clock(clock_type=ClockType.STEADY_TIME)
 
@@ -87,8 +93,11 @@ def load_model_from_parameters(node):
 
 
 def node_params(path, node: str) -> dict:
-    """The ``ros__parameters`` a params file gives a node called ``node`` (any namespace): the
-    ``/**`` entry, then ``/**/<node>``, then ``<node>``, later ones winning, as rcl applies them."""
+    """Return the ``ros__parameters`` a params file gives a node called ``node`` (any namespace).
+
+    The ``/**`` entry, then ``/**/<node>``, then ``<node>``, later ones winning,
+    as rcl applies them.
+    """
     import yaml
     with open(path) as fh:
         doc = yaml.safe_load(fh) or {}
@@ -115,7 +124,7 @@ def fill_array(msg, values, label: str = ""):
 
 
 def as_array(values) -> array:
-    """A float64 vector as the array.array that rosidl float64[] fields hold (fast path)."""
+    """Convert a float64 vector to the array.array that rosidl float64[] fields hold (fast path)."""
     return array("d", np.ascontiguousarray(values, dtype=np.float64).reshape(-1).tobytes())
 
 

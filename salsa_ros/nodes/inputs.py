@@ -32,7 +32,7 @@ class InputPathError(ValueError):
 
 
 def message_class(type_name: str):
-    """The Python class of ``pkg/msg/Type`` (or ``pkg/Type``); StartupError if it cannot be imported."""
+    """Return the Python class of ``pkg/msg/Type`` (or ``pkg/Type``); StartupError if it cannot be imported."""
     parts = type_name.split("/")
     if len(parts) == 2:
         parts = [parts[0], "msg", parts[1]]
@@ -49,7 +49,7 @@ def _fields(obj) -> list[str]:
 
 
 def _compile(cls, path: str):
-    """A function msg -> list of floats for one path, checked against a default instance of ``cls``."""
+    """Build a function msg -> list of floats for one path, checked against a default instance of ``cls``."""
     steps = []
     obj = cls()
     names = []

@@ -245,7 +245,7 @@ class MonitorBase:
         return low, high
 
     def _make_core(self, model, new: dict) -> StabilityMonitor:
-        """A StabilityMonitor of ``model`` with the current parameters updated by ``new``; raises on a bad one."""
+        """Build a StabilityMonitor of ``model`` with the current parameters updated by ``new``; raise on a bad one."""
         v = lambda n: new[n] if n in new else self.get_parameter(n).value  # noqa: E731
         return StabilityMonitor(model, self._risk_config(new), kreiss_every=v("kreiss_every"),
                                 detector=v("detector"), stale_timeout=v("stale_timeout"),
@@ -500,8 +500,11 @@ class MonitorBase:
             self._last_level = h.level
 
     def _check_duplicate_name(self) -> str:
-        """Another node with this fully qualified name in the graph: its parameters, services and diagnostics
-        would be confused with ours. Checked at every diagnostics tick (discovery takes a moment)."""
+        """Detect another node with this fully qualified name in the graph.
+
+        Its parameters, services and diagnostics would be confused with ours.
+        Checked at every diagnostics tick (discovery takes a moment).
+        """
         me = (self.get_name(), self.get_namespace())
         n = sum(1 for x in self.get_node_names_and_namespaces() if tuple(x) == me)
         if n <= 1:
@@ -536,8 +539,12 @@ class MonitorNode(MonitorBase, Node):
 
 
 def eigenvalue_markers(eigenvalues, frame_id: str, stamp, rho: float = math.nan):
-    """visualization_msgs/MarkerArray: the unit circle (id 0), the eigenvalues of I + A_t as spheres in the
-    complex plane (id 1; x = Re, y = Im; red outside the circle, green inside) and a text label (id 2)."""
+    """Build the eigenvalue plot as a visualization_msgs/MarkerArray.
+
+    The unit circle (id 0), the eigenvalues of I + A_t as spheres in the
+    complex plane (id 1; x = Re, y = Im; red outside the circle, green inside)
+    and a text label (id 2).
+    """
     from geometry_msgs.msg import Point
     from std_msgs.msg import ColorRGBA
     from visualization_msgs.msg import Marker, MarkerArray
