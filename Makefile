@@ -31,7 +31,7 @@ test-core: venv
 	$(VPY) -m pytest -q -ra tests -m "not ros"
 
 demo: msgs
-	$(VPY) -m salsa_ros.demo
+	$(VPY) -m salsa_ros.ros.demo
 
 bench: msgs
 	$(VPY) bench/bench_core.py

@@ -42,8 +42,8 @@ BASELINE_CODE = r"""
 import json, sys, time, numpy as np, yaml
 sys.path.insert(0, sys.argv[1])
 from salsa_ros import load_model
-from salsa_ros.monitor_core import StabilityMonitor
-from salsa_ros.risk import RiskConfig
+from salsa_ros.runtime.monitor_core import StabilityMonitor
+from salsa_ros.runtime.risk import RiskConfig
 p = yaml.safe_load(open(sys.argv[1] + '/config/pendulum.yaml'))['monitor']['ros__parameters']
 m = load_model(sys.argv[1] + '/' + p['model_file'])
 mon = StabilityMonitor(m, RiskConfig(p['raise_threshold'], p['clear_threshold'], p['raise_steps'], p['clear_steps']),
@@ -67,13 +67,13 @@ def stats(t) -> dict:
 
 
 def shipped_params() -> dict:
-    from salsa_ros.nodes import node_params
+    from salsa_ros.ros.nodes import node_params
     return node_params(REPO / "config" / "pendulum.yaml", "monitor")
 
 
 def time_pipeline(model, params: dict, obs, act, n: int, warmup: int = 200) -> list:
-    from salsa_ros.monitor_core import MonitorPipeline, StabilityMonitor
-    from salsa_ros.risk import RiskConfig
+    from salsa_ros.runtime.monitor_core import MonitorPipeline, StabilityMonitor
+    from salsa_ros.runtime.risk import RiskConfig
     mon = StabilityMonitor(model, RiskConfig(params["raise_threshold"], params["clear_threshold"],
                                              params["raise_steps"], params["clear_steps"]),
                            kreiss_every=params["kreiss_every"], detector=params["detector"],
@@ -96,7 +96,7 @@ def time_pipeline(model, params: dict, obs, act, n: int, warmup: int = 200) -> l
 def random_model(h: int, d: str):
     import torch
     from salsa_ros import load_model, save_model
-    from salsa_ros.model import SalsaConfig, SalsaNet
+    from salsa_ros.tools.model import SalsaConfig, SalsaNet
     torch.manual_seed(h)
     net = SalsaNet(SalsaConfig(obs_dim=3, action_dim=1, latent_dim=h, action_low=[-2.0], action_high=[2.0]))
     save_model(f"{d}/m{h}.npz", net, "Pendulum-v1")

@@ -51,7 +51,7 @@ def _tree(pid: int) -> list[int]:
 
 def _start(domain: int, *params: str, log: Path):
     from ros_utils import child_env
-    cmd = [sys.executable, "-m", "salsa_ros.nodes.monitor_node", "--ros-args", "--params-file", PARAMS,
+    cmd = [sys.executable, "-m", "salsa_ros.ros.nodes.monitor_node", "--ros-args", "--params-file", PARAMS,
            "-p", "diagnostics_rate:=2.0", *sum((["-p", p] for p in params), [])]
     fh = open(log, "wb")
     p = subprocess.Popen(cmd, env=child_env(domain), cwd=REPO, stdout=fh, stderr=subprocess.STDOUT,
@@ -111,7 +111,7 @@ def _fuzz_vector(rng, n: int, kind: str) -> list:
 
 def fuzz(n: int, seed: int, domain: int, out: Path) -> dict:
     from salsa_msgs.msg import EpisodeEvent
-    from salsa_ros.nodes import fill_array
+    from salsa_ros.ros.nodes import fill_array
     from std_msgs.msg import Float64MultiArray
     rng = np.random.default_rng(seed)
     mon = _start(domain, log=out / "fuzz_monitor.log")
@@ -167,8 +167,8 @@ def fuzz(n: int, seed: int, domain: int, out: Path) -> dict:
 
 # --- soak ---------------------------------------------------------------------------------------------------
 def soak(rate: float, duration: float, warmup: float, domain: int, out: Path) -> dict:
-    from salsa_ros.monitor_core import make_tag
-    from salsa_ros.nodes import fill_array
+    from salsa_ros.runtime.monitor_core import make_tag
+    from salsa_ros.ros.nodes import fill_array
     from std_msgs.msg import Float64MultiArray
     mon = _start(domain, log=out / f"soak_{rate:g}hz_monitor.log")
     h, diag, pubs = _harness(domain)

@@ -2,7 +2,7 @@
 
 Usage: OMP_NUM_THREADS=1 python bench/bench_kreiss.py [--reps 30] [--json out.json]
        [--module path/to/other/kreiss.py]   (e.g. a baseline from
-       `git show HEAD~:salsa_ros/stability/kreiss.py > /tmp/k0.py`)
+       `git show HEAD~:salsa_ros/runtime/stability/kreiss.py > /tmp/k0.py`)
 Baselines measured in the same run: one complex n x n SVD, one 2n x 2n
 generalized eigensolve (the level-set certificate), and a naive dense-grid
 estimate (64 radii x 128 angles of batched SVDs, not certified).

@@ -5,12 +5,12 @@
         [--mode lockstep|realtime] [--rate 200] [--hog 0] [--json out.json]
 
 The episodes are the benchmark's own test episodes (same seeds as `salsa-benchmark early-warning`,
-simulated by salsa_ros.ew_scenarios with the shipped model); this process plays the plant and the
+simulated by salsa_ros.tools.ew_scenarios with the shipped model); this process plays the plant and the
 controller: it publishes each tagged observation and, 1 ms later in realtime mode or after the report
 in lockstep mode, the executed action. The monitor runs as a separate process with
 config/pendulum.yaml. Its reports carry (episode, step), so every live risk score is matched to the
 offline score of the same step (`detectors.detector_from_params(...).score_batch`) and the event
-metrics (salsa_ros.ew_metrics.events) are computed from both with the calibrated threshold.
+metrics (salsa_ros.tools.ew_metrics.events) are computed from both with the calibrated threshold.
 ``--hog N`` runs N busy-loop processes beside it.
 """
 from __future__ import annotations
@@ -31,13 +31,13 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 
 def offline(model, ep, det):
-    from salsa_ros import detectors as D
+    from salsa_ros.runtime import detectors as D
     fx = D.FeatureExtractor(model, env="pendulum", kreiss_every=0)
     return det.score_batch(fx.batch(ep.obs, ep.prev_action))
 
 
 def metrics(scores, ep, thr, ref_ws=None):
-    from salsa_ros import ew_metrics as M
+    from salsa_ros.tools import ew_metrics as M
     ev = M.events(scores, thr, ep.window_start, ep.window_end, ep.t_onset, ep.t_fail)
     out = {"events": int(ev.failed.sum()),
            "recall": float(ev.detected[ev.failed].mean()) if ev.failed.any() else None,
@@ -73,7 +73,7 @@ def rate_per_hour(k: int, hours: float) -> dict:
 
 def offline_flags(scores: np.ndarray, params: dict) -> np.ndarray:
     """Run the shipped risk flag (raise/clear thresholds and steps of config/pendulum.yaml) over offline scores."""
-    from salsa_ros.risk import RiskConfig, RiskFlag
+    from salsa_ros.runtime.risk import RiskConfig, RiskFlag
     cfg = RiskConfig(float(params["raise_threshold"]), float(params["clear_threshold"]),
                      int(params["raise_steps"]), int(params["clear_steps"]))
     out = np.zeros(scores.shape)
@@ -93,12 +93,12 @@ def run(args) -> dict:
     from salsa_msgs.msg import StabilityReport
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-    from salsa_ros import detectors as D
-    from salsa_ros import ew_scenarios as S  # noqa: N812
+    from salsa_ros.runtime import detectors as D
+    from salsa_ros.tools import ew_scenarios as S  # noqa: N812
     from salsa_ros import load_model
-    from salsa_ros.ew_benchmark import EWConfig, _seeds
-    from salsa_ros.monitor_core import make_tag
-    from salsa_ros.nodes import node_params
+    from salsa_ros.tools.ew_benchmark import EWConfig, _seeds
+    from salsa_ros.runtime.monitor_core import make_tag
+    from salsa_ros.ros.nodes import node_params
     params = node_params(REPO / "config" / "pendulum.yaml", "monitor")
     model = load_model(REPO / params["model_file"])
     cal = D.load_calibration(None, model.model_id)
@@ -108,7 +108,7 @@ def run(args) -> dict:
     env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain), OMP_NUM_THREADS="1")
     env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
     hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(args.hog)]
-    mon = subprocess.Popen([sys.executable, "-m", "salsa_ros.nodes.monitor_node", "--ros-args", "--params-file",
+    mon = subprocess.Popen([sys.executable, "-m", "salsa_ros.ros.nodes.monitor_node", "--ros-args", "--params-file",
                             str(REPO / "config" / "pendulum.yaml"), "-p", "kreiss_every:=0"], env=env, cwd=REPO,
                            stdout=open("/tmp/live_ew_monitor.log", "w"), stderr=subprocess.STDOUT)
     ctx = rclpy.Context()

@@ -2,7 +2,7 @@
 
 Processes (all on loopback, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, own ROS_DOMAIN_ID):
 
-* the monitor node (salsa_ros.nodes.monitor_node) on a model file;
+* the monitor node (salsa_ros.ros.nodes.monitor_node) on a model file;
 * a raw rclpy echo node (this file with --echo): subscribes Float64MultiArray,
   republishes one Float64, nothing else;
 * this process: publishes an observation and waits for the reply (ping-pong),
@@ -71,7 +71,7 @@ def bench_model(path: Path) -> tuple[Path, str]:
     import torch
 
     from salsa_ros import save_model
-    from salsa_ros.model import SalsaConfig, SalsaNet, paper_architecture
+    from salsa_ros.tools.model import SalsaConfig, SalsaNet, paper_architecture
     torch.manual_seed(0)
     arch = paper_architecture("Pendulum-v1")
     net = SalsaNet(SalsaConfig(obs_dim=3, action_dim=1, latent_dim=3, action_low=[-2.0], action_high=[2.0],
@@ -126,7 +126,7 @@ def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, d
     # The shipped configuration (config/pendulum.yaml: detector, action diagnostics, kreiss_every, ...),
     # with the model, executor and queue depth of this run.
     t_spawn = time.perf_counter()
-    mon = subprocess.Popen([sys.executable, "-m", "salsa_ros.nodes.monitor_node", "--ros-args",
+    mon = subprocess.Popen([sys.executable, "-m", "salsa_ros.ros.nodes.monitor_node", "--ros-args",
                             "--params-file", str(REPO / "config" / "pendulum.yaml"),
                             "-p", f"model_file:={model}", "-p", f"executor:={executor}",
                             "-p", f"qos_depth:={QOS_DEPTH}"], env=env, cwd=REPO,

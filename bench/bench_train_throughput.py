@@ -29,8 +29,8 @@ torch.set_num_threads(1)
 from stable_baselines3 import TD3  # noqa: E402
 from stable_baselines3.common.noise import NormalActionNoise  # noqa: E402
 
-from salsa_ros.train import (TrainConfig, build_algo, make_raw_env, make_wrapped_env, salsa_config_for,  # noqa: E402
-                             train_autoencoder)
+from salsa_ros.tools.train import (TrainConfig, build_algo, make_raw_env, make_wrapped_env,  # noqa: E402
+                                   salsa_config_for, train_autoencoder)
 
 
 def main(argv=None) -> int:

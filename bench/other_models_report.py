@@ -8,7 +8,7 @@ half-length x1.5, force x0.7) on the same seeds.
 
 LunarLander hover (`lunarlander_hover_h4.npz`): the paper's hovering figure asks whether regions with
 rho > 1 come before a crash. Episodes of the early-warning scenario `lander_main_engine_cut` (main
-engine off from a random onset; salsa_ros.ew_scenarios.simulate_lander, test seeds fixed here:
+engine off from a random onset; salsa_ros.tools.ew_scenarios.simulate_lander, test seeds fixed here:
 900000 + seed) are aligned on their crash step; the figure shows each readout's share above 1 at
 every step before the crash, against nominal hovering (`lander_nominal`, same seeds). Readouts as in
 bench/phase_report.py (rho(I+A), rho(A), rho(J)).
@@ -28,8 +28,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from salsa_ros import load_model  # noqa: E402
-from salsa_ros.envs import make_env  # noqa: E402
-from salsa_ros.evaluate import parse_seeds, run_episode  # noqa: E402
+from salsa_ros.tools.envs import make_env  # noqa: E402
+from salsa_ros.tools.evaluate import parse_seeds, run_episode  # noqa: E402
 
 READOUTS = {"rho_IA": "spectral_radius", "rho_A": "spectral_radius_a", "rho_J": "action_spectral_radius"}
 
@@ -81,7 +81,7 @@ def _episode_with_params(model, env, seed, params):
 
 
 def hover(seeds, out_png: Path) -> dict:
-    from salsa_ros import ew_scenarios as S  # noqa: N812
+    from salsa_ros.tools import ew_scenarios as S  # noqa: N812
     m = load_model(REPO / "salsa_ros" / "models" / "lunarlander_hover_h4.npz")
     seeds = 900000 + np.asarray(seeds)
     res = {"model_id": m.model_id}

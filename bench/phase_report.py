@@ -14,7 +14,7 @@ paper's picture is a readout above 1 in the swing-up and below 1 upright; for
 each readout the report gives the fraction of upright steps below 1 and of
 swing-up steps above 1 (target of the models issue: ≥ 90% and ≥ 50%).
 
-Readouts (salsa_ros.kernel, one pass per step):
+Readouts (salsa_ros.runtime.kernel, one pass per step):
   rho_IA   ρ(I + A_t), what /salsa/spectral_radius publishes
   rho_A    ρ(A_t), the paper's Algorithm 2 (report field spectral_radius_a)
   rho_J    ρ(∂a_t/∂a_{t-1}), clipped rows zero (report field action_spectral_radius)
@@ -38,8 +38,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from salsa_ros import load_model  # noqa: E402
-from salsa_ros.envs import make_env  # noqa: E402
-from salsa_ros.evaluate import parse_env_kwargs, parse_seeds, run_episode  # noqa: E402
+from salsa_ros.tools.envs import make_env  # noqa: E402
+from salsa_ros.tools.evaluate import parse_env_kwargs, parse_seeds, run_episode  # noqa: E402
 
 UPRIGHT = 0.3
 READOUTS = ("rho_IA", "rho_A", "rho_J", "rho_Jraw")

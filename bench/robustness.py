@@ -4,7 +4,7 @@
         [--env salsa/Pendulum-v0] [--seeds 0-99] [--robust g=12 --robust m=1.4 --robust-seeds 0-29]
         [--out bench/results/robustness]
 
-Every policy runs deterministic episodes (salsa_ros.evaluate.evaluate_policy) on ``--seeds`` with
+Every policy runs deterministic episodes (salsa_ros.tools.evaluate.evaluate_policy) on ``--seeds`` with
 nominal physics and on ``--robust-seeds`` with each ``--robust`` change for the whole episode.
 """
 from __future__ import annotations
@@ -18,7 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from salsa_ros.evaluate import evaluate_policy, load_sb3, parse_env_kwargs, parse_seeds  # noqa: E402
+from salsa_ros.tools.evaluate import evaluate_policy, load_sb3, parse_env_kwargs, parse_seeds  # noqa: E402
 
 
 def load_policy(spec: str):

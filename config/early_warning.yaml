@@ -1,4 +1,4 @@
-# Early-warning detector defaults, calibrated by `python -m salsa_ros.benchmark early-warning --model salsa_ros/models/pendulum_h3.npz`
+# Early-warning detector defaults, calibrated by `python -m salsa_ros.tools.benchmark early-warning --model salsa_ros/models/pendulum_h3.npz`
 # on CALIBRATION seeds only (300 episodes per scenario; test seeds are disjoint), model_id ed564bf1119a.
 # threshold: 5% of nominal upright episodes alarm (threshold_swingup: the same over the swing-up window).
 # Scores are in each detector's own units (rho_persistence: rho(I+A); rho_a_persistence: rho(A); logistic detectors: log-odds).

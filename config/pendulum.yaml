@@ -62,7 +62,7 @@
     reward_topic: salsa/reward
     episode_topic: salsa/episode
     qos_depth: 10
-    # Faults (salsa_ros/faults.py); steps within an episode.
+    # Faults (salsa_ros/tools/faults.py); steps within an episode.
     fault_zero_action: ""      # e.g. "120:160": control loss for steps [120, 160)
     fault_param_changes: ""    # e.g. "g=15.0@100, m=1.5@100"
     fault_action_gain: [1.0]

@@ -6,6 +6,6 @@ neither torch nor ROS. Training, distillation and the SB3 integration use torch.
 """
 __version__ = "0.1.0"
 
-from .model_file import ModelFileError, SalsaModel, load_model, save_model  # noqa: E402
+from salsa_ros.runtime.model_file import ModelFileError, SalsaModel, load_model, save_model  # noqa: E402
 
 __all__ = ["__version__", "load_model", "save_model", "SalsaModel", "ModelFileError"]

@@ -23,29 +23,29 @@ source_paths=
 # mutate only stability/local.py, risk.py, ew_metrics.py, monitor_core.py and kernel.py
 do_not_mutate=
     salsa_ros/__init__.py
-    salsa_ros/analyze.py
-    salsa_ros/benchmark.py
-    salsa_ros/demo.py
-    salsa_ros/detectors.py
-    salsa_ros/distill.py
-    salsa_ros/envs.py
-    salsa_ros/evaluate.py
-    salsa_ros/ew_benchmark.py
-    salsa_ros/ew_scenarios.py
-    salsa_ros/faults.py
-    salsa_ros/model.py
-    salsa_ros/model_file.py
-    salsa_ros/nodes/__init__.py
-    salsa_ros/nodes/controller_node.py
-    salsa_ros/nodes/monitor_node.py
-    salsa_ros/nodes/sim_node.py
-    salsa_ros/recording.py
-    salsa_ros/sb3_salsa.py
-    salsa_ros/stability/__init__.py
-    salsa_ros/stability/floquet.py
-    salsa_ros/stability/kreiss.py
-    salsa_ros/stability/model_analysis.py
-    salsa_ros/train.py
+    salsa_ros/tools/analyze.py
+    salsa_ros/tools/benchmark.py
+    salsa_ros/ros/demo.py
+    salsa_ros/runtime/detectors.py
+    salsa_ros/tools/distill.py
+    salsa_ros/tools/envs.py
+    salsa_ros/tools/evaluate.py
+    salsa_ros/tools/ew_benchmark.py
+    salsa_ros/tools/ew_scenarios.py
+    salsa_ros/tools/faults.py
+    salsa_ros/tools/model.py
+    salsa_ros/runtime/model_file.py
+    salsa_ros/ros/nodes/__init__.py
+    salsa_ros/ros/nodes/controller_node.py
+    salsa_ros/ros/nodes/monitor_node.py
+    salsa_ros/ros/nodes/sim_node.py
+    salsa_ros/ros/recording.py
+    salsa_ros/tools/sb3_salsa.py
+    salsa_ros/runtime/stability/__init__.py
+    salsa_ros/runtime/stability/floquet.py
+    salsa_ros/runtime/stability/kreiss.py
+    salsa_ros/runtime/stability/model_analysis.py
+    salsa_ros/tools/train.py
 pytest_add_cli_args_test_selection=
     tests/test_local_stability.py
     tests/test_risk.py

@@ -11,7 +11,7 @@ torch.set_num_threads(1)
 
 def _small_net(obs_dim=3, action_dim=1, latent_dim=3, uses_prev=False, seed=0, ae_steps=600,
                low=(-2.0,), high=(2.0,)):
-    from salsa_ros.model import SalsaConfig, SalsaNet, pretrain_autoencoder
+    from salsa_ros.tools.model import SalsaConfig, SalsaNet, pretrain_autoencoder
     torch.manual_seed(seed)
     low = list(low)[:action_dim] + [-1.0] * (action_dim - len(low))
     high = list(high)[:action_dim] + [1.0] * (action_dim - len(high))

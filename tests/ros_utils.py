@@ -80,8 +80,8 @@ def child_env(domain_id: int, extra: dict | None = None) -> dict:
 
 
 def node_cmd(module: str, *ros_args: str) -> list[str]:
-    """[python, -m, salsa_ros.nodes.<module>, --ros-args, ...]."""
-    cmd = [PY, "-m", f"salsa_ros.nodes.{module}"]
+    """[python, -m, salsa_ros.ros.nodes.<module>, --ros-args, ...]."""
+    cmd = [PY, "-m", f"salsa_ros.ros.nodes.{module}"]
     return cmd + (["--ros-args", *ros_args] if ros_args else [])
 
 
@@ -216,7 +216,7 @@ def make_small_model(path, obs_dim: int = 3, action_dim: int = 1, seed: int = 0,
     import torch
 
     from salsa_ros import save_model
-    from salsa_ros.model import SalsaConfig, SalsaNet, pretrain_autoencoder
+    from salsa_ros.tools.model import SalsaConfig, SalsaNet, pretrain_autoencoder
     torch.manual_seed(seed)
     cfg = SalsaConfig(obs_dim=obs_dim, action_dim=action_dim, latent_dim=3,
                       action_low=[-2.0] * action_dim, action_high=[2.0] * action_dim,

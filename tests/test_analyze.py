@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from salsa_ros.analyze import (FIGURES, AnalyzeError, analyze_run, compute_action_diff, compute_contours,
-                               compute_kreiss_floquet, compute_phase_plane, load_run, main, rollout)
-from salsa_ros.stability import detect_period, floquet, kreiss_constant, local_stability, sweep
+from salsa_ros.tools.analyze import (FIGURES, AnalyzeError, analyze_run, compute_action_diff, compute_contours,
+                                     compute_kreiss_floquet, compute_phase_plane, load_run, main, rollout)
+from salsa_ros.runtime.stability import detect_period, floquet, kreiss_constant, local_stability, sweep
 
 T = 60
 
@@ -117,7 +117,7 @@ def test_kreiss_where_stable_and_floquet_per_period(small_model, periodic_arrays
 
 def test_kreiss_computed_on_a_stable_model_step():
     """Kreiss values land only where rho <= 1, and equal kreiss_constant there (forced stable A)."""
-    from salsa_ros.analyze import Run
+    from salsa_ros.tools.analyze import Run
 
     class Stub:  # a model whose A_t alternates between a stable non-normal and an unstable matrix
         obs_dim, action_dim, model_id, metadata = 1, 1, "stub", {"env_id": "stub"}
@@ -152,7 +152,7 @@ def test_action_diff_and_correlation(small_model, run_arrays):
 
 def test_recorded_run_from_mcap(tmp_path, small_model_path, small_model, run_arrays):
     """A run recorded with RunRecorder (with the monitor-style rho) opens; recorded rho = computed rho."""
-    from salsa_ros.recording import RunRecorder
+    from salsa_ros.ros.recording import RunRecorder
 
     obs, act = run_arrays["obs"], run_arrays["action"]
     prev = np.vstack([small_model.reset_action[None], act[:-1]])
@@ -175,7 +175,7 @@ def test_recorded_run_from_mcap(tmp_path, small_model_path, small_model, run_arr
 
 
 def test_missing_topic_names_it_and_lists_present(tmp_path, small_model_path):
-    from salsa_ros.recording import RunRecorder
+    from salsa_ros.ros.recording import RunRecorder
 
     with RunRecorder(tmp_path / "r.mcap", topics={"observation": "/robot/state"}) as rec:
         rec.observation(1, [1.0, 0.0, 0.0])

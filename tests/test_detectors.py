@@ -8,9 +8,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from salsa_ros import detectors as D
-from salsa_ros import ew_scenarios as S
-from salsa_ros.risk import RiskConfig, RiskFlag
+from salsa_ros.runtime import detectors as D
+from salsa_ros.tools import ew_scenarios as S
+from salsa_ros.runtime.risk import RiskConfig, RiskFlag
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -235,7 +235,7 @@ def test_monitor_detector_reads_reports(small_model, episodes):
 
 # --- benchmark smoke run ---------------------------------------------------------------------------------------------
 def test_benchmark_smoke_run(tmp_path, small_model_path):
-    from salsa_ros.ew_benchmark import main
+    from salsa_ros.tools.ew_benchmark import main
     t0 = time.time()
     rc = main(["--model", str(small_model_path), "--n-cal", "6", "--n-test", "6", "--kreiss-every", "0",
                "--scenarios", "pendulum_nominal,pendulum_heavy", "--out", str(tmp_path),
@@ -255,7 +255,7 @@ def test_benchmark_smoke_run(tmp_path, small_model_path):
 
 
 def test_benchmark_cli_rejects_unknown_scenario(capsys):
-    from salsa_ros.benchmark import main
+    from salsa_ros.tools.benchmark import main
     with pytest.raises(SystemExit):
         main(["early-warning", "--scenarios", "nope", "--model", "x.npz"])
     assert main([]) == 2

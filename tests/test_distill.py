@@ -4,9 +4,8 @@ import pytest
 import torch
 
 from salsa_ros import load_model
-from salsa_ros.distill import (collect_rollouts, distill, load_csv, load_npz, main, save_npz,
-                               validate_sequences)
-from salsa_ros.model import SalsaConfig, SalsaNet, pretrain_autoencoder
+from salsa_ros.tools.distill import (collect_rollouts, distill, load_csv, load_npz, main, save_npz, validate_sequences)
+from salsa_ros.tools.model import SalsaConfig, SalsaNet, pretrain_autoencoder
 
 SMALL = dict(encoder=[16, 16], decoder=[32, 32], actor=[64, 64])
 RMSE_BOUND = 0.05

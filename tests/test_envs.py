@@ -8,8 +8,8 @@ import pytest
 from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 from gymnasium.utils.env_checker import check_env
 
-from salsa_ros.envs import (CARTPOLE_ID, HOVER_ID, PENDULUM_ID, engine_powers, hover_reward, hover_shaping,
-                            make_env, register_envs, set_env_params)
+from salsa_ros.tools.envs import (CARTPOLE_ID, HOVER_ID, PENDULUM_ID, engine_powers, hover_reward, hover_shaping,
+                                  make_env, register_envs, set_env_params)
 
 ALL_IDS = [PENDULUM_ID, CARTPOLE_ID, HOVER_ID]
 

@@ -4,9 +4,9 @@ import json
 import numpy as np
 import pytest
 from salsa_ros import load_model, save_model
-from salsa_ros.envs import make_env
-from salsa_ros.evaluate import (ZOO_HYPERPARAMS, evaluate_model, evaluate_policy, main, parse_env_kwargs,
-                                parse_seeds, run_episode)
+from salsa_ros.tools.envs import make_env
+from salsa_ros.tools.evaluate import (ZOO_HYPERPARAMS, evaluate_model, evaluate_policy, main, parse_env_kwargs,
+                                      parse_seeds, run_episode)
 
 
 @pytest.fixture(scope="module")
@@ -79,9 +79,10 @@ def test_evaluate_model_is_deterministic_and_env_kwargs_matter(model_path):
 
 def test_evaluate_salsa_net_leaves_it_trainable(model_path):
     model = load_model(model_path)
-    from salsa_ros.model import SalsaNet
+    from salsa_ros.tools.model import SalsaNet
     net = SalsaNet(model.config)
-    net.load_state_dict(model.net.state_dict())
+    from salsa_ros.tools.model import torch_net
+    net.load_state_dict(torch_net(model).state_dict())
     net.train()
     r = evaluate_model(net, "salsa/Pendulum-v0", [0, 1])
     assert r["returns"] == evaluate_model(model, None, [0, 1])["returns"]

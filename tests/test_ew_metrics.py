@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from salsa_ros import ew_metrics as M
+from salsa_ros.tools import ew_metrics as M
 
 
 def _pairwise_auroc(s, y):

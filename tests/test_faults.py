@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from salsa_ros.faults import (FaultInjector, FaultSchedule, parse_intervals, parse_param_changes)
+from salsa_ros.tools.faults import (FaultInjector, FaultSchedule, parse_intervals, parse_param_changes)
 
 
 def test_parse_forms():

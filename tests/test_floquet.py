@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from salsa_ros.stability.floquet import detect_period, floquet, floquet_details
+from salsa_ros.runtime.stability.floquet import detect_period, floquet, floquet_details
 
 
 def _sorted(z):

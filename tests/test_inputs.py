@@ -1,9 +1,9 @@
-"""Field paths into ROS messages (salsa_ros.nodes.inputs): extraction, name lookup, errors at start and per message."""
+"""Field paths into ROS messages (salsa_ros.ros.nodes.inputs): extraction, name lookup, errors."""
 import doctest
 
 import pytest
 
-from salsa_ros.nodes import StartupError, inputs
+from salsa_ros.ros.nodes import StartupError, inputs
 
 
 def test_doctest():

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 from scipy.optimize import minimize
 
-from salsa_ros.stability.kreiss import kreiss_constant, kreiss_constant_details
+from salsa_ros.runtime.stability.kreiss import kreiss_constant, kreiss_constant_details
 
 
 def brute_kreiss(M, nr=240, nt=360):

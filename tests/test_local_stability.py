@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from salsa_ros.stability import IMAG_TOL, classify_regime, local_stability, spectral_radius
+from salsa_ros.runtime.stability import IMAG_TOL, classify_regime, local_stability, spectral_radius
 
 
 def rot(theta):

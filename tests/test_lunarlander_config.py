@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from salsa_ros import load_model
-from salsa_ros.monitor_core import Report, StabilityMonitor
-from salsa_ros.nodes import node_params
-from salsa_ros.risk import RiskConfig
+from salsa_ros.runtime.monitor_core import Report, StabilityMonitor
+from salsa_ros.ros.nodes import node_params
+from salsa_ros.runtime.risk import RiskConfig
 
 REPO = Path(__file__).resolve().parents[1]
 CFG = REPO / "config" / "lunarlander.yaml"
@@ -24,7 +24,7 @@ def test_config_matches_the_model_and_the_env():
 def test_shipped_model_through_the_monitor_core():
     """One closed-loop episode (seed 7, fixed in advance) evaluated step by step with the config's
     detector: every report's rho(I+A) equals numpy's eigenvalues of I + A from the file's arrays."""
-    from salsa_ros.envs import make_env
+    from salsa_ros.tools.envs import make_env
     p = node_params(CFG, "monitor")
     m = load_model(REPO / p["model_file"])
     mon = StabilityMonitor(m, RiskConfig(p["raise_threshold"], p["clear_threshold"], p["raise_steps"],

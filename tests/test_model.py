@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 import torch
 
-from salsa_ros.model import (SalsaConfig, SalsaNet, action_grid, check_zero_latent, clamp_unit,
-                             paper_architecture)
+from salsa_ros.tools.model import (SalsaConfig, SalsaNet, action_grid, check_zero_latent, clamp_unit,
+                                   paper_architecture)
 from conftest import _small_net
 
 

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from salsa_ros import load_model, save_model
-from salsa_ros.stability import action_jacobian, local_stability, manifold_gap, sweep
+from salsa_ros.runtime.stability import action_jacobian, local_stability, manifold_gap, sweep
 from conftest import _small_net
 
 

@@ -13,7 +13,7 @@ import torch
 
 import salsa_ros
 from salsa_ros import ModelFileError, load_model, save_model
-from salsa_ros.model_file import FORMAT, LIMITS, compute_model_id, convert_model
+from salsa_ros.runtime.model_file import FORMAT, LIMITS, compute_model_id, convert_model
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -281,7 +281,7 @@ def test_the_monitor_side_loads_a_model_without_torch(tmp_path):
             "            raise ImportError('torch is blocked in this test')\n"
             "sys.meta_path.insert(0, NoTorch())\n"
             "import numpy as np, salsa_ros\n"
-            "from salsa_ros.monitor_core import StabilityMonitor\n"
+            "from salsa_ros.runtime.monitor_core import StabilityMonitor\n"
             "m = salsa_ros.load_model('pendulum_h3.npz')\n"
             "mon = StabilityMonitor(m, kreiss_every=0)\n"
             "r = mon.on_observation(np.array([1.0, 0.0, 0.0]), 0.0)\n"

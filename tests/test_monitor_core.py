@@ -5,10 +5,10 @@ import pytest
 
 from ros_utils import make_small_model
 from salsa_ros import load_model
-from salsa_ros.monitor_core import (ERROR, OK, STALE, WARN, Rejection, Report, StabilityMonitor, make_detector,
-                                    make_tag, parse_tag)
-from salsa_ros.risk import RiskConfig, RiskFlag
-from salsa_ros.stability import action_jacobian, local_stability, manifold_gap
+from salsa_ros.runtime.monitor_core import (ERROR, OK, STALE, WARN, Rejection, Report, StabilityMonitor, make_detector,
+                                            make_tag, parse_tag)
+from salsa_ros.runtime.risk import RiskConfig, RiskFlag
+from salsa_ros.runtime.stability import action_jacobian, local_stability, manifold_gap
 
 
 @pytest.fixture(scope="module")
@@ -22,7 +22,7 @@ def model_prev(tmp_path_factory):
     import torch
 
     from salsa_ros import save_model
-    from salsa_ros.model import SalsaConfig, SalsaNet, pretrain_autoencoder
+    from salsa_ros.tools.model import SalsaConfig, SalsaNet, pretrain_autoencoder
     torch.manual_seed(1)
     net = SalsaNet(SalsaConfig(obs_dim=4, action_dim=2, latent_dim=3, encoder_hidden=[16], decoder_hidden=[16],
                                dynamics_hidden=[16, 16], dynamics_uses_prev_action=True))
@@ -85,7 +85,7 @@ def test_report_matches_reference_functions(which, request):
 
 
 def test_complete_false_leaves_only_the_kreiss_constant_pending(model):
-    from salsa_ros.stability import kreiss_constant
+    from salsa_ros.runtime.stability import kreiss_constant
     mon = StabilityMonitor(model, kreiss_every=1)
     r = mon.on_observation([0.1, 0.2, 0.3], 0.0, complete=False)
     assert r.kreiss_pending and math.isnan(r.kreiss)
@@ -215,7 +215,7 @@ def test_status_levels(model):
 
 # --- the pipeline: one pass per observation, Kreiss constants from the worker, in order -----------------------------
 def _pipeline_run(model, n, kreiss_every, **kw):
-    from salsa_ros.monitor_core import MonitorPipeline
+    from salsa_ros.runtime.monitor_core import MonitorPipeline
     mon = StabilityMonitor(model, kreiss_every=kreiss_every)
     fast, done = [], []
     pipe = MonitorPipeline(mon, on_fast=lambda r: fast.append(r.seq), on_report=lambda r, ctx: done.append((r, ctx)),
@@ -226,7 +226,7 @@ def _pipeline_run(model, n, kreiss_every, **kw):
 
 
 def test_pipeline_hands_out_every_report_in_order_with_the_workers_kreiss(model):
-    from salsa_ros.stability import kreiss_constant
+    from salsa_ros.runtime.stability import kreiss_constant
     mon, pipe, obs, fast, done = _pipeline_run(model, 40, 5, max_in_flight=100)
     # the caller never computes a Kreiss constant itself
     mon._kreiss = lambda A: (_ for _ in ()).throw(AssertionError("Kreiss computed in the caller"))
@@ -260,7 +260,7 @@ def test_pipeline_without_a_worker_skips_instead_of_blocking(model):
 
 
 def test_pipeline_offline_computes_in_place(model):
-    from salsa_ros.stability import kreiss_constant
+    from salsa_ros.runtime.stability import kreiss_constant
     mon, pipe, obs, fast, done = _pipeline_run(model, 6, 3, worker=False)
     for i, o in enumerate(obs):
         pipe.observation(o, float(i), None, context=i)
@@ -301,7 +301,7 @@ def test_stale_does_not_hide_rejected_input(model):
 
 def test_pipeline_pairs_each_observation_with_its_previous_action_whatever_the_arrival_order(model):
     """s_(0,1) arrives before a_(0,0): it waits for it, and is evaluated with a_(0,0), not the reset action."""
-    from salsa_ros.monitor_core import MonitorPipeline
+    from salsa_ros.runtime.monitor_core import MonitorPipeline
     now = [0.0]
     mon = StabilityMonitor(model, kreiss_every=0)
     out = []

@@ -13,7 +13,7 @@ from ros_utils import REPO, ros_domain  # noqa: F401
 def test_help_prints_usage_and_exits(module, first, ros_domain):
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(ros_domain))
     env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
-    r = subprocess.run([sys.executable, "-m", f"salsa_ros.nodes.{module}", "--help"], env=env, cwd=REPO,
+    r = subprocess.run([sys.executable, "-m", f"salsa_ros.ros.nodes.{module}", "--help"], env=env, cwd=REPO,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith("usage: ros2 run salsa_ros ")

@@ -7,8 +7,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from salsa_ros.recording import (EPISODE_EVENT_MSG, MSG_DEFS, STABILITY_REPORT_MSG, RecordingError, RunRecorder,
-                                 list_topics, read_run, typestore_with_salsa_msgs)
+from salsa_ros.ros.recording import (EPISODE_EVENT_MSG, MSG_DEFS, STABILITY_REPORT_MSG, RecordingError, RunRecorder,
+                                     list_topics, read_run, typestore_with_salsa_msgs)
 
 ROOT = Path(__file__).resolve().parents[1]
 T = 12
@@ -176,7 +176,7 @@ def test_cdr_deserialises_with_real_rclpy_types(tmp_path, rng):
 
 
 def test_report_from_monitor_report_object(tmp_path):
-    from salsa_ros.monitor_core import Report
+    from salsa_ros.runtime.monitor_core import Report
 
     rep = Report(seq=3, stamp=1.5, spectral_radius=1.2, spectral_radius_a=0.3,
                  eigenvalues=np.array([1.2 + 0.1j, 1.2 - 0.1j]), max_imag=0.1, regime="unstable",

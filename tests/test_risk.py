@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from salsa_ros.risk import RISK_ALARM, RISK_OK, RISK_WARN, RiskConfig, RiskFlag
+from salsa_ros.runtime.risk import RISK_ALARM, RISK_OK, RISK_WARN, RiskConfig, RiskFlag
 
 
 def test_raises_after_n_consecutive_and_clears_with_hysteresis():

@@ -1,7 +1,7 @@
 """Simulated failures and nominal runs replayed through the real monitor node with the shipped configuration.
 
 The episodes are fixed before any detector is run: the control-loss episode is the first seed from
-910000 on whose pendulum falls after the fault (ground truth from the physics, salsa_ros.ew_scenarios);
+910000 on whose pendulum falls after the fault (ground truth from the physics, salsa_ros.tools.ew_scenarios);
 the nominal episodes are seeds 920000-920009. Observations and executed actions are published,
 tagged step by step, to a monitor process started with config/pendulum.yaml (its detector, thresholds
 and calibration). The node's at_risk must rise after the fault onset and before the failure, and on the
@@ -15,7 +15,7 @@ import pytest
 import yaml
 
 from ros_utils import DomainLease, Harness, NodeProcess, child_env, node_cmd  # noqa: F401
-from salsa_ros.nodes import node_params
+from salsa_ros.ros.nodes import node_params
 
 pytestmark = pytest.mark.ros
 
@@ -29,7 +29,7 @@ NOMINAL_SEEDS = 920000 + np.arange(10)
 @pytest.fixture(scope="module")
 def episodes():
     from salsa_ros import load_model
-    from salsa_ros import ew_scenarios as S  # noqa: N812
+    from salsa_ros.tools import ew_scenarios as S  # noqa: N812
     model = load_model(MODEL)
     ep = S.simulate("pendulum_control_loss", model, FAULT_SEEDS)
     i = int(np.flatnonzero(ep.failed & (ep.t_onset >= 0))[0])  # the first that falls: physics, not the detector
@@ -64,7 +64,7 @@ def monitor(tmp_path_factory):
 
     def replay(ep, episode_id):
         """Publish one episode in lockstep (each observation's report before its action); the at_risk flags."""
-        from salsa_ros.monitor_core import make_tag
+        from salsa_ros.runtime.monitor_core import make_tag
         flags = []
         for t in range(len(ep["obs"])):
             tag = make_tag(episode_id, t)

@@ -16,7 +16,7 @@ def _start_monitor(procs, domain, model_path, *params, name="monitor"):
 
 
 def _vec(values, label=""):
-    from salsa_ros.nodes import fill_array
+    from salsa_ros.ros.nodes import fill_array
     from std_msgs.msg import Float64MultiArray
     return fill_array(Float64MultiArray(), values, label)
 

@@ -31,7 +31,7 @@ def model_path(tmp_path_factory):
 def levels(model_path):
     """Three observations with well separated rho(I+A) and thresholds between them."""
     from salsa_ros import load_model
-    from salsa_ros.stability import local_stability
+    from salsa_ros.runtime.stability import local_stability
     m = load_model(model_path)
     rng = np.random.default_rng(3)
     obs = rng.uniform(-3, 3, size=(2000, 3))
@@ -51,8 +51,8 @@ def rig(model_path, levels, tmp_path_factory):
     from std_msgs.msg import Bool, Float64, Float64MultiArray
 
     from salsa_ros import load_model
-    from salsa_ros.monitor_core import StabilityMonitor
-    from salsa_ros.risk import RiskConfig
+    from salsa_ros.runtime.monitor_core import StabilityMonitor
+    from salsa_ros.runtime.risk import RiskConfig
     lease = DomainLease()
     log = tmp_path_factory.mktemp("mon_logs") / "monitor.log"
     params = dict(raise_threshold=levels["raise_"], clear_threshold=levels["clear"], raise_steps=3,
@@ -86,8 +86,8 @@ def rig(model_path, levels, tmp_path_factory):
 
 
 def _arr(values, tag=None):
-    from salsa_ros.monitor_core import make_tag
-    from salsa_ros.nodes import fill_array
+    from salsa_ros.runtime.monitor_core import make_tag
+    from salsa_ros.ros.nodes import fill_array
     from std_msgs.msg import Float64MultiArray
     if tag is not None:
         return fill_array(Float64MultiArray(), [float(v) for v in values], make_tag(*tag))

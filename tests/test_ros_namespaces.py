@@ -15,7 +15,7 @@ def test_two_namespaced_robots_side_by_side(ros_domain, procs, harness_factory):
     from std_msgs.msg import Float64MultiArray
 
     from salsa_ros import load_model
-    from salsa_ros.monitor_core import parse_tag
+    from salsa_ros.runtime.monitor_core import parse_tag
     h = harness_factory(ros_domain)
     obs, reps = {}, {}
     for ns in ("r1", "r2"):

@@ -16,9 +16,9 @@ def test_recorded_bags_open_in_analyze_and_match_published(ros_domain, procs, ha
     from std_msgs.msg import Float64
 
     from salsa_ros import load_model
-    from salsa_ros.analyze import analyze_run
-    from salsa_ros.recording import read_run
-    from salsa_ros.stability import local_stability
+    from salsa_ros.tools.analyze import analyze_run
+    from salsa_ros.ros.recording import read_run
+    from salsa_ros.runtime.stability import local_stability
 
     h = harness_factory(ros_domain)
     published = h.collect(Float64, "/salsa/spectral_radius", depth=1000)

@@ -17,8 +17,8 @@ OBS = [0.9, 0.1, 0.3]
 
 def _feed(h, obs_pub, act_pub, rate_hz: float, seconds: float, episode: int = 0):
     """Tagged observation + action pairs at ``rate_hz`` for ``seconds``; returns the send times (monotonic)."""
-    from salsa_ros.monitor_core import make_tag
-    from salsa_ros.nodes import fill_array
+    from salsa_ros.runtime.monitor_core import make_tag
+    from salsa_ros.ros.nodes import fill_array
     from std_msgs.msg import Float64MultiArray
     sent = []
     t0 = time.monotonic()
@@ -60,7 +60,7 @@ def _msg():
 
 
 def test_sigkill_loses_at_most_about_a_second_of_recording(ros_domain, procs, harness_factory, tmp_path):
-    from salsa_ros.recording import read_run
+    from salsa_ros.ros.recording import read_run
     h = harness_factory(ros_domain)
     bag = tmp_path / "run.mcap"
     mon, obs, act = _start(procs, ros_domain, h, f"record_path:={bag}")
@@ -81,7 +81,7 @@ def test_sigkill_loses_at_most_about_a_second_of_recording(ros_domain, procs, ha
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_under_1khz_load_exits_0_with_bag_closed_and_worker_gone(ros_domain, procs, harness_factory,
                                                                         tmp_path, sig):
-    from salsa_ros.recording import _has_footer, read_run
+    from salsa_ros.ros.recording import _has_footer, read_run
     h = harness_factory(ros_domain)
     bag = tmp_path / "run.mcap"
     mon, obs, act = _start(procs, ros_domain, h, f"record_path:={bag}", "kreiss_every:=20")

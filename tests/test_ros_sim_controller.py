@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ros_utils import REPO, harness_factory, node_cmd, procs, ros_domain, ros_model_path  # noqa: F401
-from salsa_ros.nodes import node_params
+from salsa_ros.ros.nodes import node_params
 
 PENDULUM_MONITOR = node_params(Path(__file__).resolve().parents[1] / "config" / "pendulum.yaml", "monitor")
 
@@ -17,9 +17,9 @@ PARAMS = str(REPO / "config" / "pendulum.yaml")
 
 def offline_returns(model, env_id, seed, n_episodes, schedule):
     """What the lockstep sim + controller must produce, computed in one loop without ROS."""
-    from salsa_ros.envs import make_env, set_env_params
-    from salsa_ros.faults import FaultInjector
-    from salsa_ros.stability import local_stability
+    from salsa_ros.tools.envs import make_env, set_env_params
+    from salsa_ros.tools.faults import FaultInjector
+    from salsa_ros.runtime.stability import local_stability
     env = make_env(env_id)
     inj = FaultInjector(schedule, seed)
     low, high = env.action_space.low.astype(float), env.action_space.high.astype(float)
@@ -55,7 +55,7 @@ def test_lockstep_run_equals_offline_loop_with_faults(ros_domain, procs, harness
     from salsa_msgs.msg import EpisodeEvent, StabilityReport
 
     from salsa_ros import load_model
-    from salsa_ros.faults import FaultSchedule
+    from salsa_ros.tools.faults import FaultSchedule
     h = harness_factory(ros_domain)
     events = h.collect(EpisodeEvent, "/salsa/episode")
     reports = h.collect(StabilityReport, "/salsa/report", depth=1000)

@@ -29,7 +29,7 @@ def test_shipped_model_metadata(path):
     # The file name states the latent size.
     assert path.stem.endswith(f"_h{m.latent_dim}") and m.latent_dim == hp["latent_dim"]
     # Dimensions agree with the environment.
-    from salsa_ros.envs import make_env
+    from salsa_ros.tools.envs import make_env
     env = make_env(meta["env_id"], **(hp.get("env_kwargs") or {}))
     assert m.obs_dim == env.observation_space.shape[0]
     assert m.action_dim == env.action_space.shape[0]
@@ -48,7 +48,7 @@ def test_shipped_model_metadata(path):
 
 @pytest.mark.parametrize("path", MODELS, ids=[p.name for p in MODELS])
 def test_shipped_model_reproduces_its_first_evaluation_episode(path):
-    from salsa_ros.evaluate import evaluate_model
+    from salsa_ros.tools.evaluate import evaluate_model
     m = load_model(path)
     ev = m.metadata["provenance"]["evaluation"]
     hp = m.metadata["provenance"]["hyperparameters"]

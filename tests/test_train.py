@@ -6,10 +6,10 @@ import torch
 pytest.importorskip("stable_baselines3")
 
 from salsa_ros import load_model, save_model  # noqa: E402
-from salsa_ros.model import SalsaConfig, SalsaNet, pretrain_autoencoder  # noqa: E402
-from salsa_ros.sb3_salsa import PrevActionWrapper, export_salsa_net  # noqa: E402
-from salsa_ros.train import (TrainConfig, build_algo, make_raw_env, salsa_config_for, seed_everything,  # noqa: E402
-                             train)
+from salsa_ros.tools.model import SalsaConfig, SalsaNet, pretrain_autoencoder  # noqa: E402
+from salsa_ros.tools.sb3_salsa import PrevActionWrapper, export_salsa_net  # noqa: E402
+from salsa_ros.tools.train import (TrainConfig, build_algo, make_raw_env, salsa_config_for,  # noqa: E402
+                                   seed_everything, train)
 
 torch.set_num_threads(1)
 
@@ -78,7 +78,8 @@ def test_sb3_actor_export_matches_load_model(tmp_path, algo):
         else:
             u = model.actor(obs_b)
         ref = export_salsa_net(model).step_unit(obs_b[:, :3], obs_b[:, 3:])[0]  # float32, as in the actor
-        ref64 = loaded.net.step_unit(obs_b[:, :3].double(), obs_b[:, 3:].double())[0]  # load_model: float64
+        from salsa_ros.tools.model import torch_net
+        ref64 = torch_net(loaded).step_unit(obs_b[:, :3].double(), obs_b[:, 3:].double())[0]  # load_model: float64
     scale = 1.0 if algo != "sac" else 1 - 1e-6
     torch.testing.assert_close(u, ref * scale, atol=1e-6 if algo != "sac" else 2e-6, rtol=0)
     torch.testing.assert_close(u.double(), ref64 * scale, atol=1e-5, rtol=0)

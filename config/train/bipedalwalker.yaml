@@ -1,4 +1,4 @@
-# SALSA-TD3 on BipedalWalker-v3 (the paper's reward table; salsa_ros.train.TrainConfig documents every field).
+# SALSA-TD3 on BipedalWalker-v3 (the paper's reward table; salsa_ros.tools.train.TrainConfig documents every field).
 # Architecture: the paper's BipedalWalker row (actor/critic [400, 300], encoder [100, 100], decoder [200, 200],
 # h >= 4: the paper reports that h = 3 fails). Hyperparameters: RL Zoo TD3 BipedalWalker-v3
 # (gamma 0.98, buffer 200k, 10k random steps, normal noise 0.1, lr 1e-3, 1e6 steps).

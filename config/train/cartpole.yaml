@@ -1,4 +1,4 @@
-# SALSA-TD3 on the continuous CartPole (salsa_ros.train.TrainConfig documents every field).
+# SALSA-TD3 on the continuous CartPole (salsa_ros.tools.train.TrainConfig documents every field).
 # Architecture: the paper's table (appendix 'Experimental and Implementation Details').
 # Hyperparameters: the SB3 prototype's (gamma 0.98, buffer 200k, 10k random steps, noise 0.1, lr 1e-3),
 # since the paper's 5e5-2e6 steps at lr 1e-5..1e-4 do not fit this machine.

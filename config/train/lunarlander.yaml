@@ -1,4 +1,4 @@
-# SALSA-TD3 on LunarLanderContinuous-v3 (the paper's reward table; salsa_ros.train.TrainConfig documents every field).
+# SALSA-TD3 on LunarLanderContinuous-v3 (the paper's reward table; salsa_ros.tools.train.TrainConfig documents every field).
 # Architecture: the paper's LunarLander row ([40, 40, 40]); hyperparameters: RL Zoo TD3 for LunarLanderContinuous
 # (gamma 0.98, buffer 200k, 10k random steps, normal noise 0.1, lr 1e-3, 3e5 steps) except the network size.
 env_id: LunarLanderContinuous-v3   # gymnasium's own reward (the paper table's row)

@@ -1,8 +1,8 @@
-# SALSA-TD3 on Pendulum (salsa_ros.train.TrainConfig documents every field).
+# SALSA-TD3 on Pendulum (salsa_ros.tools.train.TrainConfig documents every field).
 # Architecture: the paper's table (appendix 'Experimental and Implementation Details').
 # Hyperparameters: the SB3 prototype's (gamma 0.98, buffer 200k, 10k random steps, noise 0.1, lr 1e-3),
 # since the paper's 5e5-2e6 steps at lr 1e-5..1e-4 do not fit this machine.
-env_id: salsa/Pendulum-v0     # Pendulum-v1 dynamics, settable g/m/l (salsa_ros.envs)
+env_id: salsa/Pendulum-v0     # Pendulum-v1 dynamics, settable g/m/l (salsa_ros.tools.envs)
 env_kwargs: {}                # e.g. {g: 10.0, m: 1.0}
 algo: td3                     # td3 | ddpg | sac
 steps: 40000                  # actor-critic environment steps

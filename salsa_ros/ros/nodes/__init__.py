@@ -1,0 +1,208 @@
+"""ROS 2 nodes of salsa_ros: thin wiring around the pure-Python core.
+
+* ``monitor_node``: the stability monitor (salsa_ros.runtime.monitor_core) on topics;
+* ``sim_node``: a gymnasium environment with fault injection (salsa_ros.tools.faults);
+* ``controller_node``: a SALSA model acting on observations.
+
+This module holds what the three share: parameter descriptors, QoS from
+parameters, the step-tag helpers on Float64MultiArray, and the Jazzy ``main``.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from array import array
+
+# The per-step maths is on 3x3 to 16x16 matrices: BLAS threads add latency jitter and memory, never speed.
+# Set before numpy loads its BLAS; a user's explicit setting wins.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+
+
+class StartupError(RuntimeError):
+    """A configuration problem found at start; main() logs it as one line and exits 1."""
+
+
+def describe(description: str, *, fmin=None, fmax=None, imin=None, imax=None, read_only=False,
+             additional_constraints: str = "", dynamic_typing: bool = False):
+    """Make a ParameterDescriptor with a description and, where given, a range."""
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+    d = ParameterDescriptor(description=description, read_only=read_only,
+                            additional_constraints=additional_constraints, dynamic_typing=dynamic_typing)
+    if fmin is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(fmin), to_value=float(fmax), step=0.0)]
+    if imin is not None:
+        d.integer_range = [IntegerRange(from_value=int(imin), to_value=int(imax), step=1)]
+    return d
+
+
+def qos(reliability: str, depth: int, durability: str = "volatile"):
+    """Make a QoS profile from parameter values.
+
+    Reliability 'reliable' or 'best_effort', KEEP_LAST ``depth``, durability
+    'volatile' or 'transient_local' (late joiners get the last ``depth`` messages).
+    """
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    rel = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}.get(reliability)
+    if rel is None:
+        raise StartupError(f"qos_reliability must be 'reliable' or 'best_effort', got {reliability!r}")
+    dur = {"volatile": DurabilityPolicy.VOLATILE, "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}[durability]
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(depth), reliability=rel, durability=dur)
+
+
+def qos_overrides():
+    """Return rclpy's standard QoS override options for a publisher or subscription.
+
+    The parameters ``qos_overrides.<topic>.<publisher|subscription>.<policy>``,
+    set at start with -p or a params file, win over our defaults.
+    """
+    from rclpy.qos_overriding_options import QoSOverridingOptions
+    return QoSOverridingOptions.with_default_policies()
+
+
+def steady_clock():
+    """Return a steady clock for timers and timeouts: with use_sim_time a dead sim freezes ROS time, not this."""
+    from rclpy.clock import Clock, ClockType
+    return Clock(clock_type=ClockType.STEADY_TIME)
+
+
+def declare_model_parameters(node, description: str, model_read_only: bool = True) -> None:
+    """model_file and the two expected dimensions, shared by the monitor and the controller."""
+    P = node.declare_parameter
+    P("model_file", "", describe(description, read_only=model_read_only))
+    P("expected_obs_dim", 0, describe("Refuse a model whose obs_dim differs (0: accept any).",
+                                      imin=0, imax=100000, read_only=True))
+    P("expected_action_dim", 0, describe("Refuse a model whose action_dim differs (0: accept any).",
+                                         imin=0, imax=100000, read_only=True))
+
+
+def load_model_from_parameters(node):
+    """load_model() of the node's model_file, checked against its expected dimensions.
+
+    Raises StartupError for an empty model_file and ModelFileError (one clear line,
+    turned into exit code 1 by spin_main) for a bad or mismatched file.
+    """
+    from salsa_ros.runtime.model_file import load_model
+    g = lambda n: node.get_parameter(n).value  # noqa: E731
+    if not g("model_file"):
+        raise StartupError("parameter model_file is empty; set it with -p model_file:=PATH")
+    return load_model(g("model_file"), expected_obs_dim=g("expected_obs_dim") or None,
+                      expected_action_dim=g("expected_action_dim") or None)
+
+
+def node_params(path, node: str) -> dict:
+    """Return the ``ros__parameters`` a params file gives a node called ``node`` (any namespace).
+
+    The ``/**`` entry, then ``/**/<node>``, then ``<node>``, later ones winning,
+    as rcl applies them.
+    """
+    import yaml
+    with open(path) as fh:
+        doc = yaml.safe_load(fh) or {}
+    out = {}
+    for key in ("/**", f"/**/{node}", node, f"/{node}"):
+        out.update((doc.get(key) or {}).get("ros__parameters", {}))
+    return out
+
+
+def msg_tag(msg):
+    """(episode, step) from a Float64MultiArray's first dimension label, or None."""
+    from salsa_ros.runtime.monitor_core import parse_tag
+    dims = msg.layout.dim
+    return parse_tag(dims[0].label) if len(dims) else None
+
+
+def fill_array(msg, values, label: str = ""):
+    """Put a float vector into a Float64MultiArray, with a one-dimension layout labelled ``label``."""
+    from std_msgs.msg import MultiArrayDimension
+    v = np.ascontiguousarray(values, dtype=np.float64).reshape(-1)
+    msg.data = array("d", v.tobytes())
+    msg.layout.dim = [MultiArrayDimension(label=label, size=v.size, stride=v.size)]
+    return msg
+
+
+def as_array(values) -> array:
+    """Convert a float64 vector to the array.array that rosidl float64[] fields hold (fast path)."""
+    return array("d", np.ascontiguousarray(values, dtype=np.float64).reshape(-1).tobytes())
+
+
+def _usage(node_cls, name: str) -> str:
+    import inspect
+    doc = inspect.getdoc(sys.modules[node_cls.__module__]) or ""
+    return (f"usage: ros2 run salsa_ros {name} [--ros-args -p NAME:=VALUE ... | --params-file FILE]\n\n{doc}\n\n"
+            f"Parameters, with descriptions and ranges: `ros2 param describe /{name} <name>` on a running node, "
+            f"or config/*.yaml.")
+
+
+def spin_main(node_cls, args=None, name: str = "node", until_done: bool = False) -> int:
+    """Jazzy main(): init, build the node, spin, clean up; returns the exit code.
+
+    A StartupError or salsa_ros.ModelFileError raised while building the node
+    is logged as one line and gives exit code 1. SIGINT gives exit code 0.
+    ``until_done`` spins until ``node.done`` is True (then exit code 0).
+    """
+    import rclpy
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    from salsa_ros.runtime.model_file import ModelFileError
+
+    argv = sys.argv[1:] if args is None else list(args)
+    user_args = argv[:argv.index("--ros-args")] if "--ros-args" in argv else argv
+    if "-h" in user_args or "--help" in user_args:
+        # Answer --help without joining the ROS graph: no DDS traffic for a usage question.
+        print(_usage(node_cls, name))
+        return 0
+    try:
+        rclpy.init(args=args)
+    except Exception as e:  # noqa: BLE001 - RCLError: e.g. a -p value that is not valid YAML
+        first = str(e).splitlines()[0] if str(e) else type(e).__name__
+        print(f"[FATAL] [{name}]: cannot start: bad --ros-args ({first}); quote list items that contain "
+              f"brackets, e.g. -p \"observation_fields:=['position[0]', 'velocity[0]']\"", file=sys.stderr)
+        return 1
+    node = None
+    code = 0
+    try:
+        try:
+            node = node_cls()
+        except (StartupError, ModelFileError, ValueError, InvalidParameterTypeException,
+                InvalidParameterValueException) as e:
+            rclpy.logging.get_logger(name).fatal(f"cannot start: {e}")
+            return 1
+        kind = getattr(node, "executor_kind", "single")
+        if kind == "events":
+            from rclpy.experimental import EventsExecutor
+            executor = EventsExecutor()
+        else:
+            executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        if until_done:
+            while rclpy.ok() and not node.done:
+                executor.spin_once(timeout_sec=0.05)
+            node.finish(executor)
+        elif kind == "events":
+            # EventsExecutor.spin() does not return on SIGINT here; short spin_once calls do.
+            while rclpy.ok():
+                executor.spin_once(timeout_sec=0.1)
+        else:
+            executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as e:  # noqa: BLE001
+        # SIGTERM: rclpy's handler shuts the context down; an executor caught between its ok() check and
+        # building the next wait set raises RCLError ("context is not valid") instead of
+        # ExternalShutdownException. That is the same shutdown, not a failure.
+        if type(e).__name__ != "RCLError" or rclpy.ok():
+            raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+def main_exit(fn):
+    """``sys.exit(fn())`` for ``python -m`` entry."""
+    sys.exit(fn())

@@ -1,0 +1,580 @@
+"""The stability monitor node: salsa_ros.runtime.monitor_core.StabilityMonitor on topics.
+
+Subscribes (std_msgs/Float64MultiArray) ``observation_topic`` and
+``action_topic``, and (salsa_msgs/EpisodeEvent) ``episode_topic``. For each
+observation it publishes, in this order:
+
+* ``<output_prefix>/spectral_radius`` (Float64): rho(I + A_t), A_t from s_t and the latest a_{t-1};
+* ``<output_prefix>/eig_imag`` (Float64MultiArray): Im of the eigenvalues of I + A_t;
+* ``<output_prefix>/at_risk`` (Bool): the risk detector's flag;
+* ``<output_prefix>/report`` (salsa_msgs/StabilityReport): everything, incl. the predicted action;
+
+and ``/diagnostics`` (DiagnosticArray) at ``diagnostics_rate`` Hz: OK / WARN /
+ERROR (at risk) / STALE (no input for ``stale_timeout`` s, on a steady clock), with
+figures and counters; ``<output_prefix>/eigenvalue_markers`` (visualization_msgs/MarkerArray)
+at ``marker_rate`` Hz: the eigenvalues of I + A_t against the unit circle, for RViz and Foxglove.
+
+QoS: the inputs are subscribed best-effort by default (sensor-data style), so best-effort and
+reliable publishers both reach the monitor; at_risk is reliable + transient-local depth 1 (a late
+subscriber gets the current flag). Every publisher and subscription takes rclpy's standard
+``qos_overrides.<topic>.<publisher|subscription>.<policy>`` parameters.
+
+Services: ``~/reset`` (std_srvs/Trigger) clears a_{t-1}, the detector's state and the
+counters. ``model_file`` is writable: setting it loads and checks the new model (dimensions,
+calibration) and swaps it in, or refuses with the reason.
+
+Run: ``ros2 run salsa_ros monitor --ros-args -p model_file:=model.npz`` (or
+``--params-file config/pendulum.yaml``).
+"""
+from __future__ import annotations
+
+import math
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import Bool, Float64, Float64MultiArray
+
+from salsa_ros.runtime.monitor_core import (LEVEL_NAMES, WRONG_LENGTH, MonitorPipeline, Rejection, StabilityMonitor,
+                                            available_detectors)
+from salsa_ros.runtime.risk import RiskConfig
+from salsa_ros.ros.nodes.inputs import InputPathError
+from salsa_ros.ros.nodes import (StartupError, as_array, declare_model_parameters, describe, fill_array,
+                                 load_model_from_parameters, main_exit, msg_tag, qos, qos_overrides, spin_main,
+                                 steady_clock)
+
+#: poll period for Kreiss results while a report is held
+_FLUSH_PERIOD_S = 0.002
+
+#: parameters that change the risk detector / core at runtime
+_RUNTIME = ("raise_threshold", "clear_threshold", "raise_steps", "clear_steps", "kreiss_every",
+            "detector", "stale_timeout", "action_diagnostics", "diagnostics_rate")
+
+
+class MonitorBase:
+    """What the plain and the managed monitor share; the host class is a Node or a LifecycleNode.
+
+    ``_declare_parameters()`` once; ``_setup()`` loads the model and creates the core, publishers,
+    subscriptions, timers and the reset service; ``_teardown()`` closes the pipeline (held reports go
+    out) and the recording and destroys what ``_setup`` created. Callbacks evaluate only while
+    ``evaluating`` is set (the managed monitor clears it when deactivated; counters are kept).
+    """
+
+    core = None
+    pipeline = None
+    recorder = None
+    evaluating = True
+
+    def _declare_parameters(self) -> None:
+        P = self.declare_parameter
+        declare_model_parameters(self, "Path of the salsa_ros model file (.npz) to monitor. Writable: a new "
+                                       "path is loaded, checked (dimensions, calibration) and swapped in.",
+                                 model_read_only=False)
+        P("observation_topic", "salsa/observation", describe("Observations s_t (Float64MultiArray).", read_only=True))
+        P("action_topic", "salsa/action", describe("Executed actions a_t (Float64MultiArray).", read_only=True))
+        P("episode_topic", "salsa/episode", describe("Episode events (salsa_msgs/EpisodeEvent); a reset "
+                                                     "sets a_{t-1} to the model's reset action.", read_only=True))
+        P("output_prefix", "salsa", describe("Namespace of spectral_radius, eig_imag, at_risk and report.",
+                                             read_only=True))
+        P("observation_type", "std_msgs/msg/Float64MultiArray",
+          describe("Message type of observation_topic: std_msgs/msg/Float64MultiArray, sensor_msgs/msg/JointState, "
+                   "nav_msgs/msg/Odometry, geometry_msgs/msg/Twist, ... (salsa_ros.ros.nodes.inputs).", read_only=True))
+        P("observation_fields", ["data"],
+          describe("Field paths whose numbers, concatenated, are s_t: e.g. [data], [position[0], velocity[0]], "
+                   "[position[hip], velocity[hip]] (JointState by joint name), [pose.pose.position.x, "
+                   "twist.twist.linear.x]. Checked against the type at start.", read_only=True))
+        P("action_type", "std_msgs/msg/Float64MultiArray",
+          describe("Message type of action_topic (e.g. sensor_msgs/msg/JointState).", read_only=True))
+        P("action_fields", ["data"], describe("Field paths of a_t, e.g. [effort[0]] (see observation_fields).",
+                                              read_only=True))
+        P("qos_reliability", "best_effort", describe("Input subscriptions: best_effort (default: accepts best-effort "
+                                                     "and reliable publishers) or reliable (then only reliable "
+                                                     "publishers match). qos_overrides.* parameters win.",
+                                                     additional_constraints="reliable | best_effort", read_only=True))
+        P("qos_depth", 100, describe("KEEP_LAST depth of subscriptions and publishers. Deep by default: when "
+                                     "the loop outpaces the monitor for a moment, queued observations are "
+                                     "evaluated late rather than dropped.", imin=1, imax=10000,
+                                     read_only=True))
+        P("raise_threshold", 1.0, describe("Risk score (rho(I+A_t) for rho_persistence) above which a step "
+                                           "counts towards raising the flag (logistic detectors: log-odds, may be "
+                                           "negative).", fmin=-100.0, fmax=100.0))
+        P("clear_threshold", 1.0, describe("Score below which a step counts towards clearing (<= raise_threshold).",
+                                           fmin=-100.0, fmax=100.0))
+        P("calibration_file", "", describe("Detector calibration YAML for detectors other than rho_persistence "
+                                           "('' = config/early_warning.yaml of this package). It must have been "
+                                           "made for the loaded model.", read_only=True))
+        P("raise_steps", 3, describe("Consecutive steps above raise_threshold to raise the flag.", imin=1, imax=100000))
+        P("clear_steps", 5, describe("Consecutive steps below clear_threshold to clear it.", imin=1, imax=100000))
+        P("detector", "rho_persistence", describe("Risk detector driving at_risk.",
+                                                  additional_constraints=" | ".join(available_detectors())))
+        P("kreiss_every", 50, describe("Compute the Kreiss constant of I + A_t every N evaluations (0: never).",
+                                       imin=0, imax=1000000))
+        P("action_diagnostics", True, describe("Compute the action-Jacobian radius and manifold gap per step."))
+        P("max_message_size", 4096, describe("Input vectors with more elements are rejected (too_large) before "
+                                             "they are copied.", imin=1, imax=10000000, read_only=True))
+        P("observation_low", Parameter.Type.DOUBLE_ARRAY,
+          describe("Plausible range of s_t: lower bound per dimension (.inf / -.inf: none); observations "
+                   "outside it are rejected as out_of_range (a sensor fault, not instability). Unset: no check.",
+                   read_only=True))
+        P("observation_high", Parameter.Type.DOUBLE_ARRAY,
+          describe("Plausible range of s_t: upper bound per dimension (see observation_low).", read_only=True))
+        P("marker_rate", 5.0, describe("Rate of the eigenvalue MarkerArray (I + A_t against the unit circle), Hz; "
+                                       "0: off.", fmin=0.0, fmax=100.0, read_only=True))
+        P("marker_frame_id", "salsa_eigenplane", describe("frame_id of the eigenvalue markers (x: Re, y: Im).",
+                                                          read_only=True))
+        P("diagnostics_rate", 1.0, describe("/diagnostics publication rate, Hz.", fmin=0.01, fmax=100.0))
+        P("stale_timeout", 2.0, describe("Seconds without an observation before diagnostics turn STALE.",
+                                         fmin=0.01, fmax=3600.0))
+        P("executor", "single", describe("Executor: single (SingleThreadedExecutor) or events "
+                                         "(rclpy.experimental.EventsExecutor).", read_only=True,
+                                         additional_constraints="single | events"))
+        P("record_path", "", describe("Record s_t, a_t, reports and episode events to this MCAP file (*.mcap) "
+                                      "or rosbag2 bag directory (other names); '' = off.", read_only=True))
+        g = lambda n: self.get_parameter(n).value  # noqa: E731
+        self.executor_kind = g("executor")
+        if self.executor_kind not in ("single", "events"):
+            raise StartupError(f"executor must be 'single' or 'events', got {self.executor_kind!r}")
+        self._pending_core = None
+        self.inactive_dropped = 0
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
+
+    def _endpoints(self) -> dict:
+        return {"publisher": list(self.publishers), "subscription": list(self.subscriptions),
+                "timer": list(self.timers), "service": list(self.services)}
+
+    def _setup(self) -> None:
+        g = lambda n: self.get_parameter(n).value  # noqa: E731
+        before = {k: {id(x) for x in v} for k, v in self._endpoints().items()}
+        model = load_model_from_parameters(self)
+        self._obs_range = self._observation_range(model.obs_dim)
+        self.core = self._make_core(model, {})
+        self.messages_lost = 0
+        # a fresh profile per endpoint: rclpy applies qos_overrides to the profile object in place
+        in_qos = lambda: qos(g("qos_reliability"), g("qos_depth"))  # noqa: E731
+        out_qos = lambda: qos("reliable", g("qos_depth"))  # noqa: E731
+        ov = qos_overrides()
+        lost = SubscriptionEventCallbacks(message_lost=self._on_message_lost)
+        pre = g("output_prefix").rstrip("/")
+        self.pub_rho = self.create_publisher(Float64, f"{pre}/spectral_radius", out_qos(), qos_overriding_options=ov)
+        self.pub_imag = self.create_publisher(Float64MultiArray, f"{pre}/eig_imag", out_qos(),
+                                              qos_overriding_options=ov)
+        self.pub_risk = self.create_publisher(Bool, f"{pre}/at_risk", qos("reliable", 1, "transient_local"),
+                                              qos_overriding_options=ov)
+        from salsa_msgs.msg import EpisodeEvent, StabilityReport
+        self._Report = StabilityReport
+        self.pub_report = self.create_publisher(StabilityReport, f"{pre}/report", out_qos(), qos_overriding_options=ov)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", qos("reliable", 10))
+        from salsa_ros.ros.nodes.inputs import make_extractor
+        obs_cls, self._obs_vec = make_extractor(g("observation_type"), g("observation_fields"))
+        act_cls, self._act_vec = make_extractor(g("action_type"), g("action_fields"))
+        self._obs_tagged = obs_cls is Float64MultiArray  # step tags live in Float64MultiArray layouts
+        self._act_tagged = act_cls is Float64MultiArray
+        self.create_subscription(obs_cls, g("observation_topic"), self._on_observation, in_qos(),
+                                 qos_overriding_options=ov, event_callbacks=lost)
+        self.create_subscription(act_cls, g("action_topic"), self._on_action, in_qos(),
+                                 qos_overriding_options=ov, event_callbacks=lost)
+        # volatile: matches volatile and transient-local event publishers alike (the sim's is transient-local)
+        self.create_subscription(EpisodeEvent, g("episode_topic"), self._on_episode, qos("reliable", g("qos_depth")),
+                                 qos_overriding_options=ov, event_callbacks=lost)
+        self._steady = steady_clock()  # timers and staleness: a frozen /clock (use_sim_time) must not stop them
+        self._diag_timer = self.create_timer(1.0 / g("diagnostics_rate"), self._publish_diagnostics,
+                                             clock=self._steady)
+        from std_srvs.srv import Trigger
+        self.create_service(Trigger, "~/reset", self._on_reset)
+        self.pub_markers = None
+        self._marker_seq = 0
+        if g("marker_rate") > 0:
+            from visualization_msgs.msg import MarkerArray
+            self.pub_markers = self.create_publisher(MarkerArray, f"{pre}/eigenvalue_markers", qos("reliable", 1),
+                                                     qos_overriding_options=ov)
+            self.create_timer(1.0 / g("marker_rate"), self._publish_markers, clock=self._steady)
+        self._duplicate_name = ""
+        self.recorder = None
+        self.recording_error = ""
+        if g("record_path"):
+            from salsa_ros.ros.recording import RecordingError, RunRecorder, free_path
+            path = free_path(g("record_path"))  # an existing bag is never overwritten: a new name instead
+            try:
+                self.recorder = RunRecorder(
+                    path, topics={k: self.resolve_topic_name(v) for k, v in (
+                        ("observation", g("observation_topic")), ("action", g("action_topic")),
+                        ("spectral_radius", f"{pre}/spectral_radius"), ("report", f"{pre}/report"),
+                        ("episode", g("episode_topic")))},
+                    metadata={"model_id": model.model_id, "env_id": str(model.metadata.get("env_id")),
+                              "model_file": g("model_file")})
+            except (RecordingError, OSError) as e:
+                raise StartupError(f"cannot record to {path}: {getattr(e, 'strerror', None) or e}") from None
+            if str(path) != g("record_path"):
+                self.get_logger().warning(f"record_path {g('record_path')} exists; recording to {path}")
+        self._rho_msg, self._risk_msg = Float64(), Bool()
+        self._imag_msg = Float64MultiArray()
+        self._imag_len = -1
+        self._report_msg_obj = StabilityReport()
+        # One pass per observation (monitor_core.MonitorPipeline): the fast topics go out at once, the
+        # report when its Kreiss constant is back from the worker process (in order); held reports are
+        # flushed by the next observation or by this timer, which runs only while something is held.
+        self.pipeline = MonitorPipeline(self.core, on_fast=self._publish_fast, on_report=self._emit,
+                                        on_action=self._record_action)
+        self._flush_timer = self.create_timer(_FLUSH_PERIOD_S, self._on_flush_timer, clock=self._steady)
+        self._flush_timer.cancel()
+        self._last_level = None
+        self._owned = {k: [x for x in v if id(x) not in before[k]] for k, v in self._endpoints().items()}
+        self.get_logger().info(f"monitoring model {model.model_id} ({model.metadata.get('env_id')}, "
+                               f"obs_dim={model.obs_dim}, action_dim={model.action_dim}, h={model.latent_dim}) "
+                               f"on {g('observation_topic')} / {g('action_topic')}, detector {g('detector')}")
+
+    # --- parameters -----------------------------------------------------------------------------------------
+    def _risk_config(self, new: dict) -> RiskConfig:
+        v = lambda n: new[n] if n in new else self.get_parameter(n).value  # noqa: E731
+        return RiskConfig(float(v("raise_threshold")), float(v("clear_threshold")),
+                          int(v("raise_steps")), int(v("clear_steps")))
+
+    def _observation_range(self, obs_dim: int):
+        """(low, high) from observation_low/high, or None when both are unset."""
+        names = ("observation_low", "observation_high")
+        low, high = (self.get_parameter_or(n, Parameter(n, value=None)).value for n in names)
+        if low is None and high is None:
+            return None
+        low, high = list(low or []), list(high or [])
+        if len(low) != obs_dim or len(high) != obs_dim:
+            raise StartupError(f"observation_low/high need {obs_dim} values each (the model's obs_dim), "
+                               f"got {len(low)} and {len(high)}")
+        return low, high
+
+    def _make_core(self, model, new: dict) -> StabilityMonitor:
+        """Build a StabilityMonitor of ``model`` with the current parameters updated by ``new``; raise on a bad one."""
+        v = lambda n: new[n] if n in new else self.get_parameter(n).value  # noqa: E731
+        return StabilityMonitor(model, self._risk_config(new), kreiss_every=v("kreiss_every"),
+                                detector=v("detector"), stale_timeout=v("stale_timeout"),
+                                action_diagnostics=v("action_diagnostics"),
+                                calibration_file=v("calibration_file") or None,
+                                max_message_size=v("max_message_size"), observation_range=self._obs_range)
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        """Validate only (rclpy: no side effects here); _on_parameters_set applies what passed."""
+        new = {p.name: p.value for p in params if p.name in _RUNTIME}
+        self._pending_core = None
+        if self.core is None:  # a managed monitor not configured yet: configure reads and checks them
+            return SetParametersResult(successful=True)
+        if "model_file" in {p.name for p in params}:
+            path = next(p.value for p in params if p.name == "model_file")
+            try:
+                from salsa_ros.runtime.model_file import load_model
+                model = load_model(path, expected_obs_dim=self.core.obs_dim, expected_action_dim=self.core.action_dim)
+                self._pending_core = self._make_core(model, new)
+            except Exception as e:  # noqa: BLE001 - ModelFileError, a calibration made for another model, ...
+                return SetParametersResult(successful=False, reason=f"model_file {path!r} refused: {e}")
+            return SetParametersResult(successful=True)
+        if not new:
+            return SetParametersResult(successful=True)
+        try:
+            cfg = self._risk_config(new)
+            cfg.validate()
+            StabilityMonitor._check_kreiss_every(new.get("kreiss_every", 0))
+            StabilityMonitor._check_stale_timeout(new.get("stale_timeout", 1.0))
+            if new.get("detector", self.core.detector.name) != self.core.detector.name:
+                self._make_core(self.core.model, new)  # builds (and so checks) the detector and its calibration
+        except (ValueError, TypeError) as e:
+            return SetParametersResult(successful=False, reason=str(e))
+        return SetParametersResult(successful=True)
+
+    def _on_parameters_set(self, params) -> None:
+        if self.core is None:
+            return
+        names = {p.name for p in params}
+        if self._pending_core is not None:
+            core, self._pending_core = self._pending_core, None
+            self.pipeline.flush(wait=0.5)  # reports of the old model go out first
+            old = self.core.model_id
+            self.core = self.pipeline.monitor = core
+            self.get_logger().info(f"model_file {self.get_parameter('model_file').value}: now monitoring model "
+                                   f"{core.model_id} (was {old})")
+            return
+        new = {p.name: p.value for p in params if p.name in _RUNTIME}
+        if not new:
+            return
+        self.core.reconfigure(risk_config=self._risk_config({}), kreiss_every=new.get("kreiss_every"),
+                              detector=new.get("detector"), stale_timeout=new.get("stale_timeout"),
+                              action_diagnostics=new.get("action_diagnostics"))
+        if "diagnostics_rate" in names:
+            self.destroy_timer(self._diag_timer)
+            self._diag_timer = self.create_timer(1.0 / float(new["diagnostics_rate"]), self._publish_diagnostics,
+                                                 clock=self._steady)
+        self.get_logger().info("reconfigured: " + ", ".join(f"{k}={v}" for k, v in sorted(new.items())))
+
+    def _on_reset(self, request, response):
+        self.pipeline.flush(wait=0.5)
+        self.core.reset()
+        self.messages_lost = 0
+        response.success, response.message = True, "a_{t-1}, detector state and counters reset"
+        self.get_logger().info("reset by service call")
+        return response
+
+    def _on_message_lost(self, info) -> None:
+        self.messages_lost += int(info.total_count_change)
+
+    # --- callbacks ---------------------------------------------------------------------------------------------
+    def _on_observation(self, msg: Float64MultiArray) -> None:
+        if not self.evaluating:
+            self.inactive_dropped += 1
+            return
+        stamp = self.get_clock().now()  # ROS time (sim time with use_sim_time): the report's header stamp
+        try:
+            vec = self._obs_vec(msg)
+        except InputPathError as e:
+            return self._rejected(self.core.reject("observation", WRONG_LENGTH, str(e)))
+        tag = msg_tag(msg) if self._obs_tagged else None
+        r = self.pipeline.observation(vec, time.monotonic(), tag, (stamp, vec, self._label(msg)))
+        if isinstance(r, Rejection):
+            return self._rejected(r)
+        if (self.pipeline.held or self.pipeline.waiting) and self._flush_timer.is_canceled():
+            self._flush_timer.reset()
+
+    def _publish_fast(self, r) -> None:
+        if r.risk_changed:
+            text = (f"{r.detector} score {r.risk_score:.4g} (rho(I+A) {r.spectral_radius:.4f}, {r.regime}) "
+                    f"at evaluation {r.seq}")
+            if r.at_risk:  # rclpy: one severity per call site
+                self.get_logger().warning("at_risk RAISED: " + text)
+            else:
+                self.get_logger().info("at_risk cleared: " + text)
+        self._rho_msg.data = r.spectral_radius
+        self.pub_rho.publish(self._rho_msg)
+        imag = r.eigenvalues.imag
+        if imag.size != self._imag_len:
+            fill_array(self._imag_msg, imag, "eig_imag")
+            self._imag_len = imag.size
+        else:
+            self._imag_msg.data = as_array(imag)
+        self.pub_imag.publish(self._imag_msg)
+        self._risk_msg.data = r.at_risk
+        self.pub_risk.publish(self._risk_msg)
+
+    def _on_flush_timer(self) -> None:
+        if not self.pipeline.flush() and not self.pipeline.waiting:
+            self._flush_timer.cancel()
+
+    @staticmethod
+    def _label(msg) -> str:
+        layout = getattr(msg, "layout", None)
+        return layout.dim[0].label if layout is not None and layout.dim else ""
+
+    def _emit(self, r, context) -> None:
+        """Publish the report of one evaluation (and record the step)."""
+        stamp, vec, label = context
+        if self.recorder is not None:  # first: at shutdown publishing may fail, the recording must not
+            self._record(lambda rec: (rec.observation(stamp.nanoseconds, vec, label=label),
+                                      rec.report(stamp.nanoseconds, r)))  # report also writes spectral_radius
+        self.pub_report.publish(self._report_msg(r, stamp.to_msg()))
+
+    def _record(self, write) -> None:
+        """Run one recorder write; an I/O error (full disk, file removed, ...) stops recording, never monitoring."""
+        try:
+            write(self.recorder)
+        except Exception as e:  # noqa: BLE001 - RecordingError, OSError (ENOSPC), mcap/zstd errors
+            self.recording_error = f"{type(e).__name__}: {getattr(e, 'strerror', None) or e}"
+            self.get_logger().error(f"recording stopped: {self.recording_error}; monitoring goes on")
+            rec, self.recorder = self.recorder, None
+            try:
+                rec.close()
+            except Exception:  # noqa: BLE001 - the file may be unusable; what was flushed stays readable
+                pass
+
+    def _report_msg(self, r, stamp):
+        m = self._report_msg_obj  # reused: publish() serialises it at once
+        m.header.stamp = stamp
+        m.seq = r.seq
+        m.episode, m.step = r.episode, r.step
+        m.spectral_radius = r.spectral_radius
+        m.spectral_radius_a = r.spectral_radius_a
+        m.eig_real = as_array(r.eigenvalues.real)
+        m.eig_imag = as_array(r.eigenvalues.imag)
+        m.max_imag = r.max_imag
+        m.regime = r.regime
+        m.kreiss = r.kreiss
+        m.risk_level = r.risk_level
+        m.at_risk = r.at_risk
+        m.detector = r.detector
+        m.risk_score = r.risk_score
+        m.action_spectral_radius = r.action_spectral_radius
+        m.manifold_gap = r.manifold_gap
+        m.predicted_action = as_array(r.predicted_action)
+        m.action_residual = as_array(r.action_residual)
+        m.action_residual_norm = r.action_residual_norm
+        m.compute_time_us = r.compute_time_us
+        m.model_id = r.model_id
+        m.bad_input_count = r.bad_input_count
+        return m
+
+    def _on_action(self, msg: Float64MultiArray) -> None:
+        if not self.evaluating:
+            self.inactive_dropped += 1
+            return
+        try:
+            vec = self._act_vec(msg)
+        except InputPathError as e:
+            return self._rejected(self.core.reject("action", WRONG_LENGTH, str(e)))
+        tag = msg_tag(msg) if self._act_tagged else None
+        r = self.pipeline.action(vec, time.monotonic(), tag, (vec, self._label(msg)))
+        if isinstance(r, Rejection):
+            self._rejected(r)
+
+    def _record_action(self, result, context) -> None:
+        """Record an accepted action before the observation that waited for it is evaluated."""
+        if self.recorder is not None:
+            vec, label = context
+            now = self.get_clock().now().nanoseconds
+            self._record(lambda rec: rec.action(now, vec, label=label))
+
+    def _on_episode(self, msg) -> None:
+        if not self.evaluating:
+            self.inactive_dropped += 1
+            return
+        r = self.core.on_episode_event(msg.event, msg.episode, msg.step)
+        if isinstance(r, Rejection):
+            return self._rejected(r)  # counted and shown in diagnostics; never reaches the recorder
+        if self.recorder is not None:
+            now = self.get_clock().now().nanoseconds
+            self._record(lambda rec: rec.episode_event(now, int(msg.event), int(msg.episode), int(msg.step),
+                                                       float(msg.episode_return), int(msg.seed)))
+
+    def _teardown(self) -> None:
+        if self.pipeline is not None:
+            try:  # held reports: wait briefly for their Kreiss constants, then publish / record them
+                self.pipeline.close()
+            except Exception:  # noqa: BLE001 - e.g. publishing after the context shut down
+                pass
+            self.pipeline = None
+        if self.recorder is not None:
+            try:
+                self.recorder.close()  # finish the MCAP file (and metadata.yaml) before exit
+            except Exception as e:  # noqa: BLE001 - e.g. the disk filled up: report, exit cleanly
+                self.get_logger().error(f"closing the recording failed: {e}")
+            self.recorder = None
+        for kind, items in getattr(self, "_owned", {}).items():
+            for x in items:
+                getattr(self, f"destroy_{kind}")(x)
+        self._owned = {}
+        self.core = None
+
+    def _rejected(self, r: Rejection) -> None:
+        if r.is_bad:
+            self.get_logger().warning(f"rejected {r.source} ({r.kind}): {r.detail}; "
+                                      f"{self.core.bad_input_count} rejected so far", throttle_duration_sec=5.0)
+
+    # --- diagnostics -------------------------------------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        if self.recorder is not None:  # a quiet spell must not keep the last chunk in memory only
+            self._record(lambda rec: rec.flush_if_due())
+        now = self.get_clock().now()
+        h = self.core.status(time.monotonic())  # staleness on the steady clock the core's stamps use
+        level, message, values = h.level, h.message, list(h.values)
+        if not self.evaluating:
+            message = f"inactive (lifecycle): not evaluating, {self.inactive_dropped} messages ignored; {message}"
+        values.append(("inactive_ignored", str(self.inactive_dropped)))
+        values.append(("input_messages_lost", str(self.messages_lost)))  # the middleware's message_lost events
+        if getattr(self, "recording_error", ""):
+            level = max(level, 1)
+            message += f"; recording stopped ({self.recording_error})"
+            values.append(("recording_error", self.recording_error))
+        dup = self._check_duplicate_name()
+        if dup:
+            level = max(level, 2)
+            message = f"{dup}; {message}"
+            values.append(("duplicate_node_name", dup))
+        st = DiagnosticStatus(level=bytes([level]), name=f"{self.get_fully_qualified_name()}: SALSA stability",
+                              message=message, hardware_id=self.core.model_id,
+                              values=[KeyValue(key=k, value=v) for k, v in values])
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = now.to_msg()
+        self.pub_diag.publish(arr)
+        if h.level != self._last_level:
+            text = f"diagnostics {LEVEL_NAMES.get(self._last_level, 'none')} -> {LEVEL_NAMES[h.level]}: {h.message}"
+            if h.level == 0:  # rclpy: one severity per call site
+                self.get_logger().info(text)
+            else:
+                self.get_logger().warning(text)
+            self._last_level = h.level
+
+    def _check_duplicate_name(self) -> str:
+        """Detect another node with this fully qualified name in the graph.
+
+        Its parameters, services and diagnostics would be confused with ours.
+        Checked at every diagnostics tick (discovery takes a moment).
+        """
+        me = (self.get_name(), self.get_namespace())
+        n = sum(1 for x in self.get_node_names_and_namespaces() if tuple(x) == me)
+        if n <= 1:
+            return ""
+        text = (f"{n} nodes are named {self.get_fully_qualified_name()}: start each monitor with its own name "
+                f"or namespace (-r __node:=NAME or -r __ns:=/ROBOT)")
+        if text != self._duplicate_name:
+            self.get_logger().error(text)
+        self._duplicate_name = text
+        return text
+
+    def _publish_markers(self) -> None:
+        r = self.core.last_report
+        if r is None or r.seq == self._marker_seq:
+            return
+        self._marker_seq = r.seq
+        self.pub_markers.publish(eigenvalue_markers(r.eigenvalues, self.get_parameter("marker_frame_id").value,
+                                                    self.get_clock().now().to_msg(), r.spectral_radius))
+
+
+class MonitorNode(MonitorBase, Node):
+    """The plain monitor: configured and evaluating from construction to shutdown."""
+
+    def __init__(self, node_name: str = "monitor"):
+        Node.__init__(self, node_name)
+        self._declare_parameters()
+        self._setup()
+
+    def destroy_node(self):
+        self._teardown()
+        super().destroy_node()
+
+
+def eigenvalue_markers(eigenvalues, frame_id: str, stamp, rho: float = math.nan):
+    """Build the eigenvalue plot as a visualization_msgs/MarkerArray.
+
+    The unit circle (id 0), the eigenvalues of I + A_t as spheres in the
+    complex plane (id 1; x = Re, y = Im; red outside the circle, green inside)
+    and a text label (id 2).
+    """
+    from geometry_msgs.msg import Point
+    from std_msgs.msg import ColorRGBA
+    from visualization_msgs.msg import Marker, MarkerArray
+    ns = "salsa_eigenvalues"
+    circle = Marker(ns=ns, id=0, type=Marker.LINE_STRIP, action=Marker.ADD, frame_locked=False)
+    circle.scale.x = 0.01
+    circle.color = ColorRGBA(r=0.6, g=0.6, b=0.6, a=1.0)
+    circle.points = [Point(x=math.cos(2 * math.pi * k / 64), y=math.sin(2 * math.pi * k / 64)) for k in range(65)]
+    circle.pose.orientation.w = 1.0
+    eig = Marker(ns=ns, id=1, type=Marker.SPHERE_LIST, action=Marker.ADD)
+    eig.scale.x = eig.scale.y = eig.scale.z = 0.06
+    eig.pose.orientation.w = 1.0
+    for lam in eigenvalues:
+        eig.points.append(Point(x=float(lam.real), y=float(lam.imag)))
+        outside = abs(lam) > 1.0
+        eig.colors.append(ColorRGBA(r=1.0 if outside else 0.1, g=0.2 if outside else 0.8, b=0.1, a=1.0))
+    text = Marker(ns=ns, id=2, type=Marker.TEXT_VIEW_FACING, action=Marker.ADD, text=f"rho(I+A) = {rho:.4f}")
+    text.pose.position.x, text.pose.position.y = 0.0, 1.25
+    text.pose.orientation.w = 1.0
+    text.scale.z = 0.12
+    text.color = ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0)
+    for m in (circle, eig, text):
+        m.header.frame_id, m.header.stamp = frame_id, stamp
+    return MarkerArray(markers=[circle, eig, text])
+
+
+def main(args=None) -> int:
+    return spin_main(MonitorNode, args, name="monitor")
+
+
+if __name__ == "__main__":
+    main_exit(main)

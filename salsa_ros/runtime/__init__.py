@@ -1,0 +1,10 @@
+"""The runtime: what runs beside the robot, on numpy and scipy only (no torch, no ROS).
+
+* ``model_file``: reading and writing model files (schema-checked ``.npz``; loading never executes code);
+* ``kernel``: the per-step kernel (A_t, eigenvalues, radii, predicted action, Jacobian, manifold gap);
+* ``stability``: the stability maths (local, Kreiss, Floquet, model sweeps), batched over leading dimensions;
+* ``risk``, ``detectors``: the risk flag and the early-warning detectors;
+* ``monitor_core``: the monitor (``StabilityMonitor``, ``MonitorPipeline``, the Kreiss worker).
+
+Nothing here imports ``salsa_ros.tools`` or ``salsa_ros.ros`` (tests/test_layout.py checks it).
+"""

@@ -1,0 +1,1013 @@
+"""The monitor's per-message logic as plain Python (no ROS imports).
+
+``StabilityMonitor`` is what ``salsa_ros.ros.nodes.monitor_node`` wires to topics:
+
+* ``on_observation(obs, stamp)`` evaluates A_t = A(s_t[, a_{t-1}]) at once with the
+  latest action a_{t-1} (before the controller acts on s_t), the eigenvalues of
+  M_t = I + A_t, the regime, the risk detector, the predicted action a_t, the
+  action-space Jacobian and the manifold gap, and returns a ``Report``;
+* ``on_action(action)`` records a_t (the next step's a_{t-1}) and, if a prediction
+  is pending, the residual observed a_t minus predicted a_t;
+* ``status(now)`` summarises health (OK / WARN / ERROR / STALE) and counters for
+  ``/diagnostics``.
+
+Bad input (empty, wrong length, NaN, Inf, non-numeric, an action before any
+observation) never raises: it returns a typed ``Rejection`` and is counted.
+
+Step tags. The sim labels each observation's ``layout.dim[0].label`` with
+``salsa:<episode>:<step>`` (``make_tag``) and the controller copies it onto the
+action it computes. Tags are optional everywhere; where present they let the
+monitor drop re-published duplicates, reset a_{t-1} at a new episode even if the
+episode event arrives after the first observation, match a_t to its prediction,
+and count observations evaluated with an a_{t-1} that is not the previous step's.
+
+Risk detectors. The risk logic sits behind one seam, ``make_detector(name,
+config)``; a detector has ``name``, ``update(report) -> score`` (called once per
+accepted observation with the stability fields of the report filled in),
+``at_risk``, ``level``, ``reconfigure(config)`` and ``reset()``. Only
+``rho_persistence`` (``salsa_ros.runtime.risk.RiskFlag`` on rho(I + A_t)) lives here;
+other names are looked up in ``salsa_ros.runtime.detectors.make_detector`` if that module
+exists.
+"""
+from __future__ import annotations
+
+import math
+import os
+import struct
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+import numpy as np
+
+from salsa_ros.runtime.risk import RISK_ALARM, RISK_OK, RISK_WARN, RiskConfig, RiskFlag  # noqa: F401
+from salsa_ros.runtime.stability.local import IMAG_TOL
+
+# Diagnostic levels: the values of diagnostic_msgs/DiagnosticStatus (kept here as ints, no ROS).
+OK, WARN, ERROR, STALE = 0, 1, 2, 3
+LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
+
+# Rejection kinds.
+EMPTY = "empty"
+WRONG_LENGTH = "wrong_length"
+NAN = "nan"
+INF = "inf"
+NOT_NUMERIC = "not_numeric"
+OVERFLOW = "overflow"  # finite input, but the model's A_t is not finite (e.g. 1e308 entries)
+ACTION_BEFORE_OBSERVATION = "action_before_observation"
+DUPLICATE = "duplicate"  # a re-published observation (same tag): skipped, not bad input
+BAD_EVENT = "bad_event"  # an episode event with an unknown event value or an episode/step out of bounds
+TOO_LARGE = "too_large"  # more elements than max_message_size: refused before it is copied
+OUT_OF_RANGE = "out_of_range"  # finite, but outside the configured plausible range: a sensor fault, not instability
+BAD_KINDS = (EMPTY, WRONG_LENGTH, NAN, INF, NOT_NUMERIC, OVERFLOW, TOO_LARGE, OUT_OF_RANGE,
+             ACTION_BEFORE_OBSERVATION, BAD_EVENT)
+MAX_MESSAGE_SIZE = 4096
+"""Default limit on the elements of an input vector (a flood of 1e6-element messages must not grow memory)."""
+
+EVENT_RESET, EVENT_TERMINATED, EVENT_TRUNCATED = 0, 1, 2  # salsa_msgs/EpisodeEvent
+MAX_EPISODE = 2 ** 53
+"""Episode and step numbers at or above this are refused (a corrupt uint64 would otherwise disable resets)."""
+
+TAG_PREFIX = "salsa:"
+
+
+def make_tag(episode: int, step: int) -> str:
+    """Return the step tag the sim puts in ``layout.dim[0].label``."""
+    return f"{TAG_PREFIX}{int(episode)}:{int(step)}"
+
+
+def parse_tag(label: Any) -> Optional[tuple[int, int]]:
+    """(episode, step) from a step tag, or None for anything else."""
+    if not isinstance(label, str) or not label.startswith(TAG_PREFIX):
+        return None
+    try:
+        ep, st = label[len(TAG_PREFIX):].split(":")
+        return int(ep), int(st)
+    except ValueError:
+        return None
+
+
+# --- results --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Rejection:
+    """A message that was not used; ``kind`` is one of the module's rejection kinds."""
+
+    source: str
+    """'observation' or 'action'."""
+    kind: str
+    """empty | wrong_length | nan | inf | not_numeric | action_before_observation | duplicate."""
+    detail: str
+    """One human-readable line naming what was wrong."""
+
+    @property
+    def is_bad(self) -> bool:
+        return self.kind in BAD_KINDS
+
+
+@dataclass
+class Report:
+    """One stability evaluation (the fields of salsa_msgs/StabilityReport, plus a few extras)."""
+
+    seq: int
+    """Evaluations since the monitor started (1 for the first)."""
+    stamp: float
+    """When s_t was received, seconds (the caller's clock)."""
+    spectral_radius: float
+    """rho(I + A_t)."""
+    spectral_radius_a: float
+    """rho(A_t) (paper Algorithm 2)."""
+    eigenvalues: np.ndarray
+    """Eigenvalues of I + A_t, complex, descending modulus."""
+    max_imag: float
+    """max |Im lambda(I + A_t)|."""
+    regime: str
+    """stable | oscillatory | unstable."""
+    kreiss: float
+    """Kreiss constant of I + A_t; NaN when not computed at this step, Inf when rho > 1."""
+    risk_level: int = RISK_OK
+    at_risk: bool = False
+    detector: str = ""
+    risk_score: float = math.nan
+    action_spectral_radius: float = math.nan
+    """rho(d a_t / d a_{t-1}) at fixed s_t, environment units (NaN if not computed)."""
+    manifold_gap: float = math.nan
+    """||Enc(Dec(z')) - z'||."""
+    predicted_action: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """a_t predicted from (s_t, a_{t-1}), environment units."""
+    action_residual: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """Latest observed-minus-predicted a (of an earlier step); empty until one is seen."""
+    action_residual_norm: float = math.nan
+    compute_time_us: float = 0.0
+    model_id: str = ""
+    bad_input_count: int = 0
+    obs: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """The validated s_t."""
+    prev_action: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """The a_{t-1} used for this evaluation."""
+    A: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    """A_t itself."""
+    tag: Optional[tuple[int, int]] = None
+    """(episode, step) of s_t when the observation carried a step tag."""
+    risk_changed: bool = False
+    """True when at_risk differs from the previous report's (for log-on-change)."""
+    kreiss_pending: bool = False
+    """True while a Kreiss constant scheduled at this step is not yet attached."""
+    kernel: Any = None
+    """The kernel's output for this step (salsa_ros.runtime.kernel.KernelStep, batch of one): what detectors read."""
+
+    @property
+    def episode(self) -> int:
+        """Episode of s_t from its step tag, -1 if untagged (StabilityReport.episode)."""
+        return -1 if self.tag is None else int(self.tag[0])
+
+    @property
+    def step(self) -> int:
+        """Step of s_t within its episode, -1 if untagged (StabilityReport.step)."""
+        return -1 if self.tag is None else int(self.tag[1])
+
+    @property
+    def eig_real(self) -> np.ndarray:
+        return self.eigenvalues.real
+
+    @property
+    def eig_imag(self) -> np.ndarray:
+        return self.eigenvalues.imag
+
+
+@dataclass(frozen=True)
+class ActionResult:
+    """What on_action did with an accepted action."""
+
+    residual: Optional[np.ndarray]
+    """observed - predicted a_t, or None when no prediction was pending for it."""
+    residual_norm: float
+    clipped: bool
+    """Whether the action was outside the action box (it is clipped before use as a_{t-1})."""
+
+
+@dataclass(frozen=True)
+class Health:
+    """What /diagnostics shows."""
+
+    level: int
+    message: str
+    values: list
+    """(key, value-as-str) pairs."""
+
+
+# --- risk detectors ---------------------------------------------------------------------------------
+class RhoPersistenceDetector:
+    """rho(I + A_t) through RiskFlag: raise after raise_steps above, clear after clear_steps below."""
+
+    name = "rho_persistence"
+
+    def __init__(self, config: RiskConfig):
+        self.flag = RiskFlag(config)
+
+    def update(self, report: Report) -> float:
+        score = float(report.spectral_radius)
+        self.flag.update(score)
+        return score
+
+    @property
+    def at_risk(self) -> bool:
+        return self.flag.at_risk
+
+    @property
+    def level(self) -> int:
+        return self.flag.level
+
+    @property
+    def config(self) -> RiskConfig:
+        return self.flag.config
+
+    def reconfigure(self, config: RiskConfig) -> None:
+        self.flag.reconfigure(config)
+
+    def reset(self) -> None:
+        self.flag.reset()
+
+
+def available_detectors() -> list[str]:
+    names = [RhoPersistenceDetector.name]
+    try:
+        from salsa_ros.runtime import detectors  # written later; optional
+        names += [n for n in getattr(detectors, "DETECTORS", ()) if n not in names]
+    except ImportError:
+        pass
+    return names
+
+
+def make_detector(name: str, config: RiskConfig, model=None, calibration_file: str | None = None):
+    """Return the risk detector called ``name`` (ValueError naming the known ones if unknown).
+
+    Detectors other than the built-in ``rho_persistence`` come from
+    ``salsa_ros.runtime.detectors``; they need the model (their features use its
+    networks) and the calibration file (``config/early_warning.yaml`` by default),
+    which must have been made for this model.
+    """
+    config.validate()
+    if name == RhoPersistenceDetector.name:
+        return RhoPersistenceDetector(config)
+    from salsa_ros.runtime import detectors
+    if name not in detectors.DETECTORS:
+        raise ValueError(f"unknown detector {name!r}; known: {available_detectors()}")
+    cal = detectors.load_calibration(calibration_file or None, model_id=getattr(model, "model_id", None))
+    return detectors.make_detector(name, config, model=model, calibration=cal)
+
+
+def _regime(rho: float, max_imag: float, imag_tol: float) -> str:
+    """classify_regime for one step, without numpy's string arrays (same rule)."""
+    if rho > 1.0:
+        return "unstable"
+    return "oscillatory" if max_imag > imag_tol * max(1.0, rho) else "stable"
+
+
+# --- the monitor -----------------------------------------------------------------------------------------------
+class StabilityMonitor:
+    """Per-observation stability monitor of one SALSA model (see the module docstring).
+
+    Parameters
+    ----------
+    model : SalsaModel
+        From ``salsa_ros.load_model``; its ``fast`` numpy path is used per message.
+    risk_config : RiskConfig, optional
+        Thresholds and windows of the risk detector.
+    kreiss_every : int
+        Compute the Kreiss constant of I + A_t every this many evaluations (0: never).
+    detector : str
+        Risk detector name (see ``make_detector``).
+    stale_timeout : float
+        Seconds without an accepted observation after which ``status`` is STALE.
+    action_diagnostics : bool
+        Compute the action-Jacobian radius and the manifold gap per step.
+    imag_tol : float
+        Relative tolerance on |Im lambda| for the oscillatory regime.
+
+    """
+
+    def __init__(self, model, risk_config: RiskConfig | None = None, kreiss_every: int = 50,
+                 detector: str = RhoPersistenceDetector.name, stale_timeout: float = 2.0,
+                 action_diagnostics: bool = True, imag_tol: float = IMAG_TOL, calibration_file: str | None = None,
+                 max_message_size: int = MAX_MESSAGE_SIZE, observation_range=None):
+        self.model = model
+        self.calibration_file = calibration_file
+        self.fast = model.fast
+        self.obs_dim, self.action_dim = int(model.obs_dim), int(model.action_dim)
+        self.model_id = str(model.model_id)
+        self.risk_config = risk_config or RiskConfig()
+        self.detector = make_detector(detector, self.risk_config, model, calibration_file)
+        self.kreiss_every = self._check_kreiss_every(kreiss_every)
+        self.stale_timeout = self._check_stale_timeout(stale_timeout)
+        self.action_diagnostics = bool(action_diagnostics)
+        self.imag_tol = float(imag_tol)
+        if isinstance(max_message_size, bool) or int(max_message_size) < 1:
+            raise ValueError(f"max_message_size must be an int >= 1, got {max_message_size!r}")
+        self.max_message_size = int(max_message_size)
+        self.observation_range = self._check_range(observation_range, self.obs_dim)
+        self._low, self._high = self.fast.low, self.fast.high
+        self.reset_counters()
+        self._prev = np.array(model.reset_action, dtype=np.float64)
+        self._prev_tag: Optional[tuple[int, int]] = None
+        self._pending: Optional[tuple[np.ndarray, Optional[tuple[int, int]]]] = None
+        self._episode: Optional[int] = None
+        self._last_obs_tag: Optional[tuple[int, int]] = None
+        self._top_step: Optional[tuple[int, int]] = None  # the highest step tag seen in the current episode
+        self.last_report: Optional[Report] = None
+        self.last_residual = np.zeros(0)
+        self.last_residual_norm = math.nan
+        self.last_obs_time: Optional[float] = None
+        self.last_action_time: Optional[float] = None
+        self.last_rejection: Optional[Rejection] = None
+        self.kreiss_last = math.nan
+        self.kreiss_last_seq = 0
+
+    # --- configuration ---------------------------------------------------------------------------------
+    @staticmethod
+    def _check_kreiss_every(n) -> int:
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+            raise ValueError(f"kreiss_every must be an int >= 0, got {n!r}")
+        return int(n)
+
+    @staticmethod
+    def _check_range(rng, n: int):
+        """``None`` or (low, high): two length-n vectors with low <= high (+-inf allowed: no bound)."""
+        if rng is None:
+            return None
+        try:
+            low, high = (np.asarray(v, dtype=np.float64).reshape(-1) for v in rng)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"observation_range must be (low, high), two vectors of {n} numbers: {e}") from None
+        if low.size != n or high.size != n:
+            raise ValueError(f"observation_range needs {n} lows and {n} highs (the model's obs_dim), "
+                             f"got {low.size} and {high.size}")
+        if np.isnan(low).any() or np.isnan(high).any() or not (low <= high).all():
+            raise ValueError(f"observation_range must have low <= high in every dimension, got {low} / {high}")
+        return low, high
+
+    @staticmethod
+    def _check_stale_timeout(t) -> float:
+        t = float(t)
+        if not (t > 0.0 and math.isfinite(t)):
+            raise ValueError(f"stale_timeout must be a finite number > 0, got {t!r}")
+        return t
+
+    def reconfigure(self, risk_config: RiskConfig | None = None, kreiss_every: int | None = None,
+                    detector: str | None = None, stale_timeout: float | None = None,
+                    action_diagnostics: bool | None = None) -> None:
+        """Change settings at runtime. Everything is validated before anything changes.
+
+        A new detector name starts a fresh detector; new thresholds on the same
+        detector keep its state (RiskFlag.reconfigure).
+        """
+        cfg = risk_config if risk_config is not None else self.risk_config
+        cfg.validate()
+        ke = self._check_kreiss_every(kreiss_every) if kreiss_every is not None else self.kreiss_every
+        st = self._check_stale_timeout(stale_timeout) if stale_timeout is not None else self.stale_timeout
+        new_det = None
+        if detector is not None and detector != self.detector.name:
+            new_det = make_detector(detector, cfg, self.model, self.calibration_file)
+        if new_det is not None:
+            self.detector = new_det
+        elif risk_config is not None:
+            self.detector.reconfigure(cfg)
+        self.risk_config, self.kreiss_every, self.stale_timeout = cfg, ke, st
+        if action_diagnostics is not None:
+            self.action_diagnostics = bool(action_diagnostics)
+
+    def reset_counters(self) -> None:
+        self.counts = {"observations_received": 0, "observations_accepted": 0, "actions_received": 0,
+                       "actions_accepted": 0, "duplicates": 0, "actions_clipped": 0,
+                       "residuals": 0, "prev_action_mismatch": 0, "episodes": 0,
+                       "risk_raised": 0, "kreiss_computed": 0, "kreiss_errors": 0, "kreiss_skipped": 0,
+                       "observations_missed": 0, "observations_out_of_order": 0, "episode_events_received": 0}
+        self.rejections = {"observation": {k: 0 for k in BAD_KINDS if k not in (ACTION_BEFORE_OBSERVATION, BAD_EVENT)},
+                           "action": {k: 0 for k in BAD_KINDS if k not in (OVERFLOW, OUT_OF_RANGE, BAD_EVENT)},
+                           "episode": {BAD_EVENT: 0}}
+        self._bad_at_last_status = 0
+        self._status_prev = None  # (time, accepted observations) at the last status(): the evaluation rate
+        self._bad = 0
+        self._seq = 0
+        self.kreiss_last_seq = 0
+        self._compute_us_sum = 0.0
+        self._compute_us_max = 0.0
+        self._kreiss_us_sum = 0.0
+
+    @property
+    def bad_input_count(self) -> int:
+        """Rejected messages so far (duplicates are not bad input)."""
+        return self._bad
+
+    # --- validation ------------------------------------------------------------------------------------------
+    def _validate(self, x, n: int, source: str):
+        if x is None or isinstance(x, (str, bytes)):
+            return self._reject(source, NOT_NUMERIC, f"{source} is not numeric: {type(x).__name__}")
+        size = len(x) if hasattr(x, "__len__") else None
+        if size is not None and size > self.max_message_size:  # before anything is copied
+            return self._reject(source, TOO_LARGE, f"{source} has {size} elements, more than max_message_size "
+                                                   f"{self.max_message_size}")
+        try:
+            a = np.asarray(x, dtype=np.float64)
+        except (TypeError, ValueError) as e:
+            return self._reject(source, NOT_NUMERIC, f"{source} is not numeric: {str(e)[:80]}")
+        if a.ndim != 1:
+            a = a.reshape(-1)
+        if a.size == 0:
+            return self._reject(source, EMPTY, f"{source} is empty, expected {n} numbers")
+        if a.size != n:
+            return self._reject(source, WRONG_LENGTH, f"{source} has {a.size} numbers, expected {n}")
+        if not np.isfinite(a).all():
+            if np.isnan(a).any():
+                i = int(np.flatnonzero(np.isnan(a))[0])
+                return self._reject(source, NAN, f"{source} contains NaN at index {i}")
+            i = int(np.flatnonzero(~np.isfinite(a))[0])
+            return self._reject(source, INF, f"{source} contains Inf at index {i}")
+        return a
+
+    def reject(self, source: str, kind: str, detail: str) -> Rejection:
+        """Count a message the caller could not even turn into a vector (e.g. a missing JointState entry)."""
+        self.counts[f"{source}s_received" if source != "episode" else "episode_events_received"] += 1
+        return self._reject(source, kind, detail)
+
+    def _reject(self, source: str, kind: str, detail: str) -> Rejection:
+        r = Rejection(source, kind, detail)
+        if r.is_bad:
+            self.rejections[source][kind] += 1
+            self._bad += 1
+            self.last_rejection = r
+        return r
+
+    # --- episodes -------------------------------------------------------------------------------------------
+    def on_episode_event(self, event, episode, step=0):
+        """Handle an EpisodeEvent: validated, then a RESET resets a_{t-1}.
+
+        Returns True (used), False (a reset already seen through step tags) or a
+        Rejection (unknown event value, episode or step out of bounds).
+        """
+        self.counts["episode_events_received"] += 1
+        try:
+            ev, epi, st = int(event), int(episode), int(step)
+        except (TypeError, ValueError):
+            return self._reject("episode", BAD_EVENT, f"episode event fields are not integers: {event!r}, {episode!r}")
+        if ev not in (EVENT_RESET, EVENT_TERMINATED, EVENT_TRUNCATED):
+            return self._reject("episode", BAD_EVENT, f"unknown episode event value {ev} (0 reset, 1 terminated, "
+                                                      f"2 truncated)")
+        if not (0 <= epi < MAX_EPISODE and 0 <= st < MAX_EPISODE):
+            return self._reject("episode", BAD_EVENT, f"episode {epi} / step {st} out of bounds [0, 2^53)")
+        if ev != EVENT_RESET:
+            return True
+        return self.on_episode_reset(epi)
+
+    def on_episode_reset(self, episode: Optional[int] = None) -> bool:
+        """a_{t-1} back to the model's reset action at an episode start.
+
+        Returns False (and does nothing) if step tags already showed that
+        episode, i.e. the reset event arrived after the episode's first observation.
+        An episode number below the current one is a restarted sim: it resets.
+        """
+        if episode is not None and self._episode is not None and int(episode) == self._episode \
+                and self._last_obs_tag is not None and self._last_obs_tag[0] == int(episode):
+            return False
+        if episode is not None:
+            self._episode = int(episode)
+        self._reset_prev()
+        return True
+
+    def reset(self) -> None:
+        """Start afresh (the node's reset service).
+
+        a_{t-1} back to the reset action, the detector's state, the episode/step
+        tracking, the last report and every counter cleared. Settings stay.
+        """
+        self._reset_prev()
+        self.reset_counters()
+        self._episode = None
+        self._last_obs_tag = self._top_step = None
+        self.last_report = None
+        self.last_residual, self.last_residual_norm = np.zeros(0), math.nan
+        self.last_obs_time = self.last_action_time = None
+        self.last_rejection = None
+        self.kreiss_last = math.nan
+
+    def _reset_prev(self) -> None:
+        self._prev = np.array(self.model.reset_action, dtype=np.float64)
+        self._prev_tag = None
+        self._pending = None
+        self.detector.reset()  # a new episode starts the detector afresh (as the calibration's episodes do)
+        self.counts["episodes"] += 1
+
+    # --- the hot path ----------------------------------------------------------------------------------------
+    def on_observation(self, obs, stamp: float, tag: Optional[tuple[int, int]] = None,
+                       complete: bool = True):
+        """Evaluate s_t with the latest a_{t-1}; returns a Report, or a Rejection (never raises).
+
+        One kernel pass (salsa_ros.runtime.kernel) fills every field: radii, eigenvalues,
+        regime, predicted action, action Jacobian, manifold gap; the detector
+        reads the same pass. The Kreiss constant is the one costly field: when
+        it is due (every ``kreiss_every``-th evaluation) ``r.kreiss_pending`` is
+        set, and with ``complete=True`` (offline use) it is computed here; the
+        node's ``MonitorPipeline`` has a worker process compute it instead.
+        """
+        t0 = time.perf_counter()
+        self.counts["observations_received"] += 1
+        if tag is not None and tag == self._last_obs_tag:
+            self.counts["duplicates"] += 1
+            self.last_obs_time = float(stamp)  # the input is alive, only repeated
+            return self._reject("observation", DUPLICATE, f"re-published observation {tag}")
+        o = self._validate(obs, self.obs_dim, "observation")
+        if isinstance(o, Rejection):
+            return o
+        if self.observation_range is not None:
+            low, high = self.observation_range
+            out = (o < low) | (o > high)
+            if out.any():
+                i = int(np.flatnonzero(out)[0])
+                return self._reject("observation", OUT_OF_RANGE, f"observation[{i}] = {o[i]:.6g} outside the "
+                                    f"plausible range [{low[i]:g}, {high[i]:g}]")
+        if tag is not None:
+            last = self._last_obs_tag
+            if tag[0] != self._episode or (tag[1] == 0 and last is not None and last[0] == tag[0] and last[1] > 0):
+                # a new episode, or a restarted sim (step 0 again within the same episode number)
+                if self._top_step is not None and tag[1] > 0:
+                    # its first steps never came (a lower bound of the loss: an earlier episode's
+                    # tail cannot be counted, its length is unknown); joining mid-episode at start is no loss
+                    self.counts["observations_missed"] += tag[1]
+                self._episode = tag[0]
+                self._reset_prev()
+            else:
+                top = self._top_step
+                if top is not None and top[0] == tag[0]:
+                    if tag[1] > top[1] + 1:  # steps that have not arrived (dropped on the way, or rejected)
+                        self.counts["observations_missed"] += tag[1] - top[1] - 1
+                    elif tag[1] < top[1]:  # one of them after all, late
+                        self.counts["observations_out_of_order"] += 1
+                        self.counts["observations_missed"] = max(0, self.counts["observations_missed"] - 1)
+                if tag[1] > 0 and self._prev_tag != (tag[0], tag[1] - 1):
+                    self.counts["prev_action_mismatch"] += 1
+            self._last_obs_tag = tag
+            if self._top_step is None or self._top_step[0] != tag[0] or tag[1] > self._top_step[1]:
+                self._top_step = tag
+        prev = self._prev
+        with np.errstate(all="ignore"):
+            k = self.fast.evaluate(o[None], prev[None], self.action_diagnostics)
+        A = k.A[0]
+        if not np.isfinite(A).all():
+            return self._reject("observation", OVERFLOW, "observation gives a non-finite A_t "
+                                f"(max |s| {float(np.abs(o).max()):.3g})")
+        self.counts["observations_accepted"] += 1
+        rho, max_imag = float(k.spectral_radius[0]), float(k.max_imag[0])
+        self._seq += 1
+        r = Report(seq=self._seq, stamp=float(stamp), spectral_radius=rho,
+                   spectral_radius_a=float(k.spectral_radius_a[0]), eigenvalues=k.eigenvalues[0],
+                   max_imag=max_imag, regime=_regime(rho, max_imag, self.imag_tol), kreiss=math.nan,
+                   action_spectral_radius=float(k.action_spectral_radius[0]),
+                   manifold_gap=float(k.manifold_gap[0]), predicted_action=k.action[0],
+                   action_residual=self.last_residual, action_residual_norm=self.last_residual_norm,
+                   model_id=self.model_id, obs=o, prev_action=prev, A=A, tag=tag, kernel=k)
+        was = self.detector.at_risk
+        r.risk_score = float(self.detector.update(r))
+        r.at_risk = bool(self.detector.at_risk)
+        r.risk_level = int(self.detector.level)
+        r.detector = self.detector.name
+        r.risk_changed = r.at_risk != was
+        if r.risk_changed and r.at_risk:
+            self.counts["risk_raised"] += 1
+        r.bad_input_count = self.bad_input_count
+        self.last_obs_time = float(stamp)
+        self.last_report = r
+        self._pending = (r.predicted_action, tag)
+        r.kreiss_pending = self.kreiss_due(r)
+        r.compute_time_us = (time.perf_counter() - t0) * 1e6
+        if not r.kreiss_pending:
+            self._account(r)
+        elif complete:
+            self.compute_kreiss(r)
+        return r
+
+    def awaits_previous_action(self, tag: Optional[tuple[int, int]]) -> bool:
+        """Tell whether s_t with step tag ``tag`` = (e, t) would be evaluated with a stale a_{t-1}.
+
+        That is: step (e, t-1) was the last one evaluated and its executed
+        action has not arrived yet.
+        """
+        last = self._last_obs_tag
+        return (tag is not None and tag[1] > 0 and last == (tag[0], tag[1] - 1) and self._prev_tag != last
+                and self.last_report is not None)
+
+    def kreiss_due(self, r: Report) -> bool:
+        """Whether the Kreiss constant is scheduled at ``r``'s evaluation (every ``kreiss_every``-th)."""
+        return bool(self.kreiss_every) and (r.seq - 1) % self.kreiss_every == 0
+
+    def kreiss_matrix(self, r: Report) -> np.ndarray:
+        """I + A_t of ``r``: the matrix whose Kreiss constant ``r.kreiss`` holds."""
+        return self.fast._eye + r.A
+
+    def compute_kreiss(self, r: Report) -> Report:
+        """Compute ``r``'s pending Kreiss constant here, in the caller (offline use)."""
+        t1 = time.perf_counter()
+        k = self._kreiss(r.A)
+        return self._finish_kreiss(r, k, (time.perf_counter() - t1) * 1e6)
+
+    def apply_kreiss(self, r: Report, value: float, compute_us: float, ok: bool) -> Report:
+        """Attach a Kreiss constant of ``kreiss_matrix(r)`` computed elsewhere (``ok``: no error).
+
+        ``compute_us`` (the worker's time) is not added to ``r.compute_time_us``, which counts the
+        caller's time only; it goes to ``kreiss_worker_us`` in the diagnostics.
+        """
+        if ok:
+            self.counts["kreiss_computed"] += 1
+            self._kreiss_us_sum += float(compute_us)
+        else:
+            self.counts["kreiss_errors"] += 1
+            value = math.nan
+        return self._finish_kreiss(r, float(value), 0.0)
+
+    def skip_kreiss(self, r: Report) -> Report:
+        """Give up ``r``'s pending Kreiss constant (NaN, counted): no worker was free to compute it."""
+        self.counts["kreiss_skipped"] += 1
+        return self._finish_kreiss(r, math.nan, 0.0)
+
+    def _finish_kreiss(self, r: Report, k: float, compute_us: float) -> Report:
+        r.kreiss = k
+        r.kreiss_pending = False
+        r.compute_time_us += compute_us
+        if self.kreiss_last_seq <= r.seq and not math.isnan(k):  # results may come back in any order
+            self.kreiss_last, self.kreiss_last_seq = k, r.seq
+        self._account(r)
+        return r
+
+    def _account(self, r: Report) -> None:
+        dt_us = r.compute_time_us
+        self._compute_us_sum += dt_us
+        self._compute_us_max = max(self._compute_us_max, dt_us)
+
+    def _kreiss(self, A: np.ndarray) -> float:
+        from salsa_ros.runtime.stability.kreiss import kreiss_constant
+        try:
+            k = float(kreiss_constant(self.fast._eye + A))
+            self.counts["kreiss_computed"] += 1
+            return k
+        except Exception:  # noqa: BLE001 - a numerical failure must not stop the monitor
+            self.counts["kreiss_errors"] += 1
+            return math.nan
+
+    def on_action(self, action, stamp: float | None = None, tag: Optional[tuple[int, int]] = None):
+        """Record a_t; returns an ActionResult, or a Rejection (never raises)."""
+        self.counts["actions_received"] += 1
+        a = self._validate(action, self.action_dim, "action")
+        if isinstance(a, Rejection):
+            return a
+        if self.last_report is None:
+            return self._reject("action", ACTION_BEFORE_OBSERVATION,
+                                "action received before any observation")
+        self.counts["actions_accepted"] += 1
+        if stamp is not None:
+            self.last_action_time = float(stamp)
+        residual, norm = None, math.nan
+        if self._pending is not None:
+            pred, ptag = self._pending
+            if tag is None or ptag is None or tag == ptag:
+                residual = a - pred
+                norm = math.sqrt(float(residual @ residual))
+                self.last_residual, self.last_residual_norm = residual, norm
+                self.counts["residuals"] += 1
+                self._pending = None
+        inside = np.minimum(np.maximum(a, self._low), self._high)  # np.clip costs more in dispatch than this
+        clipped = not np.array_equal(inside, a)
+        if clipped:
+            self.counts["actions_clipped"] += 1
+        self._prev = inside
+        self._prev_tag = tag
+        return ActionResult(residual, norm, clipped)
+
+    # --- health --------------------------------------------------------------------------------------------
+    def status(self, now: float) -> Health:
+        """Level and key values for /diagnostics at time ``now`` (same clock as the stamps).
+
+        STALE: no accepted observation yet, or none for ``stale_timeout`` s.
+        ERROR: the risk detector's flag is raised.
+        WARN: the detector is counting towards raising, or bad input arrived since the last call.
+        OK otherwise.
+        """
+        bad = self.bad_input_count
+        new_bad = bad - self._bad_at_last_status
+        self._bad_at_last_status = bad
+        acc_now, prev = self.counts["observations_accepted"], self._status_prev
+        rate = (acc_now - prev[1]) / (float(now) - prev[0]) if prev is not None and float(now) > prev[0] else math.nan
+        self._status_prev = (float(now), acc_now)
+        r = self.last_report
+        age = math.inf if self.last_obs_time is None else float(now) - self.last_obs_time
+        if self.last_obs_time is None:
+            level, msg = STALE, "no observation received yet"
+        elif age > self.stale_timeout:
+            level, msg = STALE, f"no observation for {age:.1f} s (stale_timeout {self.stale_timeout:g} s)"
+        elif self.detector.at_risk:
+            level, msg = ERROR, f"at risk: {self.detector.name} score {r.risk_score:.4g}"
+        elif self.detector.level == RISK_WARN:
+            level, msg = WARN, f"risk rising: {self.detector.name} score {r.risk_score:.4g}"
+        elif new_bad > 0:
+            level, msg = WARN, f"{new_bad} bad input message(s) rejected since last report"
+        else:
+            level, msg = OK, f"{r.regime}, rho(I+A) {r.spectral_radius:.4f}"
+        if level == STALE and bad:  # STALE must not hide why nothing is evaluated
+            msg += f"; {bad} input message(s) rejected, last: {self.last_rejection.detail}"
+        c = self.counts
+        acc = c["observations_accepted"]
+        vals = [
+            ("model_id", self.model_id),
+            ("detector", self.detector.name),
+            ("at_risk", str(bool(self.detector.at_risk))),
+            ("risk_level", str(int(self.detector.level))),
+            ("raise_threshold", f"{self.risk_config.raise_threshold:g}"),
+            ("clear_threshold", f"{self.risk_config.clear_threshold:g}"),
+            ("spectral_radius", "nan" if r is None else repr(r.spectral_radius)),
+            ("spectral_radius_a", "nan" if r is None else repr(r.spectral_radius_a)),
+            ("max_imag", "nan" if r is None else repr(r.max_imag)),
+            ("regime", "" if r is None else r.regime),
+            ("kreiss_last", repr(self.kreiss_last)),
+            ("action_spectral_radius", "nan" if r is None else repr(r.action_spectral_radius)),
+            ("manifold_gap", "nan" if r is None else repr(r.manifold_gap)),
+            ("action_residual_norm", repr(self.last_residual_norm)),
+            ("seconds_since_observation", f"{age:.3f}" if math.isfinite(age) else "inf"),
+            ("evaluation_rate_hz", f"{rate:.1f}"),
+            ("bad_input_count", str(bad)),
+        ]
+        vals += [(k, str(v)) for k, v in c.items()]
+        vals += [(f"rejected_observation_{k}", str(v)) for k, v in self.rejections["observation"].items()]
+        vals += [(f"rejected_action_{k}", str(v)) for k, v in self.rejections["action"].items()]
+        vals += [(f"rejected_episode_{k}", str(v)) for k, v in self.rejections["episode"].items()]
+        vals += [("compute_time_us_mean", f"{self._compute_us_sum / acc:.1f}" if acc else "nan"),
+                 ("compute_time_us_max", f"{self._compute_us_max:.1f}"),
+                 ("kreiss_worker_us_mean", f"{self._kreiss_us_sum / c['kreiss_computed']:.1f}"
+                  if c["kreiss_computed"] and self._kreiss_us_sum else "nan"),
+                 ("last_rejection", "" if self.last_rejection is None else self.last_rejection.detail)]
+        return Health(level, msg, vals)
+
+
+# --- Kreiss constants off the caller's thread ----------------------------------------------------------------
+_JOB = struct.Struct("<qq")       # job id, n; then n*n float64 of the matrix (C order)
+_RESULT = struct.Struct("<qddq")  # job id, value, compute time (us), ok
+
+
+def _read_exact(f, n: int) -> bytes:
+    buf = b""
+    while len(buf) < n:
+        chunk = f.read(n - len(buf))
+        if not chunk:
+            raise EOFError
+        buf += chunk
+    return buf
+
+
+def kreiss_worker_main() -> None:
+    """Run the worker process of ``KreissWorker``: jobs on stdin, results on stdout, until EOF."""
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop (it closes stdin)
+    from salsa_ros.runtime.stability.kreiss import kreiss_constant
+    fin, fout = sys.stdin.buffer, sys.stdout.buffer
+    try:
+        while True:
+            job, n = _JOB.unpack(_read_exact(fin, _JOB.size))
+            M = np.frombuffer(_read_exact(fin, 8 * n * n), dtype=np.float64).reshape(n, n)
+            t0 = time.perf_counter()
+            try:
+                k, ok = float(kreiss_constant(M)), 1
+            except Exception:  # a numerical failure is reported, not fatal
+                k, ok = math.nan, 0
+            fout.write(_RESULT.pack(job, k, (time.perf_counter() - t0) * 1e6, ok))
+            fout.flush()
+    except (EOFError, BrokenPipeError, KeyboardInterrupt):
+        pass
+
+
+class KreissWorker:
+    """Kreiss constants computed in a child process, so that they block neither the caller nor its GIL.
+
+    ``submit(M)`` returns a job id at once; a reader thread puts ``(job, value,
+    compute_us, ok)`` on ``results`` as they come back (in submission order) and
+    calls ``on_result()`` (e.g. a ROS guard condition's ``trigger``). The value
+    is ``salsa_ros.runtime.stability.kreiss.kreiss_constant(M)`` of the same float64
+    matrix, so it equals a computation in the caller. ``alive`` turns False if
+    the process cannot be started or dies; callers then compute in place.
+    """
+
+    def __init__(self, on_result=None):
+        self.results: deque = deque()
+        self.on_result = on_result
+        self.outstanding = 0
+        self._next = 0
+        self._lock = threading.Lock()
+        pkg_root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # above salsa_ros/
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join([pkg_root] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+        try:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-c",
+                 "from salsa_ros.runtime.monitor_core import kreiss_worker_main; kreiss_worker_main()"],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, close_fds=True)
+        except OSError:
+            self._proc = None
+            self.alive = False
+            return
+        self.alive = True
+        self._reader = threading.Thread(target=self._read, name="kreiss-results", daemon=True)
+        self._reader.start()
+
+    def submit(self, M: np.ndarray) -> Optional[int]:
+        """Queue I + A_t (any square float matrix); the job id, or None if the worker is gone."""
+        if not self.alive:
+            return None
+        M = np.ascontiguousarray(M, dtype=np.float64)
+        with self._lock:
+            job = self._next
+            self._next += 1
+            self.outstanding += 1
+        try:
+            self._proc.stdin.write(_JOB.pack(job, M.shape[0]) + M.tobytes())
+            self._proc.stdin.flush()
+        except (BrokenPipeError, OSError, ValueError):
+            self.alive = False
+            with self._lock:
+                self.outstanding -= 1
+            return None
+        return job
+
+    def _read(self) -> None:
+        out = self._proc.stdout
+        try:
+            while True:
+                job, k, us, ok = _RESULT.unpack(_read_exact(out, _RESULT.size))
+                with self._lock:
+                    self.outstanding -= 1
+                self.results.append((job, k, us, bool(ok)))
+                if self.on_result is not None:
+                    self.on_result()
+        except (EOFError, OSError, ValueError):
+            pass
+        except Exception:  # noqa: BLE001 - e.g. the callback after shutdown; stop reading
+            pass
+        self.alive = False
+        if self.on_result is not None:
+            try:
+                self.on_result()  # let the caller notice (and compute what is still pending)
+            except Exception:  # noqa: BLE001
+                pass
+
+    def close(self, timeout: float = 2.0) -> None:
+        if self._proc is None:
+            return
+        self.alive = False
+        try:
+            self._proc.stdin.close()
+        except OSError:
+            pass
+        try:
+            self._proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait(1.0)
+        self._proc = None
+
+
+# --- one pass per observation ----------------------------------------------------------------------------------
+class MonitorPipeline:
+    """What the node calls once per message: evaluation, publication order and Kreiss bookkeeping, without ROS.
+
+    ``observation(obs, stamp, tag, context)`` evaluates s_t (``StabilityMonitor``),
+    calls ``on_fast(report)`` at once (the node publishes rho, Im lambda and the
+    risk flag there) and ``on_report(report, context)`` when the report is
+    complete, always in evaluation order. A report whose Kreiss constant is due
+    waits for it, computed by a ``KreissWorker`` process, and so do the reports
+    after it (order is kept); ``flush()`` hands out what has come back (the node
+    calls it from a short timer while ``held`` is non-zero). No Kreiss constant
+    is ever computed in the caller: when the worker is busy (``max_in_flight``
+    jobs) or gone, the report goes out with kreiss NaN and counts["kreiss_skipped"]
+    counts it. With ``worker=False`` (offline use) Kreiss constants are computed
+    in the caller and nothing is held.
+
+    Pairing. s_t must be evaluated with the a_{t-1} executed before it, whatever order the two
+    topics deliver in. When step tags show that s_t = (e, t) arrived before the action of (e, t-1)
+    (the monitor evaluated (e, t-1) and has no action for it yet), s_t waits: the matching action
+    evaluates it at once; another observation, or ``pair_timeout`` seconds (``flush``), evaluate it
+    with the latest action instead (counted as ``prev_action_mismatch``). Untagged streams are
+    paired in arrival order.
+    """
+
+    def __init__(self, monitor: StabilityMonitor, on_fast=None, on_report=None, worker: bool = True,
+                 max_in_flight: int = 4, max_held: int = 1000, on_worker_result=None, pair_timeout: float = 0.05,
+                 clock=time.monotonic, on_action=None):
+        self.monitor = monitor
+        self.on_fast = on_fast or (lambda r: None)
+        self.on_report = on_report or (lambda r, ctx: None)
+        self.on_action = on_action or (lambda res, ctx: None)
+        self.max_in_flight, self.max_held = int(max_in_flight), int(max_held)
+        self.pair_timeout = float(pair_timeout)
+        self._clock = clock
+        self._held: deque = deque()   # (Report, context), in evaluation order
+        self._jobs: dict = {}         # worker job id -> Report
+        self._waiting = None          # a tagged observation waiting for the action of its previous step
+        self.worker = KreissWorker(on_result=on_worker_result) if worker else None
+
+    @property
+    def held(self) -> int:
+        """Count the reports evaluated but not yet handed to on_report (waiting for a Kreiss constant)."""
+        return len(self._held)
+
+    def observation(self, obs, stamp: float, tag=None, context=None):
+        """Pass one observation through the monitor.
+
+        Returns the Report, the Rejection, or None while it waits for the
+        action of its previous step (see Pairing).
+        """
+        if self._waiting is not None:  # a newer observation: the waiting one goes with what we have
+            self._evaluate(*self._waiting[:4])
+            self._waiting = None
+        if self.monitor.awaits_previous_action(tag):
+            self._waiting = (obs, stamp, tag, context, self._clock())
+            return None
+        return self._evaluate(obs, stamp, tag, context)
+
+    @property
+    def waiting(self) -> bool:
+        """Tell whether an observation is waiting for its previous step's action."""
+        return self._waiting is not None
+
+    def _evaluate(self, obs, stamp, tag, context):
+        mon = self.monitor
+        r = mon.on_observation(obs, stamp, tag, complete=self.worker is None)
+        if isinstance(r, Rejection):
+            return r
+        self.on_fast(r)
+        if r.kreiss_pending:
+            w = self.worker
+            job = None
+            if w.alive and w.outstanding < self.max_in_flight and len(self._held) < self.max_held:
+                job = w.submit(mon.kreiss_matrix(r))
+            if job is None:
+                mon.skip_kreiss(r)
+            else:
+                self._jobs[job] = r
+        if not self._held and not r.kreiss_pending:
+            self.on_report(r, context)  # the common case: nothing held, hand it out now
+        else:
+            self._held.append((r, context))
+            self.flush()
+        return r
+
+    def action(self, action, stamp: float | None = None, tag=None, context=None):
+        """Record a_t, then evaluate the observation that waits for exactly this action, if any.
+
+        ``on_action(result, context)`` is called once the action is accepted.
+        """
+        res = self.monitor.on_action(action, stamp, tag)
+        if not isinstance(res, Rejection):
+            self.on_action(res, context)
+        w = self._waiting
+        if w is not None and not isinstance(res, Rejection) and tag is not None and tag == (w[2][0], w[2][1] - 1):
+            self._waiting = None
+            self._evaluate(*w[:4])
+        return res
+
+    def flush(self, wait: float = 0.0) -> int:
+        """Attach Kreiss constants that came back, hand out held reports up to the first still pending.
+
+        ``wait`` > 0 waits up to that many seconds for outstanding results (shutdown);
+        what is still missing then goes out with kreiss NaN. Returns how many are still held.
+        """
+        wt = self._waiting
+        if wt is not None and (wait > 0 or self._clock() - wt[4] >= self.pair_timeout):
+            self._waiting = None  # its action did not come in time: evaluate with the latest one
+            self._evaluate(*wt[:4])
+        w = self.worker
+        if w is None:
+            return 0
+        deadline = time.monotonic() + wait
+        while True:
+            while w.results:
+                job, k, us, ok = w.results.popleft()
+                r = self._jobs.pop(job, None)
+                if r is not None and r.kreiss_pending:
+                    self.monitor.apply_kreiss(r, k, us, ok)
+            if not self._jobs or time.monotonic() >= deadline or not w.alive:
+                break
+            time.sleep(0.001)
+        if self._jobs and (wait > 0 or not w.alive):
+            for r in self._jobs.values():
+                if r.kreiss_pending:
+                    self.monitor.skip_kreiss(r)
+            self._jobs.clear()
+        held = self._held
+        while held and not held[0][0].kreiss_pending:
+            self.on_report(*held.popleft())
+        return len(held)
+
+    def close(self, wait: float = 0.5) -> None:
+        """Hand out every held report (waiting up to ``wait`` s for Kreiss results), stop the worker."""
+        self.flush(wait=wait)
+        if self.worker is not None:
+            self.worker.close()
+            self.worker = None

@@ -1,0 +1,477 @@
+r"""Closed-loop evaluation of SALSA and Stable-Baselines3 policies; ``salsa-eval``.
+
+Every policy, SALSA or not, is run through the same loop (``run_episode``):
+the policy sees (obs, prev_action), its action is clipped to the action box,
+and the clipped (executed) action is what the next step sees as prev_action.
+Episode ``i`` of an evaluation resets the env with ``seeds[i]``, so two
+policies evaluated on the same seeds start from the same states.
+
+Command line::
+
+    salsa-eval --model salsa_ros/models/pendulum_h3.npz --seeds 0-99 [--env ID]
+               [--env-kwargs g=15,m=1.1] [--json out.json]
+    salsa-eval --sb3 results/baselines/pendulum_td3.zip --algo td3 --env Pendulum-v1 --seeds 0-99
+    salsa-eval baseline --env Pendulum-v1 --algo td3 --steps 20000 --seed 0 \
+               --out results/baselines/pendulum_td3.zip
+
+The baseline command trains an SB3 agent with RL Zoo hyperparameters, then
+evaluates it and writes ``<out>.json`` (command, seed, steps, hyperparameters,
+returns). Baseline figures live in results files only, never in a model file.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+# RL Zoo (DLR-RM/rl-baselines3-zoo, hyperparams/td3.yml, Pendulum-v1 entry of
+# the 2.x releases: train_freq 1, gradient_steps 1; older releases used
+# train_freq [1, "episode"], gradient_steps -1 with the same other values).
+# The continuous CartPole has no zoo entry; it reuses the Pendulum values.
+_TD3_PENDULUM = dict(gamma=0.98, buffer_size=200_000, learning_starts=10_000, noise_type="normal",
+                     noise_std=0.1, gradient_steps=1, train_freq=1, learning_rate=1e-3,
+                     policy_kwargs=dict(net_arch=[400, 300]), n_timesteps=20_000)
+_SAC_PENDULUM = {"n_timesteps": 20000, "learning_rate": 1e-3}  # RL Zoo hyperparams/sac.yml, Pendulum-v1
+# RL Zoo hyperparams/td3.yml, LunarLanderContinuous-v3 entry (= its Pendulum-v1 values, 3e5 steps)
+_TD3_LUNAR = dict(_TD3_PENDULUM, n_timesteps=300_000)
+ZOO_HYPERPARAMS = {
+    ("td3", "Pendulum-v1"): _TD3_PENDULUM,
+    ("td3", "salsa/Pendulum-v0"): _TD3_PENDULUM,
+    ("sac", "Pendulum-v1"): _SAC_PENDULUM,
+    ("sac", "salsa/Pendulum-v0"): _SAC_PENDULUM,
+    ("td3", "salsa/ContinuousCartPole-v0"): _TD3_PENDULUM,
+    ("td3", "LunarLanderContinuous-v3"): _TD3_LUNAR,
+}
+_HP_SOURCE = {
+    ("td3", "Pendulum-v1"): "RL Zoo hyperparams/td3.yml, Pendulum-v1",
+    ("td3", "salsa/Pendulum-v0"): "RL Zoo hyperparams/td3.yml, Pendulum-v1",
+    ("sac", "Pendulum-v1"): "RL Zoo hyperparams/sac.yml, Pendulum-v1",
+    ("sac", "salsa/Pendulum-v0"): "RL Zoo hyperparams/sac.yml, Pendulum-v1",
+    ("td3", "salsa/ContinuousCartPole-v0"): "RL Zoo hyperparams/td3.yml, Pendulum-v1 values reused (no zoo entry)",
+    ("td3", "LunarLanderContinuous-v3"): "RL Zoo hyperparams/td3.yml, LunarLanderContinuous-v3",
+}
+SB3_ALGOS = ("td3", "sac", "ddpg", "ppo", "a2c")
+
+
+# --- policies ----------------------------------------------------------------------
+def as_policy(policy) -> tuple[Policy, np.ndarray | None]:
+    """(callable policy(obs, prev_action), its reset action or None).
+
+    Accepts a SalsaModel (its ``act`` and ``reset_action``), a SalsaNet
+    (evaluated on a frozen copy, so a net in training is left untouched), a loaded SB3
+    model (deterministic ``predict``; prev_action ignored) or any callable
+    ``policy(obs, prev_action) -> action``. A callable with a
+    ``reset_action`` attribute (or a bound method of an object with one)
+    starts from that action.
+    """
+    from salsa_ros.tools.model import SalsaNet
+    from salsa_ros.runtime.model_file import SalsaModel
+    if isinstance(policy, SalsaNet):
+        policy = _frozen_model(policy)
+    if isinstance(policy, SalsaModel):
+        return policy.act, np.asarray(policy.reset_action, dtype=np.float64)
+    if hasattr(policy, "predict") and hasattr(policy, "policy") and not callable(policy):
+        return sb3_policy(policy), None
+    if not callable(policy):
+        raise TypeError(f"policy must be a SalsaModel, an SB3 model or a callable, got {type(policy).__name__}")
+    reset = getattr(policy, "reset_action", None)
+    if reset is None:
+        reset = getattr(getattr(policy, "__self__", None), "reset_action", None)
+    return policy, None if reset is None else np.asarray(reset, dtype=np.float64)
+
+
+def _frozen_model(net, env_id: str = ""):
+    """Return a SalsaModel of ``net``'s current weights (copied: the net stays trainable)."""
+    from salsa_ros.runtime.model_file import SalsaModel
+    return SalsaModel.from_net(net, {"env_id": env_id, "model_id": "in-memory"})
+
+
+def sb3_policy(model) -> Policy:
+    """Return a policy(obs, prev_action) that calls ``model.predict(obs, deterministic=True)``."""
+    def policy(obs, prev_action):
+        action, _ = model.predict(np.asarray(obs, dtype=np.float32), deterministic=True)
+        return action
+    return policy
+
+
+def load_sb3(path, algo: str):
+    """Load a Stable-Baselines3 model file with the named algorithm class."""
+    import stable_baselines3 as sb3
+    algo = algo.lower()
+    if algo not in SB3_ALGOS:
+        raise ValueError(f"algo must be one of {SB3_ALGOS}, got {algo!r}")
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"SB3 model file not found: {path}")
+    return getattr(sb3, algo.upper()).load(str(path), device="cpu")
+
+
+# --- the loop ----------------------------------------------------------------------
+def run_episode(policy, env, seed: int | None, max_steps: int | None = None,
+                reset_action=None) -> dict:
+    """Run one episode; ``policy(obs, prev_action) -> action`` in env units.
+
+    Parameters
+    ----------
+    policy : SalsaModel, SB3 model or callable
+        See ``as_policy``.
+    env : gymnasium.Env
+        With a Box action space. Reset with ``seed``; its action space is
+        seeded with it too.
+    seed : int or None
+        Reset seed.
+    max_steps : int, optional
+        Stop (truncated) after this many steps even without the env's limit.
+    reset_action : array_like, optional
+        a_{-1}; default the SalsaModel's reset action, else zeros.
+
+    Returns
+    -------
+    dict
+        ``return`` (float), ``length`` (T), ``observations`` (T+1, n),
+        ``actions`` (T, m: the executed, clipped actions), ``rewards`` (T,),
+        ``terminated``, ``truncated``, ``seed``.
+
+    """
+    fn, default_reset = as_policy(policy)
+    low = np.asarray(env.action_space.low, dtype=np.float64)
+    high = np.asarray(env.action_space.high, dtype=np.float64)
+    m = low.shape[0]
+    if reset_action is None:
+        reset_action = default_reset if default_reset is not None else np.zeros(m)
+    prev = np.asarray(reset_action, dtype=np.float64).reshape(m)
+    obs, _ = env.reset(seed=None if seed is None else int(seed))
+    if seed is not None:
+        env.action_space.seed(int(seed))
+    observations = [np.asarray(obs, dtype=np.float64)]
+    actions, rewards = [], []
+    terminated = truncated = False
+    while not (terminated or truncated):
+        a = np.asarray(fn(observations[-1], prev), dtype=np.float64).reshape(-1)
+        if a.shape != (m,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"policy returned action {a!r}; expected {m} finite numbers")
+        a = np.clip(a, low, high)
+        obs, r, terminated, truncated, _ = env.step(a.astype(env.action_space.dtype))
+        observations.append(np.asarray(obs, dtype=np.float64))
+        actions.append(a)
+        rewards.append(float(r))
+        prev = a
+        if max_steps is not None and len(actions) >= max_steps:
+            truncated = True
+    return {"return": float(np.sum(rewards)), "length": len(actions),
+            "observations": np.stack(observations), "actions": np.asarray(actions).reshape(-1, m),
+            "rewards": np.asarray(rewards), "terminated": bool(terminated), "truncated": bool(truncated),
+            "seed": seed}
+
+
+def evaluate_policy(policy, env_id: str, seeds: Sequence[int], env_kwargs: dict | None = None,
+                    progress: bool = False, keep_episodes: bool = False) -> dict:
+    """Evaluate any policy accepted by ``run_episode`` over ``seeds``.
+
+    Returns dict(mean, std, returns, lengths, seeds, env_id, env_kwargs);
+    ``std`` is the population standard deviation (ddof=0, as SB3's
+    evaluate_policy). With ``keep_episodes`` the per-episode dicts are
+    included under ``episodes``.
+    """
+    from salsa_ros.tools.envs import make_env
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("seeds must name at least one seed")
+    env_kwargs = dict(env_kwargs or {})
+    env = make_env(env_id, **env_kwargs)
+    returns, lengths, episodes = [], [], []
+    it = seeds
+    if progress:
+        from tqdm import tqdm
+        it = tqdm(seeds, desc=f"eval {env_id}", unit="ep", file=sys.stderr)
+    try:
+        for s in it:
+            ep = run_episode(policy, env, s)
+            returns.append(ep["return"])
+            lengths.append(ep["length"])
+            if keep_episodes:
+                episodes.append(ep)
+    finally:
+        env.close()
+    out = {"mean": float(np.mean(returns)), "std": float(np.std(returns)), "returns": returns,
+           "lengths": lengths, "seeds": seeds, "env_id": env_id, "env_kwargs": env_kwargs}
+    if keep_episodes:
+        out["episodes"] = episodes
+    return out
+
+
+def evaluate_model(model_or_path, env_id: str | None, seeds: Sequence[int], env_kwargs: dict | None = None,
+                   progress: bool = False) -> dict:
+    """Evaluate a SALSA model (a SalsaModel, a SalsaNet or a model-file path) over ``seeds``.
+
+    ``env_id`` None uses the model's own ``env_id`` metadata (required for a SalsaNet).
+    """
+    from salsa_ros.tools.model import SalsaNet
+    from salsa_ros.runtime.model_file import SalsaModel, load_model
+    if isinstance(model_or_path, SalsaNet):
+        if env_id is None:
+            raise ValueError("evaluate_model: env_id is required for a SalsaNet")
+        model = _frozen_model(model_or_path, env_id)
+    elif isinstance(model_or_path, SalsaModel):
+        model = model_or_path
+    else:
+        model = load_model(model_or_path)
+    if env_id is None:
+        env_id = model.metadata["env_id"]
+    out = evaluate_policy(model, env_id, seeds, env_kwargs, progress=progress)
+    out["model_id"] = model.model_id
+    return out
+
+
+# --- argument parsing -------------------------------------------------------------
+def parse_seeds(text: str) -> list[int]:
+    """'0-99' -> 0..99; '1,5,7' and '3' too; ranges and lists mix ('0-4,10')."""
+    seeds: list[int] = []
+    try:
+        for part in str(text).split(","):
+            part = part.strip()
+            if not part:
+                continue
+            if "-" in part[1:]:
+                i = part.index("-", 1)
+                lo, hi = int(part[:i]), int(part[i + 1:])
+                if hi < lo:
+                    raise ValueError
+                seeds.extend(range(lo, hi + 1))
+            else:
+                seeds.append(int(part))
+    except ValueError:
+        raise ValueError(f"--seeds: cannot parse {text!r} (use e.g. 0-99 or 1,2,3)") from None
+    if not seeds:
+        raise ValueError(f"--seeds: {text!r} names no seed")
+    return seeds
+
+
+def _scalar(v: str):
+    for conv in (int, float):
+        try:
+            return conv(v)
+        except ValueError:
+            pass
+    low = v.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    return v
+
+
+def parse_env_kwargs(text: str | None) -> dict:
+    """'g=15,m=1.1' -> {'g': 15, 'm': 1.1} (numbers and true/false converted)."""
+    out: dict = {}
+    for part in (text or "").split(","):
+        part = part.strip()
+        if not part:
+            continue
+        if "=" not in part:
+            raise ValueError(f"--env-kwargs: {part!r} is not key=value")
+        k, v = part.split("=", 1)
+        out[k.strip()] = _scalar(v.strip())
+    return out
+
+
+def format_table(result: dict, label: str) -> str:
+    """Per-episode returns and the mean +- std, as text."""
+    lines = [f"{label} on {result['env_id']} {result['env_kwargs'] or ''}".rstrip(),
+             f"{'seed':>6} {'return':>12} {'length':>7}"]
+    for s, r, n in zip(result["seeds"], result["returns"], result["lengths"]):
+        lines.append(f"{s:>6d} {r:>12.2f} {n:>7d}")
+    lines.append(f"mean +- std over {len(result['returns'])} episodes: "
+                 f"{result['mean']:.2f} +- {result['std']:.2f} (std ddof=0)")
+    return "\n".join(lines)
+
+
+def _write_json(path, obj) -> None:
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_suffix(p.suffix + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=1, sort_keys=True) + "\n")
+    os.replace(tmp, p)
+
+
+def _versions() -> dict:
+    import gymnasium
+    import torch
+    out = {"python": platform.python_version(), "numpy": np.__version__, "torch": torch.__version__,
+           "gymnasium": gymnasium.__version__}
+    try:
+        import stable_baselines3
+        out["stable_baselines3"] = stable_baselines3.__version__
+    except ImportError:
+        pass
+    return out
+
+
+def _command(argv) -> str:
+    return "salsa-eval " + " ".join(shlex.quote(a) for a in argv)
+
+
+# --- baseline training ------------------------------------------------------------------
+class _TqdmCallback:
+    """Builds an SB3 callback that advances a tqdm bar (SB3's own bar needs rich)."""
+
+    @staticmethod
+    def make(total: int):
+        from stable_baselines3.common.callbacks import BaseCallback
+        from tqdm import tqdm
+
+        class Cb(BaseCallback):
+            def _on_training_start(self):
+                self.bar = tqdm(total=total, desc="train", unit="step", file=sys.stderr, mininterval=5.0)
+
+            def _on_step(self):
+                self.bar.update(1)
+                return True
+
+            def _on_training_end(self):
+                self.bar.close()
+        return Cb()
+
+
+def train_baseline(env_id: str, algo: str, steps: int, seed: int, out, hyperparams: dict | None = None, env_kwargs=None,
+                   progress: bool = True):
+    """Train an SB3 baseline with RL Zoo hyperparameters and save it to ``out``.
+
+    Returns (model, hyperparams used, wall seconds).
+    """
+    import stable_baselines3 as sb3
+    import torch
+    from stable_baselines3.common.noise import NormalActionNoise
+    from salsa_ros.tools.envs import make_env
+
+    algo = algo.lower()
+    if algo not in SB3_ALGOS:
+        raise ValueError(f"algo must be one of {SB3_ALGOS}, got {algo!r}")
+    if hyperparams is None:
+        if (algo, env_id) not in ZOO_HYPERPARAMS:
+            raise ValueError(f"no stored zoo hyperparameters for {algo} on {env_id}; "
+                             f"known: {sorted(ZOO_HYPERPARAMS)}")
+        hyperparams = ZOO_HYPERPARAMS[(algo, env_id)]
+    hp = {k: v for k, v in hyperparams.items() if k != "n_timesteps"}
+    kwargs = dict(hp)
+    env = make_env(env_id, **dict(env_kwargs or {}))
+    noise_type, noise_std = kwargs.pop("noise_type", None), kwargs.pop("noise_std", None)
+    if noise_type == "normal":
+        m = env.action_space.shape[0]
+        kwargs["action_noise"] = NormalActionNoise(mean=np.zeros(m), sigma=float(noise_std) * np.ones(m))
+    elif noise_type is not None:
+        raise ValueError(f"noise_type {noise_type!r} not supported")
+    torch.manual_seed(seed)
+    model = getattr(sb3, algo.upper())("MlpPolicy", env, seed=int(seed), device="cpu", verbose=0, **kwargs)
+    t0 = time.time()
+    model.learn(total_timesteps=int(steps), callback=_TqdmCallback.make(int(steps)) if progress else None)
+    wall = time.time() - t0
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    model.save(str(out))
+    env.close()
+    return model, hp, wall
+
+
+def _yaml_kwargs(text: str) -> dict:
+    import yaml
+    v = yaml.safe_load(text)
+    if not isinstance(v, dict):
+        raise argparse.ArgumentTypeError(f"expected a YAML mapping, got {text!r}")
+    return v
+
+
+def _baseline_main(argv) -> int:
+    p = argparse.ArgumentParser(prog="salsa-eval baseline",
+                                description="Train an SB3 baseline with RL Zoo hyperparameters and evaluate it.")
+    p.add_argument("--env", required=True, help="environment id, e.g. Pendulum-v1")
+    p.add_argument("--algo", default="td3", choices=SB3_ALGOS)
+    p.add_argument("--steps", type=int, default=None, help="training steps (default: the zoo's n_timesteps)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="SB3 .zip to write; results go to <out without .zip>.json")
+    p.add_argument("--eval-seeds", default="0-99", help="evaluation seeds (default 0-99)")
+    p.add_argument("--eval-env", default=None, help="evaluate on this id instead of --env")
+    p.add_argument("--env-kwargs", default=None, type=_yaml_kwargs,
+                   help="training env keyword arguments as YAML, e.g. '{randomize: {g: [9, 13]}}' "
+                        "(evaluation: nominal)")
+    p.add_argument("--no-progress", action="store_true")
+    a = p.parse_args(argv)
+    hp_all = ZOO_HYPERPARAMS.get((a.algo, a.env))
+    steps = a.steps if a.steps is not None else int((hp_all or {}).get("n_timesteps", 0))
+    if steps <= 0:
+        p.error("--steps is required when the zoo table has no entry for this env")
+    seeds = parse_seeds(a.eval_seeds)
+    out = Path(a.out)
+    print(f"[salsa-eval baseline] training {a.algo} on {a.env} for {steps} steps, seed {a.seed} -> {out}",
+          file=sys.stderr)
+    model, hp, wall = train_baseline(a.env, a.algo, steps, a.seed, out, progress=not a.no_progress,
+                                     env_kwargs=a.env_kwargs)
+    print(f"[salsa-eval baseline] trained in {wall:.0f} s; evaluating on {len(seeds)} seeds", file=sys.stderr)
+    eval_env = a.eval_env or a.env
+    res = evaluate_policy(model, eval_env, seeds, progress=not a.no_progress)
+    print(format_table(res, f"{a.algo} baseline"))
+    record = {"kind": "sb3_baseline", "command": "python -m salsa_ros.tools.evaluate baseline " +
+              " ".join(shlex.quote(x) for x in argv), "algo": a.algo, "train_env_id": a.env,
+              "train_seed": a.seed, "train_steps": steps, "hyperparams": hp, "train_env_kwargs": a.env_kwargs or {},
+              "hyperparams_source": _HP_SOURCE.get((a.algo, a.env), "given"), "train_wall_s": round(wall, 1),
+              "model_file": str(out.with_suffix(".zip") if out.suffix != ".zip" else out),
+              "evaluation": res, "versions": _versions(),
+              "date": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    jpath = out.with_suffix(".json")
+    _write_json(jpath, record)
+    print(f"[salsa-eval baseline] wrote {jpath}", file=sys.stderr)
+    return 0
+
+
+# --- main -----------------------------------------------------------------------
+def main(argv: Sequence[str] | None = None) -> int:
+    """``salsa-eval``; ``salsa-eval baseline ...`` trains a baseline."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import torch
+    torch.set_num_threads(1)
+    if argv and argv[0] == "baseline":
+        return _baseline_main(argv[1:])
+    p = argparse.ArgumentParser(prog="salsa-eval", description="Evaluate a SALSA or SB3 policy over seeds.",
+                                epilog="Also: salsa-eval baseline --help")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--model", help="SALSA model file (.npz)")
+    src.add_argument("--sb3", help="Stable-Baselines3 model file (.zip)")
+    p.add_argument("--algo", default="td3", choices=SB3_ALGOS, help="SB3 algorithm of --sb3")
+    p.add_argument("--env", default=None, help="environment id (default: the model's env_id)")
+    p.add_argument("--seeds", default="0-99", help="e.g. 0-99 or 1,2,3")
+    p.add_argument("--env-kwargs", default=None, help="e.g. g=15,m=1.1")
+    p.add_argument("--json", default=None, help="write the results here")
+    p.add_argument("--quiet", action="store_true", help="print only the summary line")
+    a = p.parse_args(argv)
+    try:
+        seeds = parse_seeds(a.seeds)
+        env_kwargs = parse_env_kwargs(a.env_kwargs)
+    except ValueError as e:
+        p.error(str(e))
+    if a.model:
+        res = evaluate_model(a.model, a.env, seeds, env_kwargs, progress=not a.quiet)
+        label, res["model_file"] = f"SALSA model {a.model}", a.model
+    else:
+        if a.env is None:
+            p.error("--env is required with --sb3")
+        res = evaluate_policy(load_sb3(a.sb3, a.algo), a.env, seeds, env_kwargs, progress=not a.quiet)
+        label, res["model_file"], res["algo"] = f"SB3 {a.algo} {a.sb3}", a.sb3, a.algo
+    table = format_table(res, label)
+    print(table.splitlines()[-1] if a.quiet else table)
+    if a.json:
+        res.update(command=_command(argv), versions=_versions())
+        _write_json(a.json, res)
+        print(f"[salsa-eval] wrote {a.json}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,459 @@
+"""Train a SALSA controller: autoencoder pretraining, then actor-critic (SB3).
+
+    salsa-train --config config/train/pendulum.yaml [--algo td3|ddpg|sac] [--steps N]
+                [--seed S] [--latent-dim H] [--manifold-penalty L] [--out runs/NAME] [--resume]
+
+Stage 1 trains the action autoencoder on uniform actions and reports its grid
+reconstruction MSE and the zero-latent check. Stage 2 runs SB3 TD3/DDPG/SAC
+with the SALSA actor (salsa_ros.tools.sb3_salsa) on the environment wrapped so that
+the observation carries the previous executed action.
+
+The run directory holds ``config.yaml`` (the resolved configuration),
+``ae.json`` (stage-1 figures), ``progress.csv`` (SB3 losses and the periodic
+evaluation), ``monitor.csv`` (training episode returns), ``checkpoints/``
+(SB3 zip plus replay buffer, for ``--resume``), ``model.npz`` (the final
+salsa_ros model file) and ``best.npz`` (the best periodic evaluation).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import random
+import shlex
+import sys
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+
+from salsa_ros import save_model
+from salsa_ros.tools.model import SalsaConfig, SalsaNet, check_zero_latent, pretrain_autoencoder
+
+
+@dataclass
+class TrainConfig:
+    """Everything one training run needs; each field is settable from the YAML file."""
+
+    env_id: str = "Pendulum-v1"
+    """Gymnasium id (``salsa/...`` ids are registered by salsa_ros.tools.envs)."""
+    env_kwargs: dict = field(default_factory=dict)
+    """Keyword arguments for the environment."""
+    algo: str = "td3"
+    """td3, ddpg or sac."""
+    steps: int = 40000
+    """Environment steps of actor-critic training."""
+    seed: int = 0
+    """Seed for random, numpy, torch, the environment and the action space."""
+    latent_dim: int = 3
+    """Latent size h."""
+    actor: list = field(default_factory=lambda: [100, 100, 100])
+    """Hidden sizes of the latent-dynamics network N (the actor)."""
+    critic: list = field(default_factory=lambda: [100, 100, 100])
+    """Hidden sizes of each critic."""
+    encoder: list = field(default_factory=lambda: [40, 40])
+    """Encoder hidden sizes."""
+    decoder: list = field(default_factory=lambda: [100, 100])
+    """Decoder hidden sizes."""
+    ae_steps: int = 30000
+    """Autoencoder Adam steps (uniform actions, cosine decay)."""
+    ae_batch_size: int = 1024
+    """Autoencoder batch size."""
+    ae_lr: float = 3e-3
+    """Autoencoder initial learning rate."""
+    min_latent_norm: float = 0.0
+    """Hinge penalty keeping every ||Enc(u)|| above this (0: off)."""
+    centre_latent: bool = False
+    """Anchor Enc(centre action) = 0 so contracting dynamics settle on it (needs a non-centre reset action)."""
+    reset_action: list = field(default_factory=list)
+    """a_{-1} in environment units at episode start (empty: action box centre)."""
+    learning_rate: float = 1e-3
+    """Adam learning rate of actor and critic."""
+    buffer_size: int = 200000
+    """Replay buffer capacity."""
+    learning_starts: int = 10000
+    """Uniform-random steps before learning starts."""
+    batch_size: int = 256
+    """Minibatch size."""
+    gamma: float = 0.98
+    """Discount factor."""
+    tau: float = 0.005
+    """Polyak coefficient of the target networks."""
+    action_noise: float = 0.1
+    """Std of Gaussian exploration noise, in normalised action units (TD3/DDPG)."""
+    train_freq: int = 1
+    """Environment steps between gradient phases."""
+    gradient_steps: int = 1
+    """Gradient steps per phase."""
+    policy_delay: int = 2
+    """TD3 actor-update delay (DDPG uses 1)."""
+    manifold_penalty: float = 0.0
+    """λ in λ·||Enc(Dec(z')) − z'||² on the actor loss."""
+    spectral_penalty: float = 0.0
+    """μ in μ·||A_t||_F² on the actor loss (pins rho(I+A) near 1 by construction)."""
+    free_penalty: float = 0.0
+    """ν in ν·||A_t (I - ẑẑᵀ)||_F²: removes the part of A_t the policy does not use (salsa_ros.tools.sb3_salsa)."""
+    sac_log_std_init: float = -1.0
+    """SAC only: initial log std of the exploration Gaussian (pre-tanh)."""
+    eval_freq: int = 5000
+    """Steps between periodic evaluations (0: off)."""
+    eval_episodes: int = 10
+    """Episodes per periodic evaluation, seeds 1000, 1001, ... (disjoint from the final 0-99)."""
+    final_eval_seeds: int = 100
+    """Final evaluation on seeds 0 .. N-1."""
+    checkpoint_freq: int = 10000
+    """Steps between SB3 checkpoints (with replay buffer) for --resume."""
+    ship: str = "final"
+    """Which weights model.npz holds: final or best (by periodic evaluation)."""
+    out: str = ""
+    """Run directory (default runs/<env>_<algo>_s<seed>)."""
+    progress_bar: bool = True
+    """Show a tqdm progress bar."""
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TrainConfig":
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ValueError(f"unknown training config keys {unknown}; known: {sorted(names)}")
+        cfg = cls(**d)
+        if cfg.algo not in ("td3", "ddpg", "sac"):
+            raise ValueError(f"algo must be td3, ddpg or sac, got {cfg.algo!r}")
+        return cfg
+
+
+AE_FIELDS = ("latent_dim", "encoder", "decoder", "ae_steps", "ae_batch_size", "ae_lr", "min_latent_norm",
+             "centre_latent", "reset_action", "actor", "critic", "seed", "env_id", "env_kwargs", "algo")
+"""Fields fixed by the first run of a run directory (a resume cannot change them)."""
+
+
+# --------------------------------------------------------------------------- seeding / envs
+def legacy_module_names() -> None:
+    """Let pickles that name the flat layout's modules (salsa_ros.sb3_salsa, salsa_ros.model) load.
+
+    SB3 checkpoints pickle the policy class by its module path; those written before the package was
+    grouped into runtime/, tools/ and ros/ name ``salsa_ros.sb3_salsa``. Only ``--resume`` reads them.
+    """
+    import sys
+
+    from salsa_ros.tools import model, sb3_salsa
+    sys.modules.setdefault("salsa_ros.sb3_salsa", sb3_salsa)
+    sys.modules.setdefault("salsa_ros.model", model)
+
+
+def seed_everything(seed: int, env=None) -> None:
+    """Seed random, numpy, torch and, given ``env``, its reset and action space: the one seed function."""
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+    if env is not None:
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+
+
+def make_raw_env(env_id: str, env_kwargs: dict | None = None):
+    try:
+        from salsa_ros.tools.envs import make_env
+    except ImportError:  # pragma: no cover
+        import gymnasium as gym
+        return gym.make(env_id, **(env_kwargs or {}))
+    return make_env(env_id, **(env_kwargs or {}))
+
+
+def make_wrapped_env(cfg: TrainConfig, reset_action, monitor_path: str | None = None, append: bool = False):
+    from stable_baselines3.common.monitor import Monitor
+    from salsa_ros.tools.sb3_salsa import PrevActionWrapper
+    env = PrevActionWrapper(make_raw_env(cfg.env_id, cfg.env_kwargs), reset_action)
+    return Monitor(env, monitor_path, override_existing=not append) if monitor_path else env
+
+
+def salsa_config_for(cfg: TrainConfig, env) -> SalsaConfig:
+    ob, ac = env.observation_space, env.action_space
+    low, high = ac.low.astype(float).tolist(), ac.high.astype(float).tolist()
+    reset = list(cfg.reset_action) if cfg.reset_action else [(a + b) / 2 for a, b in zip(low, high)]
+    return SalsaConfig(obs_dim=int(np.prod(ob.shape)), action_dim=int(np.prod(ac.shape)),
+                       latent_dim=int(cfg.latent_dim), action_low=low, action_high=high,
+                       encoder_hidden=list(cfg.encoder), decoder_hidden=list(cfg.decoder),
+                       dynamics_hidden=list(cfg.actor), reset_action=[float(x) for x in reset])
+
+
+# --------------------------------------------------------------------------- stage 1
+def train_autoencoder(cfg: TrainConfig, scfg: SalsaConfig, log=print) -> tuple[SalsaNet, dict]:
+    torch.manual_seed(cfg.seed)
+    net = SalsaNet(scfg)
+    t0 = time.time()
+    if cfg.centre_latent:
+        from salsa_ros.tools.sb3_salsa import pretrain_autoencoder_centred
+        centre = net.to_unit(torch.tensor([(a + b) / 2 for a, b in zip(scfg.action_low, scfg.action_high)]))
+        pretrain_autoencoder_centred(net, steps=cfg.ae_steps, batch_size=cfg.ae_batch_size, lr=cfg.ae_lr,
+                                     seed=cfg.seed, centre_unit=centre)
+        from salsa_ros.tools.model import action_grid
+        with torch.no_grad():
+            g = torch.as_tensor(action_grid(scfg.action_dim), dtype=torch.float32)
+            err = ((net.reconstruct(g) - g) ** 2)
+        stats = {"recon_mse": float(err.mean()), "recon_max_mse": float(err.mean(-1).max()),
+                 "zero_latent": check_zero_latent(net)._asdict(),
+                 "enc_centre_norm": float(net.encode(centre.reshape(1, -1)).norm())}
+    else:
+        stats = pretrain_autoencoder(net, steps=cfg.ae_steps, batch_size=cfg.ae_batch_size, lr=cfg.ae_lr,
+                                     seed=cfg.seed, min_latent_norm=cfg.min_latent_norm)
+    stats["zero_latent"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v)
+                            for k, v in stats["zero_latent"].items()}
+    stats["wall_s"] = time.time() - t0
+    log(f"[ae] grid MSE {stats['recon_mse']:.2e} (max {stats['recon_max_mse']:.2e}), "
+        f"min ||Enc(u)|| {stats['zero_latent']['min_norm']:.3f}, ||Enc(reset)|| "
+        f"{stats['zero_latent']['enc_reset_norm']:.3f}, {stats['wall_s']:.0f} s")
+    return net, stats
+
+
+# --------------------------------------------------------------------------- stage 2
+def build_algo(cfg: TrainConfig, env, scfg: SalsaConfig, ae_net: SalsaNet | None):
+    from stable_baselines3.common.noise import NormalActionNoise
+    from salsa_ros.tools import sb3_salsa as S
+    m = scfg.action_dim
+    common = dict(learning_rate=cfg.learning_rate, buffer_size=cfg.buffer_size,
+                  learning_starts=cfg.learning_starts, batch_size=cfg.batch_size, gamma=cfg.gamma,
+                  tau=cfg.tau, train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
+                  seed=cfg.seed, verbose=0, device="cpu", manifold_penalty=cfg.manifold_penalty,
+                  spectral_penalty=cfg.spectral_penalty, free_penalty=cfg.free_penalty)
+    pk = dict(net_arch=dict(pi=[], qf=list(cfg.critic)), salsa_config=scfg.to_dict())
+    if cfg.algo == "sac":
+        pk["log_std_init"] = cfg.sac_log_std_init
+        model = S.SalsaSAC(S.SalsaSACPolicy, env, policy_kwargs=pk, **common)
+    else:
+        noise = NormalActionNoise(np.zeros(m), cfg.action_noise * np.ones(m)) if cfg.action_noise > 0 else None
+        if cfg.algo == "td3":
+            model = S.SalsaTD3(S.SalsaTD3Policy, env, policy_kwargs=pk, action_noise=noise,
+                               policy_delay=cfg.policy_delay, **common)
+        else:
+            model = S.SalsaDDPG(S.SalsaTD3Policy, env, policy_kwargs=pk, action_noise=noise, **common)
+    if ae_net is not None:
+        S.install_autoencoder(model, ae_net)
+    return model
+
+
+def algo_class(algo: str):
+    from salsa_ros.tools import sb3_salsa as S
+    return {"td3": S.SalsaTD3, "ddpg": S.SalsaDDPG, "sac": S.SalsaSAC}[algo]
+
+
+def quick_eval(model, cfg: TrainConfig, reset_action, seeds) -> list[float]:
+    """Deterministic returns of an SB3 SALSA model on the given seeds (training-time check only)."""
+    env = make_wrapped_env(cfg, reset_action)
+    out = []
+    for s in seeds:
+        obs, _ = env.reset(seed=int(s))
+        done, ret = False, 0.0
+        while not done:
+            a, _ = model.predict(obs, deterministic=True)
+            obs, r, term, trunc, _ = env.step(a)
+            ret += float(r)
+            done = term or trunc
+        out.append(ret)
+    env.close()
+    return out
+
+
+def final_evaluation(path: str, cfg: TrainConfig, seeds) -> dict:
+    """Evaluate a saved model file with salsa_ros.tools.evaluate (the project's evaluator)."""
+    from salsa_ros.tools.evaluate import evaluate_model
+    r = evaluate_model(path, cfg.env_id, list(seeds), env_kwargs=cfg.env_kwargs or None)
+    returns = [float(x) for x in r["returns"]]
+    return {"seeds": [int(s) for s in seeds], "mean": float(np.mean(returns)), "std": float(np.std(returns)),
+            "min": float(np.min(returns)), "max": float(np.max(returns)), "returns": returns,
+            "evaluator": "salsa_ros.tools.evaluate.evaluate_model"}
+
+
+def make_callbacks(cfg: TrainConfig, run: Path, reset_action, scfg, state: dict):
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+    from salsa_ros.tools.sb3_salsa import export_salsa_net
+
+    class EvalAndBest(BaseCallback):
+        def _on_step(self) -> bool:
+            if cfg.eval_freq > 0 and self.num_timesteps % cfg.eval_freq == 0:
+                seeds = range(1000, 1000 + cfg.eval_episodes)
+                rets = quick_eval(self.model, cfg, reset_action, seeds)
+                mean = float(np.mean(rets))
+                self.logger.record("eval/mean_return", mean)
+                self.logger.record("eval/std_return", float(np.std(rets)))
+                if mean > state.get("best_mean", -np.inf):
+                    state.update(best_mean=mean, best_step=int(self.num_timesteps))
+                    save_model(run / "best.npz", export_salsa_net(self.model), cfg.env_id,
+                               provenance={"note": "intermediate best", "step": int(self.num_timesteps),
+                                           "eval_seeds_1000": mean})
+                print(f"[eval] step {self.num_timesteps}: {mean:.1f} ± {np.std(rets):.1f} "
+                      f"(best {state['best_mean']:.1f} @ {state['best_step']})", flush=True)
+            return True
+
+    class TqdmBar(BaseCallback):
+        def _on_training_start(self):
+            from tqdm import tqdm
+            self.bar = tqdm(total=self.locals["total_timesteps"] - self.model.num_timesteps,
+                            dynamic_ncols=True, mininterval=5.0)
+
+        def _on_step(self):
+            self.bar.update(1)
+            return True
+
+        def _on_training_end(self):
+            self.bar.close()
+
+    cbs = [EvalAndBest(), CheckpointCallback(cfg.checkpoint_freq, str(run / "checkpoints"), name_prefix="sb3",
+                                             save_replay_buffer=True)]
+    if cfg.progress_bar:
+        cbs.append(TqdmBar())
+    return CallbackList(cbs)
+
+
+def latest_checkpoint(run: Path):
+    ck = sorted((run / "checkpoints").glob("sb3_*_steps.zip"), key=lambda p: int(p.stem.split("_")[1]))
+    return ck[-1] if ck else None
+
+
+def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) -> dict:
+    """Run both stages; returns the provenance written to the model file."""
+    torch.set_num_threads(1)
+    from stable_baselines3.common.logger import configure
+    from salsa_ros.tools.sb3_salsa import export_salsa_net
+
+    run = Path(cfg.out or f"runs/{cfg.env_id.replace('/', '_')}_{cfg.algo}_s{cfg.seed}")
+    run.mkdir(parents=True, exist_ok=True)
+    if resume and (run / "config.yaml").exists():
+        # The autoencoder comes from the checkpoint: record the settings it was trained with.
+        first = yaml.safe_load((run / "config.yaml").read_text())
+        cfg = TrainConfig.from_dict({**asdict(cfg), **{k: first[k] for k in AE_FIELDS if k in first}})
+        (run / "config_resume.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
+    else:
+        (run / "config.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
+    with open(run / "commands.txt", "a") as f:
+        f.write(command + "\n")
+    commands = (run / "commands.txt").read_text().splitlines()
+    t0 = time.time()
+    probe = make_raw_env(cfg.env_id, cfg.env_kwargs)
+    scfg = salsa_config_for(cfg, probe)
+    probe.close()
+    reset_action = np.asarray(scfg.reset_action)
+
+    ck = latest_checkpoint(run) if resume else None
+    env = make_wrapped_env(cfg, reset_action, str(run / "monitor.csv"), append=ck is not None)
+    seed_everything(cfg.seed, env)
+    state: dict = {"best_mean": -np.inf, "best_step": -1}
+    if ck is not None:
+        ae_stats = json.loads((run / "ae.json").read_text())
+        from stable_baselines3.common.utils import ConstantSchedule
+        legacy_module_names()  # checkpoints written before the runtime/tools/ros layout name the old modules
+        # learning_rate may be changed on resume (fine-tuning at a lower rate).
+        model = algo_class(cfg.algo).load(str(ck), env=env, device="cpu", custom_objects={
+            "learning_rate": cfg.learning_rate, "lr_schedule": ConstantSchedule(cfg.learning_rate)})
+        rb = ck.with_name(ck.name.replace("sb3_", "sb3_replay_buffer_").replace(".zip", ".pkl"))
+        if rb.exists():
+            model.load_replay_buffer(str(rb))
+        if (run / "state.json").exists():
+            state.update(json.loads((run / "state.json").read_text()))
+        log(f"[resume] from {ck} at step {model.num_timesteps}")
+    else:
+        ae_net, ae_stats = train_autoencoder(cfg, scfg, log)
+        (run / "ae.json").write_text(json.dumps(ae_stats, indent=1))
+        model = build_algo(cfg, env, scfg, ae_net)
+    if ck is not None and (run / "progress.csv").exists():  # SB3's CSV logger truncates: keep the earlier part
+        (run / "progress.csv").rename(run / f"progress_until_{model.num_timesteps}.csv")
+    model.set_logger(configure(str(run), ["csv"]))
+    remaining = cfg.steps - model.num_timesteps
+    t1 = time.time()
+    if remaining > 0:
+        model.learn(remaining, callback=make_callbacks(cfg, run, reset_action, scfg, state),
+                    reset_num_timesteps=ck is None, log_interval=1)
+    train_wall = time.time() - t1 + float(state.get("train_wall_s", 0.0))  # summed over resumes
+    state["train_wall_s"] = train_wall
+    (run / "state.json").write_text(json.dumps({k: float(v) for k, v in state.items()}))
+    if cfg.ship == "best" and not (run / "best.npz").exists():
+        raise FileNotFoundError(f"ship=best but {run / 'best.npz'} does not exist (eval_freq 0?)")
+    model.save(str(run / "sb3_final.zip"))
+
+    net = export_salsa_net(model)
+    if cfg.ship == "best" and (run / "best.npz").exists():
+        from salsa_ros import load_model
+        from salsa_ros.tools.model import torch_net
+        net = torch_net(load_model(run / "best.npz")).float()  # load_model evaluates in float64; train in float32
+    zl = check_zero_latent(net)._asdict()
+    zl = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in zl.items()}
+    prov = {
+        "command": commands[0] if resume and ck is not None else command,
+        "resumed_with": commands[1:] if resume and ck is not None else [],
+        "algorithm": cfg.algo, "seed": cfg.seed, "steps": cfg.steps,
+        "shipped_weights": cfg.ship, "best_periodic_eval": state,
+        "hyperparameters": asdict(cfg), "ae_recon_mse": ae_stats["recon_mse"],
+        "ae_recon_max_mse": ae_stats["recon_max_mse"], "ae_wall_s": ae_stats.get("wall_s"),
+        "zero_latent": zl, "train_wall_s": train_wall, "torch_threads": 1,
+    }
+    save_model(run / "model.npz", net, cfg.env_id, provenance=dict(prov, evaluation=None))
+    t2 = time.time()
+    if cfg.final_eval_seeds > 0:
+        try:
+            ev = final_evaluation(str(run / "model.npz"), cfg, range(cfg.final_eval_seeds))
+        except ImportError:  # the project evaluator is missing: fall back to the SB3 loop
+            rets = quick_eval(model, cfg, reset_action, range(cfg.final_eval_seeds))
+            ev = {"seeds": list(range(cfg.final_eval_seeds)), "mean": float(np.mean(rets)),
+                  "std": float(np.std(rets)), "min": float(np.min(rets)), "max": float(np.max(rets)),
+                  "returns": rets, "evaluator": "salsa_ros.tools.train.quick_eval"}
+        ev["wall_s"] = time.time() - t2
+        prov["evaluation"] = ev
+        log(f"[eval] seeds 0-{cfg.final_eval_seeds - 1}: {ev['mean']:.1f} ± {ev['std']:.1f} "
+            f"(min {ev['min']:.1f})")
+    prov["wall_s"] = time.time() - t0 + float(state.get("wall_s_before", 0.0))  # summed over resumes
+    (run / "state.json").write_text(json.dumps({**{k: float(v) for k, v in state.items()},
+                                                "wall_s_before": prov["wall_s"]}))
+    mid = save_model(run / "model.npz", net, cfg.env_id, provenance=prov)
+    log(f"[done] {run / 'model.npz'} (model_id {mid}), wall {prov['wall_s']:.0f} s")
+    prov["model_id"] = mid
+    return prov
+
+
+# --------------------------------------------------------------------------- CLI
+def load_config(path: str | None, overrides: dict) -> TrainConfig:
+    d: dict = {}
+    if path:
+        d = yaml.safe_load(Path(path).read_text()) or {}
+    d.update({k: v for k, v in overrides.items() if v is not None})
+    return TrainConfig.from_dict(d)
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(prog="salsa-train", description=__doc__.split("\n\n")[0])
+    p.add_argument("--config", help="YAML training config (config/train/*.yaml)")
+    p.add_argument("--algo", choices=["td3", "ddpg", "sac"])
+    p.add_argument("--steps", type=int)
+    p.add_argument("--seed", type=int)
+    p.add_argument("--latent-dim", type=int, dest="latent_dim")
+    p.add_argument("--manifold-penalty", type=float, dest="manifold_penalty")
+    p.add_argument("--spectral-penalty", type=float, dest="spectral_penalty")
+    p.add_argument("--free-penalty", type=float, dest="free_penalty")
+    p.add_argument("--ae-steps", type=int, dest="ae_steps")
+    p.add_argument("--out")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=YAML",
+                   help="override any config field, e.g. --set centre_latent=true")
+    p.add_argument("--resume", action="store_true", help="continue from the run directory's latest checkpoint")
+    p.add_argument("--no-progress", action="store_true")
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    ov = {k: getattr(args, k) for k in ("algo", "steps", "seed", "latent_dim", "manifold_penalty",
+                                        "spectral_penalty", "free_penalty", "ae_steps", "out")}
+    for kv in args.set:
+        k, _, v = kv.partition("=")
+        ov[k.strip()] = yaml.safe_load(v)
+    if args.no_progress:
+        ov["progress_bar"] = False
+    cfg = load_config(args.config, ov)
+    argv_list = sys.argv[1:] if argv is None else list(argv)
+    command = "salsa-train " + shlex.join(argv_list)
+    train(cfg, command=command, resume=args.resume)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

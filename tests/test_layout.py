@@ -1,0 +1,55 @@
+"""The package's layout by lifecycle: runtime/ imports neither tools/ nor ros/ (nor torch, gymnasium, rclpy),
+and every entry point of setup.py resolves to a function."""
+import ast
+import importlib
+import re
+import subprocess
+import sys
+
+import pytest
+
+from ros_utils import REPO
+
+RUNTIME = sorted((REPO / "salsa_ros" / "runtime").rglob("*.py"))
+FORBIDDEN = ("salsa_ros.tools", "salsa_ros.ros", "torch", "gymnasium", "stable_baselines3", "rclpy")
+
+
+def _imports(path):
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                yield node.lineno, a.name
+        elif isinstance(node, ast.ImportFrom):
+            assert node.level == 0, f"{path}:{node.lineno}: relative import (the layout uses absolute ones)"
+            yield node.lineno, node.module or ""
+
+
+@pytest.mark.parametrize("path", RUNTIME, ids=lambda p: str(p.relative_to(REPO)))
+def test_runtime_module_imports_no_tools_ros_or_torch(path):
+    third = ("torch", "gymnasium", "stable_baselines3", "rclpy")
+    bad = [(ln, m) for ln, m in _imports(path) if m.split(".")[0] in third or m.startswith(FORBIDDEN[:2])]
+    # model_file reads legacy .pt files through torch, imported lazily, only when asked to
+    allowed = {("model_file.py", "torch")}
+    bad = [(ln, m) for ln, m in bad if (path.name, m) not in allowed]
+    assert not bad, f"{path.relative_to(REPO)} imports {bad}"
+
+
+def test_importing_the_whole_runtime_loads_no_torch_gym_or_ros():
+    mods = [".".join(p.relative_to(REPO).with_suffix("").parts).removesuffix(".__init__") for p in RUNTIME]
+    code = ("import sys\n" + "".join(f"import {m}\n" for m in mods) +
+            "bad = [m for m in sys.modules if m.split('.')[0] in ('torch', 'gymnasium', 'stable_baselines3', "
+            "'rclpy') or m.startswith(('salsa_ros.tools', 'salsa_ros.ros'))]\nprint(bad)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]", out.stdout
+
+
+def test_every_entry_point_resolves():
+    text = (REPO / "setup.py").read_text()
+    points = re.findall(r'"([\w-]+) = ([\w.]+):(\w+)"', text)
+    assert {n for n, _, _ in points} >= {"monitor", "managed_monitor", "sim", "controller", "salsa-train",
+                                         "salsa-eval", "salsa-distill", "salsa-benchmark", "salsa-analyze",
+                                         "salsa-convert-model"}
+    for name, mod, fn in points:
+        assert callable(getattr(importlib.import_module(mod), fn)), name
