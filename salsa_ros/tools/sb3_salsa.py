@@ -266,7 +266,8 @@ class SalsaSACActor(SACActor):
 
     def __init__(self, observation_space, action_space, net_arch, features_extractor, features_dim,
                  activation_fn=nn.ReLU, use_sde=False, log_std_init=-3.0, full_std=True,
-                 use_expln=False, clip_mean=2.0, normalize_images=True, salsa_config: dict | None = None):
+                 use_expln=False, clip_mean=2.0, normalize_images=True, salsa_config: dict | None = None,
+                 saturation_margin: float = EPS):
         if use_sde:
             raise ValueError("SalsaSACActor does not support gSDE")
         if salsa_config is None:
@@ -280,6 +281,10 @@ class SalsaSACActor(SACActor):
         cfg = self.salsa.config
         if features_dim != cfg.obs_dim + cfg.action_dim:
             raise ValueError(f"observation length {features_dim} != obs_dim + action_dim; use PrevActionWrapper")
+        # the mode is u (1 - margin): atanh's slope 1 / (1 - u^2) at a saturated u is what the margin bounds
+        self.saturation_margin = float(saturation_margin)
+        if not 0.0 < self.saturation_margin < 1.0:
+            raise ValueError(f"saturation_margin must be in (0, 1), got {saturation_margin!r}")
         self.log_std_head = nn.Linear(cfg.obs_dim, cfg.action_dim)
         nn.init.zeros_(self.log_std_head.weight)
         nn.init.constant_(self.log_std_head.bias, float(log_std_init))
@@ -287,7 +292,7 @@ class SalsaSACActor(SACActor):
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
-        data.update(salsa_config=self.salsa_config, net_arch=self.net_arch)
+        data.update(salsa_config=self.salsa_config, net_arch=self.net_arch, saturation_margin=self.saturation_margin)
         return data
 
     def forward_extras(self, obs):
@@ -297,7 +302,7 @@ class SalsaSACActor(SACActor):
 
     def get_action_dist_params(self, obs):
         s, u, A, z, z_next, raw = self.forward_extras(obs)
-        u = u * (1.0 - self.EPS)
+        u = u * (1.0 - self.saturation_margin)
         mean = 0.5 * (torch.log1p(u) - torch.log1p(-u))  # atanh
         log_std = self.log_std_head(s).clamp(-20.0, 2.0)
         return mean, log_std, {"A": A, "z_next": z_next, "raw": raw}
@@ -314,9 +319,23 @@ class SalsaSACActor(SACActor):
 
 
 class SalsaSACPolicy(_SalsaPolicyMixin, SACPolicy):
-    """SACPolicy with :class:`SalsaSACActor`. Extra kwarg: ``salsa_config``."""
+    """SACPolicy with :class:`SalsaSACActor`. Extra kwargs: ``salsa_config``, ``saturation_margin``."""
 
     actor_class = SalsaSACActor
+
+    def __init__(self, *args, saturation_margin: float = SalsaSACActor.EPS, **kwargs):
+        self.saturation_margin = float(saturation_margin)  # before super().__init__: _build runs inside it
+        super().__init__(*args, **kwargs)
+
+    def make_actor(self, features_extractor=None):
+        actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
+        return self.actor_class(**actor_kwargs, salsa_config=self.salsa_config,
+                                saturation_margin=self.saturation_margin).to(self.device)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(saturation_margin=self.saturation_margin)
+        return data
 
 
 class SalsaSAC(SAC):

@@ -97,6 +97,8 @@ class TrainConfig:
     """ν in ν·||A_t (I - ẑẑᵀ)||_F²: removes the part of A_t the policy does not use (salsa_ros.tools.sb3_salsa)."""
     sac_log_std_init: float = -1.0
     """SAC only: initial log std of the exploration Gaussian (pre-tanh)."""
+    sac_saturation_margin: float = 1e-6
+    """SAC only: the mode is u (1 - margin) before atanh; a larger margin bounds atanh's slope at saturation."""
     eval_freq: int = 5000
     """Steps between periodic evaluations (0: off)."""
     eval_episodes: int = 10
@@ -221,6 +223,7 @@ def build_algo(cfg: TrainConfig, env, scfg: SalsaConfig, ae_net: SalsaNet | None
     pk = dict(net_arch=dict(pi=[], qf=list(cfg.critic)), salsa_config=scfg.to_dict())
     if cfg.algo == "sac":
         pk["log_std_init"] = cfg.sac_log_std_init
+        pk["saturation_margin"] = cfg.sac_saturation_margin
         model = S.SalsaSAC(S.SalsaSACPolicy, env, policy_kwargs=pk, **common)
     else:
         noise = NormalActionNoise(np.zeros(m), cfg.action_noise * np.ones(m)) if cfg.action_noise > 0 else None
