@@ -14,7 +14,7 @@
     # reliable here: with our own sim in lockstep every observation must arrive. The node's default,
     # best_effort, also accepts sensor-data (best-effort) publishers of other stacks.
     qos_reliability: reliable
-    qos_depth: 100             # deep: a burst is evaluated late rather than dropped
+    qos_depth: 1000            # deep: a burst (or a stall under load) is evaluated late rather than dropped
     detector: rho_persistence
     raise_threshold: 1.0
     clear_threshold: 0.98
@@ -35,7 +35,7 @@
     action_topic: salsa/action
     episode_topic: salsa/episode
     qos_reliability: reliable
-    qos_depth: 10
+    qos_depth: 1000            # deep writer history: a slow reliable reader (the monitor under load) catches up, loses nothing
 
 /**/sim:
   ros__parameters:
@@ -51,7 +51,7 @@
     action_topic: salsa/action
     reward_topic: salsa/reward
     episode_topic: salsa/episode
-    qos_depth: 10
+    qos_depth: 1000            # deep writer history: a slow reliable reader (the monitor under load) catches up, loses nothing
     fault_zero_action: ""
     fault_param_changes: ""
     fault_action_gain: [1.0]

@@ -16,7 +16,7 @@
     # reliable here: with our own sim in lockstep every observation must arrive. The node's default,
     # best_effort, also accepts sensor-data (best-effort) publishers of other stacks.
     qos_reliability: reliable
-    qos_depth: 100             # deep: a burst is evaluated late rather than dropped
+    qos_depth: 1000            # deep: a burst (or a stall under load) is evaluated late rather than dropped
     # Risk detector 'salsa', calibrated for pendulum_h3.npz (model ed564bf1119a) by
     # `salsa-benchmark early-warning --n-cal 300 --write-config` on calibration seeds only
     # (config/early_warning.yaml; results on disjoint test seeds in bench/results/early_warning.md).
@@ -45,7 +45,7 @@
     action_topic: salsa/action
     episode_topic: salsa/episode
     qos_reliability: reliable
-    qos_depth: 10
+    qos_depth: 1000            # deep writer history: a slow reliable reader (the monitor under load) catches up, loses nothing
 
 /**/sim:
   ros__parameters:
@@ -61,7 +61,7 @@
     action_topic: salsa/action
     reward_topic: salsa/reward
     episode_topic: salsa/episode
-    qos_depth: 10
+    qos_depth: 1000            # deep writer history: a slow reliable reader (the monitor under load) catches up, loses nothing
     # Faults (salsa_ros/tools/faults.py); steps within an episode.
     fault_zero_action: ""      # e.g. "120:160": control loss for steps [120, 160)
     fault_param_changes: ""    # e.g. "g=15.0@100, m=1.5@100"

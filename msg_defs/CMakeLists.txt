@@ -8,6 +8,8 @@ find_package(std_msgs REQUIRED)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/StabilityReport.msg"
   "msg/EpisodeEvent.msg"
+  "msg/Observation.msg"
+  "msg/Action.msg"
   DEPENDENCIES std_msgs
 )
 

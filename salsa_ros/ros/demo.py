@@ -26,7 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
+from salsa_ros.runtime.report_schema import SCALAR_COLUMNS, scalar_row
+
 REPO = Path(__file__).resolve().parents[2]
+REP = ("t", *SCALAR_COLUMNS)  # the columns of the recorded report rows
+C = {name: i for i, name in enumerate(REP)}
 SHIPPED = Path(__file__).resolve().parents[1] / "models" / "pendulum_h3.npz"
 PARAMS = REPO / "config" / "pendulum.yaml"
 
@@ -35,16 +39,17 @@ class Recorder:
     """Collects what the nodes publish (in this process's rclpy node)."""
 
     def __init__(self, node):
-        from salsa_msgs.msg import EpisodeEvent, StabilityReport
-        from std_msgs.msg import Float64, Float64MultiArray
+        from salsa_msgs.msg import Action, EpisodeEvent, Observation, StabilityReport
+        from std_msgs.msg import Float64
 
         from salsa_ros.runtime.monitor_core import parse_tag
         self.node, self.parse_tag = node, parse_tag
         self.t0 = time.monotonic()
         self.obs, self.act, self.rep, self.events, self.rewards = [], [], [], [], []
         q = 1000
-        node.create_subscription(Float64MultiArray, "/salsa/observation", self._on_obs, q)
-        node.create_subscription(Float64MultiArray, "/salsa/action", self._on_act, q)
+        # the shipped nodes talk stamped messages here (message_type: stamped)
+        node.create_subscription(Observation, "/salsa/observation", self._on_obs, q)
+        node.create_subscription(Action, "/salsa/action", self._on_act, q)
         node.create_subscription(StabilityReport, "/salsa/report", self._on_rep, q)
         node.create_subscription(EpisodeEvent, "/salsa/episode", self._on_event, q)
         node.create_subscription(Float64, "/salsa/reward", lambda m: self.rewards.append((self._t(), m.data)), q)
@@ -53,8 +58,7 @@ class Recorder:
         return time.monotonic() - self.t0
 
     def _tag(self, msg):
-        tag = self.parse_tag(msg.layout.dim[0].label) if len(msg.layout.dim) else None
-        return tag if tag is not None else (-1, -1)
+        return int(msg.episode), int(msg.step)
 
     def _on_obs(self, m):
         self.obs.append((self._t(), *self._tag(m), *m.data))
@@ -63,9 +67,7 @@ class Recorder:
         self.act.append((self._t(), *self._tag(m), *m.data))
 
     def _on_rep(self, m):
-        self.rep.append((self._t(), m.seq, m.spectral_radius, m.spectral_radius_a, m.max_imag, float(m.at_risk),
-                         m.risk_level, m.kreiss, m.action_spectral_radius, m.manifold_gap,
-                         m.action_residual_norm, m.compute_time_us, m.episode, m.step))
+        self.rep.append((self._t(), *scalar_row(m)))  # columns: "t" + the schema's SCALAR_COLUMNS
 
     def _on_event(self, m):
         self.events.append((self._t(), m.event, m.episode, m.step, m.episode_return, m.seed))
@@ -79,11 +81,8 @@ class Recorder:
                                                                      [f"s{i}" for i in range(n_obs - 3)]),
                 "act": arr(self.act, n_act), "act_columns": np.array(["t", "episode", "step"] +
                                                                      [f"a{i}" for i in range(n_act - 3)]),
-                "report": arr(self.rep, 14),
-                "report_columns": np.array(["t", "seq", "spectral_radius", "spectral_radius_a", "max_imag",
-                                            "at_risk", "risk_level", "kreiss", "action_spectral_radius",
-                                            "manifold_gap", "action_residual_norm", "compute_time_us",
-                                            "episode", "step"]),
+                "report": arr(self.rep, len(REP)),
+                "report_columns": np.array(REP),
                 "events": arr(self.events, 6),
                 "event_columns": np.array(["t", "event", "episode", "step", "episode_return", "seed"]),
                 "reward": arr(self.rewards, 2)}
@@ -92,7 +91,8 @@ class Recorder:
 def status_line(rec: Recorder, fault_ep: int, fault: tuple[int, int]) -> str:
     if not rec.rep:
         return "waiting for the first report ..."
-    t, seq, rho, rho_a, im, risk, level = rec.rep[-1][:7]
+    last = dict(zip(REP, rec.rep[-1]))
+    t, rho, im, level = last["t"], last["spectral_radius"], last["max_imag"], last["risk_level"]
     ep, step = (int(rec.obs[-1][1]), int(rec.obs[-1][2])) if rec.obs else (-1, -1)
     f = " FAULT: zero action" if ep == fault_ep and fault[0] <= step < fault[1] else ""
     flag = {0: "ok   ", 1: "warn ", 2: "ALARM"}.get(int(level), "?")
@@ -122,7 +122,7 @@ def alarm_summary(data: dict, fault_ep: int, fault: tuple[int, int], far: float 
         return ["demo: no reports to summarise"]
     rows = np.array(rows)
     where = {(int(r[1]), int(r[2])): i for i, r in enumerate(rows)}
-    idx = np.array([where.get((int(r[12]), int(r[13])), -1) for r in rep])
+    idx = np.array([where.get((int(r[C["episode"]]), int(r[C["step"]])), -1) for r in rep])
     ok = idx >= 0
     rep, idx = rep[ok], idx[ok]
     if not len(rep):
@@ -139,7 +139,7 @@ def alarm_summary(data: dict, fault_ep: int, fault: tuple[int, int], far: float 
             if run >= ARM_STEPS:
                 t_arm[e] = t
                 break
-    risk = rep[:, 5] > 0.5
+    risk = rep[:, C["at_risk"]] > 0.5
     new_ep = np.concatenate([[True], ep[1:] != ep[:-1]])
     onset = risk & (~np.concatenate([[False], risk[:-1]]) | new_ep)
     lines = []
@@ -184,12 +184,12 @@ def plot(data: dict, path: Path, fault_ep: int, fault: tuple[int, int]) -> None:
         ax[1].plot(obs[:, 0], obs[:, 5], lw=0.8, alpha=0.7, label="theta dot")
     ax[1].set_ylabel("state")
     if len(rep):
-        ax[2].plot(rep[:, 0], rep[:, 2], lw=0.8, label="rho(I + A_t)")
-        risk = rep[:, 5] > 0.5
+        ax[2].plot(rep[:, 0], rep[:, C["spectral_radius"]], lw=0.8, label="rho(I + A_t)")
+        risk = rep[:, C["at_risk"]] > 0.5
         if risk.any():
             ax[2].fill_between(rep[:, 0], 0, 1, where=risk, transform=ax[2].get_xaxis_transform(),
                                color="red", alpha=0.15, label="at_risk")
-        ax[3].plot(rep[:, 0], rep[:, 4], lw=0.8, color="tab:purple", label="max |Im lambda|")
+        ax[3].plot(rep[:, 0], rep[:, C["max_imag"]], lw=0.8, color="tab:purple", label="max |Im lambda|")
     ax[2].axhline(1.0, color="k", ls="--", lw=0.8, label="rho = 1")
     ax[2].set_ylabel("spectral radius")
     ax[3].set_ylabel("max |Im lambda|")
@@ -263,8 +263,9 @@ def main(argv=None) -> int:
     try:
         model = ["-p", f"model_file:={a.model.resolve()}"]
         bag = a.out / "monitor_bag"  # the monitor's own MCAP recording, analysed at the end
-        procs["monitor"] = start("monitor_node", *model, "-p", f"record_path:={bag.resolve()}")
-        procs["controller"] = start("controller_node", *model)
+        stamped = ["-p", "observation_type:=salsa_msgs/msg/Observation", "-p", "action_type:=salsa_msgs/msg/Action"]
+        procs["monitor"] = start("monitor_node", *model, *stamped, "-p", f"record_path:={bag.resolve()}")
+        procs["controller"] = start("controller_node", *model, "-p", "message_type:=stamped")
         print(f"demo: starting monitor and controller on {a.model.name} (ROS_DOMAIN_ID {a.domain}, loopback) ...")
         # the sim starts once controller and monitor listen, so no step goes unanswered
         while node.count_subscribers("/salsa/observation") < 3 and time.monotonic() < deadline:
@@ -272,7 +273,8 @@ def main(argv=None) -> int:
             for n, p in procs.items():
                 if p.poll() is not None:
                     raise RuntimeError(f"{n} exited with {p.returncode}; see {a.out / (n + '.log')}")
-        procs["sim"] = start("sim_node", "-p", f"mode:={a.mode}", "-p", f"rate_hz:={a.rate}",
+        procs["sim"] = start("sim_node", "-p", "message_type:=stamped", "-p", f"mode:={a.mode}",
+                             "-p", f"rate_hz:={a.rate}",
                              "-p", "wait_for_subscribers:=3",
                              "-p", f"max_episodes:={a.episodes}", "-p", f"seed:={a.seed}",
                              "-p", f"fault_zero_action:={fault[0]}:{fault[1]}",
@@ -328,8 +330,10 @@ def main(argv=None) -> int:
     plot(data, a.out / "demo_timeseries.png", a.fault_episode, fault)
     rep = data["report"]
     if len(rep):
-        print(f"demo: {len(rep)} reports; rho(I+A) median {np.median(rep[:, 2]):.4f}, max {rep[:, 2].max():.4f}; "
-              f"at_risk in {100 * rep[:, 5].mean():.1f}% of steps; mean compute {np.mean(rep[:, 11]):.0f} us")
+        rho = rep[:, C["spectral_radius"]]
+        print(f"demo: {len(rep)} reports; rho(I+A) median {np.median(rho):.4f}, max {rho.max():.4f}; "
+              f"at_risk in {100 * rep[:, C['at_risk']].mean():.1f}% of steps; "
+              f"mean compute {np.mean(rep[:, C['compute_time_us']]):.0f} us")
     try:
         import yaml
         far = yaml.safe_load((REPO / "config" / "early_warning.yaml").read_text()).get("far")

@@ -36,6 +36,8 @@ from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 
+from salsa_ros.runtime.report_schema import FIELDS as REPORT_SCHEMA
+
 __all__ = ["RunRecorder", "RunData", "RecordingError", "read_run", "list_topics", "MSG_DEFS",
            "TOPICS", "EPISODE_EVENTS", "typestore_with_salsa_msgs", "parse_index"]
 
@@ -228,17 +230,8 @@ _QOS_TAIL = {"deadline": {"sec": 9223372036, "nsec": 854775807},
              "liveliness_lease_duration": {"sec": 9223372036, "nsec": 854775807},
              "avoid_ros_namespace_conventions": False}
 
-# Report fields: name -> (kind, default). Kinds: f float, u uint, i int, b bool, s str, a float array.
-_REPORT_FIELDS: dict[str, tuple[str, Any]] = {
-    "seq": ("u", 0), "episode": ("i", -1), "step": ("i", -1), "spectral_radius": ("f", math.nan),
-    "spectral_radius_a": ("f", math.nan),
-    "eig_real": ("a", ()), "eig_imag": ("a", ()), "max_imag": ("f", math.nan), "regime": ("s", ""),
-    "kreiss": ("f", math.nan), "risk_level": ("u", 0), "at_risk": ("b", False), "detector": ("s", ""),
-    "risk_score": ("f", math.nan), "action_spectral_radius": ("f", math.nan),
-    "manifold_gap": ("f", math.nan), "predicted_action": ("a", ()), "action_residual": ("a", ()),
-    "action_residual_norm": ("f", math.nan), "compute_time_us": ("f", 0.0), "model_id": ("s", ""),
-    "bad_input_count": ("u", 0),
-}
+# Report fields: name -> (kind, default), from the one schema table (salsa_ros.runtime.report_schema).
+_REPORT_FIELDS: dict[str, tuple[str, Any]] = {f.name: (f.kind, f.default) for f in REPORT_SCHEMA}
 _REPORT_ALIASES = {"spectral_radius_A": "spectral_radius_a"}
 
 

@@ -107,11 +107,42 @@ def node_params(path, node: str) -> dict:
     return out
 
 
+MESSAGE_TYPES = ("multiarray", "stamped")
+"""The shipped nodes' observation/action types: std_msgs/Float64MultiArray with the step tag in
+layout.dim[0].label, or salsa_msgs/Observation and Action (std_msgs/Header, episode, step, data)."""
+
+
+def loop_types(kind: str):
+    """(observation class, action class) of ``message_type`` ``kind`` (multiarray | stamped)."""
+    if kind == "stamped":
+        from salsa_msgs.msg import Action, Observation
+        return Observation, Action
+    if kind == "multiarray":
+        from std_msgs.msg import Float64MultiArray
+        return Float64MultiArray, Float64MultiArray
+    raise StartupError(f"message_type must be one of {MESSAGE_TYPES}, got {kind!r}")
+
+
 def msg_tag(msg):
-    """(episode, step) from a Float64MultiArray's first dimension label, or None."""
+    """Return (episode, step) of an Observation/Action, or from a Float64MultiArray's step-tag label, or None."""
+    if hasattr(msg, "episode") and hasattr(msg, "header"):  # salsa_msgs/Observation, Action
+        return int(msg.episode), int(msg.step)
     from salsa_ros.runtime.monitor_core import parse_tag
     dims = msg.layout.dim
     return parse_tag(dims[0].label) if len(dims) else None
+
+
+def loop_message(cls, values, tag, stamp=None):
+    """Build an observation or action message of class ``cls`` holding ``values`` and the step tag ``tag``."""
+    if cls.__name__ == "Float64MultiArray":
+        from salsa_ros.runtime.monitor_core import make_tag
+        return fill_array(cls(), values, make_tag(*tag) if tag is not None else "")
+    m = cls()
+    m.data = as_array(values)
+    m.episode, m.step = (int(tag[0]), int(tag[1])) if tag is not None else (0, 0)
+    if stamp is not None:
+        m.header.stamp = stamp
+    return m
 
 
 def fill_array(msg, values, label: str = ""):

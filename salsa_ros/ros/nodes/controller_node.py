@@ -1,7 +1,8 @@
 """Controller node: a SALSA model (salsa_ros.load_model) acting on observations.
 
-Subscribes observations (Float64MultiArray), publishes actions
-(Float64MultiArray) with the observation's step tag copied onto them, and
+Subscribes observations (Float64MultiArray, or salsa_msgs/Observation with ``message_type:
+stamped``), publishes actions (Float64MultiArray, or salsa_msgs/Action) with the observation's
+step tag (and stamp) copied onto them, and
 keeps the previous executed action a_{t-1} (clipped to the action box) that
 the next step encodes. a_{t-1} goes back to the model's reset action at an
 episode reset: when the step tag names a new episode, or on a RESET event
@@ -13,10 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 from rclpy.node import Node
-from std_msgs.msg import Float64MultiArray
 
-from salsa_ros.ros.nodes import (declare_model_parameters, describe, fill_array, load_model_from_parameters, main_exit,
-                                 msg_tag, qos, qos_overrides, spin_main)
+from salsa_ros.ros.nodes import (declare_model_parameters, describe, load_model_from_parameters, loop_message,
+                                 loop_types, main_exit, msg_tag, qos, qos_overrides, spin_main)
 
 
 class ControllerNode(Node):
@@ -27,6 +27,8 @@ class ControllerNode(Node):
         P("observation_topic", "salsa/observation", describe("Subscribed observations.", read_only=True))
         P("action_topic", "salsa/action", describe("Published actions.", read_only=True))
         P("episode_topic", "salsa/episode", describe("Episode events; RESET resets a_{t-1}.", read_only=True))
+        P("message_type", "multiarray", describe("Observation/action messages: multiarray or stamped (see the sim).",
+                                                 read_only=True, additional_constraints="multiarray | stamped"))
         P("qos_reliability", "best_effort", describe("Observation subscription: best_effort (default: accepts "
                                                      "best-effort and reliable publishers) or reliable.",
                                                      additional_constraints="reliable | best_effort", read_only=True))
@@ -43,8 +45,9 @@ class ControllerNode(Node):
         from salsa_msgs.msg import EpisodeEvent
         q = lambda: qos("reliable", g("qos_depth"))  # noqa: E731 - fresh per endpoint: overrides apply in place
         ov = qos_overrides()
-        self.pub = self.create_publisher(Float64MultiArray, g("action_topic"), q(), qos_overriding_options=ov)
-        self.create_subscription(Float64MultiArray, g("observation_topic"), self._on_observation,
+        obs_cls, self._Act = loop_types(g("message_type"))
+        self.pub = self.create_publisher(self._Act, g("action_topic"), q(), qos_overriding_options=ov)
+        self.create_subscription(obs_cls, g("observation_topic"), self._on_observation,
                                  qos(g("qos_reliability"), g("qos_depth")), qos_overriding_options=ov)
         self.create_subscription(EpisodeEvent, g("episode_topic"), self._on_episode, q(), qos_overriding_options=ov)
         self.get_logger().info(f"controlling with model {self.model.model_id} ({self.model.metadata.get('env_id')})")
@@ -57,7 +60,7 @@ class ControllerNode(Node):
         if msg.event == msg.RESET and (self._episode is None or int(msg.episode) > self._episode):
             self._reset(int(msg.episode))
 
-    def _on_observation(self, msg: Float64MultiArray) -> None:
+    def _on_observation(self, msg) -> None:
         obs = np.asarray(msg.data, dtype=np.float64)
         if obs.size != self.model.obs_dim or not np.all(np.isfinite(obs)):
             self.rejected += 1
@@ -65,10 +68,10 @@ class ControllerNode(Node):
                                       f"finite); {self.rejected} so far", throttle_duration_sec=5.0)
             return
         tag = msg_tag(msg)
-        label = msg.layout.dim[0].label if len(msg.layout.dim) else ""
+        stamp = msg.header.stamp if hasattr(msg, "header") else None
         if tag is not None:
             if tag == self._last_tag:  # re-published: same answer, no second latent step
-                self.pub.publish(fill_array(Float64MultiArray(), self._last_action, label))
+                self.pub.publish(loop_message(self._Act, self._last_action, tag, stamp))
                 return
             if tag[0] != self._episode:  # a new episode (or a restarted sim)
                 self._reset(tag[0])
@@ -76,7 +79,7 @@ class ControllerNode(Node):
         action = self.fast.step(obs, self.prev).action   # clipped, environment units
         self.prev = action
         self._last_action = action
-        self.pub.publish(fill_array(Float64MultiArray(), action, label))
+        self.pub.publish(loop_message(self._Act, action, tag, stamp))
 
 
 def main(args=None) -> int:

@@ -20,7 +20,8 @@ import re
 from salsa_ros.ros.nodes import StartupError
 
 #: the message types offered by default (any importable type with numeric fields works)
-KNOWN_TYPES = ("std_msgs/msg/Float64MultiArray", "sensor_msgs/msg/JointState", "nav_msgs/msg/Odometry",
+KNOWN_TYPES = ("std_msgs/msg/Float64MultiArray", "salsa_msgs/msg/Observation", "salsa_msgs/msg/Action",
+               "sensor_msgs/msg/JointState", "nav_msgs/msg/Odometry",
                "geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped", "geometry_msgs/msg/PoseStamped",
                "geometry_msgs/msg/Wrench", "geometry_msgs/msg/WrenchStamped")
 
@@ -105,7 +106,8 @@ def make_extractor(type_name: str, paths):
     paths = [p for p in (paths or []) if p]
     if not paths:
         raise StartupError(f"no field paths given for {type_name}")
-    if type_name.endswith("Float64MultiArray") and paths == ["data"]:
+    if type_name.endswith(("Float64MultiArray", "salsa_msgs/msg/Observation", "salsa_msgs/msg/Action")) \
+            and paths == ["data"]:
         return cls, lambda msg: msg.data  # the common case: no copy here, the core validates the array
     getters = [_compile(cls, p) for p in paths]
 

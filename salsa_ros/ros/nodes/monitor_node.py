@@ -39,7 +39,8 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 
 from salsa_ros.runtime.monitor_core import (LEVEL_NAMES, WRONG_LENGTH, MonitorPipeline, Rejection, StabilityMonitor,
-                                            available_detectors)
+                                            available_detectors, make_tag)
+from salsa_ros.runtime.report_schema import FIELDS as REPORT_SCHEMA
 from salsa_ros.runtime.risk import RiskConfig
 from salsa_ros.ros.nodes.inputs import InputPathError
 from salsa_ros.ros.nodes import (StartupError, as_array, declare_model_parameters, describe, fill_array,
@@ -48,6 +49,9 @@ from salsa_ros.ros.nodes import (StartupError, as_array, declare_model_parameter
 
 #: poll period for Kreiss results while a report is held
 _FLUSH_PERIOD_S = 0.002
+
+#: (field, is an array) of salsa_msgs/StabilityReport, from the one schema table
+_REPORT_COPY = tuple((f.name, f.kind == "a") for f in REPORT_SCHEMA)
 
 #: parameters that change the risk detector / core at runtime
 _RUNTIME = ("raise_threshold", "clear_threshold", "raise_steps", "clear_steps", "kreiss_every",
@@ -171,8 +175,10 @@ class MonitorBase:
         from salsa_ros.ros.nodes.inputs import make_extractor
         obs_cls, self._obs_vec = make_extractor(g("observation_type"), g("observation_fields"))
         act_cls, self._act_vec = make_extractor(g("action_type"), g("action_fields"))
-        self._obs_tagged = obs_cls is Float64MultiArray  # step tags live in Float64MultiArray layouts
-        self._act_tagged = act_cls is Float64MultiArray
+        # step tags: in Float64MultiArray layouts, or the episode/step fields of salsa_msgs Observation/Action
+        tagged = ("Float64MultiArray", "Observation", "Action")
+        self._obs_tagged = obs_cls.__name__ in tagged
+        self._act_tagged = act_cls.__name__ in tagged
         self.create_subscription(obs_cls, g("observation_topic"), self._on_observation, in_qos(),
                                  qos_overriding_options=ov, event_callbacks=lost)
         self.create_subscription(act_cls, g("action_topic"), self._on_action, in_qos(),
@@ -328,7 +334,7 @@ class MonitorBase:
         except InputPathError as e:
             return self._rejected(self.core.reject("observation", WRONG_LENGTH, str(e)))
         tag = msg_tag(msg) if self._obs_tagged else None
-        r = self.pipeline.observation(vec, time.monotonic(), tag, (stamp, vec, self._label(msg)))
+        r = self.pipeline.observation(vec, time.monotonic(), tag, (stamp, vec, self._label(msg, tag)))
         if isinstance(r, Rejection):
             return self._rejected(r)
         if (self.pipeline.held or self.pipeline.waiting) and self._flush_timer.is_canceled():
@@ -359,9 +365,12 @@ class MonitorBase:
             self._flush_timer.cancel()
 
     @staticmethod
-    def _label(msg) -> str:
+    def _label(msg, tag=None) -> str:
+        """The step-tag label recorded with a vector: the multiarray's own, or made from the tag of a stamped type."""
         layout = getattr(msg, "layout", None)
-        return layout.dim[0].label if layout is not None and layout.dim else ""
+        if layout is not None:
+            return layout.dim[0].label if layout.dim else ""
+        return make_tag(*tag) if tag is not None else ""
 
     def _emit(self, r, context) -> None:
         """Publish the report of one evaluation (and record the step)."""
@@ -387,27 +396,9 @@ class MonitorBase:
     def _report_msg(self, r, stamp):
         m = self._report_msg_obj  # reused: publish() serialises it at once
         m.header.stamp = stamp
-        m.seq = r.seq
-        m.episode, m.step = r.episode, r.step
-        m.spectral_radius = r.spectral_radius
-        m.spectral_radius_a = r.spectral_radius_a
-        m.eig_real = as_array(r.eigenvalues.real)
-        m.eig_imag = as_array(r.eigenvalues.imag)
-        m.max_imag = r.max_imag
-        m.regime = r.regime
-        m.kreiss = r.kreiss
-        m.risk_level = r.risk_level
-        m.at_risk = r.at_risk
-        m.detector = r.detector
-        m.risk_score = r.risk_score
-        m.action_spectral_radius = r.action_spectral_radius
-        m.manifold_gap = r.manifold_gap
-        m.predicted_action = as_array(r.predicted_action)
-        m.action_residual = as_array(r.action_residual)
-        m.action_residual_norm = r.action_residual_norm
-        m.compute_time_us = r.compute_time_us
-        m.model_id = r.model_id
-        m.bad_input_count = r.bad_input_count
+        for name, is_array in _REPORT_COPY:  # every field of the schema table, from the Report's attribute
+            v = getattr(r, name)
+            setattr(m, name, as_array(v) if is_array else v)
         return m
 
     def _on_action(self, msg: Float64MultiArray) -> None:
@@ -419,7 +410,7 @@ class MonitorBase:
         except InputPathError as e:
             return self._rejected(self.core.reject("action", WRONG_LENGTH, str(e)))
         tag = msg_tag(msg) if self._act_tagged else None
-        r = self.pipeline.action(vec, time.monotonic(), tag, (vec, self._label(msg)))
+        r = self.pipeline.action(vec, time.monotonic(), tag, (vec, self._label(msg, tag)))
         if isinstance(r, Rejection):
             self._rejected(r)
 

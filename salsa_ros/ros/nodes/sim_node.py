@@ -1,9 +1,9 @@
 """Simulation node: any gymnasium environment on topics, with fault injection.
 
-Publishes observations (Float64MultiArray, first dimension labelled with the
-step tag ``salsa:<episode>:<step>``), rewards (Float64) and episode events
-(salsa_msgs/EpisodeEvent: RESET, TERMINATED, TRUNCATED with the return);
-subscribes to actions (Float64MultiArray).
+Publishes observations (``message_type`` multiarray: Float64MultiArray, first dimension labelled
+with the step tag ``salsa:<episode>:<step>``; stamped: salsa_msgs/Observation with header, episode
+and step), rewards (Float64) and episode events (salsa_msgs/EpisodeEvent: RESET, TERMINATED,
+TRUNCATED with the return); subscribes to actions (Float64MultiArray, or salsa_msgs/Action).
 
 Modes:
 
@@ -27,11 +27,12 @@ import numpy as np
 import rclpy
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from std_msgs.msg import Float64, Float64MultiArray
+from std_msgs.msg import Float64
 
 from salsa_ros.tools.faults import FaultInjector, FaultSchedule
 from salsa_ros.runtime.monitor_core import make_tag
-from salsa_ros.ros.nodes import StartupError, describe, fill_array, main_exit, msg_tag, qos, qos_overrides, spin_main
+from salsa_ros.ros.nodes import (StartupError, describe, loop_message, loop_types, main_exit, msg_tag, qos,
+                                 qos_overrides, spin_main)
 
 _FAULT_PARAMS = ("fault_zero_action", "fault_param_changes", "fault_action_gain", "fault_action_bias",
                  "fault_obs_noise_std", "fault_episodes")
@@ -86,6 +87,10 @@ class SimNode(Node):
         P("qos_depth", 10, describe("KEEP_LAST depth (reliable) of all topics. Episode events are also "
                                     "transient-local: a late subscriber asking for it gets the last qos_depth.",
                                     imin=1, imax=10000, read_only=True))
+        P("message_type", "multiarray",
+          describe("Observation/action messages: multiarray (std_msgs/Float64MultiArray, step tag in "
+                   "layout.dim[0].label) or stamped (salsa_msgs/Observation and Action: header, episode, step, "
+                   "data).", read_only=True, additional_constraints="multiarray | stamped"))
         P("publish_clock", False, describe("Publish the environment's time (steps x dt) on /clock "
                                            "(rosgraph_msgs/Clock), for nodes run with use_sim_time:=true.",
                                            read_only=True))
@@ -132,12 +137,13 @@ class SimNode(Node):
         self._Event = EpisodeEvent
         ov = qos_overrides()
         q = lambda: qos("reliable", g("qos_depth"))  # noqa: E731 - fresh per endpoint: overrides apply in place
-        self.pub_obs = self.create_publisher(Float64MultiArray, g("observation_topic"), q(), qos_overriding_options=ov)
+        self._Obs, act_cls = loop_types(g("message_type"))
+        self.pub_obs = self.create_publisher(self._Obs, g("observation_topic"), q(), qos_overriding_options=ov)
         self.pub_reward = self.create_publisher(Float64, g("reward_topic"), q(), qos_overriding_options=ov)
         self.pub_event = self.create_publisher(EpisodeEvent, g("episode_topic"),
                                                qos("reliable", g("qos_depth"), "transient_local"),
                                                qos_overriding_options=ov)
-        self.create_subscription(Float64MultiArray, g("action_topic"), self._on_action, q(), qos_overriding_options=ov)
+        self.create_subscription(act_cls, g("action_topic"), self._on_action, q(), qos_overriding_options=ov)
         base = self.env.unwrapped
         self.dt = float(getattr(base, "dt", None) or getattr(base, "tau", None) or 1.0 / g("rate_hz"))
         self.total_steps = 0
@@ -235,7 +241,7 @@ class SimNode(Node):
 
     def _publish_obs(self, obs) -> None:
         o = self.injector.observation(np.asarray(obs, dtype=np.float64).reshape(-1), self.step)
-        self._obs_msg = fill_array(Float64MultiArray(), o, make_tag(self.episode, self.step))
+        self._obs_msg = loop_message(self._Obs, o, (self.episode, self.step), self.get_clock().now().to_msg())
         self.pub_obs.publish(self._obs_msg)
         self._waiting_first = self.step == 0
         if self.recorder is not None:
@@ -283,7 +289,7 @@ class SimNode(Node):
             return None
         return a
 
-    def _on_action(self, msg: Float64MultiArray) -> None:
+    def _on_action(self, msg) -> None:
         if self.done or not self._started:
             return
         a = self._valid_action(msg)
