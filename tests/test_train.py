@@ -146,3 +146,21 @@ def test_resume_continues_from_checkpoint(tmp_path):
     prov = train(cfg2, resume=True, log=msgs.append)
     assert any("[resume]" in m and "400" in m for m in msgs)
     assert prov["steps"] == 600
+
+
+def test_resume_from_the_cli_keeps_the_runs_settings_and_reports_changes(tmp_path, capsys):
+    from pathlib import Path
+
+    import yaml
+
+    from salsa_ros.tools.train import main
+    cfg = _cfg(tmp_path, steps=400, checkpoint_freq=200, gamma=0.97)
+    train(cfg, log=lambda *_: None)
+    # `--resume --out RUN --steps N` without --config: the run's own config.yaml, gamma 0.97 kept
+    main(["--resume", "--out", cfg.out, "--steps", "600", "--no-progress"])
+    resumed = yaml.safe_load((Path(cfg.out) / "config_resume.yaml").read_text())
+    assert resumed["gamma"] == 0.97 and resumed["steps"] == 600
+    assert "settings differ" not in capsys.readouterr().out
+    # a changed setting is allowed but named
+    main(["--resume", "--out", cfg.out, "--steps", "800", "--set", "gamma=0.9", "--no-progress"])
+    assert "settings differ from the run's first segment: gamma 0.97 -> 0.9" in capsys.readouterr().out

@@ -327,6 +327,11 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
         # The autoencoder comes from the checkpoint: record the settings it was trained with.
         first = yaml.safe_load((run / "config.yaml").read_text())
         cfg = TrainConfig.from_dict({**asdict(cfg), **{k: first[k] for k in AE_FIELDS if k in first}})
+        changed = {k: (first[k], v) for k, v in asdict(cfg).items()
+                   if k in first and first[k] != v and k not in ("steps", "out", "progress_bar")}
+        if changed:  # allowed (e.g. a lower learning rate to fine-tune), but never silently
+            log("[resume] settings differ from the run's first segment: " +
+                ", ".join(f"{k} {a!r} -> {b!r}" for k, (a, b) in sorted(changed.items())))
         (run / "config_resume.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
     else:
         (run / "config.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
@@ -451,7 +456,12 @@ def main(argv=None) -> int:
         ov[k.strip()] = yaml.safe_load(v)
     if args.no_progress:
         ov["progress_bar"] = False
-    cfg = load_config(args.config, ov)
+    run_cfg = Path(args.out or "") / "config.yaml"
+    if args.resume and args.config is None and args.out and run_cfg.exists():
+        # `--resume --out RUN [--steps N]`: continue with the run's own settings, changing only what is given
+        cfg = load_config(str(run_cfg), ov)
+    else:
+        cfg = load_config(args.config, ov)
     argv_list = sys.argv[1:] if argv is None else list(argv)
     command = "salsa-train " + shlex.join(argv_list)
     train(cfg, command=command, resume=args.resume)
