@@ -31,6 +31,7 @@ def test_stamped_loop_pairs_every_observation_with_its_previous_action(ros_domai
     assert sim.wait(5) == 0, sim.output()
     # every observation evaluated, by the monitor's own count (this test's subscriber may miss a few
     # reports: a slow reliable reader loses samples the writer's KEEP_LAST history has overwritten)
+
     def vals():
         return {kv.key: kv.value for kv in diag[-1].status[0].values} if diag else {}
     assert h.spin_until(lambda: vals().get("observations_accepted") == "200", 10), vals()
