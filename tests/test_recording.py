@@ -298,3 +298,31 @@ def test_flush_if_due_writes_the_pending_chunk_after_the_period(tmp_path):
     assert r.obs.tolist() == [[1.0, 2.0, 3.0]]
     with pytest.raises(RecordingError, match="flush_period"):
         RunRecorder(tmp_path / "x.mcap", flush_period=-1)
+
+
+def test_sqlite3_bag_written_by_rosbags_reads_like_mcap(tmp_path):
+    """A rosbag2 sqlite3 bag (what `ros2 bag record` writes by default), written with rosbags' public Writer."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from salsa_ros.ros.recording import list_topics, read_run, typestore_with_salsa_msgs
+    ts = typestore_with_salsa_msgs()
+    F64A = ts.types["std_msgs/msg/Float64MultiArray"]
+    Layout, Dim = ts.types["std_msgs/msg/MultiArrayLayout"], ts.types["std_msgs/msg/MultiArrayDimension"]
+
+    def arr(v, label):
+        return F64A(layout=Layout(dim=[Dim(label=label, size=len(v), stride=len(v))], data_offset=0),
+                    data=np.asarray(v, dtype=np.float64))
+    obs = [[1.0, 0.0, 0.5], [0.9, 0.1, 0.4], [0.8, 0.2, 0.3]]
+    acts = [[0.5], [-0.25], [1.0]]
+    with Writer(tmp_path / "bag", version=9, storage_plugin=StoragePlugin.SQLITE3) as w:
+        co = w.add_connection("/salsa/observation", "std_msgs/msg/Float64MultiArray", typestore=ts)
+        ca = w.add_connection("/salsa/action", "std_msgs/msg/Float64MultiArray", typestore=ts)
+        for t, (o, a) in enumerate(zip(obs, acts)):
+            w.write(co, 1_000 + 10 * t, ts.serialize_cdr(arr(o, f"salsa:0:{t}"), "std_msgs/msg/Float64MultiArray"))
+            w.write(ca, 1_005 + 10 * t, ts.serialize_cdr(arr(a, f"salsa:0:{t}"), "std_msgs/msg/Float64MultiArray"))
+    assert list(Path(tmp_path / "bag").glob("*.db3"))
+    assert list_topics(tmp_path / "bag") == {"/salsa/observation": "std_msgs/msg/Float64MultiArray",
+                                             "/salsa/action": "std_msgs/msg/Float64MultiArray"}
+    r = read_run(tmp_path / "bag", report_topic=None, rho_topic=None, episode_topic=None)
+    assert r.obs.tolist() == obs and r.action.tolist() == acts
+    assert r.prev_action[1:].tolist() == acts[:-1] and r.step.tolist() == [0, 1, 2]

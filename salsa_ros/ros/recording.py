@@ -692,10 +692,33 @@ def _bag_files(path) -> list[Path]:
     if p.is_dir():
         files = sorted(p.glob("*.mcap"))
         if not files:
-            raise RecordingError(f"bag directory {p} holds no .mcap file "
-                                 f"(an sqlite3 bag? record with `ros2 bag record -s mcap`)")
+            raise RecordingError(f"bag directory {p} holds no .mcap or .db3 file")
         return files
     return [p]
+
+
+def _is_sqlite_bag(path) -> bool:
+    p = Path(path)
+    return p.is_dir() and not any(p.glob("*.mcap")) and any(p.glob("*.db3"))
+
+
+def _sqlite_reader(path):
+    """rosbags' AnyReader on an sqlite3 rosbag2 directory, with salsa_msgs types known."""
+    from rosbags.highlevel import AnyReader
+    try:
+        return AnyReader([Path(path)], default_typestore=typestore_with_salsa_msgs())
+    except Exception as e:  # noqa: BLE001 - rosbags raises several kinds for a broken bag
+        raise RecordingError(f"{path} is not a readable rosbag2 sqlite3 bag: {e}") from None
+
+
+def _iter_sqlite(path, topics):
+    with _sqlite_reader(path) as reader:
+        conns = [c for c in reader.connections if c.topic in set(topics)]
+        for conn, t, raw in reader.messages(connections=conns):
+            try:
+                yield conn.topic, int(t), reader.deserialize(raw, conn.msgtype)
+            except Exception as e:  # noqa: BLE001
+                raise RecordingError(f"cannot decode {conn.topic} in {path}: {type(e).__name__}: {e}") from None
 
 
 def list_topics(path) -> dict[str, str]:
@@ -703,6 +726,9 @@ def list_topics(path) -> dict[str, str]:
     from mcap.reader import make_reader
 
     out = {}
+    if _is_sqlite_bag(path):  # sqlite3 storage: through rosbags' public reader
+        with _sqlite_reader(path) as reader:
+            return {c.topic: c.msgtype for c in reader.connections}
     for f in _bag_files(path):
         if not _has_footer(f):  # no summary to read: the stream's channel records
             schemas, channels, _ = _stream_records(f)
@@ -792,6 +818,9 @@ def _iter(path, topics: Sequence[str]):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
+    if _is_sqlite_bag(path):
+        yield from _iter_sqlite(path, topics)
+        return
     for f in _bag_files(path):
         if not _has_footer(f):
             yield from _recover(f, topics)
