@@ -326,3 +326,15 @@ def test_sqlite3_bag_written_by_rosbags_reads_like_mcap(tmp_path):
     r = read_run(tmp_path / "bag", report_topic=None, rho_topic=None, episode_topic=None)
     assert r.obs.tolist() == obs and r.action.tolist() == acts
     assert r.prev_action[1:].tolist() == acts[:-1] and r.step.tolist() == [0, 1, 2]
+
+
+def test_bag_metadata_offers_the_qos_the_nodes_publish(tmp_path):
+    import yaml
+    with RunRecorder(tmp_path / "bag", qos_depth=1000) as rec:
+        rec.observation(1, [1.0, 2.0, 3.0])
+        rec.episode_event(2, "reset", 0)
+    meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    q = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"][0]
+         for t in meta["topics_with_message_count"]}
+    assert q["/salsa/observation"]["reliability"] == "reliable" and q["/salsa/observation"]["depth"] == 1000
+    assert q["/salsa/episode"]["durability"] == "transient_local"

@@ -222,7 +222,9 @@ TOPICS: dict[str, str] = {
 EPISODE_EVENTS = {"reset": 0, "terminated": 1, "truncated": 2}
 
 # The QoS the nodes use (sensor data for streams, reliable for events), in metadata.yaml v9 form.
-_QOS_SENSOR = {"history": "keep_last", "depth": 5, "reliability": "best_effort", "durability": "volatile"}
+# What the shipped nodes publish (salsa_ros.ros.nodes): every topic reliable, KEEP_LAST qos_depth; the sim's
+# episode events transient-local. Written as each channel's offered QoS, so `ros2 bag play` offers the same
+# (a reliable publisher reaches reliable and best-effort subscribers alike).
 _QOS_RELIABLE = {"history": "keep_last", "depth": 10, "reliability": "reliable", "durability": "volatile"}
 _QOS_TAIL = {"deadline": {"sec": 9223372036, "nsec": 854775807},
              "lifespan": {"sec": 9223372036, "nsec": 854775807},
@@ -365,7 +367,8 @@ class RunRecorder:
     """
 
     def __init__(self, path, topics: Optional[Mapping[str, str]] = None, overwrite: bool = False,
-                 metadata: Optional[Mapping[str, str]] = None, compression: str = "zstd", flush_period: float = 1.0):
+                 metadata: Optional[Mapping[str, str]] = None, compression: str = "zstd", flush_period: float = 1.0,
+                 qos_depth: int = 10):
         from mcap.writer import CompressionType
         from mcap_ros2.writer import Writer
 
@@ -415,6 +418,7 @@ class RunRecorder:
         if not (float(flush_period) >= 0.0):
             raise RecordingError(f"flush_period must be >= 0 s, got {flush_period!r}")
         self.flush_period = float(flush_period)
+        self.qos_depth = int(qos_depth)  # the publishers' KEEP_LAST depth, recorded as their offered QoS
         self._last_flush = time.monotonic()
         self._unflushed = 0
         if metadata:
@@ -473,7 +477,7 @@ class RunRecorder:
         ids = getattr(self._writer, "_channel_ids", None)
         if inner is None or not isinstance(ids, dict):  # mcap_ros2 changed: fall back to a bare channel
             return
-        meta = {"offered_qos_profiles": _qos_yaml(typ)}
+        meta = {"offered_qos_profiles": _qos_yaml(typ, self.qos_depth)}
         h = _type_hashes().get(typ)
         if h:
             meta["topic_type_hash"] = h
@@ -561,7 +565,7 @@ class RunRecorder:
             if topic not in self._counts:
                 continue  # like ros2 bag: only topics that were recorded
             topics.append({"topic_metadata": {"name": topic, "type": typ, "serialization_format": "cdr",
-                                              "offered_qos_profiles": [_qos(typ)],
+                                              "offered_qos_profiles": [_qos(typ, self.qos_depth)],
                                               "type_description_hash": hashes.get(typ, "")},
                            "message_count": self._counts[topic]})
         info = {"rosbag2_bagfile_information": {
@@ -577,17 +581,18 @@ class RunRecorder:
         tmp.replace(self.bag_dir / "metadata.yaml")
 
 
-def _qos(typ: str) -> dict:
-    """Return the offered QoS of a topic of type ``typ``, in metadata.yaml (v9) form."""
-    q = dict(_QOS_RELIABLE if typ in ("salsa_msgs/msg/EpisodeEvent", "salsa_msgs/msg/StabilityReport")
-             else _QOS_SENSOR)
+def _qos(typ: str, depth: int = 10) -> dict:
+    """Return the offered QoS of a topic of type ``typ`` as the shipped nodes publish it (metadata.yaml v9 form)."""
+    q = dict(_QOS_RELIABLE, depth=int(depth))
+    if typ == "salsa_msgs/msg/EpisodeEvent":
+        q["durability"] = "transient_local"
     q.update(copy.deepcopy(_QOS_TAIL))
     return q
 
 
-def _qos_yaml(typ: str) -> str:
+def _qos_yaml(typ: str, depth: int = 10) -> str:
     import yaml
-    return yaml.dump([_qos(typ)], Dumper=_NoAliasDumper, sort_keys=False)
+    return yaml.dump([_qos(typ, depth)], Dumper=_NoAliasDumper, sort_keys=False)
 
 
 try:

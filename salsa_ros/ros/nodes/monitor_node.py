@@ -211,7 +211,7 @@ class MonitorBase:
                         ("spectral_radius", f"{pre}/spectral_radius"), ("report", f"{pre}/report"),
                         ("episode", g("episode_topic")))},
                     metadata={"model_id": model.model_id, "env_id": str(model.metadata.get("env_id")),
-                              "model_file": g("model_file")})
+                              "model_file": g("model_file")}, qos_depth=g("qos_depth"))
             except (RecordingError, OSError) as e:
                 raise StartupError(f"cannot record to {path}: {getattr(e, 'strerror', None) or e}") from None
             if str(path) != g("record_path"):

@@ -168,7 +168,8 @@ class SimNode(Node):
                 path,
                 topics={k: self.resolve_topic_name(g(f"{k}_topic")) for k in ("observation", "action", "episode")},
                 metadata={"env_id": g("env_id"), "env_kwargs": g("env_kwargs"), "seed": str(g("seed")),
-                          "dt": str(getattr(base, "dt", getattr(base, "tau", "")))})  # env seconds per step
+                          "dt": str(getattr(base, "dt", getattr(base, "tau", "")))},  # env seconds per step
+                qos_depth=g("qos_depth"))
         self._wait_for = g("wait_for_subscribers")
         self._started = False
         self._waiting_first = False
