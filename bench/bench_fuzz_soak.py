@@ -194,8 +194,8 @@ def soak(rate: float, duration: float, warmup: float, domain: int, out: Path) ->
             samples.append((round(now - t0, 1), round(rss, 1)))
             next_sample += 30.0
         nxt = t0 + (episode * 200 + step) / rate
-        while time.monotonic() < nxt:
-            h.executor.spin_once(timeout_sec=0)
+        while time.monotonic() < nxt:  # spin (diagnostics come in) without a busy loop at low rates
+            h.executor.spin_once(timeout_sec=max(0.0, min(0.002, nxt - time.monotonic() - 0.0005)))
     sent = episode * 200 + step
     vals = _settle(h, diag, "observations_accepted", sent, 30)
     rss1 = sum(_rss_mb(p) for p in _tree(mon.pid))
