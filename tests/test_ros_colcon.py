@@ -64,7 +64,7 @@ def test_ros2_run_equivalent_starts_installed_nodes(install, ros_domain, procs, 
     prefix, share = (Path(x) for x in r.stdout.split())
     assert prefix == install / "salsa_ros"
     assert (share / "package.xml").exists() and (share / "config" / "pendulum.yaml").exists()
-    exes = {name: prefix / "lib" / "salsa_ros" / name for name in ("monitor", "sim", "controller")}
+    exes = {name: prefix / "lib" / "salsa_ros" / name for name in ("monitor", "managed_monitor", "sim", "controller")}
     for name, exe in exes.items():
         assert exe.exists() and os.access(exe, os.X_OK), f"{name}: {exe} missing"
     # the installed package is what runs, not the source tree
