@@ -286,3 +286,20 @@ def test_lander_scenarios_apply_faults_and_label_failures(lander_model):
     f = D.FeatureExtractor(lander_model, env="lander", kreiss_every=0).batch(ep.obs, ep.prev_action)
     assert "state_descent" in f and f["state_state_score"].shape == ep.theta.shape
     assert {d.name for d in D.default_detectors(env="lander")} == set(D.DETECTORS)
+
+
+def test_sensor_delay_scenario_feeds_observations_d_steps_old_and_executes_the_command():
+    from salsa_ros import load_model
+    from salsa_ros.tools import ew_scenarios as S
+    model = load_model(Path(__file__).resolve().parents[1] / "salsa_ros" / "models" / "pendulum_h3.npz")
+    ep = S.simulate("pendulum_sensor_delay", model, np.arange(12))
+    checked = 0
+    for i in np.flatnonzero(ep.t_onset >= 0):
+        t0, d = int(ep.t_onset[i]), int(ep.fault_param[i])
+        assert 2 <= d <= 8
+        for t in range(t0, min(t0 + d, ep.obs.shape[1])):  # still from before the onset: the recorded ones
+            np.testing.assert_array_equal(ep.obs[i, t], ep.obs[i, t - d])
+            checked += 1
+        want = model.fast.step(ep.obs[i], ep.prev_action[i]).action  # no command/execution mismatch
+        np.testing.assert_allclose(ep.action[i], np.clip(want, -2.0, 2.0), atol=1e-12)
+    assert checked >= 10

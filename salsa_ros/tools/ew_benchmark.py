@@ -32,6 +32,9 @@ from salsa_ros.tools import ew_scenarios as S
 
 PENDULUM_SCENARIOS = ("pendulum_nominal", "pendulum_control_loss", "pendulum_gain_loss", "pendulum_bias",
                       "pendulum_delay", "pendulum_obs_noise", "pendulum_heavy", "pendulum_impulse")
+# Scenarios held out of calibration (the shipped config/early_warning.yaml never saw them); seeds follow
+# PENDULUM_SCENARIOS' numbering (index 8 on), bench/heldout_scenarios.py scores the shipped calibration on them.
+HELDOUT_SCENARIOS = ("pendulum_sensor_delay",)
 LANDER_SCENARIOS = ("lander_nominal", "lander_main_engine_cut", "lander_side_stuck", "lander_gravity")
 LUNAR_MODEL = "salsa_ros/models/lunarlander_hover_h4.npz"
 DEFAULT_MODEL = "salsa_ros/models/pendulum_h3.npz"
@@ -98,7 +101,12 @@ class Split:
 
 
 def _seeds(cfg: EWConfig, name: str, test: bool) -> np.ndarray:
-    i = PENDULUM_SCENARIOS.index(name) if name in PENDULUM_SCENARIOS else 10 + LANDER_SCENARIOS.index(name)
+    if name in PENDULUM_SCENARIOS:
+        i = PENDULUM_SCENARIOS.index(name)
+    elif name in HELDOUT_SCENARIOS:
+        i = len(PENDULUM_SCENARIOS) + HELDOUT_SCENARIOS.index(name)
+    else:
+        i = 10 + LANDER_SCENARIOS.index(name)
     base = cfg.seed_base + 100000 * i + (50000 if test else 0)
     return base + np.arange(cfg.n_test if test else cfg.n_cal)
 

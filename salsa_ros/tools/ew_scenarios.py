@@ -109,7 +109,7 @@ class Scenario:
     """Environment family ('pendulum')."""
     description: str
     fault: str
-    """none | control_loss | gain | bias | delay | obs_noise | impulse | heavy."""
+    """none | control_loss | gain | bias | delay | sensor_delay | obs_noise | impulse | heavy."""
     failure: str
     """The failure definition in words (the code is ``label_episodes``)."""
     window: str = "upright"
@@ -143,6 +143,9 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in [
              f"for {ARM_STEPS} steps) by step {HEAVY_BUDGET}; episodes that never settle by then are not "
              f"failures that happen at a time, so they are excluded and counted apart (never_settled)",
              window="swingup", g=15.0, m=1.1),
+    Scenario("pendulum_sensor_delay", "pendulum", "sensing delay: from onset the controller and the monitor see "
+             "the observation of d steps earlier, d ~ U{2..8} (the executed torque is the command: no "
+             "command/execution mismatch)", "sensor_delay", UPRIGHT_FAILURE),
 ]}
 
 
@@ -228,7 +231,7 @@ def simulate(scenario: Scenario | str, model, seeds, torque_noise: float = TORQU
         param = np.array([r.uniform(0.0, 0.6) for r in fault_rngs])
     elif sc.fault == "bias":
         param = np.array([r.uniform(0.5, 2.0) * r.choice([-1.0, 1.0]) for r in fault_rngs])
-    elif sc.fault == "delay":
+    elif sc.fault in ("delay", "sensor_delay"):
         param = np.array([float(r.integers(2, 9)) for r in fault_rngs])
     elif sc.fault == "impulse":
         param = np.array([r.uniform(0.5, 3.0) * r.choice([-1.0, 1.0]) for r in fault_rngs])
@@ -249,6 +252,7 @@ def simulate(scenario: Scenario | str, model, seeds, torque_noise: float = TORQU
     theta = np.empty((N, T))
     thdot = np.empty((N, T))
     cmd_hist = np.zeros((N, T, m_dim))
+    obs_hist = np.zeros((N, T, 3))
     prev = np.broadcast_to(fast.low * 0 + np.asarray(model.reset_action, float), (N, m_dim)).copy()
     run = np.zeros(N, dtype=np.int64)
     t_arm = np.full(N, -1)
@@ -277,6 +281,11 @@ def simulate(scenario: Scenario | str, model, seeds, torque_noise: float = TORQU
             thdot[:, t] = thd
             o_thd = thd + dist[:, t, 2]
         o = pendulum_obs(o_th, o_thd)
+        obs_hist[:, t] = o
+        if sc.fault == "sensor_delay":  # what reaches the controller (and the monitor) is d steps old
+            d = param.astype(np.int64)
+            late = np.clip(t - d, 0, None)
+            o = np.where(active[:, None], obs_hist[np.arange(N), late], o)
         cmd = fast.step(o, prev).action
         cmd_hist[:, t] = cmd
         a = cmd.copy()
