@@ -708,7 +708,7 @@ def _is_sqlite_bag(path) -> bool:
 
 
 def _sqlite_reader(path):
-    """rosbags' AnyReader on an sqlite3 rosbag2 directory, with salsa_msgs types known."""
+    """Open an sqlite3 rosbag2 directory with rosbags' AnyReader, salsa_msgs types known."""
     from rosbags.highlevel import AnyReader
     try:
         return AnyReader([Path(path)], default_typestore=typestore_with_salsa_msgs())

@@ -23,7 +23,7 @@ class Field(NamedTuple):
 
     @property
     def kind(self) -> str:
-        """f float, u unsigned int, i int, b bool, s string, a float array."""
+        """Return the kind letter: f float, u unsigned int, i int, b bool, s string, a float array."""
         return {"float64": "f", "uint64": "u", "uint8": "u", "int64": "i", "bool": "b", "string": "s",
                 "float64[]": "a"}[self.msg_type]
 

@@ -366,7 +366,7 @@ class MonitorBase:
 
     @staticmethod
     def _label(msg, tag=None) -> str:
-        """The step-tag label recorded with a vector: the multiarray's own, or made from the tag of a stamped type."""
+        """Return the step-tag label recorded with a vector: the multiarray's own, or one made from the tag."""
         layout = getattr(msg, "layout", None)
         if layout is not None:
             return layout.dim[0].label if layout.dim else ""

@@ -22,6 +22,7 @@ the node exits 0 after that many episodes.
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import rclpy
@@ -91,6 +92,9 @@ class SimNode(Node):
           describe("Observation/action messages: multiarray (std_msgs/Float64MultiArray, step tag in "
                    "layout.dim[0].label) or stamped (salsa_msgs/Observation and Action: header, episode, step, "
                    "data).", read_only=True, additional_constraints="multiarray | stamped"))
+        P("finish_timeout", 10.0, describe("After max_episodes: wait at most this long (s) for every reliable "
+                                           "subscriber to acknowledge the last messages before exiting.",
+                                           fmin=0.0, fmax=3600.0, read_only=True))
         P("publish_clock", False, describe("Publish the environment's time (steps x dt) on /clock "
                                            "(rosgraph_msgs/Clock), for nodes run with use_sim_time:=true.",
                                            read_only=True))
@@ -329,10 +333,21 @@ class SimNode(Node):
         super().destroy_node()
 
     def finish(self, executor) -> None:
-        """After max_episodes: let the last messages go out before exiting."""
-        end = self.get_clock().now().nanoseconds + 300_000_000
-        while rclpy.ok() and self.get_clock().now().nanoseconds < end:
-            executor.spin_once(timeout_sec=0.05)
+        """After max_episodes: exit once every reliable subscriber has acknowledged what was published.
+
+        A reliable sample still unacknowledged when the writer's process exits is lost to a slow reader
+        (measured: a loaded subscriber got 147 of 600 observations), so wait for the acks (at most
+        ``finish_timeout`` s), spinning so that late actions are still taken in.
+        """
+        from rclpy.duration import Duration
+        end = time.monotonic() + float(self.get_parameter("finish_timeout").value)
+        pubs = [self.pub_obs, self.pub_reward, self.pub_event]
+        while rclpy.ok() and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.02)
+            if all(p.wait_for_all_acked(Duration(seconds=0.0)) for p in pubs):
+                break
+        else:
+            self.get_logger().warning("exiting with messages not acknowledged by every subscriber")
         self.get_logger().info(f"done after {self.episode + 1} episodes")
 
 
