@@ -23,8 +23,9 @@
     # It is a logistic combination of two channels: stability (rho(I+A), rho(A), Im, action-Jacobian
     # radius, manifold gap) and command/execution mismatch (predicted vs executed action: an actuator
     # check), plus the predicted action change. Its score is in log-odds; 0.7148 alarms on 5% of
-    # nominal calibration episodes (test: 5.5% of episodes, 12 alarm onsets per hour of upright
-    # operation). Which channel carries which warning: docs/early_warning.md.
+    # nominal calibration episodes (test: 5.5% of episodes; measured live through this node on 400
+    # nominal test episodes: 10.7 alarm onsets per hour of upright operation, 95% CI [6.6, 16.4],
+    # BENCHMARKS.md). Which channel carries which warning: docs/early_warning.md.
     detector: salsa
     raise_threshold: 0.7148
     clear_threshold: 0.7148
