@@ -107,3 +107,63 @@ def test_signal_under_1khz_load_exits_0_with_bag_closed_and_worker_gone(ros_doma
     # what was evaluated is in the closed file (how much depends on the machine's load: 2000 were sent)
     assert 1 <= len(run.obs) <= 2000 and len(run.rho) == len(run.obs)
     print(f"{signal.Signals(sig).name}: exit 0 after {took:.2f} s")  # timed in bench/bench_fuzz_soak.py
+
+
+def _limit_file_size():
+    """In the child: files may not grow beyond 64 KiB (writes fail with EFBIG instead of killing it)."""
+    import resource
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (64 * 1024, 64 * 1024))
+
+
+def test_recording_that_fails_midway_stops_recording_and_monitoring_goes_on(ros_domain, harness_factory, tmp_path):
+    """A write error under way (the disk full, here a 64 KiB file-size limit on the process) is reported in
+    diagnostics and the log; evaluation and publishing go on; SIGINT still exits 0."""
+    import subprocess
+
+    from diagnostic_msgs.msg import DiagnosticArray
+    from salsa_msgs.msg import StabilityReport
+
+    from ros_utils import PY, child_env
+    h = harness_factory(ros_domain)
+    reps, diag = h.collect(StabilityReport, "/salsa/report"), h.collect(DiagnosticArray, "/diagnostics")
+    log = open(tmp_path / "monitor.log", "wb")
+    cmd = [PY, "-m", "salsa_ros.ros.nodes.monitor_node", "--ros-args", "--params-file", PARAMS,
+           "-p", f"record_path:={tmp_path / 'run.mcap'}", "-p", "diagnostics_rate:=5.0"]
+    mon = subprocess.Popen(cmd, env=child_env(ros_domain), cwd=REPO, stdout=log, stderr=subprocess.STDOUT,
+                           preexec_fn=_limit_file_size, start_new_session=True)
+    try:
+        obs = h.publisher(type(_msg()), "/salsa/observation", 1000)
+        act = h.publisher(type(_msg()), "/salsa/action", 1000)
+        assert h.wait_for_subscribers(obs, 1, 60) and h.wait_for_subscribers(act, 1, 30)
+        h.spin_for(0.5)
+
+        def stopped():
+            return any(kv.key == "recording_error" for d in diag for kv in d.status[0].values)
+        sent = 0
+        while not stopped() and sent < 40000:
+            _feed(h, obs, act, 500.0, 1.0, episode=sent // 500)
+            sent += 500
+        assert stopped(), "the recording never failed: the file-size limit did not bite"
+        d = next(d for d in diag if any(kv.key == "recording_error" for kv in d.status[0].values))
+        assert d.status[0].level[0] >= 1 and "recording stopped" in d.status[0].message
+        n = len(reps)
+        _feed(h, obs, act, 200.0, 1.0, episode=10 ** 6)
+        assert h.spin_until(lambda: len(reps) > n + 50, 20), "no reports after the recording failed"
+        assert mon.poll() is None
+        mon.send_signal(signal.SIGINT)
+        assert mon.wait(30) == 0
+    finally:
+        if mon.poll() is None:
+            mon.kill()
+        log.close()
+    out = (tmp_path / "monitor.log").read_text()
+    assert "recording stopped" in out and "monitoring goes on" in out and "Traceback" not in out
+
+
+def test_unusable_record_path_is_one_line_at_start(ros_domain, procs):
+    target = "/proc/salsa_no_such_dir/run.mcap"  # not creatable, for root too
+    p = procs(node_cmd("monitor_node", "--params-file", PARAMS, "-p", f"record_path:={target}"), ros_domain, "rp")
+    assert p.wait(60) == 1
+    lines = [x for x in p.output().splitlines() if x.strip()]
+    assert len(lines) == 1 and "cannot record to" in lines[0] and "Traceback" not in p.output(), p.output()
