@@ -49,6 +49,9 @@ def _tree(pid: int) -> list[int]:
     return out
 
 
+_STARTED: list = []  # monitor processes, killed on the way out whatever happens (an orphan would keep its domain)
+
+
 def _start(domain: int, *params: str, log: Path):
     from ros_utils import child_env
     cmd = [sys.executable, "-m", "salsa_ros.ros.nodes.monitor_node", "--ros-args", "--params-file", PARAMS,
@@ -56,6 +59,7 @@ def _start(domain: int, *params: str, log: Path):
     fh = open(log, "wb")
     p = subprocess.Popen(cmd, env=child_env(domain), cwd=REPO, stdout=fh, stderr=subprocess.STDOUT,
                          start_new_session=True)
+    _STARTED.append(p)
     end = time.monotonic() + 60
     while time.monotonic() < end and b"monitoring model" not in log.read_bytes():
         time.sleep(0.1)
@@ -225,6 +229,10 @@ def main(argv=None) -> int:
     for q in (f, s):
         q.add_argument("--out", default="bench/results", help="JSON result and logs go here")
     a = p.parse_args(argv)
+
+    def _terminate(signum, frame):  # SIGTERM: unwind, so the finally blocks stop the monitor process
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, _terminate)
     from ros_utils import DomainLease
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -237,6 +245,9 @@ def main(argv=None) -> int:
             res = soak(a.rate, a.duration, a.warmup, lease.domain_id, out)
             name = f"soak_{a.rate:g}hz.json"
     finally:
+        for proc in _STARTED:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
         lease.release()
     res.update(command="bench/bench_fuzz_soak.py " + " ".join(argv if argv is not None else sys.argv[1:]),
                date=time.strftime("%Y-%m-%dT%H:%M:%S%z"), machine=f"{os.cpu_count()} cores")
