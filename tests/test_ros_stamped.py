@@ -42,6 +42,8 @@ def test_stamped_loop_pairs_every_observation_with_its_previous_action(ros_domai
     stamps = {(m.episode, m.step): (m.header.stamp.sec, m.header.stamp.nanosec) for m in obs}
     assert all(stamps[k] == (m.header.stamp.sec, m.header.stamp.nanosec) for m in acts for k in [(m.episode, m.step)]
                if k in stamps)  # an action carries its observation's stamp
+    # every s_t was evaluated with the a_{t-1} of its own step, by the monitor's count ...
+    assert vals()["prev_action_mismatch"] == "0" and vals()["observations_missed"] == "0", vals()
     steps = [(r.episode, r.step) for r in reps]
     assert len(set(steps)) == len(steps) >= 150 and set(steps) <= {(0, t) for t in range(200)}
     checked = 0
@@ -55,6 +57,5 @@ def test_stamped_loop_pairs_every_observation_with_its_previous_action(ros_domai
         np.testing.assert_allclose(r.predicted_action, np.clip(want, model.action_low, model.action_high), atol=1e-9)
         assert r.spectral_radius == pytest.approx(float(np.abs(np.linalg.eigvals(np.eye(3) + A)).max()), abs=1e-9)
         checked += 1
-    assert checked >= 150
-    assert vals()["prev_action_mismatch"] == "0" and vals()["observations_missed"] == "0"
+    assert checked >= 150  # ... and by the predicted actions, recomputed here from the recorded actions
     assert mon.sigint(20) == 0 and ctl.sigint(20) == 0

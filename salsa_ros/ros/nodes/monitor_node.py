@@ -129,6 +129,10 @@ class MonitorBase:
                                        "0: off.", fmin=0.0, fmax=100.0, read_only=True))
         P("marker_frame_id", "salsa_eigenplane", describe("frame_id of the eigenvalue markers (x: Re, y: Im).",
                                                           read_only=True))
+        P("pair_timeout", 0.5, describe("Tagged inputs: how long an observation that arrived before its previous "
+                                        "step's action waits for it (s); the next observation ends the wait "
+                                        "too. Then it is evaluated with the latest action and counted as "
+                                        "prev_action_mismatch.", fmin=0.0, fmax=60.0, read_only=True))
         P("diagnostics_rate", 1.0, describe("/diagnostics publication rate, Hz.", fmin=0.01, fmax=100.0))
         P("stale_timeout", 2.0, describe("Seconds without an observation before diagnostics turn STALE.",
                                          fmin=0.01, fmax=3600.0))
@@ -224,7 +228,7 @@ class MonitorBase:
         # report when its Kreiss constant is back from the worker process (in order); held reports are
         # flushed by the next observation or by this timer, which runs only while something is held.
         self.pipeline = MonitorPipeline(self.core, on_fast=self._publish_fast, on_report=self._emit,
-                                        on_action=self._record_action)
+                                        on_action=self._record_action, pair_timeout=g("pair_timeout"))
         self._flush_timer = self.create_timer(_FLUSH_PERIOD_S, self._on_flush_timer, clock=self._steady)
         self._flush_timer.cancel()
         self._last_level = None
