@@ -7,7 +7,7 @@ import warnings
 
 import pytest
 
-from ros_utils import REPO, harness_factory, node_cmd, procs, ros_domain  # noqa: F401
+from ros_utils import REPO, harness_factory, node_cmd, procs, ros_domain, wait_until  # noqa: F401
 
 pytestmark = pytest.mark.ros
 
@@ -100,8 +100,14 @@ def test_signal_under_1khz_load_exits_0_with_bag_closed_and_worker_gone(ros_doma
     took = time.monotonic() - t0
     assert code == 0, (code, mon.output()[-2000:])
     assert "Traceback" not in mon.output()
-    assert not any(os.path.exists(f"/proc/{k}") and open(f"/proc/{k}/stat").read().split()[2] != "Z"
-                   for k in kids), "the Kreiss worker outlived the monitor"
+    def worker_alive():
+        try:
+            return any(os.path.exists(f"/proc/{k}") and open(f"/proc/{k}/stat").read().split()[2] != "Z"
+                       for k in kids)
+        except OSError:  # it went between the two reads
+            return False
+    # the worker exits when the monitor closes its stdin; under load that can trail the monitor by a moment
+    assert wait_until(lambda: not worker_alive(), 2.0), "the Kreiss worker outlived the monitor by 2 s"
     assert _has_footer(bag)  # closed, not recovered
     run = read_run(bag)
     # what was evaluated is in the closed file (how much depends on the machine's load: 2000 were sent)
