@@ -100,6 +100,7 @@ def test_signal_under_1khz_load_exits_0_with_bag_closed_and_worker_gone(ros_doma
     took = time.monotonic() - t0
     assert code == 0, (code, mon.output()[-2000:])
     assert "Traceback" not in mon.output()
+
     def worker_alive():
         try:
             return any(os.path.exists(f"/proc/{k}") and open(f"/proc/{k}/stat").read().split()[2] != "Z"
