@@ -245,3 +245,15 @@ def test_bad_plausible_range_fails_at_start_in_one_line(ros_domain, procs, ros_m
     assert p.wait(60) == 1
     assert "cannot start: observation_low/high need 3 values each" in p.output()
     assert "Traceback" not in p.output()
+
+
+def test_foreign_model_with_a_calibrated_detector_fails_at_start_in_one_line(ros_domain, procs, ros_model_path):
+    """The shipped calibration (config/early_warning.yaml) was made for pendulum_h3.npz: another model with
+    detector salsa is refused at start, in one line that names both model ids."""
+    from salsa_ros import load_model
+    p = procs(node_cmd("monitor_node", "-p", f"model_file:={ros_model_path}", "-p", "detector:=salsa"), ros_domain,
+              "foreign")
+    assert p.wait(60) == 1
+    lines = [x for x in p.output().splitlines() if x.strip()]
+    assert len(lines) == 1 and "cannot start" in lines[0] and "Traceback" not in p.output(), p.output()
+    assert load_model(ros_model_path).model_id in lines[0] and "ed564bf1119a" in lines[0], lines[0]

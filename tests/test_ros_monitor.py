@@ -298,3 +298,20 @@ def test_bad_model_file_fails_at_start_with_one_clear_line(case, model_path, tmp
     want = {"missing": "not found", "mismatched": "obs_dim=3, expected 5", "corrupt": "corrupt",
             "empty_param": "model_file is empty"}[case]
     assert want in lines[0], out
+
+
+def test_runtime_threshold_change_alters_the_risk_flag(rig):
+    """The same observations raise the flag only after raise_threshold is lowered below their rho at runtime."""
+    L, h = rig["levels"], rig["h"]
+
+    def run(n_before):
+        for k in range(3):  # raise_steps 3
+            rig["obs"].publish(_arr(L["mid"], (5, k)))
+        assert h.spin_until(lambda: len(rig["report"]) >= n_before + 3, 10)
+        return [r.at_risk for r in rig["report"][n_before:n_before + 3]]
+    assert run(0) == [False, False, False]  # mid is below the raise threshold (between mid and hi)
+    # one at a time (set_parameters is not atomic): clear first, so clear <= raise holds at every step
+    res = h.set_parameters("monitor", {"clear_threshold": L["clear"] - 0.02, "raise_threshold": L["clear"] - 0.01})
+    assert all(r.successful for r in res)
+    h.spin_for(0.2)
+    assert run(3) == [False, False, True]  # now above it: raised at the third consecutive step
