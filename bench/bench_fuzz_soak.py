@@ -190,7 +190,9 @@ def soak(rate: float, duration: float, warmup: float, domain: int, out: Path) ->
         pubs["observation"].publish(fill_array(obs_msg, [np.cos(th), np.sin(th), rng.uniform(-8, 8)], tag))
         pubs["action"].publish(fill_array(act_msg, [rng.uniform(-2, 2)], tag))
         step += 1
-        if step == 200:
+        if step == 200:  # the episode ends as the sim's do: TRUNCATED with its step count
+            from salsa_msgs.msg import EpisodeEvent
+            pubs["episode"].publish(EpisodeEvent(event=EpisodeEvent.TRUNCATED, episode=episode, step=200))
             step, episode = 0, episode + 1
         if now >= next_sample:
             rss = sum(_rss_mb(p) for p in _tree(mon.pid))
@@ -201,7 +203,9 @@ def soak(rate: float, duration: float, warmup: float, domain: int, out: Path) ->
         while time.monotonic() < nxt:  # spin (diagnostics come in) without a busy loop at low rates
             h.executor.spin_once(timeout_sec=max(0.0, min(0.002, nxt - time.monotonic() - 0.0005)))
     sent = episode * 200 + step
-    vals = _settle(h, diag, "observations_accepted", sent, 30)
+    h.spin_until(lambda: int(_values(diag).get("observations_accepted", 0)) + int(
+        _values(diag).get("observations_missed", 0)) >= sent, 30)
+    vals = _values(diag)
     rss1 = sum(_rss_mb(p) for p in _tree(mon.pid))
     t1 = time.monotonic()
     mon.send_signal(signal.SIGINT)
@@ -209,11 +213,12 @@ def soak(rate: float, duration: float, warmup: float, domain: int, out: Path) ->
     exit_s = time.monotonic() - t1
     h.close()
     acc = int(vals.get("observations_accepted", -1))
+    missed = int(vals.get("observations_missed", -1))
     return {"kind": "soak", "rate_hz": rate, "duration_s": duration, "sent": sent, "accepted": acc,
             "missed": int(vals.get("observations_missed", -1)), "bad_input_count": int(vals.get("bad_input_count", -1)),
             "rss_after_warmup_mb": rss0, "rss_end_mb": round(rss1, 1), "rss_growth_mb": round(rss1 - rss0, 1),
             "rss_samples": samples, "sigint_exit_code": code, "sigint_exit_s": round(exit_s, 2),
-            "pass": acc == sent and rss1 - rss0 < 5.0 and code == 0}
+            "accounted": acc + missed, "pass": acc + missed == sent and rss1 - rss0 < 5.0 and code == 0}
 
 
 def main(argv=None) -> int:

@@ -398,3 +398,19 @@ def test_status_reports_evaluation_rate(model):
         mon.on_observation([0.1, 0.2, 0.3], 0.1 * i)
     assert dict(mon.status(2.0).values)["evaluation_rate_hz"] == "5.0"
     assert dict(mon.status(3.0).values)["evaluation_rate_hz"] == "0.0"
+
+
+def test_episode_end_event_counts_the_lost_tail(model):
+    mon = StabilityMonitor(model, kreiss_every=0)
+    for step in range(5):
+        mon.on_observation([0.1, 0.2, 0.3], float(step), tag=(2, step))
+    assert mon.on_episode_event(2, 2, 9) is True  # truncated after 9 steps: observations 5..8 never came
+    assert mon.counts["observations_missed"] == 4
+    assert mon.on_episode_event(1, 2, 9) is True  # a repeated end event does not count them twice
+    assert mon.counts["observations_missed"] == 4
+    mon.on_episode_event(2, 7, 50)  # another episode's end: nothing of ours
+    assert mon.counts["observations_missed"] == 4
+    # the end event overtook the last observations on the way: 5 and 8 come after all, 6 and 7 stay missed
+    mon.on_observation([0.1, 0.2, 0.3], 5.0, tag=(2, 5))
+    mon.on_observation([0.1, 0.2, 0.3], 8.0, tag=(2, 8))
+    assert mon.counts["observations_missed"] == 2 and mon.counts["observations_accepted"] == 7

@@ -317,6 +317,7 @@ class StabilityMonitor:
         self._episode: Optional[int] = None
         self._last_obs_tag: Optional[tuple[int, int]] = None
         self._top_step: Optional[tuple[int, int]] = None  # the highest step tag seen in the current episode
+        self._tail: Optional[tuple[int, int, int]] = None  # (episode, first, last) steps counted missed at its end
         self.last_report: Optional[Report] = None
         self.last_residual = np.zeros(0)
         self.last_residual_norm = math.nan
@@ -459,6 +460,12 @@ class StabilityMonitor:
         if not (0 <= epi < MAX_EPISODE and 0 <= st < MAX_EPISODE):
             return self._reject("episode", BAD_EVENT, f"episode {epi} / step {st} out of bounds [0, 2^53)")
         if ev != EVENT_RESET:
+            top = self._top_step
+            if top is not None and top[0] == epi and st - 1 > top[1] and self._tail is None:
+                # the episode ended after `st` steps (observations 0 .. st-1): its tail has not come (yet: the
+                # event travels on another topic and may overtake the last observations; see on_observation)
+                self.counts["observations_missed"] += st - 1 - top[1]
+                self._tail = (epi, top[1] + 1, st - 1)
             return True
         return self.on_episode_reset(epi)
 
@@ -486,7 +493,7 @@ class StabilityMonitor:
         self._reset_prev()
         self.reset_counters()
         self._episode = None
-        self._last_obs_tag = self._top_step = None
+        self._last_obs_tag = self._top_step = self._tail = None
         self.last_report = None
         self.last_residual, self.last_residual_norm = np.zeros(0), math.nan
         self.last_obs_time = self.last_action_time = None
@@ -537,10 +544,14 @@ class StabilityMonitor:
                     # tail cannot be counted, its length is unknown); joining mid-episode at start is no loss
                     self.counts["observations_missed"] += tag[1]
                 self._episode = tag[0]
+                self._tail = None
                 self._reset_prev()
             else:
-                top = self._top_step
-                if top is not None and top[0] == tag[0]:
+                top, tail = self._top_step, self._tail
+                if tail is not None and tail[0] == tag[0] and tail[1] <= tag[1] <= tail[2]:
+                    # counted as missed by the episode's end event, which overtook it: it came after all
+                    self.counts["observations_missed"] = max(0, self.counts["observations_missed"] - 1)
+                elif top is not None and top[0] == tag[0]:
                     if tag[1] > top[1] + 1:  # steps that have not arrived (dropped on the way, or rejected)
                         self.counts["observations_missed"] += tag[1] - top[1] - 1
                     elif tag[1] < top[1]:  # one of them after all, late
