@@ -1,6 +1,6 @@
 """The learning curve of a salsa-train run directory (progress.csv): episode return and periodic evaluations.
 
-    .venv/bin/python bench/learning_curve.py runs/bipedal_h4_s1 docs/figures/bipedal_h4_learning_curve.png
+Usage: ``.venv/bin/python bench/learning_curve.py runs/bipedal_h4_s1 docs/figures/bipedal_h4_learning_curve.png``
 """
 from __future__ import annotations
 
