@@ -174,13 +174,17 @@ class _SalsaPolicyMixin:
         self.salsa_config = salsa_config  # before super().__init__: _build runs inside it
         super().__init__(*args, **kwargs)
 
+    def _salsa_actor_kwargs(self) -> dict[str, Any]:
+        """Return the actor's extra constructor kwargs (also saved with the policy, so load rebuilds it)."""
+        return {"salsa_config": self.salsa_config}
+
     def make_actor(self, features_extractor=None):
         actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
-        return self.actor_class(**actor_kwargs, salsa_config=self.salsa_config).to(self.device)
+        return self.actor_class(**actor_kwargs, **self._salsa_actor_kwargs()).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
-        data.update(salsa_config=self.salsa_config)
+        data.update(self._salsa_actor_kwargs())
         return data
 
 
@@ -327,15 +331,8 @@ class SalsaSACPolicy(_SalsaPolicyMixin, SACPolicy):
         self.saturation_margin = float(saturation_margin)  # before super().__init__: _build runs inside it
         super().__init__(*args, **kwargs)
 
-    def make_actor(self, features_extractor=None):
-        actor_kwargs = self._update_features_extractor(self.actor_kwargs, features_extractor)
-        return self.actor_class(**actor_kwargs, salsa_config=self.salsa_config,
-                                saturation_margin=self.saturation_margin).to(self.device)
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        data = super()._get_constructor_parameters()
-        data.update(saturation_margin=self.saturation_margin)
-        return data
+    def _salsa_actor_kwargs(self) -> dict[str, Any]:
+        return {**super()._salsa_actor_kwargs(), "saturation_margin": self.saturation_margin}
 
 
 class SalsaSAC(SAC):
