@@ -1,0 +1,62 @@
+"""The shipped LunarLander and BipedalWalker models run through the monitor core with their config files."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from salsa_ros import load_model
+from salsa_ros.ros.nodes import node_params
+from salsa_ros.runtime.monitor_core import Report, StabilityMonitor
+from salsa_ros.runtime.risk import RiskConfig
+
+REPO = Path(__file__).resolve().parents[1]
+# config -> (steps run, steps required, largest manifold gap at the last step, flag must stay down)
+CASES = {
+    "lunarlander.yaml": (1000, 51, 0.5, False),
+    # 300 of BipedalWalker's 1600 steps: the per-step checks, not the episode; rho(I+A) is 3.49-3.50 on
+    # nominal steps and the config's threshold 3.55, so the flag never rises
+    "bipedalwalker.yaml": (300, 300, np.inf, True),
+}
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_config_matches_the_model_and_the_env(name):
+    cfg = REPO / "config" / name
+    mon, sim = node_params(cfg, "monitor"), node_params(cfg, "sim")
+    m = load_model(REPO / mon["model_file"], expected_obs_dim=mon["expected_obs_dim"],
+                   expected_action_dim=mon["expected_action_dim"], expected_env_id=sim["env_id"])
+    assert node_params(cfg, "controller")["model_file"] == mon["model_file"]
+    assert len(sim["default_action"]) == m.action_dim == len(sim["fault_action_gain"])
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_shipped_model_through_the_monitor_core(name):
+    """One closed-loop episode (seed 7, fixed in advance) evaluated step by step with the config's
+    detector: every report's rho(I+A) equals numpy's eigenvalues of I + A from the file's arrays."""
+    from salsa_ros.tools.envs import make_env
+    max_steps, min_steps, gap_max, never_at_risk = CASES[name]
+    cfg = REPO / "config" / name
+    p = node_params(cfg, "monitor")
+    m = load_model(REPO / p["model_file"])
+    mon = StabilityMonitor(m, RiskConfig(p["raise_threshold"], p["clear_threshold"], p["raise_steps"],
+                                         p["clear_steps"]), kreiss_every=0, detector=p["detector"])
+    env = make_env(node_params(cfg, "sim")["env_id"])
+    obs, _ = env.reset(seed=7)
+    prev = m.reset_action.copy()
+    n, done = 0, False
+    while not done and n < max_steps:
+        r = mon.on_observation(obs, float(n), (0, n))
+        assert isinstance(r, Report), r
+        A = m.dynamics(obs)
+        want = np.abs(np.linalg.eigvals(np.eye(m.latent_dim) + A)).max()
+        assert r.spectral_radius == pytest.approx(want, abs=1e-9)
+        a = r.predicted_action
+        np.testing.assert_allclose(a, m.act(obs, prev), atol=1e-12)
+        mon.on_action(a, float(n), (0, n))
+        obs, _, term, trunc, _ = env.step(a.astype(np.float32))
+        done = term or trunc
+        prev, n = a, n + 1
+    assert n >= min_steps and mon.bad_input_count == 0 and mon.counts["prev_action_mismatch"] == 0
+    assert np.isfinite(r.manifold_gap) and r.manifold_gap < gap_max
+    if never_at_risk:
+        assert not mon.detector.at_risk
