@@ -31,6 +31,14 @@ def _diag_values(diag):
     return {kv.key: kv.value for kv in diag[-1].status[0].values}
 
 
+def _matched_publisher(h, topic):
+    """A reliable Float64MultiArray publisher on ``topic``, once the monitor's subscription has matched."""
+    pub = h.publisher(type(_vec([0.0])), topic, 100)
+    assert h.wait_for_subscribers(pub, 1, 30)
+    h.spin_for(0.5)
+    return pub
+
+
 OBS = [[0.3, -0.2, 0.5], [0.1, 0.9, -1.2], [-0.7, 0.4, 2.0]]
 
 
@@ -134,9 +142,7 @@ def test_model_file_swapped_at_runtime_or_refused_with_reason(ros_domain, procs,
     assert not res[0].successful and "missing.npz" in res[0].reason
     res = h.set_parameters("monitor", {"model_file": str(other)})
     assert res[0].successful, res[0].reason
-    obs = h.publisher(type(_vec([0.0])), "/salsa/observation", 100)
-    assert h.wait_for_subscribers(obs, 1, 30)
-    h.spin_for(0.5)
+    obs = _matched_publisher(h, "/salsa/observation")
     obs.publish(_vec(OBS[2]))
     assert h.spin_until(lambda: len(reps) == 1, 10)
     m = load_model(other)
@@ -152,9 +158,7 @@ def test_eigenvalue_markers_match_the_report(ros_domain, procs, harness_factory,
     h = harness_factory(ros_domain)
     reps = h.collect(StabilityReport, "/salsa/report")
     marks = h.collect(MarkerArray, "/salsa/eigenvalue_markers")
-    obs = h.publisher(type(_vec([0.0])), "/salsa/observation", 100)
-    assert h.wait_for_subscribers(obs, 1, 30)
-    h.spin_for(0.5)
+    obs = _matched_publisher(h, "/salsa/observation")
     obs.publish(_vec(OBS[1]))
     assert h.spin_until(lambda: len(reps) == 1 and len(marks) >= 1, 10)
     h.spin_for(0.3)
@@ -229,9 +233,7 @@ def test_plausible_range_from_parameters(ros_domain, procs, harness_factory, ros
     h = harness_factory(ros_domain)
     reps = h.collect(StabilityReport, "/salsa/report")
     diag = h.collect(DiagnosticArray, "/diagnostics")
-    obs = h.publisher(type(_vec([0.0])), "/salsa/observation", 100)
-    assert h.wait_for_subscribers(obs, 1, 30)
-    h.spin_for(0.5)
+    obs = _matched_publisher(h, "/salsa/observation")
     obs.publish(_vec([0.2, 0.3, 9.5]))  # |theta_dot| beyond 8: out of range
     obs.publish(_vec(OBS[0]))
     assert h.spin_until(lambda: len(reps) == 1, 10)
