@@ -45,6 +45,24 @@ def test_importing_the_whole_runtime_loads_no_torch_gym_or_ros():
     assert out.stdout.strip() == "[]", out.stdout
 
 
+def test_the_monitor_path_loads_no_scipy():
+    """Model loading and per-step evaluation with the shipped detector use numpy alone (lean-runtime issue).
+
+    scipy (26 MB, 0.24 s to import here) is for the Kreiss constant, Floquet and fitting: a worker
+    process or thread imports it, the monitor's own path must not.
+    """
+    code = ("import sys\nfrom salsa_ros import load_model\n"
+            "from salsa_ros.runtime.monitor_core import StabilityMonitor\n"
+            "m = load_model('salsa_ros/models/pendulum_h3.npz')\n"
+            "mon = StabilityMonitor(m, kreiss_every=0, detector='salsa')\n"
+            "r = mon.on_observation([1.0, 0.0, 0.0], 0.0)\nassert r.spectral_radius > 0, r\n"
+            "mon.on_action([0.1], 0.0)\nmon.on_observation([0.9, 0.1, 0.2], 0.05)\n"
+            "print(sorted({k.split('.')[0] for k in sys.modules} & {'scipy', 'torch'}))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]", out.stdout
+
+
 def test_every_entry_point_resolves():
     text = (REPO / "setup.py").read_text()
     points = re.findall(r'"([\w-]+) = ([\w.]+):(\w+)"', text)

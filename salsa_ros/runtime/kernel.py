@@ -24,7 +24,11 @@ import math
 from typing import NamedTuple, Optional
 
 import numpy as np
-from scipy.linalg.lapack import dgeev
+
+try:  # numpy's own LAPACK dgeev as a gufunc: no argument checks, and no scipy in the monitor process
+    from numpy.linalg._umath_linalg import eigvals as _eigvals_gufunc
+except ImportError:  # pragma: no cover - a numpy without the private module
+    _eigvals_gufunc = None
 
 Layers = list  # [(W^T (d_in, d_out), b (d_out,)), ...], float64
 
@@ -112,13 +116,20 @@ class KernelStep(NamedTuple):
 def _sorted_eigenvalues_one(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(eigenvalues by descending modulus, their moduli) of one real n x n matrix.
 
-    LAPACK's dgeev directly: np.linalg.eigvals spends most of its time on a 3x3 matrix in
-    argument checks and dispatch.
+    numpy's dgeev gufunc directly: np.linalg.eigvals spends most of its time on a 3x3 matrix in
+    argument checks and dispatch (9 us against 2). A failed solve comes back as NaN from the
+    gufunc; np.linalg.eigvals then repeats it and raises LinAlgError as before.
     """
-    wr, wi, _, _, info = dgeev(M, compute_vl=0, compute_vr=0, overwrite_a=0)
-    eig = wr + 1j * wi if info == 0 else np.linalg.eigvals(M)
+    if _eigvals_gufunc is None:
+        eig = np.linalg.eigvals(M)
+    else:
+        eig = _eigvals_gufunc(M, signature="d->D")  # an errstate context would cost 10 us here
     mod = np.abs(eig)
-    order = np.argsort(-mod, kind="stable")
+    total = mod.sum()
+    if total != total:  # NaN: LAPACK did not converge; np.linalg.eigvals raises LinAlgError
+        eig = np.linalg.eigvals(M)
+        mod = np.abs(eig)
+    order = (-mod).argsort(kind="stable")
     return eig[order], mod[order]
 
 
