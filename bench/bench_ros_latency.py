@@ -112,7 +112,8 @@ def stats(x_us) -> dict:
 QOS_DEPTH = 100  # set from --qos-depth
 
 
-def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, domain: int) -> dict:
+def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, domain: int,
+        kreiss_executor: str | None = None) -> dict:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -129,7 +130,8 @@ def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, d
     mon = subprocess.Popen([sys.executable, "-m", "salsa_ros.ros.nodes.monitor_node", "--ros-args",
                             "--params-file", str(REPO / "config" / "pendulum.yaml"),
                             "-p", f"model_file:={model}", "-p", f"executor:={executor}",
-                            "-p", f"qos_depth:={QOS_DEPTH}"], env=env, cwd=REPO,
+                            "-p", f"qos_depth:={QOS_DEPTH}"]
+                           + (["-p", f"kreiss_executor:={kreiss_executor}"] if kreiss_executor else []), env=env, cwd=REPO,
                            stdout=open(f"{logs}/monitor.log", "w"), stderr=subprocess.STDOUT)
     echo = subprocess.Popen([sys.executable, __file__, "--echo", "--executor", executor], env=env,
                             stdout=open(f"{logs}/echo.log", "w"), stderr=subprocess.STDOUT)
@@ -258,6 +260,8 @@ def main() -> None:
     ap.add_argument("--json", type=Path, help="also write the results here")
     ap.add_argument("--qos-depth", type=int, default=100,
                     help="the monitor's subscription depth (its default is 100; earlier runs used 10)")
+    ap.add_argument("--kreiss-executor", choices=["thread", "process"], default=None,
+                    help="override the monitor's kreiss_executor (default: the node's, as shipped)")
     a = ap.parse_args()
     global QOS_DEPTH
     QOS_DEPTH = a.qos_depth
@@ -268,7 +272,8 @@ def main() -> None:
     print(f"model: {what}\nmachine: {os.cpu_count()} CPUs, load average {os.getloadavg()}")
     out = {}
     for ex in (["single", "events"] if a.executor == "both" else [a.executor]):
-        r = run(ex, a.pings, a.duration, a.rate, model, a.domain)
+        r = run(ex, a.pings, a.duration, a.rate, model, a.domain, a.kreiss_executor)
+        r["kreiss_executor"] = a.kreiss_executor or "node default"
         out[ex] = r
         print(f"\nexecutor {ex} (monitor and echo); latency publish -> reply, us, {a.pings} round trips each")
         print(f"  {'':8s} {'median':>8s} {'p90':>8s} {'p99':>8s} {'max':>8s}")

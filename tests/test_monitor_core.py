@@ -225,9 +225,10 @@ def _pipeline_run(model, n, kreiss_every, **kw):
     return mon, pipe, obs, fast, done
 
 
-def test_pipeline_hands_out_every_report_in_order_with_the_workers_kreiss(model):
+@pytest.mark.parametrize("executor", ["process", "thread"])
+def test_pipeline_hands_out_every_report_in_order_with_the_workers_kreiss(model, executor):
     from salsa_ros.runtime.stability import kreiss_constant
-    mon, pipe, obs, fast, done = _pipeline_run(model, 40, 5, max_in_flight=100)
+    mon, pipe, obs, fast, done = _pipeline_run(model, 40, 5, max_in_flight=100, kreiss_executor=executor)
     # the caller never computes a Kreiss constant itself
     mon._kreiss = lambda A: (_ for _ in ()).throw(AssertionError("Kreiss computed in the caller"))
     prev = model.reset_action
@@ -247,8 +248,9 @@ def test_pipeline_hands_out_every_report_in_order_with_the_workers_kreiss(model)
     assert mon.counts["kreiss_computed"] == 8 and mon.counts["kreiss_skipped"] == 0
 
 
-def test_pipeline_without_a_worker_skips_instead_of_blocking(model):
-    mon, pipe, obs, fast, done = _pipeline_run(model, 12, 2)
+@pytest.mark.parametrize("executor", ["process", "thread"])
+def test_pipeline_without_a_worker_skips_instead_of_blocking(model, executor):
+    mon, pipe, obs, fast, done = _pipeline_run(model, 12, 2, kreiss_executor=executor)
     mon._kreiss = lambda A: (_ for _ in ()).throw(AssertionError("Kreiss computed in the caller"))
     pipe.worker.close()  # the worker is gone (as if it had died)
     for i, o in enumerate(obs):
@@ -257,6 +259,12 @@ def test_pipeline_without_a_worker_skips_instead_of_blocking(model):
     assert [ctx for _, ctx in done] == list(range(12))
     assert all(math.isnan(r.kreiss) for r, _ in done)
     assert mon.counts["kreiss_skipped"] == 6
+
+
+def test_pipeline_refuses_an_unknown_kreiss_executor(model):
+    from salsa_ros.runtime.monitor_core import MonitorPipeline
+    with pytest.raises(ValueError, match="kreiss_executor must be one of"):
+        MonitorPipeline(StabilityMonitor(model, kreiss_every=1), kreiss_executor="gpu")
 
 
 def test_pipeline_offline_computes_in_place(model):

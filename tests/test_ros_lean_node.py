@@ -1,4 +1,6 @@
 """The running monitor node (shipped configuration) has no torch in any of its processes, and reports."""
+from pathlib import Path
+
 import pytest
 
 from ros_utils import Harness, child_env, node_cmd, procs, ros_domain, wait_until  # noqa: F401
@@ -35,6 +37,39 @@ def test_shipped_monitor_runs_without_torch(procs, ros_domain):
             assert "torch" not in maps, f"process {pid} maps torch"
             assert "numpy" in maps  # the check reads the right thing
         assert reports[0].model_id and reports[0].spectral_radius > 0
+    finally:
+        h.close()
+
+
+def test_kreiss_thread_mode_is_one_process_with_kreiss_values(procs, ros_domain):
+    """kreiss_executor:=thread: no child process, and the reports still carry Kreiss constants of I + A_t."""
+    import numpy as np
+
+    from salsa_msgs.msg import StabilityReport
+    from salsa_ros import load_model
+    from salsa_ros.runtime.stability import kreiss_constant
+    from std_msgs.msg import Float64MultiArray
+    model = load_model(Path(__file__).resolve().parents[1] / "salsa_ros" / "models" / "pendulum_h3.npz")
+    mon = procs(node_cmd("monitor_node", "--params-file", "config/pendulum.yaml", "-p", "kreiss_executor:=thread",
+                         "-p", "kreiss_every:=2"), ros_domain, "monitor")
+    h = Harness(ros_domain)
+    try:
+        reports = h.collect(StabilityReport, "/salsa/report")
+        pub = h.publisher(Float64MultiArray, "/salsa/observation")
+        assert h.wait_for_subscribers(pub, 1, timeout=60), mon.output()
+        obs = [[np.cos(t), np.sin(t), 0.5 * t] for t in (0.1, 0.4, 0.9, 1.6)]
+        for o in obs:
+            n = len(reports)
+            pub.publish(Float64MultiArray(data=o))
+            assert h.spin_until(lambda: len(reports) > n, 30), mon.output()
+        assert _children(mon.pid) == []
+        assert "scipy" in _maps(mon.pid)  # the thread computes in this process
+        for i, r in enumerate(reports):
+            if i % 2 == 0:  # kreiss_every 2: evaluations 1, 3 carry one
+                M = np.eye(3) + model.fast.dynamics(np.asarray(obs[i]))
+                assert r.kreiss == pytest.approx(kreiss_constant(M), rel=1e-9), i
+            else:
+                assert np.isnan(r.kreiss), i
     finally:
         h.close()
 

@@ -884,6 +884,88 @@ class KreissWorker:
         self._proc = None
 
 
+class KreissThread:
+    """Kreiss constants computed in a thread of this process: the ``KreissWorker`` interface, one interpreter.
+
+    The process worker costs a second Python with numpy and scipy (about 50 MB RSS)
+    and half a second to start; a thread costs neither, but its Python loops share
+    the GIL with the caller (a 3 x 3 Kreiss constant is about 4 ms of mostly Python
+    on this machine), so the caller can wait up to one switch interval behind it.
+    Jobs run one at a time in submission order; ``results``, ``outstanding``,
+    ``alive`` and ``on_result`` mean what they mean for ``KreissWorker``. scipy is
+    imported by the thread, not at construction, so it does not delay the caller's start.
+    """
+
+    def __init__(self, on_result=None):
+        self.results: deque = deque()
+        self.on_result = on_result
+        self.outstanding = 0
+        self._next = 0
+        self._lock = threading.Lock()
+        self._wake = threading.Condition(self._lock)
+        self._jobs: deque = deque()
+        self._closing = False
+        self.alive = True
+        self._thread = threading.Thread(target=self._run, name="kreiss", daemon=True)
+        self._thread.start()
+
+    def submit(self, M: np.ndarray) -> Optional[int]:
+        """Queue I + A_t (any square float matrix, copied); the job id, or None if the thread is gone."""
+        if not self.alive:
+            return None
+        M = np.array(M, dtype=np.float64, order="C", copy=True)
+        with self._wake:
+            job = self._next
+            self._next += 1
+            self.outstanding += 1
+            self._jobs.append((job, M))
+            self._wake.notify()
+        return job
+
+    def _notify(self) -> None:
+        if self.on_result is not None:
+            try:
+                self.on_result()
+            except Exception:  # noqa: BLE001 - e.g. the callback after shutdown
+                pass
+
+    def _run(self) -> None:
+        try:
+            from salsa_ros.runtime.stability.kreiss import kreiss_constant
+        except Exception:  # noqa: BLE001 - no scipy: behave like a worker that could not start
+            kreiss_constant = None
+        while kreiss_constant is not None:
+            with self._wake:
+                while not self._jobs and not self._closing:
+                    self._wake.wait()
+                if not self._jobs:
+                    break
+                job, M = self._jobs.popleft()
+            t0 = time.perf_counter()
+            try:
+                k, ok = float(kreiss_constant(M)), True
+            except Exception:  # noqa: BLE001 - a numerical failure is reported, not fatal
+                k, ok = math.nan, False
+            us = (time.perf_counter() - t0) * 1e6
+            with self._lock:
+                self.outstanding -= 1
+            self.results.append((job, k, us, ok))
+            self._notify()
+        self.alive = False
+        self._notify()  # let the caller notice (and give up what is still pending)
+
+    def close(self, timeout: float = 2.0) -> None:
+        """Finish the queued jobs (up to ``timeout`` s), then stop."""
+        with self._wake:
+            self._closing = True
+            self._wake.notify()
+        self._thread.join(timeout)
+        self.alive = False
+
+
+KREISS_EXECUTORS = {"process": KreissWorker, "thread": KreissThread}
+
+
 # --- one pass per observation ----------------------------------------------------------------------------------
 class MonitorPipeline:
     """What the node calls once per message: evaluation, publication order and Kreiss bookkeeping, without ROS.
@@ -892,7 +974,8 @@ class MonitorPipeline:
     calls ``on_fast(report)`` at once (the node publishes rho, Im lambda and the
     risk flag there) and ``on_report(report, context)`` when the report is
     complete, always in evaluation order. A report whose Kreiss constant is due
-    waits for it, computed by a ``KreissWorker`` process, and so do the reports
+    waits for it, computed by a ``KreissWorker`` process or a ``KreissThread``
+    (``kreiss_executor``), and so do the reports
     after it (order is kept); ``flush()`` hands out what has come back (the node
     calls it from a short timer while ``held`` is non-zero). No Kreiss constant
     is ever computed in the caller: when the worker is busy (``max_in_flight``
@@ -910,7 +993,7 @@ class MonitorPipeline:
 
     def __init__(self, monitor: StabilityMonitor, on_fast=None, on_report=None, worker: bool = True,
                  max_in_flight: int = 4, max_held: int = 1000, on_worker_result=None, pair_timeout: float = 0.05,
-                 clock=time.monotonic, on_action=None):
+                 clock=time.monotonic, on_action=None, kreiss_executor: str = "process"):
         self.monitor = monitor
         self.on_fast = on_fast or (lambda r: None)
         self.on_report = on_report or (lambda r, ctx: None)
@@ -921,7 +1004,9 @@ class MonitorPipeline:
         self._held: deque = deque()   # (Report, context), in evaluation order
         self._jobs: dict = {}         # worker job id -> Report
         self._waiting = None          # a tagged observation waiting for the action of its previous step
-        self.worker = KreissWorker(on_result=on_worker_result) if worker else None
+        if kreiss_executor not in KREISS_EXECUTORS:
+            raise ValueError(f"kreiss_executor must be one of {sorted(KREISS_EXECUTORS)}, got {kreiss_executor!r}")
+        self.worker = KREISS_EXECUTORS[kreiss_executor](on_result=on_worker_result) if worker else None
 
     @property
     def held(self) -> int:

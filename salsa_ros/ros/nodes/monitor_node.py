@@ -116,6 +116,11 @@ class MonitorBase:
                                                   additional_constraints=" | ".join(available_detectors())))
         P("kreiss_every", 50, describe("Compute the Kreiss constant of I + A_t every N evaluations (0: never).",
                                        imin=0, imax=1000000))
+        P("kreiss_executor", "process", describe("Where Kreiss constants are computed, never in the callback: "
+                                                 "process (a worker process: uses a second core, keeps the "
+                                                 "callback's latency) or thread (one process, about 30 MB less; "
+                                                 "its Python work shares the GIL with the callback).",
+                                                 additional_constraints="process | thread", read_only=True))
         P("action_diagnostics", True, describe("Compute the action-Jacobian radius and manifold gap per step."))
         P("max_message_size", 4096, describe("Input vectors with more elements are rejected (too_large) before "
                                              "they are copied.", imin=1, imax=10000000, read_only=True))
@@ -145,6 +150,8 @@ class MonitorBase:
         self.executor_kind = g("executor")
         if self.executor_kind not in ("single", "events"):
             raise StartupError(f"executor must be 'single' or 'events', got {self.executor_kind!r}")
+        if g("kreiss_executor") not in ("thread", "process"):
+            raise StartupError(f"kreiss_executor must be 'thread' or 'process', got {g('kreiss_executor')!r}")
         self._pending_core = None
         self.inactive_dropped = 0
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -225,10 +232,11 @@ class MonitorBase:
         self._imag_len = -1
         self._report_msg_obj = StabilityReport()
         # One pass per observation (monitor_core.MonitorPipeline): the fast topics go out at once, the
-        # report when its Kreiss constant is back from the worker process (in order); held reports are
+        # report when its Kreiss constant is back from the Kreiss thread or process (in order); held reports are
         # flushed by the next observation or by this timer, which runs only while something is held.
         self.pipeline = MonitorPipeline(self.core, on_fast=self._publish_fast, on_report=self._emit,
-                                        on_action=self._record_action, pair_timeout=g("pair_timeout"))
+                                        on_action=self._record_action, pair_timeout=g("pair_timeout"),
+                                        kreiss_executor=g("kreiss_executor"))
         self._flush_timer = self.create_timer(_FLUSH_PERIOD_S, self._on_flush_timer, clock=self._steady)
         self._flush_timer.cancel()
         self._last_level = None
