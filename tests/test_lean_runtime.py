@@ -7,6 +7,11 @@ today's core must give the same published values to 1e-9: rho(I+A), rho(A), Im a
 max |Im|, the Kreiss constant (every 20th evaluation), action-Jacobian radius, manifold gap, predicted
 action, residual, and the scores, flags and levels of three calibrated detectors. The `salsa` detector is
 not compared: its Kreiss feature was dropped (no Kreiss constant per step) and it is recalibrated.
+
+jac_gap (a logistic detector) is replayed with raise/clear steps 1: the code before flagged each step
+whose score exceeded the threshold and ignored raise_steps/clear_steps for logistic detectors (the
+recording's 1, 5 had no effect); since the alarms issue they apply to every detector
+(test_monitor_core.py::test_risk_steps_apply_to_logistic_detectors), and steps 1, 1 are the old behaviour.
 """
 import sys
 from pathlib import Path
@@ -21,7 +26,7 @@ import make_pre_lean_run as F  # noqa: E402
 from salsa_ros import load_model  # noqa: E402
 
 FIXTURE = np.load(HERE / "fixtures" / "pre_lean_run.npz")
-DETECTORS = {"rho_persistence": (1.1315, 1.1315, 1, 5), "jac_gap": (1.859, 1.859, 1, 5),
+DETECTORS = {"rho_persistence": (1.1315, 1.1315, 1, 5), "jac_gap": (1.859, 1.859, 1, 1),
              "rho_a_persistence": (0.6156, 0.6156, 1, 5)}
 CALIBRATION = HERE / "fixtures" / "pre_lean_calibration.yaml"
 

@@ -422,3 +422,94 @@ def test_episode_end_event_counts_the_lost_tail(model):
     mon.on_observation([0.1, 0.2, 0.3], 5.0, tag=(2, 5))
     mon.on_observation([0.1, 0.2, 0.3], 8.0, tag=(2, 8))
     assert mon.counts["observations_missed"] == 2 and mon.counts["observations_accepted"] == 7
+
+
+def test_status_values_are_exactly_the_last_report_and_counters(model):
+    """Every diagnostics value a user reads, against the report it comes from (tests issue: status() mutants)."""
+    mon = StabilityMonitor(model, RiskConfig(5.0, 4.0, 2, 3), kreiss_every=0, stale_timeout=1.0)
+    v0 = dict(mon.status(0.0).values)
+    assert v0["spectral_radius"] == v0["spectral_radius_a"] == v0["max_imag"] == "nan"
+    assert v0["regime"] == "" and v0["seconds_since_observation"] == "inf" and v0["compute_time_us_mean"] == "nan"
+    assert v0["raise_threshold"] == "5" and v0["clear_threshold"] == "4" and v0["at_risk"] == "False"
+    assert v0["risk_level"] == "0" and v0["detector"] == "rho_persistence" and v0["model_id"] == model.model_id
+    assert v0["kreiss_worker_us_mean"] == "nan" and v0["last_rejection"] == "" and v0["bad_input_count"] == "0"
+    mon.on_observation([0.2, -0.1, 0.4], 1.0)
+    mon.on_action([0.5], 1.01)
+    r = mon.on_observation([0.9, 0.3, -1.2], 1.25)
+    h = mon.status(1.5)
+    v = dict(h.values)
+    assert h.level == OK and h.message == f"{r.regime}, rho(I+A) {r.spectral_radius:.4f}"
+    assert v["spectral_radius"] == repr(r.spectral_radius) and v["spectral_radius_a"] == repr(r.spectral_radius_a)
+    assert v["max_imag"] == repr(r.max_imag) and v["regime"] == r.regime
+    assert v["action_spectral_radius"] == repr(r.action_spectral_radius) and v["manifold_gap"] == repr(r.manifold_gap)
+    assert v["action_residual_norm"] == repr(mon.last_residual_norm) and v["kreiss_last"] == "nan"
+    assert v["seconds_since_observation"] == "0.250"
+    assert v["observations_accepted"] == "2" and v["actions_accepted"] == "1"
+    assert v["compute_time_us_mean"] == f"{mon._compute_us_sum / 2:.1f}"
+    assert v["compute_time_us_max"] == f"{mon._compute_us_max:.1f}" and mon._compute_us_max > 0
+    # exactly at stale_timeout it is not stale yet; just after, it is, and says for how long
+    assert mon.status(2.25).level == OK
+    h = mon.status(2.5)
+    assert h.level == STALE and h.message == "no observation for 1.2 s (stale_timeout 1 s)"
+    mon.on_observation([1.0, 2.0], 2.6)  # wrong length
+    h = mon.status(2.7)
+    assert h.level == STALE and h.message.endswith("; 1 input message(s) rejected, last: observation has 2 numbers, "
+                                                   "expected 3")
+    assert dict(h.values)["last_rejection"] == "observation has 2 numbers, expected 3"
+    assert dict(h.values)["bad_input_count"] == "1"
+
+
+def test_status_messages_of_the_risk_levels(model):
+    mon = StabilityMonitor(model, RiskConfig(0.0, 0.0, 2, 1), kreiss_every=0)
+    r = mon.on_observation([0.1, 0.2, 0.3], 0.0)  # rho > 0: one step above a 0 threshold
+    h = mon.status(0.1)
+    assert h.level == WARN and h.message == f"risk rising: rho_persistence score {r.risk_score:.4g}"
+    assert dict(h.values)["risk_level"] == "1"
+    r = mon.on_observation([0.1, 0.2, 0.3], 0.2)
+    h = mon.status(0.3)
+    assert h.level == ERROR and h.message == f"at risk: rho_persistence score {r.risk_score:.4g}"
+    assert dict(h.values)["at_risk"] == "True" and dict(h.values)["risk_level"] == "2"
+    assert mon.counts["risk_raised"] == 1
+
+
+def test_risk_steps_apply_to_logistic_detectors(model):
+    """raise_steps / clear_steps / clear_threshold shape the flag of a logistic detector as documented.
+
+    The code before ignored them for every detector but the persistence ones (the shipped `salsa` flag
+    had no hysteresis although config/pendulum.yaml sets clear_steps 5). Reference: RiskFlag run by hand
+    over the detector's own scores.
+    """
+    from salsa_ros.runtime.detectors import LogisticDetector, MonitorDetector
+    rng = np.random.default_rng(11)
+    obs = rng.uniform(-2, 2, size=(60, 3))
+    det = LogisticDetector(("rho", "gap"), "test_logistic", max_window=3, coef=[1.0, 0.0, 0.5, 0.0],
+                           mean=[0.0] * 4, scale=[1.0] * 4)
+    plain = MonitorDetector(det, model, env="")  # no RiskConfig: the per-step alarm
+    scores, steps = [], []
+    mon = StabilityMonitor(model, kreiss_every=0)
+    for i, o in enumerate(obs):
+        r = mon.on_observation(o, 0.05 * i)
+        scores.append(plain.update(r))
+        steps.append(plain.at_risk)
+    thr = float(np.median(scores))
+    cfg = RiskConfig(thr, thr - 0.05, 2, 3)
+    want = RiskFlag(cfg).run(scores)
+    assert want != [s > thr for s in scores]  # the case does tell hysteresis from a per-step alarm
+    det2 = LogisticDetector(("rho", "gap"), "test_logistic", max_window=3, coef=[1.0, 0.0, 0.5, 0.0],
+                            mean=[0.0] * 4, scale=[1.0] * 4)
+    md = MonitorDetector(det2, model, env="")
+    md.reconfigure(cfg)
+    mon2 = StabilityMonitor(model, kreiss_every=0)
+    got, levels = [], []
+    for i, o in enumerate(obs):
+        r = mon2.on_observation(o, 0.05 * i)
+        s = md.update(r)
+        assert s == scores[i]
+        got.append(md.at_risk)
+        levels.append(md.level)
+    assert got == want
+    ref = RiskFlag(cfg)
+    want_levels = [(ref.update(s), ref.level)[1] for s in scores]
+    assert levels == want_levels and 1 in levels  # WARN while counting towards raising, as for persistence
+    md.reset()
+    assert not md.at_risk and md.level == 0

@@ -691,9 +691,13 @@ class MonitorDetector:
     ``update(report)`` reads the report's s_t (``report.obs``) and a_{t-1}
     (``report.prev_action``), i.e. the same stream the benchmark simulates,
     computes the features and feeds the detector. Needs the model for the
-    action Jacobian, gap and predicted action. The alarm is the detector's,
-    except that the threshold and windows of a persistence detector come from
-    the monitor's RiskConfig. The monitor resets it at every episode start.
+    action Jacobian, gap and predicted action. The monitor's RiskConfig
+    decides the flag: a persistence detector takes its threshold and windows
+    from it; any other detector's score goes through a ``RiskFlag`` with it
+    (raise above ``raise_threshold`` for ``raise_steps`` steps, clear below
+    ``clear_threshold`` for ``clear_steps``), so the node's four risk parameters
+    mean the same for every detector. Without a RiskConfig the detector's own
+    per-step alarm is the flag. The monitor resets it at every episode start.
     """
 
     def __init__(self, detector: Detector, model, env: str = "pendulum"):
@@ -706,19 +710,25 @@ class MonitorDetector:
         # state features only for detectors that read them (they cost a few microseconds per step)
         needs_state = any(k.startswith("state_") for k in detector.needs)
         self.features = FeatureExtractor(model, env=env if needs_state else "", kreiss_every=0)
+        self._flag = None  # the RiskFlag over a non-persistence detector's score (set by reconfigure)
 
     def update(self, report) -> float:
         # Episode starts: the monitor calls reset() (StabilityMonitor._reset_prev), from step tags and
         # episode events alike, so this detector keeps no episode bookkeeping of its own.
         f = self.features.step(report.obs, report.prev_action, getattr(report, "kernel", None))
-        return self.detector.update(f).score
+        score = self.detector.update(f).score
+        if self._flag is not None:
+            self._flag.update(score)
+        return score
 
     @property
     def at_risk(self) -> bool:
-        return bool(self.detector.alarm)
+        return self._flag.at_risk if self._flag is not None else bool(self.detector.alarm)
 
     @property
     def level(self) -> int:
+        if self._flag is not None:
+            return self._flag.level
         if self.detector.alarm:
             return RISK_ALARM
         if isinstance(self.detector, PersistenceDetector) and self.detector._flag.level == RISK_WARN:
@@ -736,10 +746,16 @@ class MonitorDetector:
             d._flag.reconfigure(d.risk_config())
         else:
             self.detector.threshold = float(config.raise_threshold)
+            if self._flag is None:
+                self._flag = RiskFlag(config)
+            else:
+                self._flag.reconfigure(config)  # the flag's state is kept, as for a persistence detector
 
     def reset(self) -> None:
         self.features.reset()
         self.detector.reset()
+        if self._flag is not None:
+            self._flag.reset()
 
 
 def default_calibration_path():
