@@ -129,3 +129,106 @@ def test_horizon_labels_never_precede_the_onset():
     assert np.flatnonzero(y[1]).tolist() == list(range(2, 12))  # no onset given: the plain horizon
     # an onset at the failure step leaves no positive
     assert not M.horizon_labels((1, 20), [12], horizon=10, t_onset=[12]).any()
+
+
+# --- boundaries and ties (tests issue: cases written before running them) --------------------------------------
+def test_roc_curve_known_points_with_a_tie():
+    # scores 3 (pos), 2 (pos), 2 (neg), 1 (neg): distinct thresholds 3, 2, 1
+    fpr, tpr, thr = M.roc_curve([3.0, 2.0, 2.0, 1.0], [1, 1, 0, 0])
+    assert thr.tolist() == [math.inf, 3.0, 2.0, 1.0]
+    assert tpr.tolist() == [0.0, 0.5, 1.0, 1.0]
+    assert fpr.tolist() == [0.0, 0.0, 0.5, 1.0]
+    with pytest.raises(ValueError, match="NaN or Inf"):
+        M.roc_curve([np.inf, 1.0], [1, 0])
+
+
+def test_auprc_with_a_tie_counts_the_tied_block_together():
+    # thresholds 3, 2, 1: (recall, precision) = (0, 0), (1/2, 1/3) with both tied 2s at once, (1, 2/4)
+    assert M.auprc([3.0, 2.0, 2.0, 1.0], [0, 1, 0, 1]) == pytest.approx(0.5 * (1 / 3) + 0.5 * 0.5)
+    assert M.auprc([2.0, 2.0, 1.0], [1, 0, 1]) == pytest.approx(0.5 * 0.5 + 0.5 * 2 / 3)
+
+
+def test_auroc_on_one_class_and_integer_labels():
+    assert math.isnan(M.auroc([1.0, 2.0], [1, 1]))
+    assert M.auroc([0.2, 0.1, 0.9], np.array([0, 0, 2])) == 1.0  # any non-zero label is positive
+    with pytest.raises(ValueError, match="NaN or Inf"):
+        M.auroc([-np.inf, 1.0], [0, 1])
+
+
+def test_episode_max_of_an_empty_window_is_minus_inf():
+    s = np.array([[1.0, 5.0, 2.0], [7.0, 8.0, 9.0], [4.0, 3.0, 6.0]])
+    mx = M.episode_max(s, np.array([0, -1, 1]), np.array([2, 3, 1]))
+    assert mx[0] == 5.0 and mx[1] == -np.inf and mx[2] == -np.inf  # excluded row; empty [1, 1)
+
+
+def test_threshold_at_far_refuses_bad_rates_and_empty_windows_and_skips_excluded_episodes():
+    s = np.arange(1.0, 11.0)[:, None] * np.ones((1, 4))
+    ws, we = np.zeros(10, int), np.full(10, 4)
+    for bad in (-0.01, 1.0):
+        with pytest.raises(ValueError, match="far must be in"):
+            M.threshold_at_far(s, ws, we, bad)
+    with pytest.raises(ValueError, match="no nominal episode"):
+        M.threshold_at_far(s, np.full(10, -1), we, 0.1)
+    # episode 10 (max 10) excluded: 9 left, floor(0.2 * 9) = 1 may alarm -> second largest of 1..9
+    ws2 = ws.copy()
+    ws2[9] = -1
+    assert M.threshold_at_far(s, ws2, we, 0.2) == 8.0
+    assert M.threshold_at_far(s, ws, we, 0.1) == 9.0  # floor(0.1 * 10) = 1, despite 0.1 * 10 rounding
+
+
+def test_events_at_the_boundaries():
+    T = 40
+    s = np.zeros((6, T))
+    thr = 0.5
+    s[0, 10] = 1.0   # alarm exactly at the onset: detected, lead = t_fail - onset
+    s[1, 29] = 1.0   # alarm on the last step before the failure: lead 1
+    s[2, 12] = 0.5   # equal to the threshold: no alarm
+    s[3, 6] = 1.0    # onset 2 lies before the window start 5: clamped; alarm at 6 is a detection
+    s[3, 3] = 1.0    # before the window: neither early nor a detection
+    s[4, 10] = 1.0   # excluded episode (window start -1): nothing counts
+    s[5, 8] = 1.0    # before onset 10 in a failed episode: early alarm only
+    ws = np.array([0, 0, 0, 5, -1, 0])
+    on = np.array([10, 10, 10, 2, 10, 10])
+    tf = np.array([30, 30, 30, 30, 30, 30])
+    ev = M.events(s, thr, ws, tf, on, tf)
+    assert ev.detected.tolist() == [True, True, False, True, False, False]
+    assert ev.lead_steps[0] == 20 and ev.lead_steps[1] == 1 and ev.lead_steps[3] == 24
+    assert np.isnan(ev.lead_steps[[2, 4, 5]]).all()
+    assert ev.early_alarm.tolist() == [False, False, False, False, False, True]
+    assert ev.failed.tolist() == [True, True, True, True, False, True]
+
+
+def test_false_alarms_per_hour_window_tie_and_empty():
+    dt = 0.05
+    s = np.zeros((2, 100))
+    s[0, 10] = 1.0
+    s[0, 50] = 0.5    # equal to the threshold: not an alarm
+    s[0, 90] = 1.0    # outside the window [0, 80): not counted
+    s[1, 0:3] = 1.0   # row 1's window starts at 2 while the score is on: one onset at the window start
+    hours = (80 + 98) * dt / 3600.0
+    assert M.false_alarms_per_hour(s, 0.5, [0, 2], [80, 100], dt) == pytest.approx(2 / hours)
+    assert math.isnan(M.false_alarms_per_hour(s, 0.5, [-1, -1], [80, 100], dt))
+
+
+def test_lead_stats_seconds_and_empty_input():
+    st = M.lead_stats([4.0, np.nan, 8.0, np.inf, 6.0], 0.1)  # NaN and inf are not lead times
+    assert st["n"] == 3 and st["median_steps"] == 6.0
+    assert st["p10_steps"] == pytest.approx(4.4) and st["p90_steps"] == pytest.approx(7.6)
+    assert st["median_s"] == pytest.approx(0.6) and st["p10_s"] == pytest.approx(0.44)
+    assert st["p90_s"] == pytest.approx(0.76)
+    empty = M.lead_stats([np.nan], 0.1)
+    assert set(empty) == set(st) and empty["n"] == 0
+    assert all(math.isnan(v) for k, v in empty.items() if k != "n")
+
+
+def test_step_metrics_counts_and_onset():
+    T = 30
+    s = np.zeros((2, T))
+    s[0, 18:20] = 1.0
+    tf = np.array([20, -1])
+    r = M.step_metrics(s, np.array([0, 5]), np.array([20, 30]), tf, horizon=5, t_onset=np.array([18, -1]))
+    # positives: steps 18, 19 of episode 0 (onset 18 cuts 15..17); scored steps 20 + 25
+    assert r["n_pos"] == 2 and r["n_steps"] == 45 and r["horizon"] == 5
+    assert r["auroc"] == 1.0 and r["auprc"] == 1.0
+    r2 = M.step_metrics(s, np.array([0, 5]), np.array([20, 30]), tf, horizon=5)
+    assert r2["n_pos"] == 5 and r2["auroc"] == pytest.approx(0.5 + 0.5 * (2 / 5))
