@@ -8,9 +8,15 @@ REPO=$(pwd)
 OUT=$(realpath -m "${1:-$REPO/out/mutation}")
 mkdir -p "$OUT"
 WORK=$(mktemp -d)
-trap 'rm -rf "$WORK"' EXIT
+# KEEP_WORK=1 keeps the scratch copy (its mutants/ lets `mutmut show NAME` print a survivor's diff there)
+if [ -z "${KEEP_WORK:-}" ]; then trap 'rm -rf "$WORK"' EXIT; else echo "scratch copy kept: $WORK"; fi
 cp -r salsa_ros tests setup.py "$WORK"/
-cat > "$WORK/setup.cfg" <<'CFG'
+# mutate only these; every other module of the package is listed in do_not_mutate (computed, so a new
+# file is never mutated by accident)
+TARGETS="salsa_ros/runtime/stability/local.py salsa_ros/runtime/risk.py salsa_ros/tools/ew_metrics.py
+salsa_ros/runtime/monitor_core.py salsa_ros/runtime/kernel.py"
+{
+  cat <<'CFG'
 [tool:pytest]
 testpaths = tests
 markers =
@@ -20,32 +26,12 @@ markers =
 [mutmut]
 source_paths=
     salsa_ros
-# mutate only stability/local.py, risk.py, ew_metrics.py, monitor_core.py and kernel.py
 do_not_mutate=
-    salsa_ros/__init__.py
-    salsa_ros/tools/analyze.py
-    salsa_ros/tools/benchmark.py
-    salsa_ros/ros/demo.py
-    salsa_ros/runtime/detectors.py
-    salsa_ros/tools/distill.py
-    salsa_ros/tools/envs.py
-    salsa_ros/tools/evaluate.py
-    salsa_ros/tools/ew_benchmark.py
-    salsa_ros/tools/ew_scenarios.py
-    salsa_ros/tools/faults.py
-    salsa_ros/tools/model.py
-    salsa_ros/runtime/model_file.py
-    salsa_ros/ros/nodes/__init__.py
-    salsa_ros/ros/nodes/controller_node.py
-    salsa_ros/ros/nodes/monitor_node.py
-    salsa_ros/ros/nodes/sim_node.py
-    salsa_ros/ros/recording.py
-    salsa_ros/tools/sb3_salsa.py
-    salsa_ros/runtime/stability/__init__.py
-    salsa_ros/runtime/stability/floquet.py
-    salsa_ros/runtime/stability/kreiss.py
-    salsa_ros/runtime/stability/model_analysis.py
-    salsa_ros/tools/train.py
+CFG
+  for f in $(find salsa_ros -name '*.py' | sort); do
+    case " $(echo $TARGETS) " in *" $f "*) ;; *) echo "    $f" ;; esac
+  done
+  cat <<'CFG'
 pytest_add_cli_args_test_selection=
     tests/test_local_stability.py
     tests/test_risk.py
@@ -54,6 +40,7 @@ pytest_add_cli_args_test_selection=
     tests/test_kernel.py
     tests/test_lean_runtime.py
 CFG
+} > "$WORK/setup.cfg"
 cd "$WORK"
 export OMP_NUM_THREADS=1
 "$REPO/.venv/bin/mutmut" run > "$OUT/run.log" 2>&1 || true
