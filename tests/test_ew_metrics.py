@@ -232,3 +232,12 @@ def test_step_metrics_counts_and_onset():
     assert r["auroc"] == 1.0 and r["auprc"] == 1.0
     r2 = M.step_metrics(s, np.array([0, 5]), np.array([20, 30]), tf, horizon=5)
     assert r2["n_pos"] == 5 and r2["auroc"] == pytest.approx(0.5 + 0.5 * (2 / 5))
+
+
+def test_window_start_alarm_is_early_and_a_failure_at_step_zero_is_a_failure():
+    s = np.zeros((2, 20))
+    s[0, 0] = 1.0  # at the window start, before the onset 5
+    ev = M.events(s, 0.5, np.array([0, 0]), np.array([20, 0]), np.array([5, -1]), np.array([15, 0]))
+    assert ev.early_alarm.tolist() == [True, False] and ev.failed.tolist() == [True, True]
+    assert not ev.detected.any()
+    assert M.horizon_labels((1, 5), [3], horizon=1)[0].tolist() == [0, 0, 1, 0, 0]  # H = 1 is valid

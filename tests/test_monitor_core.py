@@ -513,3 +513,121 @@ def test_risk_steps_apply_to_logistic_detectors(model):
     assert levels == want_levels and 1 in levels  # WARN while counting towards raising, as for persistence
     md.reset()
     assert not md.at_risk and md.level == 0
+
+
+def test_episode_event_fields_bounds_and_counts(model):
+    from salsa_ros.runtime.monitor_core import MAX_EPISODE
+    mon = StabilityMonitor(model, kreiss_every=0)
+    r = mon.on_episode_event("x", 1, 0)
+    assert isinstance(r, Rejection) and (r.source, r.kind) == ("episode", "bad_event")
+    assert r.detail == "episode event fields are not integers: 'x', 1"
+    r = mon.on_episode_event(7, 1, 0)
+    assert r.detail == "unknown episode event value 7 (0 reset, 1 terminated, 2 truncated)"
+    assert isinstance(mon.on_episode_event(0, MAX_EPISODE, 0), Rejection)      # one past the last valid
+    assert isinstance(mon.on_episode_event(1, 3, MAX_EPISODE), Rejection)
+    assert isinstance(mon.on_episode_event(0, -1, 0), Rejection)
+    assert isinstance(mon.on_episode_event(1, 3, -1), Rejection)
+    assert mon.on_episode_event(0, MAX_EPISODE - 1, 0) is True                  # the last valid ones
+    assert mon.on_episode_event(1, MAX_EPISODE - 1, MAX_EPISODE - 1) is True
+    assert mon.counts["episode_events_received"] == 8
+    assert mon.rejections["episode"]["bad_event"] == 6 and mon.bad_input_count == 6
+    assert mon.last_rejection.detail == "episode 3 / step -1 out of bounds [0, 2^53)"
+
+
+def test_episode_end_event_tail_edges(model):
+    o = [0.1, 0.2, 0.3]
+    mon = StabilityMonitor(model, kreiss_every=0)
+    for step in (0, 1, 2, 3, 5):  # step 4 never comes: 1 missed before the end event
+        mon.on_observation(o, float(step), tag=(3, step))
+    assert mon.counts["observations_missed"] == 1
+    assert mon.on_episode_event(2, 3, 6) is True  # ended after 6 steps (0..5): nothing more is missing
+    assert mon.counts["observations_missed"] == 1
+    assert mon.on_episode_event(1, 3, 9) is True  # (a corrected end: 9 steps) 6, 7, 8 missing, added to the 1
+    assert mon.counts["observations_missed"] == 4
+    mon.on_observation(o, 6.0, tag=(3, 6))        # the tail's first step arrives late: no longer missing
+    assert mon.counts["observations_missed"] == 3 and mon.counts["observations_out_of_order"] == 0
+    mon.on_observation(o, 8.0, tag=(3, 8))        # and its last
+    assert mon.counts["observations_missed"] == 2
+    mon.on_observation(o, 4.0, tag=(3, 4))        # the gap before the tail: out of order, not tail
+    assert mon.counts["observations_missed"] == 1 and mon.counts["observations_out_of_order"] == 1
+    mon.on_observation(o, 9.0, tag=(3, 9))        # one past the ended episode's last step, right after 8:
+    assert mon.counts["observations_missed"] == 1 and mon.counts["observations_out_of_order"] == 1  # no gap
+
+
+@pytest.mark.parametrize("executor", ["process", "thread"])
+def test_kreiss_executors_number_jobs_copy_matrices_and_report_failures(executor):
+    """Both executors: ids from 0 in order, the matrix copied at submit, a failed solve is (NaN, not ok)."""
+    import threading
+    import time as _time
+
+    from salsa_ros.runtime.monitor_core import KREISS_EXECUTORS
+    from salsa_ros.runtime.stability import kreiss_constant
+    calls = []
+    w = KREISS_EXECUTORS[executor](on_result=lambda: calls.append(1))
+    try:
+        assert w.alive and w.outstanding == 0
+        M1 = np.array([[0.5, 2.0], [0.0, 0.4]])
+        want1 = kreiss_constant(M1.copy())
+        assert w.submit(M1) == 0
+        M1[:] = 0.0  # the caller reuses its buffer: the job must have its own copy
+        assert w.submit(np.array([[np.nan, 0.0], [0.0, 0.1]])) == 1  # kreiss_constant refuses NaN
+        assert w.submit(np.diag([0.3, 0.2])) == 2
+        t_end = _time.monotonic() + 20
+        while len(w.results) < 3 and _time.monotonic() < t_end:
+            _time.sleep(0.01)
+        res = list(w.results)
+        assert [r[0] for r in res] == [0, 1, 2]
+        assert res[0][1] == want1 and res[0][3] is True and res[0][2] > 0
+        assert np.isnan(res[1][1]) and res[1][3] is False
+        assert res[2][1] == kreiss_constant(np.diag([0.3, 0.2])) and res[2][3] is True
+        assert w.outstanding == 0 and len(calls) >= 3
+        if executor == "thread":
+            t = [x for x in threading.enumerate() if x.name == "kreiss"]
+            assert t and all(x.daemon for x in t)  # never keeps the process alive at exit
+    finally:
+        w.close()
+    assert not w.alive and w.submit(np.eye(2)) is None
+
+
+def test_available_detectors_lists_every_detector_once():
+    from salsa_ros.runtime import detectors as D
+    from salsa_ros.runtime.monitor_core import available_detectors
+    names = available_detectors()
+    assert names[0] == "rho_persistence" and len(names) == len(set(names))
+    assert set(names) == {"rho_persistence", *D.DETECTORS} and "salsa" in names and "stability" in names
+
+
+def test_reconfigure_swaps_the_detector_with_this_model_and_toggles_diagnostics():
+    from salsa_ros.runtime.monitor_core import make_detector as core_make_detector
+    shipped = load_model("salsa_ros/models/pendulum_h3.npz")
+    cfg = RiskConfig(0.7148, 0.7148, 1, 5)
+    mon = StabilityMonitor(shipped, cfg, kreiss_every=0)
+    before = mon.detector
+    mon.reconfigure(detector="rho_persistence")  # the same name keeps the same detector (and its state)
+    assert mon.detector is before
+    mon.reconfigure(detector="salsa")
+    assert mon.detector.name == "salsa" and mon.risk_config is cfg and mon.kreiss_every == 0
+    ref = core_make_detector("salsa", cfg, shipped, None)  # built independently from the same file
+    o = np.array([0.98, 0.2, -0.5])
+    r = mon.on_observation(o, 0.0)
+    assert r.detector == "salsa" and r.risk_score == ref.update(r)
+    assert np.isfinite(r.manifold_gap)
+    mon.reconfigure(action_diagnostics=False)
+    assert mon.action_diagnostics is False
+    r2 = mon.on_observation(o, 0.05)
+    assert np.isnan(r2.manifold_gap) and np.isnan(r2.action_spectral_radius)
+    mon.reconfigure(action_diagnostics=True, stale_timeout=3.0)
+    assert mon.action_diagnostics is True and mon.stale_timeout == 3.0 and mon.kreiss_every == 0
+
+
+def test_reset_clears_the_residual_and_the_last_kreiss(model):
+    mon = StabilityMonitor(model, kreiss_every=1)
+    r = mon.on_observation([0.1, 0.2, 0.3], 0.0)  # complete=True: Kreiss computed here
+    assert not math.isnan(mon.kreiss_last)  # computed (inf when rho(I + A) > 1)
+    mon.on_action([0.5], 0.01)
+    assert mon.on_observation([0.1, 0.2, 0.3], 0.02).action_residual.size == 1
+    mon.reset()
+    assert math.isnan(mon.kreiss_last) and dict(mon.status(0.0).values)["kreiss_last"] == "nan"
+    assert mon.last_residual.size == 0 and math.isnan(mon.last_residual_norm)
+    r = mon.on_observation([0.1, 0.2, 0.3], 0.03)
+    assert r.action_residual.size == 0 and math.isnan(r.action_residual_norm)
