@@ -9,15 +9,21 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"  # DDS stays on loopba
 torch.set_num_threads(1)
 
 
+OBS_NORM = {"obs_offset": [0.1, -0.2, 0.3], "obs_scale": [1.5, 0.5, 2.0]}
+"""A non-trivial observation normalisation (the default is 0 / 1, under which a dropped or inverted
+normalisation is invisible)."""
+
+
 def _small_net(obs_dim=3, action_dim=1, latent_dim=3, uses_prev=False, seed=0, ae_steps=600,
-               low=(-2.0,), high=(2.0,)):
+               low=(-2.0,), high=(2.0,), obs_norm=False):
     from salsa_ros.tools.model import SalsaConfig, SalsaNet, pretrain_autoencoder
     torch.manual_seed(seed)
     low = list(low)[:action_dim] + [-1.0] * (action_dim - len(low))
     high = list(high)[:action_dim] + [1.0] * (action_dim - len(high))
     cfg = SalsaConfig(obs_dim=obs_dim, action_dim=action_dim, latent_dim=latent_dim,
                       action_low=low, action_high=high, encoder_hidden=[16, 16],
-                      decoder_hidden=[32, 32], dynamics_hidden=[32, 32], dynamics_uses_prev_action=uses_prev)
+                      decoder_hidden=[32, 32], dynamics_hidden=[32, 32], dynamics_uses_prev_action=uses_prev,
+                      **({k: v[:obs_dim] for k, v in OBS_NORM.items()} if obs_norm else {}))
     net = SalsaNet(cfg)
     info = pretrain_autoencoder(net, steps=ae_steps, batch_size=256, seed=seed) if ae_steps else {}
     return net, info

@@ -39,7 +39,7 @@ def _torch_reference(net, obs, prev):
 @pytest.mark.parametrize("uses_prev,m,h", CASES)
 def test_kernel_equals_the_torch_model(tmp_path, rng, uses_prev, m, h):
     net, _ = _small_net(action_dim=m, latent_dim=h, uses_prev=uses_prev, ae_steps=200,
-                        low=(-2.0, 0.0, -1.0), high=(2.0, 3.0, 1.0))
+                        low=(-2.0, 0.0, -1.0), high=(2.0, 3.0, 1.0), obs_norm=True)
     save_model(tmp_path / "m.npz", net, "test")
     model = load_model(tmp_path / "m.npz")
     n = 60
@@ -74,7 +74,7 @@ def test_kernel_equals_the_torch_model(tmp_path, rng, uses_prev, m, h):
 def test_one_row_path_equals_the_batched_path(tmp_path, rng, uses_prev, m, h):
     """The monitor calls the kernel with one row (a separate, leaner code path); it must give the batch's values."""
     net, _ = _small_net(action_dim=m, latent_dim=h, uses_prev=uses_prev, ae_steps=100, low=(-2.0, 0.0, -1.0),
-                        high=(2.0, 3.0, 1.0))
+                        high=(2.0, 3.0, 1.0), obs_norm=True)
     save_model(tmp_path / "m.npz", net, "test")
     model = load_model(tmp_path / "m.npz")
     obs = rng.normal(scale=2.0, size=(20, 3))
@@ -104,7 +104,8 @@ def test_leading_dimensions_are_kept(small_model, rng):
 @pytest.mark.parametrize("uses_prev,m,h", [(False, 1, 3), (True, 2, 4)])
 def test_pieces_equal_the_torch_networks(tmp_path, rng, uses_prev, m, h):
     """to_unit/from_unit, encode, decode_unit, dynamics(_input), propagator and step, each against SalsaNet."""
-    net, _ = _small_net(action_dim=m, latent_dim=h, uses_prev=uses_prev, ae_steps=0, low=(-2.0, 0.0), high=(2.0, 3.0))
+    net, _ = _small_net(action_dim=m, latent_dim=h, uses_prev=uses_prev, ae_steps=0, low=(-2.0, 0.0), high=(2.0, 3.0),
+                        obs_norm=True)
     save_model(tmp_path / "m.npz", net, "test")
     K = load_model(tmp_path / "m.npz").fast
     net = net.double()

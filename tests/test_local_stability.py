@@ -71,3 +71,38 @@ def test_size_one_and_errors():
         local_stability(np.zeros((2, 3)))
     with pytest.raises(ValueError, match="NaN"):
         local_stability(np.array([[np.nan]]))
+
+
+def test_batched_radii_and_imaginary_parts_per_matrix(rng):
+    """rho(A), max |Im| and the regime per matrix of a batch (not over the whole batch)."""
+    A = rng.normal(scale=0.6, size=(3, 4, 3, 3))
+    r = local_stability(A)
+    for i in range(3):
+        for j in range(4):
+            lam = np.linalg.eigvals(A[i, j])
+            assert r.spectral_radius_A[i, j] == pytest.approx(np.abs(lam).max(), abs=1e-12)
+            assert r.max_imag[i, j] == pytest.approx(np.abs(lam.imag).max(), abs=1e-12)
+            assert r.spectral_radius[i, j] == pytest.approx(np.abs(lam + 1.0).max(), abs=1e-12)
+    assert len(set(np.round(r.spectral_radius_A.ravel(), 9))) == 12  # the case has distinct values
+
+
+def test_regime_boundaries_and_tolerances():
+    assert classify_regime(0.5, IMAG_TOL) == "stable"  # |Im| equal to the tolerance: not oscillatory
+    assert isinstance(classify_regime(0.5, 0.0), str)
+    # rho_tol: inside the tolerance band above 1 is not unstable
+    assert classify_regime(1.0 + 0.5e-3, 0.0, rho_tol=1e-3) == "stable"
+    assert classify_regime(1.0 + 2e-3, 0.0, rho_tol=1e-3) == "unstable"
+    # the Im tolerance scales with rho above 1: 1.2 tol is below tol * 1.4
+    assert classify_regime(1.4, 1.2e-3, imag_tol=1e-3, rho_tol=0.5) == "stable"
+    assert classify_regime(1.4, 1.5e-3, imag_tol=1e-3, rho_tol=0.5) == "oscillatory"
+    # local_stability passes its imag_tol through: a rotation by 0.01 rad is oscillatory at 1e-6, not at 0.1
+    c, s = 0.9 * np.cos(0.01), 0.9 * np.sin(0.01)
+    A = np.array([[c, -s], [s, c]]) - np.eye(2)
+    assert local_stability(A).regime == "oscillatory"
+    assert local_stability(A, imag_tol=0.1).regime == "stable"
+
+
+def test_zero_size_matrices_have_zero_radii():
+    r = local_stability(np.zeros((2, 0, 0)))
+    assert r.spectral_radius.shape == (2,) and (r.spectral_radius == 0).all() and (r.spectral_radius_A == 0).all()
+    assert (r.max_imag == 0).all() and r.eigenvalues.shape == (2, 0) and list(r.regime) == ["stable", "stable"]

@@ -1,4 +1,5 @@
 import math
+import time
 
 import numpy as np
 import pytest
@@ -25,7 +26,9 @@ def model_prev(tmp_path_factory):
     from salsa_ros.tools.model import SalsaConfig, SalsaNet, pretrain_autoencoder
     torch.manual_seed(1)
     net = SalsaNet(SalsaConfig(obs_dim=4, action_dim=2, latent_dim=3, encoder_hidden=[16], decoder_hidden=[16],
-                               dynamics_hidden=[16, 16], dynamics_uses_prev_action=True))
+                               dynamics_hidden=[16, 16], dynamics_uses_prev_action=True,
+                               # not 0 / 1: the reference below must see the normalisation applied
+                               obs_offset=[0.1, -0.2, 0.3, 0.0], obs_scale=[1.5, 0.5, 2.0, 1.0]))
     pretrain_autoencoder(net, steps=100, batch_size=128)
     p = tmp_path_factory.mktemp("core") / "mp.npz"
     save_model(p, net, "test")
@@ -631,3 +634,46 @@ def test_reset_clears_the_residual_and_the_last_kreiss(model):
     assert mon.last_residual.size == 0 and math.isnan(mon.last_residual_norm)
     r = mon.on_observation([0.1, 0.2, 0.3], 0.03)
     assert r.action_residual.size == 0 and math.isnan(r.action_residual_norm)
+
+
+def test_kreiss_results_applied_from_elsewhere_are_counted_and_timed_apart(model):
+    """apply_kreiss: values, errors and the worker's time go to their own counters, not to compute_time_us."""
+    mon = StabilityMonitor(model, kreiss_every=1)
+    r1 = mon.on_observation([0.1, 0.2, 0.3], 0.0, complete=False)
+    r2 = mon.on_observation([0.2, 0.2, 0.3], 0.05, complete=False)
+    r3 = mon.on_observation([0.3, 0.2, 0.3], 0.1, complete=False)
+    t1, t3 = r1.compute_time_us, r3.compute_time_us
+    mon.apply_kreiss(r1, 2.5, 100.0, True)
+    mon.apply_kreiss(r2, 7.0, 999.0, False)  # an error: the value is dropped, its time not counted
+    mon.apply_kreiss(r3, 3.5, 200.0, True)
+    assert (r1.kreiss, r3.kreiss) == (2.5, 3.5) and math.isnan(r2.kreiss)
+    assert not (r1.kreiss_pending or r2.kreiss_pending or r3.kreiss_pending)
+    assert r1.compute_time_us == t1 and r3.compute_time_us == t3  # the caller's time only
+    assert mon.counts["kreiss_computed"] == 2 and mon.counts["kreiss_errors"] == 1
+    v = dict(mon.status(0.2).values)
+    assert v["kreiss_worker_us_mean"] == "150.0" and v["kreiss_last"] == "3.5"
+    # computed in the caller (offline): counted as computed, one more each time
+    r4 = mon.on_observation([0.4, 0.2, 0.3], 0.15)
+    r5 = mon.on_observation([0.5, 0.2, 0.3], 0.2)
+    assert mon.counts["kreiss_computed"] == 4 and mon.counts["kreiss_errors"] == 1
+    assert not math.isnan(r4.kreiss) and mon.kreiss_last == r5.kreiss
+
+
+def test_a_dead_worker_process_refuses_jobs_without_counting_them():
+    from salsa_ros.runtime.monitor_core import KreissWorker
+    w = KreissWorker()
+    try:
+        assert w.submit(np.eye(2, dtype=np.int64) * 2) == 0  # integers are sent as float64
+        t_end = time.monotonic() + 20
+        while not w.results and time.monotonic() < t_end:
+            time.sleep(0.01)
+        from salsa_ros.runtime.stability import kreiss_constant
+        assert w.results[0][1] == kreiss_constant(2.0 * np.eye(2)) and w.results[0][3]
+        w._proc.kill()
+        w._proc.wait(5)
+        t_end = time.monotonic() + 5
+        while w.alive and time.monotonic() < t_end:
+            time.sleep(0.01)
+        assert w.submit(np.eye(2)) is None and not w.alive and w.outstanding == 0
+    finally:
+        w.close()
