@@ -137,11 +137,26 @@ def lander_state_features(obs: np.ndarray) -> dict:
             "state_score": np.abs(o[..., 4]) + np.maximum(0.0, -o[..., 3])}
 
 
+def cartpole_state_features(obs: np.ndarray) -> dict:
+    """State features for the cart-pole.
+
+    |x|, |x_dot|, |theta|, |theta_dot|, the state score |theta| / 12 deg + |x| / 2.4 m (the distance to
+    CartPole's termination, each limit 1), and theta * theta_dot (positive when falling further).
+    """
+    o = np.asarray(obs, dtype=np.float64)
+    return {"abs_x": np.abs(o[..., 0]), "abs_xdot": np.abs(o[..., 1]), "abs_theta": np.abs(o[..., 2]),
+            "abs_thdot": np.abs(o[..., 3]),
+            "state_score": np.abs(o[..., 2]) / (12 * 2 * math.pi / 360) + np.abs(o[..., 0]) / 2.4,
+            "away": o[..., 2] * o[..., 3]}
+
+
 def _state_features_for(env: str) -> Callable[[np.ndarray], dict]:
     if env == "pendulum":
         return pendulum_state_features
     if env == "lander":
         return lander_state_features
+    if env == "cartpole":
+        return cartpole_state_features
     return lambda obs: {}
 
 
@@ -592,6 +607,8 @@ class NoveltyDetector(Detector):
 STATE_FEATURES = ("state_abs_theta", "state_abs_thdot", "state_state_score", "state_away")
 LANDER_STATE_FEATURES = ("state_abs_angle", "state_descent", "state_abs_vx", "state_height", "state_abs_angvel",
                          "state_state_score")
+CARTPOLE_STATE_FEATURES = ("state_abs_x", "state_abs_xdot", "state_abs_theta", "state_abs_thdot", "state_state_score",
+                           "state_away")
 
 
 def default_detectors(k_persist: int = 3, k_trend: int = 3, persist_feature: str = "rho",
@@ -600,9 +617,9 @@ def default_detectors(k_persist: int = 3, k_trend: int = 3, persist_feature: str
 
     ``rho_persistence`` is on rho(I + A_t), as the monitor's built-in detector of that name;
     ``rho_a_persistence`` on rho(A_t); ``persist_feature`` is the trend detector's signal.
-    ``env`` picks the state features ('pendulum' or 'lander').
+    ``env`` picks the state features ('pendulum', 'lander' or 'cartpole').
     """
-    state = LANDER_STATE_FEATURES if env == "lander" else STATE_FEATURES
+    state = {"lander": LANDER_STATE_FEATURES, "cartpole": CARTPOLE_STATE_FEATURES}.get(env, STATE_FEATURES)
     return [
         FeatureThreshold("rho", "rho"),
         FeatureThreshold("rho_a", "rho_a"),

@@ -37,6 +37,9 @@ PENDULUM_SCENARIOS = ("pendulum_nominal", "pendulum_control_loss", "pendulum_gai
 HELDOUT_SCENARIOS = ("pendulum_sensor_delay",)
 LANDER_SCENARIOS = ("lander_nominal", "lander_main_engine_cut", "lander_side_stuck", "lander_gravity")
 LUNAR_MODEL = "salsa_ros/models/lunarlander_hover_h4.npz"
+CARTPOLE_SCENARIOS = ("cartpole_nominal", "cartpole_impulse", "cartpole_gain_loss", "cartpole_sensor_delay",
+                      "cartpole_pole_length")
+CARTPOLE_MODEL = "salsa_ros/models/cartpole_h3.npz"
 DEFAULT_MODEL = "salsa_ros/models/pendulum_h3.npz"
 KEY_DETECTORS = ("stability", "residual", "salsa", "action_diff", "action_norm", "state_novelty", "state",
                  "state_poly", "state_poly_stability", "rho", "rho_a", "jac_rho")
@@ -69,6 +72,8 @@ class EWConfig:
     """Scenario names (each family's nominal scenario is always run with it)."""
     lander_model: str = LUNAR_MODEL
     """SALSA LunarLander-hover model file (the lander scenarios are skipped if it does not exist)."""
+    cartpole_model: str = CARTPOLE_MODEL
+    """SALSA continuous-CartPole model file (the cartpole scenarios are skipped if it does not exist)."""
     persist_k: list = field(default_factory=lambda: [1, 2, 3, 5, 8])
     """Persistence windows tried on calibration seeds."""
     trend_k: list = field(default_factory=lambda: [2, 3, 5])
@@ -105,6 +110,8 @@ def _seeds(cfg: EWConfig, name: str, test: bool) -> np.ndarray:
         i = PENDULUM_SCENARIOS.index(name)
     elif name in HELDOUT_SCENARIOS:
         i = len(PENDULUM_SCENARIOS) + HELDOUT_SCENARIOS.index(name)
+    elif name in CARTPOLE_SCENARIOS:
+        i = 20 + CARTPOLE_SCENARIOS.index(name)
     else:
         i = 10 + LANDER_SCENARIOS.index(name)
     base = cfg.seed_base + 100000 * i + (50000 if test else 0)
@@ -114,6 +121,8 @@ def _seeds(cfg: EWConfig, name: str, test: bool) -> np.ndarray:
 def simulate_split(cfg: EWConfig, model, fx: D.FeatureExtractor, name: str, test: bool) -> Split:
     if S.SCENARIOS[name].env == "lander":
         ep = S.simulate_lander(name, model, _seeds(cfg, name, test))
+    elif S.SCENARIOS[name].env == "cartpole":
+        ep = S.simulate_cartpole(name, model, _seeds(cfg, name, test))
     else:
         ep = S.simulate(name, model, _seeds(cfg, name, test), cfg.torque_noise, cfg.sensor_noise)
     kf = ep.window_start
@@ -328,6 +337,7 @@ def run(cfg: EWConfig, log=print) -> dict:
     skipped = {}
     pend = [n for n in cfg.scenarios if S.SCENARIOS[n].env == "pendulum"]
     lander = [n for n in cfg.scenarios if S.SCENARIOS[n].env == "lander"]
+    cartpole = [n for n in cfg.scenarios if S.SCENARIOS[n].env == "cartpole"]
     if pend:
         names = ["pendulum_nominal"] + [n for n in pend if n != "pendulum_nominal"]
         fams["pendulum"] = run_family(cfg, "pendulum", load_model(cfg.model), names, S.DT, log, t0)
@@ -337,6 +347,13 @@ def run(cfg: EWConfig, log=print) -> dict:
             fams["lander"] = run_family(cfg, "lander", load_model(cfg.lander_model), names, S.LANDER_DT, log, t0)
         else:
             skipped["lander_*"] = f"{cfg.lander_model} does not exist in this checkout"
+    if cartpole:
+        if Path(cfg.cartpole_model).exists():
+            names = ["cartpole_nominal"] + [n for n in cartpole if n != "cartpole_nominal"]
+            fams["cartpole"] = run_family(cfg, "cartpole", load_model(cfg.cartpole_model), names, S.CARTPOLE_DT,
+                                          log, t0)
+        else:
+            skipped["cartpole_*"] = f"{cfg.cartpole_model} does not exist in this checkout"
     main = fams.get("pendulum") or next(iter(fams.values()))
     out = {"config": asdict(cfg), "model_id": main["model_id"], "model_env": main["model_env"], "dt": main["dt"],
            "skipped": skipped,
@@ -390,7 +407,7 @@ def markdown(out: dict) -> str:
          f"`python -m salsa_ros.tools.benchmark early-warning --model {cfg['model']}` — {cfg['n_cal']} calibration and "
          f"{cfg['n_test']} test episodes per scenario (disjoint seeds), H = {cfg['horizon']} steps, thresholds at "
          f"{cfg['far']:.0%} false alarms of nominal *calibration* episodes, everything below on *test* episodes. "
-         f"dt = {out['dt']} s (lander: {S.LANDER_DT} s, lead times in steps of each environment). "
+         f"dt = {out['dt']} s (lander and cart-pole: {S.LANDER_DT} s, lead times in steps of each environment). "
          f"Every Pendulum episode has a torque disturbance N(0, {cfg['torque_noise']}²) N m at the plant "
          f"and sensor noise N(0, {cfg['sensor_noise']}²) rad on θ (5× on θ̇). Definitions: docs/early_warning.md.", "",
          "Each cell: recall at the calibrated 5%-FAR threshold / median lead time (steps) / per-step AUROC "
@@ -409,7 +426,7 @@ def markdown(out: dict) -> str:
     L += ["", "Realised false alarms on test nominal episodes (fraction of episodes / alarms per hour):", "",
           "| reference | " + " | ".join(dets) + " |", "|---|" + "---|" * len(dets)]
     for n, label in (("pendulum_control_loss", "upright"), ("pendulum_heavy", "swing-up"),
-                     ("lander_main_engine_cut", "lander")):
+                     ("lander_main_engine_cut", "lander"), ("cartpole_impulse", "cart-pole")):
         if n in out["results"]:
             r = out["results"][n]
             L.append(f"| nominal ({label}) | " + " | ".join(
@@ -597,6 +614,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     d = EWConfig()
     p.add_argument("--model", default=d.model, help="SALSA Pendulum model file")
     p.add_argument("--lander-model", default=d.lander_model, help="SALSA LunarLander-hover model file")
+    p.add_argument("--cartpole-model", default=d.cartpole_model, help="SALSA continuous-CartPole model file")
     p.add_argument("--n-cal", type=int, default=d.n_cal, help="calibration episodes per scenario")
     p.add_argument("--n-test", type=int, default=d.n_test, help="test episodes per scenario")
     p.add_argument("--horizon", type=int, default=d.horizon, help="H (steps) for per-step labels")
@@ -619,7 +637,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         p.error(f"unknown scenario(s) {bad}; known: {list(S.SCENARIOS)}")
     if any(S.SCENARIOS[n].env == "pendulum" for n in scen) and not Path(a.model).exists():
         p.error(f"model file {a.model} does not exist")
-    cfg = EWConfig(model=a.model, lander_model=a.lander_model, n_cal=a.n_cal, n_test=a.n_test, horizon=a.horizon,
+    cfg = EWConfig(model=a.model, lander_model=a.lander_model, cartpole_model=a.cartpole_model, n_cal=a.n_cal, n_test=a.n_test, horizon=a.horizon,
                    far=a.far,
                    kreiss_every=a.kreiss_every, torque_noise=a.torque_noise, sensor_noise=a.sensor_noise,
                    seed_base=a.seed_base, scenarios=scen, out=a.out,

@@ -37,6 +37,7 @@ t_fail), compared with nominal episodes scored over the same window.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -442,3 +443,148 @@ def simulate_lander(scenario: Scenario | str, model, seeds, sensor_noise: float 
     ws[early] = -1
     we = np.where(t_fail >= 0, t_fail, T)
     return Episodes(sc.name, seeds, obs, prev_a, act, theta, thdot, np.full(N, -1), t_onset, t_fail, ws, we, param)
+
+
+# =========================================================================================================
+# Continuous CartPole balancing (salsa/ContinuousCartPole-v0 physics, batched numpy)
+# =========================================================================================================
+CARTPOLE_DT = 0.02
+"""CartPole's tau (50 Hz)."""
+CARTPOLE_STEPS = 500
+"""CartPole episode length in steps (10 s)."""
+CARTPOLE_X_LIMIT = 2.4
+CARTPOLE_THETA_LIMIT = 12 * 2 * math.pi / 360
+"""CartPole-v1's termination: |x| > 2.4 m or |theta| > 12 deg: the failure, from the physics."""
+CARTPOLE_ARM_STEPS = 25
+"""Armed after 25 steps (0.5 s) with |theta| < CARTPOLE_ARM_ANGLE: balancing."""
+CARTPOLE_ARM_ANGLE = 0.05
+CARTPOLE_ONSET_DELAY = (25, 200)
+"""Fault onset = t_arm + U{25..200} steps (0.5-4 s after arming)."""
+CARTPOLE_FORCE_NOISE = 0.2
+"""Unmeasured force disturbance std at the plant (N; 2% of the force limit), every scenario."""
+CARTPOLE_SENSOR_NOISE = (0.002, 0.01, 0.001, 0.01)
+"""Sensor noise std on x (m), x_dot (m/s), theta (rad), theta_dot (rad/s), every scenario."""
+
+CARTPOLE_FAILURE = (f"the cart-pole terminates as CartPole-v1 does (|x| > {CARTPOLE_X_LIMIT} m or |theta| > 12 deg) "
+                    f"at some step t >= t_onset, after it balanced (|theta| < {CARTPOLE_ARM_ANGLE} rad for "
+                    f"{CARTPOLE_ARM_STEPS} steps = t_arm); onset = t_arm + U{{{CARTPOLE_ONSET_DELAY[0]}.."
+                    f"{CARTPOLE_ONSET_DELAY[1]}}} steps; t_fail = the first step whose state has failed")
+
+SCENARIOS.update({s.name: s for s in [
+    Scenario("cartpole_nominal", "cartpole", "no fault (false alarms)", "none",
+             "the same termination rule, no fault", window="cartpole", n_steps=CARTPOLE_STEPS),
+    Scenario("cartpole_impulse", "cartpole", "a push at onset: theta_dot += v, |v| ~ U(0.2, 1.5) rad/s, random "
+             "sign, one step (some recover, some fall: recoveries are negatives)", "impulse", CARTPOLE_FAILURE,
+             window="cartpole", n_steps=CARTPOLE_STEPS),
+    Scenario("cartpole_gain_loss", "cartpole", "actuator degradation: executed force = k * command, k ~ U(0, 0.5), "
+             "from onset", "gain", CARTPOLE_FAILURE, window="cartpole", n_steps=CARTPOLE_STEPS),
+    Scenario("cartpole_sensor_delay", "cartpole", "sensing delay: from onset the controller and the monitor see the "
+             "observation of d steps earlier, d ~ U{2..8} (no command/execution mismatch)", "sensor_delay",
+             CARTPOLE_FAILURE, window="cartpole", n_steps=CARTPOLE_STEPS),
+    Scenario("cartpole_pole_length", "cartpole", "parameter change: pole half-length 0.5 -> U(0.75, 2.5) m from "
+             "onset (the commanded force is executed as given)", "pole_length", CARTPOLE_FAILURE, window="cartpole",
+             n_steps=CARTPOLE_STEPS),
+]})
+
+
+def cartpole_step(s: np.ndarray, force: np.ndarray, masspole=0.1, masscart=1.0, length=0.5,
+                  gravity=9.8) -> np.ndarray:
+    """One CartPole-v1 step (its Euler integrator), batched over rows of s = (x, x_dot, theta, theta_dot)."""
+    x, x_dot, th, th_dot = s[:, 0], s[:, 1], s[:, 2], s[:, 3]
+    total = masspole + masscart
+    pml = masspole * length
+    c, sn = np.cos(th), np.sin(th)
+    temp = (force + pml * th_dot ** 2 * sn) / total
+    thacc = (gravity * sn - c * temp) / (length * (4.0 / 3.0 - masspole * c ** 2 / total))
+    xacc = temp - pml * thacc * c / total
+    tau = CARTPOLE_DT
+    return np.stack([x + tau * x_dot, x_dot + tau * xacc, th + tau * th_dot, th_dot + tau * thacc], axis=1)
+
+
+def cartpole_reset(seed: int) -> np.ndarray:
+    """(x, x_dot, theta, theta_dot) exactly as ``gymnasium`` CartPole's ``reset(seed=seed)``."""
+    return np.random.default_rng(int(seed)).uniform(low=-0.05, high=0.05, size=(4,))
+
+
+def simulate_cartpole(scenario: Scenario | str, model, seeds, force_noise: float = CARTPOLE_FORCE_NOISE,
+                      sensor_noise=CARTPOLE_SENSOR_NOISE) -> Episodes:
+    """Run len(seeds) CartPole episodes of a scenario in one batch with the model's fast path.
+
+    As ``simulate`` for the pendulum: per-episode streams for the reset (as gymnasium),
+    the fault draws and the disturbances; the executed force is what the action stream
+    carries. After a failure the state is frozen (nothing past t_fail is scored).
+    ``theta``/``thdot`` of the result hold the true pole angle and angular velocity.
+    """
+    sc = SCENARIOS[scenario] if isinstance(scenario, str) else scenario
+    if sc.env != "cartpole":
+        raise ValueError(f"simulate_cartpole handles cartpole scenarios, got env {sc.env!r}")
+    seeds = np.asarray(seeds, dtype=np.int64)
+    N, T = len(seeds), sc.n_steps
+    fast = model.fast
+    if fast.n != 4 or fast.m != 1:
+        raise ValueError(f"a CartPole model must have obs_dim 4 and action_dim 1, got {fast.n}, {fast.m}")
+    state = np.stack([cartpole_reset(int(s)) for s in seeds]) if N else np.zeros((0, 4))
+    frs = [np.random.default_rng([int(s), 7919]) for s in seeds]
+    delay = np.array([r.integers(CARTPOLE_ONSET_DELAY[0], CARTPOLE_ONSET_DELAY[1] + 1) for r in frs], dtype=np.int64)
+    if sc.fault == "impulse":
+        param = np.array([r.uniform(0.2, 1.5) * r.choice([-1.0, 1.0]) for r in frs])
+    elif sc.fault == "gain":
+        param = np.array([r.uniform(0.0, 0.5) for r in frs])
+    elif sc.fault == "sensor_delay":
+        param = np.array([float(r.integers(2, 9)) for r in frs])
+    elif sc.fault == "pole_length":
+        param = np.array([r.uniform(0.75, 2.5) for r in frs])
+    else:
+        param = np.full(N, np.nan)
+    dist = np.stack([np.random.default_rng([int(s), 104729]).standard_normal((T, 5)) for s in seeds]) \
+        if N else np.zeros((0, T, 5))
+    dist *= np.array([force_noise, *sensor_noise])
+    obs = np.empty((N, T, 4))
+    prev_a = np.empty((N, T, 1))
+    act = np.empty((N, T, 1))
+    theta = np.empty((N, T))
+    thdot = np.empty((N, T))
+    obs_hist = np.zeros((N, T, 4))
+    prev = np.broadcast_to(np.asarray(model.reset_action, float), (N, 1)).copy()
+    run = np.zeros(N, dtype=np.int64)
+    t_arm = np.full(N, -1)
+    t_onset = np.full(N, -1)
+    t_fail = np.full(N, -1)
+    rows = np.arange(N)
+    for t in range(T):
+        alive = t_fail < 0
+        run = np.where(np.abs(state[:, 2]) < CARTPOLE_ARM_ANGLE, run + 1, 0)
+        newly = (t_arm < 0) & (run >= CARTPOLE_ARM_STEPS) & alive
+        t_arm[newly] = t
+        if sc.fault != "none":
+            t_onset[newly] = t + delay[newly]
+        active = (t_onset >= 0) & (t >= t_onset)
+        if sc.fault == "impulse":  # the push acts on the plant at the onset step, before it is observed
+            hit = (t_onset == t) & alive
+            state[hit, 3] += param[hit]
+        theta[:, t], thdot[:, t] = state[:, 2], state[:, 3]
+        failed_now = alive & ((np.abs(state[:, 0]) > CARTPOLE_X_LIMIT) | (np.abs(state[:, 2]) > CARTPOLE_THETA_LIMIT))
+        scored = failed_now & (t_arm >= 0) & (t >= np.where(t_onset >= 0, t_onset, t_arm))
+        t_fail[failed_now] = np.where(scored[failed_now], t, T + t)  # T + t: failed before the window (excluded)
+        alive = t_fail < 0
+        o = state + dist[:, t, 1:]
+        obs_hist[:, t] = o
+        if sc.fault == "sensor_delay":
+            late = np.clip(t - param.astype(np.int64), 0, None) if N else np.zeros(0, np.int64)
+            o = np.where(active[:, None], obs_hist[rows, late], o)
+        cmd = fast.step(o, prev).action
+        a = cmd.copy()
+        if sc.fault == "gain":
+            a[active] = cmd[active] * param[active, None]
+        a = np.clip(a, -1.0, 1.0)
+        obs[:, t], prev_a[:, t], act[:, t] = o, prev, a
+        length = np.where(active, param, 0.5) if sc.fault == "pole_length" else 0.5
+        nxt = cartpole_step(state, a[:, 0] * 10.0 + dist[:, t, 0], length=length)
+        state = np.where(alive[:, None], nxt, state)  # frozen after a failure
+        prev = a
+    pre_window = t_fail >= T
+    ws = np.where((t_arm >= 0) & ~pre_window, t_arm, -1)
+    t_fail = np.where(pre_window, -1, t_fail)
+    t_onset = np.where(t_onset >= T, -1, t_onset)  # onset after the end: no fault happened
+    we = np.where(t_fail >= 0, t_fail, T)
+    return Episodes(sc.name, seeds, obs, prev_a, act, theta, thdot, t_arm, t_onset, t_fail, ws, we, param)
