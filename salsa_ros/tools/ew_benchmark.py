@@ -637,7 +637,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         p.error(f"unknown scenario(s) {bad}; known: {list(S.SCENARIOS)}")
     if any(S.SCENARIOS[n].env == "pendulum" for n in scen) and not Path(a.model).exists():
         p.error(f"model file {a.model} does not exist")
-    cfg = EWConfig(model=a.model, lander_model=a.lander_model, cartpole_model=a.cartpole_model, n_cal=a.n_cal, n_test=a.n_test, horizon=a.horizon,
+    cfg = EWConfig(model=a.model, lander_model=a.lander_model, cartpole_model=a.cartpole_model, n_cal=a.n_cal,
+                   n_test=a.n_test, horizon=a.horizon,
                    far=a.far,
                    kreiss_every=a.kreiss_every, torque_noise=a.torque_noise, sensor_noise=a.sensor_noise,
                    seed_base=a.seed_base, scenarios=scen, out=a.out,
