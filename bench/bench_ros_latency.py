@@ -131,7 +131,8 @@ def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, d
                             "--params-file", str(REPO / "config" / "pendulum.yaml"),
                             "-p", f"model_file:={model}", "-p", f"executor:={executor}",
                             "-p", f"qos_depth:={QOS_DEPTH}"]
-                           + (["-p", f"kreiss_executor:={kreiss_executor}"] if kreiss_executor else []), env=env, cwd=REPO,
+                           + (["-p", f"kreiss_executor:={kreiss_executor}"] if kreiss_executor else []),
+                           env=env, cwd=REPO,
                            stdout=open(f"{logs}/monitor.log", "w"), stderr=subprocess.STDOUT)
     echo = subprocess.Popen([sys.executable, __file__, "--echo", "--executor", executor], env=env,
                             stdout=open(f"{logs}/echo.log", "w"), stderr=subprocess.STDOUT)

@@ -65,6 +65,7 @@ def test_timeseries_rho_is_local_stability_of_the_models_dynamics(analyzed, smal
 def test_contour_grid_equals_sweep_at_sampled_points(analyzed, small_model, run_arrays, rng):
     out, _ = analyzed
     c = np.load(out / "contours.npz")
+    ts = np.load(out / "timeseries.npz")
     obs = run_arrays["obs"]
     for d in c["dims"]:
         lo, hi = c[f"range_d{d}"]
@@ -75,8 +76,10 @@ def test_contour_grid_equals_sweep_at_sampled_points(analyzed, small_model, run_
             np.testing.assert_allclose(c[f"rho_d{d}"][k], s.spectral_radius, atol=1e-12)
             np.testing.assert_allclose(c[f"rho_A_d{d}"][k], s.spectral_radius_A, atol=1e-12)
             np.testing.assert_allclose(c[f"max_imag_d{d}"][k], s.max_imag, atol=1e-12)
-            # the grid value at the trajectory's own coordinate is the time series' rho
+            # the trajectory's own coordinate, and rho there is the time series' rho at that step
             assert c[f"traj_d{d}"][k] == obs[t, d]
+            at = sweep(small_model, obs[t], int(d), (obs[t, d], obs[t, d]), 1)
+            assert at.spectral_radius[0] == pytest.approx(ts["rho"][t], abs=1e-12)
         # the data range widened by 15 % by default
         span = np.ptp(obs[:, d])
         assert lo == pytest.approx(obs[:, d].min() - 0.15 * span)

@@ -82,16 +82,25 @@ def test_impulse_scenario_pushes_once_at_onset(small_model):
         assert ep.thdot[i, t] - nominal.thdot[0, t] == pytest.approx(ep.fault_param[i], abs=1e-12)
 
 
-def test_simulate_control_loss_zeroes_executed_action(small_model):
-    ep = S.simulate("pendulum_control_loss", small_model, np.arange(4))
-    for i in range(4):
-        if ep.t_onset[i] >= 0:
-            assert np.all(ep.action[i, ep.t_onset[i]:] == 0.0)
+def test_simulate_control_loss_zeroes_executed_action():
+    # the shipped model (it swings up and settles, so the fault starts; the small test model never arms)
+    from salsa_ros import load_model
+    model = load_model("salsa_ros/models/pendulum_h3.npz")
+    ep = S.simulate("pendulum_control_loss", model, np.arange(6))
+    started = np.flatnonzero(ep.t_onset >= 0)
+    assert started.size >= 1
+    for i in started:
+        on = ep.t_onset[i]
+        assert np.all(ep.action[i, on:] == 0.0) and np.any(ep.action[i, :on] != 0.0)
+        cmd = model.fast.step(ep.obs[i, on:on + 5], ep.prev_action[i, on:on + 5]).action
+        assert np.any(cmd != 0.0)  # the controller still commands torque: only the executed one is zero
     np.testing.assert_array_equal(ep.prev_action[:, 1:], ep.action[:, :-1])
     # episodes are independent of their batch mates (up to BLAS rounding of a different batch size)
-    one = S.simulate("pendulum_control_loss", small_model, np.arange(2, 3))
-    np.testing.assert_allclose(one.theta[0, :100], ep.theta[2, :100], rtol=0, atol=1e-9)
-    assert one.t_onset[0] == ep.t_onset[2] and one.fault_param[0] == ep.fault_param[2] or np.isnan(ep.fault_param[2])
+    k = int(started[0])
+    one = S.simulate("pendulum_control_loss", model, np.arange(k, k + 1))
+    np.testing.assert_allclose(one.theta[0], ep.theta[k], rtol=0, atol=1e-9)
+    assert one.t_onset[0] == ep.t_onset[k] and one.t_arm[0] == ep.t_arm[k]
+    np.testing.assert_array_equal(one.fault_param, ep.fault_param[k:k + 1])  # NaN for control loss: equal as NaN
 
 
 # --- window operations ----------------------------------------------------------------------------------------------

@@ -232,7 +232,11 @@ def test_burst_of_10000_messages_leaves_node_running(rig):
     d = _wait_diag(rig, lambda d: int(d["observations_received"]) > int(d0["observations_received"]) + 10, 20)
     assert d is not None
     assert int(d["rejected_observation_nan"]) > int(d0["rejected_observation_nan"])
-    assert int(d["observations_received"]) - int(d0["observations_received"]) <= 10_001
+    got = int(d["observations_received"]) - int(d0["observations_received"])
+    assert got <= 10_001  # never more than was sent (no double counting)
+    # every received observation is accounted for exactly once: accepted, rejected by kind, or duplicate
+    rejected = sum(int(v) for k, v in d.items() if k.startswith("rejected_observation_"))
+    assert int(d["observations_received"]) == (int(d["observations_accepted"]) + rejected + int(d["duplicates"]))
     print(f"burst of 10000 published in {burst_s:.2f} s; monitor received "
           f"{int(d['observations_received']) - int(d0['observations_received'])}")
 
