@@ -24,7 +24,7 @@
     # radius, manifold gap) and command/execution mismatch (predicted vs executed action: an actuator
     # check), plus the predicted action change. Its score is in log-odds; 0.7148 alarms on 5% of
     # nominal calibration episodes (test: 5.5% of episodes; measured live through this node on 400
-    # nominal test episodes: 10.7 alarm onsets per hour of upright operation, 95% CI [6.6, 16.4],
+    # nominal test episodes: 11.7 alarm onsets per hour of upright operation, 95% CI [7.4, 17.6],
     # BENCHMARKS.md). Which channel carries which warning: docs/early_warning.md.
     detector: salsa
     raise_threshold: 0.7148
