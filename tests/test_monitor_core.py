@@ -677,3 +677,80 @@ def test_a_dead_worker_process_refuses_jobs_without_counting_them():
         assert w.submit(np.eye(2)) is None and not w.alive and w.outstanding == 0
     finally:
         w.close()
+
+
+def test_every_rejection_kind_with_its_exact_detail_and_counters(model):
+    """(source, kind, detail) of each bad input, written out here; counters move by exactly one."""
+    mon = StabilityMonitor(model, kreiss_every=0, max_message_size=5)
+    cases = [
+        (None, "not_numeric", "observation is not numeric: NoneType"),
+        ("1,2,3", "not_numeric", "observation is not numeric: str"),
+        ([1.0, 2.0, 3.0, 4.0, 5.0, 6.0], "too_large", "observation has 6 elements, more than max_message_size 5"),
+        ([], "empty", "observation is empty, expected 3 numbers"),
+        ([1.0, 2.0, 3.0, 4.0, 5.0], "wrong_length", "observation has 5 numbers, expected 3"),  # 5 = the limit: passes it
+        ([0.0, np.inf, np.nan], "nan", "observation contains NaN at index 2"),
+        ([0.0, -np.inf, 1.0], "inf", "observation contains Inf at index 1"),
+        ([object(), 1.0, 2.0], "not_numeric", None),
+    ]
+    for i, (x, kind, detail) in enumerate(cases):
+        r = mon.on_observation(x, 0.0)
+        assert isinstance(r, Rejection) and (r.source, r.kind) == ("observation", kind), (i, r)
+        if detail is not None:
+            assert r.detail == detail, (i, r.detail)
+        else:
+            assert r.detail.startswith("observation is not numeric: ")
+        assert mon.counts["observations_received"] == i + 1 and mon.bad_input_count == i + 1
+        assert mon.rejections["observation"][kind] >= 1 and mon.last_rejection is r
+    assert mon.counts["observations_accepted"] == 0
+    r = mon.on_action([np.nan], 0.0)
+    assert (r.source, r.kind, r.detail) == ("action", "nan", "action contains NaN at index 0")  # checked first
+    # a (3, 1) column is read as the 3-vector it holds
+    r = mon.on_observation(np.array([[0.1], [0.2], [0.3]]), 0.0)
+    assert isinstance(r, Report) and r.obs.tolist() == [0.1, 0.2, 0.3]
+    # finite but huge: the model's A_t is not finite
+    r = mon.on_observation([1e308, -1e308, 1e308], 0.0)
+    if isinstance(r, Rejection):
+        assert (r.source, r.kind) == ("observation", "overflow")
+        assert r.detail == "observation gives a non-finite A_t (max |s| 1e+308)"
+    else:
+        assert np.isfinite(r.A).all()
+
+
+def test_tag_counters_restarts_and_mismatches(model):
+    o = [0.1, 0.2, 0.3]
+    mon = StabilityMonitor(model, kreiss_every=0)
+    mon.on_observation(o, 0.0, tag=(4, 0))
+    mon.on_action([1.5], 0.0, tag=(4, 0))
+    mon.on_observation(o, 0.0, tag=(4, 1))
+    assert mon.counts["prev_action_mismatch"] == 0
+    r = mon.on_observation(o, 0.0, tag=(4, 1))  # the same step again: a duplicate, not bad input
+    assert (r.kind, r.detail) == ("duplicate", "re-published observation (4, 1)") and mon.bad_input_count == 0
+    assert mon.counts["duplicates"] == 1 and mon.counts["observations_received"] == 3
+    mon.on_observation(o, 0.0, tag=(4, 2))  # the action of step 1 never came: a stale a_{t-1}
+    assert mon.counts["prev_action_mismatch"] == 1
+    mon.on_observation(o, 0.0, tag=(4, 3))
+    assert mon.counts["prev_action_mismatch"] == 2
+    # step 0 again after step 3 in the same episode: a restarted sim, a_{t-1} back to the reset action
+    mon.on_action([1.5], 0.0, tag=(4, 3))
+    r = mon.on_observation(o, 0.0, tag=(4, 0))
+    np.testing.assert_array_equal(r.prev_action, model.reset_action)
+    assert mon.counts["prev_action_mismatch"] == 2 and mon.counts["observations_missed"] == 0
+    # a restart after only step 1 is a restart too
+    mon2 = StabilityMonitor(model, kreiss_every=0)
+    mon2.on_observation(o, 0.0, tag=(5, 0))
+    mon2.on_observation(o, 0.0, tag=(5, 1))
+    mon2.on_action([1.5], 0.0, tag=(5, 1))
+    r = mon2.on_observation(o, 0.0, tag=(5, 0))
+    np.testing.assert_array_equal(r.prev_action, model.reset_action)
+    assert mon2.counts["episodes"] == 2  # episode 5 seen, then its restart
+    # a new episode starting at step 1 when earlier episodes were seen: its step 0 is missed
+    mon2.on_observation(o, 0.0, tag=(6, 1))
+    assert mon2.counts["observations_missed"] == 1
+    # one step ahead of the top is no gap; two ahead is one missed; late ones are out of order
+    mon2.on_observation(o, 0.0, tag=(6, 2))
+    assert mon2.counts["observations_missed"] == 1
+    mon2.on_observation(o, 0.0, tag=(6, 4))
+    mon2.on_observation(o, 0.0, tag=(6, 3))
+    assert mon2.counts["observations_missed"] == 1 and mon2.counts["observations_out_of_order"] == 1
+    mon2.on_observation(o, 0.0, tag=(6, 3))  # (a duplicate of the last one: not out of order)
+    assert mon2.counts["observations_out_of_order"] == 1
