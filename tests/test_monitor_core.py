@@ -687,7 +687,7 @@ def test_every_rejection_kind_with_its_exact_detail_and_counters(model):
         ("1,2,3", "not_numeric", "observation is not numeric: str"),
         ([1.0, 2.0, 3.0, 4.0, 5.0, 6.0], "too_large", "observation has 6 elements, more than max_message_size 5"),
         ([], "empty", "observation is empty, expected 3 numbers"),
-        ([1.0, 2.0, 3.0, 4.0, 5.0], "wrong_length", "observation has 5 numbers, expected 3"),  # 5 = the limit: passes it
+        ([1.0, 2.0, 3.0, 4.0, 5.0], "wrong_length", "observation has 5 numbers, expected 3"),  # 5 = the limit: passes
         ([0.0, np.inf, np.nan], "nan", "observation contains NaN at index 2"),
         ([0.0, -np.inf, 1.0], "inf", "observation contains Inf at index 1"),
         ([object(), 1.0, 2.0], "not_numeric", None),
