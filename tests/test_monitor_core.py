@@ -584,9 +584,9 @@ def test_kreiss_executors_number_jobs_copy_matrices_and_report_failures(executor
         assert np.isnan(res[1][1]) and res[1][3] is False
         assert res[2][1] == kreiss_constant(np.diag([0.3, 0.2])) and res[2][3] is True
         assert w.outstanding == 0 and len(calls) >= 3
-        if executor == "thread":
-            t = [x for x in threading.enumerate() if x.name == "kreiss"]
-            assert t and all(x.daemon for x in t)  # never keeps the process alive at exit
+        # the thread that computes (thread) or reads results (process) never keeps the process alive at exit
+        t = [x for x in threading.enumerate() if x.name == ("kreiss" if executor == "thread" else "kreiss-results")]
+        assert t and all(x.daemon for x in t)
     finally:
         w.close()
     assert not w.alive and w.submit(np.eye(2)) is None
@@ -754,3 +754,33 @@ def test_tag_counters_restarts_and_mismatches(model):
     assert mon2.counts["observations_missed"] == 1 and mon2.counts["observations_out_of_order"] == 1
     mon2.on_observation(o, 0.0, tag=(6, 3))  # (a duplicate of the last one: not out of order)
     assert mon2.counts["observations_out_of_order"] == 1
+
+
+def test_action_counters_residual_pairing_and_clipping(model):
+    """Counts, the residual only against the prediction of the same step, and clipping to the action box."""
+    mon = StabilityMonitor(model, kreiss_every=0)
+    r = mon.on_action([0.5], 1.0)
+    assert (r.kind, r.detail) == ("action_before_observation", "action received before any observation")
+    assert mon.counts["actions_received"] == 1 and mon.counts["actions_accepted"] == 0 and mon.bad_input_count == 1
+    rep = mon.on_observation([0.1, 0.2, 0.3], 2.0, tag=(1, 0))
+    res = mon.on_action([0.5], 2.5, tag=(1, 7))  # another step's action: no residual against this prediction
+    assert res.residual is None and math.isnan(res.residual_norm) and mon.counts["residuals"] == 0
+    assert mon.last_action_time == 2.5 and mon.counts["actions_accepted"] == 1
+    res = mon.on_action([0.5], None, tag=(1, 0))  # the matching one; a missing stamp keeps the last time
+    np.testing.assert_allclose(res.residual, 0.5 - rep.predicted_action, rtol=0, atol=0)
+    assert res.residual_norm == pytest.approx(abs(0.5 - rep.predicted_action[0]), abs=1e-15)
+    assert mon.counts["residuals"] == 1 and mon.last_action_time == 2.5 and mon.counts["actions_received"] == 3
+    res = mon.on_action([0.7], 3.0, tag=(1, 0))  # the prediction is used once
+    assert res.residual is None and mon.counts["residuals"] == 1
+    # untagged actions pair with the pending prediction whatever its tag
+    rep = mon.on_observation([0.1, 0.2, 0.4], 3.1)
+    res = mon.on_action([0.2], 3.2)
+    np.testing.assert_allclose(res.residual, 0.2 - rep.predicted_action, rtol=0, atol=0)
+    # outside the action box [-2, 2]: counted, and a_{t-1} is the clipped value
+    assert not res.clipped and mon.counts["actions_clipped"] == 0
+    res = mon.on_action([5.0], 3.3)
+    assert res.clipped and mon.counts["actions_clipped"] == 1
+    np.testing.assert_array_equal(mon._prev, [2.0])
+    assert mon.on_observation([0.1, 0.2, 0.3], 3.4).prev_action.tolist() == [2.0]
+    res = mon.on_action([-2.0], 3.5)  # on the bound: not clipped
+    assert not res.clipped and mon.counts["actions_clipped"] == 1 and mon.counts["actions_accepted"] == 6
