@@ -10,7 +10,7 @@ mkdir -p "$OUT"
 WORK=$(mktemp -d)
 # KEEP_WORK=1 keeps the scratch copy (its mutants/ lets `mutmut show NAME` print a survivor's diff there)
 if [ -z "${KEEP_WORK:-}" ]; then trap 'rm -rf "$WORK"' EXIT; else echo "scratch copy kept: $WORK"; fi
-cp -r salsa_ros tests setup.py "$WORK"/
+cp -r salsa_ros tests config setup.py "$WORK"/
 # mutate only these; every other module of the package is listed in do_not_mutate (computed, so a new
 # file is never mutated by accident)
 TARGETS="salsa_ros/runtime/stability/local.py salsa_ros/runtime/risk.py salsa_ros/tools/ew_metrics.py
@@ -32,6 +32,8 @@ CFG
     case " $(echo $TARGETS) " in *" $f "*) ;; *) echo "    $f" ;; esac
   done
   cat <<'CFG'
+also_copy=
+    config
 pytest_add_cli_args_test_selection=
     tests/test_local_stability.py
     tests/test_risk.py

@@ -254,6 +254,8 @@ def test_reader_errors(tmp_path, rng):
     with RunRecorder(tmp_path / "noobs.mcap") as rec:
         rec.action(1, [0.1])
         rec.observation(2, [1.0])  # channel exists ...
+    one = read_run(tmp_path / "noobs.mcap")  # ... and is read: the action before it is its a_{t-1}, none after
+    assert one.obs.tolist() == [[1.0]] and one.prev_action.tolist() == [[0.1]] and np.isnan(one.action).all()
     with RunRecorder(tmp_path / "empty.mcap") as rec:
         rec.action(1, [0.1])
     with pytest.raises(RecordingError, match="obs_topic '/salsa/observation' is not in the recording"):
