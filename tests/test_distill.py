@@ -119,8 +119,12 @@ def test_collect_rollouts_logs_clean_actions_and_noisy_prev():
     np.testing.assert_array_equal(np.flatnonzero(d.episode_starts), [0, 200])
     np.testing.assert_allclose(d.actions[:, 0], np.clip(-3.0 * d.obs[:, 1], -2, 2))
     np.testing.assert_array_equal(d.prev_actions[[0, 200]], 0.0)   # box centre at episode start
-    noise = d.prev_actions[1:200] - d.actions[:199]
-    assert 0.2 < noise.std() < 0.6   # 0.2 x half-width 2, reduced a little by clipping
+    # the executed (noisy) action is clip(a + 0.2 * half-width * N(0, 1)) from default_rng(noise_seed), one
+    # draw per step in order: reproduced here exactly
+    rng = np.random.default_rng(0)
+    executed = np.clip(d.actions[:, 0] + rng.normal(0.0, 0.2, 400) * 2.0, -2.0, 2.0)
+    np.testing.assert_array_equal(d.prev_actions[1:200, 0], executed[:199])
+    np.testing.assert_array_equal(d.prev_actions[201:400, 0], executed[200:399])
 
 
 def test_cli_npz_writes_model_with_provenance(tmp_path, teacher_data):
