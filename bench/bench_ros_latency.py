@@ -40,7 +40,8 @@ def echo_main(executor: str) -> None:
     from std_msgs.msg import Float64, Float64MultiArray
     rclpy.init()
     node = rclpy.create_node("raw_echo")
-    q = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    # as deep as the monitor's queues: a shallow reader here would drop rho messages the monitor did send
+    q = QoSProfile(depth=QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
     pub = node.create_publisher(Float64, "/bench/echo_out", q)
     out = Float64()
 
@@ -141,7 +142,8 @@ def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, d
     node = rclpy.create_node("bench_client", context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
-    q = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    # as deep as the monitor's queues: a shallow reader here would drop rho messages the monitor did send
+    q = QoSProfile(depth=QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
     pubs = {"monitor": node.create_publisher(Float64MultiArray, "/salsa/observation", q),
             "echo": node.create_publisher(Float64MultiArray, "/bench/echo_in", q)}
     got = {"monitor": [], "echo": []}
