@@ -35,6 +35,32 @@ def model_prev(tmp_path_factory):
     return load_model(p)
 
 
+# I + A_t of this model: non-normal with rho 0.5 < 1 (a finite Kreiss constant above 1), while I - A_t has
+# rho 1.7: a Kreiss constant of the wrong matrix (A, I - A) is told apart from the right one.
+STABLE_M = np.array([[0.5, 1.0, 0.0], [0.0, 0.5, 0.2], [0.0, 0.0, 0.3]])
+
+
+@pytest.fixture(scope="module")
+def stable_model(tmp_path_factory):
+    """A model whose A_t is the same for every state: I + A = STABLE_M (the dynamics net's last layer is a bias)."""
+    import torch
+
+    from salsa_ros import save_model
+    from salsa_ros.tools.model import SalsaConfig, SalsaNet
+    torch.manual_seed(3)
+    net = SalsaNet(SalsaConfig(obs_dim=3, action_dim=1, latent_dim=3, encoder_hidden=[8], decoder_hidden=[8],
+                               dynamics_hidden=[8]))
+    last = net.dynamics_net[-1]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.copy_(torch.atanh(torch.tensor((STABLE_M - np.eye(3)) / 2.0).flatten()))
+    p = tmp_path_factory.mktemp("core") / "stable.npz"
+    save_model(p, net, "test")
+    m = load_model(p)
+    np.testing.assert_allclose(np.eye(3) + m.fast.dynamics(np.zeros(3)), STABLE_M, atol=1e-6)
+    return m
+
+
 def _obs(rng, n):
     return rng.uniform(-2, 2, size=n)
 
@@ -87,16 +113,17 @@ def test_report_matches_reference_functions(which, request):
         prev = a
 
 
-def test_complete_false_leaves_only_the_kreiss_constant_pending(model):
+def test_complete_false_leaves_only_the_kreiss_constant_pending(stable_model):
     from salsa_ros.runtime.stability import kreiss_constant
-    mon = StabilityMonitor(model, kreiss_every=1)
+    mon = StabilityMonitor(stable_model, kreiss_every=1)
     r = mon.on_observation([0.1, 0.2, 0.3], 0.0, complete=False)
     assert r.kreiss_pending and math.isnan(r.kreiss)
     assert r.predicted_action.size == 1 and not math.isnan(r.manifold_gap)  # one kernel pass filled the rest
+    np.testing.assert_allclose(mon.kreiss_matrix(r), STABLE_M, atol=1e-6)  # I + A_t is what the worker gets
     mon.compute_kreiss(r)
-    A = _ref_A(model, [0.1, 0.2, 0.3], model.reset_action)
+    A = _ref_A(stable_model, [0.1, 0.2, 0.3], stable_model.reset_action)
     assert not r.kreiss_pending and r.kreiss == kreiss_constant(np.eye(3) + A)  # of I + A_t, not of A_t
-    assert r.kreiss != kreiss_constant(A)
+    assert 1.0 < r.kreiss < np.inf and r.kreiss != kreiss_constant(A) and mon.kreiss_last == r.kreiss
 
 
 @pytest.mark.parametrize("obs,kind", [([], "empty"), ([1.0, 2.0], "wrong_length"), ([1, 2, 3, 4], "wrong_length"),
@@ -229,8 +256,11 @@ def _pipeline_run(model, n, kreiss_every, **kw):
 
 
 @pytest.mark.parametrize("executor", ["process", "thread"])
-def test_pipeline_hands_out_every_report_in_order_with_the_workers_kreiss(model, executor):
+def test_pipeline_hands_out_every_report_in_order_with_the_workers_kreiss(stable_model, executor):
     from salsa_ros.runtime.stability import kreiss_constant
+    model = stable_model  # finite Kreiss constants: K(I + A) is told from K(A) and K(I - A)
+    want = kreiss_constant(STABLE_M)
+    assert 1.0 < want < np.inf and kreiss_constant(2 * np.eye(3) - STABLE_M) == np.inf
     mon, pipe, obs, fast, done = _pipeline_run(model, 40, 5, max_in_flight=100, kreiss_executor=executor)
     # the caller never computes a Kreiss constant itself
     mon._kreiss = lambda A: (_ for _ in ()).throw(AssertionError("Kreiss computed in the caller"))
@@ -245,7 +275,7 @@ def test_pipeline_hands_out_every_report_in_order_with_the_workers_kreiss(model,
     assert [r.seq for r, _ in done] == list(range(1, 41))
     for r, i in done:
         if i % 5 == 0:
-            assert r.kreiss == kreiss_constant(np.eye(3) + r.A), i
+            assert r.kreiss == kreiss_constant(np.eye(3) + r.A) and r.kreiss == pytest.approx(want, rel=1e-6), i
         else:
             assert math.isnan(r.kreiss), i
     assert mon.counts["kreiss_computed"] == 8 and mon.counts["kreiss_skipped"] == 0
@@ -730,6 +760,8 @@ def test_tag_counters_restarts_and_mismatches(model):
     assert mon.counts["prev_action_mismatch"] == 1
     mon.on_observation(o, 0.0, tag=(4, 3))
     assert mon.counts["prev_action_mismatch"] == 2
+    mon.on_observation(o, 0.0, tag=(4, 3))  # a second duplicate: counted on
+    assert mon.counts["duplicates"] == 2
     # step 0 again after step 3 in the same episode: a restarted sim, a_{t-1} back to the reset action
     mon.on_action([1.5], 0.0, tag=(4, 3))
     r = mon.on_observation(o, 0.0, tag=(4, 0))
@@ -754,6 +786,9 @@ def test_tag_counters_restarts_and_mismatches(model):
     assert mon2.counts["observations_missed"] == 1 and mon2.counts["observations_out_of_order"] == 1
     mon2.on_observation(o, 0.0, tag=(6, 3))  # (a duplicate of the last one: not out of order)
     assert mon2.counts["observations_out_of_order"] == 1
+    mon2.on_observation(o, 0.0, tag=(6, 6))
+    mon2.on_observation(o, 0.0, tag=(6, 5))  # a second late one: counted on
+    assert mon2.counts["observations_out_of_order"] == 2 and mon2.counts["observations_missed"] == 1
 
 
 def test_action_counters_residual_pairing_and_clipping(model):
