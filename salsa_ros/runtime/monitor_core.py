@@ -795,7 +795,38 @@ def kreiss_worker_main() -> None:
         pass
 
 
-class KreissWorker:
+class _KreissJobs:
+    """Job numbering and result delivery shared by the two Kreiss executors (process and thread)."""
+
+    def __init__(self, on_result=None):
+        self.results: deque = deque()
+        self.on_result = on_result
+        self.outstanding = 0
+        self._next = 0
+        self._lock = threading.Lock()
+
+    def _new_job_locked(self) -> int:
+        """Number the next job (the caller holds ``self._lock``)."""
+        job = self._next
+        self._next += 1
+        self.outstanding += 1
+        return job
+
+    def _deliver(self, job: int, k: float, us: float, ok: bool) -> None:
+        with self._lock:
+            self.outstanding -= 1
+        self.results.append((job, k, us, ok))
+        self._notify()
+
+    def _notify(self) -> None:
+        if self.on_result is not None:
+            try:
+                self.on_result()
+            except Exception:  # noqa: BLE001 - e.g. the callback after shutdown
+                pass
+
+
+class KreissWorker(_KreissJobs):
     """Kreiss constants computed in a child process, so that they block neither the caller nor its GIL.
 
     ``submit(M)`` returns a job id at once; a reader thread puts ``(job, value,
@@ -807,11 +838,7 @@ class KreissWorker:
     """
 
     def __init__(self, on_result=None):
-        self.results: deque = deque()
-        self.on_result = on_result
-        self.outstanding = 0
-        self._next = 0
-        self._lock = threading.Lock()
+        super().__init__(on_result)
         pkg_root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # above salsa_ros/
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join([pkg_root] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
@@ -834,9 +861,7 @@ class KreissWorker:
             return None
         M = np.ascontiguousarray(M, dtype=np.float64)
         with self._lock:
-            job = self._next
-            self._next += 1
-            self.outstanding += 1
+            job = self._new_job_locked()
         try:
             self._proc.stdin.write(_JOB.pack(job, M.shape[0]) + M.tobytes())
             self._proc.stdin.flush()
@@ -852,21 +877,11 @@ class KreissWorker:
         try:
             while True:
                 job, k, us, ok = _RESULT.unpack(_read_exact(out, _RESULT.size))
-                with self._lock:
-                    self.outstanding -= 1
-                self.results.append((job, k, us, bool(ok)))
-                if self.on_result is not None:
-                    self.on_result()
+                self._deliver(job, k, us, bool(ok))
         except (EOFError, OSError, ValueError):
             pass
-        except Exception:  # noqa: BLE001 - e.g. the callback after shutdown; stop reading
-            pass
         self.alive = False
-        if self.on_result is not None:
-            try:
-                self.on_result()  # let the caller notice (and compute what is still pending)
-            except Exception:  # noqa: BLE001
-                pass
+        self._notify()  # let the caller notice (and give up what is still pending)
 
     def close(self, timeout: float = 2.0) -> None:
         if self._proc is None:
@@ -884,7 +899,7 @@ class KreissWorker:
         self._proc = None
 
 
-class KreissThread:
+class KreissThread(_KreissJobs):
     """Kreiss constants computed in a thread of this process: the ``KreissWorker`` interface, one interpreter.
 
     The process worker costs a second Python with numpy and scipy (about 50 MB RSS)
@@ -897,11 +912,7 @@ class KreissThread:
     """
 
     def __init__(self, on_result=None):
-        self.results: deque = deque()
-        self.on_result = on_result
-        self.outstanding = 0
-        self._next = 0
-        self._lock = threading.Lock()
+        super().__init__(on_result)
         self._wake = threading.Condition(self._lock)
         self._jobs: deque = deque()
         self._closing = False
@@ -915,19 +926,10 @@ class KreissThread:
             return None
         M = np.array(M, dtype=np.float64, order="C", copy=True)
         with self._wake:
-            job = self._next
-            self._next += 1
-            self.outstanding += 1
+            job = self._new_job_locked()
             self._jobs.append((job, M))
             self._wake.notify()
         return job
-
-    def _notify(self) -> None:
-        if self.on_result is not None:
-            try:
-                self.on_result()
-            except Exception:  # noqa: BLE001 - e.g. the callback after shutdown
-                pass
 
     def _run(self) -> None:
         try:
@@ -946,11 +948,7 @@ class KreissThread:
                 k, ok = float(kreiss_constant(M)), True
             except Exception:  # noqa: BLE001 - a numerical failure is reported, not fatal
                 k, ok = math.nan, False
-            us = (time.perf_counter() - t0) * 1e6
-            with self._lock:
-                self.outstanding -= 1
-            self.results.append((job, k, us, ok))
-            self._notify()
+            self._deliver(job, k, (time.perf_counter() - t0) * 1e6, ok)
         self.alive = False
         self._notify()  # let the caller notice (and give up what is still pending)
 
