@@ -188,6 +188,14 @@ class Episodes(NamedTuple):
         return self.valid & (self.t_fail >= 0)
 
 
+def _scenario_for(scenario: "Scenario | str", env: str, simulator: str) -> Scenario:
+    """The Scenario (by name or as given), refused unless it belongs to ``env``."""
+    sc = SCENARIOS[scenario] if isinstance(scenario, str) else scenario
+    if sc.env != env:
+        raise ValueError(f"{simulator} handles {env} scenarios, got env {sc.env!r}")
+    return sc
+
+
 def _armed_at(upright_run: np.ndarray) -> np.ndarray:
     return upright_run >= ARM_STEPS
 
@@ -210,9 +218,7 @@ def simulate(scenario: Scenario | str, model, seeds, torque_noise: float = TORQU
     sensor_noise)^2) on theta_dot: without them a settled policy sits at an exact
     fixed point and any deviation whatsoever is a perfect detector.
     """
-    sc = SCENARIOS[scenario] if isinstance(scenario, str) else scenario
-    if sc.env != "pendulum":
-        raise ValueError(f"simulate handles pendulum scenarios, got env {sc.env!r}")
+    sc = _scenario_for(scenario, "pendulum", "simulate")
     seeds = np.asarray(seeds, dtype=np.int64)
     N, T = len(seeds), sc.n_steps
     fast = model.fast
@@ -382,9 +388,7 @@ def simulate_lander(scenario: Scenario | str, model, seeds, sensor_noise: float 
     ``theta``/``thdot`` of the result hold the true body angle and angular velocity.
     """
     from salsa_ros.tools.envs import HOVER_ID, make_env
-    sc = SCENARIOS[scenario] if isinstance(scenario, str) else scenario
-    if sc.env != "lander":
-        raise ValueError(f"simulate_lander handles lander scenarios, got env {sc.env!r}")
+    sc = _scenario_for(scenario, "lander", "simulate_lander")
     seeds = np.asarray(seeds, dtype=np.int64)
     N, T = len(seeds), sc.n_steps
     fast = model.fast
@@ -515,9 +519,7 @@ def simulate_cartpole(scenario: Scenario | str, model, seeds, force_noise: float
     carries. After a failure the state is frozen (nothing past t_fail is scored).
     ``theta``/``thdot`` of the result hold the true pole angle and angular velocity.
     """
-    sc = SCENARIOS[scenario] if isinstance(scenario, str) else scenario
-    if sc.env != "cartpole":
-        raise ValueError(f"simulate_cartpole handles cartpole scenarios, got env {sc.env!r}")
+    sc = _scenario_for(scenario, "cartpole", "simulate_cartpole")
     seeds = np.asarray(seeds, dtype=np.int64)
     N, T = len(seeds), sc.n_steps
     fast = model.fast
