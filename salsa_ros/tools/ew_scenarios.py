@@ -189,7 +189,7 @@ class Episodes(NamedTuple):
 
 
 def _scenario_for(scenario: "Scenario | str", env: str, simulator: str) -> Scenario:
-    """The Scenario (by name or as given), refused unless it belongs to ``env``."""
+    """Return the Scenario (by name or as given); refuse one of another environment family."""
     sc = SCENARIOS[scenario] if isinstance(scenario, str) else scenario
     if sc.env != env:
         raise ValueError(f"{simulator} handles {env} scenarios, got env {sc.env!r}")
