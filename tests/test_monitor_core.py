@@ -819,30 +819,3 @@ def test_action_counters_residual_pairing_and_clipping(model):
     assert mon.on_observation([0.1, 0.2, 0.3], 3.4).prev_action.tolist() == [2.0]
     res = mon.on_action([-2.0], 3.5)  # on the bound: not clipped
     assert not res.clipped and mon.counts["actions_clipped"] == 1 and mon.counts["actions_accepted"] == 6
-
-
-def test_pipeline_keeps_order_when_later_observations_overtake_queued_actions(model):
-    """s_1 and s_2 arrive before a_0 and a_1 (an executor drained the observation queue first): each is
-    evaluated with its own a_{t-1}, in order; a re-published s_1 is a duplicate and does not end the wait."""
-    from salsa_ros.runtime.monitor_core import MonitorPipeline
-    now = [0.0]
-    mon = StabilityMonitor(model, kreiss_every=0)
-    out = []
-    pipe = MonitorPipeline(mon, on_report=lambda r, ctx: out.append((ctx, r.prev_action[0])), worker=False,
-                           clock=lambda: now[0], pair_timeout=0.5)
-    pipe.observation([0.1, 0.2, 0.3], 0.0, (0, 0), "s0")
-    assert pipe.observation([0.2, 0.2, 0.3], 0.0, (0, 1), "s1") is None
-    r = pipe.observation([0.2, 0.2, 0.3], 0.0, (0, 1), "s1 again")
-    assert isinstance(r, Rejection) and r.kind == "duplicate" and mon.counts["duplicates"] == 1
-    assert pipe.observation([0.3, 0.2, 0.3], 0.0, (0, 2), "s2") is None and [c for c, _ in out] == ["s0"]
-    pipe.action([1.0], 0.0, (0, 0))
-    assert out == [("s0", model.reset_action[0]), ("s1", 1.0)] and pipe.waiting  # s2 waits for a_1
-    pipe.action([-0.5], 0.0, (0, 1))
-    assert out[-1] == ("s2", -0.5) and not pipe.waiting
-    assert mon.counts["prev_action_mismatch"] == 0 and mon.counts["observations_accepted"] == 3
-    # another episode releases what waits (with the latest action: counted)
-    pipe.observation([0.1, 0.2, 0.3], 0.0, (0, 3), "s3")
-    assert pipe.observation([0.1, 0.2, 0.3], 0.0, (0, 4), "s4") is None  # a_2 never came: s3 waits, s4 behind it
-    pipe.observation([0.1, 0.2, 0.3], 0.0, (1, 0), "e1s0")
-    assert [c for c, _ in out][-3:] == ["s3", "s4", "e1s0"] and not pipe.waiting
-    assert mon.counts["prev_action_mismatch"] == 2  # s3 (no a_2) and s4 (no a_3)

@@ -522,7 +522,9 @@ class StabilityMonitor:
         t0 = time.perf_counter()
         self.counts["observations_received"] += 1
         if tag is not None and tag == self._last_obs_tag:
-            return self.duplicate(tag, stamp, counted=True)
+            self.counts["duplicates"] += 1
+            self.last_obs_time = float(stamp)  # the input is alive, only repeated
+            return self._reject("observation", DUPLICATE, f"re-published observation {tag}")
         o = self._validate(obs, self.obs_dim, "observation")
         if isinstance(o, Rejection):
             return o
@@ -596,17 +598,6 @@ class StabilityMonitor:
         elif complete:
             self.compute_kreiss(r)
         return r
-
-    def duplicate(self, tag: tuple[int, int], stamp: float, counted: bool = False) -> Rejection:
-        """Count a re-published observation (same step tag): the input is alive, only repeated; not bad input.
-
-        ``counted``: observations_received was already counted by the caller.
-        """
-        if not counted:
-            self.counts["observations_received"] += 1
-        self.counts["duplicates"] += 1
-        self.last_obs_time = float(stamp)
-        return self._reject("observation", DUPLICATE, f"re-published observation {tag}")
 
     def awaits_previous_action(self, tag: Optional[tuple[int, int]]) -> bool:
         """Tell whether s_t with step tag ``tag`` = (e, t) would be evaluated with a stale a_{t-1}.
@@ -815,7 +806,7 @@ class _KreissJobs:
         self._lock = threading.Lock()
 
     def _new_job_locked(self) -> int:
-        """Take the next job number (the caller holds ``self._lock``)."""
+        """Number the next job (the caller holds ``self._lock``)."""
         job = self._next
         self._next += 1
         self.outstanding += 1
@@ -973,10 +964,6 @@ class KreissThread(_KreissJobs):
 KREISS_EXECUTORS = {"process": KreissWorker, "thread": KreissThread}
 
 
-MAX_WAITING = 100
-"""Tagged observations that may wait for their previous step's action at once (then they go with what is there)."""
-
-
 # --- one pass per observation ----------------------------------------------------------------------------------
 class MonitorPipeline:
     """What the node calls once per message: evaluation, publication order and Kreiss bookkeeping, without ROS.
@@ -997,12 +984,9 @@ class MonitorPipeline:
     Pairing. s_t must be evaluated with the a_{t-1} executed before it, whatever order the two
     topics deliver in. When step tags show that s_t = (e, t) arrived before the action of (e, t-1)
     (the monitor evaluated (e, t-1) and has no action for it yet), s_t waits: the matching action
-    evaluates it at once. Later steps of the same episode that arrive meanwhile wait behind it, in
-    order (an executor may hand out s_(t+1) before an already queued a_(t-1)); a re-published copy
-    of a waiting step counts as a duplicate. ``pair_timeout`` seconds (``flush``), an observation of
-    another episode, an untagged one or more than MAX_WAITING waiting evaluate the oldest with the
-    latest action instead (counted as ``prev_action_mismatch``). Untagged streams are paired in
-    arrival order.
+    evaluates it at once; another observation, or ``pair_timeout`` seconds (``flush``), evaluate it
+    with the latest action instead (counted as ``prev_action_mismatch``). Untagged streams are
+    paired in arrival order.
     """
 
     def __init__(self, monitor: StabilityMonitor, on_fast=None, on_report=None, worker: bool = True,
@@ -1017,7 +1001,7 @@ class MonitorPipeline:
         self._clock = clock
         self._held: deque = deque()   # (Report, context), in evaluation order
         self._jobs: dict = {}         # worker job id -> Report
-        self._waiting: deque = deque()  # tagged observations waiting for their previous step's action, in order
+        self._waiting = None          # a tagged observation waiting for the action of its previous step
         if kreiss_executor not in KREISS_EXECUTORS:
             raise ValueError(f"kreiss_executor must be one of {sorted(KREISS_EXECUTORS)}, got {kreiss_executor!r}")
         self.worker = KREISS_EXECUTORS[kreiss_executor](on_result=on_worker_result) if worker else None
@@ -1033,39 +1017,18 @@ class MonitorPipeline:
         Returns the Report, the Rejection, or None while it waits for the
         action of its previous step (see Pairing).
         """
-        w = self._waiting
-        if w:
-            if tag is not None and any(tag == x[2] for x in w):
-                # a re-published copy of a waiting observation: counted as a duplicate; the original waits on
-                return self.monitor.duplicate(tag, stamp)
-            if tag is not None and tag[0] == w[-1][2][0] and tag[1] > w[-1][2][1] and len(w) < MAX_WAITING:
-                # a later step of the same episode: its a_{t-1} comes after the actions the others wait for,
-                # so it waits behind them (an executor may hand out s_{t+1} before a queued a_{t-1})
-                w.append((obs, stamp, tag, context, self._clock()))
-                return None
-            self._release()  # untagged, another episode, or too many: the waiting ones go with what we have
+        if self._waiting is not None:  # a newer observation: the waiting one goes with what we have
+            self._evaluate(*self._waiting[:4])
+            self._waiting = None
         if self.monitor.awaits_previous_action(tag):
-            w.append((obs, stamp, tag, context, self._clock()))
+            self._waiting = (obs, stamp, tag, context, self._clock())
             return None
         return self._evaluate(obs, stamp, tag, context)
 
     @property
     def waiting(self) -> bool:
         """Tell whether an observation is waiting for its previous step's action."""
-        return bool(self._waiting)
-
-    def _release(self, n: int | None = None) -> None:
-        """Evaluate the first ``n`` (default: all) waiting observations, in order, with the latest action."""
-        w = self._waiting
-        for _ in range(len(w) if n is None else min(n, len(w))):
-            self._evaluate(*w.popleft()[:4])
-        self._release_ready()
-
-    def _release_ready(self) -> None:
-        """Evaluate waiting observations from the front as long as their a_{t-1} is in (or no longer expected)."""
-        w = self._waiting
-        while w and not self.monitor.awaits_previous_action(w[0][2]):
-            self._evaluate(*w.popleft()[:4])
+        return self._waiting is not None
 
     def _evaluate(self, obs, stamp, tag, context):
         mon = self.monitor
@@ -1098,9 +1061,9 @@ class MonitorPipeline:
         if not isinstance(res, Rejection):
             self.on_action(res, context)
         w = self._waiting
-        if w and not isinstance(res, Rejection) and tag is not None and tag == (w[0][2][0], w[0][2][1] - 1):
-            self._evaluate(*w.popleft()[:4])  # the action it waited for
-            self._release_ready()
+        if w is not None and not isinstance(res, Rejection) and tag is not None and tag == (w[2][0], w[2][1] - 1):
+            self._waiting = None
+            self._evaluate(*w[:4])
         return res
 
     def flush(self, wait: float = 0.0) -> int:
@@ -1110,10 +1073,9 @@ class MonitorPipeline:
         what is still missing then goes out with kreiss NaN. Returns how many are still held.
         """
         wt = self._waiting
-        if wt and wait > 0:
-            self._release()
-        elif wt and self._clock() - wt[0][4] >= self.pair_timeout:
-            self._release(1)  # its action did not come in time: evaluated with the latest one
+        if wt is not None and (wait > 0 or self._clock() - wt[4] >= self.pair_timeout):
+            self._waiting = None  # its action did not come in time: evaluate with the latest one
+            self._evaluate(*wt[:4])
         w = self.worker
         if w is None:
             return 0
