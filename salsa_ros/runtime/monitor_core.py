@@ -806,7 +806,7 @@ class _KreissJobs:
         self._lock = threading.Lock()
 
     def _new_job_locked(self) -> int:
-        """Number the next job (the caller holds ``self._lock``)."""
+        """Take the next job number (the caller holds ``self._lock``)."""
         job = self._next
         self._next += 1
         self.outstanding += 1
