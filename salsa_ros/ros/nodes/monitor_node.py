@@ -38,8 +38,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 
-from salsa_ros.runtime.monitor_core import (LEVEL_NAMES, WRONG_LENGTH, MonitorPipeline, Rejection, StabilityMonitor,
-                                            available_detectors, make_tag)
+from salsa_ros.runtime.monitor_core import (KREISS_EXECUTORS, LEVEL_NAMES, WRONG_LENGTH, MonitorPipeline, Rejection,
+                                            StabilityMonitor, available_detectors, make_tag)
 from salsa_ros.runtime.report_schema import FIELDS as REPORT_SCHEMA
 from salsa_ros.runtime.risk import RiskConfig
 from salsa_ros.ros.nodes.inputs import InputPathError
@@ -120,7 +120,8 @@ class MonitorBase:
                                                  "process (a worker process: uses a second core, keeps the "
                                                  "callback's latency) or thread (one process, about 30 MB less; "
                                                  "its Python work shares the GIL with the callback).",
-                                                 additional_constraints="process | thread", read_only=True))
+                                                 additional_constraints=" | ".join(KREISS_EXECUTORS),
+                                                 read_only=True))
         P("action_diagnostics", True, describe("Compute the action-Jacobian radius and manifold gap per step."))
         P("max_message_size", 4096, describe("Input vectors with more elements are rejected (too_large) before "
                                              "they are copied.", imin=1, imax=10000000, read_only=True))
@@ -150,8 +151,9 @@ class MonitorBase:
         self.executor_kind = g("executor")
         if self.executor_kind not in ("single", "events"):
             raise StartupError(f"executor must be 'single' or 'events', got {self.executor_kind!r}")
-        if g("kreiss_executor") not in ("thread", "process"):
-            raise StartupError(f"kreiss_executor must be 'thread' or 'process', got {g('kreiss_executor')!r}")
+        if g("kreiss_executor") not in KREISS_EXECUTORS:  # here, for a one-line error before anything starts
+            raise StartupError(f"kreiss_executor must be one of {' | '.join(KREISS_EXECUTORS)}, "
+                               f"got {g('kreiss_executor')!r}")
         self._pending_core = None
         self.inactive_dropped = 0
         self.add_on_set_parameters_callback(self._on_set_parameters)
