@@ -335,25 +335,19 @@ def run(cfg: EWConfig, log=print) -> dict:
     t0 = time.time()
     fams = {}
     skipped = {}
-    pend = [n for n in cfg.scenarios if S.SCENARIOS[n].env == "pendulum"]
-    lander = [n for n in cfg.scenarios if S.SCENARIOS[n].env == "lander"]
-    cartpole = [n for n in cfg.scenarios if S.SCENARIOS[n].env == "cartpole"]
-    if pend:
-        names = ["pendulum_nominal"] + [n for n in pend if n != "pendulum_nominal"]
-        fams["pendulum"] = run_family(cfg, "pendulum", load_model(cfg.model), names, S.DT, log, t0)
-    if lander:
-        if Path(cfg.lander_model).exists():
-            names = ["lander_nominal"] + [n for n in lander if n != "lander_nominal"]
-            fams["lander"] = run_family(cfg, "lander", load_model(cfg.lander_model), names, S.LANDER_DT, log, t0)
-        else:
-            skipped["lander_*"] = f"{cfg.lander_model} does not exist in this checkout"
-    if cartpole:
-        if Path(cfg.cartpole_model).exists():
-            names = ["cartpole_nominal"] + [n for n in cartpole if n != "cartpole_nominal"]
-            fams["cartpole"] = run_family(cfg, "cartpole", load_model(cfg.cartpole_model), names, S.CARTPOLE_DT,
-                                          log, t0)
-        else:
-            skipped["cartpole_*"] = f"{cfg.cartpole_model} does not exist in this checkout"
+    # (family, model file, dt): the Pendulum model is required (main() checks it); the others are skipped
+    # with the reason when their model file is absent
+    for family, model_file, dt in (("pendulum", cfg.model, S.DT), ("lander", cfg.lander_model, S.LANDER_DT),
+                                   ("cartpole", cfg.cartpole_model, S.CARTPOLE_DT)):
+        names = [n for n in cfg.scenarios if S.SCENARIOS[n].env == family]
+        if not names:
+            continue
+        if family != "pendulum" and not Path(model_file).exists():
+            skipped[f"{family}_*"] = f"{model_file} does not exist in this checkout"
+            continue
+        nominal = f"{family}_nominal"
+        names = [nominal] + [n for n in names if n != nominal]
+        fams[family] = run_family(cfg, family, load_model(model_file), names, dt, log, t0)
     main = fams.get("pendulum") or next(iter(fams.values()))
     out = {"config": asdict(cfg), "model_id": main["model_id"], "model_env": main["model_env"], "dt": main["dt"],
            "skipped": skipped,
