@@ -37,7 +37,7 @@ bench: msgs
 	$(VPY) bench/bench_core.py
 
 mutation: venv
-	$(VPY) -m pip install -q mutmut
+	$(VPY) -m pip install -q mutmut==3.10.0  # the version BENCHMARKS.md figures were made with
 	bash scripts/mutation.sh
 
 clean:
