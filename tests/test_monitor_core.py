@@ -365,6 +365,102 @@ def test_pipeline_pairs_each_observation_with_its_previous_action_whatever_the_a
     assert pipe.observation([0.1, 0.1, 0.1], 0.0, None, "u") is not None
 
 
+def test_late_stale_action_does_not_replace_the_action_of_the_step_before(model):
+    """a_1 = 1 arrives, then a late a_0 = -1: s_2 is evaluated with a_1 (by its tag), not with the last arrival."""
+    mon = StabilityMonitor(model, kreiss_every=0)
+    for t in range(2):
+        mon.on_observation([0.1, 0.2, 0.3], 0.0, tag=(0, t))
+    mon.on_action([1.0], tag=(0, 1))
+    mon.on_action([-1.0], tag=(0, 0))
+    r = mon.on_observation([0.1, 0.2, 0.3], 0.0, tag=(0, 2))
+    assert r.prev_action.tolist() == [1.0] and mon.counts["prev_action_mismatch"] == 1  # s_1 had no a_0 then
+    mon.on_observation([0.1, 0.2, 0.3], 0.0, tag=(0, 3))  # a_2 never came: the latest by step (a_1) stands in
+    assert mon.last_report.prev_action.tolist() == [1.0] and mon.counts["prev_action_mismatch"] == 2
+
+
+def test_action_that_overtakes_its_observation_is_kept_for_the_next_step_and_its_residual(model):
+    """a_0 and a_1 both arrive before s_1: s_1 goes with a_0, s_2 with a_1, and a_1's residual is taken at s_1."""
+    mon = StabilityMonitor(model, kreiss_every=0)
+    mon.on_observation([0.1, 0.2, 0.3], 0.0, tag=(0, 0))
+    mon.on_action([0.5], tag=(0, 0))
+    mon.on_action([-0.75], tag=(0, 1))
+    r1 = mon.on_observation([0.2, 0.2, 0.3], 0.0, tag=(0, 1))
+    assert r1.prev_action.tolist() == [0.5] and mon.counts["prev_action_mismatch"] == 0
+    assert mon.counts["residuals"] == 2 and mon.last_residual_norm == pytest.approx(
+        abs(-0.75 - r1.predicted_action[0]), abs=1e-15)
+    r2 = mon.on_observation([0.3, 0.2, 0.3], 0.0, tag=(0, 2))
+    assert r2.prev_action.tolist() == [-0.75] and mon.counts["prev_action_mismatch"] == 0
+    np.testing.assert_allclose(r2.action_residual, [-0.75 - r1.predicted_action[0]], rtol=0, atol=0)
+    # a restarted sim reuses step tags: what was kept of the earlier run is not used
+    mon.on_action([1.5], tag=(0, 2))
+    mon.on_observation([0.1, 0.2, 0.3], 0.0, tag=(0, 0))
+    r = mon.on_observation([0.1, 0.2, 0.3], 0.0, tag=(0, 1))
+    assert mon.counts["prev_action_mismatch"] == 1 and r.prev_action.tolist() == list(model.reset_action)
+
+
+def test_pipeline_queues_observations_behind_the_one_that_waits(model):
+    """Arrival order s0 a0 s1 s2 s3 a1 a2 EVENT(reset 1) s(1,0) a3 (lost: none); each s_t with a_{t-1}."""
+    from salsa_ros.runtime.monitor_core import MonitorPipeline
+    mon = StabilityMonitor(model, kreiss_every=0)
+    out, events = [], []
+    pipe = MonitorPipeline(mon, on_report=lambda r, ctx: out.append((ctx, r.prev_action[0])), worker=False,
+                           clock=lambda: 0.0, pair_timeout=0.05,
+                           on_episode=lambda res, ctx: events.append((ctx, res, len(out))))
+    o = [0.1, 0.2, 0.3]
+    pipe.observation(o, 0.0, (0, 0), "s0")
+    pipe.action([0.25], 0.0, (0, 0))
+    assert pipe.observation(o, 0.0, (0, 1), "s1") is not None  # a_0 is in: evaluated at once
+    assert pipe.observation(o, 0.0, (0, 2), "s2") is None and pipe.observation(o, 0.0, (0, 3), "s3") is None
+    dup = pipe.observation(o, 0.0, (0, 3), "s3 again")
+    assert dup.kind == "duplicate" and mon.counts["duplicates"] == 1
+    assert pipe.episode_event(0, 1, 0, "reset 1") is None  # waits behind s3
+    pipe.action([0.5], 0.0, (0, 1))
+    assert [c for c, _ in out] == ["s0", "s1", "s2"] and events == []
+    pipe.action([0.75], 0.0, (0, 2))
+    assert [c for c, _ in out] == ["s0", "s1", "s2", "s3"] and events == [("reset 1", True, 4)]
+    assert [a for _, a in out] == [model.reset_action[0], 0.25, 0.5, 0.75]
+    assert mon.counts["prev_action_mismatch"] == 0 and not pipe.waiting
+    # step 1 of episode 1 waits for a_(1,0); that action is lost, a_(1,1) proves it: evaluated at once, counted
+    pipe.observation(o, 0.0, (1, 0), "e1s0")
+    assert pipe.observation(o, 0.0, (1, 1), "e1s1") is None
+    pipe.action([-0.5], 0.0, (1, 1))
+    assert out[-1] == ("e1s1", -0.5) and mon.counts["prev_action_mismatch"] == 1 and not pipe.waiting
+
+
+@pytest.mark.parametrize("seed", [11, 12, 13])
+def test_pipeline_pairs_by_tag_under_any_interleaving_of_the_two_streams(model_prev, seed):
+    """Both streams in order, interleaved at random after the first action: every s_t gets a_{t-1}.
+
+    The model's A_t depends on a_{t-1}, so a wrong pairing changes rho; the reference is numpy written here.
+    """
+    from salsa_ros.runtime.monitor_core import MonitorPipeline
+    rng = np.random.default_rng(seed)
+    T = 60
+    obs = rng.uniform(-1, 1, size=(T, 4))
+    acts = rng.uniform(-1, 1, size=(T, 2))
+    mon = StabilityMonitor(model_prev, kreiss_every=0)
+    out = []
+    pipe = MonitorPipeline(mon, on_report=lambda r, ctx: out.append((ctx, r.spectral_radius)), worker=False,
+                           clock=lambda: 0.0, pair_timeout=1.0)
+    pipe.observation(obs[0], 0.0, (0, 0), 0)
+    pipe.action(acts[0], 0.0, (0, 0))
+    order = ["o"] * (T - 1) + ["a"] * (T - 1)
+    rng.shuffle(order)
+    i = j = 1
+    for k in order:
+        if k == "o":
+            pipe.observation(obs[i], 0.0, (0, i), i)
+            i += 1
+        else:
+            pipe.action(acts[j], 0.0, (0, j))
+            j += 1
+    assert [c for c, _ in out] == list(range(T)) and mon.counts["prev_action_mismatch"] == 0
+    lo, hi = model_prev.action_low, model_prev.action_high
+    for t in range(1, T):
+        A = _ref_A(model_prev, obs[t], np.clip(acts[t - 1], lo, hi))
+        assert out[t][1] == pytest.approx(np.abs(np.linalg.eigvals(np.eye(3) + A)).max(), abs=1e-10)
+
+
 def test_oversized_messages_are_refused_before_they_are_copied(model):
     mon = StabilityMonitor(model, kreiss_every=0, max_message_size=100)
     r = mon.on_observation(np.zeros(10 ** 6), 0.0)

@@ -73,6 +73,10 @@ MAX_EPISODE = 2 ** 53
 """Episode and step numbers at or above this are refused (a corrupt uint64 would otherwise disable resets)."""
 
 TAG_PREFIX = "salsa:"
+ACTION_MEMORY = 256
+"""Tagged actions kept by step tag, so s_t finds the a_{t-1} of its own step whatever arrived since."""
+MAX_WAITING = 256
+"""Tagged observations (and episode events) that may wait at once for earlier steps' actions."""
 
 
 def make_tag(episode: int, step: int) -> str:
@@ -314,6 +318,9 @@ class StabilityMonitor:
         self._prev = np.array(model.reset_action, dtype=np.float64)
         self._prev_tag: Optional[tuple[int, int]] = None
         self._pending: Optional[tuple[np.ndarray, Optional[tuple[int, int]]]] = None
+        self._actions: dict = {}  # step tag -> (clipped, as received) action, oldest first, at most ACTION_MEMORY
+        self._act_top: Optional[tuple[int, int]] = None  # the latest step tag of a tagged action
+        self._tagged_actions_seen = False
         self._episode: Optional[int] = None
         self._last_obs_tag: Optional[tuple[int, int]] = None
         self._top_step: Optional[tuple[int, int]] = None  # the highest step tag seen in the current episode
@@ -449,6 +456,11 @@ class StabilityMonitor:
         Returns True (used), False (a reset already seen through step tags) or a
         Rejection (unknown event value, episode or step out of bounds).
         """
+        e = self.check_episode_event(event, episode, step)
+        return e if isinstance(e, Rejection) else self.apply_episode_event(*e)
+
+    def check_episode_event(self, event, episode, step=0):
+        """Count and validate an EpisodeEvent: ``(event, episode, step)`` as ints, or a Rejection."""
         self.counts["episode_events_received"] += 1
         try:
             ev, epi, st = int(event), int(episode), int(step)
@@ -459,6 +471,10 @@ class StabilityMonitor:
                                                       f"2 truncated)")
         if not (0 <= epi < MAX_EPISODE and 0 <= st < MAX_EPISODE):
             return self._reject("episode", BAD_EVENT, f"episode {epi} / step {st} out of bounds [0, 2^53)")
+        return ev, epi, st
+
+    def apply_episode_event(self, ev: int, epi: int, st: int) -> bool:
+        """Apply an event that ``check_episode_event`` accepted (see ``on_episode_event``)."""
         if ev != EVENT_RESET:
             top = self._top_step
             if top is not None and top[0] == epi and st - 1 > top[1] and self._tail is None:
@@ -481,7 +497,7 @@ class StabilityMonitor:
             return False
         if episode is not None:
             self._episode = int(episode)
-        self._reset_prev()
+        self._reset_prev(keep_episode=self._episode)
         return True
 
     def reset(self) -> None:
@@ -491,6 +507,7 @@ class StabilityMonitor:
         tracking, the last report and every counter cleared. Settings stay.
         """
         self._reset_prev()
+        self._tagged_actions_seen = False
         self.reset_counters()
         self._episode = None
         self._last_obs_tag = self._top_step = self._tail = None
@@ -500,10 +517,17 @@ class StabilityMonitor:
         self.last_rejection = None
         self.kreiss_last = math.nan
 
-    def _reset_prev(self) -> None:
+    def _reset_prev(self, keep_episode: Optional[int] = None) -> None:
+        """a_{t-1} back to the reset action; tagged actions are forgotten except those of ``keep_episode``.
+
+        (An episode's first actions may come before its first observation; a restarted sim reuses tags.)
+        """
         self._prev = np.array(self.model.reset_action, dtype=np.float64)
         self._prev_tag = None
         self._pending = None
+        self._actions = {k: v for k, v in self._actions.items() if keep_episode is not None and k[0] == keep_episode}
+        if self._act_top is not None and self._act_top[0] != keep_episode:
+            self._act_top = None
         self.detector.reset()  # a new episode starts the detector afresh (as the calibration's episodes do)
         self.counts["episodes"] += 1
 
@@ -522,9 +546,7 @@ class StabilityMonitor:
         t0 = time.perf_counter()
         self.counts["observations_received"] += 1
         if tag is not None and tag == self._last_obs_tag:
-            self.counts["duplicates"] += 1
-            self.last_obs_time = float(stamp)  # the input is alive, only repeated
-            return self._reject("observation", DUPLICATE, f"re-published observation {tag}")
+            return self.duplicate(tag, stamp, counted=True)
         o = self._validate(obs, self.obs_dim, "observation")
         if isinstance(o, Rejection):
             return o
@@ -543,9 +565,10 @@ class StabilityMonitor:
                     # its first steps never came (a lower bound of the loss: an earlier episode's
                     # tail cannot be counted, its length is unknown); joining mid-episode at start is no loss
                     self.counts["observations_missed"] += tag[1]
+                restart = last is not None and tag[0] <= last[0]  # not a later episode: the sim started over
                 self._episode = tag[0]
                 self._tail = None
-                self._reset_prev()
+                self._reset_prev(keep_episode=None if restart else tag[0])
             else:
                 top, tail = self._top_step, self._tail
                 if tail is not None and tail[0] == tag[0] and tail[1] <= tag[1] <= tail[2]:
@@ -557,12 +580,16 @@ class StabilityMonitor:
                     elif tag[1] < top[1]:  # one of them after all, late
                         self.counts["observations_out_of_order"] += 1
                         self.counts["observations_missed"] = max(0, self.counts["observations_missed"] - 1)
-                if tag[1] > 0 and self._prev_tag != (tag[0], tag[1] - 1):
-                    self.counts["prev_action_mismatch"] += 1
             self._last_obs_tag = tag
             if self._top_step is None or self._top_step[0] != tag[0] or tag[1] > self._top_step[1]:
                 self._top_step = tag
         prev = self._prev
+        if tag is not None and tag[1] > 0:
+            found = self._actions.get((tag[0], tag[1] - 1))  # the action executed at the step before, by its tag
+            if found is not None:
+                prev = found[0]
+            else:  # never came (or not yet): the latest action stands in, counted
+                self.counts["prev_action_mismatch"] += 1
         with np.errstate(all="ignore"):
             k = self.fast.evaluate(o[None], prev[None], self.action_diagnostics)
         A = k.A[0]
@@ -590,7 +617,11 @@ class StabilityMonitor:
         r.bad_input_count = self.bad_input_count
         self.last_obs_time = float(stamp)
         self.last_report = r
-        self._pending = (r.predicted_action, tag)
+        early = self._actions.get(tag) if tag is not None else None
+        if early is not None:  # a_t came before s_t was evaluated: its residual now
+            self._residual(early[1], r.predicted_action)
+        else:
+            self._pending = (r.predicted_action, tag)
         r.kreiss_pending = self.kreiss_due(r)
         r.compute_time_us = (time.perf_counter() - t0) * 1e6
         if not r.kreiss_pending:
@@ -599,15 +630,37 @@ class StabilityMonitor:
             self.compute_kreiss(r)
         return r
 
-    def awaits_previous_action(self, tag: Optional[tuple[int, int]]) -> bool:
-        """Tell whether s_t with step tag ``tag`` = (e, t) would be evaluated with a stale a_{t-1}.
+    def duplicate(self, tag: tuple[int, int], stamp: float, counted: bool = False) -> Rejection:
+        """Count a re-published observation (same step tag): the input is alive, only repeated; not bad input.
 
-        That is: step (e, t-1) was the last one evaluated and its executed
-        action has not arrived yet.
+        ``counted``: the caller has counted it in observations_received already.
         """
-        last = self._last_obs_tag
-        return (tag is not None and tag[1] > 0 and last == (tag[0], tag[1] - 1) and self._prev_tag != last
-                and self.last_report is not None)
+        if not counted:
+            self.counts["observations_received"] += 1
+        self.counts["duplicates"] += 1
+        self.last_obs_time = float(stamp)
+        return self._reject("observation", DUPLICATE, f"re-published observation {tag}")
+
+    def awaits_previous_action(self, tag: Optional[tuple[int, int]]) -> bool:
+        """Tell whether s_t with step tag ``tag`` = (e, t) should wait for the action of step (e, t-1).
+
+        That is: a_(e, t-1) has not arrived, and no later action of the
+        controller has either (its actions arrive in the order it sent them,
+        so a later one proves a_(e, t-1) lost). Until a first tagged action
+        has come (``expects_tagged_actions``) only an observation right after
+        the last evaluated step waits, so a stream without actions is not held up.
+        """
+        if tag is None or tag[1] == 0 or self.last_report is None or (tag[0], tag[1] - 1) in self._actions:
+            return False
+        if not self.expects_tagged_actions:
+            return self._last_obs_tag == (tag[0], tag[1] - 1)
+        top = self._act_top
+        return top is None or top[0] < tag[0] or (top[0] == tag[0] and top[1] < tag[1] - 1)
+
+    @property
+    def expects_tagged_actions(self) -> bool:
+        """Tell whether a tagged action has been accepted since the start (or the last ``reset``)."""
+        return self._tagged_actions_seen
 
     def kreiss_due(self, r: Report) -> bool:
         """Whether the Kreiss constant is scheduled at ``r``'s evaluation (every ``kreiss_every``-th)."""
@@ -682,18 +735,31 @@ class StabilityMonitor:
         if self._pending is not None:
             pred, ptag = self._pending
             if tag is None or ptag is None or tag == ptag:
-                residual = a - pred
-                norm = math.sqrt(float(residual @ residual))
-                self.last_residual, self.last_residual_norm = residual, norm
-                self.counts["residuals"] += 1
-                self._pending = None
+                residual, norm = self._residual(a, pred)
         inside = np.minimum(np.maximum(a, self._low), self._high)  # np.clip costs more in dispatch than this
         clipped = not np.array_equal(inside, a)
         if clipped:
             self.counts["actions_clipped"] += 1
-        self._prev = inside
-        self._prev_tag = tag
+        if tag is not None:
+            self._tagged_actions_seen = True
+            self._actions[tag] = (inside, a)
+            if len(self._actions) > ACTION_MEMORY:
+                del self._actions[next(iter(self._actions))]
+            if self._act_top is None or tag[0] != self._act_top[0] or tag[1] > self._act_top[1]:
+                self._act_top = tag
+        prev = self._prev_tag
+        if tag is None or prev is None or tag[0] != prev[0] or tag[1] >= prev[1]:
+            self._prev, self._prev_tag = inside, tag  # the latest action; a late one of an earlier step is not
         return ActionResult(residual, norm, clipped)
+
+    def _residual(self, a: np.ndarray, pred: np.ndarray):
+        """Observed minus predicted a_t (used once per prediction): (residual, its norm)."""
+        residual = a - pred
+        norm = math.sqrt(float(residual @ residual))
+        self.last_residual, self.last_residual_norm = residual, norm
+        self.counts["residuals"] += 1
+        self._pending = None
+        return residual, norm
 
     # --- health --------------------------------------------------------------------------------------------
     def status(self, now: float) -> Health:
@@ -981,27 +1047,30 @@ class MonitorPipeline:
     counts it. With ``worker=False`` (offline use) Kreiss constants are computed
     in the caller and nothing is held.
 
-    Pairing. s_t must be evaluated with the a_{t-1} executed before it, whatever order the two
-    topics deliver in. When step tags show that s_t = (e, t) arrived before the action of (e, t-1)
-    (the monitor evaluated (e, t-1) and has no action for it yet), s_t waits: the matching action
-    evaluates it at once; another observation, or ``pair_timeout`` seconds (``flush``), evaluate it
-    with the latest action instead (counted as ``prev_action_mismatch``). Untagged streams are
-    paired in arrival order.
+    Pairing. s_t must be evaluated with the a_{t-1} executed before it, whatever order or rate the
+    topics deliver in. With step tags the monitor keeps recent actions by tag, so s_t = (e, t) is
+    evaluated with a_(e, t-1) even when later actions came first. When a_(e, t-1) has not come yet
+    (``StabilityMonitor.awaits_previous_action``), s_t waits for it; later observations and episode
+    events wait behind it, in order. Each waiting observation is evaluated when its action comes, or
+    when a later action of its controller proves that action lost, or after ``pair_timeout`` seconds
+    (``flush``), or when more than MAX_WAITING wait; the last three use the latest action and count
+    ``prev_action_mismatch``. Untagged streams are paired in arrival order.
     """
 
     def __init__(self, monitor: StabilityMonitor, on_fast=None, on_report=None, worker: bool = True,
                  max_in_flight: int = 4, max_held: int = 1000, on_worker_result=None, pair_timeout: float = 0.05,
-                 clock=time.monotonic, on_action=None, kreiss_executor: str = "process"):
+                 clock=time.monotonic, on_action=None, kreiss_executor: str = "process", on_episode=None):
         self.monitor = monitor
         self.on_fast = on_fast or (lambda r: None)
         self.on_report = on_report or (lambda r, ctx: None)
         self.on_action = on_action or (lambda res, ctx: None)
+        self.on_episode = on_episode or (lambda res, ctx: None)
         self.max_in_flight, self.max_held = int(max_in_flight), int(max_held)
         self.pair_timeout = float(pair_timeout)
         self._clock = clock
         self._held: deque = deque()   # (Report, context), in evaluation order
         self._jobs: dict = {}         # worker job id -> Report
-        self._waiting = None          # a tagged observation waiting for the action of its previous step
+        self._waiting: deque = deque()  # ("obs", (obs, stamp, tag, context), arrival) or ("event", ...), in order
         if kreiss_executor not in KREISS_EXECUTORS:
             raise ValueError(f"kreiss_executor must be one of {sorted(KREISS_EXECUTORS)}, got {kreiss_executor!r}")
         self.worker = KREISS_EXECUTORS[kreiss_executor](on_result=on_worker_result) if worker else None
@@ -1015,20 +1084,71 @@ class MonitorPipeline:
         """Pass one observation through the monitor.
 
         Returns the Report, the Rejection, or None while it waits for the
-        action of its previous step (see Pairing).
+        action of an earlier step (see Pairing).
         """
-        if self._waiting is not None:  # a newer observation: the waiting one goes with what we have
-            self._evaluate(*self._waiting[:4])
-            self._waiting = None
+        w = self._waiting
+        if w:
+            if tag is not None and any(k == "obs" and x[2] == tag for k, x, _ in w):
+                return self.monitor.duplicate(tag, stamp)  # a re-published copy of a waiting step
+            last = next(x[2] for k, x, _ in reversed(w) if k == "obs")
+            if tag is not None and tag > last and len(w) < MAX_WAITING and self.monitor.expects_tagged_actions:
+                w.append(("obs", (obs, stamp, tag, context), self._clock()))  # in order, behind the others
+                return None
+            self._release(len(w))  # untagged, out of order, too many, or no actions seen: they go with what there is
         if self.monitor.awaits_previous_action(tag):
-            self._waiting = (obs, stamp, tag, context, self._clock())
+            w.append(("obs", (obs, stamp, tag, context), self._clock()))
             return None
         return self._evaluate(obs, stamp, tag, context)
 
+    def episode_event(self, event, episode, step=0, context=None):
+        """Pass an EpisodeEvent to the monitor after the observations that came before it.
+
+        Returns the monitor's answer (True, False or the Rejection) or None
+        while it waits behind observations; ``on_episode(result, context)``
+        is called when it is applied.
+        """
+        e = self.monitor.check_episode_event(event, episode, step)
+        if isinstance(e, Rejection):
+            return e
+        if self._waiting:
+            self._waiting.append(("event", (e, context), self._clock()))
+            return None
+        return self._apply_event(e, context)
+
+    def _apply_event(self, e, context):
+        res = self.monitor.apply_episode_event(*e)
+        self.on_episode(res, context)
+        return res
+
     @property
     def waiting(self) -> bool:
-        """Tell whether an observation is waiting for its previous step's action."""
-        return self._waiting is not None
+        """Tell whether an observation is waiting for an earlier step's action."""
+        return bool(self._waiting)
+
+    def _release(self, n: int) -> None:
+        """Evaluate the first ``n`` waiting observations with what there is, then what is ready behind them."""
+        w = self._waiting
+        while w and n > 0:
+            kind, item, _ = w.popleft()
+            if kind == "obs":
+                n -= 1
+                self._evaluate(*item)
+            else:
+                self._apply_event(*item)
+        self._release_ready()
+
+    def _release_ready(self) -> None:
+        """Evaluate waiting observations from the front as long as their a_{t-1} is in or proven lost."""
+        w = self._waiting
+        while w:
+            kind, item, _ = w[0]
+            if kind == "obs" and self.monitor.awaits_previous_action(item[2]):
+                return
+            w.popleft()
+            if kind == "obs":
+                self._evaluate(*item)
+            else:
+                self._apply_event(*item)
 
     def _evaluate(self, obs, stamp, tag, context):
         mon = self.monitor
@@ -1053,17 +1173,15 @@ class MonitorPipeline:
         return r
 
     def action(self, action, stamp: float | None = None, tag=None, context=None):
-        """Record a_t, then evaluate the observation that waits for exactly this action, if any.
+        """Record a_t, then evaluate the observations waiting for it (or for one it proves lost), if any.
 
         ``on_action(result, context)`` is called once the action is accepted.
         """
         res = self.monitor.on_action(action, stamp, tag)
         if not isinstance(res, Rejection):
             self.on_action(res, context)
-        w = self._waiting
-        if w is not None and not isinstance(res, Rejection) and tag is not None and tag == (w[2][0], w[2][1] - 1):
-            self._waiting = None
-            self._evaluate(*w[:4])
+            if self._waiting:
+                self._release_ready()
         return res
 
     def flush(self, wait: float = 0.0) -> int:
@@ -1073,9 +1191,10 @@ class MonitorPipeline:
         what is still missing then goes out with kreiss NaN. Returns how many are still held.
         """
         wt = self._waiting
-        if wt is not None and (wait > 0 or self._clock() - wt[4] >= self.pair_timeout):
-            self._waiting = None  # its action did not come in time: evaluate with the latest one
-            self._evaluate(*wt[:4])
+        if wt and wait > 0:
+            self._release(len(wt))
+        while wt and self._clock() - wt[0][2] >= self.pair_timeout:
+            self._release(1)  # its action did not come in time: evaluated with the latest one
         w = self.worker
         if w is None:
             return 0

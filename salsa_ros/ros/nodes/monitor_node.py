@@ -136,9 +136,10 @@ class MonitorBase:
         P("marker_frame_id", "salsa_eigenplane", describe("frame_id of the eigenvalue markers (x: Re, y: Im).",
                                                           read_only=True))
         P("pair_timeout", 0.5, describe("Tagged inputs: how long an observation that arrived before its previous "
-                                        "step's action waits for it (s); the next observation ends the wait "
-                                        "too. Then it is evaluated with the latest action and counted as "
-                                        "prev_action_mismatch.", fmin=0.0, fmax=60.0, read_only=True))
+                                        "step's action waits for it (s); later observations wait behind it, in "
+                                        "order, and a later action of the controller ends the wait (the awaited "
+                                        "one is lost). Then it is evaluated with the latest action and counted "
+                                        "as prev_action_mismatch.", fmin=0.0, fmax=60.0, read_only=True))
         P("diagnostics_rate", 1.0, describe("/diagnostics publication rate, Hz.", fmin=0.01, fmax=100.0))
         P("stale_timeout", 2.0, describe("Seconds without an observation before diagnostics turn STALE.",
                                          fmin=0.01, fmax=3600.0))
@@ -238,7 +239,7 @@ class MonitorBase:
         # flushed by the next observation or by this timer, which runs only while something is held.
         self.pipeline = MonitorPipeline(self.core, on_fast=self._publish_fast, on_report=self._emit,
                                         on_action=self._record_action, pair_timeout=g("pair_timeout"),
-                                        kreiss_executor=g("kreiss_executor"))
+                                        kreiss_executor=g("kreiss_executor"), on_episode=self._record_episode)
         self._flush_timer = self.create_timer(_FLUSH_PERIOD_S, self._on_flush_timer, clock=self._steady)
         self._flush_timer.cancel()
         self._last_level = None
@@ -439,11 +440,15 @@ class MonitorBase:
         if not self.evaluating:
             self.inactive_dropped += 1
             return
-        r = self.core.on_episode_event(msg.event, msg.episode, msg.step)
+        now = self.get_clock().now().nanoseconds
+        r = self.pipeline.episode_event(msg.event, msg.episode, msg.step, (now, msg))
         if isinstance(r, Rejection):
             return self._rejected(r)  # counted and shown in diagnostics; never reaches the recorder
+
+    def _record_episode(self, result, context) -> None:
+        """Record an episode event once applied (after the observations that came before it)."""
         if self.recorder is not None:
-            now = self.get_clock().now().nanoseconds
+            now, msg = context
             self._record(lambda rec: rec.episode_event(now, int(msg.event), int(msg.episode), int(msg.step),
                                                        float(msg.episode_return), int(msg.seed)))
 
