@@ -186,6 +186,7 @@ def spin_main(node_cls, args=None, name: str = "node", until_done: bool = False)
         # Answer --help without joining the ROS graph: no DDS traffic for a usage question.
         print(_usage(node_cls, name))
         return 0
+    _defer_sigint(rclpy)
     try:
         rclpy.init(args=args)
     except Exception as e:  # noqa: BLE001 - RCLError: e.g. a -p value that is not valid YAML
@@ -222,16 +223,44 @@ def spin_main(node_cls, args=None, name: str = "node", until_done: bool = False)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as e:  # noqa: BLE001
-        # SIGTERM: rclpy's handler shuts the context down; an executor caught between its ok() check and
-        # building the next wait set raises RCLError ("context is not valid") instead of
-        # ExternalShutdownException. That is the same shutdown, not a failure.
-        if type(e).__name__ != "RCLError" or rclpy.ok():
+        # SIGINT/SIGTERM: rclpy's handler shuts the context down; an executor caught between its ok() check
+        # and building the next wait set raises RCLError ("context is not valid"), and one caught inside
+        # take_message a pybind11 RuntimeError ("Unable to convert call argument '0'"), instead of
+        # ExternalShutdownException. That is the same shutdown, not a failure; an exception from our own
+        # callbacks (its innermost frame outside rclpy) is raised whatever the context's state.
+        if rclpy.ok() or not _raised_inside_rclpy(e):
             raise
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def _defer_sigint(rclpy) -> None:
+    """Let SIGINT stop the node between callbacks, never inside one.
+
+    rclpy's own handler shuts the context down (the executor then stops between callbacks) and then calls
+    the handler that was there before it; Python's default raises KeyboardInterrupt wherever the main thread
+    is, e.g. in the middle of a recorder write, which left a closed MCAP file unreadable. Ours ignores the
+    first SIGINT and raises at the next (a second Ctrl-C while shutting down still interrupts).
+    """
+    import signal
+    seen = []
+
+    def on_sigint(signum, frame):
+        seen.append(signum)
+        if len(seen) > 1:
+            raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, on_sigint)
+
+
+def _raised_inside_rclpy(e: BaseException) -> bool:
+    """Tell whether the innermost frame of ``e``'s traceback is rclpy's own code."""
+    import traceback
+    frames = traceback.extract_tb(e.__traceback__)
+    return bool(frames) and f"{os.sep}rclpy{os.sep}" in frames[-1].filename
 
 
 def main_exit(fn):
