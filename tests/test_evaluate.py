@@ -151,3 +151,26 @@ def test_sb3_model_and_baseline_command(tmp_path, capsys):
     assert rec["hyperparams"]["gamma"] == hp["gamma"] == 0.98
     assert rec["hyperparams"]["policy_kwargs"] == {"net_arch": [400, 300]}
     assert rec["evaluation"]["seeds"] == [0, 1] and "baseline" in rec["command"]
+
+
+def test_zoo_linear_learning_rate_and_net_arch_override(tmp_path):
+    """The zoo's 'lin_7.3e-4' is a linear decay to 0 (SB3 passes the remaining progress, 1 -> 0);
+    --net-arch replaces the zoo's layers and the record says so."""
+    from salsa_ros.tools.evaluate import train_baseline
+    hp = dict(ZOO_HYPERPARAMS[("sac", "LunarLanderContinuous-v3")], buffer_size=1000,
+              policy_kwargs={"net_arch": [8, 8]})
+    model, used, _ = train_baseline("LunarLanderContinuous-v3", "sac", 20, 0, tmp_path / "s.zip", hyperparams=hp,
+                                    progress=False)
+    assert used["learning_rate"] == "lin_7.3e-4"  # recorded as the zoo writes it
+    assert model.lr_schedule(1.0) == pytest.approx(7.3e-4, rel=1e-12)
+    assert model.lr_schedule(0.25) == pytest.approx(7.3e-4 / 4, rel=1e-12)
+    with pytest.raises(ValueError, match="lin_"):
+        train_baseline("Pendulum-v1", "sac", 10, 0, tmp_path / "x.zip", hyperparams={"learning_rate": "exp_1e-3"},
+                       progress=False)
+    base = tmp_path / "bl" / "pend_sac.zip"
+    assert main(["baseline", "--env", "Pendulum-v1", "--algo", "sac", "--steps", "50", "--seed", "0", "--out",
+                 str(base), "--eval-seeds", "0", "--net-arch", "16,8", "--no-progress"]) == 0
+    rec = json.loads(base.with_suffix(".json").read_text())
+    assert rec["hyperparams"]["policy_kwargs"] == {"net_arch": [16, 8]}
+    assert "net_arch [16, 8] instead of the zoo's" in rec["hyperparams_source"]
+    assert "50 steps instead of the zoo's 20000" in rec["hyperparams_source"]

@@ -21,6 +21,7 @@ returns). Baseline figures live in results files only, never in a model file.
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import platform
@@ -44,6 +45,10 @@ _TD3_PENDULUM = dict(gamma=0.98, buffer_size=200_000, learning_starts=10_000, no
 _SAC_PENDULUM = {"n_timesteps": 20000, "learning_rate": 1e-3}  # RL Zoo hyperparams/sac.yml, Pendulum-v1
 # RL Zoo hyperparams/td3.yml, LunarLanderContinuous-v3 entry (= its Pendulum-v1 values, 3e5 steps)
 _TD3_LUNAR = dict(_TD3_PENDULUM, n_timesteps=300_000)
+# RL Zoo hyperparams/sac.yml, LunarLanderContinuous entry ("lin_": a linear decay to 0 over training)
+_SAC_LUNAR = dict(n_timesteps=500_000, batch_size=256, learning_rate="lin_7.3e-4", buffer_size=1_000_000,
+                  ent_coef="auto", gamma=0.99, tau=0.01, train_freq=1, gradient_steps=1, learning_starts=10_000,
+                  policy_kwargs=dict(net_arch=[400, 300]))
 ZOO_HYPERPARAMS = {
     ("td3", "Pendulum-v1"): _TD3_PENDULUM,
     ("td3", "salsa/Pendulum-v0"): _TD3_PENDULUM,
@@ -51,6 +56,7 @@ ZOO_HYPERPARAMS = {
     ("sac", "salsa/Pendulum-v0"): _SAC_PENDULUM,
     ("td3", "salsa/ContinuousCartPole-v0"): _TD3_PENDULUM,
     ("td3", "LunarLanderContinuous-v3"): _TD3_LUNAR,
+    ("sac", "LunarLanderContinuous-v3"): _SAC_LUNAR,
 }
 _HP_SOURCE = {
     ("td3", "Pendulum-v1"): "RL Zoo hyperparams/td3.yml, Pendulum-v1",
@@ -59,6 +65,7 @@ _HP_SOURCE = {
     ("sac", "salsa/Pendulum-v0"): "RL Zoo hyperparams/sac.yml, Pendulum-v1",
     ("td3", "salsa/ContinuousCartPole-v0"): "RL Zoo hyperparams/td3.yml, Pendulum-v1 values reused (no zoo entry)",
     ("td3", "LunarLanderContinuous-v3"): "RL Zoo hyperparams/td3.yml, LunarLanderContinuous-v3",
+    ("sac", "LunarLanderContinuous-v3"): "RL Zoo hyperparams/sac.yml, LunarLanderContinuous",
 }
 SB3_ALGOS = ("td3", "sac", "ddpg", "ppo", "a2c")
 
@@ -360,7 +367,13 @@ def train_baseline(env_id: str, algo: str, steps: int, seed: int, out, hyperpara
                              f"known: {sorted(ZOO_HYPERPARAMS)}")
         hyperparams = ZOO_HYPERPARAMS[(algo, env_id)]
     hp = {k: v for k, v in hyperparams.items() if k != "n_timesteps"}
-    kwargs = dict(hp)
+    kwargs = copy.deepcopy(hp)  # SB3 adds keys to policy_kwargs in place (SAC: use_sde): not in the record
+    lr = kwargs.get("learning_rate")
+    if isinstance(lr, str):
+        if not lr.startswith("lin_"):
+            raise ValueError(f"learning_rate {lr!r}: a number or 'lin_<initial>' (the zoo's linear schedule)")
+        lr0 = float(lr[4:])
+        kwargs["learning_rate"] = lambda progress_remaining: lr0 * progress_remaining
     env = make_env(env_id, **dict(env_kwargs or {}))
     noise_type, noise_std = kwargs.pop("noise_type", None), kwargs.pop("noise_std", None)
     if noise_type == "normal":
@@ -401,6 +414,8 @@ def _baseline_main(argv) -> int:
     p.add_argument("--env-kwargs", default=None, type=_yaml_kwargs,
                    help="training env keyword arguments as YAML, e.g. '{randomize: {g: [9, 13]}}' "
                         "(evaluation: nominal)")
+    p.add_argument("--net-arch", default=None, type=lambda t: [int(x) for x in t.split(",")],
+                   help="hidden layers instead of the zoo's, e.g. 40,40,40 (recorded as a deviation)")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     hp_all = ZOO_HYPERPARAMS.get((a.algo, a.env))
@@ -411,7 +426,12 @@ def _baseline_main(argv) -> int:
     out = Path(a.out)
     print(f"[salsa-eval baseline] training {a.algo} on {a.env} for {steps} steps, seed {a.seed} -> {out}",
           file=sys.stderr)
-    model, hp, wall = train_baseline(a.env, a.algo, steps, a.seed, out, progress=not a.no_progress,
+    hyper = None
+    if a.net_arch is not None:
+        if hp_all is None:
+            p.error("--net-arch needs a zoo entry for this env and algorithm")
+        hyper = dict(hp_all, policy_kwargs=dict(hp_all.get("policy_kwargs", {}), net_arch=a.net_arch))
+    model, hp, wall = train_baseline(a.env, a.algo, steps, a.seed, out, hyperparams=hyper, progress=not a.no_progress,
                                      env_kwargs=a.env_kwargs)
     print(f"[salsa-eval baseline] trained in {wall:.0f} s; evaluating on {len(seeds)} seeds", file=sys.stderr)
     eval_env = a.eval_env or a.env
@@ -420,7 +440,10 @@ def _baseline_main(argv) -> int:
     record = {"kind": "sb3_baseline", "command": "python -m salsa_ros.tools.evaluate baseline " +
               " ".join(shlex.quote(x) for x in argv), "algo": a.algo, "train_env_id": a.env,
               "train_seed": a.seed, "train_steps": steps, "hyperparams": hp, "train_env_kwargs": a.env_kwargs or {},
-              "hyperparams_source": _HP_SOURCE.get((a.algo, a.env), "given"), "train_wall_s": round(wall, 1),
+              "hyperparams_source": _HP_SOURCE.get((a.algo, a.env), "given") + (
+                  f"; net_arch {a.net_arch} instead of the zoo's" if a.net_arch is not None else "") + (
+                  f"; {steps} steps instead of the zoo's {hp_all['n_timesteps']}"
+                  if hp_all and steps != hp_all.get("n_timesteps") else ""), "train_wall_s": round(wall, 1),
               "model_file": str(out.with_suffix(".zip") if out.suffix != ".zip" else out),
               "evaluation": res, "versions": _versions(),
               "date": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
