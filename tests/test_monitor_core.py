@@ -915,3 +915,155 @@ def test_action_counters_residual_pairing_and_clipping(model):
     assert mon.on_observation([0.1, 0.2, 0.3], 3.4).prev_action.tolist() == [2.0]
     res = mon.on_action([-2.0], 3.5)  # on the bound: not clipped
     assert not res.clipped and mon.counts["actions_clipped"] == 1 and mon.counts["actions_accepted"] == 6
+
+
+# --- boundaries and counters the mutation run found unchecked (bench/results/mutation_survivors.txt) -----------
+def test_regime_boundaries_written_out():
+    from salsa_ros.runtime.monitor_core import _regime
+    from salsa_ros.runtime.stability import classify_regime
+    cases = [((1.0, 0.0, 0.1), "stable"),            # rho exactly 1: on the circle, not outside
+             ((1.0 + 1e-12, 0.0, 0.1), "unstable"),
+             ((0.9, 0.1, 0.1), "stable"),            # |Im| equal to the tolerance: not oscillatory
+             ((0.9, 0.15, 0.1), "oscillatory"),      # above it (rho <= 1: the tolerance is not scaled)
+             ((0.9, 0.05, 0.1), "stable")]
+    for (rho, im, tol), want in cases:
+        assert _regime(rho, im, tol) == want, (rho, im, tol)
+        assert str(classify_regime(np.array([rho]), np.array([im]), tol)[0]) == want  # the batched rule agrees
+
+
+def test_detector_gets_its_config_and_refuses_another_models_calibration(tmp_path, model):
+    import yaml
+    from salsa_ros.runtime.monitor_core import make_detector as core_make_detector
+    cfg = RiskConfig(1.5, 1.2, 3, 4)
+    det = core_make_detector("rho_persistence", cfg, model, None)
+    assert det.config.raise_threshold == 1.5 and det.config.raise_steps == 3
+    shipped = load_model("salsa_ros/models/pendulum_h3.npz")
+    from salsa_ros.runtime.detectors import default_calibration_path
+    doc = yaml.safe_load(default_calibration_path().read_text())
+    p = tmp_path / "cal.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    assert core_make_detector("salsa", cfg, shipped, str(p)).name == "salsa"  # the shipped model's own file
+    with pytest.raises(ValueError, match=model.model_id):
+        core_make_detector("salsa", cfg, model, str(p))  # calibrated for another model
+    # the monitor keeps the file it was given: a later switch of detector reads the same file
+    mon = StabilityMonitor(shipped, cfg, kreiss_every=0, calibration_file=str(p))
+    p.write_text(yaml.safe_dump({**doc, "model_id": "000000000000"}))
+    with pytest.raises(ValueError, match="000000000000"):
+        mon.reconfigure(detector="salsa")
+
+
+@pytest.mark.parametrize("kw", [dict(kreiss_every=2.5), dict(kreiss_every="5"), dict(stale_timeout=0.0),
+                                dict(stale_timeout=math.inf), dict(stale_timeout=-1.0)])
+def test_settings_outside_their_domain_are_refused(model, kw):
+    with pytest.raises(ValueError, match=next(iter(kw))):
+        StabilityMonitor(model, **kw)
+
+
+def test_settings_on_the_edge_of_their_domain_are_accepted(model):
+    mon = StabilityMonitor(model, max_message_size=1, kreiss_every=0)
+    assert isinstance(mon.on_action(0.5), Rejection)  # (no observation yet) but not refused at construction
+    # a fixed sensor: low == high is a valid plausible range; nested bounds are flattened
+    mon = StabilityMonitor(model, kreiss_every=0, observation_range=([[0.0, -1.0, -8.0]], [[0.0, 1.0, 8.0]]))
+    assert isinstance(mon.on_observation([0.0, 0.5, 1.0], 0.0), Report)
+    assert mon.on_observation([1e-9, 0.5, 1.0], 0.0).kind == "out_of_range"
+
+
+def test_scalar_action_for_a_one_dimensional_box(model):
+    mon = StabilityMonitor(model, kreiss_every=0)
+    r0 = mon.on_observation([0.1, 0.2, 0.3], 0.0)
+    assert r0.action_residual.shape == (0,)  # no residual before the first action
+    res = mon.on_action(0.5, 0.1)  # a bare float (no __len__) for action_dim 1
+    assert not isinstance(res, Rejection) and res.residual.shape == (1,)
+    assert mon.on_observation([0.1, 0.2, 0.3], 0.2).prev_action.tolist() == [0.5]
+    r = mon.on_observation(np.array([[0.1], [0.2], [0.3]]), 0.3)  # a column: flattened, not refused
+    assert isinstance(r, Report) and r.obs.shape == (3,)
+
+
+def test_stale_timeout_default_and_warn_after_reset(model):
+    mon = StabilityMonitor(model, RiskConfig(100.0, 100.0, 1, 1), kreiss_every=0)  # never at risk here
+    mon.on_observation([0.1, 0.2, 0.3], 10.0)
+    assert mon.status(11.9).level != STALE and mon.status(12.1).level == STALE  # 2.0 s by default
+    mon.reset()
+    mon.on_observation([np.nan, 0.2, 0.3], 20.0)  # one bad input after a reset ...
+    mon.on_observation([0.1, 0.2, 0.3], 20.0)
+    h = mon.status(20.1)
+    assert h.level == WARN and h.message == "1 bad input message(s) rejected since last report"  # ... is news
+    v = dict(h.values)
+    assert v["rejected_action_nan"] == "0" and v["rejected_episode_bad_event"] == "0"
+
+
+def test_status_rates_means_and_rejection_values(model):
+    mon = StabilityMonitor(model, kreiss_every=0)
+    mon.status(10.0)
+    reps = [mon.on_observation([0.1 * i, 0.2, 0.3], 10.0 + 0.1 * i) for i in range(5)]
+    v = dict(mon.status(12.0).values)
+    assert v["evaluation_rate_hz"] == "2.5"  # 5 accepted in 2 s
+    assert dict(mon.status(12.0).values)["evaluation_rate_hz"] == "nan"  # no time passed: no rate, no error
+    assert v["compute_time_us_mean"] == f"{sum(r.compute_time_us for r in reps) / 5:.1f}"
+    assert v["compute_time_us_max"] == f"{max(r.compute_time_us for r in reps):.1f}"
+    mon.on_action([np.nan], 12.1)
+    mon.on_action([np.inf], 12.2)
+    mon.on_episode_event(9, 0, 0)
+    v = dict(mon.status(12.3).values)
+    assert v["rejected_action_nan"] == "1" and v["rejected_action_inf"] == "1"
+    assert v["rejected_episode_bad_event"] == "1"
+
+
+def test_kreiss_bookkeeping_exact(stable_model):
+    """The matrix sent out is I + A_t; errors count one each; a skipped (NaN) newer result keeps kreiss_last;
+    time spent elsewhere is not added to the caller's time; Kreiss computed in the caller has no worker mean."""
+    from salsa_ros.runtime.stability import kreiss_constant
+    mon = StabilityMonitor(stable_model, kreiss_every=1)
+    r1 = mon.on_observation([0.1, 0.2, 0.3], 0.0, complete=False)
+    np.testing.assert_allclose(mon.kreiss_matrix(r1), STABLE_M, atol=1e-6)
+    t1 = r1.compute_time_us
+    mon.apply_kreiss(r1, 2.0, 999.0, ok=True)
+    assert r1.kreiss == 2.0 and r1.kreiss_pending is False and r1.compute_time_us == t1  # worker time not added
+    r2 = mon.on_observation([0.1, 0.2, 0.3], 0.1, complete=False)
+    t2 = r2.compute_time_us
+    mon.skip_kreiss(r2)
+    assert math.isnan(r2.kreiss) and r2.compute_time_us == t2 and mon.kreiss_last == 2.0
+    r3 = mon.on_observation([0.1, 0.2, 0.3], 0.2, complete=False)
+    r4 = mon.on_observation([0.1, 0.2, 0.3], 0.3, complete=False)
+    mon.apply_kreiss(r3, 5.0, 1.0, ok=False)
+    mon.apply_kreiss(r4, 5.0, 1.0, ok=False)
+    assert mon.counts["kreiss_errors"] == 2 and math.isnan(r3.kreiss) and mon.kreiss_last == 2.0
+    # computed in the caller: the caller's time grows by the computation, no worker time to average
+    mon2 = StabilityMonitor(stable_model, kreiss_every=1)
+    r = mon2.on_observation([0.1, 0.2, 0.3], 0.0, complete=False)
+    before = r.compute_time_us
+    mon2.compute_kreiss(r)
+    assert r.kreiss == pytest.approx(kreiss_constant(STABLE_M), rel=1e-6) and r.compute_time_us > before
+    assert mon2.counts["kreiss_computed"] == 1 and dict(mon2.status(0.1).values)["kreiss_worker_us_mean"] == "nan"
+
+
+def test_read_exact_assembles_short_reads():
+    from salsa_ros.runtime.monitor_core import _read_exact
+
+    class ShortReads:
+        """A pipe that hands out at most 3 bytes per read (as a pipe may)."""
+        def __init__(self, data):
+            self.data = data
+
+        def read(self, n):
+            out, self.data = self.data[:min(n, 3)], self.data[min(n, 3):]
+            return out
+    f = ShortReads(b"abcdefghijkl")
+    assert _read_exact(f, 7) == b"abcdefg" and f.data == b"hijkl"
+    with pytest.raises(EOFError):
+        _read_exact(f, 6)
+
+
+def test_worker_death_is_noticed_and_reported():
+    from salsa_ros.runtime.monitor_core import KreissWorker
+    calls = []
+    w = KreissWorker(on_result=lambda: calls.append(1))
+    try:
+        w._proc.kill()
+        t_end = time.monotonic() + 10
+        while w.alive is not False and time.monotonic() < t_end:
+            time.sleep(0.01)
+        assert w.alive is False and calls  # the reader saw the pipe close and told the caller
+    finally:
+        w.close()
+    assert w.alive is False
