@@ -241,3 +241,47 @@ def test_window_start_alarm_is_early_and_a_failure_at_step_zero_is_a_failure():
     assert ev.early_alarm.tolist() == [True, False] and ev.failed.tolist() == [True, True]
     assert not ev.detected.any()
     assert M.horizon_labels((1, 5), [3], horizon=1)[0].tolist() == [0, 0, 1, 0, 0]  # H = 1 is valid
+
+
+def test_one_positive_or_one_negative_is_enough():
+    """With exactly one episode of a class the rates are out of 1, not undefined (nor out of 2)."""
+    s = np.array([0.9, 0.4, 0.2])
+    assert M.auroc(s, [1, 1, 0]) == 1.0 and M.auroc(s, [0, 1, 1]) == 0.0  # one negative
+    assert M.auroc(s, [0, 1, 0]) == 0.5  # one positive, ranked between the negatives
+    assert M.auprc(s, [0, 1, 0]) == pytest.approx(0.5)  # its precision when recalled: 1 of 2
+    fpr, tpr, _ = M.roc_curve(s, [1, 0, 0])  # one positive
+    assert tpr.tolist() == [0.0, 1.0, 1.0, 1.0] and fpr.tolist() == [0.0, 0.0, 0.5, 1.0]
+    fpr, tpr, _ = M.roc_curve(s, [1, 1, 0])  # one negative
+    assert fpr.tolist() == [0.0, 0.0, 0.0, 1.0] and tpr.tolist() == [0.0, 0.5, 1.0, 1.0]
+
+
+def test_integer_and_boolean_scores_rank_like_floats():
+    """Unsigned and boolean scores (a count, a binary detector) are ranked by value (negating them in their
+    own dtype would wrap around or fail)."""
+    fpr, tpr, thr = M.roc_curve(np.array([0, 1, 2, 3], np.uint8), [0, 0, 1, 1])
+    assert thr.tolist() == [math.inf, 3.0, 2.0, 1.0, 0.0]
+    assert tpr.tolist() == [0.0, 0.5, 1.0, 1.0, 1.0] and fpr.tolist() == [0.0, 0.0, 0.0, 0.5, 1.0]
+    y = np.array([1, 0, 1, 0, 0], bool)
+    assert M.auprc(y, y) == 1.0 and M.auprc(np.array([2, 200, 3], np.uint8), [0, 1, 0]) == 1.0
+
+
+def test_one_class_and_empty_windows_give_nan_without_a_warning():
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # NaN by the rule, not by a 0/0 that numpy warns about
+        assert math.isnan(M.auroc([1.0, 2.0], [1, 1])) and math.isnan(M.auroc([1.0, 2.0], [0, 0]))
+        assert math.isnan(M.false_alarms_per_hour(np.ones((2, 10)), 0.5, [-1, 3], [10, 3], 0.05))
+
+
+def test_float32_scores_are_compared_with_the_threshold_in_float64():
+    """float32(0.1) is 0.10000000149..., above the threshold 0.1: an alarm (float32 logs, float64 thresholds).
+
+    In float32 the threshold would round to that same number and the alarm would vanish.
+    """
+    thr = 0.1
+    assert float(np.float32(0.1)) > thr  # the premise of the case
+    s = np.zeros((1, 20), np.float32)
+    s[0, 12] = np.float32(0.1)
+    ev = M.events(s, thr, np.array([0]), np.array([15]), np.array([10]), np.array([15]))
+    assert ev.detected.tolist() == [True] and ev.lead_steps.tolist() == [3.0]
+    assert M.false_alarms_per_hour(s, thr, [0], [20], 0.05) == pytest.approx(3600.0 / (20 * 0.05))

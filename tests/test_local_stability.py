@@ -106,3 +106,38 @@ def test_zero_size_matrices_have_zero_radii():
     r = local_stability(np.zeros((2, 0, 0)))
     assert r.spectral_radius.shape == (2,) and (r.spectral_radius == 0).all() and (r.spectral_radius_A == 0).all()
     assert (r.max_imag == 0).all() and r.eigenvalues.shape == (2, 0) and list(r.regime) == ["stable", "stable"]
+
+
+def test_complex_and_non_numeric_input():
+    """A complex A keeps its imaginary parts (eig(I + A) of a triangular A is 1 + its diagonal); text is refused."""
+    A = np.array([[0.5j, 0.3], [0.0, -0.2]])
+    r = local_stability(A)
+    np.testing.assert_allclose(r.eigenvalues, [1.0 + 0.5j, 0.8], rtol=0, atol=1e-15)
+    assert r.spectral_radius == pytest.approx(np.sqrt(1.25), abs=1e-15) and r.spectral_radius_A == pytest.approx(0.5)
+    assert r.max_imag == pytest.approx(0.5, abs=1e-15) and r.regime == "unstable"
+    with pytest.raises(ValueError, match="must be numeric"):
+        local_stability(np.array([["0.5", "0"], ["0", "0.5"]]))
+    with pytest.raises(ValueError, match=r"^M must have shape"):  # the error names spectral_radius's argument
+        spectral_radius(np.zeros((2, 3)))
+
+
+def test_zero_size_matrices_keep_every_leading_dimension():
+    r = local_stability(np.zeros((2, 3, 0, 0)))
+    for name in ("spectral_radius", "spectral_radius_A", "max_imag", "regime"):
+        assert r[name].shape == (2, 3), name
+    assert (r.spectral_radius == 0).all() and (r.regime == "stable").all() and r.eigenvalues.shape == (2, 3, 0)
+    one = local_stability(np.zeros((0, 0)))  # a single empty matrix: scalars and a str, like any single matrix
+    assert one.spectral_radius.shape == () and one.spectral_radius_A.shape == () and one.max_imag.shape == ()
+    assert one.regime == "stable" and isinstance(one.regime, str)
+
+
+def test_float32_radius_is_compared_in_float64():
+    """rho from a float32 source (a ROS message field) one float32 step above 1: it exceeds 1 + 1e-7.
+
+    float32(1 + 1e-7) is that same float32 number, so a comparison made in float32 would call it stable.
+    """
+    rho32 = np.nextafter(np.float32(1.0), np.float32(2.0))  # 1 + 2**-23
+    assert float(rho32) > 1.0 + 1e-7 and np.float32(1.0 + 1e-7) == rho32  # the premise of the case
+    assert classify_regime(rho32, 0.0, rho_tol=1e-7) == "unstable"
+    assert classify_regime(np.array([rho32, 1.0], np.float32), np.zeros(2, np.float32), rho_tol=1e-7).tolist() == \
+        ["unstable", "stable"]

@@ -85,3 +85,10 @@ def test_reset_forgets_the_flag_the_runs_and_the_count():
     f.run([2.0, 2.0, 0.0, 0.0])
     f.reset()
     assert f.run([2.0, 2.0]) == [False, True]
+
+
+def test_raised_count_counts_every_raise():
+    f = RiskFlag(RiskConfig(raise_threshold=1.0, clear_threshold=0.5, raise_steps=2, clear_steps=1))
+    seq = [2.0, 2.0, 0.0, 2.0, 2.0, 2.0, 0.0, 2.0, 0.0, 2.0, 2.0]
+    assert f.run(seq) == [False, True, False, False, True, True, False, False, False, False, True]
+    assert f.raised_count == 3  # raised at steps 1, 4 and 10; staying raised (step 5) is not a new raise
