@@ -1129,26 +1129,24 @@ class MonitorPipeline:
         """Evaluate the first ``n`` waiting observations with what there is, then what is ready behind them."""
         w = self._waiting
         while w and n > 0:
-            kind, item, _ = w.popleft()
-            if kind == "obs":
+            if self._pop_front() == "obs":
                 n -= 1
-                self._evaluate(*item)
-            else:
-                self._apply_event(*item)
         self._release_ready()
 
     def _release_ready(self) -> None:
         """Evaluate waiting observations from the front as long as their a_{t-1} is in or proven lost."""
         w = self._waiting
-        while w:
-            kind, item, _ = w[0]
-            if kind == "obs" and self.monitor.awaits_previous_action(item[2]):
-                return
-            w.popleft()
-            if kind == "obs":
-                self._evaluate(*item)
-            else:
-                self._apply_event(*item)
+        while w and not (w[0][0] == "obs" and self.monitor.awaits_previous_action(w[0][1][2])):
+            self._pop_front()
+
+    def _pop_front(self) -> str:
+        """Evaluate (or apply) the first waiting item, whatever it waits for; returns its kind."""
+        kind, item, _ = self._waiting.popleft()
+        if kind == "obs":
+            self._evaluate(*item)
+        else:
+            self._apply_event(*item)
+        return kind
 
     def _evaluate(self, obs, stamp, tag, context):
         mon = self.monitor
