@@ -436,14 +436,16 @@ def _baseline_main(argv) -> int:
     print(f"[salsa-eval baseline] trained in {wall:.0f} s; evaluating on {len(seeds)} seeds", file=sys.stderr)
     eval_env = a.eval_env or a.env
     res = evaluate_policy(model, eval_env, seeds, progress=not a.no_progress)
+    source = [_HP_SOURCE.get((a.algo, a.env), "given")]  # and every deviation from it
+    if a.net_arch is not None:
+        source.append(f"net_arch {a.net_arch} instead of the zoo's")
+    if hp_all and steps != hp_all.get("n_timesteps"):
+        source.append(f"{steps} steps instead of the zoo's {hp_all['n_timesteps']}")
     print(format_table(res, f"{a.algo} baseline"))
     record = {"kind": "sb3_baseline", "command": "python -m salsa_ros.tools.evaluate baseline " +
               " ".join(shlex.quote(x) for x in argv), "algo": a.algo, "train_env_id": a.env,
               "train_seed": a.seed, "train_steps": steps, "hyperparams": hp, "train_env_kwargs": a.env_kwargs or {},
-              "hyperparams_source": _HP_SOURCE.get((a.algo, a.env), "given") + (
-                  f"; net_arch {a.net_arch} instead of the zoo's" if a.net_arch is not None else "") + (
-                  f"; {steps} steps instead of the zoo's {hp_all['n_timesteps']}"
-                  if hp_all and steps != hp_all.get("n_timesteps") else ""), "train_wall_s": round(wall, 1),
+              "hyperparams_source": "; ".join(source), "train_wall_s": round(wall, 1),
               "model_file": str(out.with_suffix(".zip") if out.suffix != ".zip" else out),
               "evaluation": res, "versions": _versions(),
               "date": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
