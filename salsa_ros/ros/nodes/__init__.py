@@ -242,8 +242,9 @@ def _defer_sigint(rclpy) -> None:
 
     rclpy's own handler shuts the context down (the executor then stops between callbacks) and then calls
     the handler that was there before it; Python's default raises KeyboardInterrupt wherever the main thread
-    is, e.g. in the middle of a recorder write, which left a closed MCAP file unreadable. Ours ignores the
-    first SIGINT and raises at the next (a second Ctrl-C while shutting down still interrupts).
+    is, e.g. in the middle of a recorder write (the likely cause of a closed MCAP file once found unreadable
+    after SIGINT under load). Ours ignores the first SIGINT and raises at the next (a second Ctrl-C while
+    shutting down still interrupts).
     """
     import signal
     seen = []
