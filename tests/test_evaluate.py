@@ -174,3 +174,36 @@ def test_zoo_linear_learning_rate_and_net_arch_override(tmp_path):
     assert rec["hyperparams"]["policy_kwargs"] == {"net_arch": [16, 8]}
     assert "net_arch [16, 8] instead of the zoo's" in rec["hyperparams_source"]
     assert "50 steps instead of the zoo's 20000" in rec["hyperparams_source"]
+
+
+def test_baseline_checkpoints_and_resume_continue_the_run(tmp_path):
+    """A resumed baseline continues the step count, the replay buffer and the zoo's linear schedule."""
+    from salsa_ros.tools.evaluate import baseline_checkpoint_dir, train_baseline
+    out = tmp_path / "bl" / "sac.zip"
+    hp = dict(learning_rate="lin_1e-3", buffer_size=1000, learning_starts=50, batch_size=32,
+              policy_kwargs={"net_arch": [8, 8]})
+    train_baseline("Pendulum-v1", "sac", 300, 0, out, hyperparams=hp, progress=False, checkpoint_every=100)
+    ck = baseline_checkpoint_dir(out)
+    assert ck == tmp_path / "bl" / "sac_checkpoints"
+    assert sorted(p.name for p in ck.glob("sb3_*_steps.zip")) == [f"sb3_{n}_steps.zip" for n in (100, 200, 300)]
+    assert [p.name for p in ck.glob("*.pkl")] == ["sb3_replay_buffer_300_steps.pkl"]  # only the newest buffer
+    assert not list(ck.glob("*.tmp"))
+    with pytest.raises(FileExistsError, match="--resume"):  # never mixes two runs' checkpoints
+        train_baseline("Pendulum-v1", "sac", 300, 0, out, hyperparams=hp, progress=False, checkpoint_every=100)
+    model, _, _ = train_baseline("Pendulum-v1", "sac", 500, 0, out, hyperparams=hp, progress=False, resume=True)
+    assert model.num_timesteps == 500
+    # the buffer was loaded and grew by 200: SB3 calls the callback before it stores the step's own
+    # transition, so the checkpoint at step 300 holds 299 (without the buffer the count would be 200)
+    assert model.replay_buffer.pos == 499
+    # progress runs 1 -> 0 over the whole 500 steps: the last update used lr 1e-3 * (1 - 500/500)
+    assert model.lr_schedule(0.5) == pytest.approx(5e-4, rel=1e-12)
+    assert model.actor.optimizer.param_groups[0]["lr"] == pytest.approx(0.0, abs=1e-15)
+    # the command line records every segment
+    base = tmp_path / "cli" / "p.zip"
+    args = ["baseline", "--env", "Pendulum-v1", "--algo", "sac", "--seed", "0", "--out", str(base), "--eval-seeds",
+            "0", "--net-arch", "8,8", "--no-progress", "--checkpoint-every", "60"]
+    assert main(args + ["--steps", "60"]) == 0
+    assert main(args + ["--steps", "120", "--resume"]) == 0
+    rec = json.loads(base.with_suffix(".json").read_text())
+    assert rec["train_steps"] == 120 and "--resume" not in rec["command"]
+    assert len(rec["resumed_with"]) == 1 and "--resume" in rec["resumed_with"][0]

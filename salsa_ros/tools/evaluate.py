@@ -330,13 +330,14 @@ class _TqdmCallback:
     """Builds an SB3 callback that advances a tqdm bar (SB3's own bar needs rich)."""
 
     @staticmethod
-    def make(total: int):
+    def make(total: int, initial: int = 0):
         from stable_baselines3.common.callbacks import BaseCallback
         from tqdm import tqdm
 
         class Cb(BaseCallback):
             def _on_training_start(self):
-                self.bar = tqdm(total=total, desc="train", unit="step", file=sys.stderr, mininterval=5.0)
+                self.bar = tqdm(total=total, initial=initial, desc="train", unit="step", file=sys.stderr,
+                                mininterval=5.0)
 
             def _on_step(self):
                 self.bar.update(1)
@@ -347,11 +348,70 @@ class _TqdmCallback:
         return Cb()
 
 
+class _LinearSchedule:
+    """The zoo's ``lin_<x>``: x times SB3's remaining progress (1 -> 0). A class, not a lambda, so that a
+    resumed run rebuilds the same schedule from the hyperparameters."""
+
+    def __init__(self, initial: float):
+        self.initial = float(initial)
+
+    def __call__(self, progress_remaining: float) -> float:
+        return self.initial * progress_remaining
+
+
+class _CheckpointCallback:
+    """Builds an SB3 callback that saves the model, its replay buffer and the wall time so far every N steps.
+
+    SB3 calls it before storing the step's own transition: the buffer saved at step N holds N - 1.
+    """
+
+    @staticmethod
+    def make(every: int, ck_dir: Path, wall_before: float):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        class Cb(BaseCallback):
+            def _on_training_start(self):
+                self.t0 = time.time()
+                ck_dir.mkdir(parents=True, exist_ok=True)
+
+            def _on_step(self):
+                n = self.model.num_timesteps
+                if n % every == 0:
+                    # buffer first, each written under a temporary name: a zip present means a whole checkpoint
+                    if hasattr(self.model, "save_replay_buffer"):
+                        rb = ck_dir / f"sb3_replay_buffer_{n}_steps.pkl"
+                        self.model.save_replay_buffer(str(rb) + ".tmp")
+                        os.replace(str(rb) + ".tmp", rb)
+                    zp = ck_dir / f"sb3_{n}_steps.zip"
+                    self.model.save(str(zp) + ".tmp")
+                    os.replace(str(zp) + ".tmp", zp)
+                    _write_json(ck_dir / "state.json", {"step": n, "wall_s": time.time() - self.t0 + wall_before})
+                    for old in ck_dir.glob("sb3_replay_buffer_*_steps.pkl"):  # buffers are large: keep the newest
+                        if int(old.stem.split("_")[3]) < n:
+                            old.unlink()
+                return True
+        return Cb()
+
+
+def baseline_checkpoint_dir(out) -> Path:
+    """Where ``train_baseline`` keeps its checkpoints for ``out`` (``runs/x.zip`` -> ``runs/x_checkpoints``)."""
+    out = Path(out)
+    return out.with_name(out.stem + "_checkpoints")
+
+
+def _latest_baseline_checkpoint(ck_dir: Path):
+    zips = sorted(ck_dir.glob("sb3_*_steps.zip"), key=lambda q: int(q.stem.split("_")[1]))
+    return zips[-1] if zips else None
+
+
 def train_baseline(env_id: str, algo: str, steps: int, seed: int, out, hyperparams: dict | None = None, env_kwargs=None,
-                   progress: bool = True):
+                   progress: bool = True, checkpoint_every: int = 0, resume: bool = False):
     """Train an SB3 baseline with RL Zoo hyperparameters and save it to ``out``.
 
-    Returns (model, hyperparams used, wall seconds).
+    ``checkpoint_every`` N > 0 saves the model and its replay buffer every N steps to
+    ``baseline_checkpoint_dir(out)``; ``resume`` continues from the latest one there up to ``steps``
+    (a resumed run is not bit-identical to an uninterrupted one: the environments restart).
+    Returns (model, hyperparams used, wall seconds summed over the segments).
     """
     import stable_baselines3 as sb3
     import torch
@@ -373,7 +433,7 @@ def train_baseline(env_id: str, algo: str, steps: int, seed: int, out, hyperpara
         if not lr.startswith("lin_"):
             raise ValueError(f"learning_rate {lr!r}: a number or 'lin_<initial>' (the zoo's linear schedule)")
         lr0 = float(lr[4:])
-        kwargs["learning_rate"] = lambda progress_remaining: lr0 * progress_remaining
+        kwargs["learning_rate"] = _LinearSchedule(lr0)
     env = make_env(env_id, **dict(env_kwargs or {}))
     noise_type, noise_std = kwargs.pop("noise_type", None), kwargs.pop("noise_std", None)
     if noise_type == "normal":
@@ -382,10 +442,39 @@ def train_baseline(env_id: str, algo: str, steps: int, seed: int, out, hyperpara
     elif noise_type is not None:
         raise ValueError(f"noise_type {noise_type!r} not supported")
     torch.manual_seed(seed)
-    model = getattr(sb3, algo.upper())("MlpPolicy", env, seed=int(seed), device="cpu", verbose=0, **kwargs)
+    cls = getattr(sb3, algo.upper())
+    ck_dir = baseline_checkpoint_dir(out)
+    ck = _latest_baseline_checkpoint(ck_dir) if resume else None
+    if resume and ck is None:
+        raise FileNotFoundError(f"--resume: no checkpoint sb3_<N>_steps.zip in {ck_dir}")
+    if not resume and checkpoint_every > 0 and _latest_baseline_checkpoint(ck_dir) is not None:
+        raise FileExistsError(f"{ck_dir} holds another run's checkpoints: pass --resume, or move them away")
+    wall_before = 0.0
+    if ck is not None:
+        from stable_baselines3.common.utils import ConstantSchedule
+        lr_now = kwargs.get("learning_rate", 3e-4)
+        # the schedule is rebuilt from the hyperparameters rather than unpickled from the checkpoint
+        model = cls.load(str(ck), env=env, device="cpu", custom_objects={
+            "learning_rate": lr_now, "lr_schedule": lr_now if callable(lr_now) else ConstantSchedule(lr_now)})
+        rb = ck.with_name(ck.name.replace("sb3_", "sb3_replay_buffer_").replace(".zip", ".pkl"))
+        if hasattr(model, "load_replay_buffer"):
+            if not rb.exists():
+                raise FileNotFoundError(f"--resume: {ck.name} has no replay buffer {rb.name} beside it")
+            model.load_replay_buffer(str(rb))
+        state = ck_dir / "state.json"
+        wall_before = float(json.loads(state.read_text()).get("wall_s", 0.0)) if state.exists() else 0.0
+        print(f"[salsa-eval baseline] resuming from {ck} at step {model.num_timesteps}", file=sys.stderr)
+    else:
+        model = cls("MlpPolicy", env, seed=int(seed), device="cpu", verbose=0, **kwargs)
+    callbacks = []
+    if progress:
+        callbacks.append(_TqdmCallback.make(int(steps), initial=model.num_timesteps))
+    if checkpoint_every > 0:
+        callbacks.append(_CheckpointCallback.make(int(checkpoint_every), ck_dir, wall_before))
     t0 = time.time()
-    model.learn(total_timesteps=int(steps), callback=_TqdmCallback.make(int(steps)) if progress else None)
-    wall = time.time() - t0
+    model.learn(total_timesteps=int(steps) - model.num_timesteps, callback=callbacks or None,
+                reset_num_timesteps=ck is None)
+    wall = time.time() - t0 + wall_before
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     model.save(str(out))
@@ -416,8 +505,15 @@ def _baseline_main(argv) -> int:
                         "(evaluation: nominal)")
     p.add_argument("--net-arch", default=None, type=lambda t: [int(x) for x in t.split(",")],
                    help="hidden layers instead of the zoo's, e.g. 40,40,40 (recorded as a deviation)")
+    p.add_argument("--checkpoint-every", type=int, default=50_000, metavar="N",
+                   help="save the model and its replay buffer every N steps to <out>_checkpoints/ (0: never; "
+                        "default 50000)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from the newest checkpoint in <out>_checkpoints/ up to --steps")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
+    if a.checkpoint_every < 0:
+        p.error("--checkpoint-every must be >= 0")
     hp_all = ZOO_HYPERPARAMS.get((a.algo, a.env))
     steps = a.steps if a.steps is not None else int((hp_all or {}).get("n_timesteps", 0))
     if steps <= 0:
@@ -431,8 +527,18 @@ def _baseline_main(argv) -> int:
         if hp_all is None:
             p.error("--net-arch needs a zoo entry for this env and algorithm")
         hyper = dict(hp_all, policy_kwargs=dict(hp_all.get("policy_kwargs", {}), net_arch=a.net_arch))
+    ck_dir = baseline_checkpoint_dir(out)
+    commands_file = ck_dir / "commands.txt"
+    if a.resume and commands_file.exists():
+        commands = commands_file.read_text().splitlines()
+    else:
+        commands = []
+    commands.append("python -m salsa_ros.tools.evaluate baseline " + " ".join(shlex.quote(x) for x in argv))
     model, hp, wall = train_baseline(a.env, a.algo, steps, a.seed, out, hyperparams=hyper, progress=not a.no_progress,
-                                     env_kwargs=a.env_kwargs)
+                                     env_kwargs=a.env_kwargs, checkpoint_every=a.checkpoint_every, resume=a.resume)
+    if a.checkpoint_every > 0 or a.resume:
+        ck_dir.mkdir(parents=True, exist_ok=True)
+        commands_file.write_text("\n".join(commands) + "\n")
     print(f"[salsa-eval baseline] trained in {wall:.0f} s; evaluating on {len(seeds)} seeds", file=sys.stderr)
     eval_env = a.eval_env or a.env
     res = evaluate_policy(model, eval_env, seeds, progress=not a.no_progress)
@@ -442,8 +548,8 @@ def _baseline_main(argv) -> int:
     if hp_all and steps != hp_all.get("n_timesteps"):
         source.append(f"{steps} steps instead of the zoo's {hp_all['n_timesteps']}")
     print(format_table(res, f"{a.algo} baseline"))
-    record = {"kind": "sb3_baseline", "command": "python -m salsa_ros.tools.evaluate baseline " +
-              " ".join(shlex.quote(x) for x in argv), "algo": a.algo, "train_env_id": a.env,
+    record = {"kind": "sb3_baseline", "command": commands[0], "resumed_with": commands[1:], "algo": a.algo,
+              "train_env_id": a.env,
               "train_seed": a.seed, "train_steps": steps, "hyperparams": hp, "train_env_kwargs": a.env_kwargs or {},
               "hyperparams_source": "; ".join(source), "train_wall_s": round(wall, 1),
               "model_file": str(out.with_suffix(".zip") if out.suffix != ".zip" else out),
