@@ -127,3 +127,20 @@ def test_config_validation_names_the_field():
         SalsaConfig(obs_dim=3, action_dim=1, latent_dim=0)
     with pytest.raises(ValueError, match="action_low"):
         SalsaConfig(obs_dim=3, action_dim=2, action_low=[0.0], action_high=[1.0, 1.0])
+
+
+def test_apply_mlp_is_the_sequential_call():
+    from torch import nn
+    from salsa_ros.tools.model import apply_mlp, mlp
+    torch.manual_seed(0)
+    x = torch.randn(5, 4, dtype=torch.float64)
+    for seq in (mlp([4, 7, 7, 3], nn.Tanh()), mlp([4, 6, 2]), nn.Sequential(nn.Linear(4, 3), nn.LeakyReLU(0.3))):
+        seq = seq.double()
+        torch.testing.assert_close(apply_mlp(seq, x), seq(x), rtol=0, atol=0)
+    seq = mlp([4, 6, 2])
+    xg = torch.randn(3, 4, requires_grad=True)
+    apply_mlp(seq, xg).sum().backward()
+    g = xg.grad.clone()
+    xg.grad = None
+    seq(xg).sum().backward()
+    torch.testing.assert_close(g, xg.grad, rtol=0, atol=0)

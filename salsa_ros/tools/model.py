@@ -16,6 +16,7 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from salsa_ros.runtime.model_file import SalsaConfig, StepResult  # noqa: F401  (the schema lives with the file format)
@@ -49,6 +50,26 @@ def mlp(sizes: Sequence[int], out_activation: nn.Module | None = None) -> nn.Seq
     if out_activation is not None:
         layers.append(out_activation)
     return nn.Sequential(*layers)
+
+
+def apply_mlp(seq: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """Run an :func:`mlp` layer by layer, the same as ``seq(x)``.
+
+    It calls the layers' functions directly: SB3 runs the actor on one observation per
+    environment step, where nn.Module's call machinery cost more than these small layers
+    (bench/bench_train_throughput.py). Module hooks on the layers do not fire.
+    """
+    for layer in seq:
+        kind = type(layer)
+        if kind is nn.Linear:
+            x = F.linear(x, layer.weight, layer.bias)
+        elif kind is nn.ReLU:
+            x = torch.relu(x)
+        elif kind is nn.Tanh:
+            x = torch.tanh(x)
+        else:
+            x = layer(x)
+    return x
 
 
 class _OneSidedStraightThroughClamp(torch.autograd.Function):
@@ -101,6 +122,20 @@ class SalsaNet(nn.Module):
         self.register_buffer("obs_offset", torch.tensor(config.obs_offset, dtype=f32))
         self.register_buffer("obs_scale", torch.tensor(config.obs_scale, dtype=f32))
 
+    def train(self, mode: bool = True) -> "SalsaNet":
+        """Set the training flag of this net and all its layers, like ``nn.Module.train``, but flatly.
+
+        Every layer here (Linear, ReLU, Tanh) computes the same in both modes, and SB3 switches the
+        policy's mode two or three times per environment step; nn.Module's recursive walk over the
+        actor's and the target actor's SalsaNet layers was about a tenth of a SALSA-TD3 training step
+        (bench/bench_train_throughput.py).
+        """
+        if not isinstance(mode, bool):
+            raise ValueError("training mode is expected to be boolean")
+        for layer in self.modules():
+            object.__setattr__(layer, "training", mode)  # the flag only: nn.Module.__setattr__'s checks are the cost
+        return self
+
     # --- action normalisation -------------------------------------------------
     def to_unit(self, action: torch.Tensor) -> torch.Tensor:
         """Environment units -> [-1, 1]."""
@@ -112,10 +147,10 @@ class SalsaNet(nn.Module):
 
     # --- networks ---------------------------------------------------------------
     def encode(self, u: torch.Tensor) -> torch.Tensor:
-        return self.encoder(u)
+        return apply_mlp(self.encoder, u)
 
     def decode(self, z: torch.Tensor) -> torch.Tensor:
-        return self.decoder(z)
+        return apply_mlp(self.decoder, z)
 
     def dynamics_input(self, obs: torch.Tensor, prev_unit: torch.Tensor | None) -> torch.Tensor:
         x = (obs - self.obs_offset) / self.obs_scale
@@ -128,7 +163,7 @@ class SalsaNet(nn.Module):
     def dynamics_matrix(self, obs: torch.Tensor, prev_unit: torch.Tensor | None = None) -> torch.Tensor:
         """A_t = 2 tanh(N(s_t)), shape (..., h, h)."""
         h = self.config.latent_dim
-        out = self.dynamics_net(self.dynamics_input(obs, prev_unit))
+        out = apply_mlp(self.dynamics_net, self.dynamics_input(obs, prev_unit))
         return 2.0 * torch.tanh(out).reshape(*out.shape[:-1], h, h)
 
     def step_unit(self, obs: torch.Tensor, prev_unit: torch.Tensor,
