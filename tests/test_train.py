@@ -85,6 +85,45 @@ def test_sb3_actor_export_matches_load_model(tmp_path, algo):
     torch.testing.assert_close(u.double(), ref64 * scale, atol=1e-5, rtol=0)
 
 
+def test_salsa_net_mode_switch_reaches_every_layer_through_the_sb3_policy(tmp_path):
+    # SalsaNet.train sets the flag without nn.Module's recursion; every layer must still get it.
+    cfg = _cfg(tmp_path)
+    env = PrevActionWrapper(make_raw_env(cfg.env_id))
+    scfg = salsa_config_for(cfg, make_raw_env(cfg.env_id))
+    model = build_algo(cfg, env, scfg, SalsaNet(scfg))
+    layers = list(model.actor.salsa.modules())
+    assert len(layers) > 10  # the net, three Sequentials and their layers
+    for mode in (True, False, True):
+        model.policy.set_training_mode(mode)
+        assert [m.training for m in layers] == [mode] * len(layers)
+    model.actor_target.set_training_mode(False)
+    assert not any(m.training for m in model.actor_target.salsa.modules())
+    with pytest.raises(ValueError, match="boolean"):
+        model.actor.salsa.train(1)
+
+
+def test_td3_soft_update_averages_the_trained_weights_and_keeps_the_autoencoder_equal(tmp_path):
+    cfg = _cfg(tmp_path, manifold_penalty=1.0)
+    env = PrevActionWrapper(make_raw_env(cfg.env_id))
+    scfg = salsa_config_for(cfg, make_raw_env(cfg.env_id))
+    ae = SalsaNet(scfg)
+    pretrain_autoencoder(ae, steps=50, batch_size=64)
+    model = build_algo(cfg, env, scfg, ae)
+    model.learn(300)  # 200 random steps, then some updates
+    actor, target = model.actor.salsa, model.actor_target.salsa
+    before = {k: v.clone() for k, v in target.state_dict().items()}
+    model._n_updates = model.policy_delay - 1  # the next gradient step updates the actor and the targets
+    model.train(gradient_steps=1, batch_size=cfg.batch_size)
+    tau = model.tau
+    for name, new in target.state_dict().items():
+        if name.startswith(("encoder.", "decoder.")):
+            assert torch.equal(new, actor.state_dict()[name]), name  # frozen, identical in both
+        elif name.startswith("dynamics_net."):
+            want = (1 - tau) * before[name] + tau * actor.state_dict()[name]
+            torch.testing.assert_close(new, want, atol=1e-7, rtol=0)
+            assert not torch.equal(new, before[name]), name
+
+
 def _actions_after_short_run(tmp_path, name):
     cfg = _cfg(tmp_path, out=str(tmp_path / name))
     train(cfg, log=lambda *_: None)

@@ -207,6 +207,14 @@ class SalsaTD3(TD3):
         self.free_penalty = float(free_penalty)
         super().__init__(*args, **kwargs)
 
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        # The frozen autoencoder is the same in the actor and its target (install_autoencoder copies it into
+        # both): the soft update averages only the trained weights, which also keeps the two copies equal bit for bit.
+        pairs = [(p, q) for p, q in zip(self.actor.parameters(), self.actor_target.parameters()) if p.requires_grad]
+        self._actor_trained = [p for p, _ in pairs]
+        self._actor_target_trained = [q for _, q in pairs]
+
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
@@ -241,7 +249,7 @@ class SalsaTD3(TD3):
                 (actor_loss + reg).backward()
                 self.actor.optimizer.step()
                 polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-                polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+                polyak_update(self._actor_trained, self._actor_target_trained, self.tau)
                 polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
                 polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
 
