@@ -416,3 +416,36 @@ def test_status_spells_a_missing_value_as_repr_of_nan_before_and_after_the_first
     after = dict(mon.status(0.1).values)
     for k in ("action_spectral_radius", "manifold_gap"):
         assert before[k] == after[k] == repr(math.nan), k
+
+
+def test_a_late_action_of_the_previous_episode_neither_stands_in_nor_holds_up_the_new_one(model_prev):
+    """Episode 2 has begun when a_(1,1) arrives late. Found by the mutation triage: the old rule "another
+    episode than the latest action's" took an episode change backwards for a later action too."""
+    m = model_prev
+    rng = np.random.default_rng(21)
+    obs, acts = rng.uniform(-1, 1, size=(5, 4)), rng.uniform(-1, 1, size=(4, 2))
+    # (1) a_(2,1) is lost and nothing later has come: s_(2,2) is evaluated with episode 2's latest action
+    mon = StabilityMonitor(m, kreiss_every=0)
+    mon.on_observation(obs[0], 0.0, (1, 0))
+    mon.on_action(acts[0], 0.0, (1, 0))
+    mon.on_observation(obs[1], 0.0, (1, 1))
+    mon.on_observation(obs[2], 0.0, (2, 0))
+    mon.on_action(acts[1], 0.0, (2, 0))
+    mon.on_observation(obs[3], 0.0, (2, 1))
+    mon.on_action(acts[2], 0.0, (1, 1))  # late, of the previous episode
+    r = mon.on_observation(obs[4], 0.0, (2, 2))
+    np.testing.assert_array_equal(r.prev_action, np.clip(acts[1], m.action_low, m.action_high))
+    assert r.spectral_radius == pytest.approx(_ref_rho(m, obs[4], r.prev_action), abs=1e-10)
+    # (2) a_(2,2) has already proved a_(2,1) lost when the late a_(1,1) comes: s_(2,2) still does not wait
+    mon = StabilityMonitor(m, kreiss_every=0)
+    out = []
+    pipe = _pipe(mon, out, pair_timeout=1.0)
+    pipe.observation(obs[0], 0.0, (1, 0), "s10")
+    pipe.action(acts[0], 0.0, (1, 0))
+    pipe.observation(obs[2], 0.0, (2, 0), "s20")
+    pipe.action(acts[1], 0.0, (2, 0))
+    pipe.action(acts[3], 0.0, (2, 2))  # overtakes s_(2,1) and s_(2,2); a_(2,1) was lost on the way
+    pipe.action(acts[2], 0.0, (1, 1))  # late, of the previous episode
+    pipe.observation(obs[3], 0.0, (2, 1), "s21")  # with a_(2,0), by its tag
+    assert pipe.observation(obs[4], 0.0, (2, 2), "s22") is not None and not pipe.waiting
+    _check_pairs(m, out, [obs[0], obs[2], obs[3], obs[4]], [m.reset_action, m.reset_action, acts[1], acts[3]])

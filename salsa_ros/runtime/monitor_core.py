@@ -745,10 +745,12 @@ class StabilityMonitor:
             self._actions[tag] = (inside, a)
             if len(self._actions) > ACTION_MEMORY:
                 del self._actions[next(iter(self._actions))]
-            if self._act_top is None or tag[0] != self._act_top[0] or tag[1] > self._act_top[1]:
+            # (episode, step) order: a late action of an earlier episode is older too (a restarted sim, whose
+            # episode numbers start again, clears both marks when its first observation shows the restart)
+            if self._act_top is None or tag > self._act_top:
                 self._act_top = tag
         prev = self._prev_tag
-        if tag is None or prev is None or tag[0] != prev[0] or tag[1] >= prev[1]:
+        if tag is None or prev is None or tag >= prev:
             self._prev, self._prev_tag = inside, tag  # the latest action; a late one of an earlier step is not
         return ActionResult(residual, norm, clipped)
 
