@@ -239,6 +239,15 @@ def test_overflow_inside_the_net_raises_no_warning(model):
     assert isinstance(r, Report) and np.isfinite(r.spectral_radius)
 
 
+def test_non_finite_a_is_rejected_not_raised(model):
+    # found by the triage: the kernel's eigen-solve raised LinAlgError on the NaN A_t before the OVERFLOW check
+    mon = StabilityMonitor(model, kreiss_every=0)
+    r = mon.on_observation([1.7e308] * 3, 0.0)  # finite input; the net gives inf - inf = NaN
+    assert isinstance(r, Rejection) and (r.source, r.kind) == ("observation", "overflow")
+    assert mon.rejections["observation"]["overflow"] == 1 and mon.bad_input_count == 1
+    assert isinstance(mon.on_observation([0.1, 0.2, 0.3], 0.1), Report)  # and it goes on
+
+
 # --- the Kreiss worker process ------------------------------------------------------------------------------------
 def test_kreiss_worker_close_kills_a_busy_child_and_is_idempotent():
     rng = np.random.default_rng(0)

@@ -591,9 +591,12 @@ class StabilityMonitor:
             else:  # never came (or not yet): the latest action stands in, counted
                 self.counts["prev_action_mismatch"] += 1
         with np.errstate(all="ignore"):
-            k = self.fast.evaluate(o[None], prev[None], self.action_diagnostics)
-        A = k.A[0]
-        if not np.isfinite(A).all():
+            try:
+                k = self.fast.evaluate(o[None], prev[None], self.action_diagnostics)
+                A = k.A[0]
+            except np.linalg.LinAlgError:  # a NaN A_t (inf - inf inside the net) fails the eigen-solve first
+                A = None
+        if A is None or not np.isfinite(A).all():
             return self._reject("observation", OVERFLOW, "observation gives a non-finite A_t "
                                 f"(max |s| {float(np.abs(o).max()):.3g})")
         self.counts["observations_accepted"] += 1
