@@ -40,6 +40,9 @@ pytest_add_cli_args_test_selection=
     tests/test_risk.py
     tests/test_ew_metrics.py
     tests/test_monitor_core.py
+    tests/test_monitor_core_kreiss_paths.py
+    tests/test_monitor_core_pairing.py
+    tests/test_monitor_core_observation.py
     tests/test_kernel.py
     tests/test_lean_runtime.py
 CFG
