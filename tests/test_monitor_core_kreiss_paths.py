@@ -306,3 +306,19 @@ def test_an_observation_that_waited_exactly_pair_timeout_is_released(stable_mode
     now[0] = 0.25  # waited exactly pair_timeout
     pipe.flush()
     assert out == ["s0", "s2"] and not pipe.waiting
+
+
+def test_a_kreiss_constant_of_a_report_made_before_reset_is_not_this_runs_latest(stable_model, want):
+    """seq restarts at reset: a late constant for an old report (seq 3) must not become kreiss_last of the new
+    run, whose reports have seq 1 and 2, nor enter its counters (found by the mutation triage)."""
+    mon = StabilityMonitor(stable_model, kreiss_every=1, action_diagnostics=False)
+    old = [mon.on_observation(OBS, float(i), complete=False) for i in range(3)]
+    mon.reset()
+    new = [mon.on_observation(OBS, 10.0 + i, complete=False) for i in range(2)]
+    mon.apply_kreiss(new[1], 2.5, 10.0, True)
+    mon.apply_kreiss(old[2], 7.0, 10.0, True)  # late, from before the reset
+    mon.skip_kreiss(old[1])
+    assert old[2].kreiss == 7.0 and not old[2].kreiss_pending and math.isnan(old[1].kreiss)  # still attached
+    assert mon.kreiss_last == 2.5 and mon.kreiss_last_seq == 2
+    assert mon.counts["kreiss_computed"] == 1 and mon.counts["kreiss_skipped"] == 0
+    assert (old[2].epoch, new[0].epoch) == (old[0].epoch, new[1].epoch) and old[0].epoch != new[0].epoch

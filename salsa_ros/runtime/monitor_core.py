@@ -162,6 +162,8 @@ class Report:
     """True while a Kreiss constant scheduled at this step is not yet attached."""
     kernel: Any = None
     """The kernel's output for this step (salsa_ros.runtime.kernel.KernelStep, batch of one): what detectors read."""
+    epoch: int = 0
+    """How many times the monitor's counters had been reset when it was made (``seq`` restarts at each)."""
 
     @property
     def episode(self) -> int:
@@ -388,6 +390,7 @@ class StabilityMonitor:
             self.action_diagnostics = bool(action_diagnostics)
 
     def reset_counters(self) -> None:
+        self._epoch = getattr(self, "_epoch", -1) + 1  # seq restarts: reports made before belong to the last epoch
         self.counts = {"observations_received": 0, "observations_accepted": 0, "actions_received": 0,
                        "actions_accepted": 0, "duplicates": 0, "actions_clipped": 0,
                        "residuals": 0, "prev_action_mismatch": 0, "episodes": 0,
@@ -608,7 +611,7 @@ class StabilityMonitor:
                    action_spectral_radius=float(k.action_spectral_radius[0]),
                    manifold_gap=float(k.manifold_gap[0]), predicted_action=k.action[0],
                    action_residual=self.last_residual, action_residual_norm=self.last_residual_norm,
-                   model_id=self.model_id, obs=o, prev_action=prev, A=A, tag=tag, kernel=k)
+                   model_id=self.model_id, obs=o, prev_action=prev, A=A, tag=tag, kernel=k, epoch=self._epoch)
         was = self.detector.at_risk
         r.risk_score = float(self.detector.update(r))
         r.at_risk = bool(self.detector.at_risk)
@@ -685,23 +688,28 @@ class StabilityMonitor:
         ``compute_us`` (the worker's time) is not added to ``r.compute_time_us``, which counts the
         caller's time only; it goes to ``kreiss_worker_us`` in the diagnostics.
         """
-        if ok:
-            self.counts["kreiss_computed"] += 1
-            self._kreiss_us_sum += float(compute_us)
-        else:
-            self.counts["kreiss_errors"] += 1
+        if not ok:
             value = math.nan
+        if r.epoch == self._epoch:  # a report from before a reset is not counted in the new counters
+            if ok:
+                self.counts["kreiss_computed"] += 1
+                self._kreiss_us_sum += float(compute_us)
+            else:
+                self.counts["kreiss_errors"] += 1
         return self._finish_kreiss(r, float(value), 0.0)
 
     def skip_kreiss(self, r: Report) -> Report:
         """Give up ``r``'s pending Kreiss constant (NaN, counted): no worker was free to compute it."""
-        self.counts["kreiss_skipped"] += 1
+        if r.epoch == self._epoch:
+            self.counts["kreiss_skipped"] += 1
         return self._finish_kreiss(r, math.nan, 0.0)
 
     def _finish_kreiss(self, r: Report, k: float, compute_us: float) -> Report:
         r.kreiss = k
         r.kreiss_pending = False
         r.compute_time_us += compute_us
+        if r.epoch != self._epoch:  # made before a reset: its late constant is not this run's latest or counted
+            return r
         if self.kreiss_last_seq <= r.seq and not math.isnan(k):  # results may come back in any order
             self.kreiss_last, self.kreiss_last_seq = k, r.seq
         self._account(r)
