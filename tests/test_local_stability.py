@@ -141,3 +141,17 @@ def test_float32_radius_is_compared_in_float64():
     assert classify_regime(rho32, 0.0, rho_tol=1e-7) == "unstable"
     assert classify_regime(np.array([rho32, 1.0], np.float32), np.zeros(2, np.float32), rho_tol=1e-7).tolist() == \
         ["unstable", "stable"]
+
+
+def test_result_reads_as_a_mapping_with_every_field():
+    """``dict(result)`` (keys() + [key], the "attributes or keys" promise) holds each field under its own name."""
+    import dataclasses
+    from salsa_ros.runtime.stability.local import LocalStability
+    A = np.array([[[0.1, -0.5], [0.5, 0.1]], [[-0.2, 0.0], [0.0, -0.3]]])
+    res = local_stability(A)
+    d = dict(res)
+    assert list(d) == [f.name for f in dataclasses.fields(LocalStability)]
+    for name, value in d.items():
+        assert value is getattr(res, name), name
+    np.testing.assert_allclose(d["spectral_radius"], [abs(1.1 + 0.5j), 0.8], atol=1e-12)
+    np.testing.assert_allclose(d["spectral_radius_A"], [abs(0.1 + 0.5j), 0.3], atol=1e-12)
