@@ -322,3 +322,24 @@ def test_a_kreiss_constant_of_a_report_made_before_reset_is_not_this_runs_latest
     assert mon.kreiss_last == 2.5 and mon.kreiss_last_seq == 2
     assert mon.counts["kreiss_computed"] == 1 and mon.counts["kreiss_skipped"] == 0
     assert (old[2].epoch, new[0].epoch) == (old[0].epoch, new[1].epoch) and old[0].epoch != new[0].epoch
+
+
+def test_worker_process_reports_a_failed_solve_and_goes_on_and_times_each_job(want):
+    """In the worker process (mutmut cannot trace into it; these mutants were applied by hand): a matrix
+    kreiss_constant refuses comes back as (nan, not ok) and the worker stays alive for the next job, whose
+    reported time is the job's own microseconds."""
+    w = KreissWorker()
+    try:
+        assert w.alive
+        t0 = time.perf_counter()
+        assert w.submit(np.full((3, 3), np.nan)) == 0
+        assert w.submit(STABLE_M) == 1
+        assert wait_for(lambda: len(w.results) == 2)
+        wall_us = (time.perf_counter() - t0) * 1e6
+        (j0, k0, _, ok0), (j1, k1, us1, ok1) = w.results
+        assert (j0, ok0, j1, ok1) == (0, False, 1, True) and math.isnan(k0)
+        assert k1 == pytest.approx(want, rel=1e-12)
+        assert 1.0 <= us1 <= wall_us  # a solve takes ms; it cannot take longer than we waited
+        assert w.alive and w.outstanding == 0
+    finally:
+        w.close()
