@@ -449,3 +449,17 @@ def test_a_late_action_of_the_previous_episode_neither_stands_in_nor_holds_up_th
     pipe.observation(obs[3], 0.0, (2, 1), "s21")  # with a_(2,0), by its tag
     assert pipe.observation(obs[4], 0.0, (2, 2), "s22") is not None and not pipe.waiting
     _check_pairs(m, out, [obs[0], obs[2], obs[3], obs[4]], [m.reset_action, m.reset_action, acts[1], acts[3]])
+
+
+def test_an_observation_whose_action_is_kept_never_waits_even_when_the_latest_mark_was_cleared(model):
+    """a_(2,0) and a_(3,0) come before s_(2,0); s_(2,0) starts episode 2, keeping its actions but clearing the
+    latest-action mark (it was episode 3's). s_(2,1) must not wait: its a_(2,0) is there."""
+    mon = StabilityMonitor(model, kreiss_every=0)
+    mon.on_observation(OBS, 0.0, (1, 0))
+    mon.on_action([0.5], 0.0, (1, 0))
+    mon.on_action([0.25], 0.0, (2, 0))
+    mon.on_action([-0.25], 0.0, (3, 0))
+    mon.on_observation(OBS, 0.1, (2, 0))
+    assert not mon.awaits_previous_action((2, 1))
+    assert mon.awaits_previous_action((2, 2))  # a_(2,1) has not come and nothing later of episode 2 has
+    assert mon.on_observation(OBS, 0.2, (2, 1)).prev_action.tolist() == [0.25]
