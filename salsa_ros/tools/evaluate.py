@@ -349,8 +349,10 @@ class _TqdmCallback:
 
 
 class _LinearSchedule:
-    """The zoo's ``lin_<x>``: x times SB3's remaining progress (1 -> 0). A class, not a lambda, so that a
-    resumed run rebuilds the same schedule from the hyperparameters."""
+    """The zoo's ``lin_<x>``: x times SB3's remaining progress (1 -> 0).
+
+    A class, not a lambda, so that a resumed run rebuilds the same schedule from the hyperparameters.
+    """
 
     def __init__(self, initial: float):
         self.initial = float(initial)
