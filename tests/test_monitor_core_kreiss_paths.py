@@ -20,36 +20,14 @@ import time
 import numpy as np
 import pytest
 
+from conftest import STABLE_M
 from salsa_ros.runtime import monitor_core
 from salsa_ros.runtime.monitor_core import KreissThread, KreissWorker, MonitorPipeline, StabilityMonitor
 from salsa_ros.runtime.stability.kreiss import kreiss_constant
 
-# I + A_t of the stable_model fixture (copied from test_monitor_core.py): rho 0.5, a finite Kreiss constant > 1.
-STABLE_M = np.array([[0.5, 1.0, 0.0], [0.0, 0.5, 0.2], [0.0, 0.0, 0.3]])
 OBS = [0.1, 0.2, 0.3]
 GATE_S = 3.0
 """At most this long a closed Gate holds a thread (so that a broken executor cannot hang the run)."""
-
-
-@pytest.fixture(scope="module")
-def stable_model(tmp_path_factory):
-    """A model whose A_t is the same for every state: I + A = STABLE_M (the dynamics net's last layer is a bias)."""
-    import torch
-
-    from salsa_ros import load_model, save_model
-    from salsa_ros.tools.model import SalsaConfig, SalsaNet
-    torch.manual_seed(3)
-    net = SalsaNet(SalsaConfig(obs_dim=3, action_dim=1, latent_dim=3, encoder_hidden=[8], decoder_hidden=[8],
-                               dynamics_hidden=[8]))
-    last = net.dynamics_net[-1]
-    with torch.no_grad():
-        last.weight.zero_()
-        last.bias.copy_(torch.atanh(torch.tensor((STABLE_M - np.eye(3)) / 2.0).flatten()))
-    p = tmp_path_factory.mktemp("kreiss_paths") / "stable.npz"
-    save_model(p, net, "test")
-    m = load_model(p)
-    np.testing.assert_allclose(np.eye(3) + m.fast.dynamics(np.zeros(3)), STABLE_M, atol=1e-6)
-    return m
 
 
 @pytest.fixture(scope="module")

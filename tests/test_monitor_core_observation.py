@@ -17,40 +17,9 @@ import warnings
 import numpy as np
 import pytest
 
-from ros_utils import make_small_model
 from salsa_ros import load_model
 from salsa_ros.runtime.monitor_core import (KreissWorker, Rejection, Report, StabilityMonitor, make_detector)
 from salsa_ros.runtime.risk import RiskConfig
-
-
-@pytest.fixture(scope="module")
-def model(tmp_path_factory):
-    return load_model(make_small_model(tmp_path_factory.mktemp("obs") / "m.npz"))
-
-
-# I + A_t of this model for every state (copied from test_monitor_core.py): rho 0.5, real eigenvalues.
-STABLE_M = np.array([[0.5, 1.0, 0.0], [0.0, 0.5, 0.2], [0.0, 0.0, 0.3]])
-
-
-@pytest.fixture(scope="module")
-def stable_model(tmp_path_factory):
-    """A model whose A_t is the same for every state: I + A = STABLE_M (the dynamics net's last layer is a bias)."""
-    import torch
-
-    from salsa_ros import save_model
-    from salsa_ros.tools.model import SalsaConfig, SalsaNet
-    torch.manual_seed(3)
-    net = SalsaNet(SalsaConfig(obs_dim=3, action_dim=1, latent_dim=3, encoder_hidden=[8], decoder_hidden=[8],
-                               dynamics_hidden=[8]))
-    last = net.dynamics_net[-1]
-    with torch.no_grad():
-        last.weight.zero_()
-        last.bias.copy_(torch.atanh(torch.tensor((STABLE_M - np.eye(3)) / 2.0).flatten()))
-    p = tmp_path_factory.mktemp("obs") / "stable.npz"
-    save_model(p, net, "test")
-    m = load_model(p)
-    np.testing.assert_allclose(np.eye(3) + m.fast.dynamics(np.zeros(3)), STABLE_M, atol=1e-6)
-    return m
 
 
 def _ref_A(m, o):

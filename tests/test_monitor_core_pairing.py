@@ -16,58 +16,11 @@ import math
 import numpy as np
 import pytest
 
-from ros_utils import make_small_model
-from salsa_ros import load_model
+from conftest import STABLE_M
 from salsa_ros.runtime.monitor_core import (ACTION_MEMORY, EVENT_RESET, EVENT_TRUNCATED, MAX_WAITING, ActionResult,
                                             MonitorPipeline, Report, StabilityMonitor)
 
 OBS = [0.1, 0.2, 0.3]  # an observation of the small model (its A_t does not see a_{t-1})
-
-
-# --- fixtures (copied from tests/test_monitor_core.py) --------------------------------------------------------------
-@pytest.fixture(scope="module")
-def model(tmp_path_factory):
-    return load_model(make_small_model(tmp_path_factory.mktemp("pairing") / "m.npz"))
-
-
-@pytest.fixture(scope="module")
-def model_prev(tmp_path_factory):
-    """A model whose dynamics network also sees a_{t-1}: a pairing error changes rho."""
-    import torch
-
-    from salsa_ros import save_model
-    from salsa_ros.tools.model import SalsaConfig, SalsaNet, pretrain_autoencoder
-    torch.manual_seed(1)
-    net = SalsaNet(SalsaConfig(obs_dim=4, action_dim=2, latent_dim=3, encoder_hidden=[16], decoder_hidden=[16],
-                               dynamics_hidden=[16, 16], dynamics_uses_prev_action=True,
-                               obs_offset=[0.1, -0.2, 0.3, 0.0], obs_scale=[1.5, 0.5, 2.0, 1.0]))
-    pretrain_autoencoder(net, steps=100, batch_size=128)
-    p = tmp_path_factory.mktemp("pairing") / "mp.npz"
-    save_model(p, net, "test")
-    return load_model(p)
-
-
-# I + A_t of this model for every state: rho 0.5, a finite Kreiss constant above 1.
-STABLE_M = np.array([[0.5, 1.0, 0.0], [0.0, 0.5, 0.2], [0.0, 0.0, 0.3]])
-
-
-@pytest.fixture(scope="module")
-def stable_model(tmp_path_factory):
-    """A model whose A_t is the same for every state: I + A = STABLE_M (the dynamics net's last layer is a bias)."""
-    import torch
-
-    from salsa_ros import save_model
-    from salsa_ros.tools.model import SalsaConfig, SalsaNet
-    torch.manual_seed(3)
-    net = SalsaNet(SalsaConfig(obs_dim=3, action_dim=1, latent_dim=3, encoder_hidden=[8], decoder_hidden=[8],
-                               dynamics_hidden=[8]))
-    last = net.dynamics_net[-1]
-    with torch.no_grad():
-        last.weight.zero_()
-        last.bias.copy_(torch.atanh(torch.tensor((STABLE_M - np.eye(3)) / 2.0).flatten()))
-    p = tmp_path_factory.mktemp("pairing") / "stable.npz"
-    save_model(p, net, "test")
-    return load_model(p)
 
 
 def _ref_A(m, o, prev):
