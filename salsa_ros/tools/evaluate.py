@@ -401,11 +401,6 @@ def baseline_checkpoint_dir(out) -> Path:
     return out.with_name(out.stem + "_checkpoints")
 
 
-def _latest_baseline_checkpoint(ck_dir: Path):
-    zips = sorted(ck_dir.glob("sb3_*_steps.zip"), key=lambda q: int(q.stem.split("_")[1]))
-    return zips[-1] if zips else None
-
-
 def train_baseline(env_id: str, algo: str, steps: int, seed: int, out, hyperparams: dict | None = None, env_kwargs=None,
                    progress: bool = True, checkpoint_every: int = 0, resume: bool = False):
     """Train an SB3 baseline with RL Zoo hyperparameters and save it to ``out``.
@@ -444,12 +439,13 @@ def train_baseline(env_id: str, algo: str, steps: int, seed: int, out, hyperpara
     elif noise_type is not None:
         raise ValueError(f"noise_type {noise_type!r} not supported")
     torch.manual_seed(seed)
+    from salsa_ros.tools.train import latest_checkpoint, replay_buffer_of
     cls = getattr(sb3, algo.upper())
     ck_dir = baseline_checkpoint_dir(out)
-    ck = _latest_baseline_checkpoint(ck_dir) if resume else None
+    ck = latest_checkpoint(ck_dir) if resume else None
     if resume and ck is None:
         raise FileNotFoundError(f"--resume: no checkpoint sb3_<N>_steps.zip in {ck_dir}")
-    if not resume and checkpoint_every > 0 and _latest_baseline_checkpoint(ck_dir) is not None:
+    if not resume and checkpoint_every > 0 and latest_checkpoint(ck_dir) is not None:
         raise FileExistsError(f"{ck_dir} holds another run's checkpoints: pass --resume, or move them away")
     wall_before = 0.0
     if ck is not None:
@@ -458,7 +454,7 @@ def train_baseline(env_id: str, algo: str, steps: int, seed: int, out, hyperpara
         # the schedule is rebuilt from the hyperparameters rather than unpickled from the checkpoint
         model = cls.load(str(ck), env=env, device="cpu", custom_objects={
             "learning_rate": lr_now, "lr_schedule": lr_now if callable(lr_now) else ConstantSchedule(lr_now)})
-        rb = ck.with_name(ck.name.replace("sb3_", "sb3_replay_buffer_").replace(".zip", ".pkl"))
+        rb = replay_buffer_of(ck)
         if hasattr(model, "load_replay_buffer"):
             if not rb.exists():
                 raise FileNotFoundError(f"--resume: {ck.name} has no replay buffer {rb.name} beside it")

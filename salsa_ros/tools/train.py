@@ -310,9 +310,15 @@ def make_callbacks(cfg: TrainConfig, run: Path, reset_action, scfg, state: dict)
     return CallbackList(cbs)
 
 
-def latest_checkpoint(run: Path):
-    ck = sorted((run / "checkpoints").glob("sb3_*_steps.zip"), key=lambda p: int(p.stem.split("_")[1]))
+def latest_checkpoint(ck_dir: Path):
+    """Return the newest ``sb3_<N>_steps.zip`` in ``ck_dir`` (SB3's checkpoint names), or None."""
+    ck = sorted(ck_dir.glob("sb3_*_steps.zip"), key=lambda p: int(p.stem.split("_")[1]))
     return ck[-1] if ck else None
+
+
+def replay_buffer_of(ck: Path) -> Path:
+    """Return the replay buffer SB3 saves beside checkpoint ``ck`` (``sb3_replay_buffer_<N>_steps.pkl``)."""
+    return ck.with_name(ck.name.replace("sb3_", "sb3_replay_buffer_").replace(".zip", ".pkl"))
 
 
 def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) -> dict:
@@ -344,7 +350,7 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
     probe.close()
     reset_action = np.asarray(scfg.reset_action)
 
-    ck = latest_checkpoint(run) if resume else None
+    ck = latest_checkpoint(run / "checkpoints") if resume else None
     env = make_wrapped_env(cfg, reset_action, str(run / "monitor.csv"), append=ck is not None)
     seed_everything(cfg.seed, env)
     state: dict = {"best_mean": -np.inf, "best_step": -1}
@@ -355,7 +361,7 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
         # learning_rate may be changed on resume (fine-tuning at a lower rate).
         model = algo_class(cfg.algo).load(str(ck), env=env, device="cpu", custom_objects={
             "learning_rate": cfg.learning_rate, "lr_schedule": ConstantSchedule(cfg.learning_rate)})
-        rb = ck.with_name(ck.name.replace("sb3_", "sb3_replay_buffer_").replace(".zip", ".pkl"))
+        rb = replay_buffer_of(ck)
         if rb.exists():
             model.load_replay_buffer(str(rb))
         if (run / "state.json").exists():
