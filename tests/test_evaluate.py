@@ -1,5 +1,6 @@
 """salsa-eval: the episode loop, evaluation over seeds, parsing, the command line."""
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -7,6 +8,8 @@ from salsa_ros import load_model, save_model
 from salsa_ros.tools.envs import make_env
 from salsa_ros.tools.evaluate import (ZOO_HYPERPARAMS, evaluate_model, evaluate_policy, main, parse_env_kwargs,
                                       parse_seeds, run_episode)
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -207,3 +210,19 @@ def test_baseline_checkpoints_and_resume_continue_the_run(tmp_path):
     rec = json.loads(base.with_suffix(".json").read_text())
     assert rec["train_steps"] == 120 and "--resume" not in rec["command"]
     assert len(rec["resumed_with"]) == 1 and "--resume" in rec["resumed_with"][0]
+
+
+def test_walker_baseline_uses_the_salsa_walker_recipe_values():
+    """The plain BipedalWalker baseline and config/train/bipedalwalker.yaml share RL Zoo's TD3 entry.
+
+    The reward table compares the two; a drift in either (gamma, buffer, noise, lr, update
+    schedule) would make that comparison one of hyperparameters.
+    """
+    import yaml
+    cfg = yaml.safe_load((ROOT / "config" / "train" / "bipedalwalker.yaml").read_text())
+    hp = ZOO_HYPERPARAMS[("td3", "BipedalWalker-v3")]
+    assert cfg["env_id"] == "BipedalWalker-v3" and cfg["steps"] == hp["n_timesteps"] == 1_000_000
+    for key in ("gamma", "buffer_size", "learning_starts", "learning_rate", "train_freq", "gradient_steps"):
+        assert cfg[key] == hp[key], key
+    assert cfg["action_noise"] == hp["noise_std"] == 0.1 and hp["noise_type"] == "normal"
+    assert hp["policy_kwargs"]["net_arch"] == cfg["actor"] == cfg["critic"] == [400, 300]

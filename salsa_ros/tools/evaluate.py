@@ -45,6 +45,9 @@ _TD3_PENDULUM = dict(gamma=0.98, buffer_size=200_000, learning_starts=10_000, no
 _SAC_PENDULUM = {"n_timesteps": 20000, "learning_rate": 1e-3}  # RL Zoo hyperparams/sac.yml, Pendulum-v1
 # RL Zoo hyperparams/td3.yml, LunarLanderContinuous-v3 entry (= its Pendulum-v1 values, 3e5 steps)
 _TD3_LUNAR = dict(_TD3_PENDULUM, n_timesteps=300_000)
+# RL Zoo hyperparams/td3.yml, BipedalWalker-v3 entry (= its Pendulum-v1 values, 1e6 steps; read at
+# rl-baselines3-zoo 22e3ff2, April 2026)
+_TD3_WALKER = dict(_TD3_PENDULUM, n_timesteps=1_000_000)
 # RL Zoo hyperparams/sac.yml, LunarLanderContinuous entry ("lin_": a linear decay to 0 over training)
 _SAC_LUNAR = dict(n_timesteps=500_000, batch_size=256, learning_rate="lin_7.3e-4", buffer_size=1_000_000,
                   ent_coef="auto", gamma=0.99, tau=0.01, train_freq=1, gradient_steps=1, learning_starts=10_000,
@@ -57,6 +60,7 @@ ZOO_HYPERPARAMS = {
     ("td3", "salsa/ContinuousCartPole-v0"): _TD3_PENDULUM,
     ("td3", "LunarLanderContinuous-v3"): _TD3_LUNAR,
     ("sac", "LunarLanderContinuous-v3"): _SAC_LUNAR,
+    ("td3", "BipedalWalker-v3"): _TD3_WALKER,
 }
 _HP_SOURCE = {
     ("td3", "Pendulum-v1"): "RL Zoo hyperparams/td3.yml, Pendulum-v1",
@@ -66,6 +70,7 @@ _HP_SOURCE = {
     ("td3", "salsa/ContinuousCartPole-v0"): "RL Zoo hyperparams/td3.yml, Pendulum-v1 values reused (no zoo entry)",
     ("td3", "LunarLanderContinuous-v3"): "RL Zoo hyperparams/td3.yml, LunarLanderContinuous-v3",
     ("sac", "LunarLanderContinuous-v3"): "RL Zoo hyperparams/sac.yml, LunarLanderContinuous",
+    ("td3", "BipedalWalker-v3"): "RL Zoo hyperparams/td3.yml, BipedalWalker-v3",
 }
 SB3_ALGOS = ("td3", "sac", "ddpg", "ppo", "a2c")
 
