@@ -201,6 +201,12 @@ def test_baseline_checkpoints_and_resume_continue_the_run(tmp_path):
     # progress runs 1 -> 0 over the whole 500 steps: the last update used lr 1e-3 * (1 - 500/500)
     assert model.lr_schedule(0.5) == pytest.approx(5e-4, rel=1e-12)
     assert model.actor.optimizer.param_groups[0]["lr"] == pytest.approx(0.0, abs=1e-15)
+    # the learning curve: a row per finished episode (Pendulum: 200 steps), the first segment's kept
+    import csv
+    first = list(csv.DictReader((ck / "progress_until_300.csv").open()))
+    second = list(csv.DictReader((ck / "progress.csv").open()))
+    assert [int(r["time/total_timesteps"]) for r in first] == [200]
+    assert [int(r["time/total_timesteps"]) for r in second] == [500]  # the env restarted at 300
     # the command line records every segment
     base = tmp_path / "cli" / "p.zip"
     args = ["baseline", "--env", "Pendulum-v1", "--algo", "sac", "--seed", "0", "--out", str(base), "--eval-seeds",

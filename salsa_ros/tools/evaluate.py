@@ -410,8 +410,9 @@ def train_baseline(env_id: str, algo: str, steps: int, seed: int, out, hyperpara
                    progress: bool = True, checkpoint_every: int = 0, resume: bool = False):
     """Train an SB3 baseline with RL Zoo hyperparameters and save it to ``out``.
 
-    ``checkpoint_every`` N > 0 saves the model and its replay buffer every N steps to
-    ``baseline_checkpoint_dir(out)``; ``resume`` continues from the latest one there up to ``steps``
+    The learning curve goes to ``baseline_checkpoint_dir(out)/progress.csv`` (SB3's CSV logger, a row
+    per episode). ``checkpoint_every`` N > 0 saves the model and its replay buffer every N steps to
+    that folder; ``resume`` continues from the latest one there up to ``steps``
     (a resumed run is not bit-identical to an uninterrupted one: the environments restart).
     Returns (model, hyperparams used, wall seconds summed over the segments).
     """
@@ -469,6 +470,13 @@ def train_baseline(env_id: str, algo: str, steps: int, seed: int, out, hyperpara
         print(f"[salsa-eval baseline] resuming from {ck} at step {model.num_timesteps}", file=sys.stderr)
     else:
         model = cls("MlpPolicy", env, seed=int(seed), device="cpu", verbose=0, **kwargs)
+    # the learning curve (SB3's rollout/ep_rew_mean, ...) as salsa-train writes it; its CSV logger
+    # truncates, so a resumed run keeps the earlier part under another name
+    from stable_baselines3.common.logger import configure
+    ck_dir.mkdir(parents=True, exist_ok=True)
+    if ck is not None and (ck_dir / "progress.csv").exists():
+        (ck_dir / "progress.csv").rename(ck_dir / f"progress_until_{model.num_timesteps}.csv")
+    model.set_logger(configure(str(ck_dir), ["csv"]))
     callbacks = []
     if progress:
         callbacks.append(_TqdmCallback.make(int(steps), initial=model.num_timesteps))
@@ -476,7 +484,7 @@ def train_baseline(env_id: str, algo: str, steps: int, seed: int, out, hyperpara
         callbacks.append(_CheckpointCallback.make(int(checkpoint_every), ck_dir, wall_before))
     t0 = time.time()
     model.learn(total_timesteps=int(steps) - model.num_timesteps, callback=callbacks or None,
-                reset_num_timesteps=ck is None)
+                reset_num_timesteps=ck is None, log_interval=1)
     wall = time.time() - t0 + wall_before
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
