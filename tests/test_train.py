@@ -203,3 +203,21 @@ def test_resume_from_the_cli_keeps_the_runs_settings_and_reports_changes(tmp_pat
     # a changed setting is allowed but named
     main(["--resume", "--out", cfg.out, "--steps", "800", "--set", "gamma=0.9", "--no-progress"])
     assert "settings differ from the run's first segment: gamma 0.97 -> 0.9" in capsys.readouterr().out
+
+
+def test_read_progress_joins_resumed_segments_without_the_redone_steps(tmp_path):
+    """A run interrupted at 165k and resumed from its 160k checkpoint: the first file's rows after
+    160k were redone by the resumed run and must not appear twice in the learning curve."""
+    from salsa_ros.tools.train import read_progress
+
+    def write(name, steps):
+        lines = ["time/total_timesteps,rollout/ep_rew_mean"] + [f"{s},{s / 1000}" for s in steps]
+        (tmp_path / name).write_text("\n".join(lines) + "\n")
+    write("progress_until_160000.csv", [1600, 80000, 159000, 161000, 165000])
+    write("progress_until_200000.csv", [161500, 199000, 201000])
+    write("progress.csv", [200500, 230000])
+    steps = [int(r["time/total_timesteps"]) for r in read_progress(tmp_path)]
+    assert steps == [1600, 80000, 159000, 161500, 199000, 200500, 230000]
+    assert read_progress(tmp_path)[3]["rollout/ep_rew_mean"] == "161.5"  # the resumed run's row, not the old one
+    with pytest.raises(FileNotFoundError, match="progress.csv"):
+        read_progress(tmp_path / "missing")

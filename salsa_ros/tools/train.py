@@ -321,6 +321,31 @@ def replay_buffer_of(ck: Path) -> Path:
     return ck.with_name(ck.name.replace("sb3_", "sb3_replay_buffer_").replace(".zip", ".pkl"))
 
 
+def read_progress(folder) -> list[dict]:
+    """Return the learning-curve rows of a run folder, its resumed segments joined, in step order.
+
+    A resumed run renames the ``progress.csv`` it found to ``progress_until_<N>.csv`` (N: the
+    checkpoint it resumed from) and starts a new one. The old file can hold rows logged after
+    step N, before the interruption; the resumed run redid those steps, so they are left out.
+    Works on a salsa-train run directory and on a ``salsa-eval baseline`` checkpoint folder.
+    """
+    import csv
+    folder = Path(folder)
+    ends = sorted((int(p.stem.rsplit("_", 1)[1]), p) for p in folder.glob("progress_until_*.csv"))
+    segments = ends + ([(float("inf"), folder / "progress.csv")] if (folder / "progress.csv").exists() else [])
+    if not segments:
+        raise FileNotFoundError(f"no progress.csv in {folder}")
+    rows, start = [], -1.0
+    for end, path in segments:
+        with open(path, newline="") as f:
+            for r in csv.DictReader(f):
+                step = float(r["time/total_timesteps"])
+                if start < step <= end:
+                    rows.append(r)
+        start = end
+    return rows
+
+
 def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) -> dict:
     """Run both stages; returns the provenance written to the model file."""
     torch.set_num_threads(1)
