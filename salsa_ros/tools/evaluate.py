@@ -445,7 +445,7 @@ def train_baseline(env_id: str, algo: str, steps: int, seed: int, out, hyperpara
     elif noise_type is not None:
         raise ValueError(f"noise_type {noise_type!r} not supported")
     torch.manual_seed(seed)
-    from salsa_ros.tools.train import latest_checkpoint, replay_buffer_of
+    from salsa_ros.tools.train import latest_checkpoint, log_progress_to, replay_buffer_of
     cls = getattr(sb3, algo.upper())
     ck_dir = baseline_checkpoint_dir(out)
     ck = latest_checkpoint(ck_dir) if resume else None
@@ -470,13 +470,7 @@ def train_baseline(env_id: str, algo: str, steps: int, seed: int, out, hyperpara
         print(f"[salsa-eval baseline] resuming from {ck} at step {model.num_timesteps}", file=sys.stderr)
     else:
         model = cls("MlpPolicy", env, seed=int(seed), device="cpu", verbose=0, **kwargs)
-    # the learning curve (SB3's rollout/ep_rew_mean, ...) as salsa-train writes it; its CSV logger
-    # truncates, so a resumed run keeps the earlier part under another name
-    from stable_baselines3.common.logger import configure
-    ck_dir.mkdir(parents=True, exist_ok=True)
-    if ck is not None and (ck_dir / "progress.csv").exists():
-        (ck_dir / "progress.csv").rename(ck_dir / f"progress_until_{model.num_timesteps}.csv")
-    model.set_logger(configure(str(ck_dir), ["csv"]))
+    log_progress_to(model, ck_dir, resumed=ck is not None)  # the learning curve, as salsa-train writes it
     callbacks = []
     if progress:
         callbacks.append(_TqdmCallback.make(int(steps), initial=model.num_timesteps))

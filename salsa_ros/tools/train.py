@@ -321,6 +321,20 @@ def replay_buffer_of(ck: Path) -> Path:
     return ck.with_name(ck.name.replace("sb3_", "sb3_replay_buffer_").replace(".zip", ".pkl"))
 
 
+def log_progress_to(model, folder, resumed: bool) -> None:
+    """Send ``model``'s SB3 log to ``folder/progress.csv``, the learning curve ``read_progress`` reads.
+
+    SB3's CSV logger truncates the file, so a resumed run first renames the earlier part to
+    ``progress_until_<N>.csv`` (N: the step it resumes from).
+    """
+    from stable_baselines3.common.logger import configure
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    if resumed and (folder / "progress.csv").exists():
+        (folder / "progress.csv").rename(folder / f"progress_until_{model.num_timesteps}.csv")
+    model.set_logger(configure(str(folder), ["csv"]))
+
+
 def read_progress(folder) -> list[dict]:
     """Return the learning-curve rows of a run folder, its resumed segments joined, in step order.
 
@@ -349,7 +363,6 @@ def read_progress(folder) -> list[dict]:
 def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) -> dict:
     """Run both stages; returns the provenance written to the model file."""
     torch.set_num_threads(1)
-    from stable_baselines3.common.logger import configure
     from salsa_ros.tools.sb3_salsa import export_salsa_net
 
     run = Path(cfg.out or f"runs/{cfg.env_id.replace('/', '_')}_{cfg.algo}_s{cfg.seed}")
@@ -396,9 +409,7 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
         ae_net, ae_stats = train_autoencoder(cfg, scfg, log)
         (run / "ae.json").write_text(json.dumps(ae_stats, indent=1))
         model = build_algo(cfg, env, scfg, ae_net)
-    if ck is not None and (run / "progress.csv").exists():  # SB3's CSV logger truncates: keep the earlier part
-        (run / "progress.csv").rename(run / f"progress_until_{model.num_timesteps}.csv")
-    model.set_logger(configure(str(run), ["csv"]))
+    log_progress_to(model, run, resumed=ck is not None)
     remaining = cfg.steps - model.num_timesteps
     t1 = time.time()
     if remaining > 0:
