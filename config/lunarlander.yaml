@@ -1,10 +1,12 @@
 # Parameters of the three salsa_ros nodes on LunarLanderContinuous-v3, keyed by node name.
 #   ros2 run salsa_ros {sim,controller,monitor} --ros-args --params-file config/lunarlander.yaml
-# The shipped model: salsa_ros/models/lunarlander_h3.npz (MODELS.md). No early-warning calibration
-# exists for it: the monitor runs the built-in rho_persistence detector on rho(I+A), with a threshold
-# above every nominal step seen on 20 episodes (seeds 2000-2019, not the evaluation seeds): per-episode
-# maxima of rho(I+A) there are 1.106 (median) to 1.129 (max), so 1.13 for 3 steps flags departures
-# from nominal landings, not a calibrated false-alarm rate.
+# The shipped model: salsa_ros/models/lunarlander_h3.npz (training seed 2, model_id 6ea28160e5d1; MODELS.md).
+# No early-warning calibration exists for it: the monitor runs the built-in rho_persistence detector on
+# rho(I+A). Raise 1.30 for 3 steps: above the largest 3-step-sustained rho(I+A) (1.296) of the 17 nominal
+# landings (return >= 200, no crash) among seeds 2000-2019; clear below 1.10 (above 95 % of their steps,
+# q95 1.07) for 25 steps. Checked on held-out seeds 3000-3099: 0 of 100 episodes raise it, including the
+# 2 crashes there (it flags departures from what nominal landings do, it does not predict crashes).
+# Evidence and command: results/lunarlander_h3_seeds/thresholds.json.
 /**/monitor:
   ros__parameters:
     model_file: salsa_ros/models/lunarlander_h3.npz
@@ -19,7 +21,7 @@
     qos_reliability: reliable
     qos_depth: 1000            # deep: a burst (or a stall under load) is evaluated late rather than dropped
     detector: rho_persistence
-    raise_threshold: 1.13
+    raise_threshold: 1.30
     clear_threshold: 1.10
     raise_steps: 3             # 0.06 s at LunarLander's 50 Hz
     clear_steps: 25

@@ -60,3 +60,16 @@ def test_shipped_model_through_the_monitor_core(name):
     assert np.isfinite(r.manifold_gap) and r.manifold_gap < gap_max
     if never_at_risk:
         assert not mon.detector.at_risk
+
+
+def test_lunarlander_thresholds_are_the_ones_measured_for_the_shipped_model():
+    """config/lunarlander.yaml's detector thresholds come from bench/rho_thresholds.py run on the model it
+    ships; swapping the model without re-running that (as when seed 2 replaced seed 1) fails here."""
+    import json
+    cfg = REPO / "config" / "lunarlander.yaml"
+    p = node_params(cfg, "monitor")
+    measured = json.loads((REPO / "results" / "lunarlander_h3_seeds" / "thresholds.json").read_text())
+    assert measured["model_id"] == load_model(REPO / p["model_file"]).model_id
+    assert measured["held_out"]["nominal_raised"] == 0
+    for key in ("raise_threshold", "clear_threshold", "raise_steps", "clear_steps"):
+        assert p[key] == measured["thresholds"][key], key

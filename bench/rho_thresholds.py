@@ -1,0 +1,130 @@
+"""Thresholds of the rho_persistence detector for a model without an early-warning calibration.
+
+The monitor's built-in detector raises when rho(I + A_t) stays above ``raise_threshold`` for
+``raise_steps`` consecutive steps. For a model with no fault scenarios to calibrate on (the shipped
+LunarLander model), this script sets the threshold from nominal closed-loop episodes and checks it
+on held-out ones:
+
+- calibration seeds: run the model, keep the *nominal* episodes (return >= --nominal-return and not
+  a crash, i.e. the last reward is not -100), and take the largest ``raise_steps``-step-sustained
+  rho(I + A) over them (the max over t of min rho over t..t+k-1). The raise threshold is that value
+  rounded up to two decimals; the clear threshold is the 95th percentile of their per-step rho,
+  rounded up to --clear-round.
+- held-out seeds: the shipped detector (``RiskFlag``) with those thresholds runs over every episode,
+  nominal or not; the output counts the episodes in which it rose.
+
+This says how often nominal behaviour raises the flag, not whether the flag predicts failures.
+
+    python bench/rho_thresholds.py salsa_ros/models/lunarlander_h3.npz --calibration 2000-2019 \
+        --held-out 3000-3099 --out results/lunarlander_h3_seeds/thresholds.json
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from salsa_ros import load_model  # noqa: E402
+from salsa_ros.runtime.risk import RiskConfig, RiskFlag  # noqa: E402
+from salsa_ros.runtime.stability import spectral_radius  # noqa: E402
+from salsa_ros.tools.evaluate import evaluate_policy, parse_seeds  # noqa: E402
+
+CRASH_REWARD = -100.0  # LunarLander's reward on the step it crashes
+
+
+def episode_rho(model, ep) -> np.ndarray:
+    """rho(I + A_t) at every step of an episode, batched over t."""
+    obs = ep["observations"][:-1]
+    prev = np.vstack([model.reset_action[None, :], ep["actions"][:-1]])
+    return spectral_radius(np.eye(model.latent_dim) + model.dynamics(obs, prev))
+
+
+def sustained(rho: np.ndarray, k: int) -> float:
+    """Return the largest level held for k consecutive steps: max over t of min(rho[t:t+k])."""
+    if len(rho) < k:
+        return -math.inf
+    return float(np.lib.stride_tricks.sliding_window_view(rho, k).min(axis=1).max())
+
+
+def run(model, env_id, seeds):
+    res = evaluate_policy(model, env_id, seeds, keep_episodes=True)
+    return [{"seed": ep["seed"], "return": ep["return"], "length": ep["length"],
+             "crashed": bool(ep["rewards"][-1] == CRASH_REWARD), "rho": episode_rho(model, ep)}
+            for ep in res["episodes"]]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("model")
+    ap.add_argument("--env", default=None, help="env id (default: the model's)")
+    ap.add_argument("--calibration", default="2000-2019")
+    ap.add_argument("--held-out", default="3000-3099")
+    ap.add_argument("--raise-steps", type=int, default=3)
+    ap.add_argument("--clear-steps", type=int, default=25)
+    ap.add_argument("--nominal-return", type=float, default=200.0)
+    ap.add_argument("--clear-round", type=float, default=0.05)
+    ap.add_argument("--out", required=True)
+    a = ap.parse_args(argv)
+    m = load_model(a.model)
+    env_id = a.env or m.metadata["env_id"]
+    k = a.raise_steps
+
+    cal = run(m, env_id, parse_seeds(a.calibration))
+    nominal = [e for e in cal if e["return"] >= a.nominal_return and not e["crashed"]]
+    if not nominal:
+        raise SystemExit("no nominal episode among the calibration seeds")
+    top = max(nominal, key=lambda e: sustained(e["rho"], k))
+    level = sustained(top["rho"], k)
+    raise_thr = math.ceil(level * 100 + 1e-9) / 100
+    q95 = float(np.quantile(np.concatenate([e["rho"] for e in nominal]), 0.95))
+    clear_thr = min(raise_thr, math.ceil(q95 / a.clear_round - 1e-9) * a.clear_round)
+
+    held = run(m, env_id, parse_seeds(a.held_out))
+    cfg = RiskConfig(raise_thr, round(clear_thr, 4), k, a.clear_steps)
+    rows = []
+    for e in held:
+        flag = RiskFlag(cfg)
+        flags = flag.run(e["rho"])
+        first = flags.index(True) if any(flags) else None
+        rows.append({"seed": e["seed"], "return": round(e["return"], 2), "crashed": e["crashed"],
+                     "raised": flag.raised_count, "first_raise_step": first, "length": e["length"],
+                     "sustained_rho": round(sustained(e["rho"], k), 4)})
+    held_nominal = [r for r in rows if r["return"] >= a.nominal_return and not r["crashed"]]
+    out = {
+        "command": "python bench/rho_thresholds.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "model": a.model, "model_id": m.model_id, "env_id": env_id,
+        "nominal": f"return >= {a.nominal_return} and no crash (last reward != {CRASH_REWARD})",
+        "calibration": {"seeds": a.calibration, "n_episodes": len(cal), "nominal": len(nominal),
+                        f"max_{k}_step_sustained_rho": round(level, 4), "at_seed": top["seed"],
+                        "nominal_step_rho_q95": round(q95, 4)},
+        "thresholds": {"raise_threshold": raise_thr, "clear_threshold": round(clear_thr, 4),
+                       "raise_steps": k, "clear_steps": a.clear_steps},
+        "held_out": {"seeds": a.held_out, "n_episodes": len(rows),
+                     "episodes_raised": sum(r["raised"] > 0 for r in rows),
+                     "nominal": len(held_nominal),
+                     "nominal_raised": sum(r["raised"] > 0 for r in held_nominal),
+                     "crashes": sum(r["crashed"] for r in rows),
+                     "crashes_raised_before_end": sum(r["crashed"] and r["raised"] > 0 for r in rows),
+                     "mean_return": round(float(np.mean([r["return"] for r in rows])), 2),
+                     "episodes": rows},
+    }
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.out).write_text(json.dumps(out, indent=1) + "\n")
+    c, t, h = out["calibration"], out["thresholds"], out["held_out"]
+    print(f"{m.model_id}: {c['nominal']}/{c['n_episodes']} nominal calibration episodes, largest {k}-step-sustained "
+          f"rho {c[f'max_{k}_step_sustained_rho']} (seed {c['at_seed']}), step q95 {c['nominal_step_rho_q95']} -> "
+          f"raise {t['raise_threshold']} clear {t['clear_threshold']}; held out: {h['episodes_raised']} of "
+          f"{h['n_episodes']} episodes raised ({h['nominal_raised']} of {h['nominal']} nominal, "
+          f"{h['crashes_raised_before_end']} of {h['crashes']} crashes)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
