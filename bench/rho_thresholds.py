@@ -13,10 +13,13 @@ on held-out ones:
 - held-out seeds: the shipped detector (``RiskFlag``) with those thresholds runs over every episode,
   nominal or not; the output counts the episodes in which it rose.
 
+With --raise-threshold the held-out check uses the given thresholds (a config's, calibrated elsewhere).
 This says how often nominal behaviour raises the flag, not whether the flag predicts failures.
 
     python bench/rho_thresholds.py salsa_ros/models/lunarlander_h3.npz --calibration 2000-2019 \
         --held-out 3000-3099 --out results/lunarlander_h3_seeds/thresholds.json
+    python bench/rho_thresholds.py salsa_ros/models/cartpole_h3.npz --raise-steps 2 --clear-steps 5 \
+        --nominal-return 999 --raise-threshold 1.0685 --out bench/results/cartpole_config_thresholds.json
 """
 from __future__ import annotations
 
@@ -70,6 +73,10 @@ def main(argv=None) -> int:
     ap.add_argument("--clear-steps", type=int, default=25)
     ap.add_argument("--nominal-return", type=float, default=200.0)
     ap.add_argument("--clear-round", type=float, default=0.05)
+    ap.add_argument("--raise-threshold", type=float, default=None,
+                    help="check these thresholds on the held-out seeds instead of the calibrated ones "
+                         "(e.g. a config's, calibrated elsewhere); the calibration is still reported")
+    ap.add_argument("--clear-threshold", type=float, default=None)
     ap.add_argument("--out", required=True)
     a = ap.parse_args(argv)
     m = load_model(a.model)
@@ -86,6 +93,10 @@ def main(argv=None) -> int:
     q95 = float(np.quantile(np.concatenate([e["rho"] for e in nominal]), 0.95))
     clear_thr = min(raise_thr, math.ceil(q95 / a.clear_round - 1e-9) * a.clear_round)
 
+    given = a.raise_threshold is not None
+    if given:
+        raise_thr = a.raise_threshold
+        clear_thr = a.clear_threshold if a.clear_threshold is not None else raise_thr
     held = run(m, env_id, parse_seeds(a.held_out))
     cfg = RiskConfig(raise_thr, round(clear_thr, 4), k, a.clear_steps)
     rows = []
@@ -105,7 +116,8 @@ def main(argv=None) -> int:
                         f"max_{k}_step_sustained_rho": round(level, 4), "at_seed": top["seed"],
                         "nominal_step_rho_q95": round(q95, 4)},
         "thresholds": {"raise_threshold": raise_thr, "clear_threshold": round(clear_thr, 4),
-                       "raise_steps": k, "clear_steps": a.clear_steps},
+                       "raise_steps": k, "clear_steps": a.clear_steps,
+                       "source": "given (--raise-threshold)" if given else "calibration above"},
         "held_out": {"seeds": a.held_out, "n_episodes": len(rows),
                      "episodes_raised": sum(r["raised"] > 0 for r in rows),
                      "nominal": len(held_nominal),
@@ -119,7 +131,8 @@ def main(argv=None) -> int:
     Path(a.out).write_text(json.dumps(out, indent=1) + "\n")
     c, t, h = out["calibration"], out["thresholds"], out["held_out"]
     print(f"{m.model_id}: {c['nominal']}/{c['n_episodes']} nominal calibration episodes, largest {k}-step-sustained "
-          f"rho {c[f'max_{k}_step_sustained_rho']} (seed {c['at_seed']}), step q95 {c['nominal_step_rho_q95']} -> "
+          f"rho {c[f'max_{k}_step_sustained_rho']} (seed {c['at_seed']}), step q95 {c['nominal_step_rho_q95']}; "
+          f"{'given' if given else 'calibrated'}: "
           f"raise {t['raise_threshold']} clear {t['clear_threshold']}; held out: {h['episodes_raised']} of "
           f"{h['n_episodes']} episodes raised ({h['nominal_raised']} of {h['nominal']} nominal, "
           f"{h['crashes_raised_before_end']} of {h['crashes']} crashes)")

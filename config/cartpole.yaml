@@ -1,7 +1,16 @@
 # Parameters of the three salsa_ros nodes on the continuous CartPole, keyed by node name.
 #   ros2 run salsa_ros {sim,controller,monitor} --ros-args --params-file config/cartpole.yaml
-# model_file is relative to the working directory (no CartPole model ships yet:
-# train one with salsa-train and point model_file at it).
+# The shipped model: salsa_ros/models/cartpole_h3.npz (model_id e5956aac28e2; MODELS.md).
+# Detector: rho_persistence on rho(I+A), raise above 1.0685 for 2 steps, the threshold and k the early-warning
+# benchmark calibrated for this model at 5 % of nominal episodes (bench/results/early_warning_cartpole/: 300
+# calibration episodes per scenario, 500 steps, force disturbance N(0, 0.2^2) N and sensor noise). On its test seeds that
+# threshold alarmed on 10.5 % of nominal episodes (53 alarm onsets per hour), and caught 100 % of pole-length
+# changes (median lead 2.4 s), 97-98 % of pushes and sensing delays, 51 % of actuator gain losses; rho alone
+# ranks steps poorly there (AUROC 0.11-0.66), and a state-novelty score does better (docs/early_warning.md).
+# Without noise (this sim's default) rho(I+A) sits at about 1.06 while balancing (at most 1.0605 for 2 steps on
+# seeds 2000-2019): 0 of 100 held-out episodes (seeds 3000-3099) raise the flag
+# (bench/results/cartpole_config_thresholds.json, command inside).
+# Before 2026-12-18 this file raised at 1.0 for 10 steps, which every nominal episode does.
 /**/monitor:
   ros__parameters:
     model_file: salsa_ros/models/cartpole_h3.npz
@@ -16,10 +25,10 @@
     qos_reliability: reliable
     qos_depth: 1000            # deep: a burst (or a stall under load) is evaluated late rather than dropped
     detector: rho_persistence
-    raise_threshold: 1.0
-    clear_threshold: 0.98
-    raise_steps: 10            # 0.2 s at CartPole's 50 Hz
-    clear_steps: 20
+    raise_threshold: 1.0685
+    clear_threshold: 1.0685
+    raise_steps: 2             # 0.04 s at CartPole's 50 Hz
+    clear_steps: 5
     kreiss_every: 50
     action_diagnostics: true
     diagnostics_rate: 1.0

@@ -1,4 +1,4 @@
-"""The shipped LunarLander and BipedalWalker models run through the monitor core with their config files."""
+"""The shipped CartPole, LunarLander and BipedalWalker models run through the monitor core with their config files."""
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +12,8 @@ from salsa_ros.runtime.risk import RiskConfig
 REPO = Path(__file__).resolve().parents[1]
 # config -> (steps run, steps required, largest manifold gap at the last step, flag must stay down)
 CASES = {
+    # the whole 1000-step balancing episode: rho(I+A) sits near 1.06, under the config's 1.0685
+    "cartpole.yaml": (1000, 1000, 0.5, True),
     "lunarlander.yaml": (1000, 51, 0.5, False),
     # 300 of BipedalWalker's 1600 steps: the per-step checks, not the episode; rho(I+A) is 3.49-3.50 on
     # nominal steps and the config's threshold 3.55, so the flag never rises
@@ -73,3 +75,17 @@ def test_lunarlander_thresholds_are_the_ones_measured_for_the_shipped_model():
     assert measured["held_out"]["nominal_raised"] == 0
     for key in ("raise_threshold", "clear_threshold", "raise_steps", "clear_steps"):
         assert p[key] == measured["thresholds"][key], key
+
+
+def test_cartpole_thresholds_are_the_early_warning_benchmarks_calibration():
+    """config/cartpole.yaml takes rho_persistence's threshold and k from the cart-pole early-warning
+    benchmark's calibration for the same model (its header quotes that run's test figures)."""
+    import json
+    p = node_params(REPO / "config" / "cartpole.yaml", "monitor")
+    ew = json.loads((REPO / "bench" / "results" / "early_warning_cartpole" / "early_warning.json").read_text())
+    assert ew["model_id"] == load_model(REPO / p["model_file"]).model_id
+    det = ew["detectors"]["rho_persistence"]
+    assert p["detector"] == "rho_persistence" and det["feature"] == "rho"
+    assert p["raise_threshold"] == pytest.approx(det["threshold"], abs=5e-5)
+    assert p["clear_threshold"] == pytest.approx(det["clear_threshold"], abs=5e-5)
+    assert (p["raise_steps"], p["clear_steps"]) == (det["k"], det["clear_steps"])
