@@ -221,3 +221,37 @@ def test_read_progress_joins_resumed_segments_without_the_redone_steps(tmp_path)
     assert read_progress(tmp_path)[3]["rollout/ep_rew_mean"] == "161.5"  # the resumed run's row, not the old one
     with pytest.raises(FileNotFoundError, match="progress.csv"):
         read_progress(tmp_path / "missing")
+
+
+def test_train_wall_to_sums_the_segments_of_a_resumed_run():
+    """SB3's time/time_elapsed restarts at a resume: 30 s to step 300, then 5 + 7 s, then 2 s."""
+    from salsa_ros.tools.train import train_wall_to
+    rows = [{"time/total_timesteps": str(s), "time/time_elapsed": str(t)}
+            for s, t in [(100, 10), (300, 30), (350, 5), (400, 12), (450, 2), (500, 9)]]
+    assert train_wall_to(rows, 450) == 30 + 12 + 2
+    assert train_wall_to(rows, 320) == 30  # a step between two logged episodes: the last logged one
+    assert train_wall_to(rows, 1000) == 30 + 12 + 9
+
+
+def test_package_best_writes_the_runs_best_weights_with_full_provenance(tmp_path):
+    """The packaged file holds best.npz's weights, the provenance the shipped-model test requires and an
+    evaluation equal to the one salsa-train writes when the same run ends with ship=best."""
+    from salsa_ros.tools.train import main, package_best
+    cfg = _cfg(tmp_path, steps=600, eval_freq=200, eval_episodes=1, final_eval_seeds=2, ship="best")
+    own = train(cfg, log=lambda *_: None)
+    prov = package_best(cfg.out, tmp_path / "packaged.npz", command="salsa-train --package-best x", log=lambda *_: None)
+    run = tmp_path / "run"
+    best, packaged, end = (load_model(p) for p in (run / "best.npz", tmp_path / "packaged.npz", run / "model.npz"))
+    for a, b in ((best, packaged), (end, packaged)):
+        assert sorted(a.arrays) == sorted(b.arrays)
+        for name in a.arrays:
+            np.testing.assert_array_equal(a.arrays[name], b.arrays[name], err_msg=name)
+    assert prov["evaluation"]["returns"] == pytest.approx(own["evaluation"]["returns"], rel=1e-9)
+    assert prov["best_periodic_eval"]["best_step"] == own["best_periodic_eval"]["best_step"]
+    assert prov["trained_steps_when_packaged"] <= 600 and prov["steps"] == 600 and prov["seed"] == 0
+    assert 0 < prov["train_wall_s"] <= own["train_wall_s"]
+    from test_shipped_models import REQUIRED  # the keys every shipped model must carry
+    assert set(REQUIRED) <= set(packaged.metadata["provenance"])
+    assert packaged.metadata["provenance"]["packaged_with"] == "salsa-train --package-best x"
+    with pytest.raises(SystemExit, match="needs --out"):
+        main(["--package-best", str(tmp_path / "x.npz")])

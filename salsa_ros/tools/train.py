@@ -427,8 +427,7 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
         from salsa_ros import load_model
         from salsa_ros.tools.model import torch_net
         net = torch_net(load_model(run / "best.npz")).float()  # load_model evaluates in float64; train in float32
-    zl = check_zero_latent(net)._asdict()
-    zl = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in zl.items()}
+    zl = zero_latent_record(net)
     prov = {
         "command": commands[0] if resume and ck is not None else command,
         "resumed_with": commands[1:] if resume and ck is not None else [],
@@ -461,6 +460,75 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
     return prov
 
 
+def zero_latent_record(net) -> dict:
+    """``check_zero_latent`` of a trained net as the JSON-ready dict the provenance stores."""
+    zl = check_zero_latent(net)._asdict()
+    return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in zl.items()}
+
+
+def train_wall_to(rows: list[dict], step: float) -> float:
+    """Seconds of training up to ``step`` from a run's joined progress rows (``read_progress``).
+
+    SB3's ``time/time_elapsed`` restarts at every resume, so the wall time is the sum, over the
+    segments, of each one's last elapsed time at or before ``step``. Rows are logged per episode,
+    so the figure stops at the last episode that ended by then.
+    """
+    total, seg_last, prev = 0.0, 0.0, -1.0
+    for r in rows:
+        if float(r["time/total_timesteps"]) > step:
+            break
+        t = float(r["time/time_elapsed"])
+        if t < prev:  # a new segment: bank the one before
+            total += seg_last
+        seg_last = prev = t
+    return total + seg_last
+
+
+def package_best(run, out, command: str = "", log=print) -> dict:
+    """Write a run's best periodic-evaluation weights as a model file with full provenance; trains nothing.
+
+    For a run stopped before its ``steps``, or still training in another process: it reads only the
+    run folder (config, commands, ae.json, best.npz, progress.csv) and evaluates the weights on seeds
+    0..final_eval_seeds-1 as ``train`` does at the end of a run.
+    """
+    from salsa_ros import load_model
+    from salsa_ros.tools.model import torch_net
+    run, out = Path(run), Path(out)
+    cfg_file = run / "config_resume.yaml" if (run / "config_resume.yaml").exists() else run / "config.yaml"
+    cfg = TrainConfig.from_dict(yaml.safe_load(cfg_file.read_text()))
+    best = load_model(run / "best.npz")
+    bp = best.metadata["provenance"]
+    rows = read_progress(run)
+    trained = int(max(float(r["time/total_timesteps"]) for r in rows))
+    ae_stats = json.loads((run / "ae.json").read_text())
+    commands = (run / "commands.txt").read_text().splitlines()
+    net = torch_net(best).float()
+    zl = zero_latent_record(net)
+    train_wall = train_wall_to(rows, bp["step"])
+    prov = {
+        "command": commands[0], "resumed_with": commands[1:], "packaged_with": command,
+        "algorithm": cfg.algo, "seed": cfg.seed, "steps": cfg.steps,
+        "trained_steps_when_packaged": trained,
+        "shipped_weights": "best", "best_periodic_eval": {"best_mean": bp["eval_seeds_1000"], "best_step": bp["step"]},
+        "hyperparameters": asdict(cfg), "ae_recon_mse": ae_stats["recon_mse"],
+        "ae_recon_max_mse": ae_stats["recon_max_mse"], "ae_wall_s": ae_stats.get("wall_s"),
+        "zero_latent": zl, "train_wall_s": train_wall, "torch_threads": 1,
+        "wall_s": train_wall + float(ae_stats.get("wall_s") or 0.0),
+        "wall_note": "train_wall_s: SB3's elapsed time summed over the segments up to best_step",
+    }
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_model(out, net, cfg.env_id, provenance=dict(prov, evaluation=None))
+    if cfg.final_eval_seeds > 0:
+        t = time.time()
+        prov["evaluation"] = dict(final_evaluation(str(out), cfg, range(cfg.final_eval_seeds)), wall_s=time.time() - t)
+        ev = prov["evaluation"]
+        log(f"[eval] seeds 0-{cfg.final_eval_seeds - 1}: {ev['mean']:.1f} ± {ev['std']:.1f} (min {ev['min']:.1f})")
+    prov["model_id"] = save_model(out, net, cfg.env_id, provenance=prov)
+    log(f"[package] {out} (model_id {prov['model_id']}): best weights of step {bp['step']} of a run at "
+        f"{trained} of {cfg.steps} steps")
+    return prov
+
+
 # --------------------------------------------------------------------------- CLI
 def load_config(path: str | None, overrides: dict) -> TrainConfig:
     d: dict = {}
@@ -486,11 +554,21 @@ def parse_args(argv=None):
                    help="override any config field, e.g. --set centre_latent=true")
     p.add_argument("--resume", action="store_true", help="continue from the run directory's latest checkpoint")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--package-best", metavar="FILE",
+                   help="train nothing: write the --out run's best weights (best.npz) to FILE with full provenance "
+                        "and a 100-seed evaluation, e.g. for a run stopped before its steps or still training")
     return p.parse_args(argv)
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
+    argv_list = sys.argv[1:] if argv is None else list(argv)
+    command = "salsa-train " + shlex.join(argv_list)
+    if args.package_best:
+        if not args.out:
+            raise SystemExit("salsa-train: --package-best needs --out RUN (the run folder)")
+        package_best(args.out, args.package_best, command=command)
+        return 0
     ov = {k: getattr(args, k) for k in ("algo", "steps", "seed", "latent_dim", "manifold_penalty",
                                         "spectral_penalty", "free_penalty", "ae_steps", "out")}
     for kv in args.set:
@@ -504,8 +582,6 @@ def main(argv=None) -> int:
         cfg = load_config(str(run_cfg), ov)
     else:
         cfg = load_config(args.config, ov)
-    argv_list = sys.argv[1:] if argv is None else list(argv)
-    command = "salsa-train " + shlex.join(argv_list)
     train(cfg, command=command, resume=args.resume)
     return 0
 
