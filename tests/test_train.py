@@ -224,13 +224,42 @@ def test_read_progress_joins_resumed_segments_without_the_redone_steps(tmp_path)
 
 
 def test_train_wall_to_sums_the_segments_of_a_resumed_run():
-    """SB3's time/time_elapsed restarts at a resume: 30 s to step 300, then 5 + 7 s, then 2 s."""
+    """SB3's time/time_elapsed restarts at a resume: 30 s to step 300, then 12 s, then 2 s (segments from
+    read_progress, not from the elapsed time falling, which a segment shorter than the next one's first
+    logged time would hide)."""
     from salsa_ros.tools.train import train_wall_to
-    rows = [{"time/total_timesteps": str(s), "time/time_elapsed": str(t)}
-            for s, t in [(100, 10), (300, 30), (350, 5), (400, 12), (450, 2), (500, 9)]]
+    rows = [{"time/total_timesteps": str(s), "time/time_elapsed": str(t), "segment": g}
+            for s, t, g in [(100, 10, 0), (300, 30, 0), (350, 5, 1), (400, 12, 1), (450, 2, 2), (500, 9, 2)]]
     assert train_wall_to(rows, 450) == 30 + 12 + 2
     assert train_wall_to(rows, 320) == 30  # a step between two logged episodes: the last logged one
     assert train_wall_to(rows, 1000) == 30 + 12 + 9
+    # a first segment of 3 s, then one whose first episode ends 4 s in: still two segments
+    short = [{"time/total_timesteps": "100", "time/time_elapsed": "3", "segment": 0},
+             {"time/total_timesteps": "200", "time/time_elapsed": "4", "segment": 1}]
+    assert train_wall_to(short, 200) == 7
+
+
+def test_best_weights_survive_a_run_killed_before_its_end(tmp_path, monkeypatch):
+    """state.json records the best periodic evaluation when best.npz is written, so a resumed run compares
+    with it instead of starting again from -inf (which let a worse evaluation replace best.npz)."""
+    import json
+    from pathlib import Path
+
+    import salsa_ros.tools.train as tr
+    calls, real = [], tr.quick_eval
+
+    def eval_then_die(*a, **k):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # the session's stop, between two periodic evaluations
+        return real(*a, **k)
+    monkeypatch.setattr(tr, "quick_eval", eval_then_die)
+    cfg = _cfg(tmp_path, steps=600, eval_freq=200, eval_episodes=1, checkpoint_freq=200)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg, log=lambda *_: None)
+    state = json.loads((Path(cfg.out) / "state.json").read_text())
+    best = load_model(Path(cfg.out) / "best.npz").metadata["provenance"]
+    assert state["best_step"] == best["step"] == 200 and state["best_mean"] == best["eval_seeds_1000"]
 
 
 def test_package_best_writes_the_runs_best_weights_with_full_provenance(tmp_path):
@@ -249,7 +278,7 @@ def test_package_best_writes_the_runs_best_weights_with_full_provenance(tmp_path
     assert prov["evaluation"]["returns"] == pytest.approx(own["evaluation"]["returns"], rel=1e-9)
     assert prov["best_periodic_eval"]["best_step"] == own["best_periodic_eval"]["best_step"]
     assert prov["trained_steps_when_packaged"] <= 600 and prov["steps"] == 600 and prov["seed"] == 0
-    assert 0 < prov["train_wall_s"] <= own["train_wall_s"]
+    assert 0 <= prov["train_wall_s"] <= own["train_wall_s"]  # SB3 logs whole seconds
     from test_shipped_models import REQUIRED  # the keys every shipped model must carry
     assert set(REQUIRED) <= set(packaged.metadata["provenance"])
     assert packaged.metadata["provenance"]["packaged_with"] == "salsa-train --package-best x"

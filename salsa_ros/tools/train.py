@@ -286,6 +286,9 @@ def make_callbacks(cfg: TrainConfig, run: Path, reset_action, scfg, state: dict)
                     save_model(run / "best.npz", export_salsa_net(self.model), cfg.env_id,
                                provenance={"note": "intermediate best", "step": int(self.num_timesteps),
                                            "eval_seeds_1000": mean})
+                    # now, not only when learn() returns: a run killed before its end and resumed must not
+                    # let a worse evaluation replace best.npz
+                    (run / "state.json").write_text(json.dumps({k: float(v) for k, v in state.items()}))
                 print(f"[eval] step {self.num_timesteps}: {mean:.1f} ± {np.std(rets):.1f} "
                       f"(best {state['best_mean']:.1f} @ {state['best_step']})", flush=True)
             return True
@@ -341,6 +344,7 @@ def read_progress(folder) -> list[dict]:
     A resumed run renames the ``progress.csv`` it found to ``progress_until_<N>.csv`` (N: the
     checkpoint it resumed from) and starts a new one. The old file can hold rows logged after
     step N, before the interruption; the resumed run redid those steps, so they are left out.
+    Each row gets ``segment``: the index of the file it came from, oldest first.
     Works on a salsa-train run directory and on a ``salsa-eval baseline`` checkpoint folder.
     """
     import csv
@@ -350,12 +354,12 @@ def read_progress(folder) -> list[dict]:
     if not segments:
         raise FileNotFoundError(f"no progress.csv in {folder}")
     rows, start = [], -1.0
-    for end, path in segments:
+    for i, (end, path) in enumerate(segments):
         with open(path, newline="") as f:
             for r in csv.DictReader(f):
                 step = float(r["time/total_timesteps"])
                 if start < step <= end:
-                    rows.append(r)
+                    rows.append(dict(r, segment=i))
         start = end
     return rows
 
@@ -473,15 +477,11 @@ def train_wall_to(rows: list[dict], step: float) -> float:
     segments, of each one's last elapsed time at or before ``step``. Rows are logged per episode,
     so the figure stops at the last episode that ended by then.
     """
-    total, seg_last, prev = 0.0, 0.0, -1.0
+    last: dict = {}
     for r in rows:
-        if float(r["time/total_timesteps"]) > step:
-            break
-        t = float(r["time/time_elapsed"])
-        if t < prev:  # a new segment: bank the one before
-            total += seg_last
-        seg_last = prev = t
-    return total + seg_last
+        if float(r["time/total_timesteps"]) <= step:
+            last[r.get("segment", 0)] = float(r["time/time_elapsed"])
+    return float(sum(last.values()))
 
 
 def package_best(run, out, command: str = "", log=print) -> dict:
@@ -514,7 +514,8 @@ def package_best(run, out, command: str = "", log=print) -> dict:
         "ae_recon_max_mse": ae_stats["recon_max_mse"], "ae_wall_s": ae_stats.get("wall_s"),
         "zero_latent": zl, "train_wall_s": train_wall, "torch_threads": 1,
         "wall_s": train_wall + float(ae_stats.get("wall_s") or 0.0),
-        "wall_note": "train_wall_s: SB3's elapsed time summed over the segments up to best_step",
+        "wall_note": "train_wall_s: SB3's elapsed time summed over the segments up to best_step; "
+                     "wall_s: that plus the autoencoder's (train() gives the whole run's)",
     }
     out.parent.mkdir(parents=True, exist_ok=True)
     save_model(out, net, cfg.env_id, provenance=dict(prov, evaluation=None))
