@@ -7,9 +7,10 @@
 # threshold alarmed on 10.5 % of nominal episodes (53 alarm onsets per hour), and caught 100 % of pole-length
 # changes (median lead 2.4 s), 97-98 % of pushes and sensing delays, 51 % of actuator gain losses; rho alone
 # ranks steps poorly there (AUROC 0.11-0.66), and a state-novelty score does better (docs/early_warning.md).
-# Without noise (this sim's default) rho(I+A) sits at about 1.06 while balancing (at most 1.0605 for 2 steps on
-# seeds 2000-2019): 0 of 100 held-out episodes (seeds 3000-3099) raise the flag
-# (bench/results/cartpole_config_thresholds.json, command inside).
+# Without noise (this sim's default), balancing: rho(I+A) per step median 1.034, q95 1.051, with single steps up
+# to 1.10 near the episode's start; the largest 2-step-sustained value is 1.0605 (seeds 2000-2019) and 1.0615
+# (held-out seeds 3000-3099, 0 of 100 episodes raise the flag), a margin of 0.007 under the threshold
+# (bench/results/cartpole_config_thresholds.json, command inside). Noise, or k = 1, would raise it.
 # Before 2026-12-18 this file raised at 1.0 for 10 steps, which every nominal episode does.
 /**/monitor:
   ros__parameters:

@@ -10,8 +10,8 @@ from test_ros_sim_controller import offline_returns
 
 pytestmark = pytest.mark.ros
 
-# config -> (episode seed fixed in advance, whether the config's flag may rise on it); CartPole's 1000
-# nominal steps hold rho(I+A) at about 1.06, under its threshold 1.0685
+# config -> (episode seed fixed in advance, whether the config's flag may rise on it); on CartPole's 1000
+# nominal steps 2-step-sustained rho(I+A) stays under its threshold 1.0685
 CASES = {"cartpole.yaml": (11, False), "lunarlander.yaml": (11, None)}
 
 

@@ -12,7 +12,7 @@ from salsa_ros.runtime.risk import RiskConfig
 REPO = Path(__file__).resolve().parents[1]
 # config -> (steps run, steps required, largest manifold gap at the last step, flag must stay down)
 CASES = {
-    # the whole 1000-step balancing episode: rho(I+A) sits near 1.06, under the config's 1.0685
+    # the whole 1000-step balancing episode: 2-step-sustained rho(I+A) stays under the config's 1.0685
     "cartpole.yaml": (1000, 1000, 0.5, True),
     "lunarlander.yaml": (1000, 51, 0.5, False),
     # 300 of BipedalWalker's 1600 steps: the per-step checks, not the episode; rho(I+A) is 3.49-3.50 on
@@ -72,7 +72,7 @@ def test_lunarlander_thresholds_are_the_ones_measured_for_the_shipped_model():
     p = node_params(cfg, "monitor")
     measured = json.loads((REPO / "results" / "lunarlander_h3_seeds" / "thresholds.json").read_text())
     assert measured["model_id"] == load_model(REPO / p["model_file"]).model_id
-    assert measured["held_out"]["nominal_raised"] == 0
+    assert measured["held_out"]["nominal_raised"] == 0 and measured["thresholds"]["source"] == "calibration above"
     for key in ("raise_threshold", "clear_threshold", "raise_steps", "clear_steps"):
         assert p[key] == measured["thresholds"][key], key
 
@@ -89,3 +89,14 @@ def test_cartpole_thresholds_are_the_early_warning_benchmarks_calibration():
     assert p["raise_threshold"] == pytest.approx(det["threshold"], abs=5e-5)
     assert p["clear_threshold"] == pytest.approx(det["clear_threshold"], abs=5e-5)
     assert (p["raise_steps"], p["clear_steps"]) == (det["k"], det["clear_steps"])
+
+
+def test_cartpole_noise_free_check_is_of_the_configs_thresholds():
+    """The held-out noise-free check the header of config/cartpole.yaml quotes ran the file's model and detector."""
+    import json
+    p = node_params(REPO / "config" / "cartpole.yaml", "monitor")
+    checked = json.loads((REPO / "bench" / "results" / "cartpole_config_thresholds.json").read_text())
+    assert checked["model_id"] == load_model(REPO / p["model_file"]).model_id
+    for key in ("raise_threshold", "clear_threshold", "raise_steps", "clear_steps"):
+        assert p[key] == checked["thresholds"][key], key
+    assert checked["held_out"]["nominal_raised"] == 0
