@@ -234,3 +234,25 @@ def test_cli(tmp_path, small_model_path, run_arrays, capsys):
     assert c["dims"].tolist() == [2] and c["grid_d2"][0] == -8 and c["grid_d2"][-1] == 8
     rc = main([str(small_model_path), str(tmp_path / "missing.npz"), "-o", str(tmp_path / "o")])
     assert rc == 2 and "run not found" in capsys.readouterr().err
+
+
+def test_bipedalwalker_coordinate_names_follow_the_env():
+    """The labels name gymnasium's BipedalWalker observation in its order: checked against the bodies."""
+    from types import SimpleNamespace
+
+    from salsa_ros.tools.analyze import action_names, obs_names
+    from salsa_ros.tools.envs import make_env
+    env = make_env("BipedalWalker-v3")
+    obs, _ = env.reset(seed=3)
+    for _ in range(60):  # until the legs touch the ground
+        obs, *_ = env.step(np.zeros(4, dtype=np.float32))
+    u = env.unwrapped
+    fake = SimpleNamespace(metadata={"env_id": "BipedalWalker-v3"}, obs_dim=24, action_dim=4)
+    names = obs_names(fake)
+    assert len(names) == 24 and names[-1] == "lidar 9"
+    assert obs[names.index("hull angle (rad)")] == pytest.approx(u.hull.angle, abs=1e-6)
+    assert obs[names.index("leg 1 contact")] == float(u.legs[1].ground_contact)
+    assert obs[names.index("leg 2 contact")] == float(u.legs[3].ground_contact)
+    assert obs[names.index("hip 2 angle")] == pytest.approx(u.joints[2].angle, abs=1e-6)
+    assert obs[names.index("knee 1 angle")] == pytest.approx(u.joints[1].angle + 1.0, abs=1e-6)
+    assert action_names(fake)[3] == "knee 2 torque"

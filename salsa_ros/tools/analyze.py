@@ -47,12 +47,21 @@ _OBS_NAMES = {
     "CartPole": ["x (m)", "ẋ (m/s)", "θ (rad)", "θ̇ (rad/s)"],
     "LunarLander": ["x (norm.)", "y (norm.)", "vx (norm.)", "vy (norm.)", "angle (rad)",
                     "ang. vel. (norm.)", "leg 1 contact", "leg 2 contact"],
+    # gymnasium's BipedalWalker: hull, then per leg hip/knee angle and speed and ground contact, then 10 lidar
+    "BipedalWalker": ["hull angle (rad)", "hull ang. vel. (norm.)", "vx (norm.)", "vy (norm.)",
+                      "hip 1 angle", "hip 1 speed", "knee 1 angle", "knee 1 speed", "leg 1 contact",
+                      "hip 2 angle", "hip 2 speed", "knee 2 angle", "knee 2 speed", "leg 2 contact",
+                      *[f"lidar {i}" for i in range(10)]],
 }
 _ACT_NAMES = {
     "Pendulum": ["torque (N·m)"],
     "CartPole": ["force (× force_mag)"],
     "LunarLander": ["main engine", "lateral engine"],
+    "BipedalWalker": ["hip 1 torque", "knee 1 torque", "hip 2 torque", "knee 2 torque"],
 }
+# The time-series figure draws at most this many state coordinates (BipedalWalker: the body, not the lidar);
+# the .npz beside it keeps them all.
+MAX_STATE_LINES = 14
 
 
 class AnalyzeError(ValueError):
@@ -533,17 +542,24 @@ def _time_label(run: Run) -> str:
 
 
 def plot_timeseries(model, run: Run, ts: dict, path) -> None:
-    fig = _figure(9, 8.5)
+    many = model.obs_dim > 8  # then the state legend goes beside the axes: a wider figure
+    fig = _figure(12 if many else 9, 8.5)
     axs = fig.subplots(4, 1, sharex=True)
     t = ts["t"]
     for i, nm in enumerate(action_names(model)):
         axs[0].plot(t, ts["action"][:, i], label=nm)
     axs[0].set_ylabel("action a_t")
     axs[0].legend(loc="upper right", fontsize=8)
-    for i, nm in enumerate(obs_names(model)):
+    names = obs_names(model)
+    for i, nm in enumerate(names[:MAX_STATE_LINES]):
         axs[1].plot(t, ts["obs"][:, i], label=nm)
     axs[1].set_ylabel("state s_t")
-    axs[1].legend(loc="upper right", fontsize=8, ncol=2)
+    shown = "" if len(names) <= MAX_STATE_LINES else f"first {MAX_STATE_LINES} of {len(names)} coordinates"
+    if many:  # many lines: the legend beside the axes, not over the curves
+        axs[1].legend(loc="upper left", bbox_to_anchor=(1.01, 1.1), fontsize=7, ncol=2, title=shown or None,
+                      title_fontsize=7)
+    else:
+        axs[1].legend(loc="upper right", fontsize=8, ncol=2)
     axs[2].plot(t, ts["rho"], color="C3", label="ρ(I + A_t) (one-step propagator)")
     axs[2].plot(t, ts["rho_A"], color="C0", ls="--", lw=1, label="ρ(A_t) (paper Alg. 2)")
     if "rho_recorded" in ts:
