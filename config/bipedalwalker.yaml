@@ -1,13 +1,16 @@
 # Parameters of the three salsa_ros nodes on BipedalWalker-v3, keyed by node name.
 #   ros2 run salsa_ros {sim,controller,monitor} --ros-args --params-file config/bipedalwalker.yaml
-# The shipped model: salsa_ros/models/bipedalwalker_h4.npz (MODELS.md): the best checkpoint of a run stopped
-# at 166k of 1e6 steps; it stands still (-17.6 on seeds 0-99) and does not walk. Its readouts carry no
-# stability information: rho(I+A) is 3.49-3.50 on every step of 10 nominal episodes (seeds 2000-2009, not the
-# evaluation seeds), the free part of A_t that never acts on the latent (docs/readouts.md). The monitor runs
-# rho_persistence with a threshold above all of that, so it flags only departures from this standing policy.
+# The shipped model: salsa_ros/models/bipedalwalker_h6.npz (h = 6, model_id eeafbef4b026; MODELS.md), 309.6 ± 16.0
+# on seeds 0-99. No early-warning calibration exists for it: the monitor runs the built-in rho_persistence
+# detector on rho(I+A). Raise 1.14 for 3 steps: above the largest 3-step-sustained rho(I+A) (1.134) of the 20
+# nominal walks (no fall, return >= 200) among seeds 2000-2019; clear below 1.10 (above 95 % of their steps,
+# q95 1.083) for 25 steps. Held-out seeds 3000-3099: 8 of the 99 nominal walks raise it (plan for about one
+# walk in twelve), and so does the one fall, 22 steps (0.44 s) before the hull touches the ground, while the
+# walker is already falling. That is one event and no state baseline was compared: a departure flag with a
+# measured nominal rate, not an early warning. Evidence and command: results/bipedal_h6_s1/thresholds.json.
 /**/monitor:
   ros__parameters:
-    model_file: salsa_ros/models/bipedalwalker_h4.npz
+    model_file: salsa_ros/models/bipedalwalker_h6.npz
     expected_obs_dim: 24
     expected_action_dim: 4
     observation_topic: salsa/observation
@@ -19,8 +22,8 @@
     qos_reliability: reliable
     qos_depth: 1000            # deep: a burst (or a stall under load) is evaluated late rather than dropped
     detector: rho_persistence
-    raise_threshold: 3.55
-    clear_threshold: 3.52
+    raise_threshold: 1.14
+    clear_threshold: 1.10
     raise_steps: 3             # 0.06 s at 50 Hz
     clear_steps: 25
     kreiss_every: 50
@@ -31,7 +34,7 @@
 
 /**/controller:
   ros__parameters:
-    model_file: salsa_ros/models/bipedalwalker_h4.npz
+    model_file: salsa_ros/models/bipedalwalker_h6.npz
     expected_obs_dim: 24
     expected_action_dim: 4
     observation_topic: salsa/observation

@@ -1,4 +1,4 @@
-"""The CartPole and LunarLander parameter files as a user runs them: sim, controller and monitor as
+"""The CartPole, LunarLander and BipedalWalker parameter files as a user runs them: sim, controller and monitor as
 processes with the file alone (its shipped model, its detector), one lockstep episode, checked against
 the same episode computed offline."""
 import numpy as np
@@ -12,7 +12,7 @@ pytestmark = pytest.mark.ros
 
 # config -> (episode seed fixed in advance, whether the config's flag may rise on it); on CartPole's 1000
 # nominal steps 2-step-sustained rho(I+A) stays under its threshold 1.0685
-CASES = {"cartpole.yaml": (11, False), "lunarlander.yaml": (11, None)}
+CASES = {"cartpole.yaml": (11, False), "lunarlander.yaml": (11, None), "bipedalwalker.yaml": (11, None)}
 
 
 @pytest.mark.parametrize("name", sorted(CASES))

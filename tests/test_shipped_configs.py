@@ -15,9 +15,8 @@ CASES = {
     # the whole 1000-step balancing episode: 2-step-sustained rho(I+A) stays under the config's 1.0685
     "cartpole.yaml": (1000, 1000, 0.5, True),
     "lunarlander.yaml": (1000, 51, 0.5, False),
-    # 300 of BipedalWalker's 1600 steps: the per-step checks, not the episode; rho(I+A) is 3.49-3.50 on
-    # nominal steps and the config's threshold 3.55, so the flag never rises
-    "bipedalwalker.yaml": (300, 300, np.inf, True),
+    # a whole walk (up to 1600 steps)
+    "bipedalwalker.yaml": (1600, 51, 0.5, False),
 }
 
 
@@ -64,15 +63,18 @@ def test_shipped_model_through_the_monitor_core(name):
         assert not mon.detector.at_risk
 
 
-def test_lunarlander_thresholds_are_the_ones_measured_for_the_shipped_model():
-    """config/lunarlander.yaml's detector thresholds come from bench/rho_thresholds.py run on the model it
-    ships; swapping the model without re-running that (as when seed 2 replaced seed 1) fails here."""
+@pytest.mark.parametrize("name, measured", [("lunarlander.yaml", "results/lunarlander_h3_seeds/thresholds.json"),
+                                            ("bipedalwalker.yaml", "results/bipedal_h6_s1/thresholds.json")])
+def test_thresholds_are_the_ones_measured_for_the_shipped_model(name, measured):
+    """The detector thresholds of these files come from bench/rho_thresholds.py run on the model each ships;
+    swapping the model without re-running that (as when seed 2 replaced seed 1) fails here."""
     import json
-    cfg = REPO / "config" / "lunarlander.yaml"
-    p = node_params(cfg, "monitor")
-    measured = json.loads((REPO / "results" / "lunarlander_h3_seeds" / "thresholds.json").read_text())
+    p = node_params(REPO / "config" / name, "monitor")
+    measured = json.loads((REPO / measured).read_text())
     assert measured["model_id"] == load_model(REPO / p["model_file"]).model_id
-    assert measured["held_out"]["nominal_raised"] == 0 and measured["thresholds"]["source"] == "calibration above"
+    assert measured["thresholds"]["source"] == "calibration above"
+    # a shipped departure flag rises on at most one held-out nominal episode in ten (the header gives the rate)
+    assert measured["held_out"]["nominal_raised"] <= 0.1 * measured["held_out"]["nominal"]
     for key in ("raise_threshold", "clear_threshold", "raise_steps", "clear_steps"):
         assert p[key] == measured["thresholds"][key], key
 
