@@ -52,6 +52,11 @@ def test_timeseries_rho_is_local_stability_of_the_models_dynamics(analyzed, smal
     out, _ = analyzed
     ts = np.load(out / "timeseries.npz")
     ls = local_stability(small_model.dynamics(run_arrays["obs"]))
+    s = json.loads((out / "summary.json").read_text())  # the summary's statistics are of these radii
+    assert s["rho_median"] == pytest.approx(np.median(ls.spectral_radius), abs=1e-12)
+    assert s["rho_q95"] == pytest.approx(np.quantile(ls.spectral_radius, 0.95), abs=1e-12)
+    assert s["rho_a_median"] == pytest.approx(np.median(ls.spectral_radius_A), abs=1e-12)
+    assert s["fraction_rho_a_gt_rho"] == np.mean(ls.spectral_radius_A > ls.spectral_radius)
     np.testing.assert_allclose(ts["rho"], ls.spectral_radius, rtol=0, atol=1e-12)
     np.testing.assert_allclose(ts["rho_A"], ls.spectral_radius_A, rtol=0, atol=1e-12)
     np.testing.assert_allclose(ts["max_imag"], ls.max_imag, rtol=0, atol=1e-12)
@@ -237,22 +242,36 @@ def test_cli(tmp_path, small_model_path, run_arrays, capsys):
 
 
 def test_bipedalwalker_coordinate_names_follow_the_env():
-    """The labels name gymnasium's BipedalWalker observation in its order: checked against the bodies."""
+    """The labels name gymnasium's BipedalWalker observation in its order: checked against the bodies at a
+    step where exactly one leg touches the ground (so swapped contact labels fail)."""
     from types import SimpleNamespace
+
+    from gymnasium.envs.box2d.bipedal_walker import FPS, SPEED_HIP, SPEED_KNEE
 
     from salsa_ros.tools.analyze import action_names, obs_names
     from salsa_ros.tools.envs import make_env
     env = make_env("BipedalWalker-v3")
-    obs, _ = env.reset(seed=3)
-    for _ in range(60):  # until the legs touch the ground
-        obs, *_ = env.step(np.zeros(4, dtype=np.float32))
+    env.reset(seed=3)
     u = env.unwrapped
+    for t in range(400):  # lift leg 1 (hip 1 forward, knee 1 bent), push with leg 2
+        obs, *_ = env.step(np.array([1.0, -1.0, -0.3, 0.3], dtype=np.float32))
+        if u.legs[1].ground_contact != u.legs[3].ground_contact:
+            break
+    else:
+        pytest.fail("no step with exactly one leg on the ground")
     fake = SimpleNamespace(metadata={"env_id": "BipedalWalker-v3"}, obs_dim=24, action_dim=4)
     names = obs_names(fake)
+    i = names.index
     assert len(names) == 24 and names[-1] == "lidar 9"
-    assert obs[names.index("hull angle (rad)")] == pytest.approx(u.hull.angle, abs=1e-6)
-    assert obs[names.index("leg 1 contact")] == float(u.legs[1].ground_contact)
-    assert obs[names.index("leg 2 contact")] == float(u.legs[3].ground_contact)
-    assert obs[names.index("hip 2 angle")] == pytest.approx(u.joints[2].angle, abs=1e-6)
-    assert obs[names.index("knee 1 angle")] == pytest.approx(u.joints[1].angle + 1.0, abs=1e-6)
+    assert obs[i("hull angle (rad)")] == pytest.approx(u.hull.angle, abs=1e-6)
+    assert obs[i("hull ang. vel. (norm.)")] == pytest.approx(2.0 * u.hull.angularVelocity / FPS, abs=1e-6)
+    assert obs[i("leg 1 contact")] == float(u.legs[1].ground_contact)
+    assert obs[i("leg 2 contact")] == float(u.legs[3].ground_contact)
+    assert obs[i("hip 1 speed")] == pytest.approx(u.joints[0].speed / SPEED_HIP, abs=1e-6)
+    assert obs[i("knee 1 speed")] == pytest.approx(u.joints[1].speed / SPEED_KNEE, abs=1e-6)
+    assert obs[i("hip 2 angle")] == pytest.approx(u.joints[2].angle, abs=1e-6)
+    assert obs[i("hip 2 speed")] == pytest.approx(u.joints[2].speed / SPEED_HIP, abs=1e-6)
+    assert obs[i("knee 2 speed")] == pytest.approx(u.joints[3].speed / SPEED_KNEE, abs=1e-6)
+    assert obs[i("knee 1 angle")] == pytest.approx(u.joints[1].angle + 1.0, abs=1e-6)
+    assert obs[i("lidar 0")] == pytest.approx(u.lidar[0].fraction, abs=1e-6)
     assert action_names(fake)[3] == "knee 2 torque"

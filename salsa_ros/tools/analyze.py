@@ -551,8 +551,9 @@ def plot_timeseries(model, run: Run, ts: dict, path) -> None:
     axs[0].set_ylabel("action a_t")
     axs[0].legend(loc="upper right", fontsize=8)
     names = obs_names(model)
-    for i, nm in enumerate(names[:MAX_STATE_LINES]):
-        axs[1].plot(t, ts["obs"][:, i], label=nm)
+    from matplotlib import colormaps
+    for i, nm in enumerate(names[:MAX_STATE_LINES]):  # tab20: the default cycle repeats after 10 lines
+        axs[1].plot(t, ts["obs"][:, i], label=nm, color=colormaps["tab20"](i) if many else f"C{i}")
     axs[1].set_ylabel("state s_t")
     shown = "" if len(names) <= MAX_STATE_LINES else f"first {MAX_STATE_LINES} of {len(names)} coordinates"
     if many:  # many lines: the legend beside the axes, not over the curves
@@ -867,6 +868,9 @@ def analyze_run(model_path, run, out_dir, figures: Sequence[str] = FIGURES, *, m
         "model_id": model.model_id, "env_id": model.metadata.get("env_id"), "run": r.name, "steps": len(r),
         "dt": r.dt, "dt_known": r.dt_known, "rho_max": float(np.max(ts["rho"])),
         "rho_mean": float(np.mean(ts["rho"])), "fraction_rho_gt_1": float(np.mean(ts["rho"] > 1.0)),
+        "rho_median": float(np.median(ts["rho"])), "rho_q95": float(np.quantile(ts["rho"], 0.95)),
+        "rho_a_median": float(np.median(ts["rho_A"])),
+        "fraction_rho_a_gt_rho": float(np.mean(ts["rho_A"] > ts["rho"])),
         "regime_counts": {k: int(np.sum(ts["regime"] == k)) for k in ("stable", "oscillatory", "unstable")},
     }
     if r.rho_recorded is not None:
@@ -907,6 +911,10 @@ def analyze_run(model_path, run, out_dir, figures: Sequence[str] = FIGURES, *, m
         summary["last_period"] = _jsonable(kf["last_period"])
         summary["n_periods"] = int(kf["multipliers"].shape[0])
         if kf["multipliers"].shape[0]:
+            top = np.nanmax(np.abs(kf["multipliers"]), axis=-1)  # largest |multiplier| of each period
+            summary["floquet_max_multiplier_median"] = float(np.median(top))
+            summary["n_periods_multiplier_gt_1"] = int(np.sum(top > 1.0))
+            summary["period_length_median"] = float(np.median(np.diff(kf["period_bounds"], axis=-1)))
             summary["last_floquet_multipliers"] = _jsonable(kf["multipliers"][-1])
             summary["last_floquet_exponents"] = _jsonable(kf["exponents"][-1])
     if "rho_vs_action_diff" in figures:
