@@ -4,8 +4,9 @@
 # No early-warning calibration exists for it: the monitor runs the built-in rho_persistence detector on
 # rho(I+A). Raise 1.30 for 3 steps: above the largest 3-step-sustained rho(I+A) (1.296) of the 17 nominal
 # landings (return >= 200, no crash) among seeds 2000-2019; clear below 1.10 (above 95 % of their steps,
-# q95 1.07) for 25 steps. Checked on held-out seeds 3000-3099: 0 of 100 episodes raise it, including the
-# 2 crashes there (it flags departures from what nominal landings do, it does not predict crashes).
+# q95 1.07) for 25 steps. Checked on held-out seeds 3000-3099: 0 of the 90 nominal landings raise it, and
+# neither do the 2 crashes there (it flags departures from what nominal landings do, it does not predict
+# crashes).
 # Evidence and command: results/lunarlander_h3_seeds/thresholds.json.
 /**/monitor:
   ros__parameters:

@@ -42,8 +42,8 @@ def test_shipped_model_metadata(path):
     assert len(ev["returns"]) == len(ev["seeds"])
     assert ev["mean"] == pytest.approx(np.mean(ev["returns"]))
     assert ev["std"] == pytest.approx(np.std(ev["returns"]))
-    # the action autoencoder's grid reconstruction; BipedalWalker's 4 action dimensions in h = 4 reconstruct
-    # less well (the paper reports the same), and its model is shipped below target anyway (MODELS.md)
+    # the action autoencoder's grid reconstruction; BipedalWalker's 4 action dimensions reconstruct less well
+    # (the paper reports the same): 1.0e-05 at h = 6 (MODELS.md)
     assert prov["ae_recon_mse"] < (2e-5 if path.name.startswith("bipedalwalker") else 1e-5)
     assert prov["zero_latent"]["enc_reset_norm"] > 0.05
 
