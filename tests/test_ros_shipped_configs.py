@@ -27,21 +27,31 @@ def test_parameter_file_runs_its_shipped_model_in_lockstep(name, ros_domain, pro
     mon_p, sim_p = node_params(params, "monitor"), node_params(params, "sim")
     model = load_model(REPO / mon_p["model_file"])
     h = harness_factory(ros_domain)
-    events = h.collect(EpisodeEvent, "/salsa/episode")
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    # transient-local as the sim offers it: the events arrive even if this harness matches the sim late
+    events = h.collect(EpisodeEvent, "/salsa/episode", qos=QoSProfile(
+        depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
     reports = h.collect(StabilityReport, "/salsa/report", depth=2000)
-    sim = procs(node_cmd("sim_node", "--params-file", params, "-p", "max_episodes:=1", "-p", f"seed:={seed}"),
-                ros_domain, "sim")
-    assert sim.wait_for_output("lockstep mode", 60), sim.output()
+    # The monitor is passive: the lockstep sim waits for the controller only, and an episode can end within
+    # a second or two. So, in order: the monitor, heard by this harness (else its report on s_0 can be lost);
+    # the sim, which re-publishes s_0 until the controller acts; the monitor's report on that s_0 (so it
+    # has matched the sim); only then the controller.
     mon = procs(node_cmd("monitor_node", "--params-file", params), ros_domain, "monitor")
     assert mon.wait_for_output("monitoring model", 60), mon.output()
     assert h.spin_until(lambda: h.node.count_publishers("/salsa/report") >= 1, 60), mon.output()
     h.spin_for(1.0)
+    sim = procs(node_cmd("sim_node", "--params-file", params, "-p", "max_episodes:=1", "-p", f"seed:={seed}"),
+                ros_domain, "sim")
+    assert sim.wait_for_output("lockstep mode", 60), sim.output()
+    assert h.spin_until(lambda: len(reports) >= 1, 60), "no report on s_0:\n" + mon.output() + sim.output()
     procs(node_cmd("controller_node", "--params-file", params), ros_domain, "controller")
-    assert h.spin_until(lambda: not sim.alive(), 180), "sim did not finish its episode:\n" + sim.output()
-    assert sim.wait(10) == 0, sim.output()
+    ended = (EpisodeEvent.TERMINATED, EpisodeEvent.TRUNCATED)
+    assert h.spin_until(lambda: any(e.event in ended for e in events), 180), "no episode end:\n" + sim.output()
+    assert sim.wait(30) == 0, sim.output()
     rets, rhos = offline_returns(model, sim_p["env_id"], seed, 1, FaultSchedule.from_strings())
-    assert h.spin_until(lambda: len(reports) >= len(rhos), 30), (len(reports), len(rhos))
-    ends = [e for e in events if e.event in (EpisodeEvent.TERMINATED, EpisodeEvent.TRUNCATED)]
+    missing = sorted(set(range(len(rhos))) - {r.step for r in reports})
+    assert h.spin_until(lambda: len(reports) >= len(rhos), 30), (len(reports), len(rhos), missing[:10])
+    ends = [e for e in events if e.event in ended]
     assert [(e.episode, e.seed) for e in ends] == [(0, seed)], events
     assert ends[0].episode_return == pytest.approx(rets[0], rel=1e-9, abs=1e-9)
     # every step evaluated once, in order, with the shipped model (reliable, depth 1000 in the file)
