@@ -54,7 +54,7 @@ def cartpole(seeds) -> dict:
             rets.append(ep["return"])
             if name == "nominal":
                 obs = ep["observations"][:-1]
-                prev = np.vstack([m.reset_action[None], ep["actions"][:-1]])
+                prev = ep["prev_actions"]
                 for k, v in readouts(m, obs, prev).items():
                     vals[k].append(v)
         out["robust"][name] = {"mean": float(np.mean(rets)), "std": float(np.std(rets))}

@@ -62,7 +62,7 @@ def phase_stats(model, env_id: str, seeds) -> dict:
         ep = run_episode(model, env, s)
         returns.append(ep["return"])
         obs = ep["observations"][:-1]
-        prev = np.vstack([model.reset_action[None], ep["actions"][:-1]])
+        prev = ep["prev_actions"]
         theta = np.arctan2(obs[:, 1], obs[:, 0])
         hit = np.flatnonzero(np.abs(theta) < UPRIGHT)
         t_up = int(hit[0]) if hit.size else len(obs)

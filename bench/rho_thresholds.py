@@ -38,17 +38,14 @@ sys.path.insert(0, str(REPO))
 
 from salsa_ros import load_model  # noqa: E402
 from salsa_ros.runtime.risk import RiskConfig, RiskFlag  # noqa: E402
-from salsa_ros.runtime.stability import spectral_radius  # noqa: E402
 from salsa_ros.tools.evaluate import evaluate_policy, parse_seeds  # noqa: E402
 
 FAIL_REWARD = -100.0  # the last reward when LunarLander crashes and when BipedalWalker falls
 
 
 def episode_rho(model, ep) -> np.ndarray:
-    """rho(I + A_t) at every step of an episode, batched over t."""
-    obs = ep["observations"][:-1]
-    prev = np.vstack([model.reset_action[None, :], ep["actions"][:-1]])
-    return spectral_radius(np.eye(model.latent_dim) + model.dynamics(obs, prev))
+    """rho(I + A_t) at every step of an episode, batched over t (the kernel the monitor runs)."""
+    return model.evaluate(ep["observations"][:-1], ep["prev_actions"], diagnostics=False).spectral_radius
 
 
 def sustained(rho: np.ndarray, k: int) -> float | None:
@@ -112,9 +109,10 @@ def main(argv=None) -> int:
         flag = RiskFlag(cfg)
         flags = flag.run(e["rho"])
         first = flags.index(True) if any(flags) else None
+        level_e = sustained(e["rho"], k)
         rows.append({"seed": e["seed"], "return": round(e["return"], 2), "failed": e["failed"],
                      "raised": flag.raised_count, "first_raise_step": first, "length": e["length"],
-                     "sustained_rho": None if len(e["rho"]) < k else round(sustained(e["rho"], k), 4)})
+                     "sustained_rho": None if level_e is None else round(level_e, 4)})
     held_nominal = [r for r in rows if r["return"] >= a.nominal_return and not r["failed"]]
     out = {
         "command": "python bench/rho_thresholds.py " + " ".join(argv if argv is not None else sys.argv[1:]),

@@ -43,6 +43,7 @@ def test_run_episode_shapes_clipping_and_feedback():
     np.testing.assert_array_equal(ep["actions"], 2.0)
     np.testing.assert_array_equal(pol.prevs[0], [0.0])           # zeros for a plain callable
     np.testing.assert_array_equal(np.array(pol.prevs[1:]), 2.0)  # the executed, clipped action
+    np.testing.assert_array_equal(ep["prev_actions"], np.array(pol.prevs).reshape(200, 1))  # what it saw
     first_obs, _ = make_env("salsa/Pendulum-v0").reset(seed=3)
     np.testing.assert_allclose(ep["observations"][0], first_obs)
 

@@ -150,7 +150,8 @@ def run_episode(policy, env, seed: int | None, max_steps: int | None = None,
     -------
     dict
         ``return`` (float), ``length`` (T), ``observations`` (T+1, n),
-        ``actions`` (T, m: the executed, clipped actions), ``rewards`` (T,),
+        ``actions`` (T, m: the executed, clipped actions), ``prev_actions`` (T, m: the a_{t-1} the
+        policy saw at each step, the reset action first), ``rewards`` (T,),
         ``terminated``, ``truncated``, ``seed``.
 
     """
@@ -161,6 +162,7 @@ def run_episode(policy, env, seed: int | None, max_steps: int | None = None,
     if reset_action is None:
         reset_action = default_reset if default_reset is not None else np.zeros(m)
     prev = np.asarray(reset_action, dtype=np.float64).reshape(m)
+    first_prev = prev
     obs, _ = env.reset(seed=None if seed is None else int(seed))
     if seed is not None:
         env.action_space.seed(int(seed))
@@ -179,8 +181,10 @@ def run_episode(policy, env, seed: int | None, max_steps: int | None = None,
         prev = a
         if max_steps is not None and len(actions) >= max_steps:
             truncated = True
+    acts = np.asarray(actions).reshape(-1, m)
     return {"return": float(np.sum(rewards)), "length": len(actions),
-            "observations": np.stack(observations), "actions": np.asarray(actions).reshape(-1, m),
+            "observations": np.stack(observations), "actions": acts,
+            "prev_actions": np.vstack([first_prev[None], acts[:-1]]),
             "rewards": np.asarray(rewards), "terminated": bool(terminated), "truncated": bool(truncated),
             "seed": seed}
 
