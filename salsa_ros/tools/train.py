@@ -431,30 +431,19 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
         from salsa_ros import load_model
         from salsa_ros.tools.model import torch_net
         net = torch_net(load_model(run / "best.npz")).float()  # load_model evaluates in float64; train in float32
-    zl = zero_latent_record(net)
     prov = {
         "command": commands[0] if resume and ck is not None else command,
         "resumed_with": commands[1:] if resume and ck is not None else [],
-        "algorithm": cfg.algo, "seed": cfg.seed, "steps": cfg.steps,
-        "shipped_weights": cfg.ship, "best_periodic_eval": state,
-        "hyperparameters": asdict(cfg), "ae_recon_mse": ae_stats["recon_mse"],
-        "ae_recon_max_mse": ae_stats["recon_max_mse"], "ae_wall_s": ae_stats.get("wall_s"),
-        "zero_latent": zl, "train_wall_s": train_wall, "torch_threads": 1,
+        **trained_provenance(cfg, ae_stats, net),
+        "shipped_weights": cfg.ship, "best_periodic_eval": state, "train_wall_s": train_wall,
     }
-    save_model(run / "model.npz", net, cfg.env_id, provenance=dict(prov, evaluation=None))
-    t2 = time.time()
-    if cfg.final_eval_seeds > 0:
-        try:
-            ev = final_evaluation(str(run / "model.npz"), cfg, range(cfg.final_eval_seeds))
-        except ImportError:  # the project evaluator is missing: fall back to the SB3 loop
-            rets = quick_eval(model, cfg, reset_action, range(cfg.final_eval_seeds))
-            ev = {"seeds": list(range(cfg.final_eval_seeds)), "mean": float(np.mean(rets)),
-                  "std": float(np.std(rets)), "min": float(np.min(rets)), "max": float(np.max(rets)),
-                  "returns": rets, "evaluator": "salsa_ros.tools.train.quick_eval"}
-        ev["wall_s"] = time.time() - t2
-        prov["evaluation"] = ev
-        log(f"[eval] seeds 0-{cfg.final_eval_seeds - 1}: {ev['mean']:.1f} ± {ev['std']:.1f} "
-            f"(min {ev['min']:.1f})")
+
+    def sb3_loop(seeds):  # the project evaluator is missing: fall back to the SB3 loop
+        rets = quick_eval(model, cfg, reset_action, seeds)
+        return {"seeds": list(seeds), "mean": float(np.mean(rets)), "std": float(np.std(rets)),
+                "min": float(np.min(rets)), "max": float(np.max(rets)), "returns": rets,
+                "evaluator": "salsa_ros.tools.train.quick_eval"}
+    add_final_evaluation(run / "model.npz", net, cfg, prov, log, fallback=sb3_loop)
     prov["wall_s"] = time.time() - t0 + float(state.get("wall_s_before", 0.0))  # summed over resumes
     (run / "state.json").write_text(json.dumps({**{k: float(v) for k, v in state.items()},
                                                 "wall_s_before": prov["wall_s"]}))
@@ -464,10 +453,34 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
     return prov
 
 
-def zero_latent_record(net) -> dict:
-    """``check_zero_latent`` of a trained net as the JSON-ready dict the provenance stores."""
-    zl = check_zero_latent(net)._asdict()
-    return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in zl.items()}
+def trained_provenance(cfg: TrainConfig, ae_stats: dict, net) -> dict:
+    """Return the provenance fields of what was trained and how, as ``train`` and ``package_best`` write them."""
+    zl = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in check_zero_latent(net)._asdict().items()}
+    return {"algorithm": cfg.algo, "seed": cfg.seed, "steps": cfg.steps, "hyperparameters": asdict(cfg),
+            "ae_recon_mse": ae_stats["recon_mse"], "ae_recon_max_mse": ae_stats["recon_max_mse"],
+            "ae_wall_s": ae_stats.get("wall_s"), "zero_latent": zl, "torch_threads": 1}
+
+
+def add_final_evaluation(path: Path, net, cfg: TrainConfig, prov: dict, log=print, fallback=None) -> None:
+    """Write the model file without its evaluation, evaluate that file and put the result in ``prov``.
+
+    The evaluation (seeds 0..final_eval_seeds-1, the project's evaluator) goes to ``prov['evaluation']``;
+    the caller saves the file again. ``fallback(seeds)`` gives it if the evaluator cannot be imported.
+    """
+    save_model(path, net, cfg.env_id, provenance=dict(prov, evaluation=None))
+    if cfg.final_eval_seeds <= 0:
+        return
+    seeds = range(cfg.final_eval_seeds)
+    t = time.time()
+    try:
+        ev = final_evaluation(str(path), cfg, seeds)
+    except ImportError:
+        if fallback is None:
+            raise
+        ev = fallback(seeds)
+    ev["wall_s"] = time.time() - t
+    prov["evaluation"] = ev
+    log(f"[eval] seeds 0-{cfg.final_eval_seeds - 1}: {ev['mean']:.1f} ± {ev['std']:.1f} (min {ev['min']:.1f})")
 
 
 def train_wall_to(rows: list[dict], step: float) -> float:
@@ -503,27 +516,18 @@ def package_best(run, out, command: str = "", log=print) -> dict:
     ae_stats = json.loads((run / "ae.json").read_text())
     commands = (run / "commands.txt").read_text().splitlines()
     net = torch_net(best).float()
-    zl = zero_latent_record(net)
     train_wall = train_wall_to(rows, bp["step"])
     prov = {
         "command": commands[0], "resumed_with": commands[1:], "packaged_with": command,
-        "algorithm": cfg.algo, "seed": cfg.seed, "steps": cfg.steps,
+        **trained_provenance(cfg, ae_stats, net),
         "trained_steps_when_packaged": trained,
         "shipped_weights": "best", "best_periodic_eval": {"best_mean": bp["eval_seeds_1000"], "best_step": bp["step"]},
-        "hyperparameters": asdict(cfg), "ae_recon_mse": ae_stats["recon_mse"],
-        "ae_recon_max_mse": ae_stats["recon_max_mse"], "ae_wall_s": ae_stats.get("wall_s"),
-        "zero_latent": zl, "train_wall_s": train_wall, "torch_threads": 1,
-        "wall_s": train_wall + float(ae_stats.get("wall_s") or 0.0),
+        "train_wall_s": train_wall, "wall_s": train_wall + float(ae_stats.get("wall_s") or 0.0),
         "wall_note": "train_wall_s: SB3's elapsed time summed over the segments up to best_step; "
                      "wall_s: that plus the autoencoder's (train() gives the whole run's)",
     }
     out.parent.mkdir(parents=True, exist_ok=True)
-    save_model(out, net, cfg.env_id, provenance=dict(prov, evaluation=None))
-    if cfg.final_eval_seeds > 0:
-        t = time.time()
-        prov["evaluation"] = dict(final_evaluation(str(out), cfg, range(cfg.final_eval_seeds)), wall_s=time.time() - t)
-        ev = prov["evaluation"]
-        log(f"[eval] seeds 0-{cfg.final_eval_seeds - 1}: {ev['mean']:.1f} ± {ev['std']:.1f} (min {ev['min']:.1f})")
+    add_final_evaluation(out, net, cfg, prov, log)
     prov["model_id"] = save_model(out, net, cfg.env_id, provenance=prov)
     log(f"[package] {out} (model_id {prov['model_id']}): best weights of step {bp['step']} of a run at "
         f"{trained} of {cfg.steps} steps")
