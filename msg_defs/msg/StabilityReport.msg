@@ -29,6 +29,11 @@ float64 manifold_gap            # ||Enc(Dec(z')) - z'||: how far the update leav
 float64[] predicted_action      # a_t the model predicts for s_t and a_{t-1}, environment units
 float64[] action_residual       # observed a_t minus predicted a_t (of the previous step; empty until one is seen)
 float64 action_residual_norm    # ||action_residual||, NaN until one is seen
+float64 chatter                 # share of sign reversals of the action change over the chatter window (1: alternates every step); NaN until the window fills
+
+# Danger: a forecast of the closed loop (policy and plant model) against the safe set
+float64 forecast_time_to_exit   # seconds until the forecast leaves the safe set; Inf: inside over the whole horizon; NaN: no forecast at this step
+float64 forecast_exit_probability # share of forecast members that leave the safe set within the horizon; NaN: no forecast at this step
 
 # Bookkeeping
 float64 compute_time_us         # time spent in the monitor's callback on this report (not the Kreiss worker's)

@@ -145,6 +145,12 @@ class Report:
     action_residual: np.ndarray = field(default_factory=lambda: np.zeros(0))
     """Latest observed-minus-predicted a (of an earlier step); empty until one is seen."""
     action_residual_norm: float = math.nan
+    chatter: float = math.nan
+    """Share of sign reversals of the action change over the chatter window; NaN until it fills (not set yet)."""
+    forecast_time_to_exit: float = math.nan
+    """Seconds until the danger forecast leaves the safe set (Inf: never within the horizon; NaN: no forecast)."""
+    forecast_exit_probability: float = math.nan
+    """Share of forecast members leaving the safe set within the horizon (NaN: no forecast)."""
     compute_time_us: float = 0.0
     model_id: str = ""
     bad_input_count: int = 0

@@ -52,6 +52,14 @@ FIELDS: tuple[Field, ...] = (
     Field("action_residual", "float64[]", (),
           "observed a_t minus predicted a_t (of the previous step; empty until one is seen)"),
     Field("action_residual_norm", "float64", math.nan, "||action_residual||, NaN until one is seen"),
+    Field("chatter", "float64", math.nan,
+          "share of sign reversals of the action change over the chatter window (1: alternates every step); "
+          "NaN until the window fills"),
+    Field("forecast_time_to_exit", "float64", math.nan,
+          "seconds until the forecast leaves the safe set; Inf: inside over the whole horizon; "
+          "NaN: no forecast at this step"),
+    Field("forecast_exit_probability", "float64", math.nan,
+          "share of forecast members that leave the safe set within the horizon; NaN: no forecast at this step"),
     Field("compute_time_us", "float64", 0.0,
           "time spent in the monitor's callback on this report (not the Kreiss worker's)"),
     Field("model_id", "string", "", "id of the loaded model file"),
