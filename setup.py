@@ -39,6 +39,7 @@ setup(
             "salsa-benchmark = salsa_ros.tools.benchmark:main",
             "salsa-analyze = salsa_ros.tools.analyze:main",
             "salsa-convert-model = salsa_ros.runtime.model_file:convert_main",
+            "salsa-fit-plant = salsa_ros.tools.fit_plant:main",
         ],
     },
 )

@@ -733,6 +733,7 @@ class MonitorDetector:
         # Episode starts: the monitor calls reset() (StabilityMonitor._reset_prev), from step tags and
         # episode events alike, so this detector keeps no episode bookkeeping of its own.
         f = self.features.step(report.obs, report.prev_action, getattr(report, "kernel", None))
+        f["forecast_exit_probability"] = getattr(report, "forecast_exit_probability", math.nan)  # the danger channel
         score = self.detector.update(f).score
         if self._flag is not None:
             self._flag.update(score)
@@ -843,6 +844,81 @@ def make_detector(name: str, config: RiskConfig | None = None, model=None, calib
         if isinstance(det, (LogisticDetector, NoveltyDetector)):
             raise ValueError(f"detector {name!r} needs calibrated weights (config/early_warning.yaml); none found")
     md = MonitorDetector(det, model, env=env)
+    if config is not None:
+        md.reconfigure(config)
+    return md
+
+
+# =========================================================================================================
+# the danger channel (issue 27): the forecast against the safe set (salsa_ros.runtime.forecast)
+# =========================================================================================================
+DANGER_ARM_STEPS = 10
+"""The danger detector scores 0 until s_t has been inside the safe set for this many consecutive steps
+(0.5 s on Pendulum): a swing-up that passes through the set on its way is not yet in it."""
+DANGER_THRESHOLD = 0.5
+"""Default alarm: more likely than not (the share of forecast members) to leave the safe set within the
+horizon. A level that means danger, set without looking at any fault."""
+FORECAST_DETECTORS = ("danger",)
+"""Detectors that read the monitor's forecast (report.forecast_*) rather than the feature extractor's
+features; the monitor needs a plant model for them (StabilityMonitor(forecaster=...))."""
+CHANNELS["danger forecast"] = FORECAST_DETECTORS
+
+
+def inside_run(inside: np.ndarray) -> np.ndarray:
+    """Consecutive steps inside up to and including t (0 where outside), batched over leading dims, time last."""
+    inside = np.asarray(inside, dtype=bool)
+    t = np.arange(inside.shape[-1])
+    last_out = np.maximum.accumulate(np.where(inside, -1, t), axis=-1)  # last step outside at or before t
+    return np.where(inside, t - last_out, 0)
+
+
+class DangerDetector(Detector):
+    """The danger channel: the forecast's exit probability, once s_t has been in the safe set for ``arm_steps``.
+
+    Reads ``forecast_exit_probability`` (NaN where s_t is outside the safe set or no
+    forecast was made: read as outside). Score: that probability where armed, else 0;
+    alarm: score > threshold. Online and batched give the same scores (tested).
+    """
+
+    needs = ("forecast_exit_probability",)
+
+    def __init__(self, threshold: float = DANGER_THRESHOLD, arm_steps: int = DANGER_ARM_STEPS, name: str = "danger"):
+        if isinstance(arm_steps, bool) or int(arm_steps) != arm_steps or int(arm_steps) < 0:
+            raise ValueError(f"arm_steps must be an int >= 0, got {arm_steps!r}")
+        self.arm_steps = int(arm_steps)
+        self.name = name
+        super().__init__(threshold)
+
+    def reset(self) -> None:
+        super().reset()
+        self._run = 0
+
+    def score_batch(self, f):
+        p = np.asarray(f["forecast_exit_probability"], dtype=np.float64)
+        inside = ~np.isnan(p)
+        armed = inside_run(inside) >= max(self.arm_steps, 1)
+        return np.where(armed, np.nan_to_num(p, nan=0.0), 0.0)
+
+    def update(self, f):
+        p = float(f["forecast_exit_probability"])
+        self._run = self._run + 1 if p == p else 0
+        s = p if self._run >= max(self.arm_steps, 1) else 0.0
+        self.alarm = s > self.threshold
+        return DetectorStep(s, self.alarm)
+
+    def params(self):
+        return {"threshold": self.threshold, "arm_steps": self.arm_steps}
+
+
+def make_forecast_detector(name: str, config: RiskConfig | None = None, model=None, calibration: dict | None = None):
+    """Build a monitor detector of FORECAST_DETECTORS (as ``make_detector``); the RiskConfig sets its threshold."""
+    if name not in FORECAST_DETECTORS:
+        raise ValueError(f"unknown forecast detector {name!r}; known: {list(FORECAST_DETECTORS)}")
+    if model is None:
+        raise ValueError(f"detector {name!r} needs the model (pass model=...)")
+    p = (calibration or {}).get(name, {})
+    thr = DANGER_THRESHOLD if p.get("threshold") is None else float(p["threshold"])
+    md = MonitorDetector(DangerDetector(thr, int(p.get("arm_steps", DANGER_ARM_STEPS)), name), model, env="")
     if config is not None:
         md.reconfigure(config)
     return md

@@ -248,7 +248,8 @@ def available_detectors() -> list[str]:
     names = [RhoPersistenceDetector.name]
     try:
         from salsa_ros.runtime import detectors  # written later; optional
-        names += [n for n in getattr(detectors, "DETECTORS", ()) if n not in names]
+        names += [n for n in getattr(detectors, "DETECTORS", ()) + getattr(detectors, "FORECAST_DETECTORS", ())
+                  if n not in names]
     except ImportError:
         pass
     return names
@@ -266,10 +267,22 @@ def make_detector(name: str, config: RiskConfig, model=None, calibration_file: s
     if name == RhoPersistenceDetector.name:
         return RhoPersistenceDetector(config)
     from salsa_ros.runtime import detectors
+    if name in getattr(detectors, "FORECAST_DETECTORS", ()):  # the danger channel: reads report.forecast_*
+        cal = detectors.load_calibration(calibration_file, model_id=getattr(model, "model_id", None)) \
+            if calibration_file else {}
+        return detectors.make_forecast_detector(name, config, model=model, calibration=cal)
     if name not in detectors.DETECTORS:
         raise ValueError(f"unknown detector {name!r}; known: {available_detectors()}")
     cal = detectors.load_calibration(calibration_file or None, model_id=getattr(model, "model_id", None))
     return detectors.make_detector(name, config, model=model, calibration=cal)
+
+
+def _forecast_detectors() -> tuple:
+    try:
+        from salsa_ros.runtime import detectors
+    except ImportError:  # pragma: no cover
+        return ()
+    return tuple(getattr(detectors, "FORECAST_DETECTORS", ()))
 
 
 def _regime(rho: float, max_imag: float, imag_tol: float) -> str:
@@ -299,20 +312,32 @@ class StabilityMonitor:
         Compute the action-Jacobian radius and the manifold gap per step.
     imag_tol : float
         Relative tolerance on |Im lambda| for the oscillatory regime.
+    forecaster : salsa_ros.runtime.forecast.Forecaster, optional
+        The danger forecast (policy and plant rolled ahead against the safe set): fills
+        ``forecast_time_to_exit`` / ``forecast_exit_probability``; the ``danger`` detector needs it.
+    forecast_every : int
+        Forecast at every this many-th observation of an episode (its first included) and hold the
+        last forecast in between, when a forecast per step does not fit the control period.
 
     """
 
     def __init__(self, model, risk_config: RiskConfig | None = None, kreiss_every: int = 50,
                  detector: str = RhoPersistenceDetector.name, stale_timeout: float = 2.0,
                  action_diagnostics: bool = True, imag_tol: float = IMAG_TOL, calibration_file: str | None = None,
-                 max_message_size: int = MAX_MESSAGE_SIZE, observation_range=None):
+                 max_message_size: int = MAX_MESSAGE_SIZE, observation_range=None, forecaster=None,
+                 forecast_every: int = 1):
         self.model = model
+        self.forecaster = forecaster
+        self.forecast_every = self._check_forecast_every(forecast_every)
+        self._forecast_age = 0  # observations of this episode since its last forecast (0: due)
+        self._forecast_held = (math.nan, math.nan)
         self.calibration_file = calibration_file
         self.fast = model.fast
         self.obs_dim, self.action_dim = int(model.obs_dim), int(model.action_dim)
         self.model_id = str(model.model_id)
         self.risk_config = risk_config or RiskConfig()
         self.detector = make_detector(detector, self.risk_config, model, calibration_file)
+        self._check_forecast_detector(self.detector.name)
         self.kreiss_every = self._check_kreiss_every(kreiss_every)
         self.stale_timeout = self._check_stale_timeout(stale_timeout)
         self.action_diagnostics = bool(action_diagnostics)
@@ -348,6 +373,17 @@ class StabilityMonitor:
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
             raise ValueError(f"kreiss_every must be an int >= 0, got {n!r}")
         return int(n)
+
+    @staticmethod
+    def _check_forecast_every(n) -> int:
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"forecast_every must be an int >= 1, got {n!r}")
+        return int(n)
+
+    def _check_forecast_detector(self, name: str) -> None:
+        if self.forecaster is None and name in _forecast_detectors():
+            raise ValueError(f"detector {name!r} reads the danger forecast, which needs a plant model "
+                             f"(forecast_plant; write one with salsa-fit-plant)")
 
     @staticmethod
     def _check_range(rng, n: int):
@@ -386,6 +422,7 @@ class StabilityMonitor:
         st = self._check_stale_timeout(stale_timeout) if stale_timeout is not None else self.stale_timeout
         new_det = None
         if detector is not None and detector != self.detector.name:
+            self._check_forecast_detector(detector)
             new_det = make_detector(detector, cfg, self.model, self.calibration_file)
         if new_det is not None:
             self.detector = new_det
@@ -401,7 +438,8 @@ class StabilityMonitor:
                        "actions_accepted": 0, "duplicates": 0, "actions_clipped": 0,
                        "residuals": 0, "prev_action_mismatch": 0, "episodes": 0,
                        "risk_raised": 0, "kreiss_computed": 0, "kreiss_errors": 0, "kreiss_skipped": 0,
-                       "observations_missed": 0, "observations_out_of_order": 0, "episode_events_received": 0}
+                       "observations_missed": 0, "observations_out_of_order": 0, "episode_events_received": 0,
+                       "forecasts": 0, "forecast_outside_safe_set": 0}
         self.rejections = {"observation": {k: 0 for k in BAD_KINDS if k not in (ACTION_BEFORE_OBSERVATION, BAD_EVENT)},
                            "action": {k: 0 for k in BAD_KINDS if k not in (OVERFLOW, OUT_OF_RANGE, BAD_EVENT)},
                            "episode": {BAD_EVENT: 0}}
@@ -538,6 +576,7 @@ class StabilityMonitor:
         if self._act_top is not None and self._act_top[0] != keep_episode:
             self._act_top = None
         self.detector.reset()  # a new episode starts the detector afresh (as the calibration's episodes do)
+        self._forecast_age, self._forecast_held = 0, (math.nan, math.nan)
         self.counts["episodes"] += 1
 
     # --- the hot path ----------------------------------------------------------------------------------------
@@ -618,6 +657,8 @@ class StabilityMonitor:
                    manifold_gap=float(k.manifold_gap[0]), predicted_action=k.action[0],
                    action_residual=self.last_residual, action_residual_norm=self.last_residual_norm,
                    model_id=self.model_id, obs=o, prev_action=prev, A=A, tag=tag, kernel=k, epoch=self._epoch)
+        if self.forecaster is not None:
+            self._forecast(r)
         was = self.detector.at_risk
         r.risk_score = float(self.detector.update(r))
         r.at_risk = bool(self.detector.at_risk)
@@ -641,6 +682,18 @@ class StabilityMonitor:
         elif complete:
             self.compute_kreiss(r)
         return r
+
+    def _forecast(self, r: Report) -> None:
+        """Fill r.forecast_* from the danger forecast: computed every ``forecast_every``-th observation, else held."""
+        if self._forecast_age % self.forecast_every == 0:
+            with np.errstate(all="ignore"):
+                f = self.forecaster.forecast(r.obs, r.prev_action)
+            self._forecast_held = (float(f.time_to_exit), float(f.exit_probability))
+            self.counts["forecasts"] += 1
+            if not bool(f.inside):
+                self.counts["forecast_outside_safe_set"] += 1
+        self._forecast_age += 1
+        r.forecast_time_to_exit, r.forecast_exit_probability = self._forecast_held
 
     def duplicate(self, tag: tuple[int, int], stamp: float, counted: bool = False) -> Rejection:
         """Count a re-published observation (same step tag): the input is alive, only repeated; not bad input.
@@ -828,6 +881,8 @@ class StabilityMonitor:
             ("action_spectral_radius", "nan" if r is None else repr(r.action_spectral_radius)),
             ("manifold_gap", "nan" if r is None else repr(r.manifold_gap)),
             ("action_residual_norm", repr(self.last_residual_norm)),
+            ("forecast_time_to_exit", "nan" if r is None else repr(r.forecast_time_to_exit)),
+            ("forecast_exit_probability", "nan" if r is None else repr(r.forecast_exit_probability)),
             ("seconds_since_observation", f"{age:.3f}" if math.isfinite(age) else "inf"),
             ("evaluation_rate_hz", f"{rate:.1f}"),
             ("bad_input_count", str(bad)),

@@ -1,0 +1,570 @@
+"""The danger forecast: roll the exact policy and a plant model ahead and see whether it leaves the safe set.
+
+From the current observation s_t and the executed a_{t-1}, ``Forecaster.forecast``
+rolls the controller's own policy (the model's kernel, ``policy_action``) in closed
+loop with a plant model for H steps, for K members at once:
+
+    a_{t+k}   = policy(s_{t+k}, a_{t+k-1})                     (the kernel, batched over members)
+    s_{t+k+1} = plant(s_{t+k}, actuator(a_{t+k})) + sigma * eps_{k, member}
+
+and reports
+
+* ``time_to_exit``: seconds until the members leave the safe set (the ``exit_quantile``
+  order statistic of the members' first exit times, 0.5: the median member), Inf when
+  that share stays inside for the whole horizon;
+* ``exit_probability``: the share of members that leave within the horizon.
+
+A forecast is made only from inside the safe set: it answers "will it leave?". From
+outside (a pendulum still swinging up) both are NaN and ``inside`` is False; the
+danger detector scores that 0 (``salsa_ros.runtime.detectors.DangerDetector``).
+
+The noise eps is a fixed table drawn once from ``seed`` (common random numbers), so a
+forecast is a deterministic function of (s_t, a_{t-1}): the online path and the
+batched benchmark give the same numbers, and two members differ only by their noise.
+
+The safe set (``SafeSet``, ``parse_safe_set``) is a conjunction of interval constraints
+on a small documented set of functions of the observation (``SAFE_SET_GRAMMAR``); the
+plant models are ``PolynomialPlant`` (a ridge regression fitted on nominal recordings,
+``fit_polynomial_plant``; ``salsa-fit-plant`` writes one) or any object with the same
+``step``/``noise_std``/``dt`` (the benchmark passes the simulator itself as a ceiling).
+
+numpy only: the monitor runs this on its per-step path (or every ``forecast_every``-th
+observation).
+"""
+from __future__ import annotations
+
+import json
+import math
+import re
+from itertools import combinations_with_replacement
+from pathlib import Path
+from typing import NamedTuple, Optional, Sequence
+
+import numpy as np
+
+# =========================================================================================================
+# the policy
+# =========================================================================================================
+
+
+def policy_action(kernel, obs: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
+    """Compute the controller's a_t = clip(Dec((I + A(s_t[, a_{t-1}])) Enc(a_{t-1}))), batched, from kernel pieces.
+
+    The same numbers as ``kernel.step(obs, prev_action).action`` without the eigenvalues the monitor
+    needs and a rollout does not (they are most of a batched step's cost).
+    """
+    A = kernel.dynamics(obs, prev_action if kernel.uses_prev else None)
+    z = kernel.encode(prev_action)
+    z_next = z + (A @ z[..., None])[..., 0]
+    return kernel.from_unit(np.clip(kernel.decode_unit(z_next), -1.0, 1.0))
+
+
+def _relu_mlp(layers, x: np.ndarray) -> np.ndarray:
+    last = len(layers) - 1
+    for i, (wt, b) in enumerate(layers):
+        x = x @ wt + b
+        if i < last:
+            np.maximum(x, 0.0, out=x)
+    return x
+
+
+class RolloutPolicy:
+    """``policy_action`` for rows of (s, u_{t-1}) with the unit-range action u carried from step to step.
+
+    The kernel's input normalisations are folded into the first layers once (obs offset and
+    scale into N's, the unit map into nothing: the clipped Dec output *is* the next step's
+    u_{t-1}), so one closed-loop step is the three MLPs and a 3 x 3 product. Tests hold it to
+    ``kernel.step(...).action``.
+    """
+
+    def __init__(self, kernel):
+        self.kernel = kernel
+        self.h, self.n, self.m, self.uses_prev = kernel.h, kernel.n, kernel.m, kernel.uses_prev
+        (w0, b0), rest = kernel.dyn[0], list(kernel.dyn[1:])
+        inv = np.concatenate([kernel.inv_obs_scale, np.ones(w0.shape[0] - kernel.n)])
+        off = np.concatenate([kernel.obs_offset, np.zeros(w0.shape[0] - kernel.n)])
+        w0f = inv[:, None] * w0
+        self.dyn = [(np.ascontiguousarray(w0f), b0 - off @ w0f)] + rest
+        self.enc, self.dec = kernel.enc, kernel.dec
+        self.low, self.half = kernel.low, kernel._half_range
+
+    def to_unit(self, a: np.ndarray) -> np.ndarray:
+        return self.kernel.to_unit(a)
+
+    def from_unit(self, u: np.ndarray) -> np.ndarray:
+        return self.low + (u + 1.0) * self.half
+
+    def step_unit(self, obs: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
+        """u_t (B, m) in [-1, 1] from s_t (B, n) and u_{t-1} (B, m)."""
+        x = np.concatenate([obs, u_prev], axis=1) if self.uses_prev else obs
+        A = (2.0 * np.tanh(_relu_mlp(self.dyn, x))).reshape(-1, self.h, self.h)
+        z = np.tanh(_relu_mlp(self.enc, u_prev))
+        z_next = z + np.einsum("bij,bj->bi", A, z)
+        return np.clip(_relu_mlp(self.dec, z_next), -1.0, 1.0)
+
+
+# =========================================================================================================
+# the safe set
+# =========================================================================================================
+SAFE_SET_GRAMMAR = """\
+A safe set is one or more constraints joined by ';' (or a list of them), each FUNCTION in [LOW, HIGH]
+(LOW/HIGH numbers, -inf or inf):
+  obs[i]              observation component i
+  angle(c, s)         atan2(obs[s], obs[c]) in rad: an angle observed as its cosine (index c) and sine (index s)
+  linear(w0, ..., wn-1)  w . obs (one weight per observation component)
+or a preset name: {presets}."""
+
+SAFE_SET_PRESETS = {
+    "pendulum": "angle(0, 1) in [-1, 1]",
+    "cartpole": "obs[0] in [-2.4, 2.4]; obs[2] in [-0.20943951, 0.20943951]",
+}
+"""The environments' own failure conditions: Pendulum's balanced-then-fallen angle (the early-warning
+benchmark's FAIL_ANGLE, 1 rad) and CartPole-v1's termination (|x| > 2.4 m, |theta| > 12 deg)."""
+
+_NUM = r"\s*([-+]?(?:inf|\d+(?:\.\d*)?(?:[eE][-+]?\d+)?|\.\d+(?:[eE][-+]?\d+)?))\s*"
+_CONSTRAINT = re.compile(r"^\s*(obs\s*\[\s*(\d+)\s*\]|angle\s*\(\s*(\d+)\s*,\s*(\d+)\s*\)|linear\s*\(([^)]*)\))"
+                         r"\s+in\s+\[" + _NUM + "," + _NUM + r"\]\s*$", re.IGNORECASE)
+
+
+class Constraint(NamedTuple):
+    """LOW <= f(obs) <= HIGH for one documented function f (see SAFE_SET_GRAMMAR)."""
+
+    kind: str
+    """'obs', 'angle' or 'linear'."""
+    args: tuple
+    """obs: (i,); angle: (c, s); linear: the weights."""
+    low: float
+    high: float
+
+    def text(self) -> str:
+        f = {"obs": lambda a: f"obs[{a[0]}]", "angle": lambda a: f"angle({a[0]}, {a[1]})",
+             "linear": lambda a: "linear(" + ", ".join(f"{w:g}" for w in a) + ")"}[self.kind](self.args)
+        return f"{f} in [{self.low:g}, {self.high:g}]"
+
+
+class SafeSet:
+    """The conjunction of interval constraints on the observation; ``inside(obs)`` batched over leading dims."""
+
+    def __init__(self, constraints: Sequence[Constraint]):
+        self.constraints = tuple(constraints)
+        if not self.constraints:
+            raise ValueError("a safe set needs at least one constraint")
+        for c in self.constraints:
+            if not c.low <= c.high:
+                raise ValueError(f"safe-set constraint {c.text()}: low must be <= high")
+        self._lin = [np.asarray(c.args, dtype=np.float64) for c in self.constraints]
+
+    def check_dim(self, n: int) -> "SafeSet":
+        """Refuse, in one line, a constraint that reads past an n-component observation."""
+        for c in self.constraints:
+            idx = c.args if c.kind in ("obs", "angle") else ()
+            if any(i >= n for i in idx) or (c.kind == "linear" and len(c.args) != n):
+                raise ValueError(f"safe-set constraint {c.text()} does not fit a {n}-component observation")
+        return self
+
+    def values(self, obs) -> np.ndarray:
+        """f(obs) of every constraint, (..., C)."""
+        o = np.asarray(obs, dtype=np.float64)
+        cols = []
+        for c, w in zip(self.constraints, self._lin):
+            if c.kind == "obs":
+                cols.append(o[..., c.args[0]])
+            elif c.kind == "angle":
+                cols.append(np.arctan2(o[..., c.args[1]], o[..., c.args[0]]))
+            else:
+                cols.append(o @ w)
+        return np.stack(cols, axis=-1)
+
+    def inside(self, obs) -> np.ndarray:
+        """Tell where every constraint holds (NaN: outside), (...)."""
+        ok = None
+        o = np.asarray(obs, dtype=np.float64)
+        for c, w in zip(self.constraints, self._lin):
+            if c.kind == "obs":
+                v = o[..., c.args[0]]
+            elif c.kind == "angle":
+                v = np.arctan2(o[..., c.args[1]], o[..., c.args[0]])
+            else:
+                v = o @ w
+            here = (v >= c.low) & (v <= c.high)
+            ok = here if ok is None else ok & here
+        return ok
+
+    def text(self) -> str:
+        return "; ".join(c.text() for c in self.constraints)
+
+
+def _grammar_line() -> str:
+    return " ".join(SAFE_SET_GRAMMAR.format(presets=", ".join(SAFE_SET_PRESETS)).split())
+
+
+def parse_safe_set(spec) -> SafeSet:
+    """Build a SafeSet from its text form, a list of constraint strings, or a preset name (see SAFE_SET_GRAMMAR)."""
+    if isinstance(spec, SafeSet):
+        return spec
+    if isinstance(spec, str):
+        key = spec.strip().lower()
+        if key in SAFE_SET_PRESETS:
+            spec = SAFE_SET_PRESETS[key]
+        parts = [p for p in spec.split(";") if p.strip()]
+    else:
+        parts = [str(p) for p in spec if str(p).strip()]
+    if not parts:
+        raise ValueError("empty safe set; " + _grammar_line())
+    out = []
+    for p in parts:
+        m = _CONSTRAINT.match(p)
+        if m is None:
+            raise ValueError(f"cannot read safe-set constraint {p.strip()!r}; " + _grammar_line())
+        low, high = float(m.group(6)), float(m.group(7))
+        if m.group(2) is not None:
+            out.append(Constraint("obs", (int(m.group(2)),), low, high))
+        elif m.group(3) is not None:
+            out.append(Constraint("angle", (int(m.group(3)), int(m.group(4))), low, high))
+        else:
+            try:
+                w = tuple(float(x) for x in m.group(5).split(",") if x.strip())
+            except ValueError:
+                raise ValueError(f"linear(...) takes numbers, got {m.group(5)!r} in {p.strip()!r}") from None
+            if not w or not all(math.isfinite(x) for x in w):
+                raise ValueError(f"linear(...) needs finite weights, got {m.group(5)!r}")
+            out.append(Constraint("linear", w, low, high))
+    return SafeSet(out)
+
+
+# =========================================================================================================
+# plant models
+# =========================================================================================================
+class PlantFileError(ValueError):
+    """A plant model file is missing, unreadable or inconsistent."""
+
+
+PLANT_FORMAT = "salsa_ros.plant"
+PLANT_SCHEMA = 1
+
+
+def _monomials(d: int, degree: int) -> list[tuple]:
+    """Index tuples (sorted) of every monomial of d variables up to ``degree``, constant first."""
+    out = [()]
+    for k in range(1, degree + 1):
+        out += list(combinations_with_replacement(range(d), k))
+    return out
+
+
+class PolynomialPlant:
+    """s_{t+1} = s_t + W^T phi(((s_t, a_t) - mean) / scale) + noise: a ridge regression on monomials.
+
+    ``phi`` holds every monomial of the standardised (s, a) up to ``degree`` (the constant
+    first). ``noise_std`` (n,) is the residual standard deviation of the fit (the
+    forecast's member noise). ``unit_pairs``: observation components (c, s) that are a
+    cosine and a sine, put back on the unit circle after each step. Arrays only: the file
+    (``save``/``load``) is an npz read with allow_pickle=False.
+    """
+
+    def __init__(self, degree: int, in_mean, in_scale, W, noise_std, obs_dim: int, action_dim: int, dt: float,
+                 unit_pairs=(), info: Optional[dict] = None):
+        self.degree, self.obs_dim, self.action_dim = int(degree), int(obs_dim), int(action_dim)
+        self.in_mean = np.asarray(in_mean, dtype=np.float64).reshape(-1)
+        self.in_scale = np.asarray(in_scale, dtype=np.float64).reshape(-1)
+        self.W = np.asarray(W, dtype=np.float64)
+        self.noise_std = np.asarray(noise_std, dtype=np.float64).reshape(-1)
+        self.dt = float(dt)
+        self.unit_pairs = np.asarray(unit_pairs, dtype=np.int64).reshape(-1, 2)
+        self.info = dict(info or {})
+        d = self.obs_dim + self.action_dim
+        self._mono = _monomials(d, self.degree)
+        self._check()
+        # degree-k columns from degree-(k-1) columns times one variable: one outer product and one take per degree
+        self._plan = []
+        prev = [m for m in self._mono if len(m) == 1]
+        for k in range(2, self.degree + 1):
+            cur = [m for m in self._mono if len(m) == k]
+            pos = {m: i for i, m in enumerate(prev)}
+            self._plan.append(np.array([pos[m[:-1]] * d + m[-1] for m in cur], dtype=np.int64))
+            prev = cur
+
+    def _check(self) -> None:
+        d = self.obs_dim + self.action_dim
+        what = []
+        if not 1 <= self.degree <= 4:
+            what.append(f"degree {self.degree} (1..4)")
+        if self.in_mean.shape != (d,) or self.in_scale.shape != (d,):
+            what.append(f"input mean/scale of shape {self.in_mean.shape}/{self.in_scale.shape}, expected ({d},)")
+        if self.W.shape != (len(self._mono), self.obs_dim):
+            what.append(f"weights of shape {self.W.shape}, expected ({len(self._mono)}, {self.obs_dim})")
+        if self.noise_std.shape != (self.obs_dim,):
+            what.append(f"noise_std of shape {self.noise_std.shape}, expected ({self.obs_dim},)")
+        if not (math.isfinite(self.dt) and self.dt > 0):
+            what.append(f"dt {self.dt!r} (seconds > 0)")
+        if self.unit_pairs.size and (self.unit_pairs.min() < 0 or self.unit_pairs.max() >= self.obs_dim):
+            what.append(f"unit_pairs {self.unit_pairs.tolist()} outside the observation")
+        arrs = (self.in_mean, self.in_scale, self.W, self.noise_std)
+        if not what and not all(np.isfinite(a).all() for a in arrs):
+            what.append("non-finite values")
+        if not what and ((self.in_scale <= 0).any() or (self.noise_std < 0).any()):
+            what.append("scale <= 0 or noise_std < 0")
+        if what:
+            raise PlantFileError("polynomial plant: " + "; ".join(what))
+
+    def features(self, obs, action) -> np.ndarray:
+        """Compute phi of the standardised (s, a), (..., F); batched over leading dims."""
+        x = np.concatenate([np.asarray(obs, dtype=np.float64), np.asarray(action, dtype=np.float64)], axis=-1)
+        x = (x - self.in_mean) / self.in_scale
+        lead = x.shape[:-1]
+        x = x.reshape(-1, x.shape[-1])
+        cols = [np.ones((x.shape[0], 1)), x]
+        last = x
+        for take in self._plan:
+            last = (last[:, :, None] * x[:, None, :]).reshape(x.shape[0], -1)[:, take]
+            cols.append(last)
+        return np.concatenate(cols, axis=1).reshape(lead + (-1,))
+
+    def step(self, obs, action) -> np.ndarray:
+        """Predict the mean next observation, (..., n)."""
+        obs = np.asarray(obs, dtype=np.float64)
+        nxt = obs + self.features(obs, action) @ self.W
+        return self.project(nxt)
+
+    def project(self, obs: np.ndarray) -> np.ndarray:
+        """Put the (cos, sin) pairs back on the unit circle (in place where possible)."""
+        for c, s in self.unit_pairs:
+            r = np.sqrt(obs[..., c] ** 2 + obs[..., s] ** 2)
+            r = np.where(r > 0, r, 1.0)
+            obs[..., c] /= r
+            obs[..., s] /= r
+        return obs
+
+    # --- the file -------------------------------------------------------------------------------------
+    def save(self, path) -> Path:
+        p = Path(path)
+        meta = {"format": PLANT_FORMAT, "schema_version": PLANT_SCHEMA, "kind": "polynomial",
+                "degree": self.degree, "obs_dim": self.obs_dim, "action_dim": self.action_dim, "dt": self.dt,
+                "info": self.info}
+        p.parent.mkdir(parents=True, exist_ok=True)
+        with open(p, "wb") as fh:
+            np.savez(fh, __metadata__=np.frombuffer(json.dumps(meta, sort_keys=True).encode(), dtype=np.uint8),
+                     in_mean=self.in_mean, in_scale=self.in_scale, W=self.W, noise_std=self.noise_std,
+                     unit_pairs=self.unit_pairs)
+        return p
+
+    @classmethod
+    def load(cls, path) -> "PolynomialPlant":
+        p = Path(path)
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files}
+        except FileNotFoundError:
+            raise PlantFileError(f"plant model file not found: {p}") from None
+        except (OSError, ValueError) as e:
+            raise PlantFileError(f"cannot read plant model file {p}: {str(e).splitlines()[0]}") from None
+        missing = [k for k in ("__metadata__", "in_mean", "in_scale", "W", "noise_std", "unit_pairs")
+                   if k not in arrays]
+        if missing:
+            raise PlantFileError(f"{p} is not a salsa_ros plant model file (missing {missing}); "
+                                 f"write one with salsa-fit-plant")
+        try:
+            meta = json.loads(arrays["__metadata__"].astype(np.uint8).tobytes().decode())
+        except (ValueError, UnicodeDecodeError):
+            raise PlantFileError(f"{p}: unreadable metadata") from None
+        if not isinstance(meta, dict) or meta.get("format") != PLANT_FORMAT or meta.get("kind") != "polynomial":
+            raise PlantFileError(f"{p} is not a salsa_ros polynomial plant model file")
+        if meta.get("schema_version") != PLANT_SCHEMA:
+            raise PlantFileError(f"{p}: plant schema {meta.get('schema_version')!r}, this version reads {PLANT_SCHEMA}")
+        try:
+            return cls(int(meta["degree"]), arrays["in_mean"], arrays["in_scale"], arrays["W"], arrays["noise_std"],
+                       int(meta["obs_dim"]), int(meta["action_dim"]), float(meta["dt"]), arrays["unit_pairs"],
+                       meta.get("info"))
+        except PlantFileError as e:
+            raise PlantFileError(f"{p}: {e}") from None
+        except (KeyError, TypeError, ValueError) as e:
+            raise PlantFileError(f"{p}: bad plant metadata ({e})") from None
+
+
+def fit_polynomial_plant(obs, action, next_obs, dt: float, degree: int = 3, ridge: float = 1e-4,
+                         unit_pairs=(), holdout=None, info: Optional[dict] = None) -> PolynomialPlant:
+    """Fit s' - s = W^T phi((s, a)) by ridge regression on transitions (rows of obs, action, next_obs).
+
+    ``ridge`` multiplies the identity added to the normal equations of the standardised
+    features (the constant is not penalised). ``holdout`` (bool mask of rows, optional):
+    the noise std is measured on those rows (fitted on the others), else on the fit's own
+    residuals. The residual std per component becomes ``noise_std``.
+    """
+    S = np.asarray(obs, dtype=np.float64)
+    U = np.asarray(action, dtype=np.float64)
+    S1 = np.asarray(next_obs, dtype=np.float64)
+    if S.ndim != 2 or U.ndim != 2 or S1.shape != S.shape or U.shape[0] != S.shape[0]:
+        raise ValueError(f"transitions must be obs (N, n), action (N, m), next_obs (N, n); got {S.shape}, "
+                         f"{U.shape}, {S1.shape}")
+    if not (np.isfinite(S).all() and np.isfinite(U).all() and np.isfinite(S1).all()):
+        raise ValueError("transitions contain NaN or Inf")
+    n, m = S.shape[1], U.shape[1]
+    X = np.concatenate([S, U], axis=1)
+    hold = np.zeros(len(S), bool) if holdout is None else np.asarray(holdout, bool)
+    fit_rows = ~hold
+    F = len(_monomials(n + m, degree))
+    if fit_rows.sum() < 2 * F:
+        raise ValueError(f"{int(fit_rows.sum())} transitions are too few for a degree-{degree} plant with {F} "
+                         f"features (need at least {2 * F})")
+    mean = X[fit_rows].mean(0)
+    scale = X[fit_rows].std(0)
+    scale = np.where(scale > 1e-12, scale, 1.0)
+    proto = PolynomialPlant(degree, mean, scale, np.zeros((F, n)), np.zeros(n), n, m, dt, unit_pairs)
+    Phi = proto.features(S, U)
+    Y = S1 - S
+    P = Phi[fit_rows]
+    reg = ridge * len(P) * np.eye(F)
+    reg[0, 0] = 0.0
+    W = np.linalg.solve(P.T @ P + reg, P.T @ Y[fit_rows])
+    rows = hold if hold.any() else fit_rows
+    plant = PolynomialPlant(degree, mean, scale, W, np.zeros(n), n, m, dt, unit_pairs, info)
+    resid = S1[rows] - plant.step(S[rows].copy(), U[rows])
+    plant.noise_std = resid.std(0)
+    plant.info.setdefault("transitions", int(len(S)))
+    plant.info.setdefault("residual_rms", [float(v) for v in np.sqrt((resid ** 2).mean(0))])
+    return plant
+
+
+# =========================================================================================================
+# the forecast
+# =========================================================================================================
+class Forecast(NamedTuple):
+    """One forecast per leading index of the observations passed."""
+
+    time_to_exit: np.ndarray
+    """Seconds until the ``exit_quantile`` share of members has left (Inf: not within the horizon; NaN: s_t outside)."""
+    exit_probability: np.ndarray
+    """Share of members leaving within the horizon (NaN: s_t outside the safe set)."""
+    inside: np.ndarray
+    """Whether s_t itself is inside the safe set."""
+    exit_steps: np.ndarray
+    """(..., K) each member's first step outside (1..H), horizon + 1 if it stays inside, 0 if s_t is outside."""
+
+
+class Forecaster:
+    """Roll the exact policy and a plant model H steps ahead from each observation (see the module docstring).
+
+    Parameters
+    ----------
+    kernel : salsa_ros.runtime.kernel.Kernel
+        The policy (``model.fast``).
+    plant
+        ``step(obs, action) -> next obs`` batched, with ``noise_std`` (n,) and ``dt`` (s).
+    safe_set : SafeSet or its text (see SAFE_SET_GRAMMAR)
+    horizon : int
+        H, steps ahead.
+    members : int
+        K, noise samples (member 0 is noise-free); 1: the plant's mean alone.
+    exit_quantile : float
+        ``time_to_exit`` is when this share of the members has left (0.5: the median member).
+    noise_scale : float
+        Multiplies the plant's noise_std.
+    actuator_gain, actuator_offset : float or (m,) or (K, m)
+        The executed action the plant receives, gain * a + offset, clipped to the action box
+        (a grey-box correction; 1 and 0: the command as given).
+    seed : int
+        Seed of the fixed noise table.
+
+    """
+
+    def __init__(self, kernel, plant, safe_set, horizon: int = 25, members: int = 16, exit_quantile: float = 0.5,
+                 noise_scale: float = 1.0, actuator_gain=1.0, actuator_offset=0.0, seed: int = 0):
+        if isinstance(horizon, bool) or int(horizon) != horizon or not 1 <= int(horizon) <= 1000:
+            raise ValueError(f"forecast horizon must be an int in [1, 1000] steps, got {horizon!r}")
+        if isinstance(members, bool) or int(members) != members or not 1 <= int(members) <= 4096:
+            raise ValueError(f"forecast members must be an int in [1, 4096], got {members!r}")
+        if not 0.0 < float(exit_quantile) <= 1.0:
+            raise ValueError(f"exit_quantile must be in (0, 1], got {exit_quantile!r}")
+        if not (math.isfinite(float(noise_scale)) and float(noise_scale) >= 0):
+            raise ValueError(f"noise_scale must be finite and >= 0, got {noise_scale!r}")
+        n, m = int(kernel.n), int(kernel.m)
+        if getattr(plant, "obs_dim", n) != n or getattr(plant, "action_dim", m) != m:
+            raise ValueError(f"the plant model is for obs_dim {plant.obs_dim} / action_dim {plant.action_dim}, "
+                             f"the policy has {n} / {m}")
+        self.kernel, self.plant = kernel, plant
+        self.policy = RolloutPolicy(kernel)
+        self.safe_set = parse_safe_set(safe_set).check_dim(n)
+        self.horizon, self.members = int(horizon), int(members)
+        self.exit_quantile, self.noise_scale = float(exit_quantile), float(noise_scale)
+        self.dt = float(plant.dt)
+        self.seed = int(seed)
+        self.set_actuator(actuator_gain, actuator_offset)
+        std = np.asarray(getattr(plant, "noise_std", np.zeros(n)), dtype=np.float64) * self.noise_scale
+        eps = np.random.default_rng([self.seed, 2718]).standard_normal((self.horizon, self.members, n))
+        eps[:, 0] = 0.0  # member 0: the plant's mean
+        self._noise = eps * std
+        self._rank = max(1, math.ceil(self.exit_quantile * self.members)) - 1  # order statistic of the exit time
+
+    def set_actuator(self, gain=1.0, offset=0.0) -> None:
+        """Set the executed action to gain * a + offset, per member (K, m) or shared (m,) / scalar."""
+        m = self.kernel.m
+        g = np.broadcast_to(np.asarray(gain, dtype=np.float64), np.broadcast_shapes(np.shape(gain), (m,)))
+        b = np.broadcast_to(np.asarray(offset, dtype=np.float64), np.broadcast_shapes(np.shape(offset), (m,)))
+        if not (np.isfinite(g).all() and np.isfinite(b).all()):
+            raise ValueError("actuator gain and offset must be finite")
+        self._gain, self._offset = g, b
+        self._identity = bool((g == 1.0).all() and (b == 0.0).all())
+
+    def forecast(self, obs, prev_action) -> Forecast:
+        """Forecast from s_t (..., n) and the executed a_{t-1} (..., m), broadcast against each other."""
+        k = self.kernel
+        obs = np.asarray(obs, dtype=np.float64)
+        prev = np.asarray(prev_action, dtype=np.float64)
+        lead = np.broadcast_shapes(obs.shape[:-1], prev.shape[:-1])
+        B = int(np.prod(lead, dtype=np.int64))
+        K, H = self.members, self.horizon
+        o = np.broadcast_to(obs, lead + (k.n,)).reshape(B, k.n)
+        p = np.broadcast_to(prev, lead + (k.m,)).reshape(B, k.m)
+        inside0 = self.safe_set.inside(o)
+        exit_steps = np.zeros((B, K), dtype=np.int64)
+        rows = np.flatnonzero(inside0)
+        if rows.size:
+            exit_steps[rows] = self._roll(o[rows], p[rows])
+        hit = exit_steps <= H
+        prob = hit.mean(axis=1)
+        t_rank = np.sort(exit_steps, axis=1)[:, self._rank]
+        tte = np.where(t_rank <= H, t_rank * self.dt, np.inf)
+        prob = np.where(inside0, prob, np.nan)
+        tte = np.where(inside0, tte, np.nan)
+        return Forecast(tte.reshape(lead), prob.reshape(lead), inside0.reshape(lead), exit_steps.reshape(lead + (K,)))
+
+    def _roll(self, o: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """First exit step (1..H, H + 1: none) of each of K members from each of the B rows, (B, K)."""
+        k, pol, K, H = self.kernel, self.policy, self.members, self.horizon
+        B = o.shape[0]
+        s = np.repeat(o, K, axis=0)      # row b * K + j: member j of row b
+        u_prev = np.repeat(pol.to_unit(p), K, axis=0)
+        if not self._identity:
+            gain = np.tile(np.broadcast_to(self._gain, (K, k.m)), (B, 1))
+            offset = np.tile(np.broadcast_to(self._offset, (K, k.m)), (B, 1))
+        first = np.full(B * K, H + 1, dtype=np.int64)
+        live = np.arange(B * K)           # members still inside: only they are rolled on
+        member = live % K
+        for step in range(1, H + 1):
+            u = pol.step_unit(s, u_prev)
+            a = pol.from_unit(u)
+            if not self._identity:  # the executed action (the policy's memory is the executed one, as in training)
+                a = np.minimum(np.maximum(gain[live] * a + offset[live], k.low), k.high)
+                u = pol.to_unit(a)
+            with np.errstate(all="ignore"):
+                s = self.plant.step(s, a) + self._noise[step - 1][member]
+                out = ~self.safe_set.inside(s) | ~np.isfinite(s).all(axis=1)  # a diverged plant has left too
+            if out.any():
+                first[live[out]] = step
+                keep = ~out
+                live, member, s, u = live[keep], member[keep], s[keep], u[keep]
+                if not live.size:
+                    break
+            u_prev = u
+        return first.reshape(B, K)
+
+
+def load_forecaster(model, plant_file, safe_set, horizon: int = 25, members: int = 16, exit_quantile: float = 0.5,
+                    noise_scale: float = 1.0, seed: int = 0) -> Forecaster:
+    """Build a Forecaster for a loaded SalsaModel from a plant model file (``salsa-fit-plant``); one-line errors."""
+    plant = PolynomialPlant.load(plant_file)
+    mid = str(getattr(model, "model_id", ""))
+    fitted_for = plant.info.get("model_id")
+    if fitted_for and mid and fitted_for != mid:
+        # the plant does not depend on the policy, but its data range does: say so, do not refuse
+        plant.info["note"] = f"fitted on recordings of model {fitted_for}, used with {mid}"
+    return Forecaster(model.fast, plant, safe_set, horizon, members, exit_quantile, noise_scale, seed=seed)

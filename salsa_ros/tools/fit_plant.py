@@ -1,0 +1,133 @@
+"""``salsa-fit-plant``: a plant model for the danger forecast, fitted on recordings of nominal operation.
+
+    salsa-fit-plant MODEL RECORDING... --out plant.npz [--degree 3] [--unit-pair 0,1] [--dt 0.05]
+
+Reads the same recordings as ``salsa-calibrate`` and ``salsa-analyze`` (the monitor's
+MCAP recordings, rosbag2 bags, or npz arrays with obs/action/episode), takes every
+transition (s_t, a_t) -> s_{t+1} within an episode where the executed a_t is known,
+and fits s_{t+1} - s_t by ridge regression on the monomials of the standardised
+(s_t, a_t) up to ``--degree`` (``salsa_ros.runtime.forecast.PolynomialPlant``). The
+residual standard deviation, measured on held-out episodes (the last ``--holdout``
+share of them), becomes the forecast's member noise. The file is arrays only
+(read with allow_pickle=False).
+
+The action must be the executed one (the actuator's feedback): a plant fitted on
+commands that were not executed as given learns the wrong actuator.
+
+It prints the monitor parameters that use the file.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+from salsa_ros.runtime.forecast import SAFE_SET_PRESETS, fit_polynomial_plant
+
+
+def transitions(runs) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(obs, action, next_obs, group) of every within-episode transition with a known action, over Runs.
+
+    ``group`` numbers the episodes (across runs) so hold-outs are whole episodes.
+    """
+    S, U, S1, G = [], [], [], []
+    g0 = 0
+    for run in runs:
+        ep = run.episode if run.episode is not None else np.zeros(len(run), dtype=np.int64)
+        same = ep[1:] == ep[:-1]
+        known = np.isfinite(run.action[:-1]).all(axis=1)
+        keep = same & known
+        S.append(run.obs[:-1][keep])
+        U.append(run.action[:-1][keep])
+        S1.append(run.obs[1:][keep])
+        _, inv = np.unique(ep[:-1][keep], return_inverse=True)
+        G.append(inv + g0)
+        g0 += int(inv.max()) + 1 if inv.size else 0
+    cat = lambda xs, w: np.concatenate(xs) if xs else np.zeros((0, w))  # noqa: E731
+    n = runs[0].obs.shape[1] if runs else 0
+    m = runs[0].action.shape[1] if runs else 0
+    return cat(S, n), cat(U, m), cat(S1, n), (np.concatenate(G) if G else np.zeros(0, np.int64))
+
+
+def _pairs(items: Sequence[str]) -> list[tuple[int, int]]:
+    out = []
+    for it in items:
+        try:
+            c, s = (int(x) for x in it.split(","))
+        except ValueError:
+            raise ValueError(f"--unit-pair takes 'COS_INDEX,SIN_INDEX', got {it!r}") from None
+        out.append((c, s))
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="salsa-fit-plant", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                epilog="The forecast and its parameters: docs/danger.md.")
+    p.add_argument("model", help="the SALSA model file the plant will be used with (its dimensions and reset action)")
+    p.add_argument("recordings", nargs="+", help="nominal recordings: .mcap, rosbag2 directory or .npz")
+    p.add_argument("--out", required=True, help="plant model file to write (.npz)")
+    p.add_argument("--degree", type=int, default=3, help="monomial degree of the regression (1..4; default 3)")
+    p.add_argument("--ridge", type=float, default=1e-4, help="ridge penalty on the standardised features")
+    p.add_argument("--unit-pair", action="append", default=[], metavar="C,S",
+                   help="observation components that are cos/sin of an angle (kept on the unit circle; repeatable)")
+    p.add_argument("--holdout", type=float, default=0.2,
+                   help="share of episodes held out to measure the residual noise (default 0.2)")
+    p.add_argument("--dt", type=float, default=None, help="seconds per step (default: from the recordings)")
+    p.add_argument("--obs-topic", default="/salsa/observation")
+    p.add_argument("--action-topic", default="/salsa/executed_action",
+                   help="the executed action (default /salsa/executed_action, the sim's; on a robot the "
+                        "actuator feedback)")
+    p.add_argument("--safe-set", default=None,
+                   help="safe set to print in the parameter lines (a preset: " + ", ".join(SAFE_SET_PRESETS) +
+                        ", or constraints; docs/danger.md)")
+    return p
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    args = build_parser().parse_args(argv)
+    from salsa_ros import ModelFileError, load_model
+    from salsa_ros.tools.analyze import AnalyzeError, load_run
+    try:
+        model = load_model(args.model)
+        runs = [load_run(r, model, obs_topic=args.obs_topic, action_topic=args.action_topic, dt=args.dt)
+                for r in args.recordings]
+        dts = sorted({round(r.dt, 9) for r in runs if r.dt_known})
+        if args.dt is None and not dts:
+            raise ValueError("the recordings do not say their step (dt); pass --dt SECONDS")
+        if len(dts) > 1:
+            raise ValueError(f"the recordings have different steps {dts}; fit one plant per rate")
+        dt = float(args.dt) if args.dt is not None else dts[0]
+        S, U, S1, G = transitions(runs)
+        if not len(S):
+            raise ValueError("the recordings hold no transition with a known executed action "
+                             f"(is {args.action_topic} recorded?)")
+        if not 0.0 <= args.holdout < 1.0:
+            raise ValueError(f"--holdout must be in [0, 1), got {args.holdout}")
+        n_groups = int(G.max()) + 1
+        n_hold = int(round(args.holdout * n_groups)) if n_groups > 1 else 0
+        hold = G >= n_groups - n_hold if n_hold else None
+        info = {"model_id": model.model_id, "recordings": [str(r) for r in args.recordings],
+                "episodes": n_groups, "holdout_episodes": n_hold, "degree": args.degree, "ridge": args.ridge,
+                "command": "salsa-fit-plant " + " ".join(sys.argv[1:] if argv is None else argv)}
+        plant = fit_polynomial_plant(S, U, S1, dt, args.degree, args.ridge, _pairs(args.unit_pair), hold, info)
+        out = plant.save(args.out)
+    except (AnalyzeError, ModelFileError, ValueError, OSError) as e:
+        print(f"salsa-fit-plant: error: {e}", file=sys.stderr)
+        return 2
+    rms = ", ".join(f"{v:.3g}" for v in plant.info["residual_rms"])
+    where = f"{n_hold} held-out episodes" if n_hold else "the fitted transitions"
+    print(f"fitted {len(S)} transitions of {n_groups} episodes, degree {plant.degree}: residual rms per "
+          f"component on {where}: {rms}")
+    print(f"wrote {out}; monitor parameters:")
+    print(f"    forecast_plant: {Path(out)}")
+    print(f"    forecast_safe_set: \"{args.safe_set or '<preset or constraints, docs/danger.md>'}\"")
+    print(f"    forecast_horizon: {max(1, int(round(1.25 / dt)))}   # steps ({dt:g} s each)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,31 @@
+"""Simulators as plant models for the danger forecast: the benchmark's ceiling.
+
+A plant model for ``salsa_ros.runtime.forecast.Forecaster`` is anything with
+``step(obs, action) -> next obs`` (batched over rows), ``noise_std`` (n,), ``dt``,
+``obs_dim`` and ``action_dim``. ``PendulumSimPlant`` is the benchmark's own Pendulum
+physics (``salsa_ros.tools.ew_scenarios.pendulum_step``) with its state set from the
+observation (theta = atan2(sin, cos), theta_dot): with the nominal parameters it is the
+best a plant model fitted on nominal data can hope to be.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from salsa_ros.tools import ew_scenarios as S
+
+
+class PendulumSimPlant:
+    """Pendulum-v1's physics as a plant model (observation cos, sin, theta_dot; action the torque)."""
+
+    obs_dim, action_dim = 3, 1
+
+    def __init__(self, g: float = 10.0, m: float = 1.0, noise_std=(0.0, 0.0, 0.0)):
+        self.g, self.m = float(g), float(m)
+        self.noise_std = np.asarray(noise_std, dtype=np.float64)
+        self.dt = S.DT
+
+    def step(self, obs, action) -> np.ndarray:
+        obs = np.asarray(obs, dtype=np.float64)
+        th = np.arctan2(obs[..., 1], obs[..., 0])
+        th1, thd1 = S.pendulum_step(th, obs[..., 2], np.asarray(action, dtype=np.float64)[..., 0], g=self.g, m=self.m)
+        return S.pendulum_obs(th1, thd1)

@@ -1,0 +1,249 @@
+"""The danger forecast (salsa_ros.runtime.forecast), its detector and its place in the monitor core."""
+import math
+
+import numpy as np
+import pytest
+
+from salsa_ros import load_model
+from salsa_ros.runtime import detectors as D
+from salsa_ros.runtime import forecast as F
+from salsa_ros.runtime.kernel import Kernel
+from salsa_ros.runtime.monitor_core import StabilityMonitor
+from salsa_ros.runtime.risk import RiskConfig
+from salsa_ros.tools import ew_scenarios as S
+from salsa_ros.tools.sim_plants import PendulumSimPlant
+
+MODEL = "salsa_ros/models/pendulum_h3.npz"
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model(MODEL)
+
+
+def _obs(theta, thdot=0.0):
+    return np.array([math.cos(theta), math.sin(theta), thdot])
+
+
+def _kernel_with_prev(n=3, m=2, h=4, seed=3):
+    """A kernel whose dynamics network sees u_{t-1}, from random float64 arrays."""
+    r = np.random.default_rng(seed)
+    lay = lambda dims: [(r.normal(size=(a, b)) / math.sqrt(a), r.normal(size=b) * 0.1)  # noqa: E731
+                        for a, b in zip(dims[:-1], dims[1:])]
+    return Kernel(lay([m, 16, h]), lay([h, 16, m]), lay([n + m, 16, h * h]), h, m, n, True,
+                  np.array([-2.0, 0.0]), np.array([2.0, 3.0]), r.normal(size=n) * 0.1, 1.0 + r.uniform(size=n))
+
+
+# --- the policy --------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("which", ["shipped", "uses_prev"])
+def test_rollout_policy_is_the_kernels_action(model, which):
+    k = model.fast if which == "shipped" else _kernel_with_prev()
+    r = np.random.default_rng(0)
+    obs = r.normal(size=(40, k.n)) * 2.0
+    prev = k.low + (k.high - k.low) * r.uniform(size=(40, k.m))
+    want = k.step(obs, prev).action
+    assert np.abs(F.policy_action(k, obs, prev) - want).max() < 1e-12
+    pol = F.RolloutPolicy(k)
+    u = pol.step_unit(obs, k.to_unit(prev))
+    assert np.abs(pol.from_unit(u) - want).max() < 1e-12
+    assert (np.abs(u) <= 1.0).all()
+
+
+# --- the safe set ------------------------------------------------------------------------------------------
+def test_safe_set_constraints_and_presets():
+    ss = F.parse_safe_set("pendulum")
+    assert ss.inside(np.stack([_obs(0.99), _obs(-0.99), _obs(1.01), _obs(-1.01), _obs(3.0)])).tolist() == \
+        [True, True, False, False, False]
+    box = F.parse_safe_set("obs[0] in [-2.4, 2.4]; obs[2] in [-inf, 0.5]")
+    assert box.inside(np.array([[2.3, 9, 0.4], [2.5, 0, 0], [0, 0, 0.6], [-2.4, 0, -1e9]])).tolist() == \
+        [True, False, False, True]
+    lin = F.parse_safe_set(["linear(1, -1, 0) in [0, 1]"])
+    assert lin.inside(np.array([[1.0, 0.5, 7.0], [0.0, 0.5, 0.0]])).tolist() == [True, False]
+    assert lin.values(np.array([[1.0, 0.5, 7.0]]))[0, 0] == 0.5
+    assert F.parse_safe_set("cartpole").check_dim(4).inside(np.array([0.0, 0.0, 0.2, 0.0])) and \
+        not F.parse_safe_set("cartpole").inside(np.array([0.0, 0.0, 0.21, 0.0]))
+    assert ss.inside(np.array([np.nan, 0.0, 0.0])) == np.False_
+
+
+@pytest.mark.parametrize("text,msg", [("theta in [0, 1]", "cannot read"), ("obs[0] in [1, 0]", "low must be"),
+                                      ("", "empty safe set"), ("linear(a, b) in [0, 1]", "takes numbers")])
+def test_safe_set_refuses_bad_text_in_one_line(text, msg):
+    with pytest.raises(ValueError, match=msg) as e:
+        F.parse_safe_set(text)
+    assert "\n" not in str(e.value)
+
+
+def test_safe_set_refuses_an_index_past_the_observation():
+    with pytest.raises(ValueError, match="does not fit a 3-component"):
+        F.parse_safe_set("angle(0, 3) in [-1, 1]").check_dim(3)
+    with pytest.raises(ValueError, match="does not fit a 3-component"):
+        F.parse_safe_set("linear(1, 1) in [-1, 1]").check_dim(3)
+
+
+# --- the plant model ---------------------------------------------------------------------------------------
+def test_polynomial_plant_recovers_a_polynomial_system_and_its_noise():
+    """s' = s + [0.1 s1 u, -0.05 s0^2, 0.2 u] + noise lies in the degree-3 family: fit and noise std found."""
+    r = np.random.default_rng(1)
+    N = 6000
+    s = r.normal(size=(N, 3))
+    u = r.uniform(-2, 2, size=(N, 1))
+    clean = s + np.stack([0.1 * s[:, 1] * u[:, 0], -0.05 * s[:, 0] ** 2, 0.2 * u[:, 0]], axis=1)
+    sigma = np.array([0.01, 0.02, 0.05])
+    nxt = clean + r.normal(size=(N, 3)) * sigma
+    hold = np.arange(N) >= N - 1500
+    pl = F.fit_polynomial_plant(s, u, nxt, dt=0.1, degree=3, ridge=1e-8, holdout=hold)
+    test = r.normal(size=(200, 3)), r.uniform(-2, 2, size=(200, 1))
+    truth = test[0] + np.stack([0.1 * test[0][:, 1] * test[1][:, 0], -0.05 * test[0][:, 0] ** 2,
+                                0.2 * test[1][:, 0]], axis=1)
+    # the estimation error of 35 coefficients from 4500 rows is about sigma * sqrt(35 / 4500) = 0.09 sigma (rms)
+    rms = np.sqrt(((pl.step(test[0].copy(), test[1]) - truth) ** 2).mean(0))
+    assert (rms < 0.25 * sigma).all(), rms / sigma
+    assert np.allclose(pl.noise_std, sigma, rtol=0.1)
+
+
+def test_polynomial_plant_keeps_cos_sin_on_the_unit_circle_and_round_trips_its_file(tmp_path):
+    r = np.random.default_rng(2)
+    th = r.uniform(-3, 3, 3000)
+    thd = r.uniform(-4, 4, 3000)
+    u = r.uniform(-2, 2, (3000, 1))
+    th1, thd1 = S.pendulum_step(th, thd, u[:, 0])
+    pl = F.fit_polynomial_plant(S.pendulum_obs(th, thd), u, S.pendulum_obs(th1, thd1), dt=0.05, degree=3,
+                                unit_pairs=[(0, 1)], info={"note": "test"})
+    out = pl.step(S.pendulum_obs(th[:50], thd[:50]), u[:50])
+    assert np.allclose(out[:, 0] ** 2 + out[:, 1] ** 2, 1.0)
+    back = F.PolynomialPlant.load(pl.save(tmp_path / "p.npz"))
+    assert np.array_equal(back.step(S.pendulum_obs(th[:50], thd[:50]), u[:50]), out)
+    assert back.info["note"] == "test" and back.dt == 0.05 and back.unit_pairs.tolist() == [[0, 1]]
+
+
+def test_plant_file_errors_are_one_line(tmp_path):
+    with pytest.raises(F.PlantFileError, match="not found"):
+        F.PolynomialPlant.load(tmp_path / "missing.npz")
+    np.savez(tmp_path / "other.npz", x=np.zeros(3))
+    with pytest.raises(F.PlantFileError, match="not a salsa_ros plant model file"):
+        F.PolynomialPlant.load(tmp_path / "other.npz")
+    np.savez(tmp_path / "pickled.npz", __metadata__=np.array([{"a": 1}], dtype=object), in_mean=np.zeros(4),
+             in_scale=np.ones(4), W=np.zeros((35, 3)), noise_std=np.zeros(3), unit_pairs=np.zeros((0, 2)))
+    with pytest.raises(F.PlantFileError) as e:
+        F.PolynomialPlant.load(tmp_path / "pickled.npz")
+    assert "\n" not in str(e.value)
+
+
+# --- the forecast ------------------------------------------------------------------------------------------
+def _fall_steps(theta0, thdot0=0.0, limit=1.0, H=100):
+    """Steps until |theta| > limit with no torque, by hand from Pendulum-v1's step."""
+    th, thd = theta0, thdot0
+    for k in range(1, H + 1):
+        th, thd = S.pendulum_step(np.array(th), np.array(thd), np.array(0.0))
+        if abs(S.angle_normalize(th)) > limit:
+            return k
+    return H + 1
+
+
+def test_forecast_with_a_dead_actuator_gives_the_falls_exit_step(model):
+    fc = F.Forecaster(model.fast, PendulumSimPlant(), "pendulum", horizon=40, members=1, actuator_gain=0.0)
+    want = _fall_steps(0.3)
+    assert 5 < want < 40
+    f = fc.forecast(_obs(0.3), [0.0])
+    assert f.inside and f.exit_steps.tolist() == [want]
+    assert f.time_to_exit == pytest.approx(want * 0.05) and f.exit_probability == 1.0
+    short = F.Forecaster(model.fast, PendulumSimPlant(), "pendulum", horizon=want - 1, members=1, actuator_gain=0.0)
+    g = short.forecast(_obs(0.3), [0.0])
+    assert g.time_to_exit == math.inf and g.exit_probability == 0.0
+
+
+def test_forecast_of_the_shipped_policy_upright_stays_inside_and_outside_is_nan(model):
+    fc = F.Forecaster(model.fast, PendulumSimPlant(), "pendulum", horizon=40, members=1)
+    f = fc.forecast(np.stack([_obs(0.05), _obs(2.5)]), np.zeros((2, 1)))
+    assert f.time_to_exit[0] == math.inf and f.exit_probability[0] == 0.0 and f.inside.tolist() == [True, False]
+    assert math.isnan(f.time_to_exit[1]) and math.isnan(f.exit_probability[1]) and f.exit_steps[1].tolist() == [0]
+
+
+def test_forecast_members_batching_quantile_and_seed(model):
+    noisy = PendulumSimPlant(noise_std=(0.0, 0.0, 0.6))
+    fc = F.Forecaster(model.fast, noisy, "pendulum", horizon=30, members=12, exit_quantile=0.25, seed=5,
+                      actuator_gain=0.4)
+    obs = np.stack([_obs(a, v) for a, v in [(0.2, 0.5), (-0.4, -1.0), (0.6, 1.5), (0.0, 0.0)]])
+    prev = np.array([[0.5], [-1.0], [1.0], [0.0]])
+    many = fc.forecast(obs, prev)
+    for i in range(4):
+        one = fc.forecast(obs[i], prev[i])
+        assert np.array_equal(one.exit_steps, many.exit_steps[i])
+    steps = many.exit_steps
+    assert len(set(map(tuple, steps.tolist()))) > 1  # the noise makes members differ
+    for i in range(4):
+        srt = np.sort(steps[i])
+        k = srt[math.ceil(0.25 * 12) - 1]
+        assert many.time_to_exit[i] == (k * 0.05 if k <= 30 else math.inf)
+        assert many.exit_probability[i] == np.mean(steps[i] <= 30)
+    again = F.Forecaster(model.fast, noisy, "pendulum", horizon=30, members=12, exit_quantile=0.25, seed=5,
+                         actuator_gain=0.4).forecast(obs, prev)
+    assert np.array_equal(again.exit_steps, steps)
+    other = F.Forecaster(model.fast, noisy, "pendulum", horizon=30, members=12, exit_quantile=0.25, seed=6,
+                         actuator_gain=0.4).forecast(obs, prev)
+    assert not np.array_equal(other.exit_steps, steps)
+
+
+@pytest.mark.parametrize("kw,msg", [({"horizon": 0}, "horizon"), ({"members": 0}, "members"),
+                                    ({"exit_quantile": 0.0}, "exit_quantile"), ({"safe_set": "obs[5] in [0, 1]"},
+                                                                                "does not fit")])
+def test_forecaster_refuses_bad_settings(model, kw, msg):
+    args = {"safe_set": "pendulum", **kw}
+    with pytest.raises(ValueError, match=msg):
+        F.Forecaster(model.fast, PendulumSimPlant(), **args)
+
+
+# --- the detector ------------------------------------------------------------------------------------------
+def test_danger_detector_arms_after_consecutive_steps_inside_online_equals_batch():
+    nan = math.nan
+    p = np.array([0.9, nan, 0.9, 0.9, 0.9, 0.2, 0.8, nan, 0.7, 0.7, 0.7, 0.7])
+    det = D.DangerDetector(threshold=0.5, arm_steps=3)
+    want = [0, 0, 0, 0, 0.9, 0.2, 0.8, 0, 0, 0, 0.7, 0.7]
+    assert det.score_batch({"forecast_exit_probability": p}).tolist() == want
+    online = [det.update({"forecast_exit_probability": float(x)}) for x in p]
+    assert [s.score for s in online] == want
+    assert [s.alarm for s in online] == [w > 0.5 for w in want]
+    assert D.inside_run(np.array([[True, True, False, True]])).tolist() == [[1, 2, 0, 1]]
+
+
+# --- the monitor core ---------------------------------------------------------------------------------------
+def test_monitor_fills_the_forecast_fields_and_decimates(model):
+    fc = F.Forecaster(model.fast, PendulumSimPlant(), "pendulum", horizon=40, members=1, actuator_gain=0.0)
+    mon = StabilityMonitor(model, kreiss_every=0, forecaster=fc, forecast_every=3)
+    thetas = [0.3, 0.25, 0.2, 0.15, 2.5, 0.1, 0.05]
+    reports = []
+    for t, th in enumerate(thetas):
+        reports.append(mon.on_observation(_obs(th), 0.05 * t))
+        mon.on_action([0.0], 0.05 * t)
+    direct = [fc.forecast(_obs(th), [0.0]) for th in thetas]
+    for i, r in enumerate(reports):
+        src = direct[i - i % 3]  # computed at 0, 3, 6; held in between
+        same = r.forecast_time_to_exit == src.time_to_exit
+        assert same or (math.isnan(r.forecast_time_to_exit) and math.isnan(src.time_to_exit))
+    assert reports[0].forecast_time_to_exit == pytest.approx(_fall_steps(0.3) * 0.05)
+    assert mon.counts["forecasts"] == 3
+    vals = dict(mon.status(0.4).values)
+    assert float(vals["forecast_time_to_exit"]) == reports[-1].forecast_time_to_exit
+
+
+def test_monitor_danger_detector_raises_on_a_forecast_fall_and_needs_a_plant(model):
+    with pytest.raises(ValueError, match="needs a plant model"):
+        StabilityMonitor(model, kreiss_every=0, detector="danger")
+    fc = F.Forecaster(model.fast, PendulumSimPlant(), "pendulum", horizon=40, members=1, actuator_gain=0.0)
+    mon = StabilityMonitor(model, RiskConfig(0.5, 0.5, 1, 5), kreiss_every=0, detector="danger", forecaster=fc)
+    at_risk = []
+    for t in range(D.DANGER_ARM_STEPS + 2):
+        r = mon.on_observation(_obs(0.2), 0.05 * t)
+        mon.on_action([0.0], 0.05 * t)
+        at_risk.append(r.at_risk)
+    # the dead-actuator forecast leaves the set every step; the detector is armed after DANGER_ARM_STEPS inside
+    assert at_risk == [False] * (D.DANGER_ARM_STEPS - 1) + [True] * 3
+    healthy = StabilityMonitor(model, RiskConfig(0.5, 0.5, 1, 5), kreiss_every=0, detector="danger",
+                               forecaster=F.Forecaster(model.fast, PendulumSimPlant(), "pendulum", 40, 1))
+    prev = [0.0]
+    for t in range(30):
+        r = healthy.on_observation(_obs(0.05), 0.05 * t)
+        assert not r.at_risk and r.forecast_exit_probability == 0.0
+        healthy.on_action(r.predicted_action, 0.05 * t)
+        prev = r.predicted_action
+    assert prev is not None
