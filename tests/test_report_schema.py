@@ -26,7 +26,8 @@ def test_table_equals_the_msg_file():
 
 
 def test_recording_fields_and_demo_columns_are_derived():
-    from salsa_ros.ros import demo, recording
+    from salsa_ros.ros import demo
+    from salsa_ros.runtime import recordings as recording
     assert list(recording._REPORT_FIELDS) == [f.name for f in S.FIELDS]
     assert recording._REPORT_FIELDS["kreiss"] == ("f", S.BY_NAME["kreiss"].default)
     assert demo.REP == ("t", *S.SCALAR_COLUMNS)

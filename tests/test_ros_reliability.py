@@ -87,7 +87,7 @@ def test_sigkill_loses_at_most_about_a_second_of_recording(ros_domain, procs, ha
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_under_1khz_load_exits_0_with_bag_closed_and_worker_gone(ros_domain, procs, harness_factory,
                                                                         tmp_path, sig):
-    from salsa_ros.ros.recording import _has_footer, read_run
+    from salsa_ros.runtime.recordings import _has_footer, read_run
     h = harness_factory(ros_domain)
     bag = tmp_path / "run.mcap"
     mon, obs, act = _start(procs, ros_domain, h, f"record_path:={bag}", "kreiss_every:=20")

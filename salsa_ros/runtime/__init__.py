@@ -4,7 +4,9 @@
 * ``kernel``: the per-step kernel (A_t, eigenvalues, radii, predicted action, Jacobian, manifold gap);
 * ``stability``: the stability maths (local, Kreiss, Floquet, model sweeps), batched over leading dimensions;
 * ``risk``, ``detectors``: the risk flag and the early-warning detectors;
-* ``monitor_core``: the monitor (``StabilityMonitor``, ``MonitorPipeline``, the Kreiss worker).
+* ``monitor_core``: the monitor (``StabilityMonitor``, ``MonitorPipeline``, the Kreiss worker);
+* ``recordings``: recording runs to MCAP / rosbag2 and reading them back (plain Python; the nodes record,
+  the tools read; ``salsa_ros.ros.recording`` re-exports it).
 
 Nothing here imports ``salsa_ros.tools`` or ``salsa_ros.ros`` (tests/test_layout.py checks it).
 """

@@ -158,7 +158,7 @@ def load_run(run, model, obs_topic: str = "/salsa/observation", action_topic: Op
         The model the run is validated against (``obs_dim``, ``action_dim``); its reset action is
         a_{t-1} at episode starts.
     obs_topic, action_topic, obs_field, action_field, obs_index, action_index
-        Where the vectors are in a bag (see ``salsa_ros.ros.recording.read_run``).
+        Where the vectors are in a bag (see ``salsa_ros.runtime.recordings.read_run``).
         ``obs_index``/``action_index`` also select components of npz arrays.
     episode : int, optional
         Keep only this episode (when the run records episodes).
@@ -176,7 +176,7 @@ def load_run(run, model, obs_topic: str = "/salsa/observation", action_topic: Op
         present), vectors of the wrong size for the model, an empty run, NaN/Inf.
 
     """
-    from salsa_ros.ros.recording import RecordingError, RunData, parse_index, read_run
+    from salsa_ros.runtime.recordings import RecordingError, RunData, parse_index, read_run
 
     mid = model.model_id or "?"
     stamps = rho = ep = None
