@@ -7,7 +7,7 @@ Usage::
         docs/figures/bipedal_learning_curves.png
 
 RUN is a salsa-train run directory or a ``salsa-eval baseline`` checkpoint folder; resumed
-segments are joined (``salsa_ros.tools.train.read_progress``).
+segments are joined (``salsa_ros.tools.checkpoints.read_progress``).
 """
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ def main(argv=None) -> int:
         print(__doc__)
         return 2
     runs, out = [Path(a) for a in argv[:-1]], Path(argv[-1])
-    from salsa_ros.tools.train import read_progress
+    from salsa_ros.tools.checkpoints import read_progress
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -71,3 +71,66 @@ def test_every_entry_point_resolves():
                                          "salsa-convert-model"}
     for name, mod, fn in points:
         assert callable(getattr(importlib.import_module(mod), fn)), name
+
+
+def _module_graph():
+    """Every salsa_ros module and the salsa_ros modules it imports, function-level imports included."""
+    mods = {".".join(p.relative_to(REPO).with_suffix("").parts).removesuffix(".__init__"): p
+            for p in sorted((REPO / "salsa_ros").rglob("*.py"))}
+    graph = {}
+    for name, path in mods.items():
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                cands = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                cands = [node.module or ""] + [f"{node.module}.{a.name}" for a in node.names]
+            else:
+                continue
+            # the top-level package only re-exports public names (model_file reads its __version__)
+            deps |= {c for c in cands if c in mods and c not in (name, "salsa_ros")}
+        graph[name] = deps
+    return graph
+
+
+def _cycles(graph):
+    """The strongly connected components of more than one module (Tarjan)."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_cycle_finder_finds_a_circle():
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    assert _cycles({"a": {"b"}, "b": set()}) == []
+
+
+def test_no_import_circles_between_modules():
+    """tools/evaluate.py and tools/train.py imported each other (inside functions); none may."""
+    graph = _module_graph()
+    assert "salsa_ros.tools.checkpoints" in graph["salsa_ros.tools.evaluate"]
+    assert _cycles(graph) == []

@@ -449,7 +449,7 @@ def train_baseline(env_id: str, algo: str, steps: int, seed: int, out, hyperpara
     elif noise_type is not None:
         raise ValueError(f"noise_type {noise_type!r} not supported")
     torch.manual_seed(seed)
-    from salsa_ros.tools.train import latest_checkpoint, log_progress_to, replay_buffer_of
+    from salsa_ros.tools.checkpoints import latest_checkpoint, log_progress_to, replay_buffer_of
     cls = getattr(sb3, algo.upper())
     ck_dir = baseline_checkpoint_dir(out)
     ck = latest_checkpoint(ck_dir) if resume else None
