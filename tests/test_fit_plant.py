@@ -41,7 +41,9 @@ def test_fit_plant_from_a_recording_predicts_held_out_steps(tmp_path, recording,
     floor = np.sqrt(2 * (5 * S.SENSOR_NOISE) ** 2 + (3 * S.TORQUE_NOISE * 0.05) ** 2)
     still = np.sqrt(((o - nxt) ** 2).mean(0))
     assert floor <= err[2] < 1.1 * floor and err[2] < 0.5 * still[2]
-    assert np.allclose(err, plant.noise_std, rtol=0.05)  # the member noise is the held-out residual
+    assert np.allclose(err, plant.info["residual_rms"], rtol=1e-6)  # measured on the held-out episodes
+    # the member noise: the process noise, the sensor noise taken out (mostly on theta_dot, where it dominates)
+    assert (plant.noise_std <= err).all() and plant.noise_std[2] < 0.8 * err[2]
 
 
 def test_fit_plant_errors_are_one_line(tmp_path, recording, capsys):

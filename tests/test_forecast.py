@@ -247,3 +247,21 @@ def test_monitor_danger_detector_raises_on_a_forecast_fall_and_needs_a_plant(mod
         healthy.on_action(r.predicted_action, 0.05 * t)
         prev = r.predicted_action
     assert prev is not None
+
+
+def test_process_noise_estimate_takes_the_sensor_noise_out():
+    """x' = x + 0.1 u + w (sd 0.02) seen as y = x + v (sd 0.05): the residual sd is about sqrt(0.02^2 + 2 0.05^2)
+    = 0.073, the process noise alone 0.02 (errors in variables)."""
+    r = np.random.default_rng(4)
+    T = 20000
+    u = r.uniform(-2, 2, size=(T, 1))
+    x = np.cumsum(np.concatenate([[0.0], 0.1 * u[:-1, 0] + r.normal(0, 0.02, T - 1)]))
+    y = (x + r.normal(0, 0.05, T))[:, None]
+    follows = np.ones(T - 1, bool)
+    follows[-1] = False
+    pl = F.fit_polynomial_plant(y[:-1], u[:-1], y[1:], dt=1.0, degree=1, follows=follows)
+    assert pl.info["residual_rms"][0] == pytest.approx(math.sqrt(0.02 ** 2 + 2 * 0.05 ** 2), rel=0.05)
+    assert pl.noise_std[0] == pytest.approx(0.02, rel=0.15)
+    assert pl.info["sensor_noise_std_estimate"][0] == pytest.approx(0.05, rel=0.1)
+    plain = F.fit_polynomial_plant(y[:-1], u[:-1], y[1:], dt=1.0, degree=1)
+    assert plain.noise_std[0] == pytest.approx(0.073, rel=0.05) and plain.info["noise"] == "residual"

@@ -381,13 +381,21 @@ class PolynomialPlant:
 
 
 def fit_polynomial_plant(obs, action, next_obs, dt: float, degree: int = 3, ridge: float = 1e-4,
-                         unit_pairs=(), holdout=None, info: Optional[dict] = None) -> PolynomialPlant:
+                         unit_pairs=(), holdout=None, info: Optional[dict] = None, follows=None) -> PolynomialPlant:
     """Fit s' - s = W^T phi((s, a)) by ridge regression on transitions (rows of obs, action, next_obs).
 
     ``ridge`` multiplies the identity added to the normal equations of the standardised
     features (the constant is not penalised). ``holdout`` (bool mask of rows, optional):
-    the noise std is measured on those rows (fitted on the others), else on the fit's own
-    residuals. The residual std per component becomes ``noise_std``.
+    the noise is measured on those rows (fitted on the others), else on the fit's own
+    residuals.
+
+    ``noise_std`` (the forecast's member noise) is the residual std, unless ``follows``
+    (bool per row: row i + 1 is the transition right after row i, same episode) is given:
+    then it is the process noise alone. Errors in variables: sensor noise v enters each
+    residual twice, e_t = w_t + v_{t+1} - v_t (to first order), so consecutive residuals
+    covary by -var(v) and var(w) = var(e) + 2 cov(e_t, e_{t+1}). The residual std counts
+    the sensor noise as if it drove the plant, which over a horizon of H steps spreads the
+    members sqrt(H) times the sensor noise apart for nothing. Both go to ``info``.
     """
     S = np.asarray(obs, dtype=np.float64)
     U = np.asarray(action, dtype=np.float64)
@@ -417,10 +425,25 @@ def fit_polynomial_plant(obs, action, next_obs, dt: float, degree: int = 3, ridg
     W = np.linalg.solve(P.T @ P + reg, P.T @ Y[fit_rows])
     rows = hold if hold.any() else fit_rows
     plant = PolynomialPlant(degree, mean, scale, W, np.zeros(n), n, m, dt, unit_pairs, info)
-    resid = S1[rows] - plant.step(S[rows].copy(), U[rows])
+    resid_all = S1 - plant.step(S.copy(), U)
+    resid = resid_all[rows]
     plant.noise_std = resid.std(0)
     plant.info.setdefault("transitions", int(len(S)))
     plant.info.setdefault("residual_rms", [float(v) for v in np.sqrt((resid ** 2).mean(0))])
+    if follows is not None:
+        nxt = np.asarray(follows, bool)[:-1] & rows[:-1] & rows[1:]
+        if nxt.sum() < 2 * F:
+            raise ValueError(f"{int(nxt.sum())} consecutive transition pairs are too few to separate process and "
+                             f"sensor noise")
+        e0 = resid_all[:-1][nxt] - resid.mean(0)
+        e1 = resid_all[1:][nxt] - resid.mean(0)
+        var_w = (e0 * e0).mean(0) + 2.0 * (e0 * e1).mean(0)
+        plant.noise_std = np.sqrt(np.maximum(var_w, 0.0))
+        plant.info["noise"] = "process (errors in variables: var(e) + 2 cov(e_t, e_t+1))"
+        plant.info["sensor_noise_std_estimate"] = [float(v) for v in np.sqrt(np.maximum(-(e0 * e1).mean(0), 0.0))]
+    else:
+        plant.info["noise"] = "residual"
+    plant.info["noise_std"] = [float(v) for v in plant.noise_std]
     return plant
 
 

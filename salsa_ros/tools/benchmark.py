@@ -10,7 +10,9 @@ import sys
 from typing import Sequence
 
 SUBCOMMANDS = {"early-warning": ("salsa_ros.tools.ew_benchmark",
-                                 "failure scenarios x detectors: recall, lead time, AUROC")}
+                                 "failure scenarios x detectors: recall, lead time, AUROC"),
+               "harm": ("salsa_ros.tools.harm_benchmark",
+                        "harmful and harmless changes x detectors: recall, lead, harmless alarms, FA per hour")}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

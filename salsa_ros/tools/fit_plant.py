@@ -7,8 +7,9 @@ MCAP recordings, rosbag2 bags, or npz arrays with obs/action/episode), takes eve
 transition (s_t, a_t) -> s_{t+1} within an episode where the executed a_t is known,
 and fits s_{t+1} - s_t by ridge regression on the monomials of the standardised
 (s_t, a_t) up to ``--degree`` (``salsa_ros.runtime.forecast.PolynomialPlant``). The
-residual standard deviation, measured on held-out episodes (the last ``--holdout``
-share of them), becomes the forecast's member noise. The file is arrays only
+one-step residual, measured on held-out episodes (the last ``--holdout`` share of
+them), gives the forecast's member noise: by default the process noise alone, the
+sensor noise taken out (``fit_polynomial_plant``'s errors-in-variables estimate). The file is arrays only
 (read with allow_pickle=False).
 
 The action must be the executed one (the actuator's feedback): a plant fitted on
@@ -28,12 +29,13 @@ import numpy as np
 from salsa_ros.runtime.forecast import SAFE_SET_PRESETS, fit_polynomial_plant
 
 
-def transitions(runs) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(obs, action, next_obs, group) of every within-episode transition with a known action, over Runs.
+def transitions(runs) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(obs, action, next_obs, group, follows) of every within-episode transition with a known action, over Runs.
 
-    ``group`` numbers the episodes (across runs) so hold-outs are whole episodes.
+    ``group`` numbers the episodes (across runs) so hold-outs are whole episodes; ``follows[i]``: row i + 1 is
+    the transition right after row i (for the process-noise estimate).
     """
-    S, U, S1, G = [], [], [], []
+    S, U, S1, G, NX = [], [], [], [], []
     g0 = 0
     for run in runs:
         ep = run.episode if run.episode is not None else np.zeros(len(run), dtype=np.int64)
@@ -45,11 +47,14 @@ def transitions(runs) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         S1.append(run.obs[1:][keep])
         _, inv = np.unique(ep[:-1][keep], return_inverse=True)
         G.append(inv + g0)
+        idx = np.flatnonzero(keep)
+        NX.append(np.append(idx[1:] == idx[:-1] + 1, False) & np.append(inv[1:] == inv[:-1], False))
         g0 += int(inv.max()) + 1 if inv.size else 0
     cat = lambda xs, w: np.concatenate(xs) if xs else np.zeros((0, w))  # noqa: E731
     n = runs[0].obs.shape[1] if runs else 0
     m = runs[0].action.shape[1] if runs else 0
-    return cat(S, n), cat(U, m), cat(S1, n), (np.concatenate(G) if G else np.zeros(0, np.int64))
+    return (cat(S, n), cat(U, m), cat(S1, n), (np.concatenate(G) if G else np.zeros(0, np.int64)),
+            (np.concatenate(NX) if NX else np.zeros(0, bool)))
 
 
 def _pairs(items: Sequence[str]) -> list[tuple[int, int]]:
@@ -76,6 +81,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="observation components that are cos/sin of an angle (kept on the unit circle; repeatable)")
     p.add_argument("--holdout", type=float, default=0.2,
                    help="share of episodes held out to measure the residual noise (default 0.2)")
+    p.add_argument("--noise", choices=("process", "residual"), default="process",
+                   help="member noise: the process noise with the sensor noise taken out (errors in variables; "
+                        "default) or the whole one-step residual")
     p.add_argument("--dt", type=float, default=None, help="seconds per step (default: from the recordings)")
     p.add_argument("--obs-topic", default="/salsa/observation")
     p.add_argument("--action-topic", default="/salsa/executed_action",
@@ -101,7 +109,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         if len(dts) > 1:
             raise ValueError(f"the recordings have different steps {dts}; fit one plant per rate")
         dt = float(args.dt) if args.dt is not None else dts[0]
-        S, U, S1, G = transitions(runs)
+        S, U, S1, G, follows = transitions(runs)
         if not len(S):
             raise ValueError("the recordings hold no transition with a known executed action "
                              f"(is {args.action_topic} recorded?)")
@@ -113,7 +121,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         info = {"model_id": model.model_id, "recordings": [str(r) for r in args.recordings],
                 "episodes": n_groups, "holdout_episodes": n_hold, "degree": args.degree, "ridge": args.ridge,
                 "command": "salsa-fit-plant " + " ".join(sys.argv[1:] if argv is None else argv)}
-        plant = fit_polynomial_plant(S, U, S1, dt, args.degree, args.ridge, _pairs(args.unit_pair), hold, info)
+        plant = fit_polynomial_plant(S, U, S1, dt, args.degree, args.ridge, _pairs(args.unit_pair), hold, info,
+                                     follows=None if args.noise == "residual" else follows)
         out = plant.save(args.out)
     except (AnalyzeError, ModelFileError, ValueError, OSError) as e:
         print(f"salsa-fit-plant: error: {e}", file=sys.stderr)
@@ -121,7 +130,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     rms = ", ".join(f"{v:.3g}" for v in plant.info["residual_rms"])
     where = f"{n_hold} held-out episodes" if n_hold else "the fitted transitions"
     print(f"fitted {len(S)} transitions of {n_groups} episodes, degree {plant.degree}: residual rms per "
-          f"component on {where}: {rms}")
+          f"component on {where}: {rms}; member noise ({plant.info['noise'].split(' ')[0]}) "
+          + ", ".join(f"{v:.3g}" for v in plant.noise_std))
     print(f"wrote {out}; monitor parameters:")
     print(f"    forecast_plant: {Path(out)}")
     print(f"    forecast_safe_set: \"{args.safe_set or '<preset or constraints, docs/danger.md>'}\"")

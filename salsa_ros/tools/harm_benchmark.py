@@ -1,0 +1,348 @@
+"""``salsa-benchmark harm``: alarms for danger, not change (issue 27 item 1).
+
+Protocol (the families are fixed in ``salsa_ros.tools.harm_scenarios``; docs/danger.md has the text):
+
+1. Seeds: nominal calibration episodes ``SEED_CAL + [0, n_cal)``; test episodes of family i
+   ``SEED_TEST + 10000 i + [0, n)`` (``n_nominal_test`` for the nominal family, ``n_test`` for
+   the others): disjoint from each other and from the early-warning benchmark's.
+2. Calibration is label-free, on nominal calibration episodes only, all of their steps
+   (swing-up included): the plant model of the danger forecast is fitted on their transitions
+   (``fit_polynomial_plant``, process noise by errors in variables), the state novelty's mean and
+   covariance on their state features, and every detector's threshold at two rates: 1 false
+   alarm per hour of operation and 5% of episodes. The shipped ``salsa`` detector keeps its
+   fitted weights (config/early_warning.yaml); it is also scored at its shipped threshold, and
+   the danger detector at its fixed level (exit probability > 0.5, ``DANGER_THRESHOLD``).
+3. Test: an alarm at step t is score_t > threshold; alarm onsets are counted as the monitor's
+   flag raises (a new onset only after ``CLEAR_STEPS`` steps without alarm, the flag's
+   clear_steps). Nominal: onsets per hour of all nominal operation (exact Poisson 95% interval)
+   and the share of episodes with any alarm. Every family: the episodes that fell (|theta| > 1
+   after onset) are events: recall = an alarm in [onset, t_fail), lead = t_fail minus the first
+   such alarm; the episodes that did not fall: the share with an alarm in [onset, end).
+4. Attribution: each detector belongs to one channel (``CHANNEL``); the combination
+   ``danger | residual`` reports which of the two raised first on each detected fall.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+from salsa_ros.runtime import detectors as D
+from salsa_ros.runtime import forecast as F
+from salsa_ros.tools import ew_scenarios as S
+from salsa_ros.tools import harm_scenarios as HS
+
+SEED_CAL = 7_000_000
+SEED_TEST = 7_100_000
+CLEAR_STEPS = 5
+"""The monitor's clear_steps in config/pendulum.yaml: alarms closer than this are one flag raise."""
+DEFAULT_MODEL = "salsa_ros/models/pendulum_h3.npz"
+CHANNEL = {"salsa": "combined (stability + mismatch + predicted change), supervised",
+           "salsa@shipped": "combined (stability + mismatch + predicted change), supervised",
+           "rho_persistence": "stability", "residual": "mismatch (executed vs predicted action)",
+           "state_novelty": "state (label-free)", "danger": "danger forecast (learned plant)",
+           "danger@0.5": "danger forecast (learned plant)", "danger_sim": "danger forecast (simulator plant: ceiling)",
+           "danger_sim@0.5": "danger forecast (simulator plant: ceiling)",
+           "danger|residual": "danger forecast or mismatch"}
+
+
+@dataclass
+class HarmConfig:
+    """Settings of one harm-aware benchmark run (logged with the results)."""
+
+    model: str = DEFAULT_MODEL
+    """SALSA Pendulum model file."""
+    n_cal: int = 200
+    """Nominal calibration episodes (400 steps, 20 s each)."""
+    n_nominal_test: int = 200
+    """Nominal test episodes."""
+    n_test: int = 100
+    """Test episodes per disturbance family."""
+    n_ceiling: int = 50
+    """Test episodes per family (and 2x for nominal) also scored with the simulator as the plant (the ceiling)."""
+    horizon: int = 25
+    """Forecast horizon H, steps (1.25 s)."""
+    members: int = 8
+    """Forecast members (member 0 noise-free)."""
+    degree: int = 3
+    """Degree of the fitted plant's monomials."""
+    rate_per_hour: float = 1.0
+    rate_per_episode: float = 0.05
+    out: str = "bench/results"
+    """Directory for harm_benchmark.{md,json}."""
+
+
+# --- alarm bookkeeping ----------------------------------------------------------------------------------
+def onsets(alarm: np.ndarray, clear_steps: int = CLEAR_STEPS) -> np.ndarray:
+    """Flag raises: alarm at t with no alarm in the ``clear_steps`` steps before (N, T) -> (N, T) bool."""
+    a = np.asarray(alarm, dtype=bool)
+    recent = np.zeros_like(a)
+    for j in range(1, clear_steps + 1):
+        recent[..., j:] |= a[..., :-j]
+    return a & ~recent
+
+
+def poisson_interval(k: int, exposure: float) -> tuple[float, float]:
+    """Exact (Garwood) 95% interval of a Poisson rate: k events over ``exposure``."""
+    from scipy.stats import chi2
+    lo = 0.0 if k == 0 else chi2.ppf(0.025, 2 * k) / 2.0
+    hi = chi2.ppf(0.975, 2 * k + 2) / 2.0
+    return lo / exposure, hi / exposure
+
+
+def threshold_per_hour(scores: np.ndarray, rate: float, dt: float) -> float:
+    """The smallest threshold whose flag raises on the nominal scores (N, T) are at most ``rate`` per hour."""
+    hours = scores.size * dt / 3600.0
+    allowed = math.floor(rate * hours + 1e-9)
+    vals = np.unique(scores[np.isfinite(scores)])[::-1]
+    best = math.inf
+    # the count of raises is not monotone in the threshold: scan down the distinct values, stop well past it
+    for v in vals[:5000]:
+        n = int(onsets(scores > v).sum())
+        if n <= allowed:
+            best = float(v)
+        elif n > 3 * allowed + 20:
+            break
+    return best
+
+
+def threshold_per_episode(scores: np.ndarray, share: float) -> float:
+    """The smallest episode maximum such that at most floor(share * N) nominal episodes alarm anywhere."""
+    mx = np.sort(np.max(scores, axis=1))
+    allowed = math.floor(share * len(mx) + 1e-9)
+    return float(mx[len(mx) - allowed - 1]) if allowed < len(mx) else -math.inf
+
+
+# --- scores -----------------------------------------------------------------------------------------------
+def forecast_scores(fc: F.Forecaster, ep: S.Episodes, from_step: np.ndarray, chunk: int = 512,
+                    label: str = "") -> np.ndarray:
+    """forecast_exit_probability (N, T) for steps t >= from_step[i].
+
+    Before from_step nothing is scored, but the danger detector's arming counts steps inside the safe
+    set: there the probability reads 0 where s_t is inside and NaN where it is outside.
+    """
+    from tqdm import tqdm
+    N, T = ep.obs.shape[:2]
+    need = np.arange(T)[None, :] >= np.asarray(from_step)[:, None]
+    out = np.where(fc.safe_set.inside(ep.obs), 0.0, np.nan)
+    idx = np.flatnonzero(need.ravel())
+    o = ep.obs.reshape(N * T, 3)
+    p = ep.prev_action.reshape(N * T, 1)
+    flat = out.reshape(-1)
+    for i in tqdm(range(0, idx.size, chunk), desc=f"forecast {label}", leave=False, mininterval=5.0):
+        j = idx[i:i + chunk]
+        flat[j] = fc.forecast(o[j], p[j]).exit_probability
+    return out
+
+
+def detector_scores(dets: dict, f: dict) -> dict:
+    return {name: np.asarray(d.score_batch(f), dtype=np.float64) for name, d in dets.items()}
+
+
+# --- the run ----------------------------------------------------------------------------------------------
+def run(cfg: HarmConfig) -> dict:
+    from salsa_ros import load_model
+    from salsa_ros.tools.sim_plants import PendulumSimPlant
+    t_start = time.time()
+    model = load_model(cfg.model)
+    fams = list(HS.FAMILIES)
+    fx = D.FeatureExtractor(model, env="pendulum", kreiss_every=0)
+    shipped = D.load_calibration(model_id=model.model_id)
+    salsa = D.detector_from_params("salsa", shipped["salsa"])
+    # 1. calibration: nominal episodes only, all steps
+    cal = HS.simulate_family("nominal", model, SEED_CAL + np.arange(cfg.n_cal))
+    N, T = cal.obs.shape[:2]
+    S0, U0, S1 = cal.obs[:, :-1].reshape(-1, 3), cal.action[:, :-1].reshape(-1, 1), cal.obs[:, 1:].reshape(-1, 3)
+    follows = np.ones((N, T - 1), bool)
+    follows[:, -1] = False
+    hold = np.zeros((N, T - 1), bool)
+    hold[int(0.8 * N):] = True
+    plant = F.fit_polynomial_plant(S0, U0, S1, S.DT, cfg.degree, unit_pairs=[(0, 1)], holdout=hold.ravel(),
+                                   follows=follows.ravel(), info={"fitted_on": f"{N} nominal calibration episodes"})
+    fc = F.Forecaster(model.fast, plant, "pendulum", cfg.horizon, cfg.members)
+    fc_sim = F.Forecaster(model.fast, PendulumSimPlant(noise_std=plant.noise_std), "pendulum", cfg.horizon,
+                          cfg.members)
+    f_cal = fx.batch(cal.obs, cal.prev_action)
+    novelty = D.NoveltyDetector(D.STATE_FEATURES, "state_novelty").fit_nominal(f_cal, np.ones((N, T), bool))
+    dets = {"salsa": salsa, "rho_persistence": D.PersistenceDetector("rho", 3, name="rho_persistence"),
+            "residual": D.FeatureThreshold("residual"), "state_novelty": novelty}
+    danger = D.DangerDetector()
+    cal_scores = detector_scores(dets, f_cal)
+    f_cal["forecast_exit_probability"] = forecast_scores(fc, cal, np.zeros(N, int), label="calibration")
+    cal_scores["danger"] = danger.score_batch(f_cal)
+    thresholds = {}
+    for name, s in cal_scores.items():
+        thresholds[name] = {"per_hour": threshold_per_hour(s, cfg.rate_per_hour, S.DT),
+                            "per_episode": threshold_per_episode(s, cfg.rate_per_episode)}
+    fixed = {"salsa@shipped": ("salsa", float(shipped["salsa"]["threshold"])),
+             "danger@0.5": ("danger", D.DANGER_THRESHOLD), "danger_sim@0.5": ("danger_sim", D.DANGER_THRESHOLD)}
+    # 2. test
+    results = {}
+    for fi, fam in enumerate(fams):
+        n = cfg.n_nominal_test if fam == "nominal" else cfg.n_test
+        ep = HS.simulate_family(fam, model, SEED_TEST + 10000 * fi + np.arange(n))
+        f = fx.batch(ep.obs, ep.prev_action)
+        sc = detector_scores(dets, f)
+        start = np.zeros(n, int) if fam == "nominal" else np.where(ep.t_onset >= 0, ep.t_onset, S.N_STEPS)
+        f["forecast_exit_probability"] = forecast_scores(fc, ep, start, label=fam)
+        sc["danger"] = danger.score_batch(f)
+        nc = min(n, 2 * cfg.n_ceiling if fam == "nominal" else cfg.n_ceiling)
+        sub = S.Episodes(*[x[:nc] if isinstance(x, np.ndarray) and x.shape[:1] == (n,) else x for x in ep])
+        fs = {"forecast_exit_probability": forecast_scores(fc_sim, sub, start[:nc], label=fam + " (sim plant)")}
+        sc["danger_sim"] = np.full((n, S.N_STEPS), np.nan)
+        sc["danger_sim"][:nc] = danger.score_batch(fs)
+        results[fam] = score_family(fam, ep, sc, thresholds, fixed, nc)
+        print(f"{fam}: done ({time.time() - t_start:.0f} s)", file=sys.stderr)
+    return {"config": asdict(cfg), "thresholds": thresholds, "fixed_thresholds": {k: v[1] for k, v in fixed.items()},
+            "plant": {"noise_std": plant.noise_std.tolist(), **plant.info}, "results": results,
+            "wall_s": time.time() - t_start, "families": {k: asdict(v) for k, v in HS.FAMILIES.items()}}
+
+
+def _alarm_sets(sc: dict, thresholds: dict, fixed: dict) -> dict:
+    """{label: (N, T) alarms} for every detector at each rate, the fixed levels and danger | residual."""
+    out = {}
+    for name, s in sc.items():
+        if name in thresholds:
+            for rate in ("per_hour", "per_episode"):
+                out[(name, rate)] = np.nan_to_num(s, nan=-np.inf) > thresholds[name][rate]
+    for label, (name, thr) in fixed.items():
+        out[(label, "fixed")] = np.nan_to_num(sc[name], nan=-np.inf) > thr
+    for rate in ("per_hour", "per_episode"):
+        out[("danger|residual", rate)] = out[("danger", rate)] | out[("residual", rate)]
+    out[("danger@0.5|residual", "fixed")] = out[("danger@0.5", "fixed")] | out[("residual", "per_hour")]
+    return out
+
+
+def score_family(fam: str, ep: S.Episodes, sc: dict, thresholds: dict, fixed: dict, n_ceiling: int) -> dict:
+    n, T = ep.obs.shape[:2]
+    steps = np.arange(T)[None, :]
+    res = {"n": int(n), "valid": int(ep.valid.sum()), "fell": int(ep.failed.sum()), "detectors": {}}
+    sets = _alarm_sets(sc, thresholds, fixed)
+    for (label, rate), alarm in sets.items():
+        rows = slice(0, n_ceiling) if label.startswith("danger_sim") else slice(0, n)
+        a, e = alarm[rows], S.Episodes(*[x[rows] if isinstance(x, np.ndarray) and x.shape[:1] == (n,) else x
+                                         for x in ep])
+        key = f"{label}/{rate}"
+        if fam == "nominal":
+            k = int(onsets(a).sum())
+            hours = a.size * S.DT / 3600.0
+            lo, hi = poisson_interval(k, hours)
+            armed = (e.t_arm >= 0)[:, None] & (steps >= np.where(e.t_arm >= 0, e.t_arm, T)[:, None])
+            res["detectors"][key] = {"onsets": k, "hours": hours, "per_hour": k / hours, "per_hour_ci": [lo, hi],
+                                     "episodes_alarmed": float(a.any(axis=1).mean()),
+                                     "onsets_before_armed": int((onsets(a) & ~armed).sum())}
+            continue
+        onset = np.where(e.t_onset >= 0, e.t_onset, T)[:, None]
+        fell = e.failed
+        end = np.where(fell, e.t_fail, T)[:, None]
+        win = a & (steps >= onset) & (steps < end)
+        hit = win.any(axis=1)
+        first = np.where(hit, np.argmax(win, axis=1), -1)
+        leads = (e.t_fail - first)[fell & hit] * S.DT
+        ok = e.valid & ~fell
+        d = {"falls": int(fell.sum()), "recall": float(hit[fell].mean()) if fell.any() else math.nan,
+             "lead_median_s": float(np.median(leads)) if leads.size else math.nan,
+             "lead_iqr_s": [float(np.percentile(leads, 25)), float(np.percentile(leads, 75))] if leads.size else [],
+             "no_fall": int(ok.sum()), "no_fall_alarmed": float(hit[ok].mean()) if ok.any() else math.nan}
+        if label.startswith("danger|residual") or label.startswith("danger@0.5|residual"):
+            dn = "danger" if rate != "fixed" else "danger@0.5"
+            da = sets[(dn, rate)][rows]
+            ra = sets[("residual", "per_hour" if rate == "fixed" else rate)][rows]
+            fd = np.where((da & (steps >= onset) & (steps < end)).any(1), np.argmax(da & (steps >= onset), 1), T)
+            fr = np.where((ra & (steps >= onset) & (steps < end)).any(1), np.argmax(ra & (steps >= onset), 1), T)
+            det = fell & hit
+            d["first_channel"] = {"danger": int((det & (fd < fr)).sum()), "residual": int((det & (fr < fd)).sum()),
+                                  "same_step": int((det & (fr == fd)).sum())}
+        res["detectors"][key] = d
+    return res
+
+
+# --- report -----------------------------------------------------------------------------------------------
+ROWS = [("salsa@shipped", "fixed"), ("salsa", "per_hour"), ("salsa", "per_episode"), ("rho_persistence", "per_hour"),
+        ("rho_persistence", "per_episode"), ("residual", "per_hour"), ("state_novelty", "per_hour"),
+        ("state_novelty", "per_episode"), ("danger@0.5", "fixed"), ("danger", "per_hour"), ("danger", "per_episode"),
+        ("danger|residual", "per_hour"), ("danger@0.5|residual", "fixed"), ("danger_sim@0.5", "fixed"),
+        ("danger_sim", "per_hour")]
+
+
+def _f(x, p=2):
+    return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{p}f}"
+
+
+def markdown(out: dict, command: str) -> str:
+    r = out["results"]
+    harmful = [f for f in HS.HARMFUL]
+    harmless = [f for f in HS.HARMLESS]
+    lines = ["# Harm-aware benchmark (Pendulum)", "", "    " + command, "",
+             f"Model {out['config']['model']}; {out['config']['n_cal']} nominal calibration episodes, "
+             f"{out['config']['n_nominal_test']} nominal test episodes ({r['nominal']['detectors']['salsa/per_hour']['hours']:.2f} h), "
+             f"{out['config']['n_test']} test episodes per family; simulator-plant ceiling on the first "
+             f"{out['config']['n_ceiling']} of each (2x nominal). Wall time {out['wall_s'] / 60:.1f} min.", "",
+             "Falls per family (test): " + ", ".join(f"{f} {r[f]['fell']}/{r[f]['valid']}" for f in harmful + harmless),
+             "", "Recall / median lead (s) before falls; share of no-fall episodes alarmed after the change; nominal "
+             "false alarms per hour of all operation (95% CI) and share of nominal episodes alarmed.", "",
+             "| detector | threshold | channel | " + " | ".join(harmful) + " | " + " | ".join(harmless) +
+             " | nominal FA/h | nominal episodes |",
+             "|---" * (4 + len(harmful) + len(harmless)) + "|---|"]
+    for label, rate in ROWS:
+        key = f"{label}/{rate}"
+        if key not in r["nominal"]["detectors"]:
+            continue
+        cells = []
+        for f in harmful:
+            d = r[f]["detectors"][key]
+            cells.append(f"{_f(d['recall'])} / {_f(d['lead_median_s'])}")
+        for f in harmless:
+            d = r[f]["detectors"][key]
+            cells.append(f"{_f(d['no_fall_alarmed'])}" + (f" (falls {d['falls']}: {_f(d['recall'])})"
+                                                           if d["falls"] else ""))
+        nm = r["nominal"]["detectors"][key]
+        thr = out["fixed_thresholds"].get(label, out["thresholds"].get(label.split("|")[0], {}).get(rate))
+        lines.append(f"| {label} | {rate}: {_f(thr, 4) if isinstance(thr, float) else thr} | "
+                     f"{CHANNEL.get(label, '')} | " + " | ".join(cells) +
+                     f" | {nm['per_hour']:.2f} [{nm['per_hour_ci'][0]:.2f}, {nm['per_hour_ci'][1]:.2f}] | "
+                     f"{nm['episodes_alarmed']:.3f} |")
+    lines += ["", "First channel on the falls `danger|residual` detected (danger / residual / same step):", ""]
+    for key in ("danger|residual/per_hour", "danger@0.5|residual/fixed"):
+        lines.append(f"- {key}: " + "; ".join(
+            f"{f} {r[f]['detectors'][key]['first_channel']['danger']}/{r[f]['detectors'][key]['first_channel']['residual']}"
+            f"/{r[f]['detectors'][key]['first_channel']['same_step']}" for f in harmful + harmless
+            if "first_channel" in r[f]["detectors"][key]))
+    lines += ["", f"Plant model: degree {out['config']['degree']} ridge regression on the calibration episodes' "
+              f"transitions, member noise (process, errors in variables) "
+              + ", ".join(f"{v:.4f}" for v in out["plant"]["noise_std"]) + "; one-step residual rms on held-out "
+              "calibration episodes " + ", ".join(f"{v:.4f}" for v in out["plant"]["residual_rms"]) + "."]
+    return "\n".join(lines) + "\n"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="salsa-benchmark harm", description=__doc__.split("\n\n")[0])
+    d = HarmConfig()
+    for k, v in asdict(d).items():
+        p.add_argument("--" + k.replace("_", "-"), type=type(v), default=v)
+    return p
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    args = build_parser().parse_args(argv)
+    cfg = HarmConfig(**vars(args))
+    out = run(cfg)
+    d = Path(cfg.out)
+    d.mkdir(parents=True, exist_ok=True)
+    command = "salsa-benchmark harm " + " ".join(sys.argv[2:] if argv is None else argv)
+    out["command"] = command
+    (d / "harm_benchmark.json").write_text(json.dumps(out, indent=1, default=float))
+    (d / "harm_benchmark.md").write_text(markdown(out, command))
+    print((d / "harm_benchmark.md").read_text())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
