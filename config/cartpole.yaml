@@ -18,7 +18,10 @@
     expected_obs_dim: 4
     expected_action_dim: 1
     observation_topic: salsa/observation
-    action_topic: salsa/action
+    # the executed action the sim publishes (after faults and clipping): on a robot, the actuator
+    # feedback (JointState effort, the hardware interface's state). Fed the command instead, the residual
+    # channel (executed minus predicted) is 0 by construction and blind to every actuator fault.
+    action_topic: salsa/executed_action
     episode_topic: salsa/episode
     output_prefix: salsa
     # reliable here: with our own sim in lockstep every observation must arrive. The node's default,

@@ -58,7 +58,7 @@ def monitor(tmp_path_factory):
     h = Harness(lease.domain_id)
     reports = h.collect(StabilityReport, "/salsa/report")
     pub_o = h.publisher(Float64MultiArray, "/salsa/observation", depth=100)
-    pub_a = h.publisher(Float64MultiArray, "/salsa/action", depth=100)
+    pub_a = h.publisher(Float64MultiArray, "/" + PARAMS["action_topic"], depth=100)  # the executed action
     assert proc.wait_for_output(r"monitoring model", 60), proc.output()
     assert h.wait_for_subscribers(pub_o, 1, 30) and h.wait_for_subscribers(pub_a, 1, 30)
 

@@ -31,7 +31,7 @@ def test_recorded_bags_open_in_analyze_and_match_published(ros_domain, procs, ha
     # episode takes well under a second, less than DDS discovery can take on a loaded machine.
     node = h.node
     assert h.spin_until(lambda: node.count_subscribers("/salsa/observation") >= 2
-                        and node.count_subscribers("/salsa/action") >= 1
+                        and node.count_subscribers("/salsa/executed_action") >= 1
                         and node.count_publishers("/salsa/action") >= 1, 60), mon.output() + ctl.output()
     sim = procs(node_cmd("sim_node", "--params-file", PARAMS, "-p", "max_episodes:=1", "-p", "seed:=3",
                          "-p", "wait_for_subscribers:=2", "-p", f"record_path:={sim_bag}"), ros_domain, "sim")
@@ -43,7 +43,7 @@ def test_recorded_bags_open_in_analyze_and_match_published(ros_domain, procs, ha
         assert p.sigint(20) == 0, p.output()  # closing the recorder on shutdown finishes the file
 
     model = load_model(ros_model_path)
-    mon_run = read_run(mon_bag)
+    mon_run = read_run(mon_bag, action_topic="/salsa/executed_action")  # what the shipped monitor reads
     sim_run = read_run(sim_bag)
     assert len(sim_run.obs) == 200  # one full Pendulum episode, every step recorded by the sim
     assert len(mon_run.obs) >= 150  # the monitor may miss a few under load (KEEP_LAST queues)
@@ -59,7 +59,7 @@ def test_recorded_bags_open_in_analyze_and_match_published(ros_domain, procs, ha
     d = np.min(np.abs(mon_run.obs[:, None, :] - sim_run.obs[None, :, :]).max(-1), axis=1)
     assert d.max() < 1e-12
     files = analyze_run(ros_model_path, mon_bag, tmp_path / "fig", figures=["timeseries", "rho_vs_action_diff"],
-                        gif=False)
+                        gif=False, action_topic="/salsa/executed_action")
     assert any(f.endswith(".png") for f in files)
     summary = json.loads((tmp_path / "fig" / "summary.json").read_text())
     assert summary["rho_recorded_max_abs_diff"] < 1e-9

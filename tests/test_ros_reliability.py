@@ -48,7 +48,7 @@ def _start(procs, domain, h, *params):
                 domain, "monitor")
     assert mon.wait_for_output("monitoring model", 60), mon.output()
     obs = h.publisher(type(_msg()), "/salsa/observation", 1000)
-    act = h.publisher(type(_msg()), "/salsa/action", 1000)
+    act = h.publisher(type(_msg()), "/salsa/executed_action", 1000)  # the monitor's action topic in PARAMS
     assert h.wait_for_subscribers(obs, 1, 30) and h.wait_for_subscribers(act, 1, 30)
     h.spin_for(0.5)
     return mon, obs, act
@@ -141,7 +141,7 @@ def test_recording_that_fails_midway_stops_recording_and_monitoring_goes_on(ros_
                            preexec_fn=_limit_file_size, start_new_session=True)
     try:
         obs = h.publisher(type(_msg()), "/salsa/observation", 1000)
-        act = h.publisher(type(_msg()), "/salsa/action", 1000)
+        act = h.publisher(type(_msg()), "/salsa/executed_action", 1000)  # the monitor's action topic in PARAMS
         assert h.wait_for_subscribers(obs, 1, 60) and h.wait_for_subscribers(act, 1, 30)
         h.spin_for(0.5)
 

@@ -24,7 +24,7 @@ def test_stamped_loop_pairs_every_observation_with_its_previous_action(ros_domai
     assert mon.wait_for_output("monitoring model", 60) and ctl.wait_for_output("controlling", 60)
     node = h.node
     assert h.spin_until(lambda: node.count_subscribers("/salsa/observation") >= 3
-                        and node.count_subscribers("/salsa/action") >= 2, 60), mon.output() + ctl.output()
+                        and node.count_subscribers("/salsa/executed_action") >= 1, 60), mon.output() + ctl.output()
     sim = procs(node_cmd("sim_node", "--params-file", PARAMS, "-p", "message_type:=stamped", "-p", "max_episodes:=1",
                          "-p", "seed:=5", "-p", "wait_for_subscribers:=3"), ros_domain, "sim")
     assert h.spin_until(lambda: not sim.alive(), 120), sim.output()

@@ -873,6 +873,12 @@ def _stack(vecs: list, topic: str) -> np.ndarray:
     return np.stack(vecs).astype(np.float64) if vecs else np.zeros((0, 0))
 
 
+EXECUTED_ACTION_TOPIC = "/salsa/executed_action"
+"""Where the shipped parameter files feed the monitor the executed action (the sim publishes it): a recording
+of the monitor holds its actions there. ``read_run``'s default action topic /salsa/action falls back to it
+when a recording has no /salsa/action."""
+
+
 def read_run(path, obs_topic: str = "/salsa/observation", action_topic: Optional[str] = "/salsa/action",
              obs_field: str = "data", action_field: str = "data", obs_index=None, action_index=None,
              report_topic: Optional[str] = "/salsa/report", rho_topic: Optional[str] = "/salsa/spectral_radius",
@@ -884,7 +890,8 @@ def read_run(path, obs_topic: str = "/salsa/observation", action_topic: Optional
     path : str or Path
         ``.mcap`` file or bag directory.
     obs_topic, action_topic : str
-        Topics of s_t and a_t. ``action_topic=None``: no actions.
+        Topics of s_t and a_t. ``action_topic=None``: no actions. The default /salsa/action falls back to
+        /salsa/executed_action (EXECUTED_ACTION_TOPIC) when the recording has only that.
     obs_field, action_field : str
         Dotted path of the vector field in the message (``data`` for Float64MultiArray).
     obs_index, action_index : optional
@@ -910,6 +917,8 @@ def read_run(path, obs_topic: str = "/salsa/observation", action_topic: Optional
     """
     present = list_topics(path)
     listing = ", ".join(f"{t} [{ty}]" for t, ty in sorted(present.items())) or "none"
+    if action_topic == "/salsa/action" and action_topic not in present and EXECUTED_ACTION_TOPIC in present:
+        action_topic = EXECUTED_ACTION_TOPIC  # the shipped monitor's input (issue 27): the default finds it too
     for name, topic in (("obs_topic", obs_topic), ("action_topic", action_topic)):
         if topic is not None and topic not in present:
             raise RecordingError(f"{path}: {name} {topic!r} is not in the recording; topics present: {listing}")

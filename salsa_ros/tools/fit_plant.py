@@ -68,6 +68,19 @@ def _pairs(items: Sequence[str]) -> list[tuple[int, int]]:
     return out
 
 
+def _action_topic(recording, asked: Optional[str]) -> str:
+    """Pick the executed action's topic in a recording (see --action-topic)."""
+    if asked is not None:
+        return asked
+    from salsa_ros.runtime.recordings import EXECUTED_ACTION_TOPIC, RecordingError, list_topics
+    if str(recording).endswith(".npz"):
+        return EXECUTED_ACTION_TOPIC  # arrays: no topics
+    try:
+        return EXECUTED_ACTION_TOPIC if EXECUTED_ACTION_TOPIC in list_topics(recording) else "/salsa/action"
+    except (RecordingError, OSError):
+        return EXECUTED_ACTION_TOPIC  # load_run reports what is wrong with the file
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="salsa-fit-plant", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -86,9 +99,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "default) or the whole one-step residual")
     p.add_argument("--dt", type=float, default=None, help="seconds per step (default: from the recordings)")
     p.add_argument("--obs-topic", default="/salsa/observation")
-    p.add_argument("--action-topic", default="/salsa/executed_action",
-                   help="the executed action (default /salsa/executed_action, the sim's; on a robot the "
-                        "actuator feedback)")
+    p.add_argument("--action-topic", default=None,
+                   help="topic of the executed action (on a robot the actuator feedback); default "
+                        "/salsa/executed_action where a recording has it (the sim publishes it, the shipped monitor "
+                        "records it), else /salsa/action (what the sim's own record_path stores: executed)")
     p.add_argument("--safe-set", default=None,
                    help="safe set to print in the parameter lines (a preset: " + ", ".join(SAFE_SET_PRESETS) +
                         ", or constraints; docs/danger.md)")
@@ -101,8 +115,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     from salsa_ros.tools.analyze import AnalyzeError, load_run
     try:
         model = load_model(args.model)
-        runs = [load_run(r, model, obs_topic=args.obs_topic, action_topic=args.action_topic, dt=args.dt)
-                for r in args.recordings]
+        runs = [load_run(r, model, obs_topic=args.obs_topic, action_topic=_action_topic(r, args.action_topic),
+                         dt=args.dt) for r in args.recordings]
         dts = sorted({round(r.dt, 9) for r in runs if r.dt_known})
         if args.dt is None and not dts:
             raise ValueError("the recordings do not say their step (dt); pass --dt SECONDS")
@@ -112,7 +126,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         S, U, S1, G, follows = transitions(runs)
         if not len(S):
             raise ValueError("the recordings hold no transition with a known executed action "
-                             f"(is {args.action_topic} recorded?)")
+                             f"(is {args.action_topic or 'the executed action'} recorded?)")
         if not 0.0 <= args.holdout < 1.0:
             raise ValueError(f"--holdout must be in [0, 1), got {args.holdout}")
         n_groups = int(G.max()) + 1

@@ -98,7 +98,7 @@ def poisson_interval(k: int, exposure: float) -> tuple[float, float]:
 
 
 def threshold_per_hour(scores: np.ndarray, rate: float, dt: float) -> float:
-    """The smallest threshold whose flag raises on the nominal scores (N, T) are at most ``rate`` per hour."""
+    """Find the smallest threshold whose flag raises on the nominal scores (N, T) are at most ``rate`` per hour."""
     hours = scores.size * dt / 3600.0
     allowed = math.floor(rate * hours + 1e-9)
     vals = np.unique(scores[np.isfinite(scores)])[::-1]
@@ -114,7 +114,7 @@ def threshold_per_hour(scores: np.ndarray, rate: float, dt: float) -> float:
 
 
 def threshold_per_episode(scores: np.ndarray, share: float) -> float:
-    """The smallest episode maximum such that at most floor(share * N) nominal episodes alarm anywhere."""
+    """Find the smallest episode maximum such that at most floor(share * N) nominal episodes alarm anywhere."""
     mx = np.sort(np.max(scores, axis=1))
     allowed = math.floor(share * len(mx) + 1e-9)
     return float(mx[len(mx) - allowed - 1]) if allowed < len(mx) else -math.inf
@@ -280,9 +280,10 @@ def markdown(out: dict, command: str) -> str:
     r = out["results"]
     harmful = [f for f in HS.HARMFUL]
     harmless = [f for f in HS.HARMLESS]
+    hours = r["nominal"]["detectors"]["salsa/per_hour"]["hours"]
     lines = ["# Harm-aware benchmark (Pendulum)", "", "    " + command, "",
              f"Model {out['config']['model']}; {out['config']['n_cal']} nominal calibration episodes, "
-             f"{out['config']['n_nominal_test']} nominal test episodes ({r['nominal']['detectors']['salsa/per_hour']['hours']:.2f} h), "
+             f"{out['config']['n_nominal_test']} nominal test episodes ({hours:.2f} h), "
              f"{out['config']['n_test']} test episodes per family; simulator-plant ceiling on the first "
              f"{out['config']['n_ceiling']} of each (2x nominal). Wall time {out['wall_s'] / 60:.1f} min.", "",
              "Falls per family (test): " + ", ".join(f"{f} {r[f]['fell']}/{r[f]['valid']}" for f in harmful + harmless),
@@ -301,8 +302,8 @@ def markdown(out: dict, command: str) -> str:
             cells.append(f"{_f(d['recall'])} / {_f(d['lead_median_s'])}")
         for f in harmless:
             d = r[f]["detectors"][key]
-            cells.append(f"{_f(d['no_fall_alarmed'])}" + (f" (falls {d['falls']}: {_f(d['recall'])})"
-                                                           if d["falls"] else ""))
+            fell = f" (falls {d['falls']}: {_f(d['recall'])})" if d["falls"] else ""
+            cells.append(f"{_f(d['no_fall_alarmed'])}" + fell)
         nm = r["nominal"]["detectors"][key]
         thr = out["fixed_thresholds"].get(label, out["thresholds"].get(label.split("|")[0], {}).get(rate))
         lines.append(f"| {label} | {rate}: {_f(thr, 4) if isinstance(thr, float) else thr} | "
@@ -311,10 +312,9 @@ def markdown(out: dict, command: str) -> str:
                      f"{nm['episodes_alarmed']:.3f} |")
     lines += ["", "First channel on the falls `danger|residual` detected (danger / residual / same step):", ""]
     for key in ("danger|residual/per_hour", "danger@0.5|residual/fixed"):
-        lines.append(f"- {key}: " + "; ".join(
-            f"{f} {r[f]['detectors'][key]['first_channel']['danger']}/{r[f]['detectors'][key]['first_channel']['residual']}"
-            f"/{r[f]['detectors'][key]['first_channel']['same_step']}" for f in harmful + harmless
-            if "first_channel" in r[f]["detectors"][key]))
+        fc = {f: r[f]["detectors"][key].get("first_channel") for f in harmful + harmless}
+        lines.append(f"- {key}: " + "; ".join(f"{f} {c['danger']}/{c['residual']}/{c['same_step']}"
+                                              for f, c in fc.items() if c))
     lines += ["", f"Plant model: degree {out['config']['degree']} ridge regression on the calibration episodes' "
               f"transitions, member noise (process, errors in variables) "
               + ", ".join(f"{v:.4f}" for v in out["plant"]["noise_std"]) + "; one-step residual rms on held-out "

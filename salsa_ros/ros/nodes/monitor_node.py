@@ -140,6 +140,17 @@ class MonitorBase:
                                         "order, and a later action of the controller ends the wait (the awaited "
                                         "one is lost). Then it is evaluated with the latest action and counted "
                                         "as prev_action_mismatch.", fmin=0.0, fmax=60.0, read_only=True))
+        P("forecast_plant", "", describe("Danger forecast (issue 27): plant model file from salsa-fit-plant; '' = no "
+                                         "forecast (report.forecast_* stay NaN). Detector 'danger' needs it.",
+                                         read_only=True))
+        P("forecast_safe_set", "", describe("Safe set of the forecast: a preset (pendulum, cartpole) or "
+                                            "constraints 'obs[i] in [lo, hi]; angle(c, s) in [lo, hi]; ...' "
+                                            "(docs/danger.md).", read_only=True))
+        P("forecast_horizon", 25, describe("Forecast horizon, steps.", imin=1, imax=1000, read_only=True))
+        P("forecast_members", 8, describe("Forecast members (noise samples; member 0 noise-free).", imin=1,
+                                          imax=4096, read_only=True))
+        P("forecast_every", 1, describe("Forecast at every N-th observation of an episode, held in between.",
+                                        imin=1, imax=100000, read_only=True))
         P("diagnostics_rate", 1.0, describe("/diagnostics publication rate, Hz.", fmin=0.01, fmax=100.0))
         P("stale_timeout", 2.0, describe("Seconds without an observation before diagnostics turn STALE.",
                                          fmin=0.01, fmax=3600.0))
@@ -269,10 +280,19 @@ class MonitorBase:
     def _make_core(self, model, new: dict) -> StabilityMonitor:
         """Build a StabilityMonitor of ``model`` with the current parameters updated by ``new``; raise on a bad one."""
         v = lambda n: new[n] if n in new else self.get_parameter(n).value  # noqa: E731
+        forecaster = None
+        if v("forecast_plant"):
+            from salsa_ros.runtime.forecast import load_forecaster
+            if not v("forecast_safe_set"):
+                raise StartupError("forecast_plant is set but forecast_safe_set is empty (a preset such as "
+                                   "pendulum, or constraints; docs/danger.md)")
+            forecaster = load_forecaster(model, v("forecast_plant"), v("forecast_safe_set"), v("forecast_horizon"),
+                                         v("forecast_members"))
         return StabilityMonitor(model, self._risk_config(new), kreiss_every=v("kreiss_every"),
                                 detector=v("detector"), stale_timeout=v("stale_timeout"),
                                 action_diagnostics=v("action_diagnostics"),
                                 calibration_file=v("calibration_file") or None,
+                                forecaster=forecaster, forecast_every=v("forecast_every"),
                                 max_message_size=v("max_message_size"), observation_range=self._obs_range)
 
     def _on_set_parameters(self, params) -> SetParametersResult:

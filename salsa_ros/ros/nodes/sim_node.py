@@ -80,6 +80,10 @@ class SimNode(Node):
                                             "episode (one value broadcast, or one per dimension).", read_only=True))
         P("observation_topic", "salsa/observation", describe("Published observations.", read_only=True))
         P("action_topic", "salsa/action", describe("Subscribed actions.", read_only=True))
+        P("executed_action_topic", "salsa/executed_action",
+          describe("Published executed actions: what the plant applied after faults and clipping, same message "
+                   "type and step tag as the action (the monitor's residual reads it; on a robot this is the "
+                   "actuator feedback). '' = off.", read_only=True))
         P("reward_topic", "salsa/reward", describe("Published rewards.", read_only=True))
         P("episode_topic", "salsa/episode", describe("Published episode events.", read_only=True))
         P("record_path", "", describe("Record s_t, the executed a_t and episode events to this MCAP file "
@@ -148,6 +152,9 @@ class SimNode(Node):
                                                qos("reliable", g("qos_depth"), "transient_local"),
                                                qos_overriding_options=ov)
         self.create_subscription(act_cls, g("action_topic"), self._on_action, q(), qos_overriding_options=ov)
+        self._Act = act_cls
+        self.pub_executed = (self.create_publisher(act_cls, g("executed_action_topic"), q(), qos_overriding_options=ov)
+                             if g("executed_action_topic") else None)
         base = self.env.unwrapped
         self.dt = float(getattr(base, "dt", None) or getattr(base, "tau", None) or 1.0 / g("rate_hz"))
         self.total_steps = 0
@@ -264,6 +271,9 @@ class SimNode(Node):
             except (ValueError, TypeError) as e:
                 self.get_logger().warning(f"cannot set {changes}: {e}", throttle_duration_sec=5.0)
         a = np.clip(self.injector.action(action, self.step), self.low, self.high)
+        if self.pub_executed is not None:  # before the env steps: a_t reaches the monitor ahead of s_{t+1}
+            stamp = getattr(getattr(self._obs_msg, "header", None), "stamp", None)  # as the controller: s_t's stamp
+            self.pub_executed.publish(loop_message(self._Act, a, (self.episode, self.step), stamp))
         if self.recorder is not None:  # the executed action, after faults and clipping
             self.recorder.action(self.get_clock().now().nanoseconds, a, label=make_tag(self.episode, self.step))
         obs, reward, terminated, truncated, _ = self.env.step(a.reshape(self.action_shape).astype(

@@ -1,0 +1,103 @@
+"""Cost per observation of the danger forecast, against the monitor's own step, in one run.
+
+    OMP_NUM_THREADS=1 .venv/bin/python bench/bench_forecast.py --n 1000 --json bench/results/forecast_cost.json
+
+What is timed (time.perf_counter_ns around one call, one observation at a time, one core), on the
+recorded closed-loop run tests/fixtures/pre_lean_run.npz with its executed actions:
+
+  kernel        Kernel.evaluate of the shipped model (one row, diagnostics on): the monitor's floor
+  monitor       StabilityMonitor.on_observation, detector salsa, no forecast (config/pendulum.yaml's monitor)
+  forecast      Forecaster.forecast alone (the shipped plant salsa_ros/models/pendulum_h3_plant.npz,
+                safe set pendulum, H = 25, K = 8)
+  monitor+fc    StabilityMonitor.on_observation with that forecaster, every observation (forecast_every 1)
+  monitor+fc/2  the same with forecast_every 2 (the mean over observations halves; the max does not)
+
+The target (issue 27): the forecast's cost per observation at the shipped rate <= 10% of the control
+period (Pendulum: 5 ms of 50 ms).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+import numpy as np  # noqa: E402
+
+PLANT = REPO / "salsa_ros" / "models" / "pendulum_h3_plant.npz"
+MODEL = REPO / "salsa_ros" / "models" / "pendulum_h3.npz"
+
+
+def stats(t) -> dict:
+    t = np.asarray(t, dtype=float)
+    return {"median_us": float(np.median(t)), "mean_us": float(t.mean()), "p99_us": float(np.percentile(t, 99)),
+            "max_us": float(t.max()), "n": int(t.size)}
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--n", type=int, default=1000)
+    p.add_argument("--json", default="")
+    a = p.parse_args()
+    from salsa_ros import load_model
+    from salsa_ros.runtime import forecast as F
+    from salsa_ros.runtime.monitor_core import StabilityMonitor
+    from salsa_ros.runtime.risk import RiskConfig
+    model = load_model(MODEL)
+    d = np.load(REPO / "tests" / "fixtures" / "pre_lean_run.npz")
+    obs, act = d["obs"], d["act"]
+    fc = F.load_forecaster(model, PLANT, "pendulum", horizon=25, members=8)
+    n = a.n
+
+    def loop(fn, warm=100):
+        ts = []
+        for i in range(n + warm):
+            t0 = time.perf_counter_ns()
+            fn(i)
+            if i >= warm:
+                ts.append((time.perf_counter_ns() - t0) / 1e3)
+        return ts
+
+    prevs = np.vstack([model.reset_action[None], act[:-1]])
+    out = {}
+    out["kernel"] = stats(loop(lambda i: model.fast.evaluate(obs[i % len(obs)][None], prevs[i % len(obs)][None])))
+    out["forecast"] = stats(loop(lambda i: fc.forecast(obs[i % len(obs)], prevs[i % len(obs)])))
+    for label, kw in (("monitor", {}), ("monitor+fc", {"forecaster": fc}),
+                      ("monitor+fc/2", {"forecaster": fc, "forecast_every": 2})):
+        mon = StabilityMonitor(model, RiskConfig(0.7148, 0.7148, 1, 5), kreiss_every=0, detector="salsa", **kw)
+
+        def one(i, mon=mon):
+            mon.on_observation(obs[i % len(obs)], i * 0.05)
+            t = time.perf_counter_ns()
+            mon.on_action(act[i % len(obs)], i * 0.05)
+            return t
+        ts = []
+        for i in range(n + 100):
+            t0 = time.perf_counter_ns()
+            t1 = one(i)
+            if i >= 100:
+                ts.append((t1 - t0) / 1e3)
+        out[label] = stats(ts)
+    share = out["monitor+fc"]["mean_us"] / 50_000.0
+    res = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}, "
+                      f"numpy {np.__version__}", "n": n, "load_avg": os.getloadavg(), "cases": out,
+           "forecast_share_of_50ms_mean": share,
+           "forecast_over_kernel_median": out["forecast"]["median_us"] / out["kernel"]["median_us"]}
+    for k, v in out.items():
+        print(f"{k:14s} median {v['median_us']:9.1f}  mean {v['mean_us']:9.1f}  p99 {v['p99_us']:9.1f} us")
+    print(f"forecast / kernel (medians): {res['forecast_over_kernel_median']:.1f}; monitor with forecast: "
+          f"{100 * share:.1f}% of the 50 ms control period (mean)")
+    if a.json:
+        Path(a.json).write_text(json.dumps(res, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,91 @@
+"""The harm-aware benchmark: its families (salsa_ros.tools.harm_scenarios) and its alarm bookkeeping."""
+import math
+
+import numpy as np
+import pytest
+
+from salsa_ros import load_model
+from salsa_ros.tools import ew_scenarios as S
+from salsa_ros.tools import harm_benchmark as HB
+from salsa_ros.tools import harm_scenarios as HS
+
+MODEL = "salsa_ros/models/pendulum_h3.npz"
+SEEDS = np.arange(500, 506)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model(MODEL)
+
+
+def test_the_family_list_is_the_committed_one():
+    assert HS.HARMFUL == ("gain_ramp", "angle_bias_ramp", "mass_2_5", "freeze_4of5")
+    assert HS.HARMLESS == ("friction", "freeze_3of5", "mass_1_6", "benign_push")
+
+
+def test_plant_step_without_changes_is_pendulum_v1_to_the_bit():
+    r = np.random.default_rng(0)
+    th, thd, u = r.uniform(-4, 4, 500), r.uniform(-9, 9, 500), r.uniform(-3, 3, 500)
+    a, b = HS.plant_step(th, thd, u), S.pendulum_step(th, thd, u)
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    slow = HS.plant_step(th, thd, u, friction=0.5)[1]
+    # friction adds -3 / m * c * theta_dot * dt to the new speed, except where the speed limit clips it
+    free = (np.abs(b[1]) < S.MAX_SPEED) & (np.abs(slow) < S.MAX_SPEED)
+    assert free.sum() > 300
+    assert np.allclose((slow - b[1])[free], (-3.0 * 0.5 * thd * S.DT)[free], atol=1e-12)
+
+
+def test_nominal_family_is_the_early_warning_benchmarks_nominal(model):
+    a = HS.simulate_family("nominal", model, SEEDS)
+    b = S.simulate("pendulum_nominal", model, SEEDS)
+    for k in ("obs", "prev_action", "action", "theta", "t_arm", "t_fail", "window_start"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
+
+
+def test_families_do_what_they_say(model):
+    frz = HS.simulate_family("freeze_4of5", model, SEEDS)
+    for i in np.flatnonzero(frz.t_onset >= 0):
+        t0, end = frz.t_onset[i], (frz.t_fail[i] if frz.t_fail[i] >= 0 else S.N_STEPS)
+        same = [np.array_equal(frz.obs[i, t], frz.obs[i, t - 1]) for t in range(t0 + 1, end)]
+        assert same == [(t - t0) % 5 != 0 for t in range(t0 + 1, end)]
+    gain = HS.simulate_family("gain_ramp", model, SEEDS)
+    i = int(np.flatnonzero(gain.t_onset >= 0)[0])
+    t = int(gain.t_onset[i]) + 50
+    assert t < gain.t_fail[i] or gain.t_fail[i] < 0
+    cmd = model.fast.step(gain.obs[i, t][None], gain.prev_action[i, t][None]).action[0]
+    assert gain.action[i, t] == pytest.approx(np.clip(0.6 * cmd, -2, 2))
+    bias = HS.simulate_family("angle_bias_ramp", model, SEEDS)
+    for i in np.flatnonzero(bias.t_onset >= 0):
+        t0 = int(bias.t_onset[i])
+        seen = np.arctan2(bias.obs[i, t0:t0 + 40, 1], bias.obs[i, t0:t0 + 40, 0])
+        ramp = bias.fault_param[i] * np.arange(40) / HS.RAMP_STEPS
+        assert abs(bias.fault_param[i]) == 0.4
+        assert np.abs(S.angle_normalize(seen - bias.theta[i, t0:t0 + 40]) - ramp).max() < 5 * S.SENSOR_NOISE
+    heavy = HS.simulate_family("mass_2_5", model, SEEDS)
+    assert heavy.failed.sum() >= 5  # 2.5x the mass: the torque limit cannot hold it
+
+
+def test_onsets_merge_alarms_closer_than_the_clear_steps():
+    a = np.array([[0, 1, 1, 0, 0, 0, 0, 0, 1, 0, 1, 0, 0, 0, 0, 0, 0, 1]], bool)
+    assert np.flatnonzero(HB.onsets(a, 5)[0]).tolist() == [1, 8, 17]
+    assert np.flatnonzero(HB.onsets(a, 1)[0]).tolist() == [1, 8, 10, 17]
+
+
+def test_thresholds_at_a_rate():
+    dt = 360.0  # 10 steps per hour
+    s = np.zeros((1, 20))
+    s[0, [2, 9, 16]] = [5.0, 4.0, 3.0]
+    assert HB.threshold_per_hour(s, 1.0, dt) == 3.0       # 2 hours: 2 raises allowed (5 and 4)
+    assert HB.threshold_per_hour(s, 0.5, dt) == 4.0
+    assert HB.threshold_per_hour(s, 0.1, dt) == 5.0       # none allowed
+    mx = np.arange(1.0, 21.0)[:, None] * np.ones((1, 3))
+    assert HB.threshold_per_episode(mx, 0.05) == 19.0     # 1 of 20 episodes may alarm
+    assert HB.threshold_per_episode(mx, 0.0) == 20.0
+
+
+def test_poisson_interval():
+    lo, hi = HB.poisson_interval(0, 2.0)
+    assert lo == 0.0 and hi == pytest.approx(3.6889 / 2.0, rel=1e-4)
+    lo, hi = HB.poisson_interval(10, 1.0)
+    assert lo == pytest.approx(4.7954, rel=1e-4) and hi == pytest.approx(18.3904, rel=1e-4)
+    assert not math.isnan(lo)
