@@ -9,7 +9,7 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(include=["salsa_ros", "salsa_ros.*"]),
-    package_data={"salsa_ros": ["models/*.npz", "models/*.json"]},
+    package_data={"salsa_ros": ["models/*.npz", "models/*.json", "models/plants/*.npz"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),

@@ -7,7 +7,7 @@ recorded closed-loop run tests/fixtures/pre_lean_run.npz with its executed actio
 
   kernel        Kernel.evaluate of the shipped model (one row, diagnostics on): the monitor's floor
   monitor       StabilityMonitor.on_observation, detector salsa, no forecast (config/pendulum.yaml's monitor)
-  forecast      Forecaster.forecast alone (the shipped plant salsa_ros/models/pendulum_h3_plant.npz,
+  forecast      Forecaster.forecast alone (the shipped plant salsa_ros/models/plants/pendulum_h3.npz,
                 safe set pendulum, H = 25, K = 8)
   monitor+fc    StabilityMonitor.on_observation with that forecaster, every observation (forecast_every 1)
   monitor+fc/2  the same with forecast_every 2 (the mean over observations halves; the max does not)
@@ -31,7 +31,7 @@ sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
 
-PLANT = REPO / "salsa_ros" / "models" / "pendulum_h3_plant.npz"
+PLANT = REPO / "salsa_ros" / "models" / "plants" / "pendulum_h3.npz"
 MODEL = REPO / "salsa_ros" / "models" / "pendulum_h3.npz"
 
 
