@@ -161,6 +161,9 @@ class Kernel:
         self._eye = np.eye(self.h)
         self._eye_m = np.eye(self.m)
         self._to_unit_scale = 2.0 / (self.high - self.low)
+        self.eig_route = None
+        """None: a full dgeev per step. Else a callable M -> (eigenvalues, rho, rho_a, max_imag, ...) used by
+        the one-row path (the monitor's) in its place, e.g. a DominantEig(h) for h where dgeev is too slow."""
 
     @staticmethod
     def _layers(arrays: dict, prefix: str) -> Layers:
@@ -291,10 +294,13 @@ class Kernel:
         u = (prev - self.low) * self._to_unit_scale - 1.0
         A = 2.0 * np.tanh(mlp_forward(self.dyn, (obs - self.obs_offset) * self.inv_obs_scale)).reshape(h, h)
         M = A + self._eye
-        eig, mod = _sorted_eigenvalues_one(M)
-        rho = mod[0]
-        rho_a = np.abs(eig - 1.0).max()
-        max_imag = np.abs(eig.imag).max()
+        if self.eig_route is None:
+            eig, mod = _sorted_eigenvalues_one(M)
+            rho = mod[0]
+            rho_a = np.abs(eig - 1.0).max()
+            max_imag = np.abs(eig.imag).max()
+        else:  # large h: tracked exterior eigenvalues, e.g. runtime/stability/dominant_eig.DominantEig
+            eig, rho, rho_a, max_imag = self.eig_route(M)[:4]
         if diagnostics:
             pre_z, je_t = _mlp_jac_one(self.enc, u, self._eye_m)      # je_t: (m, h)
             z = np.tanh(pre_z)

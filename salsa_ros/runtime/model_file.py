@@ -50,15 +50,20 @@ SUFFIX = ".npz"
 LIMITS = {
     "obs_dim": 4096,
     "action_dim": 64,
-    "latent_dim": 64,
+    "latent_dim": 128,
     "hidden_width": 4096,
     "hidden_layers": 8,
     "parameters": 20_000_000,
     "file_bytes": 512 * 2 ** 20,
     "metadata_bytes": 2 ** 20,
 }
-"""Upper bounds on what a model file may declare, checked before anything is built (a 20M-parameter
-model is 160 MB in float64; the shipped ones have about 25k)."""
+"""Upper bounds on what a model file may declare, checked before anything is built.
+
+``latent_dim`` 128 is the paper's largest latent (its Humanoid row: h = 32, 64, 128 with a 348-dim state,
+17-21 actions, dynamics [400, 200, 100], encoder and decoder [256, 256]: 1.9M parameters at h = 128, whose
+dynamics output layer alone has h^2 = 16,384 units). ``parameters`` bounds the total whatever the widths: a
+20M-parameter model is 160 MB in float64 (the shipped ones have about 25k), so no file can make the reader
+allocate more than that before it is refused."""
 
 
 class ModelFileError(ValueError):

@@ -1,6 +1,6 @@
 """Train a SALSA controller: autoencoder pretraining, then actor-critic (SB3).
 
-    salsa-train --config config/train/pendulum.yaml [--algo td3|ddpg|sac] [--steps N]
+    salsa-train --config config/train/pendulum.yaml [--algo td3|ddpg|sac|ppo] [--steps N]
                 [--seed S] [--latent-dim H] [--manifold-penalty L] [--out runs/NAME] [--resume]
 
 Stage 1 trains the action autoencoder on uniform actions and reports its grid
@@ -95,6 +95,8 @@ class TrainConfig:
     """μ in μ·||A_t||_F² on the actor loss (pins rho(I+A) near 1 by construction)."""
     free_penalty: float = 0.0
     """ν in ν·||A_t (I - ẑẑᵀ)||_F²: removes the part of A_t the policy does not use (salsa_ros.tools.sb3_salsa)."""
+    ppo: dict = field(default_factory=dict)
+    """algo ppo only: salsa_ros.tools.sb3_salsa_ppo.PPOConfig fields (n_envs, n_steps, batch_size, ...)."""
     sac_log_std_init: float = -1.0
     """SAC only: initial log std of the exploration Gaussian (pre-tanh)."""
     sac_saturation_margin: float = 1e-6
@@ -121,8 +123,8 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"unknown training config keys {unknown}; known: {sorted(names)}")
         cfg = cls(**d)
-        if cfg.algo not in ("td3", "ddpg", "sac"):
-            raise ValueError(f"algo must be td3, ddpg or sac, got {cfg.algo!r}")
+        if cfg.algo not in ("td3", "ddpg", "sac", "ppo"):
+            raise ValueError(f"algo must be td3, ddpg, sac or ppo, got {cfg.algo!r}")
         return cfg
 
 
@@ -300,7 +302,7 @@ def make_callbacks(cfg: TrainConfig, run: Path, reset_action, scfg, state: dict)
                             dynamic_ncols=True, mininterval=5.0)
 
         def _on_step(self):
-            self.bar.update(1)
+            self.bar.update(self.training_env.num_envs)  # PPO steps n_envs environments per call
             return True
 
         def _on_training_end(self):
@@ -364,11 +366,11 @@ def read_progress(folder) -> list[dict]:
     return rows
 
 
-def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) -> dict:
-    """Run both stages; returns the provenance written to the model file."""
-    torch.set_num_threads(1)
-    from salsa_ros.tools.sb3_salsa import export_salsa_net
+def prepare_run(cfg: TrainConfig, command: str, resume: bool, log=print) -> tuple[Path, TrainConfig, list]:
+    """Create the run folder, write config.yaml (config_resume.yaml on a resume) and append to commands.txt.
 
+    Returns (run folder, the config to train with, every command of the run so far).
+    """
     run = Path(cfg.out or f"runs/{cfg.env_id.replace('/', '_')}_{cfg.algo}_s{cfg.seed}")
     run.mkdir(parents=True, exist_ok=True)
     if resume and (run / "config.yaml").exists():
@@ -385,7 +387,18 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
         (run / "config.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
     with open(run / "commands.txt", "a") as f:
         f.write(command + "\n")
-    commands = (run / "commands.txt").read_text().splitlines()
+    return run, cfg, (run / "commands.txt").read_text().splitlines()
+
+
+def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) -> dict:
+    """Run both stages; returns the provenance written to the model file."""
+    if cfg.algo == "ppo":  # on-policy, vectorised: salsa_ros.tools.sb3_salsa_ppo
+        from salsa_ros.tools.sb3_salsa_ppo import train_ppo
+        return train_ppo(cfg, command, resume, log)
+    torch.set_num_threads(1)
+    from salsa_ros.tools.sb3_salsa import export_salsa_net
+
+    run, cfg, commands = prepare_run(cfg, command, resume, log)
     t0 = time.time()
     probe = make_raw_env(cfg.env_id, cfg.env_kwargs)
     scfg = salsa_config_for(cfg, probe)
@@ -546,7 +559,7 @@ def load_config(path: str | None, overrides: dict) -> TrainConfig:
 def parse_args(argv=None):
     p = argparse.ArgumentParser(prog="salsa-train", description=__doc__.split("\n\n")[0])
     p.add_argument("--config", help="YAML training config (config/train/*.yaml)")
-    p.add_argument("--algo", choices=["td3", "ddpg", "sac"])
+    p.add_argument("--algo", choices=["td3", "ddpg", "sac", "ppo"])
     p.add_argument("--steps", type=int)
     p.add_argument("--seed", type=int)
     p.add_argument("--latent-dim", type=int, dest="latent_dim")
