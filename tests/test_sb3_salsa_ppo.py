@@ -8,7 +8,7 @@ pytest.importorskip("stable_baselines3")
 
 from salsa_ros import load_model  # noqa: E402
 from salsa_ros.tools.sb3_salsa_ppo import PPOConfig, SalsaPPOPolicy, build_ppo, make_vec_env  # noqa: E402
-from salsa_ros.tools.train import TrainConfig, make_raw_env, salsa_config_for, train  # noqa: E402
+from salsa_ros.tools.train import TrainConfig, make_raw_env, make_wrapped_env, salsa_config_for, train  # noqa: E402
 
 torch.set_num_threads(1)
 
@@ -56,7 +56,7 @@ def test_tiny_run_writes_a_model_whose_kernel_reproduces_the_policy_mean(tmp_pat
 def test_std_is_state_independent_and_scaled_to_the_box(tmp_path):
     cfg = _cfg(tmp_path, env_id="salsa/Pendulum-v0")
     scfg = salsa_config_for(cfg, make_raw_env(cfg.env_id))
-    venv = make_vec_env(cfg, np.asarray(scfg.reset_action), None, 2)
+    venv = make_vec_env(lambda i: make_wrapped_env(cfg, scfg.reset_action), 2, cfg.seed)
     model = build_ppo(cfg, venv, scfg, None, PPOConfig(log_std_init=-1.0))
     obs = torch.as_tensor(_wrapped_batch(np.random.default_rng(0), 8))
     std = model.policy.get_distribution(obs).distribution.stddev.detach().numpy()
@@ -65,7 +65,7 @@ def test_std_is_state_independent_and_scaled_to_the_box(tmp_path):
 
 def test_vec_env_observations_carry_each_envs_own_executed_action(tmp_path):
     cfg = _cfg(tmp_path)
-    venv = make_vec_env(cfg, np.array([0.5]), None, 2)
+    venv = make_vec_env(lambda i: make_wrapped_env(cfg, np.array([0.5])), 2, cfg.seed)
     obs = venv.reset()
     np.testing.assert_allclose(obs[:, 3], [0.25, 0.25])  # 0.5 N m of [-2, 2]
     obs, *_ = venv.step(np.array([[3.0], [-1.0]]))      # the first is clipped to 2 before it runs
@@ -75,7 +75,7 @@ def test_vec_env_observations_carry_each_envs_own_executed_action(tmp_path):
 def test_running_normalisation_is_the_batch_moments_and_waits_for_the_next_rollout(tmp_path):
     cfg = _cfg(tmp_path)
     scfg = salsa_config_for(cfg, make_raw_env(cfg.env_id))
-    venv = make_vec_env(cfg, np.asarray(scfg.reset_action), None, 2)
+    venv = make_vec_env(lambda i: make_wrapped_env(cfg, scfg.reset_action), 2, cfg.seed)
     pol = build_ppo(cfg, venv, scfg, None, PPOConfig()).policy
     rng = np.random.default_rng(1)
     a, b = rng.normal(2.0, 3.0, (50, 3)), rng.normal(-1.0, 0.5, (70, 3))

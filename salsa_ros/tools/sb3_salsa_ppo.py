@@ -34,8 +34,8 @@ The SALSA regularisers (manifold, spectral, free penalties; salsa_ros.tools.mode
 are added on the minibatch the PPO loss used, through the optimiser step (as SalsaSAC does): their
 gradient is added after PPO's gradient-norm clipping.
 
-:func:`train_ppo` is ``salsa-train`` for ``algo: ppo`` (called from salsa_ros.tools.train.train): the
-same run folder, autoencoder stage, periodic evaluation, checkpoints, model file and provenance.
+:func:`salsa_ros.tools.train.train_ppo` is ``salsa-train`` for ``algo: ppo``: the same run folder,
+autoencoder stage, periodic evaluation, checkpoints, model file and provenance as the other algorithms.
 """
 from __future__ import annotations
 
@@ -56,8 +56,8 @@ from torch import nn
 from salsa_ros.tools.model import SalsaConfig, SalsaNet, clamp_unit, salsa_regulariser
 from salsa_ros.tools.sb3_salsa import freeze_autoencoder
 
-__all__ = ["PPOConfig", "SalsaPPOPolicy", "SalsaPPO", "ObsNormCallback", "make_vec_env", "train_ppo",
-           "PPO_ZOO_PENDULUM"]
+__all__ = ["PPOConfig", "SalsaPPOPolicy", "SalsaPPO", "ObsNormCallback", "make_vec_env", "build_ppo",
+           "train_plain_ppo", "PPO_ZOO_PENDULUM"]
 
 
 @dataclass
@@ -281,20 +281,16 @@ class ObsNormCallback(BaseCallback):
 
 
 # --------------------------------------------------------------------------- training
-def make_vec_env(cfg, reset_action, run: Path | None, n_envs: int, append: bool = False,
-                 normalize_reward: bool = False, gamma: float = 0.99):
-    """n_envs PrevActionWrapper environments in a DummyVecEnv, each with its Monitor file, seeded seed + i."""
+def make_vec_env(make_one, n_envs: int, seed: int, normalize_reward: bool = False, gamma: float = 0.99):
+    """A DummyVecEnv of ``make_one(i)`` for i < n_envs, env i (and its action space) seeded seed + i.
+
+    ``normalize_reward``: VecNormalize's return-based reward scaling only (observations untouched).
+    """
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
-
-    from salsa_ros.tools.train import make_wrapped_env
-
-    def one(i):
-        path = str(run / f"monitor_{i}") if run is not None else None  # Monitor adds .monitor.csv
-        return lambda: make_wrapped_env(cfg, reset_action, path, append=append)
-    venv = DummyVecEnv([one(i) for i in range(n_envs)])
-    venv.seed(int(cfg.seed))
+    venv = DummyVecEnv([(lambda i=i: make_one(i)) for i in range(n_envs)])
+    venv.seed(int(seed))
     for i, e in enumerate(venv.envs):
-        e.action_space.seed(int(cfg.seed) + i)
+        e.action_space.seed(int(seed) + i)
     if normalize_reward:
         venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=gamma)
     return venv
@@ -318,79 +314,6 @@ def build_ppo(cfg, venv, scfg: SalsaConfig, ae_net: SalsaNet | None, pcfg: PPOCo
     return model
 
 
-def train_ppo(cfg, command: str = "", resume: bool = False, log=print) -> dict:
-    """``salsa-train`` with ``algo: ppo``: both stages, the run folder and the model file as for TD3/SAC.
-
-    What differs from salsa_ros.tools.train.train: ``n_envs`` environments (monitor_<i>.csv each), no
-    replay buffer, checkpoints every ``checkpoint_freq`` environment steps (SB3 counts callback calls,
-    one per n_envs steps), and the observation statistics carried in the policy (and so in the checkpoint).
-    """
-    from dataclasses import replace
-
-    from salsa_ros import save_model
-    from salsa_ros.tools import train as T
-    from salsa_ros.tools.sb3_salsa import export_salsa_net
-
-    torch.set_num_threads(1)
-    pcfg = PPOConfig.from_dict(cfg.ppo)
-    if cfg.eval_freq % pcfg.n_envs or cfg.checkpoint_freq % pcfg.n_envs:
-        raise ValueError(f"eval_freq {cfg.eval_freq} and checkpoint_freq {cfg.checkpoint_freq} must be multiples "
-                         f"of ppo.n_envs {pcfg.n_envs} (SB3 counts steps n_envs at a time)")
-    run, cfg, commands = T.prepare_run(cfg, command, resume, log)
-    t0 = time.time()
-    probe = T.make_raw_env(cfg.env_id, cfg.env_kwargs)
-    scfg = T.salsa_config_for(cfg, probe)
-    probe.close()
-    reset_action = np.asarray(scfg.reset_action)
-    ck = T.latest_checkpoint(run / "checkpoints") if resume else None
-    T.seed_everything(cfg.seed)
-    venv = make_vec_env(cfg, reset_action, run, pcfg.n_envs, append=ck is not None,
-                        normalize_reward=pcfg.normalize_reward, gamma=cfg.gamma)
-    state: dict = {"best_mean": -np.inf, "best_step": -1}
-    if ck is not None:
-        ae_stats = json.loads((run / "ae.json").read_text())
-        model = SalsaPPO.load(str(ck), env=venv, device="cpu")
-        model.policy.sync_config()  # the checkpoint's buffers hold the normalisation in use
-        if (run / "state.json").exists():
-            state.update(json.loads((run / "state.json").read_text()))
-        log(f"[resume] from {ck} at step {model.num_timesteps}")
-    else:
-        ae_net, ae_stats = T.train_autoencoder(cfg, scfg, log)
-        (run / "ae.json").write_text(json.dumps(ae_stats, indent=1))
-        model = build_ppo(cfg, venv, scfg, ae_net, pcfg)
-    T.log_progress_to(model, run, resumed=ck is not None)
-    remaining = cfg.steps - model.num_timesteps
-    t1 = time.time()
-    if remaining > 0:
-        cbs = T.make_callbacks(replace(cfg, checkpoint_freq=max(1, cfg.checkpoint_freq // pcfg.n_envs)), run,
-                               reset_action, scfg, state)
-        if pcfg.normalize_obs:
-            cbs.callbacks.append(ObsNormCallback())
-        model.learn(remaining, callback=cbs, reset_num_timesteps=ck is None, log_interval=1)
-    train_wall = time.time() - t1 + float(state.get("train_wall_s", 0.0))
-    state["train_wall_s"] = train_wall
-    model.save(str(run / "sb3_final.zip"))
-    net = export_salsa_net(model)
-    if cfg.ship == "best":
-        from salsa_ros import load_model
-        from salsa_ros.tools.model import torch_net
-        net = torch_net(load_model(run / "best.npz")).float()
-    prov = {"command": commands[0] if ck is not None else command,
-            "resumed_with": commands[1:] if ck is not None else [],
-            **T.trained_provenance(cfg, ae_stats, net), "ppo": asdict(pcfg),
-            "shipped_weights": cfg.ship, "best_periodic_eval": state, "train_wall_s": train_wall,
-            "env_steps_per_s": float(max(0, remaining) / max(time.time() - t1, 1e-9))}
-    T.add_final_evaluation(run / "model.npz", net, cfg, prov, log)
-    prov["wall_s"] = time.time() - t0 + float(state.get("wall_s_before", 0.0))
-    (run / "state.json").write_text(json.dumps({**{k: float(v) for k, v in state.items()},
-                                                "wall_s_before": prov["wall_s"]}))
-    mid = save_model(run / "model.npz", net, cfg.env_id, provenance=prov)
-    log(f"[done] {run / 'model.npz'} (model_id {mid}), wall {prov['wall_s']:.0f} s")
-    prov["model_id"] = mid
-    venv.close()
-    return prov
-
-
 # --------------------------------------------------------------------------- the plain-PPO baseline
 def train_plain_ppo(env_id: str, seed: int, steps: int, out, hyper: dict, env_kwargs: dict | None = None,
                     eval_seeds=range(100)) -> dict:
@@ -401,18 +324,16 @@ def train_plain_ppo(env_id: str, seed: int, steps: int, out, hyper: dict, env_kw
     frozen statistics are used for the evaluation. Writes ``out`` (.zip), ``<out>.json`` and, beside it,
     ``<stem>_log/progress.csv``. Returns the record.
     """
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+    from stable_baselines3.common.vec_env import VecNormalize
 
+    from salsa_ros.tools.checkpoints import log_progress_to
     from salsa_ros.tools.envs import make_env
     from salsa_ros.tools.evaluate import evaluate_policy
-    from salsa_ros.tools.train import log_progress_to, seed_everything
 
     torch.set_num_threads(1)
     hp = {k: v for k, v in hyper.items() if k not in ("n_timesteps", "n_envs", "normalize")}
     n_envs, normalize = int(hyper.get("n_envs", 1)), bool(hyper.get("normalize", False))
-    seed_everything(seed)
-    venv = DummyVecEnv([lambda: make_env(env_id, **dict(env_kwargs or {})) for _ in range(n_envs)])
-    venv.seed(int(seed))
+    venv = make_vec_env(lambda i: make_env(env_id, **dict(env_kwargs or {})), n_envs, seed)  # PPO(seed=) seeds torch
     if normalize:
         venv = VecNormalize(venv, gamma=float(hp.get("gamma", 0.99)))
     model = PPO("MlpPolicy", venv, seed=int(seed), device="cpu", verbose=0, **hp)

@@ -30,6 +30,8 @@ import torch
 import yaml
 
 from salsa_ros import save_model
+# run-folder helpers, shared with salsa-eval baseline (which imports them from checkpoints, not from here)
+from salsa_ros.tools.checkpoints import latest_checkpoint, log_progress_to, read_progress, replay_buffer_of
 from salsa_ros.tools.model import SalsaConfig, SalsaNet, check_zero_latent, pretrain_autoencoder
 
 
@@ -315,57 +317,6 @@ def make_callbacks(cfg: TrainConfig, run: Path, reset_action, scfg, state: dict)
     return CallbackList(cbs)
 
 
-def latest_checkpoint(ck_dir: Path):
-    """Return the newest ``sb3_<N>_steps.zip`` in ``ck_dir`` (SB3's checkpoint names), or None."""
-    ck = sorted(ck_dir.glob("sb3_*_steps.zip"), key=lambda p: int(p.stem.split("_")[1]))
-    return ck[-1] if ck else None
-
-
-def replay_buffer_of(ck: Path) -> Path:
-    """Return the replay buffer SB3 saves beside checkpoint ``ck`` (``sb3_replay_buffer_<N>_steps.pkl``)."""
-    return ck.with_name(ck.name.replace("sb3_", "sb3_replay_buffer_").replace(".zip", ".pkl"))
-
-
-def log_progress_to(model, folder, resumed: bool) -> None:
-    """Send ``model``'s SB3 log to ``folder/progress.csv``, the learning curve ``read_progress`` reads.
-
-    SB3's CSV logger truncates the file, so a resumed run first renames the earlier part to
-    ``progress_until_<N>.csv`` (N: the step it resumes from).
-    """
-    from stable_baselines3.common.logger import configure
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    if resumed and (folder / "progress.csv").exists():
-        (folder / "progress.csv").rename(folder / f"progress_until_{model.num_timesteps}.csv")
-    model.set_logger(configure(str(folder), ["csv"]))
-
-
-def read_progress(folder) -> list[dict]:
-    """Return the learning-curve rows of a run folder, its resumed segments joined, in step order.
-
-    A resumed run renames the ``progress.csv`` it found to ``progress_until_<N>.csv`` (N: the
-    checkpoint it resumed from) and starts a new one. The old file can hold rows logged after
-    step N, before the interruption; the resumed run redid those steps, so they are left out.
-    Each row gets ``segment``: the index of the file it came from, oldest first.
-    Works on a salsa-train run directory and on a ``salsa-eval baseline`` checkpoint folder.
-    """
-    import csv
-    folder = Path(folder)
-    ends = sorted((int(p.stem.rsplit("_", 1)[1]), p) for p in folder.glob("progress_until_*.csv"))
-    segments = ends + ([(float("inf"), folder / "progress.csv")] if (folder / "progress.csv").exists() else [])
-    if not segments:
-        raise FileNotFoundError(f"no progress.csv in {folder}")
-    rows, start = [], -1.0
-    for i, (end, path) in enumerate(segments):
-        with open(path, newline="") as f:
-            for r in csv.DictReader(f):
-                step = float(r["time/total_timesteps"])
-                if start < step <= end:
-                    rows.append(dict(r, segment=i))
-        start = end
-    return rows
-
-
 def prepare_run(cfg: TrainConfig, command: str, resume: bool, log=print) -> tuple[Path, TrainConfig, list]:
     """Create the run folder, write config.yaml (config_resume.yaml on a resume) and append to commands.txt.
 
@@ -392,8 +343,7 @@ def prepare_run(cfg: TrainConfig, command: str, resume: bool, log=print) -> tupl
 
 def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) -> dict:
     """Run both stages; returns the provenance written to the model file."""
-    if cfg.algo == "ppo":  # on-policy, vectorised: salsa_ros.tools.sb3_salsa_ppo
-        from salsa_ros.tools.sb3_salsa_ppo import train_ppo
+    if cfg.algo == "ppo":  # on-policy and vectorised
         return train_ppo(cfg, command, resume, log)
     torch.set_num_threads(1)
     from salsa_ros.tools.sb3_salsa import export_salsa_net
@@ -463,6 +413,78 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
     mid = save_model(run / "model.npz", net, cfg.env_id, provenance=prov)
     log(f"[done] {run / 'model.npz'} (model_id {mid}), wall {prov['wall_s']:.0f} s")
     prov["model_id"] = mid
+    return prov
+
+
+def train_ppo(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) -> dict:
+    """``train`` for ``algo: ppo`` (salsa_ros.tools.sb3_salsa_ppo): the same run folder, stages and model file.
+
+    What differs: ``ppo.n_envs`` environments (monitor_<i>.monitor.csv each), no replay buffer,
+    checkpoints every ``checkpoint_freq`` environment steps (SB3 counts callback calls, one per n_envs
+    steps), and the observation statistics carried in the policy (so in the checkpoint and the model file).
+    """
+    from dataclasses import replace
+
+    from salsa_ros.tools import sb3_salsa_ppo as P
+    from salsa_ros.tools.sb3_salsa import export_salsa_net
+
+    torch.set_num_threads(1)
+    pcfg = P.PPOConfig.from_dict(cfg.ppo)
+    if cfg.eval_freq % pcfg.n_envs or cfg.checkpoint_freq % pcfg.n_envs:
+        raise ValueError(f"eval_freq {cfg.eval_freq} and checkpoint_freq {cfg.checkpoint_freq} must be multiples "
+                         f"of ppo.n_envs {pcfg.n_envs} (SB3 counts steps n_envs at a time)")
+    run, cfg, commands = prepare_run(cfg, command, resume, log)
+    t0 = time.time()
+    probe = make_raw_env(cfg.env_id, cfg.env_kwargs)
+    scfg = salsa_config_for(cfg, probe)
+    probe.close()
+    reset_action = np.asarray(scfg.reset_action)
+    ck = latest_checkpoint(run / "checkpoints") if resume else None
+    seed_everything(cfg.seed)
+    venv = P.make_vec_env(lambda i: make_wrapped_env(cfg, reset_action, str(run / f"monitor_{i}"), ck is not None),
+                          pcfg.n_envs, cfg.seed, normalize_reward=pcfg.normalize_reward, gamma=cfg.gamma)
+    state: dict = {"best_mean": -np.inf, "best_step": -1}
+    if ck is not None:
+        ae_stats = json.loads((run / "ae.json").read_text())
+        model = P.SalsaPPO.load(str(ck), env=venv, device="cpu")
+        model.policy.sync_config()  # the checkpoint's buffers hold the normalisation in use
+        if (run / "state.json").exists():
+            state.update(json.loads((run / "state.json").read_text()))
+        log(f"[resume] from {ck} at step {model.num_timesteps}")
+    else:
+        ae_net, ae_stats = train_autoencoder(cfg, scfg, log)
+        (run / "ae.json").write_text(json.dumps(ae_stats, indent=1))
+        model = P.build_ppo(cfg, venv, scfg, ae_net, pcfg)
+    log_progress_to(model, run, resumed=ck is not None)
+    remaining = cfg.steps - model.num_timesteps
+    t1 = time.time()
+    if remaining > 0:
+        cbs = make_callbacks(replace(cfg, checkpoint_freq=max(1, cfg.checkpoint_freq // pcfg.n_envs)), run,
+                             reset_action, scfg, state)
+        if pcfg.normalize_obs:
+            cbs.callbacks.append(P.ObsNormCallback())
+        model.learn(remaining, callback=cbs, reset_num_timesteps=ck is None, log_interval=1)
+    seg_wall = time.time() - t1
+    state["train_wall_s"] = seg_wall + float(state.get("train_wall_s", 0.0))
+    model.save(str(run / "sb3_final.zip"))
+    net = export_salsa_net(model)
+    if cfg.ship == "best":
+        from salsa_ros import load_model
+        from salsa_ros.tools.model import torch_net
+        net = torch_net(load_model(run / "best.npz")).float()
+    prov = {"command": commands[0] if ck is not None else command,
+            "resumed_with": commands[1:] if ck is not None else [],
+            **trained_provenance(cfg, ae_stats, net), "ppo": asdict(pcfg),
+            "shipped_weights": cfg.ship, "best_periodic_eval": state, "train_wall_s": state["train_wall_s"],
+            "env_steps_per_s": float(max(0, remaining) / max(seg_wall, 1e-9))}
+    add_final_evaluation(run / "model.npz", net, cfg, prov, log)
+    prov["wall_s"] = time.time() - t0 + float(state.get("wall_s_before", 0.0))
+    (run / "state.json").write_text(json.dumps({**{k: float(v) for k, v in state.items()},
+                                                "wall_s_before": prov["wall_s"]}))
+    mid = save_model(run / "model.npz", net, cfg.env_id, provenance=prov)
+    log(f"[done] {run / 'model.npz'} (model_id {mid}), wall {prov['wall_s']:.0f} s")
+    prov["model_id"] = mid
+    venv.close()
     return prov
 
 
