@@ -282,7 +282,7 @@ class ObsNormCallback(BaseCallback):
 
 # --------------------------------------------------------------------------- training
 def make_vec_env(make_one, n_envs: int, seed: int, normalize_reward: bool = False, gamma: float = 0.99):
-    """A DummyVecEnv of ``make_one(i)`` for i < n_envs, env i (and its action space) seeded seed + i.
+    """Build a DummyVecEnv of ``make_one(i)`` for i < n_envs, env i (and its action space) seeded seed + i.
 
     ``normalize_reward``: VecNormalize's return-based reward scaling only (observations untouched).
     """
