@@ -1,15 +1,25 @@
 """ament_python package; also installs with pip (`pip install -e .`)."""
+import os
+import sys
 from glob import glob
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
 
 package_name = "salsa_ros"
+
+# The compiled one-row step (salsa_ros/runtime/_ckernel.c): Python's C API only, so it builds wherever
+# Python.h and a C compiler are (pip install -e ., colcon build). optional=True: a failed build leaves the
+# numpy kernel in charge instead of failing the install. SALSA_ROS_NO_EXT=1 skips it.
+ext_modules = [] if os.environ.get("SALSA_ROS_NO_EXT") else [
+    Extension("salsa_ros.runtime._ckernel", ["salsa_ros/runtime/_ckernel.c"], optional=True,
+              extra_compile_args=[] if sys.platform == "win32" else ["-O3", "-std=c99", "-ffp-contract=fast"])]
 
 setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(include=["salsa_ros", "salsa_ros.*"]),
     package_data={"salsa_ros": ["models/*.npz", "models/*.json"]},
+    ext_modules=ext_modules,
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),

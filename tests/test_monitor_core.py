@@ -73,7 +73,8 @@ def test_complete_false_leaves_only_the_kreiss_constant_pending(stable_model):
     np.testing.assert_allclose(mon.kreiss_matrix(r), STABLE_M, atol=1e-6)  # I + A_t is what the worker gets
     mon.compute_kreiss(r)
     A = _ref_A(stable_model, [0.1, 0.2, 0.3], stable_model.reset_action)
-    assert not r.kreiss_pending and r.kreiss == kreiss_constant(np.eye(3) + A)  # of I + A_t, not of A_t
+    # of I + A_t, not of A_t (to rounding: the compiled step's A_t may differ from numpy's in the last bits)
+    assert not r.kreiss_pending and r.kreiss == pytest.approx(kreiss_constant(np.eye(3) + A), rel=1e-12, abs=0)
     assert 1.0 < r.kreiss < np.inf and r.kreiss != kreiss_constant(A) and mon.kreiss_last == r.kreiss
 
 

@@ -198,8 +198,13 @@ HUGE = [1.7e308, 0.0, 1.7e308]
 
 
 def test_overflow_inside_the_net_raises_no_warning(model):
-    with np.errstate(over="warn"), pytest.warns(RuntimeWarning):  # the bare kernel does overflow on it
-        k = model.fast.evaluate(np.asarray(HUGE)[None], model.reset_action[None], True)
+    was = model.fast.backend
+    model.fast.set_backend("numpy")  # numpy's kernel does overflow on it (the compiled one is silent)
+    try:
+        with np.errstate(over="warn"), pytest.warns(RuntimeWarning):
+            k = model.fast.evaluate(np.asarray(HUGE)[None], model.reset_action[None], True)
+    finally:
+        model.fast.set_backend(was, strict=False)
     assert np.isfinite(k.A).all()
     mon = StabilityMonitor(model, kreiss_every=0)
     with np.errstate(all="warn"), warnings.catch_warnings():

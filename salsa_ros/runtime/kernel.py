@@ -17,10 +17,17 @@ the training-time definition; tests hold this kernel to it at 1e-9 in float64.
 
 Nothing here imports torch or ROS: the monitor process loads a model file
 with numpy alone (salsa_ros.runtime.model_file).
+
+The one-row step has two backends with the same values (tests hold them to 1e-12): ``"c"``, the
+compiled step in ``salsa_ros.runtime._ckernel`` (built by setup.py when a C compiler is there; the
+eigenvalues still come from numpy's LAPACK), and ``"numpy"``, the reference and the fallback.
+``Kernel.backend`` says which one a kernel uses; ``SALSA_ROS_KERNEL=numpy`` in the environment, or
+``kernel.set_backend("numpy")``, turns the compiled one off.
 """
 from __future__ import annotations
 
 import math
+import os
 from typing import NamedTuple, Optional
 
 import numpy as np
@@ -30,7 +37,19 @@ try:  # numpy's own LAPACK dgeev as a gufunc: no argument checks, and no scipy i
 except ImportError:  # pragma: no cover - a numpy without the private module
     _eigvals_gufunc = None
 
+try:  # the compiled one-row step (setup.py builds it; absent from a source tree nobody built)
+    from salsa_ros.runtime import _ckernel
+except ImportError:  # pragma: no cover - depends on the build
+    _ckernel = None
+
 Layers = list  # [(W^T (d_in, d_out), b (d_out,)), ...], float64
+
+BACKENDS = ("c", "numpy")
+
+
+def compiled_available() -> bool:
+    """Whether the compiled step was built and imports here (``Kernel.backend`` can be ``"c"``)."""
+    return _ckernel is not None and _eigvals_gufunc is not None
 
 
 def mlp_forward(layers: Layers, x: np.ndarray) -> np.ndarray:
@@ -161,6 +180,44 @@ class Kernel:
         self._eye = np.eye(self.h)
         self._eye_m = np.eye(self.m)
         self._to_unit_scale = 2.0 / (self.high - self.low)
+        self._plan = None
+        self.backend = "numpy"
+        """Which one-row step runs: "c" (compiled) or "numpy" (see the module docstring)."""
+        want = os.environ.get("SALSA_ROS_KERNEL", "c").strip().lower() or "c"
+        if want not in BACKENDS:
+            raise ValueError(f"SALSA_ROS_KERNEL must be one of {BACKENDS}, got {want!r}")
+        self.set_backend(want, strict=False)
+
+    def set_backend(self, name: str, strict: bool = True) -> str:
+        """Use the ``"c"`` or ``"numpy"`` one-row step; returns the backend in use.
+
+        ``"c"`` needs the compiled module, a network that does not see a_{t-1} and finite weights
+        (the compiled loops skip zero inputs, which is exact only then); with ``strict`` a kernel that
+        cannot use it raises ValueError, otherwise it stays on numpy.
+        """
+        if name not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {name!r}")
+        self._plan, self.backend = None, "numpy"
+        if name == "numpy":
+            return self.backend
+        nets = (self.dyn, self.enc, self.dec)
+        why = ("the compiled step is not built" if not compiled_available() else
+               "the dynamics network sees a_{t-1}" if self.uses_prev else
+               "the weights are not all finite" if not all(np.isfinite(a).all() for net in nets for l in net
+                                                           for a in l) else "")
+        if why:
+            if strict:
+                raise ValueError(f"backend 'c' unavailable: {why}")
+            return self.backend
+        h, m = self.h, self.m
+        self._M, self._J2 = np.zeros((h, h)), np.zeros((2, m, m))  # scratch the C step hands to LAPACK
+        f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731 - float32 converts exactly
+        self._plan = _ckernel.Plan(*[[(f64(wt), f64(b), wt.shape[0], wt.shape[1]) for wt, b in net] for net in nets],
+                                   h, m, self.n, self.low, self.high, self.obs_offset, self.inv_obs_scale,
+                                   self._M, self._J2, _eigvals_gufunc)
+        self._out_len = h * h + 2 * h + 2 * m + m * m + 6
+        self.backend = "c"
+        return self.backend
 
     @staticmethod
     def _layers(arrays: dict, prefix: str) -> Layers:
@@ -201,6 +258,13 @@ class Kernel:
 
     def dynamics(self, obs, prev_action=None) -> np.ndarray:
         """A_t = 2 tanh(N(s_t)), (..., h, h)."""
+        if self._plan is not None and np.ndim(obs) == 1:  # one observation: the compiled network
+            A = np.empty((self.h, self.h))
+            try:
+                if self._plan.dynamics(obs, A) == 0:
+                    return A
+            except (BufferError, ValueError):
+                pass
         out = mlp_forward(self.dyn, self.dynamics_input(obs, prev_action))
         return 2.0 * np.tanh(out).reshape(out.shape[:-1] + (self.h, self.h))
 
@@ -232,6 +296,10 @@ class Kernel:
         prev = np.asarray(prev_action, dtype=np.float64)
         if obs.ndim == 2 and prev.ndim == 2 and obs.shape[0] == 1 and prev.shape[0] == 1 and not self.uses_prev:
             return self._evaluate_one(obs[0], prev[0], diagnostics)
+        if obs.ndim == 1 and prev.ndim == 1 and self._plan is not None:  # one vector each: no leading dimension
+            r = self._compiled(obs, prev, 2 if diagnostics else 1)
+            if r is not None:
+                return self._views(r[0], r[1], diagnostics, False)
         lead = np.broadcast_shapes(obs.shape[:-1], prev.shape[:-1])
         B = int(np.prod(lead, dtype=np.int64))
         o = np.broadcast_to(obs, lead + (self.n,)).reshape(B, self.n)
@@ -281,8 +349,64 @@ class Kernel:
                           z_next.reshape(lead + (h,)), raw.reshape(lead + (m,)), action.reshape(lead + (m,)),
                           jac, np.reshape(jac_rho, lead), np.reshape(gap, lead), np.reshape(raw_rho, lead))
 
+    def _compiled(self, obs: np.ndarray, prev: np.ndarray, mode: int):
+        """Run the compiled step; (out, eig), or None where numpy must take the row (see _ckernel.c)."""
+        out = np.empty(self._out_len)
+        eig = np.empty(self.h, dtype=np.complex128) if mode else None
+        try:
+            status = self._plan.step(obs, prev, mode, out, eig)
+        except (BufferError, ValueError):  # a non-contiguous or non-float64 row: numpy takes it
+            return None
+        return (out, eig) if status == 0 else None
+
+    def _views(self, out: np.ndarray, eig: np.ndarray, diagnostics: bool, one: bool) -> KernelStep:
+        """The KernelStep over the compiled step's buffers: leading shape (1,) if ``one``, else ()."""
+        h, m = self.h, self.m
+        i = h * h
+        j = i + 2 * h + 2 * m
+        k = j + m * m
+        if one:
+            return KernelStep(out[:i].reshape(1, h, h), eig[None], out[k:k + 1], out[k + 1:k + 2],
+                              out[k + 2:k + 3], out[None, i:i + h], out[None, i + h:i + 2 * h],
+                              out[None, j - 2 * m:j - m], out[None, j - m:j],
+                              out[j:k].reshape(1, m, m) if diagnostics else None,
+                              out[k + 3:k + 4], out[k + 4:k + 5], out[k + 5:k + 6])
+        return KernelStep(out[:i].reshape(h, h), eig, out[k, ...], out[k + 1, ...], out[k + 2, ...], out[i:i + h],
+                          out[i + h:i + 2 * h], out[j - 2 * m:j - m], out[j - m:j],
+                          out[j:k].reshape(m, m) if diagnostics else None, out[k + 3, ...], out[k + 4, ...],
+                          out[k + 5, ...])
+
     def _evaluate_one(self, obs: np.ndarray, prev: np.ndarray, diagnostics: bool) -> KernelStep:
-        """``evaluate`` for one (s_t, a_{t-1}) pair (the monitor's hot path), same values, fewer numpy calls.
+        """``evaluate`` for one (s_t, a_{t-1}) pair (the monitor's hot path): the compiled step, else numpy."""
+        if self._plan is not None:
+            r = self._compiled(obs, prev, 2 if diagnostics else 1)
+            if r is not None:
+                return self._views(r[0], r[1], diagnostics, True)
+        return self._evaluate_one_numpy(obs, prev, diagnostics)
+
+    def compiled_step(self, obs: np.ndarray, prev: np.ndarray, diagnostics: bool = True) -> Optional[KernelStep]:
+        """The compiled step of one (n,) observation and one (m,) action (fields without a leading dimension).
+
+        None where it cannot run: the numpy backend, an input that is not finite or not a contiguous
+        float64 vector of the right length (the caller validates and takes ``evaluate``).
+        """
+        if self._plan is None:
+            return None
+        r = self._compiled(obs, prev, 2 if diagnostics else 1)
+        return None if r is None else self._views(r[0], r[1], diagnostics, False)
+
+    def compiled_action(self, obs: np.ndarray, prev: np.ndarray) -> Optional[np.ndarray]:
+        """The clipped a_t (m,) by the compiled step, without eigenvalues or diagnostics; None as ``compiled_step``."""
+        if self._plan is None:
+            return None
+        r = self._compiled(obs, prev, 0)
+        if r is None:
+            return None
+        j = self.h * self.h + 2 * self.h + 2 * self.m
+        return r[0][j - self.m:j]
+
+    def _evaluate_one_numpy(self, obs: np.ndarray, prev: np.ndarray, diagnostics: bool) -> KernelStep:
+        """The numpy one-row step (reference and fallback), same values as the batched path, fewer calls.
 
         Only for networks that do not see a_{t-1} (the general path handles those);
         tests hold it to the batched path.

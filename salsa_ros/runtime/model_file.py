@@ -240,9 +240,26 @@ class SalsaModel:
             raise ValueError(f"obs {o.shape} and prev_action {p.shape} have incompatible batch shapes") from None
         return (np.broadcast_to(o, lead + o.shape[-1:]), np.broadcast_to(p, lead + p.shape[-1:]))
 
+    def _vectors(self, obs, prev_action):
+        """(obs, prev_action) as float64 arrays if they are one (n,) and one (m,) vector, else None.
+
+        The one-vector calls (a controller's step) take the compiled step, which checks finiteness
+        itself; anything it refuses goes through the validating general path.
+        """
+        o = np.asarray(obs, dtype=np.float64)
+        if o.shape != (self.obs_dim,):
+            return None
+        p = self.reset_action if prev_action is None else np.asarray(prev_action, dtype=np.float64)
+        return (o, p) if p.shape == (self.action_dim,) else None
+
     # --- public API -------------------------------------------------------------------
     def evaluate(self, obs, prev_action=None, diagnostics: bool = True):
         """Everything of one step (salsa_ros.runtime.kernel.KernelStep): A_t, eigenvalues, radii, action, J_t, gap."""
+        v = self._vectors(obs, prev_action)
+        if v is not None:
+            k = self.fast.compiled_step(v[0], v[1], diagnostics)
+            if k is not None:
+                return k
         o, p = self._obs_prev(obs, prev_action)
         return self.fast.evaluate(o, p, diagnostics)
 
@@ -253,6 +270,11 @@ class SalsaModel:
 
     def act(self, obs, prev_action=None) -> np.ndarray:
         """Return the executed action a_t in environment units, (..., m)."""
+        v = self._vectors(obs, prev_action)
+        if v is not None:
+            a = self.fast.compiled_action(v[0], v[1])
+            if a is not None:
+                return a
         return self.step(obs, prev_action).action
 
     def dynamics(self, obs, prev_action=None) -> np.ndarray:

@@ -816,6 +816,7 @@ class StabilityMonitor:
         vals = [
             ("model_id", self.model_id),
             ("detector", self.detector.name),
+            ("kernel_backend", self.fast.backend),  # "c": the compiled step; "numpy": the reference/fallback
             ("at_risk", str(bool(self.detector.at_risk))),
             ("risk_level", str(int(self.detector.level))),
             ("raise_threshold", f"{self.risk_config.raise_threshold:g}"),

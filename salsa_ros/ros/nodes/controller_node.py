@@ -76,7 +76,7 @@ class ControllerNode(Node):
             if tag[0] != self._episode:  # a new episode (or a restarted sim)
                 self._reset(tag[0])
             self._last_tag = tag
-        action = self.fast.step(obs, self.prev).action   # clipped, environment units
+        action = self.model.act(obs, self.prev)   # clipped, environment units; the compiled step where built
         self.prev = action
         self._last_action = action
         self.pub.publish(loop_message(self._Act, action, tag, stamp))
