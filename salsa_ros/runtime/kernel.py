@@ -203,8 +203,8 @@ class Kernel:
         nets = (self.dyn, self.enc, self.dec)
         why = ("the compiled step is not built" if not compiled_available() else
                "the dynamics network sees a_{t-1}" if self.uses_prev else
-               "the weights are not all finite" if not all(np.isfinite(a).all() for net in nets for l in net
-                                                           for a in l) else "")
+               "the weights are not all finite" if not all(np.isfinite(a).all() for net in nets for ly in net
+                                                           for a in ly) else "")
         if why:
             if strict:
                 raise ValueError(f"backend 'c' unavailable: {why}")
@@ -360,7 +360,7 @@ class Kernel:
         return (out, eig) if status == 0 else None
 
     def _views(self, out: np.ndarray, eig: np.ndarray, diagnostics: bool, one: bool) -> KernelStep:
-        """The KernelStep over the compiled step's buffers: leading shape (1,) if ``one``, else ()."""
+        """Return the KernelStep over the compiled step's buffers: leading shape (1,) if ``one``, else ()."""
         h, m = self.h, self.m
         i = h * h
         j = i + 2 * h + 2 * m
@@ -385,7 +385,7 @@ class Kernel:
         return self._evaluate_one_numpy(obs, prev, diagnostics)
 
     def compiled_step(self, obs: np.ndarray, prev: np.ndarray, diagnostics: bool = True) -> Optional[KernelStep]:
-        """The compiled step of one (n,) observation and one (m,) action (fields without a leading dimension).
+        """Run the compiled step on one (n,) observation and one (m,) action (fields without a leading dimension).
 
         None where it cannot run: the numpy backend, an input that is not finite or not a contiguous
         float64 vector of the right length (the caller validates and takes ``evaluate``).
@@ -396,7 +396,7 @@ class Kernel:
         return None if r is None else self._views(r[0], r[1], diagnostics, False)
 
     def compiled_action(self, obs: np.ndarray, prev: np.ndarray) -> Optional[np.ndarray]:
-        """The clipped a_t (m,) by the compiled step, without eigenvalues or diagnostics; None as ``compiled_step``."""
+        """Return a_t (m,), clipped, by the compiled step (no eigenvalues or diagnostics); None as ``compiled_step``."""
         if self._plan is None:
             return None
         r = self._compiled(obs, prev, 0)
@@ -406,7 +406,7 @@ class Kernel:
         return r[0][j - self.m:j]
 
     def _evaluate_one_numpy(self, obs: np.ndarray, prev: np.ndarray, diagnostics: bool) -> KernelStep:
-        """The numpy one-row step (reference and fallback), same values as the batched path, fewer calls.
+        """Run the numpy one-row step (reference and fallback), same values as the batched path, fewer calls.
 
         Only for networks that do not see a_{t-1} (the general path handles those);
         tests hold it to the batched path.
