@@ -122,14 +122,16 @@ def test_kernel_hook_uses_the_route_on_the_one_row_path(small_model, rng):
         return np.array([2.0 + 0j]), 2.0, 1.0, 0.0
     obs, prev = rng.normal(size=(1, 3)), rng.uniform(-2, 2, (1, 1))
     ref = k.evaluate(obs, prev, True)
+    backend = k.backend
     k.eig_route = route
     try:
         got = k.evaluate(obs, prev, True)
     finally:
         k.eig_route = None
-    np.testing.assert_array_equal(calls[0], np.eye(3) + ref.A[0])
+    np.testing.assert_allclose(calls[0], np.eye(3) + ref.A[0], rtol=0, atol=1e-12)  # ref: maybe the compiled step
     assert float(got.spectral_radius[0]) == 2.0 and float(got.spectral_radius_a[0]) == 1.0
-    np.testing.assert_array_equal(got.action, ref.action)  # only the spectrum comes from the route
+    np.testing.assert_allclose(got.action, ref.action, rtol=0, atol=1e-12)  # only the spectrum comes from the route
+    assert k.backend == backend  # clearing the route restores the backend
 
 
 @pytest.mark.parametrize("kw,fragment", [(dict(n=0), "n must"), (dict(n=8, tol=0.0), "tol"),

@@ -191,16 +191,23 @@ class Kernel:
 
     @property
     def eig_route(self):
-        """None: a full dgeev per step. Else a callable M -> (eigenvalues, rho, rho_a, max_imag, ...) that the
-        one-row path (the monitor's) uses in its place, e.g. a DominantEig(h) where dgeev is too slow at large h.
-        Setting one puts the kernel on the numpy backend (the compiled step solves the full problem)."""
+        """Return the spectrum's route on the one-row path: None, a full dgeev per step, or a callable.
+
+        The callable, M -> (eigenvalues, rho, rho_a, max_imag, ...), replaces the full solve on the
+        one-row path (the monitor's), e.g. a DominantEig(h) where dgeev is too slow at large h. Setting
+        one puts the kernel on the numpy backend (the compiled step solves the full problem); clearing
+        it restores the backend it had.
+        """
         return self._eig_route
 
     @eig_route.setter
     def eig_route(self, route) -> None:
-        self._eig_route = route
-        if route is not None:
+        if route is not None and self._eig_route is None:
+            self._backend_before_route = self.backend
             self.set_backend("numpy")
+        elif route is None and self._eig_route is not None:
+            self.set_backend(self._backend_before_route, strict=False)
+        self._eig_route = route
 
     def set_backend(self, name: str, strict: bool = True) -> str:
         """Use the ``"c"`` or ``"numpy"`` one-row step; returns the backend in use.
