@@ -30,6 +30,15 @@ def load_policy(spec: str):
     return load_sb3(path, kind), {"kind": kind, "path": path}
 
 
+def write_report(out, md: str, payload: dict) -> None:
+    """Print the markdown table and write it as OUT.md, with the numbers behind it as OUT.json."""
+    print(md)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".md").write_text(md)
+    out.with_suffix(".json").write_text(json.dumps(payload, indent=1, default=float))
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--policy", action="append", required=True, metavar="NAME=KIND:PATH")
@@ -58,13 +67,7 @@ def main(argv=None) -> int:
     for name, r in rows.items():
         cells = [f"{r[k]['mean']:.1f} ± {r[k]['std']:.1f}" for k in ["nominal"] + a.robust]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    md = "\n".join(lines) + "\n"
-    print(md)
-    out = Path(a.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.with_suffix(".md").write_text(md)
-    out.with_suffix(".json").write_text(json.dumps({"command": cmd, "rows": rows, "wall_s": time.time() - t0},
-                                                   indent=1, default=float))
+    write_report(a.out, "\n".join(lines) + "\n", {"command": cmd, "rows": rows, "wall_s": time.time() - t0})
     return 0
 
 

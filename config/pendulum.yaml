@@ -36,6 +36,13 @@
     diagnostics_rate: 1.0
     stale_timeout: 2.0
     executor: single
+    # Chatter readout (report.chatter, issue 26): share of sign reversals of the executed torque's change
+    # over 40 reversal opportunities (2 s), changes <= 0.1 of the half-range (0.2 N·m) not counted; WARN above
+    # 0.75 (between a random sign sequence, 0.5, and alternation at every step, 1.0), calibrated on seeds
+    # 2000-2019 (results/pendulum_smooth/selection_rule.txt); held-out test in tests/test_chatter.py.
+    chatter_window: 40
+    chatter_deadband: 0.1
+    chatter_warn: 0.75
 
 /**/controller:
   ros__parameters:

@@ -45,6 +45,7 @@ from typing import Any, Optional
 import numpy as np
 
 from salsa_ros.runtime.risk import RISK_ALARM, RISK_OK, RISK_WARN, RiskConfig, RiskFlag  # noqa: F401
+from salsa_ros.runtime.chatter import DEFAULT_DEADBAND, DEFAULT_WINDOW, ChatterWindow
 from salsa_ros.runtime.stability.local import IMAG_TOL
 
 # Diagnostic levels: the values of diagnostic_msgs/DiagnosticStatus (kept here as ints, no ROS).
@@ -146,7 +147,8 @@ class Report:
     """Latest observed-minus-predicted a (of an earlier step); empty until one is seen."""
     action_residual_norm: float = math.nan
     chatter: float = math.nan
-    """Share of sign reversals of the action change over the chatter window; NaN until it fills (not set yet)."""
+    """Share of sign reversals of the executed action's change over the chatter window (salsa_ros.runtime.chatter);
+    NaN until the window fills after an episode start."""
     forecast_time_to_exit: float = math.nan
     """Seconds until the danger forecast leaves the safe set (Inf: never within the horizon; NaN: no forecast)."""
     forecast_exit_probability: float = math.nan
@@ -299,13 +301,21 @@ class StabilityMonitor:
         Compute the action-Jacobian radius and the manifold gap per step.
     imag_tol : float
         Relative tolerance on |Im lambda| for the oscillatory regime.
+    chatter_window : int
+        Reversal opportunities in ``Report.chatter``'s window (salsa_ros.runtime.chatter).
+    chatter_warn : float
+        Diagnostics WARN while ``Report.chatter`` exceeds it (NaN: never; a level calibrated per model).
+    chatter_deadband : float
+        |Δa| at or below this share of the action half-range is no change for the chatter share.
 
     """
 
     def __init__(self, model, risk_config: RiskConfig | None = None, kreiss_every: int = 50,
                  detector: str = RhoPersistenceDetector.name, stale_timeout: float = 2.0,
                  action_diagnostics: bool = True, imag_tol: float = IMAG_TOL, calibration_file: str | None = None,
-                 max_message_size: int = MAX_MESSAGE_SIZE, observation_range=None):
+                 max_message_size: int = MAX_MESSAGE_SIZE, observation_range=None,
+                 chatter_window: int = DEFAULT_WINDOW, chatter_warn: float = math.nan,
+                 chatter_deadband: float = DEFAULT_DEADBAND):
         self.model = model
         self.calibration_file = calibration_file
         self.fast = model.fast
@@ -322,6 +332,11 @@ class StabilityMonitor:
         self.max_message_size = int(max_message_size)
         self.observation_range = self._check_range(observation_range, self.obs_dim)
         self._low, self._high = self.fast.low, self.fast.high
+        if not (float(chatter_deadband) >= 0.0 and math.isfinite(float(chatter_deadband))):
+            raise ValueError(f"chatter_deadband must be a finite number >= 0, got {chatter_deadband!r}")
+        self.chatter = ChatterWindow(self.action_dim, chatter_window,
+                                     float(chatter_deadband) * (self._high - self._low) / 2.0)
+        self.chatter_warn = self._check_chatter_warn(chatter_warn)
         self.reset_counters()
         self._prev = np.array(model.reset_action, dtype=np.float64)
         self._prev_tag: Optional[tuple[int, int]] = None
@@ -366,6 +381,13 @@ class StabilityMonitor:
         return low, high
 
     @staticmethod
+    def _check_chatter_warn(x) -> float:
+        x = float(x)
+        if not (math.isnan(x) or 0.0 <= x <= 1.0):
+            raise ValueError(f"chatter_warn must be a share in [0, 1] (or NaN: off), got {x!r}")
+        return x
+
+    @staticmethod
     def _check_stale_timeout(t) -> float:
         t = float(t)
         if not (t > 0.0 and math.isfinite(t)):
@@ -374,7 +396,7 @@ class StabilityMonitor:
 
     def reconfigure(self, risk_config: RiskConfig | None = None, kreiss_every: int | None = None,
                     detector: str | None = None, stale_timeout: float | None = None,
-                    action_diagnostics: bool | None = None) -> None:
+                    action_diagnostics: bool | None = None, chatter_warn: float | None = None) -> None:
         """Change settings at runtime. Everything is validated before anything changes.
 
         A new detector name starts a fresh detector; new thresholds on the same
@@ -384,6 +406,7 @@ class StabilityMonitor:
         cfg.validate()
         ke = self._check_kreiss_every(kreiss_every) if kreiss_every is not None else self.kreiss_every
         st = self._check_stale_timeout(stale_timeout) if stale_timeout is not None else self.stale_timeout
+        cw = self._check_chatter_warn(chatter_warn) if chatter_warn is not None else self.chatter_warn
         new_det = None
         if detector is not None and detector != self.detector.name:
             new_det = make_detector(detector, cfg, self.model, self.calibration_file)
@@ -391,7 +414,7 @@ class StabilityMonitor:
             self.detector = new_det
         elif risk_config is not None:
             self.detector.reconfigure(cfg)
-        self.risk_config, self.kreiss_every, self.stale_timeout = cfg, ke, st
+        self.risk_config, self.kreiss_every, self.stale_timeout, self.chatter_warn = cfg, ke, st, cw
         if action_diagnostics is not None:
             self.action_diagnostics = bool(action_diagnostics)
 
@@ -401,7 +424,8 @@ class StabilityMonitor:
                        "actions_accepted": 0, "duplicates": 0, "actions_clipped": 0,
                        "residuals": 0, "prev_action_mismatch": 0, "episodes": 0,
                        "risk_raised": 0, "kreiss_computed": 0, "kreiss_errors": 0, "kreiss_skipped": 0,
-                       "observations_missed": 0, "observations_out_of_order": 0, "episode_events_received": 0}
+                       "observations_missed": 0, "observations_out_of_order": 0, "episode_events_received": 0,
+                       "chatter_raised": 0}
         self.rejections = {"observation": {k: 0 for k in BAD_KINDS if k not in (ACTION_BEFORE_OBSERVATION, BAD_EVENT)},
                            "action": {k: 0 for k in BAD_KINDS if k not in (OVERFLOW, OUT_OF_RANGE, BAD_EVENT)},
                            "episode": {BAD_EVENT: 0}}
@@ -538,6 +562,7 @@ class StabilityMonitor:
         if self._act_top is not None and self._act_top[0] != keep_episode:
             self._act_top = None
         self.detector.reset()  # a new episode starts the detector afresh (as the calibration's episodes do)
+        self.chatter.reset()  # the command's history is the episode's
         self.counts["episodes"] += 1
 
     # --- the hot path ----------------------------------------------------------------------------------------
@@ -618,6 +643,10 @@ class StabilityMonitor:
                    manifold_gap=float(k.manifold_gap[0]), predicted_action=k.action[0],
                    action_residual=self.last_residual, action_residual_norm=self.last_residual_norm,
                    model_id=self.model_id, obs=o, prev_action=prev, A=A, tag=tag, kernel=k, epoch=self._epoch)
+        was_chatter = self.chatter.value > self.chatter_warn  # False while either is NaN
+        r.chatter = self.chatter.push(prev)  # a_{t-1}: the last executed command this observation pairs with
+        if r.chatter > self.chatter_warn and not was_chatter:
+            self.counts["chatter_raised"] += 1
         was = self.detector.at_risk
         r.risk_score = float(self.detector.update(r))
         r.at_risk = bool(self.detector.at_risk)
@@ -807,6 +836,9 @@ class StabilityMonitor:
             level, msg = WARN, f"risk rising: {self.detector.name} score {r.risk_score:.4g}"
         elif new_bad > 0:
             level, msg = WARN, f"{new_bad} bad input message(s) rejected since last report"
+        elif r.chatter > self.chatter_warn:
+            level, msg = WARN, (f"command chatter: {r.chatter:.2f} of the last {self.chatter.window} action "
+                                f"changes reverse sign (chatter_warn {self.chatter_warn:g})")
         else:
             level, msg = OK, f"{r.regime}, rho(I+A) {r.spectral_radius:.4f}"
         if level == STALE and bad:  # STALE must not hide why nothing is evaluated
@@ -828,6 +860,8 @@ class StabilityMonitor:
             ("action_spectral_radius", "nan" if r is None else repr(r.action_spectral_radius)),
             ("manifold_gap", "nan" if r is None else repr(r.manifold_gap)),
             ("action_residual_norm", repr(self.last_residual_norm)),
+            ("chatter", "nan" if r is None else repr(r.chatter)),
+            ("chatter_warn", f"{self.chatter_warn:g}"),
             ("seconds_since_observation", f"{age:.3f}" if math.isfinite(age) else "inf"),
             ("evaluation_rate_hz", f"{rate:.1f}"),
             ("bad_input_count", str(bad)),

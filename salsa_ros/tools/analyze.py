@@ -16,6 +16,8 @@ of the same name, plus ``summary.json``:
 ``kreiss_floquet``      Kreiss constant of I + A_t where rho <= 1; Floquet multipliers and exponents per
                         detected period, the period marked (paper Fig. transient growth / Floquet)
 ``rho_vs_action_diff``  rho against ||a_t - a_{t-1}|| with their correlation (paper appendix)
+``chatter``             the monitor's chatter readout: |a_t - a_{t-1}| and the share of sign reversals of
+                        the action change over the window (salsa_ros.runtime.chatter), the WARN level marked
 
 Usage::
 
@@ -36,10 +38,11 @@ from typing import Any, Mapping, Optional, Sequence
 import numpy as np
 
 __all__ = ["AnalyzeError", "Run", "load_run", "rollout", "compute_timeseries", "compute_contours",
-           "compute_phase_plane", "compute_kreiss_floquet", "compute_action_diff", "analyze_run", "main",
+           "compute_phase_plane", "compute_kreiss_floquet", "compute_action_diff", "compute_chatter", "analyze_run",
+           "main",
            "FIGURES"]
 
-FIGURES = ("timeseries", "contours", "phase_plane", "kreiss_floquet", "rho_vs_action_diff")
+FIGURES = ("timeseries", "contours", "phase_plane", "kreiss_floquet", "rho_vs_action_diff", "chatter")
 
 # Coordinate names and units per env, for axis labels.
 _OBS_NAMES = {
@@ -510,6 +513,30 @@ def compute_action_diff(model, run: Run, rho: Optional[np.ndarray] = None) -> di
             "lag1_rho": _lag1(rho), "lag1_action_diff": _lag1(diff)}
 
 
+def compute_chatter(model, run: Run, window: int = 40, deadband: float = 0.1, warn: float = math.nan) -> dict:
+    """Compute the monitor's report.chatter at every step of the run (a_{t-1} pushed at step t, restarted per episode).
+
+    ``deadband`` is a share of the action half-range, as the monitor's ``chatter_deadband``.
+    """
+    from salsa_ros.runtime.chatter import ChatterWindow
+    half = (np.asarray(model.action_high, dtype=np.float64) - np.asarray(model.action_low, dtype=np.float64)) / 2
+    try:
+        w = ChatterWindow(model.action_dim, window, float(deadband) * half)
+    except ValueError as e:
+        raise AnalyzeError(str(e)) from None
+    share = np.full(len(run), np.nan)
+    for t in range(len(run)):
+        if t and run.episode is not None and run.episode[t] != run.episode[t - 1]:
+            w.reset()
+        share[t] = w.push(run.prev_action[t])
+    da = np.abs(run.action - run.prev_action)  # NaN where a_t is unknown
+    over = share > warn
+    return {"t": np.arange(len(run)), "action": run.action, "abs_action_diff": da, "chatter": share,
+            "window": np.int64(window), "deadband": np.float64(deadband), "warn": np.float64(warn),
+            "fraction_over_warn": float(np.mean(over)), "chatter_max": float(np.nanmax(share))
+            if np.isfinite(share).any() else float("nan")}
+
+
 # --- the figures ------------------------------------------------------------------------------
 def _figure(w, h):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -779,6 +806,29 @@ def plot_action_diff(model, run: Run, ad: dict, path) -> None:
     fig.savefig(path, dpi=100)
 
 
+def plot_chatter(model, run: Run, c: dict, path) -> None:
+    fig = _figure(9, 6.5)
+    axs = fig.subplots(3, 1, sharex=True)
+    t = c["t"]
+    for i, nm in enumerate(action_names(model)):
+        axs[0].plot(t, c["action"][:, i], lw=1, label=nm)
+        axs[1].plot(t, c["abs_action_diff"][:, i], lw=1, label=nm)
+    axs[0].set_ylabel("action a_t")
+    axs[0].legend(loc="upper right", fontsize=8)
+    axs[1].set_ylabel("|a_t − a_{t−1}|")
+    axs[2].plot(t, c["chatter"], color="C3", label=f"share of sign reversals of Δa (window {int(c['window'])}, "
+                                                   f"deadband {float(c['deadband']):g} of half-range)")
+    if np.isfinite(c["warn"]):
+        axs[2].axhline(float(c["warn"]), color="k", ls=":", lw=0.8, label=f"chatter_warn {float(c['warn']):g}")
+    axs[2].set_ylim(-0.05, 1.05)
+    axs[2].set_ylabel("chatter")
+    axs[2].set_xlabel(_time_label(run))
+    axs[2].legend(loc="upper right", fontsize=8)
+    fig.suptitle(_title(model, run, "Command chatter"), fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
+    fig.savefig(path, dpi=100)
+
+
 def _save_npz(path, d: dict) -> None:
     arrs = {}
     for k, v in d.items():
@@ -808,7 +858,8 @@ def analyze_run(model_path, run, out_dir, figures: Sequence[str] = FIGURES, *, m
                 frames: Optional[Sequence[int]] = None, ranges: Optional[Mapping[int, tuple]] = None,
                 grid: int = 41, gif: bool = True, gif_frames: int = 40, period_dim: Optional[int] = None,
                 kreiss_every: int = 1,
-                include_rho_A: bool = True, **load_kwargs) -> list[str]:
+                include_rho_A: bool = True, chatter_window: int = 40, chatter_deadband: float = 0.1,
+                chatter_warn: float = math.nan, **load_kwargs) -> list[str]:
     """Write the figures (PNG), the numbers behind them (NPZ) and ``summary.json`` for one run.
 
     Parameters
@@ -843,6 +894,8 @@ def analyze_run(model_path, run, out_dir, figures: Sequence[str] = FIGURES, *, m
         Kreiss constant every N steps.
     include_rho_A : bool
         Add the rho(A) column to the contour figure.
+    chatter_window, chatter_deadband, chatter_warn
+        The chatter figure's settings, as the monitor's parameters of the same names.
     load_kwargs
         Passed to ``load_run`` (``obs_topic``, ``action_topic``, ``obs_index``, ``episode``, ``dt``, ...).
 
@@ -921,6 +974,12 @@ def analyze_run(model_path, run, out_dir, figures: Sequence[str] = FIGURES, *, m
         ad = compute_action_diff(model, r, ts["rho"])
         emit("rho_vs_action_diff", ad, plot_action_diff)
         summary.update({k: _jsonable(ad[k]) for k in ("pearson", "spearman", "lag1_rho", "lag1_action_diff")})
+    if "chatter" in figures:
+        ch = compute_chatter(model, r, chatter_window, chatter_deadband, chatter_warn)
+        emit("chatter", ch, plot_chatter)
+        summary.update({"chatter_max": _jsonable(ch["chatter_max"]),
+                        "chatter_fraction_over_warn": ch["fraction_over_warn"],
+                        "mean_abs_action_diff": _jsonable(float(np.nanmean(ch["abs_action_diff"])))})
     summary["files"] = [Path(p).name for p in pngs + data]
     sj = out / "summary.json"
     sj.write_text(json.dumps(_jsonable(summary), indent=2, allow_nan=False))
@@ -984,6 +1043,10 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--period-dim", type=int, default=None, help="state coordinate for period detection")
     f.add_argument("--kreiss-every", type=int, default=1, help="Kreiss constant every N steps")
     f.add_argument("--no-rho-a", action="store_true", help="omit the ρ(A) column of the contour figure")
+    f.add_argument("--chatter-window", type=int, default=40, help="chatter figure: reversal opportunities per window")
+    f.add_argument("--chatter-deadband", type=float, default=0.1,
+                   help="chatter figure: |Δa| at or below this share of the half-range is no change")
+    f.add_argument("--chatter-warn", type=float, default=math.nan, help="chatter figure: the WARN level to mark")
     return p
 
 
@@ -1017,7 +1080,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                             frames=_ints(args.frames, "--frames"), ranges=_parse_ranges(args.range), grid=args.grid,
                             gif=not args.no_gif, gif_frames=args.gif_frames, period_dim=args.period_dim,
                             kreiss_every=args.kreiss_every,
-                            include_rho_A=not args.no_rho_a, obs_topic=args.obs_topic,
+                            include_rho_A=not args.no_rho_a, chatter_window=args.chatter_window,
+                            chatter_deadband=args.chatter_deadband, chatter_warn=args.chatter_warn,
+                            obs_topic=args.obs_topic,
                             action_topic=args.action_topic or None, obs_field=args.obs_field,
                             action_field=args.action_field, obs_index=args.obs_index,
                             action_index=args.action_index, episode=args.episode, dt=args.dt, name=args.name)

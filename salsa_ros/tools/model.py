@@ -222,6 +222,59 @@ def salsa_regulariser(salsa: SalsaNet, A: torch.Tensor, z_next: torch.Tensor, ra
     return term, logs
 
 
+class Smoothness(NamedTuple):
+    """Weights of the smoothness terms on the actor loss (all 0: off); salsa_ros.tools.sb3_salsa applies them."""
+
+    temporal: float = 0.0
+    """λ_T in λ_T·E‖π(s_t, u_{t-1}) − π(s_{t+1}, π(s_t, u_{t-1}))‖ (CAPS's temporal term)."""
+    spatial: float = 0.0
+    """λ_S in λ_S·E‖π(s, u_{t-1}) − π(s̃, u_{t-1})‖, s̃ ~ N(s, (σ·obs_scale)²) (CAPS's spatial term)."""
+    sigma: float = 0.05
+    """σ of the spatial term's state perturbation, in units of the model's obs_scale."""
+    latent_step: float = 0.0
+    """κ in κ·E‖A_t z‖ / ‖z‖: the relative latent step (z' − z = A_t z; 0 for a steady action)."""
+
+    @property
+    def active(self) -> bool:
+        return self.temporal > 0 or self.spatial > 0 or self.latent_step > 0
+
+
+def smoothness_regulariser(policy, s: torch.Tensor, prev_u: torch.Tensor, next_s: torch.Tensor | None,
+                           u: torch.Tensor, weights: Smoothness, obs_scale: torch.Tensor | float = 1.0,
+                           z: torch.Tensor | None = None, z_next: torch.Tensor | None = None,
+                           generator: torch.Generator | None = None) -> tuple[torch.Tensor, dict]:
+    """Return (loss term, scalars to log) of the smoothness terms; batched over the leading dim.
+
+    ``policy(s, prev_u) -> u`` is the deterministic action in normalised units and ``u`` its value at
+    (s, prev_u). The SALSA action depends on the previous action, so π(s_{t+1}) of CAPS's temporal
+    term is fed the next state *and the action the policy took at t* (``u``, not the replay buffer's
+    noisy executed one): a policy that alternates its command, u_{t+1} = −u_t, is then penalised even
+    where the state barely moves, which is the chatter at the equilibrium. Distances are Euclidean
+    norms, not squared, as in CAPS (Mysore et al. 2021), so a per-step |Δu| is what is penalised.
+    The spatial term perturbs the state only, the previous action stays.
+    """
+    term = torch.zeros((), dtype=u.dtype)
+    logs = {}
+    if weights.temporal > 0:
+        if next_s is None:
+            raise ValueError("the temporal smoothness term needs the next states")
+        lt = (policy(next_s, u) - u).norm(dim=-1).mean()
+        term = term + weights.temporal * lt
+        logs["smooth_temporal"] = float(lt.detach())
+    if weights.spatial > 0:
+        noise = torch.randn(s.shape, generator=generator, dtype=s.dtype)
+        ls = (policy(s + weights.sigma * obs_scale * noise, prev_u) - u).norm(dim=-1).mean()
+        term = term + weights.spatial * ls
+        logs["smooth_spatial"] = float(ls.detach())
+    if weights.latent_step > 0:
+        if z is None or z_next is None:
+            raise ValueError("the latent-step term needs z and z'")
+        ll = ((z_next - z).norm(dim=-1) / z.norm(dim=-1).clamp_min(1e-6)).mean()
+        term = term + weights.latent_step * ll
+        logs["smooth_latent_step"] = float(ll.detach())
+    return term, logs
+
+
 def action_grid(action_dim: int, points_per_dim: int | None = None, max_points: int = 20000) -> np.ndarray:
     """Return a regular grid over [-1, 1]^m (normalised units), at most ``max_points``."""
     if points_per_dim is None:

@@ -35,6 +35,10 @@ Regularisers (added to the actor loss by :class:`SalsaTD3` / :class:`SalsaSAC`):
   leaves every action unchanged (the gradient never touches A_t z). With it
   A_t tends to the rank-one (A_t z) ẑᵀ/‖z‖, whose only non-zero eigenvalue is
   ⟨ẑ, z' − z⟩/‖z‖: ρ(A_t) becomes the latent step relative to the latent.
+* ``smoothness`` (:class:`salsa_ros.tools.model.Smoothness`): CAPS's temporal and spatial terms and the
+  relative latent step ‖A_t z‖/‖z‖ (:func:`salsa_ros.tools.model.smoothness_regulariser`). The temporal
+  term's π(s_{t+1}) is the deterministic SALSA action at the buffer's next state with the action the
+  policy took at t as its previous action; for SAC the policy is the mode (the SALSA action).
 
 SAC (stochastic actor): the deterministic SALSA action u = clip(Dec(z')) is
 the mode; the sample is tanh(atanh(u·(1−ε)) + σ(s)·ξ), ξ ~ N(0, I), i.e. SB3's
@@ -59,7 +63,7 @@ from stable_baselines3.sac.policies import SACPolicy
 from stable_baselines3.td3.policies import Actor, TD3Policy
 from torch import nn
 
-from salsa_ros.tools.model import SalsaConfig, SalsaNet, salsa_regulariser
+from salsa_ros.tools.model import SalsaConfig, SalsaNet, Smoothness, salsa_regulariser, smoothness_regulariser
 
 __all__ = ["PrevActionWrapper", "SalsaActor", "SalsaTD3Policy", "SalsaTD3", "SalsaDDPG",
            "SalsaSACActor", "SalsaSACPolicy", "SalsaSAC", "export_salsa_net", "install_autoencoder",
@@ -126,6 +130,26 @@ def freeze_autoencoder(net: SalsaNet) -> SalsaNet:
 def _split(salsa: SalsaNet, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     n = salsa.config.obs_dim
     return obs[..., :n], obs[..., n:]
+
+
+def as_smoothness(value) -> Smoothness:
+    """Return a Smoothness from None, a dict, or the list SB3's JSON save turns the NamedTuple into."""
+    if value is None:
+        return Smoothness()
+    if isinstance(value, dict):
+        return Smoothness(**value)
+    return Smoothness(*value)
+
+
+def _smoothness_term(salsa: SalsaNet, weights: Smoothness, obs: torch.Tensor, next_obs: torch.Tensor,
+                     u: torch.Tensor, z: torch.Tensor, z_next: torch.Tensor) -> tuple[torch.Tensor, dict]:
+    """Return the smoothness terms for a batch of wrapped observations (obs' = [s, u_{t-1}]) and the actor's u there."""
+    s, prev = _split(salsa, obs)
+    next_s = _split(salsa, next_obs)[0]
+
+    def policy(s_, prev_):
+        return salsa.step_unit(s_, prev_, straight_through=True)[0]
+    return smoothness_regulariser(policy, s, prev, next_s, u, weights, salsa.obs_scale, z, z_next)
 
 
 # --------------------------------------------------------------------------- TD3 / DDPG actor
@@ -201,14 +225,16 @@ class SalsaTD3(TD3):
     """
 
     def __init__(self, *args, manifold_penalty: float = 0.0, spectral_penalty: float = 0.0,
-                 free_penalty: float = 0.0, **kwargs):
+                 free_penalty: float = 0.0, smoothness: Smoothness | dict | None = None, **kwargs):
         self.manifold_penalty = float(manifold_penalty)
         self.spectral_penalty = float(spectral_penalty)
         self.free_penalty = float(free_penalty)
+        self.smoothness = as_smoothness(smoothness)
         super().__init__(*args, **kwargs)
 
     def _setup_model(self) -> None:
         super()._setup_model()
+        self.smoothness = as_smoothness(getattr(self, "smoothness", None))  # load() restores it as a list
         # The frozen autoencoder is the same in the actor and its target (install_autoencoder copies it into
         # both): the soft update averages only the trained weights, which also keeps the two copies equal bit for bit.
         pairs = [(p, q) for p, q in zip(self.actor.parameters(), self.actor_target.parameters()) if p.requires_grad]
@@ -243,6 +269,11 @@ class SalsaTD3(TD3):
                 actor_losses.append(actor_loss.item())
                 reg, logs = salsa_regulariser(self.actor.salsa, A, z_next, raw, self.manifold_penalty,
                                               self.spectral_penalty, self.free_penalty, z)
+                if self.smoothness.active:
+                    sm, sm_logs = _smoothness_term(self.actor.salsa, self.smoothness, replay_data.observations,
+                                                   replay_data.next_observations, u, z, z_next)
+                    reg = reg + sm
+                    logs.update(sm_logs)
                 for k, v in logs.items():
                     reg_logs.setdefault(k, []).append(v)
                 self.actor.optimizer.zero_grad()
@@ -347,34 +378,59 @@ class SalsaSAC(SAC):
     """SAC whose actor loss carries the SALSA regularisers."""
 
     def __init__(self, *args, manifold_penalty: float = 0.0, spectral_penalty: float = 0.0,
-                 free_penalty: float = 0.0, **kwargs):
+                 free_penalty: float = 0.0, smoothness: Smoothness | dict | None = None, **kwargs):
         self.manifold_penalty = float(manifold_penalty)
         self.spectral_penalty = float(spectral_penalty)
         self.free_penalty = float(free_penalty)
+        self.smoothness = as_smoothness(smoothness)
         super().__init__(*args, **kwargs)
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        # SAC.train does not hand the batch's next observations to the actor loss; keep the last sample's
+        # for the temporal smoothness term (the buffer is re-wrapped when --resume loads a new one).
+        rb = self.replay_buffer
+        if getattr(rb, "_salsa_sample_kept", None) is not rb:
+            orig_sample, actor = rb.sample, self.actor
+
+            def sample(*a, **k):
+                data = orig_sample(*a, **k)
+                actor._last_next_obs = data.next_observations
+                return data
+            rb.sample = sample
+            rb._salsa_sample_kept = rb
+        super().train(gradient_steps, batch_size)
 
     def _setup_model(self) -> None:
         super()._setup_model()
-        if self.manifold_penalty > 0 or self.spectral_penalty > 0 or self.free_penalty > 0:
-            opt = self.actor.optimizer
-            actor = self.actor
-            algo = self
-            orig_step = opt.step
+        self.smoothness = as_smoothness(getattr(self, "smoothness", None))  # load() restores it as a list
+        opt = self.actor.optimizer
+        actor = self.actor
+        algo = self
+        orig_step = opt.step
 
-            # SAC.train builds the actor loss from action_log_prob and has already
-            # back-propagated it (freeing that graph) when the actor optimiser steps;
-            # add the regulariser's gradient from a fresh forward on the same batch.
-            def step(*a, **k):
-                obs = getattr(actor, "_last_obs", None)
-                if obs is not None:
-                    _s, _u, A, z, z_next, raw = actor.forward_extras(obs)
-                    reg, _ = salsa_regulariser(actor.salsa, A, z_next, raw, algo.manifold_penalty,
-                                               algo.spectral_penalty, algo.free_penalty, z)
-                    if reg.requires_grad:
-                        reg.backward()
-                    actor._last_obs = None
-                return orig_step(*a, **k)
-            opt.step = step
+        # SAC.train builds the actor loss from action_log_prob and has already
+        # back-propagated it (freeing that graph) when the actor optimiser steps;
+        # add the regulariser's gradient from a fresh forward on the same batch.
+        # The weights are read at each step (set after construction, or restored by load).
+        def step(*a, **k):
+            obs = getattr(actor, "_last_obs", None)
+            if obs is not None and algo.regularised:
+                _s, u, A, z, z_next, raw = actor.forward_extras(obs)
+                reg, _ = salsa_regulariser(actor.salsa, A, z_next, raw, algo.manifold_penalty,
+                                           algo.spectral_penalty, algo.free_penalty, z)
+                if algo.smoothness.active:
+                    reg = reg + _smoothness_term(actor.salsa, algo.smoothness, obs, actor._last_next_obs,
+                                                 u, z, z_next)[0]
+                if reg.requires_grad:
+                    reg.backward()
+            actor._last_obs = None
+            return orig_step(*a, **k)
+        opt.step = step
+
+    @property
+    def regularised(self) -> bool:
+        """Whether any term is added to the actor loss."""
+        return self.manifold_penalty > 0 or self.spectral_penalty > 0 or self.free_penalty > 0 or self.smoothness.active
 
 
 # --------------------------------------------------------------------------- export

@@ -95,6 +95,14 @@ class TrainConfig:
     """μ in μ·||A_t||_F² on the actor loss (pins rho(I+A) near 1 by construction)."""
     free_penalty: float = 0.0
     """ν in ν·||A_t (I - ẑẑᵀ)||_F²: removes the part of A_t the policy does not use (salsa_ros.tools.sb3_salsa)."""
+    smooth_temporal: float = 0.0
+    """λ_T of CAPS's temporal term λ_T·‖π(s_t, u_{t-1}) − π(s_{t+1}, u_t)‖ on the actor loss (model.Smoothness)."""
+    smooth_spatial: float = 0.0
+    """λ_S of CAPS's spatial term λ_S·‖π(s, u_{t-1}) − π(s̃, u_{t-1})‖, s̃ ~ N(s, σ²)."""
+    smooth_sigma: float = 0.05
+    """σ of the spatial term's state perturbation (times the model's obs_scale)."""
+    smooth_latent_step: float = 0.0
+    """κ of the relative latent step κ·‖A_t z‖/‖z‖ on the actor loss."""
     sac_log_std_init: float = -1.0
     """SAC only: initial log std of the exploration Gaussian (pre-tanh)."""
     sac_saturation_margin: float = 1e-6
@@ -219,7 +227,8 @@ def build_algo(cfg: TrainConfig, env, scfg: SalsaConfig, ae_net: SalsaNet | None
                   learning_starts=cfg.learning_starts, batch_size=cfg.batch_size, gamma=cfg.gamma,
                   tau=cfg.tau, train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
                   seed=cfg.seed, verbose=0, device="cpu", manifold_penalty=cfg.manifold_penalty,
-                  spectral_penalty=cfg.spectral_penalty, free_penalty=cfg.free_penalty)
+                  spectral_penalty=cfg.spectral_penalty, free_penalty=cfg.free_penalty,
+                  smoothness=smoothness_of(cfg))
     pk = dict(net_arch=dict(pi=[], qf=list(cfg.critic)), salsa_config=scfg.to_dict())
     if cfg.algo == "sac":
         pk["log_std_init"] = cfg.sac_log_std_init
@@ -235,6 +244,12 @@ def build_algo(cfg: TrainConfig, env, scfg: SalsaConfig, ae_net: SalsaNet | None
     if ae_net is not None:
         S.install_autoencoder(model, ae_net)
     return model
+
+
+def smoothness_of(cfg: TrainConfig):
+    """Return the config's smoothness weights as the algorithms take them."""
+    from salsa_ros.tools.model import Smoothness
+    return Smoothness(cfg.smooth_temporal, cfg.smooth_spatial, cfg.smooth_sigma, cfg.smooth_latent_step)
 
 
 def algo_class(algo: str):

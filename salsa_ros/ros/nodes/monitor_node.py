@@ -123,6 +123,13 @@ class MonitorBase:
                                                  additional_constraints=" | ".join(KREISS_EXECUTORS),
                                                  read_only=True))
         P("action_diagnostics", True, describe("Compute the action-Jacobian radius and manifold gap per step."))
+        P("chatter_window", 40, describe("Reversal opportunities in report.chatter's window (sign reversals of the "
+                                         "executed action's change; salsa_ros.runtime.chatter).",
+                                         imin=1, imax=100000, read_only=True))
+        P("chatter_deadband", 0.1, describe("Action changes at or below this share of the action half-range are no "
+                                            "change for report.chatter.", fmin=0.0, fmax=10.0, read_only=True))
+        P("chatter_warn", math.nan, describe("Diagnostics WARN while report.chatter exceeds this share (NaN: never; "
+                                             "calibrate per model, e.g. 0.75 for pendulum_h3.npz).", read_only=True))
         P("max_message_size", 4096, describe("Input vectors with more elements are rejected (too_large) before "
                                              "they are copied.", imin=1, imax=10000000, read_only=True))
         P("observation_low", Parameter.Type.DOUBLE_ARRAY,
@@ -273,7 +280,9 @@ class MonitorBase:
                                 detector=v("detector"), stale_timeout=v("stale_timeout"),
                                 action_diagnostics=v("action_diagnostics"),
                                 calibration_file=v("calibration_file") or None,
-                                max_message_size=v("max_message_size"), observation_range=self._obs_range)
+                                max_message_size=v("max_message_size"), observation_range=self._obs_range,
+                                chatter_window=v("chatter_window"), chatter_warn=v("chatter_warn"),
+                                chatter_deadband=v("chatter_deadband"))
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         """Validate only (rclpy: no side effects here); _on_parameters_set applies what passed."""
