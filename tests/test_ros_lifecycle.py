@@ -75,3 +75,28 @@ def test_managed_monitor_lifecycle(ros_domain, procs, harness_factory, ros_model
     publish_and_count(2, True)
     assert reps[-1].seq == 1  # a new configuration starts afresh
     assert mon.sigint(20) == 0, mon.output()
+
+
+def test_invalid_transition_by_id_is_refused_and_the_node_lives(ros_domain, procs, harness_factory, ros_model_path):
+    """rclpy's change_state raises RCLError for a transition not registered in the current state (exit 1 on the
+    Jazzy wheel); every such request must be answered success=false and leave the node in its state."""
+    from lifecycle_msgs.msg import Transition as T
+    mon = procs([*node_cmd("managed_monitor_node", "-p", f"model_file:={ros_model_path}",
+                           "-p", "kreiss_every:=0")], ros_domain, "managed")
+    assert mon.wait_for_output("unconfigured", 60), mon.output()
+    h = harness_factory(ros_domain)
+    # from unconfigured: activate, deactivate, cleanup are not transitions of this state; 99 is no transition
+    for bad in (T.TRANSITION_ACTIVATE, T.TRANSITION_DEACTIVATE, T.TRANSITION_CLEANUP, 99):
+        assert not _change(h, bad), bad
+        assert mon.alive() and _state(h) == "unconfigured", mon.output()
+    assert _change(h, T.TRANSITION_CONFIGURE) and _state(h) == "inactive"
+    assert not _change(h, T.TRANSITION_CONFIGURE) and not _change(h, T.TRANSITION_DEACTIVATE)
+    assert mon.alive() and _state(h) == "inactive", mon.output()
+    assert _change(h, T.TRANSITION_ACTIVATE) and _state(h) == "active"
+    assert not _change(h, T.TRANSITION_ACTIVATE) and not _change(h, T.TRANSITION_CLEANUP)
+    assert _change(h, T.TRANSITION_DEACTIVATE)
+    assert not _change(h, T.TRANSITION_DEACTIVATE)  # deactivate twice
+    assert mon.alive() and _state(h) == "inactive", mon.output()
+    assert "not a transition" in mon.output()  # each refusal is one line naming the state
+    assert "Traceback" not in mon.output()
+    assert mon.sigint(20) == 0, mon.output()

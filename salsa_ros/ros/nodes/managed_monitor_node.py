@@ -11,6 +11,10 @@ driven through the standard lifecycle (lifecycle_msgs ``~/change_state``, ``~/ge
   counters, a_{t-1} and the detector's state are kept for the next activate;
 * cleanup: publish what is held, close the recording, release the model and every endpoint;
 * shutdown: as cleanup, from any state.
+
+A transition that is not one of the current state's (activate from unconfigured, deactivate twice,
+an unknown id) is answered ``success=false`` with a one-line warning naming the state; rclpy's own
+handler raises RCLError for it when asked by id, which would end the node.
 """
 from __future__ import annotations
 
@@ -25,8 +29,24 @@ class ManagedMonitorNode(MonitorBase, LifecycleNode):
 
     def __init__(self, node_name: str = "monitor"):
         LifecycleNode.__init__(self, node_name)
+        srv = self._service_change_state
+        self._rclpy_change_state, srv.callback = srv.callback, self._on_change_state
         self._declare_parameters()
         self.get_logger().info("unconfigured; configure loads the model (lifecycle ~/change_state)")
+
+    def _on_change_state(self, request, response):
+        """Answer a change_state request; one the current state does not offer is refused, never raised."""
+        t = request.transition
+        state_id, state_label = self._state_machine.current_state
+        offered = {tid: label for tid, label, *_ in self._state_machine.available_transitions}
+        wanted = t.label if t.label else t.id
+        if (t.label not in offered.values()) if t.label else (t.id not in offered):
+            self.get_logger().warning(
+                f"change_state {wanted!r} refused: not a transition of state {state_label!r} "
+                f"(offered: {', '.join(f'{i} {n}' for i, n in sorted(offered.items()))})")
+            response.success = False
+            return response
+        return self._rclpy_change_state(request, response)
 
     def on_configure(self, state) -> TransitionCallbackReturn:
         from salsa_ros.runtime.model_file import ModelFileError
