@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 
 from salsa_ros import load_model
-from salsa_ros.runtime.monitor_core import (KreissWorker, Rejection, Report, StabilityMonitor, make_detector)
+from salsa_ros.runtime.monitor_core import (DUPLICATE, KreissWorker, Rejection, Report, StabilityMonitor,
+                                            make_detector)
 from salsa_ros.runtime.risk import RiskConfig
 
 
@@ -97,8 +98,9 @@ def test_missed_and_out_of_order_counters_at_their_edges(stable_model):
     for step in (0, 3, 1):
         mon2.on_observation(OBS, 0.0, tag=(6, step))
     assert mon2.counts["observations_missed"] == 1 and mon2.counts["observations_out_of_order"] == 1
-    # the highest step again (not the last one, so not a duplicate): neither a gap nor late
-    assert isinstance(mon2.on_observation(OBS, 0.0, tag=(6, 3)), Report)
+    # the highest step again (not the last one): a replayed step, a duplicate (issue 25); neither a gap nor late
+    r = mon2.on_observation(OBS, 0.0, tag=(6, 3))
+    assert isinstance(r, Rejection) and r.kind == DUPLICATE and mon2.counts["duplicates"] == 1
     assert mon2.counts["observations_missed"] == 1 and mon2.counts["observations_out_of_order"] == 1
 
 
@@ -231,3 +233,42 @@ def test_kreiss_worker_close_kills_a_busy_child_and_is_idempotent():
     assert not w.alive
     w.close()  # a second close is a no-op
     assert w.submit(np.eye(2)) is None
+
+
+# --- replays, time going back, duplicate resets (issue 25) ------------------------------------------------------
+def test_a_replayed_step_range_is_rejected_as_duplicates_and_new_steps_still_count(stable_model):
+    mon = StabilityMonitor(stable_model, kreiss_every=0)
+    for step in range(10):
+        assert isinstance(mon.on_observation(OBS, float(step), tag=(1, step)), Report)
+    replay = [mon.on_observation(OBS, 20.0 + step, tag=(1, step)) for step in range(3, 8)]
+    assert all(isinstance(r, Rejection) and r.kind == DUPLICATE for r in replay)
+    assert mon.counts["duplicates"] == 5 and mon.counts["observations_accepted"] == 10
+    assert mon.bad_input_count == 0  # a replay is not bad input
+    assert isinstance(mon.on_observation(OBS, 30.0, tag=(1, 10)), Report)  # the stream goes on
+    # a restarted sim (step 0 of the same episode number again) is not a replay: it starts over
+    assert isinstance(mon.on_observation(OBS, 31.0, tag=(1, 0)), Report)
+    assert isinstance(mon.on_observation(OBS, 32.0, tag=(1, 1)), Report)
+    assert mon.counts["observations_accepted"] == 13
+
+
+def test_reset_pairing_forgets_actions_and_tags_but_keeps_detector_and_counters(stable_model):
+    mon = StabilityMonitor(stable_model, kreiss_every=0)
+    mon.on_observation(OBS, 0.0, tag=(0, 0))
+    mon.on_action([0.5], 0.0, tag=(0, 0))
+    r = mon.on_observation(OBS, 0.1, tag=(0, 1))
+    assert r.prev_action[0] == pytest.approx(0.5)
+    episodes = mon.counts["episodes"]
+    mon.reset_pairing()
+    r = mon.on_observation(OBS, 0.0, tag=(0, 1))  # the same step after time went back: not a duplicate now
+    assert isinstance(r, Report)
+    assert np.array_equal(r.prev_action, np.asarray(stable_model.reset_action, dtype=float))
+    assert mon.counts["observations_accepted"] == 3 and mon.counts["episodes"] == episodes
+
+
+def test_a_duplicate_reset_event_is_not_counted_as_an_episode(stable_model):
+    mon = StabilityMonitor(stable_model, kreiss_every=0)
+    assert mon.on_episode_event(0, 4, 0) is True
+    assert mon.on_episode_event(0, 4, 0) is False  # the same RESET again, nothing observed in between
+    assert mon.counts["episodes"] == 1
+    mon.on_observation(OBS, 0.0)
+    assert mon.on_episode_event(0, 5, 0) is True and mon.counts["episodes"] == 2

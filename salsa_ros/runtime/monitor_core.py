@@ -77,6 +77,8 @@ ACTION_MEMORY = 256
 """Tagged actions kept by step tag, so s_t finds the a_{t-1} of its own step whatever arrived since."""
 MAX_WAITING = 256
 """Tagged observations (and episode events) that may wait at once for earlier steps' actions."""
+SEEN_STEPS = 4096
+"""Step tags of the current episode remembered as evaluated: a replayed step among them is a duplicate."""
 
 
 def make_tag(episode: int, step: int) -> str:
@@ -333,6 +335,8 @@ class StabilityMonitor:
         self._last_obs_tag: Optional[tuple[int, int]] = None
         self._top_step: Optional[tuple[int, int]] = None  # the highest step tag seen in the current episode
         self._tail: Optional[tuple[int, int, int]] = None  # (episode, first, last) steps counted missed at its end
+        self._seen: dict = {}  # step tags evaluated in the current episode (at most SEEN_STEPS): replays are duplicates
+        self._reset_open: Optional[int] = None  # the episode a RESET event opened, until an observation is accepted
         self.last_report: Optional[Report] = None
         self.last_residual = np.zeros(0)
         self.last_residual_norm = math.nan
@@ -504,9 +508,12 @@ class StabilityMonitor:
         if episode is not None and self._episode is not None and int(episode) == self._episode \
                 and self._last_obs_tag is not None and self._last_obs_tag[0] == int(episode):
             return False
+        if episode is not None and self._reset_open == int(episode):
+            return False  # a duplicate RESET (re-sent, or a second publisher): no observation since the first
         if episode is not None:
             self._episode = int(episode)
         self._reset_prev(keep_episode=self._episode)
+        self._reset_open = None if episode is None else int(episode)
         return True
 
     def reset(self) -> None:
@@ -519,12 +526,25 @@ class StabilityMonitor:
         self._tagged_actions_seen = False
         self.reset_counters()
         self._episode = None
-        self._last_obs_tag = self._top_step = self._tail = None
+        self._last_obs_tag = self._top_step = self._tail = self._reset_open = None
+        self._seen = {}
         self.last_report = None
         self.last_residual, self.last_residual_norm = np.zeros(0), math.nan
         self.last_obs_time = self.last_action_time = None
         self.last_rejection = None
         self.kreiss_last = math.nan
+
+    def reset_pairing(self) -> None:
+        """Forget what pairs s_t with a_{t-1} (time went back: a replay, a restarted clock; as tf2 clears its buffer).
+
+        a_{t-1} back to the reset action, the pending prediction, the tagged actions and the step-tag
+        tracking forgotten; the detector, the episode count and the counters stay.
+        """
+        self._prev = np.array(self.model.reset_action, dtype=np.float64)
+        self._prev_tag = self._pending = self._act_top = None
+        self._actions = {}
+        self._last_obs_tag = self._top_step = self._tail = None
+        self._seen = {}
 
     def _reset_prev(self, keep_episode: Optional[int] = None) -> None:
         """a_{t-1} back to the reset action; tagged actions are forgotten except those of ``keep_episode``.
@@ -554,7 +574,8 @@ class StabilityMonitor:
         """
         t0 = time.perf_counter()
         self.counts["observations_received"] += 1
-        if tag is not None and tag == self._last_obs_tag:
+        if tag is not None and (tag == self._last_obs_tag or (tag in self._seen and tag[1] > 0)):
+            # the last step again, or a replayed one (step 0 again is a restarted sim, handled below)
             return self.duplicate(tag, stamp, counted=True)
         o = self._validate(obs, self.obs_dim, "observation")
         if isinstance(o, Rejection):
@@ -577,6 +598,7 @@ class StabilityMonitor:
                 restart = last is not None and tag[0] <= last[0]  # not a later episode: the sim started over
                 self._episode = tag[0]
                 self._tail = None
+                self._seen.clear()
                 self._reset_prev(keep_episode=None if restart else tag[0])
             else:
                 top, tail = self._top_step, self._tail
@@ -590,6 +612,9 @@ class StabilityMonitor:
                         self.counts["observations_out_of_order"] += 1
                         self.counts["observations_missed"] = max(0, self.counts["observations_missed"] - 1)
             self._last_obs_tag = tag
+            self._seen[tag] = None
+            if len(self._seen) > SEEN_STEPS:
+                del self._seen[next(iter(self._seen))]
             if self._top_step is None or self._top_step[0] != tag[0] or tag[1] > self._top_step[1]:
                 self._top_step = tag
         prev = self._prev
@@ -609,6 +634,7 @@ class StabilityMonitor:
             return self._reject("observation", OVERFLOW, "observation gives a non-finite A_t "
                                 f"(max |s| {float(np.abs(o).max()):.3g})")
         self.counts["observations_accepted"] += 1
+        self._reset_open = None
         rho, max_imag = float(k.spectral_radius[0]), float(k.max_imag[0])
         self._seq += 1
         r = Report(seq=self._seq, stamp=float(stamp), spectral_radius=rho,
