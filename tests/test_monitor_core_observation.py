@@ -259,10 +259,13 @@ def test_reset_pairing_forgets_actions_and_tags_but_keeps_detector_and_counters(
     assert r.prev_action[0] == pytest.approx(0.5)
     episodes = mon.counts["episodes"]
     mon.reset_pairing()
-    r = mon.on_observation(OBS, 0.0, tag=(0, 1))  # the same step after time went back: not a duplicate now
+    r = mon.on_observation(OBS, 0.0, tag=(0, 1))  # a step already evaluated is still a duplicate
+    assert isinstance(r, Rejection) and r.kind == DUPLICATE
+    r = mon.on_observation(OBS, 0.0, tag=(0, 2))  # a new one is paired afresh: a_(0, 1) was forgotten
     assert isinstance(r, Report)
     assert np.array_equal(r.prev_action, np.asarray(stable_model.reset_action, dtype=float))
     assert mon.counts["observations_accepted"] == 3 and mon.counts["episodes"] == episodes
+    assert mon.counts["prev_action_mismatch"] == 1
 
 
 def test_a_duplicate_reset_event_is_not_counted_as_an_episode(stable_model):

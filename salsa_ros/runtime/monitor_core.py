@@ -537,14 +537,13 @@ class StabilityMonitor:
     def reset_pairing(self) -> None:
         """Forget what pairs s_t with a_{t-1} (time went back: a replay, a restarted clock; as tf2 clears its buffer).
 
-        a_{t-1} back to the reset action, the pending prediction, the tagged actions and the step-tag
-        tracking forgotten; the detector, the episode count and the counters stay.
+        a_{t-1} back to the reset action; the pending prediction and the tagged actions forgotten. The
+        step tags already evaluated stay (a replayed step is still a duplicate, a step 0 still a restart),
+        and so do the detector, the episode count and the counters.
         """
         self._prev = np.array(self.model.reset_action, dtype=np.float64)
         self._prev_tag = self._pending = self._act_top = None
         self._actions = {}
-        self._last_obs_tag = self._top_step = self._tail = None
-        self._seen = {}
 
     def _reset_prev(self, keep_episode: Optional[int] = None) -> None:
         """a_{t-1} back to the reset action; tagged actions are forgotten except those of ``keep_episode``.

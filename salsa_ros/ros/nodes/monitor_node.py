@@ -42,6 +42,7 @@ from salsa_ros.runtime.monitor_core import (KREISS_EXECUTORS, LEVEL_NAMES, WRONG
                                             StabilityMonitor, available_detectors, make_tag)
 from salsa_ros.runtime.report_schema import FIELDS as REPORT_SCHEMA
 from salsa_ros.runtime.risk import RiskConfig
+from salsa_ros.ros.nodes.input_health import LostEvents, SequenceGaps, ShareWindow, stamp_ns
 from salsa_ros.ros.nodes.inputs import InputPathError
 from salsa_ros.ros.nodes import (StartupError, as_array, declare_model_parameters, describe, fill_array,
                                  load_model_from_parameters, main_exit, msg_tag, qos, qos_overrides, spin_main,
@@ -56,6 +57,9 @@ _REPORT_COPY = tuple((f.name, f.kind == "a") for f in REPORT_SCHEMA)
 #: parameters that change the risk detector / core at runtime
 _RUNTIME = ("raise_threshold", "clear_threshold", "raise_steps", "clear_steps", "kreiss_every",
             "detector", "stale_timeout", "action_diagnostics", "diagnostics_rate")
+
+#: the input streams whose messages are counted from the callback on (episode events are few and reliable)
+_STREAMS = ("observation", "action")
 
 
 class MonitorBase:
@@ -141,6 +145,16 @@ class MonitorBase:
                                         "one is lost). Then it is evaluated with the latest action and counted "
                                         "as prev_action_mismatch.", fmin=0.0, fmax=60.0, read_only=True))
         P("diagnostics_rate", 1.0, describe("/diagnostics publication rate, Hz.", fmin=0.01, fmax=100.0))
+        P("min_evaluated_share", 0.99, describe("WARN when fewer than this share of the observations offered "
+                                                "over throughput_window were evaluated (the rest dropped before "
+                                                "the callback, rejected or waiting): the monitor is overloaded "
+                                                "or the stream is lossy. 0: off.", fmin=0.0, fmax=1.0))
+        P("throughput_window", 5.0, describe("Window of min_evaluated_share, s (steady clock).",
+                                             fmin=0.1, fmax=3600.0, read_only=True))
+        P("expected_publishers", 1, describe("WARN when more publishers than this write observation_topic or "
+                                             "action_topic (a second controller on the action topic corrupts "
+                                             "a_{t-1}); checked in the graph at each diagnostics tick. 0: off.",
+                                             imin=0, imax=1000))
         P("stale_timeout", 2.0, describe("Seconds without an observation before diagnostics turn STALE.",
                                          fmin=0.01, fmax=3600.0))
         P("executor", "single", describe("Executor: single (SingleThreadedExecutor) or events "
@@ -170,12 +184,14 @@ class MonitorBase:
         model = load_model_from_parameters(self)
         self._obs_range = self._observation_range(model.obs_dim)
         self.core = self._make_core(model, {})
-        self.messages_lost = 0
+        self._stream_state_reset()
         # a fresh profile per endpoint: rclpy applies qos_overrides to the profile object in place
         in_qos = lambda: qos(g("qos_reliability"), g("qos_depth"))  # noqa: E731
         out_qos = lambda: qos("reliable", g("qos_depth"))  # noqa: E731
         ov = qos_overrides()
-        lost = SubscriptionEventCallbacks(message_lost=self._on_message_lost)
+        events = lambda src: SubscriptionEventCallbacks(  # noqa: E731
+            message_lost=lambda info: self._lost[src].update(info.total_count),
+            incompatible_qos=lambda info: self._on_incompatible_qos(src, info))
         pre = g("output_prefix").rstrip("/")
         self.pub_rho = self.create_publisher(Float64, f"{pre}/spectral_radius", out_qos(), qos_overriding_options=ov)
         self.pub_imag = self.create_publisher(Float64MultiArray, f"{pre}/eig_imag", out_qos(),
@@ -193,13 +209,23 @@ class MonitorBase:
         tagged = ("Float64MultiArray", "Observation", "Action")
         self._obs_tagged = obs_cls.__name__ in tagged
         self._act_tagged = act_cls.__name__ in tagged
-        self.create_subscription(obs_cls, g("observation_topic"), self._on_observation, in_qos(),
-                                 qos_overriding_options=ov, event_callbacks=lost)
-        self.create_subscription(act_cls, g("action_topic"), self._on_action, in_qos(),
-                                 qos_overriding_options=ov, event_callbacks=lost)
-        # volatile: matches volatile and transient-local event publishers alike (the sim's is transient-local)
-        self.create_subscription(EpisodeEvent, g("episode_topic"), self._on_episode, qos("reliable", g("qos_depth")),
-                                 qos_overriding_options=ov, event_callbacks=lost)
+        self._obs_stamped = "header" in obs_cls.get_fields_and_field_types()
+        self._subs = {
+            "observation": self.create_subscription(obs_cls, g("observation_topic"), self._on_observation, in_qos(),
+                                                    qos_overriding_options=ov, event_callbacks=events("observation")),
+            "action": self.create_subscription(act_cls, g("action_topic"), self._on_action, in_qos(),
+                                               qos_overriding_options=ov, event_callbacks=events("action")),
+            # volatile: matches volatile and transient-local event publishers alike (the sim's is transient-local)
+            "episode": self.create_subscription(EpisodeEvent, g("episode_topic"), self._on_episode,
+                                                qos("reliable", g("qos_depth")), qos_overriding_options=ov,
+                                                event_callbacks=events("episode"))}
+        self._share = ShareWindow(g("throughput_window"))
+        # /clock going back (use_sim_time: a replayed bag looped, a restarted sim): pairing state is forgotten
+        from rclpy.duration import Duration
+        from rclpy.clock import JumpThreshold
+        self._jump_handle = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1), on_clock_change=False),
+            post_callback=self._on_clock_jump)
         self._steady = steady_clock()  # timers and staleness: a frozen /clock (use_sim_time) must not stop them
         self._diag_timer = self.create_timer(1.0 / g("diagnostics_rate"), self._publish_diagnostics,
                                              clock=self._steady)
@@ -330,20 +356,56 @@ class MonitorBase:
     def _on_reset(self, request, response):
         self.pipeline.flush(wait=0.5)
         self.core.reset()
-        self.messages_lost = 0
+        self._stream_state_reset()
+        self._risk_msg.data = False  # the latched flag: a late subscriber must not get the old at_risk True
+        self.pub_risk.publish(self._risk_msg)
         response.success, response.message = True, "a_{t-1}, detector state and counters reset"
         self.get_logger().info("reset by service call")
         return response
 
-    def _on_message_lost(self, info) -> None:
-        self.messages_lost += int(info.total_count_change)
+    def _stream_state_reset(self) -> None:
+        """Counters of the input streams kept by the node (the core keeps the rest): at setup and ~/reset."""
+        self._taken = {k: 0 for k in _STREAMS}  # messages that reached the callbacks
+        self._inactive = {k: 0 for k in _STREAMS}
+        self._gaps = {k: SequenceGaps() for k in _STREAMS}
+        if getattr(self, "_lost", None) is None or self.pipeline is None:  # a fresh subscription: a fresh total
+            self._lost = {k: LostEvents() for k in (*_STREAMS, "episode")}
+        for lost in self._lost.values():  # ~/reset: the event's running total stays the baseline
+            lost.lost = lost.ignored = 0
+        if self.core is None or not hasattr(self, "_incompatible"):  # kept by ~/reset: the publisher is still there
+            self._incompatible = {}
+        self._last_stamp_ns = None
+        self.stamps_backwards = 0
+        self.clock_jumps_back = 0
+        if getattr(self, "_share", None) is not None:
+            self._share.clear()
+
+    def _on_incompatible_qos(self, source: str, info) -> None:
+        from rclpy.qos import qos_policy_name_from_kind
+        policy = qos_policy_name_from_kind(info.last_policy_kind)
+        self._incompatible[source] = (int(info.total_count), policy)
+        self.get_logger().warning(f"{source} topic: {info.total_count} publisher(s) offer QoS incompatible with "
+                                  f"this subscription ({policy}); nothing from them is received")
+
+    def _on_clock_jump(self, jump) -> None:
+        if jump.delta.nanoseconds >= 0 or self.core is None:
+            return
+        self.clock_jumps_back += 1
+        self.pipeline.flush(wait=0.0)
+        self.core.reset_pairing()
+        self._last_stamp_ns = None
+        self.get_logger().warning(f"ROS time jumped back by {-jump.delta.nanoseconds / 1e9:.3f} s: pairing state "
+                                  f"reset ({self.clock_jumps_back} jump(s) back so far)")
 
     # --- callbacks ---------------------------------------------------------------------------------------------
-    def _on_observation(self, msg: Float64MultiArray) -> None:
+    def _on_observation(self, msg: Float64MultiArray, info) -> None:
+        self._taken["observation"] += 1
+        self._gaps["observation"].update(info.get("publication_sequence_number"))
         if not self.evaluating:
             self.inactive_dropped += 1
+            self._inactive["observation"] += 1
             return
-        stamp = self.get_clock().now()  # ROS time (sim time with use_sim_time): the report's header stamp
+        stamp = self._observation_stamp(msg)
         try:
             vec = self._obs_vec(msg)
         except InputPathError as e:
@@ -354,6 +416,26 @@ class MonitorBase:
             return self._rejected(r)
         if (self.pipeline.held or self.pipeline.waiting) and self._flush_timer.is_canceled():
             self._flush_timer.reset()
+
+    def _observation_stamp(self, msg):
+        """Return the report's header stamp: the observation's own for stamped types, else ROS time on receipt.
+
+        A stamp earlier than the last one (a replay, a restarted driver) is counted and resets the
+        pairing state, as tf2 clears its buffer when time goes back.
+        """
+        from rclpy.time import Time
+        ns = stamp_ns(msg) if self._obs_stamped else None
+        if ns is None:
+            return self.get_clock().now()  # ROS time (sim time with use_sim_time)
+        if self._last_stamp_ns is not None and ns < self._last_stamp_ns:
+            self.stamps_backwards += 1
+            self.pipeline.flush(wait=0.0)
+            self.core.reset_pairing()
+            self.get_logger().warning(f"observation stamp went back by {(self._last_stamp_ns - ns) / 1e9:.3f} s: "
+                                      f"pairing state reset ({self.stamps_backwards} so far)",
+                                      throttle_duration_sec=5.0)
+        self._last_stamp_ns = ns
+        return Time(nanoseconds=ns, clock_type=self.get_clock().clock_type)
 
     def _publish_fast(self, r) -> None:
         if r.risk_changed:
@@ -416,9 +498,12 @@ class MonitorBase:
             setattr(m, name, as_array(v) if is_array else v)
         return m
 
-    def _on_action(self, msg: Float64MultiArray) -> None:
+    def _on_action(self, msg: Float64MultiArray, info) -> None:
+        self._taken["action"] += 1
+        self._gaps["action"].update(info.get("publication_sequence_number"))
         if not self.evaluating:
             self.inactive_dropped += 1
+            self._inactive["action"] += 1
             return
         try:
             vec = self._act_vec(msg)
@@ -453,6 +538,9 @@ class MonitorBase:
                                                        float(msg.episode_return), int(msg.seed)))
 
     def _teardown(self) -> None:
+        if getattr(self, "_jump_handle", None) is not None:
+            self._jump_handle.unregister()
+            self._jump_handle = None
         if self.pipeline is not None:
             try:  # held reports: wait briefly for their Kreiss constants, then publish / record them
                 self.pipeline.close()
@@ -486,7 +574,7 @@ class MonitorBase:
         if not self.evaluating:
             message = f"inactive (lifecycle): not evaluating, {self.inactive_dropped} messages ignored; {message}"
         values.append(("inactive_ignored", str(self.inactive_dropped)))
-        values.append(("input_messages_lost", str(self.messages_lost)))  # the middleware's message_lost events
+        level, message = self._stream_health(level, message, values)
         if getattr(self, "recording_error", ""):
             level = max(level, 1)
             message += f"; recording stopped ({self.recording_error})"
@@ -509,6 +597,77 @@ class MonitorBase:
             else:
                 self.get_logger().warning(text)
             self._last_level = h.level
+
+    def _stream_health(self, level: int, message: str, values: list):
+        """Counters that reconcile, the evaluated share, extra publishers and incompatible QoS: (level, message).
+
+        Per stream: taken (reached the callback) = received by the core + waiting + inactive_ignored;
+        offered = taken + dropped (gaps in the publishers' sequence numbers: never reached the callback);
+        for observations, received = accepted (evaluated) + rejected + duplicates, so ``unaccounted`` is 0.
+        """
+        c, rej = self.core.counts, self.core.rejections
+        waiting = sum(1 for k, *_ in self.pipeline._waiting if k == "obs")
+        warnings = []
+        for src in _STREAMS:
+            dropped = max(self._gaps[src].dropped, self._lost[src].lost)  # the same loss may show in both
+            values += [(f"{src}s_taken", str(self._taken[src])), (f"{src}s_dropped", str(dropped)),
+                       (f"{src}s_offered", str(self._taken[src] + dropped))]
+        obs_rejected = sum(rej["observation"].values())
+        inactive = self._inactive["observation"]
+        accounted = c["observations_accepted"] + obs_rejected + c["duplicates"] + waiting + inactive
+        unaccounted = self._taken["observation"] - accounted
+        values += [("observations_waiting", str(waiting)), ("observations_rejected", str(obs_rejected)),
+                   ("observations_unaccounted", str(unaccounted)),
+                   ("input_messages_lost", str(sum(x.lost for x in self._lost.values()))),
+                   ("input_lost_events_ignored", str(sum(x.ignored for x in self._lost.values()))),
+                   ("observation_stamps_backwards", str(self.stamps_backwards)),
+                   ("clock_jumps_back", str(self.clock_jumps_back))]
+        # evaluated share over the window: duplicates are not offered work (a re-published s_0, a replay)
+        offered = (self._taken["observation"] + max(self._gaps["observation"].dropped, self._lost["observation"].lost)
+                   - c["duplicates"] - self._inactive["observation"])
+        win = self._share.update(time.monotonic(), offered, c["observations_accepted"])
+        share = math.nan if win is None else win[0] / win[1]
+        values.append(("evaluated_share", f"{share:.4f}"))
+        threshold = self.get_parameter("min_evaluated_share").value
+        if self.evaluating and win is not None and share < threshold:
+            warnings.append(f"evaluated {win[0]} of {win[1]} observations offered in the last "
+                            f"{self._share.window:g} s ({100 * share:.1f}% < {100 * threshold:g}%): "
+                            f"{self._gaps['observation'].dropped} dropped before the callback so far, "
+                            f"{obs_rejected} rejected, {waiting} waiting")
+        expected = self.get_parameter("expected_publishers").value
+        for src in _STREAMS:
+            topic = self._subs[src].topic_name
+            infos = self.get_publishers_info_by_topic(topic)
+            self._gaps[src].counting = len(infos) <= 1  # interleaved writers' sequence numbers are not gaps
+            values.append((f"{src}_publishers", str(len(infos))))
+            if expected and len(infos) > expected:
+                names = ", ".join(sorted({f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos}))
+                warnings.append(f"{len(infos)} publishers write {topic} (expected_publishers {expected}): {names}")
+            bad = self._incompatible_publishers(src, infos)
+            values.append((f"{src}_incompatible_qos", str(bad[0]) if bad else "0"))
+            if bad:
+                warnings.append(f"{bad[0]} publisher(s) on {topic} offer QoS incompatible with the monitor's "
+                                f"subscription ({bad[1]}): not received")
+        if warnings:
+            level = max(level, 1)
+            message = "; ".join(warnings) + "; " + message
+        return level, message
+
+    def _incompatible_publishers(self, source: str, infos):
+        """(how many, policy) of the publishers in ``infos`` the subscription cannot hear, once rmw has said so.
+
+        The incompatible-QoS event says when one appears; the graph says whether it is still there.
+        """
+        if source not in self._incompatible:
+            return None
+        from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+        sub = self._subs[source].qos_profile
+        n = sum(1 for i in infos
+                if (sub.reliability == ReliabilityPolicy.RELIABLE and i.qos_profile.reliability
+                    == ReliabilityPolicy.BEST_EFFORT)
+                or (sub.durability == DurabilityPolicy.TRANSIENT_LOCAL and i.qos_profile.durability
+                    == DurabilityPolicy.VOLATILE))
+        return (n, self._incompatible[source][1]) if n else None
 
     def _check_duplicate_name(self) -> str:
         """Detect another node with this fully qualified name in the graph.
