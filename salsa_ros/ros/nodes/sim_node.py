@@ -33,7 +33,7 @@ from std_msgs.msg import Float64
 from salsa_ros.tools.faults import FaultInjector, FaultSchedule
 from salsa_ros.runtime.monitor_core import make_tag
 from salsa_ros.ros.nodes import (StartupError, describe, loop_message, loop_types, main_exit, msg_tag, qos,
-                                 qos_overrides, spin_main)
+                                 qos_overrides, spin_main, steady_clock)
 
 _FAULT_PARAMS = ("fault_zero_action", "fault_param_changes", "fault_action_gain", "fault_action_bias",
                  "fault_obs_noise_std", "fault_episodes")
@@ -152,6 +152,8 @@ class SimNode(Node):
         self.dt = float(getattr(base, "dt", None) or getattr(base, "tau", None) or 1.0 / g("rate_hz"))
         self.total_steps = 0
         self.pub_clock = None
+        # the sim is the clock's source: its timers on its own /clock (use_sim_time) would wait for themselves
+        self._timer_clock = steady_clock() if g("publish_clock") else None
         if g("publish_clock"):
             from rosgraph_msgs.msg import Clock
             self._Clock = Clock
@@ -180,11 +182,11 @@ class SimNode(Node):
         if self._wait_for <= 0:
             self._start()
         else:
-            self._start_timer = self.create_timer(0.02, self._maybe_start)
+            self._start_timer = self.create_timer(0.02, self._maybe_start, clock=self._timer_clock)
         if self.mode == "realtime":
-            self.create_timer(1.0 / g("rate_hz"), self._tick)
+            self.create_timer(1.0 / g("rate_hz"), self._tick, clock=self._timer_clock)
         else:
-            self.create_timer(g("republish_period"), self._republish)
+            self.create_timer(g("republish_period"), self._republish, clock=self._timer_clock)
         self.get_logger().info(f"{g('env_id')} in {self.mode} mode, seed {self.seed}, faults: "
                                f"{self.injector.schedule.describe()}")
 
