@@ -233,3 +233,29 @@ def test_walker_baseline_uses_the_salsa_walker_recipe_values():
         assert cfg[key] == hp[key], key
     assert cfg["action_noise"] == hp["noise_std"] == 0.1 and hp["noise_type"] == "normal"
     assert hp["policy_kwargs"]["net_arch"] == cfg["actor"] == cfg["critic"] == [400, 300]
+
+
+def test_baseline_for_an_env_outside_the_zoo_table_uses_sb3_defaults_and_the_command_line(tmp_path, capsys):
+    """MountainCarContinuous has no zoo entry: SB3's TD3 defaults with the --hyperparams given on top, recorded
+    as such; without --steps, or with a keyword TD3 does not take, one line and exit 2."""
+    from stable_baselines3 import TD3
+    base = tmp_path / "mc.zip"
+    assert main(["baseline", "--env", "MountainCarContinuous-v0", "--steps", "120", "--net-arch", "8,8",
+                 "--hyperparams", "{learning_starts: 40, gamma: 0.9, noise_type: normal, noise_std: 0.2}",
+                 "--checkpoint-every", "0", "--out", str(base), "--eval-seeds", "0", "--no-progress"]) == 0
+    rec = json.loads(base.with_suffix(".json").read_text())
+    assert rec["hyperparams"] == {"learning_starts": 40, "gamma": 0.9, "noise_type": "normal", "noise_std": 0.2,
+                                  "policy_kwargs": {"net_arch": [8, 8]}}
+    assert rec["hyperparams_source"].startswith("Stable-Baselines3 TD3 defaults (no zoo entry)")
+    assert "--hyperparams ['gamma', 'learning_starts', 'noise_std', 'noise_type']" in rec["hyperparams_source"]
+    model = TD3.load(str(base), device="cpu")
+    assert model.gamma == 0.9 and model.learning_starts == 40 and model.batch_size == 256  # 256: SB3's default
+    capsys.readouterr()
+    for extra, words in ((["--hyperparams", "{no_such_arg: 1}"], "no_such_arg"), ([], "--steps is required")):
+        args = ["baseline", "--env", "MountainCarContinuous-v0", "--out", str(tmp_path / "y.zip"), "--no-progress"]
+        with pytest.raises(SystemExit) as e:
+            main(args + extra + (["--steps", "10"] if extra else []))
+        err = capsys.readouterr().err
+        last = err.strip().splitlines()[-1]
+        assert e.value.code == 2 and last.startswith("salsa-eval baseline: error:") and words in last, err
+        assert err.count("error:") == 1 and "Traceback" not in err

@@ -262,7 +262,7 @@ def test_best_weights_survive_a_run_killed_before_its_end(tmp_path, monkeypatch)
     assert state["best_step"] == best["step"] == 200 and state["best_mean"] == best["eval_seeds_1000"]
 
 
-def test_package_best_writes_the_runs_best_weights_with_full_provenance(tmp_path):
+def test_package_best_writes_the_runs_best_weights_with_full_provenance(tmp_path, capsys):
     """The packaged file holds best.npz's weights, the provenance the shipped-model test requires and an
     evaluation equal to the one salsa-train writes when the same run ends with ship=best."""
     from salsa_ros.tools.train import main, package_best
@@ -282,5 +282,6 @@ def test_package_best_writes_the_runs_best_weights_with_full_provenance(tmp_path
     from test_shipped_models import REQUIRED  # the keys every shipped model must carry
     assert set(REQUIRED) <= set(packaged.metadata["provenance"])
     assert packaged.metadata["provenance"]["packaged_with"] == "salsa-train --package-best x"
-    with pytest.raises(SystemExit, match="needs --out"):
+    with pytest.raises(SystemExit) as e:  # one line, exit 2, as for every command-line mistake
         main(["--package-best", str(tmp_path / "x.npz")])
+    assert e.value.code == 2 and "salsa-train: error: --package-best needs --out" in capsys.readouterr().err

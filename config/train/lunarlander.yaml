@@ -27,7 +27,8 @@ action_noise: 0.1             # Gaussian exploration std, normalised units
 train_freq: 1                 # env steps per gradient phase
 gradient_steps: 1             # gradient steps per phase
 policy_delay: 2               # TD3 delayed actor update
-manifold_penalty: 10.0        # lambda * ||Enc(Dec(z')) - z'||^2 (chosen by bench/rho_phase_study.py)
+manifold_penalty: 10.0        # lambda * ||Enc(Dec(z')) - z'||^2 (from the one-seed phase study of ab88059/890cd59,
+                              # its script since removed; docs/readouts.md's variants all keep it)
 spectral_penalty: 0.0         # mu * ||A_t||_F^2
 sac_log_std_init: -1.0        # SAC only: initial pre-tanh log std
 eval_freq: 20000              # periodic evaluation every N steps (seeds 1000+)

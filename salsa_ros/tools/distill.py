@@ -23,20 +23,34 @@ RMSE of simply repeating the previous action, and, from the command line,
 as the distilled policy's closed-loop return next to the source's on the
 same evaluation seeds.
 
+Sources
+-------
+A policy file rolled out on ``--env`` (salsa_ros.tools.policies): ``--sb3`` (a
+Stable-Baselines3 zip; the algorithm is read from it), ``--torchscript`` (preferred for
+torch: ``torch.jit.load`` runs no pickled Python), ``--torch`` (a ``state_dict`` into
+``--torch-class module:Name``, tensors only; or, with ``--trust-pickle``, a whole module
+saved with ``torch.save``, which executes code from the file), ``--onnx`` (onnxruntime).
+Or logged data, where ``--env`` is optional: the action box then comes from
+``--action-low``/``--action-high`` or, failing those, from the logged actions' range.
+
 Data formats
 ------------
-npz: ``obs`` (N, n), ``action`` (N, m) in env units, and either ``episode``
-(N,) ids or ``episode_start`` (N,) flags; optionally ``prev_action`` (N, m),
-the action executed before each step (default: the previous row's
-``action``, the reset action at episode starts).
+npz: observations (N, n), actions (N, m) in env units, and either episode
+(N,) ids or episode_start (N,) flags; optionally the action executed before
+each step (N, m) (default: the previous row's action, the reset action at
+episode starts). Key names are found among ``NPZ_KEYS`` (``obs`` or ``observations``,
+``action`` or ``actions``, ...) or named with ``--obs-key``, ``--action-key``,
+``--episode-key``, ``--episode-start-key``, ``--prev-action-key``.
 CSV: a header naming columns ``obs_0..obs_{n-1}``, ``action_0..``, and
-``episode`` or ``episode_start`` (``prev_action_*`` optional).
+``episode`` or ``episode_start`` (``prev_action_*`` optional); the same flags
+rename the prefixes and columns.
 
 Command line::
 
-    salsa-distill --sb3 results/baselines/pendulum_td3.zip --algo td3 --env Pendulum-v1 \
+    salsa-distill --sb3 results/baselines/pendulum_td3.zip --env Pendulum-v1 \
         --episodes 60 --noise 0.1 --out runs/distill/pendulum_td3_h3.npz
-    salsa-distill --npz logs.npz --env Pendulum-v1 --out model.npz
+    salsa-distill --onnx policy.onnx --env my_envs:PointMass-v0 --out model.npz
+    salsa-distill --npz logs.npz --obs-key states --action-key commands --out model.npz   # no env needed
 """
 from __future__ import annotations
 
@@ -151,22 +165,60 @@ def validate_sequences(obs, actions, episode_starts, prev_actions=None) -> Seque
     return SequenceData(o, a, s, p)
 
 
-def load_npz(path) -> SequenceData:
-    """Read logged sequences from an npz file (see the module docstring)."""
-    with np.load(path) as f:
-        keys = set(f.files)
-        for k in ("obs", "action"):
-            if k not in keys:
-                raise ValueError(f"{path}: npz needs array {k!r}; it has {sorted(keys)}")
-        obs, act = f["obs"], f["action"]
-        starts = _starts_from(f["episode"] if "episode" in keys else None,
-                              f["episode_start"] if "episode_start" in keys else None, len(obs))
-        prev = f["prev_action"] if "prev_action" in keys else None
+NPZ_KEYS = {"obs": ("obs", "observations", "observation", "states", "state"),
+            "action": ("action", "actions"), "episode": ("episode", "episodes"),
+            "episode_start": ("episode_start", "episode_starts"), "prev_action": ("prev_action", "prev_actions")}
+"""The array names ``load_npz`` looks for, in order, when a key is not given (salsa-analyze accepts the same)."""
+
+
+def _key(keys: set, kind: str, given: str | None, path, required: bool) -> str | None:
+    if given:
+        if given not in keys:
+            raise ValueError(f"{path}: no array {given!r} (--{kind.replace('_', '-')}-key); it has {sorted(keys)}")
+        return given
+    for k in NPZ_KEYS[kind]:
+        if k in keys:
+            return k
+    if required:
+        raise ValueError(f"{path}: no {kind} array: expected one of {list(NPZ_KEYS[kind])} or "
+                         f"--{kind.replace('_', '-')}-key NAME; it has {sorted(keys)}")
+    return None
+
+
+def load_npz(path, keys: dict | None = None) -> SequenceData:
+    """Read logged sequences from an npz file (see the module docstring); never unpickles.
+
+    ``keys`` maps ``obs``, ``action``, ``episode``, ``episode_start``, ``prev_action`` to the
+    array names of this file (missing ones are looked up among ``NPZ_KEYS``). With neither
+    episode ids nor start flags the whole file is one episode.
+    """
+    keys = dict(keys or {})
+    try:
+        f = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{path}: not a readable npz file ({e})") from None
+    with f:
+        have = set(f.files)
+        k = {kind: _key(have, kind, keys.get(kind), path, kind in ("obs", "action"))
+             for kind in ("obs", "action", "episode", "episode_start", "prev_action")}
+        obs, act = f[k["obs"]], f[k["action"]]
+        ep = f[k["episode"]] if k["episode"] else None
+        es = f[k["episode_start"]] if k["episode_start"] else None
+        if ep is None and es is None:
+            es = np.zeros(len(obs), dtype=bool)  # one episode
+        starts = _starts_from(ep, es, len(obs))
+        prev = f[k["prev_action"]] if k["prev_action"] else None
         return validate_sequences(obs, act, starts, prev)
 
 
-def load_csv(path) -> SequenceData:
-    """Read logged sequences from a CSV with obs_i, action_j, episode / episode_start columns."""
+def load_csv(path, keys: dict | None = None) -> SequenceData:
+    """Read logged sequences from a CSV with obs_i, action_j, episode / episode_start columns.
+
+    ``keys`` renames the column prefixes (``obs``, ``action``, ``prev_action``) and the
+    ``episode`` / ``episode_start`` columns.
+    """
+    keys = dict(keys or {})
+    pre = {k: keys.get(k) or k for k in ("obs", "action", "prev_action", "episode", "episode_start")}
     import csv
     with open(path, newline="") as fh:
         rows = list(csv.reader(fh))
@@ -179,11 +231,13 @@ def load_csv(path) -> SequenceData:
         idx = sorted((int(h[len(prefix):]), i) for i, h in enumerate(header)
                      if h.startswith(prefix) and h[len(prefix):].isdigit())
         return [i for _, i in idx]
-    oi, ai, pi = cols("obs_"), cols("action_"), cols("prev_action_")
+    oi, ai, pi = cols(pre["obs"] + "_"), cols(pre["action"] + "_"), cols(pre["prev_action"] + "_")
     if not oi or not ai:
-        raise ValueError(f"{path}: CSV header needs obs_0.. and action_0.. columns, got {header}")
-    ep = data[:, header.index("episode")] if "episode" in header else None
-    es = data[:, header.index("episode_start")] if "episode_start" in header else None
+        raise ValueError(f"{path}: CSV header needs {pre['obs']}_0.. and {pre['action']}_0.. columns, got {header}")
+    ep = data[:, header.index(pre["episode"])] if pre["episode"] in header else None
+    es = data[:, header.index(pre["episode_start"])] if pre["episode_start"] in header else None
+    if ep is None and es is None:
+        es = np.zeros(len(data), dtype=bool)  # one episode
     starts = _starts_from(ep, es, len(data))
     return validate_sequences(data[:, oi], data[:, ai], starts, data[:, pi] if pi else None)
 
@@ -430,25 +484,83 @@ def _sha256(path) -> str:
     return h.hexdigest()
 
 
+def _floats(text: str) -> list[float]:
+    try:
+        return [float(x) for x in str(text).split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def action_box(data: SequenceData, low=None, high=None) -> tuple[np.ndarray, np.ndarray, str]:
+    """Return the action box for logged data without an environment: the flags' values, else the data's range.
+
+    One value is broadcast over the action dimensions. A dimension the data never moves gets
+    ±1 around its value (a box must have high > low). Returns (low, high, where it came from).
+    """
+    m = data.actions.shape[1]
+
+    def fit(v, name):
+        v = np.asarray(v, dtype=np.float64).reshape(-1)
+        if v.size not in (1, m):
+            raise ValueError(f"--action-{name} needs 1 or {m} values, got {v.size}")
+        return np.broadcast_to(v, (m,)).copy()
+    if low is not None and high is not None:
+        lo, hi, src = fit(low, "low"), fit(high, "high"), "--action-low/--action-high"
+    elif low is None and high is None:
+        lo, hi = data.actions.min(axis=0), data.actions.max(axis=0)
+        flat = hi - lo <= 1e-12
+        lo, hi = np.where(flat, lo - 1.0, lo), np.where(flat, hi + 1.0, hi)
+        src = "the logged actions' range"
+    else:
+        raise ValueError("give both --action-low and --action-high, or neither (then the data's range is used)")
+    if not np.all(hi > lo):
+        raise ValueError(f"--action-high must exceed --action-low in every dimension, got {lo} and {hi}")
+    return lo, hi, src
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     torch.set_num_threads(1)
-    from salsa_ros.tools.evaluate import evaluate_policy, load_sb3, parse_env_kwargs, parse_seeds
+    from salsa_ros.tools.cli import checked_env_id, fail
+    from salsa_ros.tools.evaluate import evaluate_policy, parse_env_kwargs, parse_seeds
+    from salsa_ros.tools.policies import PolicyFileError, load_policy
     from salsa_ros.runtime.model_file import load_model, save_model
 
-    p = argparse.ArgumentParser(prog="salsa-distill", description="Fit a SALSA model to an existing policy.")
+    prog = "salsa-distill"
+    p = argparse.ArgumentParser(
+        prog=prog, description="Fit a SALSA model to an existing policy.",
+        epilog="Safety: an SB3 zip and a --trust-pickle torch file are unpickled, which runs code from the file; "
+               "TorchScript (torch.jit.load), ONNX, a --torch state_dict (weights_only) and npz/CSV logs run none. "
+               "Prefer TorchScript or ONNX for files you did not make.")
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--sb3", help="Stable-Baselines3 model (.zip) to roll out")
-    src.add_argument("--npz", help="logged sequences (obs, action, episode|episode_start)")
+    src.add_argument("--sb3", help="Stable-Baselines3 model (.zip) to roll out (unpickles: trusted files only)")
+    src.add_argument("--torchscript", help="TorchScript policy (torch.jit.save) to roll out: obs batch -> action")
+    src.add_argument("--torch", help="torch file to roll out: a state_dict with --torch-class (tensors only), or a "
+                                     "whole module saved with torch.save with --trust-pickle (executes its code)")
+    src.add_argument("--onnx", help="ONNX policy to roll out with onnxruntime: first input obs (N, n) float32")
+    src.add_argument("--npz", help="logged sequences (observations, actions, episode ids or starts)")
     src.add_argument("--csv", help="logged sequences as CSV (obs_i, action_j, episode|episode_start)")
-    p.add_argument("--algo", default="td3", help="SB3 algorithm of --sb3")
-    p.add_argument("--env", required=True, help="environment id (action box, evaluation)")
+    p.add_argument("--algo", default=None, help="SB3 algorithm of --sb3 (default: read from the zip)")
+    p.add_argument("--torch-class", default=None, metavar="MODULE:NAME",
+                   help="the torch.nn.Module class a --torch state_dict is loaded into (built with no arguments)")
+    p.add_argument("--trust-pickle", action="store_true",
+                   help="allow --torch to unpickle a whole module (torch.load weights_only=False runs code from it)")
+    p.add_argument("--env", default=None,
+                   help="environment id or module:Id (action box, rollouts, evaluation); required for a policy "
+                        "file, optional for --npz/--csv")
     p.add_argument("--env-kwargs", default=None, help="e.g. g=15,m=1.1 (collection and evaluation)")
+    p.add_argument("--action-low", type=_floats, default=None, help="logged data without --env: action box low "
+                   "(one value or one per dimension; default: the data's minimum)")
+    p.add_argument("--action-high", type=_floats, default=None, help="see --action-low (default: the data's maximum)")
+    for kind in ("obs", "action", "episode", "episode_start", "prev_action"):
+        p.add_argument(f"--{kind.replace('_', '-')}-key", default=None, dest=f"{kind}_key", metavar="NAME",
+                       help=f"name of the {kind} array in --npz (CSV: column prefix/name); default: "
+                            f"one of {list(NPZ_KEYS[kind])}")
     p.add_argument("--out", required=True, help="model file to write (.npz)")
-    p.add_argument("--episodes", type=int, default=60, help="episodes to collect with --sb3")
+    p.add_argument("--episodes", type=int, default=60, help="episodes to collect from a policy file")
     p.add_argument("--noise", type=float, default=0.1,
-                   help="exploration noise std (fraction of the half action range) for --sb3 collection")
+                   help="exploration noise std (fraction of the half action range) for policy-file collection")
     p.add_argument("--clean-episodes", type=int, default=None,
                    help="of --episodes, how many to collect without noise (default: a third)")
     p.add_argument("--save-data", default=None, help="write the collected sequences to this npz")
@@ -464,45 +576,82 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--state-only-dynamics", action="store_true",
                    help="A_t from s_t alone (default: from s_t and a_{t-1}; see salsa_ros.tools.distill.distill)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--eval-seeds", default="0-19", help="closed-loop comparison seeds ('' to skip)")
+    p.add_argument("--eval-seeds", default="0-19", help="closed-loop comparison seeds ('' to skip; needs --env)")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     progress = not a.no_progress
-    env_kwargs = parse_env_kwargs(a.env_kwargs)
-    log = lambda msg: print(f"[salsa-distill] {msg}", file=sys.stderr)  # noqa: E731
-
-    from salsa_ros.tools.envs import make_env
-    env = make_env(a.env, **env_kwargs)
-    low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
-    env.close()
+    log = lambda msg: print(f"[{prog}] {msg}", file=sys.stderr)  # noqa: E731
+    policy_file = a.sb3 or a.torchscript or a.torch or a.onnx
+    try:
+        env_kwargs = parse_env_kwargs(a.env_kwargs)
+    except ValueError as e:
+        fail(prog, str(e))
+    if policy_file and a.env is None:
+        fail(prog, "a policy file is rolled out on an environment: give --env ID (or module:Id)")
+    low = high = None
+    if a.env is not None:
+        checked_env_id(prog, a.env)
+        from salsa_ros.tools.envs import make_env
+        try:
+            env = make_env(a.env, **env_kwargs)
+        except Exception as e:  # bad keyword arguments and the like: one line
+            fail(prog, f"cannot make {a.env} with {env_kwargs}: {type(e).__name__}: {e}")
+        low, high = env.action_space.low.astype(np.float64), env.action_space.high.astype(np.float64)
+        env.close()
 
     source_model = None
-    if a.sb3:
-        source_model = load_sb3(a.sb3, a.algo)
+    if policy_file:
+        kind = {"sb3": "sb3", "torchscript": "torchscript", "torch": "torch", "onnx": "onnx"}[
+            next(k for k in ("sb3", "torchscript", "torch", "onnx") if getattr(a, k))]
+        try:
+            source_model = load_policy(policy_file, kind=kind, algo=a.algo, torch_class=a.torch_class,
+                                       trust_pickle=a.trust_pickle, action_low=low, action_high=high)
+        except PolicyFileError as e:
+            fail(prog, str(e))
         n_clean = a.clean_episodes if a.clean_episodes is not None else a.episodes // 3
         base = 100_000 + 1000 * a.seed   # collection seeds never overlap the evaluation seeds 0..99999
         seeds = list(range(base, base + a.episodes))
-        log(f"collecting {a.episodes} episodes of {a.sb3} on {a.env} "
+        log(f"collecting {a.episodes} episodes of {policy_file} ({kind}) on {a.env} "
             f"({n_clean} clean, the rest with noise {a.noise}), seeds {seeds[0]}-{seeds[-1]}")
-        parts = [collect_rollouts(source_model, a.env, seeds[:n_clean], 0.0, env_kwargs, a.seed, progress)] \
-            if n_clean else []
-        if a.episodes > n_clean:
-            parts.append(collect_rollouts(source_model, a.env, seeds[n_clean:], a.noise, env_kwargs,
-                                          a.seed, progress))
+        try:
+            parts = [collect_rollouts(source_model, a.env, seeds[:n_clean], 0.0, env_kwargs, a.seed, progress)] \
+                if n_clean else []
+            if a.episodes > n_clean:
+                parts.append(collect_rollouts(source_model, a.env, seeds[n_clean:], a.noise, env_kwargs,
+                                              a.seed, progress))
+        except (PolicyFileError, ValueError) as e:  # e.g. a policy whose output does not fit the action box
+            fail(prog, str(e))
         # held-out episodes are the last ones: interleave so both kinds are held out
         data = _concat(parts)
-        source = {"kind": "sb3", "path": a.sb3, "sha256": _sha256(a.sb3), "algo": a.algo,
+        source = {"kind": kind, "path": policy_file, "sha256": _sha256(policy_file),
                   "collect_seeds": [seeds[0], seeds[-1]], "noise_std": a.noise, "clean_episodes": n_clean}
+        if kind == "sb3":
+            source["algo"] = source_model.algo
     else:
         path = a.npz or a.csv
-        data = load_npz(path) if a.npz else load_csv(path)
-        source = {"kind": "npz" if a.npz else "csv", "path": path, "sha256": _sha256(path)}
+        keys = {k: getattr(a, f"{k}_key") for k in ("obs", "action", "episode", "episode_start", "prev_action")}
+        try:
+            if not Path(path).is_file():
+                raise ValueError(f"no such file: {path}")
+            data = load_npz(path, keys) if a.npz else load_csv(path, keys)
+            if low is None:
+                low, high, box_src = action_box(data, a.action_low, a.action_high)
+                log(f"action box {low.tolist()} .. {high.tolist()} from {box_src}")
+            elif a.action_low is not None or a.action_high is not None:
+                raise ValueError("--action-low/--action-high are for logged data without --env (the env's box "
+                                 "is used with --env)")
+        except ValueError as e:
+            fail(prog, str(e))
+        source = {"kind": "npz" if a.npz else "csv", "path": path, "sha256": _sha256(path),
+                  "keys": {k: v for k, v in keys.items() if v}, "action_low": low.tolist(),
+                  "action_high": high.tolist()}
     if a.save_data:
         save_npz(a.save_data, data)
         log(f"wrote {a.save_data}")
     log(f"{len(data.obs)} steps in {int(data.episode_starts.sum())} episodes; fitting h={a.latent_dim}")
 
-    net, report = distill(data.obs, data.actions, data.episode_starts, a.env, low, high,
+    env_id = a.env or ""
+    net, report = distill(data.obs, data.actions, data.episode_starts, env_id, low, high,
                           latent_dim=a.latent_dim, steps=a.steps, seed=a.seed, prev_actions=data.prev_actions,
                           ae_steps=a.ae_steps, holdout=a.holdout, batch_size=a.batch_size, lr=a.lr,
                           manifold_penalty=a.manifold_penalty, free_penalty=a.free_penalty,
@@ -514,16 +663,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         log(f"WARNING: manifold gap {report.heldout_gap_median:.3f} > 0.05: rho(I+A_t) of this model does not "
             f"describe how its actions evolve; raise --manifold-penalty")
 
-    provenance = {"tool": "salsa-distill", "command": "salsa-distill " + " ".join(shlex.quote(x) for x in argv),
+    provenance = {"tool": prog, "command": prog + " " + " ".join(shlex.quote(x) for x in argv),
                   "seed": a.seed, "source": source, "env_kwargs": env_kwargs, "report": report.to_dict(),
                   "heldout_rmse": report.heldout_rmse,
                   "distill": {"steps": a.steps, "ae_steps": a.ae_steps, "lr": a.lr, "batch_size": a.batch_size,
                               "holdout": a.holdout, "manifold_penalty": a.manifold_penalty,
                               "free_penalty": a.free_penalty, "uses_prev": not a.state_only_dynamics}}
     out = Path(a.out)
-    save_model(out, net, a.env, provenance=provenance)
-    if a.eval_seeds:
-        eval_seeds = parse_seeds(a.eval_seeds)
+    save_model(out, net, env_id, provenance=provenance)
+    line = ""
+    if a.eval_seeds and a.env is None:
+        log("no --env: closed-loop evaluation skipped")
+    elif a.eval_seeds:
+        try:
+            eval_seeds = parse_seeds(a.eval_seeds)
+        except ValueError as e:
+            fail(prog, str(e))
         student = load_model(out)
         res_s = evaluate_policy(student, a.env, eval_seeds, env_kwargs, progress=progress)
         returns = {"seeds": eval_seeds, "distilled": {"mean": res_s["mean"], "std": res_s["std"],
@@ -535,10 +690,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             line += f", source {res_o['mean']:.1f} +- {res_o['std']:.1f}"
         log(line)
         provenance["returns"] = returns
-        save_model(out, net, a.env, provenance=provenance)   # rewrite with the returns included
+        save_model(out, net, env_id, provenance=provenance)   # rewrite with the returns included
     log(f"wrote {out}")
-    print(f"{out}: held-out RMSE {report.heldout_rmse:.4f}"
-          + (f"; {line.split(': ', 1)[1]}" if a.eval_seeds else ""))
+    print(f"{out}: held-out RMSE {report.heldout_rmse:.4f}" + (f"; {line.split(': ', 1)[1]}" if line else ""))
     return 0
 
 

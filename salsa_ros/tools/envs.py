@@ -12,11 +12,27 @@
     'Modified LunarLander Environment for Hovering'); see ``LunarLanderHover``.
 
 Importing this module registers the three ids (idempotently). ``make_env``
-builds any gymnasium id, the ``salsa/`` ones included.
+builds any gymnasium id, the ``salsa/`` ones included, and every tool (salsa-train,
+salsa-eval, salsa-eval baseline, salsa-distill, salsa-calibrate, the sim node) names
+its environment through ``resolve_env_id``:
+
+* a registered id: ``Pendulum-v1``, ``salsa/Pendulum-v0``, or any id a package you
+  installed registers;
+* gymnasium's ``module:Id`` form for your own environment: ``my_envs:PointMass-v0``
+  imports the module ``my_envs`` (from the working directory or PYTHONPATH) and
+  expects it to register ``PointMass-v0`` when imported (``gymnasium.register(...)``
+  at module level). The same string goes into the model file's ``env_id``, so later
+  tools re-import the module by themselves (docs/own_system.md).
+
+An unknown id, namespace or module, or a module that registers nothing under
+the name, raises ``EnvIdError`` with one line saying which and what exists.
 """
 from __future__ import annotations
 
+import difflib
+import importlib
 import math
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -328,17 +344,91 @@ def register_envs() -> list[str]:
     return list(_SPECS)
 
 
-def make_env(env_id: str, **kwargs) -> gym.Env:
-    """``gymnasium.make(env_id, **kwargs)`` with the ``salsa/`` ids registered.
+class EnvIdError(ValueError):
+    """An environment id that names nothing: its message is one line, fit for a command line."""
 
-    ``env_id`` may be any registered id; kwargs go to the environment's
+
+def _registered_namespaces() -> list[str]:
+    return sorted({i.split("/", 1)[0] for i in gym.registry if "/" in i})
+
+
+def resolve_env_id(env_id: str) -> str:
+    """Return the registered id that ``env_id`` names, importing its module for the ``module:Id`` form.
+
+    Parameters
+    ----------
+    env_id : str
+        ``Id`` (``[namespace/]Name-vN``, registered) or ``module:Id`` (``module`` is imported first,
+        as gymnasium.make does, and must register ``Id``).
+
+    Returns
+    -------
+    str
+        The id as registered (without the module part).
+
+    Raises
+    ------
+    EnvIdError
+        One line: the module cannot be imported (with the reason), the namespace or the id is
+        not registered (with the close matches and, for a module, what it registered).
+
+    Examples
+    --------
+    >>> resolve_env_id("salsa/Pendulum-v0")
+    'salsa/Pendulum-v0'
+    >>> resolve_env_id("salsa_ros.tools.envs:salsa/ContinuousCartPole-v0")
+    'salsa/ContinuousCartPole-v0'
+
+    """
+    register_envs()
+    if not isinstance(env_id, str) or not env_id.strip():
+        raise EnvIdError(f"environment id must be a non-empty string, got {env_id!r}")
+    module, sep, name = env_id.strip().rpartition(":")
+    if sep and (not module or not name):
+        raise EnvIdError(f"environment id {env_id!r}: the form is module:Id, e.g. my_envs:PointMass-v0")
+    before = set(gym.registry)
+    if module:
+        if "" not in sys.path and "." not in sys.path:  # as `python -m`: the working directory is importable
+            sys.path.append("")
+        try:
+            importlib.import_module(module)
+        except ModuleNotFoundError as e:
+            missing = e.name or module
+            if module.startswith(missing):
+                raise EnvIdError(f"environment {env_id!r}: cannot import module {missing!r} (is it in the "
+                                 f"working directory or on PYTHONPATH?)") from None
+            raise EnvIdError(f"environment {env_id!r}: importing module {module!r} failed: it needs "
+                             f"{missing!r}, which is not installed") from None
+        except Exception as e:  # the user's module raised while importing: say where, in one line
+            raise EnvIdError(f"environment {env_id!r}: importing module {module!r} failed: "
+                             f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}") from None
+    if name in gym.registry:
+        return name
+    close = difflib.get_close_matches(name, list(gym.registry), n=3, cutoff=0.6)
+    if module:
+        added = sorted(set(gym.registry) - before)
+        what = f"; it registered {added}" if added else (f"; close registered ids: {close}" if close else "")
+        raise EnvIdError(f"environment {env_id!r}: module {module!r} was imported but does not register "
+                         f"{name!r}{what} (call gymnasium.register(id={name!r}, entry_point=...) in it)")
+    ns = name.split("/", 1)[0] if "/" in name else None
+    if ns is not None and ns not in _registered_namespaces():
+        raise EnvIdError(f"environment {env_id!r}: namespace {ns!r} is not registered "
+                         f"(registered: {_registered_namespaces()}); for your own module use module:Id")
+    hint = f" (did you mean {close}?)" if close else ""
+    raise EnvIdError(f"environment {env_id!r} is not registered{hint}; for your own environment use "
+                     f"module:Id (docs/own_system.md)")
+
+
+def make_env(env_id: str, **kwargs) -> gym.Env:
+    """``gymnasium.make(env_id, **kwargs)`` with the ``salsa/`` ids registered and ``env_id`` resolved.
+
+    ``env_id`` may be any registered id or ``module:Id`` (see ``resolve_env_id``; an
+    unknown one raises ``EnvIdError``); kwargs go to the environment's
     constructor (for example ``g=15.0, m=1.1`` for ``salsa/Pendulum-v0``).
     Stock ``Pendulum-v1`` also accepts ``m`` and ``l``: they are set on the
     unwrapped env after construction.
     """
-    register_envs()
-    if not isinstance(env_id, str) or not env_id:
-        raise ValueError(f"env_id must be a non-empty string, got {env_id!r}")
+    env_id = resolve_env_id(env_id)
     extra = {}
     if env_id.startswith("Pendulum-"):
         extra = {k: kwargs.pop(k) for k in ("m", "l") if k in kwargs}

@@ -17,6 +17,13 @@ Command line::
 The baseline command trains an SB3 agent with RL Zoo hyperparameters, then
 evaluates it and writes ``<out>.json`` (command, seed, steps, hyperparameters,
 returns). Baseline figures live in results files only, never in a model file.
+For an environment the zoo table (``ZOO_HYPERPARAMS``) does not list, it uses
+Stable-Baselines3's own defaults of the algorithm (``MlpPolicy``, no action
+noise) and needs ``--steps``; ``--hyperparams '{learning_starts: 1000, ...}'``
+(YAML, the SB3 constructor's keyword arguments plus ``noise_type``/``noise_std``)
+overrides either, and the record says which values came from where. Every
+``--env`` is any id ``salsa_ros.tools.envs.resolve_env_id`` accepts
+(``module:Id`` for your own environment).
 """
 from __future__ import annotations
 
@@ -32,6 +39,8 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
+
+from salsa_ros.tools.cli import checked_env_id, fail
 
 Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
@@ -414,6 +423,9 @@ def train_baseline(env_id: str, algo: str, steps: int, seed: int, out, hyperpara
                    progress: bool = True, checkpoint_every: int = 0, resume: bool = False):
     """Train an SB3 baseline with RL Zoo hyperparameters and save it to ``out``.
 
+    ``hyperparams`` None takes the zoo entry of (algo, env_id), or SB3's defaults where the table
+    has none (``MlpPolicy``, no action noise).
+
     The learning curve goes to ``baseline_checkpoint_dir(out)/progress.csv`` (SB3's CSV logger, a row
     per episode). ``checkpoint_every`` N > 0 saves the model and its replay buffer every N steps to
     that folder; ``resume`` continues from the latest one there up to ``steps``
@@ -428,11 +440,8 @@ def train_baseline(env_id: str, algo: str, steps: int, seed: int, out, hyperpara
     algo = algo.lower()
     if algo not in SB3_ALGOS:
         raise ValueError(f"algo must be one of {SB3_ALGOS}, got {algo!r}")
-    if hyperparams is None:
-        if (algo, env_id) not in ZOO_HYPERPARAMS:
-            raise ValueError(f"no stored zoo hyperparameters for {algo} on {env_id}; "
-                             f"known: {sorted(ZOO_HYPERPARAMS)}")
-        hyperparams = ZOO_HYPERPARAMS[(algo, env_id)]
+    if hyperparams is None:  # the zoo's entry, else SB3's own defaults of the algorithm
+        hyperparams = ZOO_HYPERPARAMS.get((algo, env_id), {})
     hp = {k: v for k, v in hyperparams.items() if k != "n_timesteps"}
     kwargs = copy.deepcopy(hp)  # SB3 adds keys to policy_kwargs in place (SAC: use_sde): not in the record
     lr = kwargs.get("learning_rate")
@@ -501,8 +510,9 @@ def _yaml_kwargs(text: str) -> dict:
 
 def _baseline_main(argv) -> int:
     p = argparse.ArgumentParser(prog="salsa-eval baseline",
-                                description="Train an SB3 baseline with RL Zoo hyperparameters and evaluate it.")
-    p.add_argument("--env", required=True, help="environment id, e.g. Pendulum-v1")
+                                description="Train an SB3 baseline with RL Zoo hyperparameters (SB3's defaults where "
+                                            "the zoo table has no entry) and evaluate it.")
+    p.add_argument("--env", required=True, help="environment id, e.g. Pendulum-v1, or module:Id for your own")
     p.add_argument("--algo", default="td3", choices=SB3_ALGOS)
     p.add_argument("--steps", type=int, default=None, help="training steps (default: the zoo's n_timesteps)")
     p.add_argument("--seed", type=int, default=0)
@@ -514,6 +524,9 @@ def _baseline_main(argv) -> int:
                         "(evaluation: nominal)")
     p.add_argument("--net-arch", default=None, type=lambda t: [int(x) for x in t.split(",")],
                    help="hidden layers instead of the zoo's, e.g. 40,40,40 (recorded as a deviation)")
+    p.add_argument("--hyperparams", default=None, type=_yaml_kwargs, metavar="YAML",
+                   help="SB3 constructor arguments over the zoo entry or, without one, over SB3's defaults, "
+                        "e.g. '{learning_starts: 1000, noise_type: normal, noise_std: 0.1}' (recorded)")
     p.add_argument("--checkpoint-every", type=int, default=50_000, metavar="N",
                    help="save the model and its replay buffer every N steps to <out>_checkpoints/ (0: never; "
                         "default 50000)")
@@ -523,19 +536,26 @@ def _baseline_main(argv) -> int:
     a = p.parse_args(argv)
     if a.checkpoint_every < 0:
         p.error("--checkpoint-every must be >= 0")
+    checked_env_id("salsa-eval baseline", a.env)
+    if a.eval_env:
+        checked_env_id("salsa-eval baseline", a.eval_env)
     hp_all = ZOO_HYPERPARAMS.get((a.algo, a.env))
     steps = a.steps if a.steps is not None else int((hp_all or {}).get("n_timesteps", 0))
     if steps <= 0:
-        p.error("--steps is required when the zoo table has no entry for this env")
-    seeds = parse_seeds(a.eval_seeds)
+        fail("salsa-eval baseline", f"--steps is required: the zoo table has no {a.algo} entry for {a.env} "
+                                    f"(then SB3's {a.algo} defaults are used, overridable with --hyperparams)")
+    try:
+        seeds = parse_seeds(a.eval_seeds)
+    except ValueError as e:
+        fail("salsa-eval baseline", str(e))
     out = Path(a.out)
     print(f"[salsa-eval baseline] training {a.algo} on {a.env} for {steps} steps, seed {a.seed} -> {out}",
           file=sys.stderr)
-    hyper = None
+    hyper = dict(hp_all) if hp_all is not None else {}  # no entry: SB3's own defaults of the algorithm
     if a.net_arch is not None:
-        if hp_all is None:
-            p.error("--net-arch needs a zoo entry for this env and algorithm")
-        hyper = dict(hp_all, policy_kwargs=dict(hp_all.get("policy_kwargs", {}), net_arch=a.net_arch))
+        hyper["policy_kwargs"] = dict(hyper.get("policy_kwargs", {}), net_arch=a.net_arch)
+    if a.hyperparams:
+        hyper.update(a.hyperparams)
     ck_dir = baseline_checkpoint_dir(out)
     commands_file = ck_dir / "commands.txt"
     if a.resume and commands_file.exists():
@@ -543,15 +563,21 @@ def _baseline_main(argv) -> int:
     else:
         commands = []
     commands.append("python -m salsa_ros.tools.evaluate baseline " + " ".join(shlex.quote(x) for x in argv))
-    model, hp, wall = train_baseline(a.env, a.algo, steps, a.seed, out, hyperparams=hyper, progress=not a.no_progress,
-                                     env_kwargs=a.env_kwargs, checkpoint_every=a.checkpoint_every, resume=a.resume)
+    try:
+        model, hp, wall = train_baseline(a.env, a.algo, steps, a.seed, out, hyperparams=hyper,
+                                         progress=not a.no_progress, env_kwargs=a.env_kwargs,
+                                         checkpoint_every=a.checkpoint_every, resume=a.resume)
+    except (TypeError, ValueError, FileNotFoundError, FileExistsError) as e:  # a bad --hyperparams key included
+        fail("salsa-eval baseline", f"{type(e).__name__}: {e}")
     if a.checkpoint_every > 0 or a.resume:
         ck_dir.mkdir(parents=True, exist_ok=True)
         commands_file.write_text("\n".join(commands) + "\n")
     print(f"[salsa-eval baseline] trained in {wall:.0f} s; evaluating on {len(seeds)} seeds", file=sys.stderr)
     eval_env = a.eval_env or a.env
     res = evaluate_policy(model, eval_env, seeds, progress=not a.no_progress)
-    source = [_HP_SOURCE.get((a.algo, a.env), "given")]  # and every deviation from it
+    source = [_HP_SOURCE.get((a.algo, a.env), f"Stable-Baselines3 {a.algo.upper()} defaults (no zoo entry)")]
+    if a.hyperparams:  # and every deviation from it
+        source.append(f"--hyperparams {sorted(a.hyperparams)} given on the command line")
     if a.net_arch is not None:
         source.append(f"net_arch {a.net_arch} instead of the zoo's")
     if hp_all and steps != hp_all.get("n_timesteps"):
@@ -596,13 +622,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         env_kwargs = parse_env_kwargs(a.env_kwargs)
     except ValueError as e:
         p.error(str(e))
+    if a.env is not None:
+        checked_env_id("salsa-eval", a.env)
     if a.model:
-        res = evaluate_model(a.model, a.env, seeds, env_kwargs, progress=not a.quiet)
+        from salsa_ros.runtime.model_file import ModelFileError
+        from salsa_ros.tools.envs import EnvIdError
+        try:
+            res = evaluate_model(a.model, a.env, seeds, env_kwargs, progress=not a.quiet)
+        except (ModelFileError, EnvIdError) as e:  # e.g. a model file naming a module:Id not importable here
+            fail("salsa-eval", str(e))
         label, res["model_file"] = f"SALSA model {a.model}", a.model
     else:
         if a.env is None:
             p.error("--env is required with --sb3")
-        res = evaluate_policy(load_sb3(a.sb3, a.algo), a.env, seeds, env_kwargs, progress=not a.quiet)
+        try:
+            sb3_model = load_sb3(a.sb3, a.algo)
+        except (FileNotFoundError, ValueError) as e:
+            fail("salsa-eval", str(e))
+        res = evaluate_policy(sb3_model, a.env, seeds, env_kwargs, progress=not a.quiet)
         label, res["model_file"], res["algo"] = f"SB3 {a.algo} {a.sb3}", a.sb3, a.algo
     table = format_table(res, label)
     print(table.splitlines()[-1] if a.quiet else table)

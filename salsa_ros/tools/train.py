@@ -2,6 +2,13 @@
 
     salsa-train --config config/train/pendulum.yaml [--algo td3|ddpg|sac] [--steps N]
                 [--seed S] [--latent-dim H] [--manifold-penalty L] [--out runs/NAME] [--resume]
+    salsa-train --env my_envs:PointMass-v0 [--steps N] ... --out runs/NAME   # any environment
+
+``--env`` names any environment (a registered id or ``module:Id``, see
+salsa_ros.tools.envs.resolve_env_id) and overrides a config's ``env_id``. Without
+``--config`` the run uses the generic recipe: every TrainConfig default plus
+``GENERIC_RECIPE`` (the manifold condition the shipped configs use). The recipe and
+when to change it: docs/own_system.md.
 
 Stage 1 trains the action autoencoder on uniform actions and reports its grid
 reconstruction MSE and the zero-latent check. Stage 2 runs SB3 TD3/DDPG/SAC
@@ -30,6 +37,7 @@ import torch
 import yaml
 
 from salsa_ros import save_model
+from salsa_ros.tools.cli import checked_env_id, fail
 from salsa_ros.tools.model import SalsaConfig, SalsaNet, check_zero_latent, pretrain_autoencoder
 
 
@@ -126,6 +134,15 @@ class TrainConfig:
         return cfg
 
 
+GENERIC_RECIPE = {"manifold_penalty": 10.0}
+"""What ``salsa-train --env ID`` without ``--config`` sets on top of the TrainConfig defaults.
+
+TD3, h = 3, the paper's Pendulum networks (actor and critics 100-100-100), 40000 steps after 10000
+random ones, and the manifold condition λ = 10 that every shipped config uses: without it z' leaves
+the autoencoder's image and rho(I + A_t) stops describing the actions (docs/readouts.md). No
+spectral or free penalty (a spectral penalty pins rho(I + A) at 1 by construction, docs/readouts.md).
+"""
+
 AE_FIELDS = ("latent_dim", "encoder", "decoder", "ae_steps", "ae_batch_size", "ae_lr", "min_latent_norm",
              "centre_latent", "reset_action", "actor", "critic", "seed", "env_id", "env_kwargs", "algo")
 """Fields fixed by the first run of a run directory (a resume cannot change them)."""
@@ -156,11 +173,8 @@ def seed_everything(seed: int, env=None) -> None:
 
 
 def make_raw_env(env_id: str, env_kwargs: dict | None = None):
-    try:
-        from salsa_ros.tools.envs import make_env
-    except ImportError:  # pragma: no cover
-        import gymnasium as gym
-        return gym.make(env_id, **(env_kwargs or {}))
+    """Make the unwrapped training environment: any id ``salsa_ros.tools.envs.make_env`` resolves."""
+    from salsa_ros.tools.envs import make_env
     return make_env(env_id, **(env_kwargs or {}))
 
 
@@ -536,16 +550,23 @@ def package_best(run, out, command: str = "", log=print) -> dict:
 
 # --------------------------------------------------------------------------- CLI
 def load_config(path: str | None, overrides: dict) -> TrainConfig:
-    d: dict = {}
+    """Return the YAML file's settings (the generic recipe without one) with ``overrides`` on top."""
+    d: dict = dict(GENERIC_RECIPE)
     if path:
         d = yaml.safe_load(Path(path).read_text()) or {}
+        if not isinstance(d, dict):
+            raise ValueError(f"{path} is not a YAML mapping of TrainConfig fields")
     d.update({k: v for k, v in overrides.items() if v is not None})
     return TrainConfig.from_dict(d)
 
 
 def parse_args(argv=None):
     p = argparse.ArgumentParser(prog="salsa-train", description=__doc__.split("\n\n")[0])
-    p.add_argument("--config", help="YAML training config (config/train/*.yaml)")
+    p.add_argument("--config", help="YAML training config (config/train/*.yaml); without it, the generic recipe "
+                                    "(TrainConfig defaults + GENERIC_RECIPE, docs/own_system.md)")
+    p.add_argument("--env", dest="env_id", metavar="ID",
+                   help="environment: a registered id or module:Id for your own (imported from the working "
+                        "directory or PYTHONPATH); overrides the config's env_id")
     p.add_argument("--algo", choices=["td3", "ddpg", "sac"])
     p.add_argument("--steps", type=int)
     p.add_argument("--seed", type=int)
@@ -571,22 +592,31 @@ def main(argv=None) -> int:
     command = "salsa-train " + shlex.join(argv_list)
     if args.package_best:
         if not args.out:
-            raise SystemExit("salsa-train: --package-best needs --out RUN (the run folder)")
+            fail("salsa-train", "--package-best needs --out RUN (the run folder)")
         package_best(args.out, args.package_best, command=command)
         return 0
-    ov = {k: getattr(args, k) for k in ("algo", "steps", "seed", "latent_dim", "manifold_penalty",
+    ov = {k: getattr(args, k) for k in ("env_id", "algo", "steps", "seed", "latent_dim", "manifold_penalty",
                                         "spectral_penalty", "free_penalty", "ae_steps", "out")}
     for kv in args.set:
         k, _, v = kv.partition("=")
-        ov[k.strip()] = yaml.safe_load(v)
+        try:
+            ov[k.strip()] = yaml.safe_load(v)
+        except yaml.YAMLError as e:
+            fail("salsa-train", f"--set {kv!r}: the value is not YAML ({type(e).__name__})")
     if args.no_progress:
         ov["progress_bar"] = False
     run_cfg = Path(args.out or "") / "config.yaml"
-    if args.resume and args.config is None and args.out and run_cfg.exists():
-        # `--resume --out RUN [--steps N]`: continue with the run's own settings, changing only what is given
-        cfg = load_config(str(run_cfg), ov)
-    else:
-        cfg = load_config(args.config, ov)
+    if args.config is not None and not Path(args.config).is_file():
+        fail("salsa-train", f"--config {args.config}: no such file")
+    try:
+        if args.resume and args.config is None and args.out and run_cfg.exists():
+            # `--resume --out RUN [--steps N]`: continue with the run's own settings, changing only what is given
+            cfg = load_config(str(run_cfg), ov)
+        else:
+            cfg = load_config(args.config, ov)
+    except (ValueError, TypeError, yaml.YAMLError) as e:
+        fail("salsa-train", str(e))
+    checked_env_id("salsa-train", cfg.env_id)  # before any training: an unknown id is one line, not a traceback
     train(cfg, command=command, resume=args.resume)
     return 0
 

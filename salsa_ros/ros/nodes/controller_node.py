@@ -1,4 +1,7 @@
-"""Controller node: a SALSA model (salsa_ros.load_model) acting on observations.
+"""Controller node: a SALSA model (salsa_ros.load_model), or a foreign policy, acting on observations.
+
+With ``policy_file`` set it runs a Stable-Baselines3, TorchScript or ONNX policy instead
+(salsa_ros.tools.policies) with the same topics, step tags and episode handling.
 
 Subscribes observations (Float64MultiArray, or salsa_msgs/Observation with ``message_type:
 stamped``), publishes actions (Float64MultiArray, or salsa_msgs/Action) with the observation's
@@ -33,9 +36,17 @@ class ControllerNode(Node):
                                                      "best-effort and reliable publishers) or reliable.",
                                                      additional_constraints="reliable | best_effort", read_only=True))
         P("qos_depth", 10, describe("KEEP_LAST depth.", imin=1, imax=10000, read_only=True))
+        P("policy_file", "", describe("Run this policy instead of a SALSA model: a Stable-Baselines3 .zip, a "
+                                      "TorchScript .pt or an ONNX .onnx (salsa_ros.tools.policies; an SB3 zip "
+                                      "unpickles code, TorchScript and ONNX do not); model_file is then optional "
+                                      "and bounds its action. '' = run model_file.", read_only=True))
         g = lambda n: self.get_parameter(n).value  # noqa: E731
         self.executor_kind = "single"
-        self.model = load_model_from_parameters(self)
+        if g("policy_file"):  # a foreign policy with the same step tags, so the monitor can watch it
+            from salsa_ros.tools.policies import policy_controller
+            self.model = policy_controller(g("policy_file"), g("model_file"), g("expected_obs_dim"))
+        else:
+            self.model = load_model_from_parameters(self)
         self.fast = self.model.fast
         self.prev = self.model.reset_action.copy()
         self._episode = None          # last episode seen in a step tag or event
