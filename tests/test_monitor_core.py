@@ -73,7 +73,8 @@ def test_complete_false_leaves_only_the_kreiss_constant_pending(stable_model):
     np.testing.assert_allclose(mon.kreiss_matrix(r), STABLE_M, atol=1e-6)  # I + A_t is what the worker gets
     mon.compute_kreiss(r)
     A = _ref_A(stable_model, [0.1, 0.2, 0.3], stable_model.reset_action)
-    assert not r.kreiss_pending and r.kreiss == kreiss_constant(np.eye(3) + A)  # of I + A_t, not of A_t
+    # of I + A_t, not of A_t (to rounding: the compiled step's A_t may differ from numpy's in the last bits)
+    assert not r.kreiss_pending and r.kreiss == pytest.approx(kreiss_constant(np.eye(3) + A), rel=1e-12, abs=0)
     assert 1.0 < r.kreiss < np.inf and r.kreiss != kreiss_constant(A) and mon.kreiss_last == r.kreiss
 
 
@@ -674,7 +675,8 @@ def test_available_detectors_lists_every_detector_once():
     from salsa_ros.runtime.monitor_core import available_detectors
     names = available_detectors()
     assert names[0] == "rho_persistence" and len(names) == len(set(names))
-    assert set(names) == {"rho_persistence", *D.DETECTORS} and "salsa" in names and "stability" in names
+    assert set(names) == {"rho_persistence", *D.DETECTORS, *D.FORECAST_DETECTORS}
+    assert "salsa" in names and "danger" in names
 
 
 def test_reconfigure_swaps_the_detector_with_this_model_and_toggles_diagnostics():
