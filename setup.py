@@ -30,7 +30,8 @@ setup(
     # The monitor (runtime) needs numpy, scipy and pyyaml only; torch is for training and distillation.
     install_requires=["numpy", "scipy", "pyyaml"],
     extras_require={"train": ["torch", "gymnasium[box2d]", "stable-baselines3", "tqdm"],
-                    "record": ["mcap-ros2-support", "rosbags"], "plot": ["matplotlib"]},
+                    "record": ["mcap-ros2-support", "rosbags"], "plot": ["matplotlib"],
+                    "policies": ["onnxruntime"]},
     zip_safe=False,
     maintainer="salsa_ros developers",
     maintainer_email="salsa-ros@example.com",
