@@ -50,15 +50,20 @@ SUFFIX = ".npz"
 LIMITS = {
     "obs_dim": 4096,
     "action_dim": 64,
-    "latent_dim": 64,
+    "latent_dim": 128,
     "hidden_width": 4096,
     "hidden_layers": 8,
     "parameters": 20_000_000,
     "file_bytes": 512 * 2 ** 20,
     "metadata_bytes": 2 ** 20,
 }
-"""Upper bounds on what a model file may declare, checked before anything is built (a 20M-parameter
-model is 160 MB in float64; the shipped ones have about 25k)."""
+"""Upper bounds on what a model file may declare, checked before anything is built.
+
+``latent_dim`` 128 is the paper's largest latent (its Humanoid row: h = 32, 64, 128 with a 348-dim state,
+17-21 actions, dynamics [400, 200, 100], encoder and decoder [256, 256]: 1.9M parameters at h = 128, whose
+dynamics output layer alone has h^2 = 16,384 units). ``parameters`` bounds the total whatever the widths: a
+20M-parameter model is 160 MB in float64 (the shipped ones have about 25k), so no file can make the reader
+allocate more than that before it is refused."""
 
 
 class ModelFileError(ValueError):
@@ -240,9 +245,26 @@ class SalsaModel:
             raise ValueError(f"obs {o.shape} and prev_action {p.shape} have incompatible batch shapes") from None
         return (np.broadcast_to(o, lead + o.shape[-1:]), np.broadcast_to(p, lead + p.shape[-1:]))
 
+    def _vectors(self, obs, prev_action):
+        """(obs, prev_action) as float64 arrays if they are one (n,) and one (m,) vector, else None.
+
+        The one-vector calls (a controller's step) take the compiled step, which checks finiteness
+        itself; anything it refuses goes through the validating general path.
+        """
+        o = np.asarray(obs, dtype=np.float64)
+        if o.shape != (self.obs_dim,):
+            return None
+        p = self.reset_action if prev_action is None else np.asarray(prev_action, dtype=np.float64)
+        return (o, p) if p.shape == (self.action_dim,) else None
+
     # --- public API -------------------------------------------------------------------
     def evaluate(self, obs, prev_action=None, diagnostics: bool = True):
         """Everything of one step (salsa_ros.runtime.kernel.KernelStep): A_t, eigenvalues, radii, action, J_t, gap."""
+        v = self._vectors(obs, prev_action)
+        if v is not None:
+            k = self.fast.compiled_step(v[0], v[1], diagnostics)
+            if k is not None:
+                return k
         o, p = self._obs_prev(obs, prev_action)
         return self.fast.evaluate(o, p, diagnostics)
 
@@ -253,6 +275,11 @@ class SalsaModel:
 
     def act(self, obs, prev_action=None) -> np.ndarray:
         """Return the executed action a_t in environment units, (..., m)."""
+        v = self._vectors(obs, prev_action)
+        if v is not None:
+            a = self.fast.compiled_action(v[0], v[1])
+            if a is not None:
+                return a
         return self.step(obs, prev_action).action
 
     def dynamics(self, obs, prev_action=None) -> np.ndarray:
