@@ -34,14 +34,21 @@ def test_actuator_fault_reaches_the_residual_through_the_executed_action(ros_dom
                     ros_domain, "monitor_cmd")
     for p in (mon, cmd_mon):
         assert p.wait_for_output("monitoring model", 60), p.output()
-    assert h.spin_until(lambda: h.node.count_publishers("/salsa/report") >= 1
-                        and h.node.count_publishers("/cmd/salsa/report") >= 1, 60), mon.output() + cmd_mon.output()
-    h.spin_for(1.0)
+    # The lockstep sim waits for the controller only and a 200-step episode takes about a second, so
+    # everything else is in the graph first: the controller (whose commands the second monitor reads)
+    # before the sim, which starts once its four observation subscribers are matched.
+    ctl = procs(node_cmd("controller_node", "--params-file", PARAMS), ros_domain, "controller")
+    node = h.node
+    assert h.spin_until(lambda: node.count_publishers("/salsa/report") >= 1
+                        and node.count_publishers("/cmd/salsa/report") >= 1
+                        and node.count_publishers("/salsa/action") >= 1
+                        and node.count_subscribers("/salsa/action") >= 2
+                        and node.count_subscribers("/salsa/executed_action") >= 2, 60), \
+        mon.output() + cmd_mon.output() + ctl.output()
+    h.spin_for(2.0)
     sim = procs(node_cmd("sim_node", "--params-file", PARAMS, "-p", "max_episodes:=1", "-p", "seed:=4",
-                         "-p", f"fault_action_gain:=[{GAIN}]"), ros_domain, "sim")
+                         "-p", f"fault_action_gain:=[{GAIN}]", "-p", "wait_for_subscribers:=4"), ros_domain, "sim")
     assert sim.wait_for_output("lockstep mode", 60), sim.output()
-    assert h.spin_until(lambda: len(wired) >= 1 and len(blind) >= 1, 60), mon.output() + cmd_mon.output()
-    procs(node_cmd("controller_node", "--params-file", PARAMS), ros_domain, "controller")
     assert h.spin_until(lambda: not sim.alive(), 120), sim.output()
     assert sim.wait(10) == 0, sim.output()
     assert h.spin_until(lambda: len(wired) >= 200 and len(blind) >= 200, 30), (len(wired), len(blind))
@@ -69,4 +76,4 @@ def test_actuator_fault_reaches_the_residual_through_the_executed_action(ros_dom
     assert np.mean(got > 1e-3) > 0.9 and got.max() > 0.1
     # the monitor fed the command: the residual is 0 by construction, the fault does not reach it
     blind_res = np.array([r.action_residual_norm for r in blind if np.isfinite(r.action_residual_norm)])
-    assert len(blind_res) >= 150 and blind_res.max() < 1e-9
+    assert len(blind_res) >= 150 and blind_res.max() < 1e-9, (len(blind), blind_res[:10])
