@@ -2,7 +2,10 @@
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/bench_forecast.py --n 1000 --json bench/results/forecast_cost.json
 
-What is timed (time.perf_counter_ns around one call, one observation at a time, one core), on the
+What is timed (one observation at a time, one core): the CPU time of the calling thread
+(time.thread_time_ns) around one call, and the wall time (time.perf_counter_ns) beside it. On a shared
+machine (load above the core count) the wall time measures the queue for the core; the thread's CPU
+time is what the call costs a core of its own. On the
 recorded closed-loop run tests/fixtures/pre_lean_run.npz with its executed actions:
 
   kernel        Kernel.evaluate of the shipped model (one row, diagnostics on): the monitor's floor
@@ -57,43 +60,40 @@ def main() -> int:
     n = a.n
 
     def loop(fn, warm=100):
-        ts = []
+        ts, ws = [], []
         for i in range(n + warm):
-            t0 = time.perf_counter_ns()
+            c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
             fn(i)
             if i >= warm:
-                ts.append((time.perf_counter_ns() - t0) / 1e3)
-        return ts
+                ts.append((time.thread_time_ns() - c0) / 1e3)
+                ws.append((time.perf_counter_ns() - t0) / 1e3)
+        return ts, ws
 
     prevs = np.vstack([model.reset_action[None], act[:-1]])
-    out = {}
-    out["kernel"] = stats(loop(lambda i: model.fast.evaluate(obs[i % len(obs)][None], prevs[i % len(obs)][None])))
-    out["forecast"] = stats(loop(lambda i: fc.forecast(obs[i % len(obs)], prevs[i % len(obs)])))
+    out, wall = {}, {}
+    cases = {"kernel": lambda i: model.fast.evaluate(obs[i % len(obs)][None], prevs[i % len(obs)][None]),
+             "forecast": lambda i: fc.forecast(obs[i % len(obs)], prevs[i % len(obs)])}
     for label, kw in (("monitor", {}), ("monitor+fc", {"forecaster": fc}),
                       ("monitor+fc/2", {"forecaster": fc, "forecast_every": 2})):
         mon = StabilityMonitor(model, RiskConfig(0.7148, 0.7148, 1, 5), kreiss_every=0, detector="salsa", **kw)
 
-        def one(i, mon=mon):
+        def one(i, mon=mon):  # the action of the step before, then s_t (only the observation is evaluated)
+            mon.on_action(prevs[i % len(obs)], i * 0.05)
             mon.on_observation(obs[i % len(obs)], i * 0.05)
-            t = time.perf_counter_ns()
-            mon.on_action(act[i % len(obs)], i * 0.05)
-            return t
-        ts = []
-        for i in range(n + 100):
-            t0 = time.perf_counter_ns()
-            t1 = one(i)
-            if i >= 100:
-                ts.append((t1 - t0) / 1e3)
-        out[label] = stats(ts)
-    share = out["monitor+fc"]["mean_us"] / 50_000.0
+        cases[label] = one
+    for label, fn in cases.items():
+        cpu, w = loop(fn)
+        out[label], wall[label] = stats(cpu), stats(w)
+    share = (out["monitor+fc"]["mean_us"] - out["monitor"]["mean_us"]) / 50_000.0
     res = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}, "
-                      f"numpy {np.__version__}", "n": n, "load_avg": os.getloadavg(), "cases": out,
+                      f"numpy {np.__version__}", "n": n, "load_avg": os.getloadavg(), "cpu_us": out, "wall_us": wall,
            "forecast_share_of_50ms_mean": share,
            "forecast_over_kernel_median": out["forecast"]["median_us"] / out["kernel"]["median_us"]}
     for k, v in out.items():
-        print(f"{k:14s} median {v['median_us']:9.1f}  mean {v['mean_us']:9.1f}  p99 {v['p99_us']:9.1f} us")
-    print(f"forecast / kernel (medians): {res['forecast_over_kernel_median']:.1f}; monitor with forecast: "
-          f"{100 * share:.1f}% of the 50 ms control period (mean)")
+        print(f"{k:14s} CPU median {v['median_us']:9.1f}  mean {v['mean_us']:9.1f}  p99 {v['p99_us']:9.1f} us"
+              f"   (wall median {wall[k]['median_us']:9.1f} us)")
+    print(f"forecast / kernel (CPU medians): {res['forecast_over_kernel_median']:.1f}; the forecast adds "
+          f"{100 * share:.1f}% of the 50 ms control period to the monitor (CPU means); load {res['load_avg']}")
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=1))
     return 0

@@ -57,3 +57,16 @@ def test_fit_plant_errors_are_one_line(tmp_path, recording, capsys):
     np.savez(tmp_path / "nodt.npz", obs=np.zeros((50, 3)), action=np.zeros((50, 1)))
     assert fit_plant.main([MODEL, str(tmp_path / "nodt.npz"), "--out", str(tmp_path / "p.npz")]) == 2
     assert "pass --dt" in capsys.readouterr().err
+
+
+def test_fit_plant_calibrates_the_danger_arm_rule_from_the_recordings(tmp_path, recording, capsys):
+    from salsa_ros.runtime.detectors import arm_steps_from_nominal
+    path, ep = recording
+    out = tmp_path / "plant.npz"
+    assert fit_plant.main([MODEL, str(path), "--out", str(out), "--unit-pair", "0,1", "--safe-set", "pendulum"]) == 0
+    want = arm_steps_from_nominal(F.parse_safe_set("pendulum").inside(ep.obs))
+    info = F.PolynomialPlant.load(out).info
+    assert info["arm_steps"] == want > 1 and info["safe_set"] == "angle(0, 1) in [-1, 1]"
+    assert f"armed after {want} consecutive steps" in capsys.readouterr().out
+    assert fit_plant.main([MODEL, str(path), "--out", str(tmp_path / "q.npz")]) == 0
+    assert "arm_steps" not in F.PolynomialPlant.load(tmp_path / "q.npz").info  # no safe set, no arm rule

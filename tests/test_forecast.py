@@ -265,3 +265,45 @@ def test_process_noise_estimate_takes_the_sensor_noise_out():
     assert pl.info["sensor_noise_std_estimate"][0] == pytest.approx(0.05, rel=0.1)
     plain = F.fit_polynomial_plant(y[:-1], u[:-1], y[1:], dt=1.0, degree=1)
     assert plain.noise_std[0] == pytest.approx(0.073, rel=0.05) and plain.info["noise"] == "residual"
+
+
+def test_arm_steps_from_nominal_is_one_more_than_the_longest_stay_that_left():
+    ins = np.zeros((3, 30), bool)
+    ins[0, 2:9] = True      # 7 steps inside, then out: a swing-up passing through
+    ins[0, 15:30] = True    # 15 steps inside to the end: settled, never left
+    ins[1, 5:17] = True     # 12 inside, then out
+    ins[1, 20:30] = True
+    assert D.arm_steps_from_nominal(ins) == 13
+    assert D.arm_steps_from_nominal(ins[2:]) == 1  # never inside (or never left): no arming needed
+    assert D.arm_steps_from_nominal(np.ones((2, 10), bool)) == 1
+
+
+def test_the_monitor_takes_the_arm_rule_of_the_plant_file(model, tmp_path):
+    r = np.random.default_rng(2)
+    th, thd, u = r.uniform(-3, 3, 3000), r.uniform(-4, 4, 3000), r.uniform(-2, 2, (3000, 1))
+    th1, thd1 = S.pendulum_step(th, thd, u[:, 0])
+    pl = F.fit_polynomial_plant(S.pendulum_obs(th, thd), u, S.pendulum_obs(th1, thd1), dt=0.05,
+                                unit_pairs=[(0, 1)], info={"arm_steps": 4})
+    fc = F.load_forecaster(model, pl.save(tmp_path / "p.npz"), "pendulum", horizon=40, members=1)
+    assert fc.arm_steps == 4
+    fc.set_actuator(0.0)  # a dead actuator: every forecast from upright leaves
+    mon = StabilityMonitor(model, RiskConfig(0.5, 0.5, 1, 5), kreiss_every=0, detector="danger", forecaster=fc)
+    flags = []
+    for t in range(6):
+        flags.append(mon.on_observation(_obs(0.2), 0.05 * t).at_risk)
+        mon.on_action([0.0], 0.05 * t)
+    assert flags == [False, False, False, True, True, True]
+
+
+def test_danger_residual_alarms_on_either_channel_online_equals_batch():
+    nan = math.nan
+    p = np.array([0.9, 0.9, 0.9, 0.9, 0.2, 0.2, nan, 0.2, 0.6])
+    res = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 3e-6, 0.0, 0.0, 0.0])
+    det = D.DangerResidualDetector(p_threshold=0.5, r_threshold=1e-6, arm_steps=3)
+    want = [0, 0, 1.8, 1.8, 0.4, 3.0, 0, 0, 0]  # armed from the third step inside; residual 3x its threshold
+    assert np.allclose(det.score_batch({"forecast_exit_probability": p, "residual": res}), want)
+    online = [det.update({"forecast_exit_probability": float(a), "residual": float(b)}) for a, b in zip(p, res)]
+    assert np.allclose([s.score for s in online], want)
+    assert [s.alarm for s in online] == [w > 1.0 for w in want]
+    det.reset()
+    assert det.update({"forecast_exit_probability": 0.9, "residual": 0.0}).score == 0.0  # the arm count restarts

@@ -854,11 +854,12 @@ def make_detector(name: str, config: RiskConfig | None = None, model=None, calib
 # =========================================================================================================
 DANGER_ARM_STEPS = 10
 """The danger detector scores 0 until s_t has been inside the safe set for this many consecutive steps
-(0.5 s on Pendulum): a swing-up that passes through the set on its way is not yet in it."""
+(0.5 s on Pendulum): a swing-up that passes through the set on its way is not yet in it. The default where
+no calibration says otherwise; ``arm_steps_from_nominal`` calibrates it from nominal recordings."""
 DANGER_THRESHOLD = 0.5
 """Default alarm: more likely than not (the share of forecast members) to leave the safe set within the
 horizon. A level that means danger, set without looking at any fault."""
-FORECAST_DETECTORS = ("danger",)
+FORECAST_DETECTORS = ("danger", "danger_residual")
 """Detectors that read the monitor's forecast (report.forecast_*) rather than the feature extractor's
 features; the monitor needs a plant model for them (StabilityMonitor(forecaster=...))."""
 CHANNELS["danger forecast"] = FORECAST_DETECTORS
@@ -870,6 +871,22 @@ def inside_run(inside: np.ndarray) -> np.ndarray:
     t = np.arange(inside.shape[-1])
     last_out = np.maximum.accumulate(np.where(inside, -1, t), axis=-1)  # last step outside at or before t
     return np.where(inside, t - last_out, 0)
+
+
+def arm_steps_from_nominal(inside: np.ndarray) -> int:
+    """Calibrate the danger detector's arm_steps from nominal recordings: 1 + the longest stay that still left.
+
+    ``inside`` (N, T): whether each observation of N nominal episodes is inside the safe set. A stay of
+    k consecutive steps inside that nominal operation left again (a swing-up passing through the set)
+    is not yet "in" the set; arming after one step more than the longest such stay means no nominal
+    calibration episode is armed and then leaves. 1 when nominal operation never left the set.
+    """
+    inside = np.asarray(inside, dtype=bool)
+    if inside.ndim == 1:
+        inside = inside[None]
+    run = inside_run(inside)
+    ends = inside[:, :-1] & ~inside[:, 1:]
+    return int(run[:, :-1][ends].max()) + 1 if ends.any() else 1
 
 
 class DangerDetector(Detector):
@@ -910,15 +927,74 @@ class DangerDetector(Detector):
         return {"threshold": self.threshold, "arm_steps": self.arm_steps}
 
 
-def make_forecast_detector(name: str, config: RiskConfig | None = None, model=None, calibration: dict | None = None):
-    """Build a monitor detector of FORECAST_DETECTORS (as ``make_detector``); the RiskConfig sets its threshold."""
+DANGER_RESIDUAL_THRESHOLD = 1e-6
+"""Default residual threshold of ``danger_residual`` (action units): in simulation the executed action equals
+the model's prediction to rounding, so any mismatch is a fault. On a robot the actuator feedback is noisy:
+calibrate it on nominal recordings (salsa-calibrate, detector residual)."""
+
+
+class DangerResidualDetector(Detector):
+    """The danger forecast or the command/execution mismatch: score = max(danger / p_threshold, residual / r_threshold).
+
+    The alarm (score > 1, the ``threshold``) is raised by either channel: the forecast leaving the safe set
+    with probability above ``p_threshold`` (armed as ``DangerDetector``), or the executed action differing
+    from the model's prediction by more than ``r_threshold`` (an actuator fault, which the forecast's
+    nominal plant model cannot see until the state is already going). ``channel(f)`` says which one.
+    """
+
+    needs = ("forecast_exit_probability", "residual")
+
+    def __init__(self, threshold: float = 1.0, p_threshold: float = DANGER_THRESHOLD,
+                 r_threshold: float = DANGER_RESIDUAL_THRESHOLD, arm_steps: int = DANGER_ARM_STEPS,
+                 name: str = "danger_residual"):
+        if not (p_threshold > 0 and r_threshold > 0):
+            raise ValueError(f"p_threshold and r_threshold must be > 0, got {p_threshold!r}, {r_threshold!r}")
+        self.danger = DangerDetector(math.inf, arm_steps)
+        self.p_threshold, self.r_threshold = float(p_threshold), float(r_threshold)
+        self.arm_steps = self.danger.arm_steps
+        self.name = name
+        super().__init__(threshold)
+
+    def reset(self) -> None:
+        super().reset()
+        if hasattr(self, "danger"):
+            self.danger.reset()
+
+    def score_batch(self, f):
+        p = self.danger.score_batch(f)
+        return np.maximum(p / self.p_threshold, np.asarray(f["residual"], dtype=np.float64) / self.r_threshold)
+
+    def update(self, f):
+        p = self.danger.update(f).score
+        s = max(p / self.p_threshold, float(f["residual"]) / self.r_threshold)
+        self.alarm = s > self.threshold
+        return DetectorStep(s, self.alarm)
+
+    def params(self):
+        return {"threshold": self.threshold, "p_threshold": self.p_threshold, "r_threshold": self.r_threshold,
+                "arm_steps": self.arm_steps}
+
+
+def make_forecast_detector(name: str, config: RiskConfig | None = None, model=None, calibration: dict | None = None,
+                           arm_steps: int | None = None):
+    """Build a monitor detector of FORECAST_DETECTORS (as ``make_detector``); the RiskConfig sets its threshold.
+
+    arm_steps: the calibration file's, else ``arm_steps`` (the plant file's, from its nominal recordings),
+    else DANGER_ARM_STEPS.
+    """
     if name not in FORECAST_DETECTORS:
         raise ValueError(f"unknown forecast detector {name!r}; known: {list(FORECAST_DETECTORS)}")
     if model is None:
         raise ValueError(f"detector {name!r} needs the model (pass model=...)")
     p = (calibration or {}).get(name, {})
-    thr = DANGER_THRESHOLD if p.get("threshold") is None else float(p["threshold"])
-    md = MonitorDetector(DangerDetector(thr, int(p.get("arm_steps", DANGER_ARM_STEPS)), name), model, env="")
+    arm = int(p.get("arm_steps", DANGER_ARM_STEPS if arm_steps is None else arm_steps))
+    if name == "danger":
+        det = DangerDetector(DANGER_THRESHOLD if p.get("threshold") is None else float(p["threshold"]), arm, name)
+    else:
+        det = DangerResidualDetector(1.0 if p.get("threshold") is None else float(p["threshold"]),
+                                     float(p.get("p_threshold", DANGER_THRESHOLD)),
+                                     float(p.get("r_threshold", DANGER_RESIDUAL_THRESHOLD)), arm, name)
+    md = MonitorDetector(det, model, env="")
     if config is not None:
         md.reconfigure(config)
     return md

@@ -42,6 +42,8 @@ from typing import NamedTuple, Optional, Sequence
 
 import numpy as np
 
+from salsa_ros.runtime.kernel import mlp_forward
+
 # =========================================================================================================
 # the policy
 # =========================================================================================================
@@ -57,15 +59,6 @@ def policy_action(kernel, obs: np.ndarray, prev_action: np.ndarray) -> np.ndarra
     z = kernel.encode(prev_action)
     z_next = z + (A @ z[..., None])[..., 0]
     return kernel.from_unit(np.clip(kernel.decode_unit(z_next), -1.0, 1.0))
-
-
-def _relu_mlp(layers, x: np.ndarray) -> np.ndarray:
-    last = len(layers) - 1
-    for i, (wt, b) in enumerate(layers):
-        x = x @ wt + b
-        if i < last:
-            np.maximum(x, 0.0, out=x)
-    return x
 
 
 class RolloutPolicy:
@@ -97,10 +90,12 @@ class RolloutPolicy:
     def step_unit(self, obs: np.ndarray, u_prev: np.ndarray) -> np.ndarray:
         """u_t (B, m) in [-1, 1] from s_t (B, n) and u_{t-1} (B, m)."""
         x = np.concatenate([obs, u_prev], axis=1) if self.uses_prev else obs
-        A = (2.0 * np.tanh(_relu_mlp(self.dyn, x))).reshape(-1, self.h, self.h)
-        z = np.tanh(_relu_mlp(self.enc, u_prev))
-        z_next = z + np.einsum("bij,bj->bi", A, z)
-        return np.clip(_relu_mlp(self.dec, z_next), -1.0, 1.0)
+        A = np.tanh(mlp_forward(self.dyn, x)).reshape(-1, self.h, self.h)
+        z = np.tanh(mlp_forward(self.enc, u_prev))
+        z_next = z + 2.0 * (A @ z[:, :, None])[:, :, 0]  # A_t = 2 tanh(N): the 2 on the h-vector, not the h x h
+        raw = mlp_forward(self.dec, z_next)
+        np.minimum(raw, 1.0, out=raw)
+        return np.maximum(raw, -1.0, out=raw)
 
 
 # =========================================================================================================
@@ -244,11 +239,12 @@ PLANT_SCHEMA = 1
 
 
 def _monomials(d: int, degree: int) -> list[tuple]:
-    """Index tuples (sorted) of every monomial of d variables up to ``degree``, constant first."""
-    out = [()]
-    for k in range(1, degree + 1):
-        out += list(combinations_with_replacement(range(d), k))
-    return out
+    """Every monomial of d variables up to ``degree`` as ``degree`` indices into (1, x_1, .., x_d), sorted.
+
+    Index 0 is the constant, so (0, 0, 0) is 1, (0, 0, 2) is x_2 and (1, 2, 2) is x_1 x_2^2: the
+    constant comes first, and each feature is a product of ``degree`` columns of the augmented input.
+    """
+    return list(combinations_with_replacement(range(d + 1), degree))
 
 
 class PolynomialPlant:
@@ -270,18 +266,13 @@ class PolynomialPlant:
         self.noise_std = np.asarray(noise_std, dtype=np.float64).reshape(-1)
         self.dt = float(dt)
         self.unit_pairs = np.asarray(unit_pairs, dtype=np.int64).reshape(-1, 2)
+        self._pairs = [(int(c), int(s)) for c, s in self.unit_pairs]
         self.info = dict(info or {})
         d = self.obs_dim + self.action_dim
         self._mono = _monomials(d, self.degree)
         self._check()
-        # degree-k columns from degree-(k-1) columns times one variable: one outer product and one take per degree
-        self._plan = []
-        prev = [m for m in self._mono if len(m) == 1]
-        for k in range(2, self.degree + 1):
-            cur = [m for m in self._mono if len(m) == k]
-            pos = {m: i for i, m in enumerate(prev)}
-            self._plan.append(np.array([pos[m[:-1]] * d + m[-1] for m in cur], dtype=np.int64))
-            prev = cur
+        self._factors = [np.array(col, dtype=np.int64) for col in zip(*self._mono)]  # degree index columns
+        self._inv_scale = 1.0 / self.in_scale
 
     def _check(self) -> None:
         d = self.obs_dim + self.action_dim
@@ -308,28 +299,31 @@ class PolynomialPlant:
 
     def features(self, obs, action) -> np.ndarray:
         """Compute phi of the standardised (s, a), (..., F); batched over leading dims."""
-        x = np.concatenate([np.asarray(obs, dtype=np.float64), np.asarray(action, dtype=np.float64)], axis=-1)
-        x = (x - self.in_mean) / self.in_scale
-        lead = x.shape[:-1]
-        x = x.reshape(-1, x.shape[-1])
-        cols = [np.ones((x.shape[0], 1)), x]
-        last = x
-        for take in self._plan:
-            last = (last[:, :, None] * x[:, None, :]).reshape(x.shape[0], -1)[:, take]
-            cols.append(last)
-        return np.concatenate(cols, axis=1).reshape(lead + (-1,))
+        obs = np.asarray(obs, dtype=np.float64)
+        action = np.asarray(action, dtype=np.float64)
+        lead = np.broadcast_shapes(obs.shape[:-1], action.shape[:-1])
+        n = self.obs_dim
+        xa = np.empty(lead + (n + self.action_dim + 1,))
+        xa[..., 0] = 1.0
+        np.multiply(obs - self.in_mean[:n], self._inv_scale[:n], out=xa[..., 1:n + 1])
+        np.multiply(action - self.in_mean[n:], self._inv_scale[n:], out=xa[..., n + 1:])
+        phi = xa[..., self._factors[0]]
+        for f in self._factors[1:]:
+            phi *= xa[..., f]
+        return phi
 
     def step(self, obs, action) -> np.ndarray:
         """Predict the mean next observation, (..., n)."""
         obs = np.asarray(obs, dtype=np.float64)
-        nxt = obs + self.features(obs, action) @ self.W
+        nxt = self.features(obs, action) @ self.W
+        nxt += obs
         return self.project(nxt)
 
     def project(self, obs: np.ndarray) -> np.ndarray:
         """Put the (cos, sin) pairs back on the unit circle (in place where possible)."""
-        for c, s in self.unit_pairs:
-            r = np.sqrt(obs[..., c] ** 2 + obs[..., s] ** 2)
-            r = np.where(r > 0, r, 1.0)
+        for c, s in self._pairs:
+            r = np.hypot(obs[..., c], obs[..., s])
+            r[r == 0.0] = 1.0
             obs[..., c] /= r
             obs[..., s] /= r
         return obs
@@ -509,6 +503,9 @@ class Forecaster:
         self.horizon, self.members = int(horizon), int(members)
         self.exit_quantile, self.noise_scale = float(exit_quantile), float(noise_scale)
         self.dt = float(plant.dt)
+        arm = getattr(plant, "info", {}).get("arm_steps")
+        self.arm_steps = None if arm is None else int(arm)
+        """The danger detector's arm rule calibrated with the plant (salsa-fit-plant --safe-set), if any."""
         self.seed = int(seed)
         self.set_actuator(actuator_gain, actuator_offset)
         std = np.asarray(getattr(plant, "noise_std", np.zeros(n)), dtype=np.float64) * self.noise_scale

@@ -259,7 +259,7 @@ def available_detectors() -> list[str]:
     return names
 
 
-def make_detector(name: str, config: RiskConfig, model=None, calibration_file: str | None = None):
+def make_detector(name: str, config: RiskConfig, model=None, calibration_file: str | None = None, forecaster=None):
     """Return the risk detector called ``name`` (ValueError naming the known ones if unknown).
 
     Detectors other than the built-in ``rho_persistence`` come from
@@ -274,7 +274,8 @@ def make_detector(name: str, config: RiskConfig, model=None, calibration_file: s
     if name in getattr(detectors, "FORECAST_DETECTORS", ()):  # the danger channel: reads report.forecast_*
         cal = detectors.load_calibration(calibration_file, model_id=getattr(model, "model_id", None)) \
             if calibration_file else {}
-        return detectors.make_forecast_detector(name, config, model=model, calibration=cal)
+        return detectors.make_forecast_detector(name, config, model=model, calibration=cal,
+                                                arm_steps=getattr(forecaster, "arm_steps", None))
     if name not in detectors.DETECTORS:
         raise ValueError(f"unknown detector {name!r}; known: {available_detectors()}")
     cal = detectors.load_calibration(calibration_file or None, model_id=getattr(model, "model_id", None))
@@ -347,8 +348,8 @@ class StabilityMonitor:
         self.obs_dim, self.action_dim = int(model.obs_dim), int(model.action_dim)
         self.model_id = str(model.model_id)
         self.risk_config = risk_config or RiskConfig()
-        self.detector = make_detector(detector, self.risk_config, model, calibration_file)
-        self._check_forecast_detector(self.detector.name)
+        self._check_forecast_detector(detector)
+        self.detector = make_detector(detector, self.risk_config, model, calibration_file, forecaster)
         self.kreiss_every = self._check_kreiss_every(kreiss_every)
         self.stale_timeout = self._check_stale_timeout(stale_timeout)
         self.action_diagnostics = bool(action_diagnostics)
@@ -449,7 +450,7 @@ class StabilityMonitor:
         new_det = None
         if detector is not None and detector != self.detector.name:
             self._check_forecast_detector(detector)
-            new_det = make_detector(detector, cfg, self.model, self.calibration_file)
+            new_det = make_detector(detector, cfg, self.model, self.calibration_file, self.forecaster)
         if new_det is not None:
             self.detector = new_det
         elif risk_config is not None:

@@ -57,6 +57,17 @@ def transitions(runs) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, n
             (np.concatenate(NX) if NX else np.zeros(0, bool)))
 
 
+def _episode_inside(safe_set, run) -> np.ndarray:
+    """(episodes, longest) inside-the-safe-set mask of a Run, episodes padded with False (outside)."""
+    ep = run.episode if run.episode is not None else np.zeros(len(run), dtype=np.int64)
+    cuts = np.flatnonzero(ep[1:] != ep[:-1]) + 1
+    parts = np.split(safe_set.inside(run.obs), cuts)
+    out = np.zeros((len(parts), max(len(x) for x in parts)), bool)
+    for i, x in enumerate(parts):
+        out[i, :len(x)] = x
+    return out
+
+
 def _pairs(items: Sequence[str]) -> list[tuple[int, int]]:
     out = []
     for it in items:
@@ -135,6 +146,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         info = {"model_id": model.model_id, "recordings": [str(r) for r in args.recordings],
                 "episodes": n_groups, "holdout_episodes": n_hold, "degree": args.degree, "ridge": args.ridge,
                 "command": "salsa-fit-plant " + " ".join(sys.argv[1:] if argv is None else argv)}
+        if args.safe_set:  # the danger detector's arm rule, from the same nominal recordings
+            from salsa_ros.runtime.detectors import arm_steps_from_nominal
+            from salsa_ros.runtime.forecast import parse_safe_set
+            ss = parse_safe_set(args.safe_set).check_dim(model.obs_dim)
+            info["safe_set"] = ss.text()
+            info["arm_steps"] = max(arm_steps_from_nominal(_episode_inside(ss, r)) for r in runs)
         plant = fit_polynomial_plant(S, U, S1, dt, args.degree, args.ridge, _pairs(args.unit_pair), hold, info,
                                      follows=None if args.noise == "residual" else follows)
         out = plant.save(args.out)
@@ -146,6 +163,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     print(f"fitted {len(S)} transitions of {n_groups} episodes, degree {plant.degree}: residual rms per "
           f"component on {where}: {rms}; member noise ({plant.info['noise'].split(' ')[0]}) "
           + ", ".join(f"{v:.3g}" for v in plant.noise_std))
+    if "arm_steps" in plant.info:
+        print(f"danger detector: armed after {plant.info['arm_steps']} consecutive steps inside the safe set "
+              f"(1 + the longest stay inside that nominal operation left again)")
     print(f"wrote {out}; monitor parameters:")
     print(f"    forecast_plant: {Path(out)}")
     print(f"    forecast_safe_set: \"{args.safe_set or '<preset or constraints, docs/danger.md>'}\"")

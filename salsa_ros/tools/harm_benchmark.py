@@ -173,7 +173,9 @@ def run(cfg: HarmConfig) -> dict:
     novelty = D.NoveltyDetector(D.STATE_FEATURES, "state_novelty").fit_nominal(f_cal, np.ones((N, T), bool))
     dets = {"salsa": salsa, "rho_persistence": D.PersistenceDetector("rho", 3, name="rho_persistence"),
             "residual": D.FeatureThreshold("residual"), "state_novelty": novelty}
-    danger = D.DangerDetector()
+    # the arm rule, label-free from the calibration episodes (as salsa-fit-plant --safe-set does)
+    arm_steps = D.arm_steps_from_nominal(fc.safe_set.inside(cal.obs))
+    danger = D.DangerDetector(arm_steps=arm_steps)
     cal_scores = detector_scores(dets, f_cal)
     f_cal["forecast_exit_probability"] = forecast_scores(fc, cal, np.zeros(N, int), label="calibration")
     cal_scores["danger"] = danger.score_batch(f_cal)
@@ -201,7 +203,8 @@ def run(cfg: HarmConfig) -> dict:
         results[fam] = score_family(fam, ep, sc, thresholds, fixed, nc)
         print(f"{fam}: done ({time.time() - t_start:.0f} s)", file=sys.stderr)
     return {"config": asdict(cfg), "thresholds": thresholds, "fixed_thresholds": {k: v[1] for k, v in fixed.items()},
-            "plant": {"noise_std": plant.noise_std.tolist(), **plant.info}, "results": results,
+            "plant": {"noise_std": plant.noise_std.tolist(), **plant.info}, "arm_steps": arm_steps,
+            "results": results,
             "wall_s": time.time() - t_start, "families": {k: asdict(v) for k, v in HS.FAMILIES.items()}}
 
 
@@ -315,7 +318,9 @@ def markdown(out: dict, command: str) -> str:
         fc = {f: r[f]["detectors"][key].get("first_channel") for f in harmful + harmless}
         lines.append(f"- {key}: " + "; ".join(f"{f} {c['danger']}/{c['residual']}/{c['same_step']}"
                                               for f, c in fc.items() if c))
-    lines += ["", f"Plant model: degree {out['config']['degree']} ridge regression on the calibration episodes' "
+    lines += ["", f"Danger detector: armed after {out.get('arm_steps', '?')} consecutive steps inside the safe set "
+              "(1 + the longest stay inside that a nominal calibration episode left again).",
+              "", f"Plant model: degree {out['config']['degree']} ridge regression on the calibration episodes' "
               f"transitions, member noise (process, errors in variables) "
               + ", ".join(f"{v:.4f}" for v in out["plant"]["noise_std"]) + "; one-step residual rms on held-out "
               "calibration episodes " + ", ".join(f"{v:.4f}" for v in out["plant"]["residual_rms"]) + "."]
