@@ -307,3 +307,28 @@ def test_danger_residual_alarms_on_either_channel_online_equals_batch():
     assert [s.alarm for s in online] == [w > 1.0 for w in want]
     det.reset()
     assert det.update({"forecast_exit_probability": 0.9, "residual": 0.0}).score == 0.0  # the arm count restarts
+
+
+def test_a_stand_in_previous_action_does_not_raise_the_residual_channel(model):
+    """A lost a_{t-1} (prev_action_mismatch) makes the residual compare the wrong actions: not an actuator fault."""
+    fc = F.Forecaster(model.fast, PendulumSimPlant(), "pendulum", horizon=25, members=1)
+
+    def run(drop=None, gain=1.0):
+        mon = StabilityMonitor(model, RiskConfig(1.0, 1.0, 1, 5), kreiss_every=0, detector="danger_residual",
+                               forecaster=fc)
+        th, thd, flags = 0.05, 0.0, []
+        for t in range(30):
+            r = mon.on_observation(_obs(th, thd), 0.05 * t, (0, t))
+            flags.append(r.at_risk)
+            a = np.clip(gain * r.predicted_action, -2, 2)
+            if t != drop:
+                mon.on_action(a, 0.05 * t, (0, t))
+            th, thd = S.pendulum_step(np.array(th), np.array(thd), np.array(a[0]))
+        return mon, flags
+    mon, flags = run()
+    assert not any(flags) and mon.counts["prev_action_mismatch"] == 0
+    mon, flags = run(drop=10)
+    assert mon.counts["prev_action_mismatch"] == 1 and not any(flags)
+    assert mon.detector.unpaired_residuals == 2  # the step evaluated with the stand-in and the one after
+    mon, flags = run(gain=0.5)  # an actuator fault: the residual channel raises at once
+    assert flags[1] and mon.counts["prev_action_mismatch"] == 0

@@ -728,12 +728,22 @@ class MonitorDetector:
         needs_state = any(k.startswith("state_") for k in detector.needs)
         self.features = FeatureExtractor(model, env=env if needs_state else "", kreiss_every=0)
         self._flag = None  # the RiskFlag over a non-persistence detector's score (set by reconfigure)
+        self._paired_before = True
+        self.unpaired_residuals = 0
+        """Residuals not shown to the detector because a_{t-1} of this or the previous step was a stand-in."""
 
     def update(self, report) -> float:
         # Episode starts: the monitor calls reset() (StabilityMonitor._reset_prev), from step tags and
         # episode events alike, so this detector keeps no episode bookkeeping of its own.
         f = self.features.step(report.obs, report.prev_action, getattr(report, "kernel", None))
         f["forecast_exit_probability"] = getattr(report, "forecast_exit_probability", math.nan)  # the danger channel
+        paired = getattr(report, "paired", True)
+        if not (paired and self._paired_before):
+            # a stand-in a_{t-1} (its action had not come): this residual, or the prediction it compares with,
+            # used the wrong action; it says nothing about the actuator, so the detector does not see it
+            f["residual"] = 0.0
+            self.unpaired_residuals += 1
+        self._paired_before = paired
         score = self.detector.update(f).score
         if self._flag is not None:
             self._flag.update(score)
@@ -772,6 +782,7 @@ class MonitorDetector:
     def reset(self) -> None:
         self.features.reset()
         self.detector.reset()
+        self._paired_before = True
         if self._flag is not None:
             self._flag.reset()
 

@@ -174,6 +174,9 @@ class Report:
     """The kernel's output for this step (salsa_ros.runtime.kernel.KernelStep, batch of one): what detectors read."""
     epoch: int = 0
     """How many times the monitor's counters had been reset when it was made (``seq`` restarts at each)."""
+    paired: bool = True
+    """False when step tags showed that a_{t-1} had not come and the latest action stood in (counted as
+    prev_action_mismatch): residuals that compare with this step's prediction are not the actuator's."""
 
     @property
     def episode(self) -> int:
@@ -680,12 +683,14 @@ class StabilityMonitor:
             if self._top_step is None or self._top_step[0] != tag[0] or tag[1] > self._top_step[1]:
                 self._top_step = tag
         prev = self._prev
+        paired = True
         if tag is not None and tag[1] > 0:
             found = self._actions.get((tag[0], tag[1] - 1))  # the action executed at the step before, by its tag
             if found is not None:
                 prev = found[0]
             else:  # never came (or not yet): the latest action stands in, counted
                 self.counts["prev_action_mismatch"] += 1
+                paired = False
         with np.errstate(all="ignore"):
             try:
                 k = self.fast.evaluate(o[None], prev[None], self.action_diagnostics)
@@ -705,7 +710,8 @@ class StabilityMonitor:
                    action_spectral_radius=float(k.action_spectral_radius[0]),
                    manifold_gap=float(k.manifold_gap[0]), predicted_action=k.action[0],
                    action_residual=self.last_residual, action_residual_norm=self.last_residual_norm,
-                   model_id=self.model_id, obs=o, prev_action=prev, A=A, tag=tag, kernel=k, epoch=self._epoch)
+                   model_id=self.model_id, obs=o, prev_action=prev, A=A, tag=tag, kernel=k, epoch=self._epoch,
+                   paired=paired)
         if self.forecaster is not None:
             self._forecast(r)
         was_chatter = self.chatter.value > self.chatter_warn  # False while either is NaN
