@@ -71,6 +71,13 @@ def test_ros2_run_equivalent_starts_installed_nodes(install, ros_domain, procs, 
     r = subprocess.run([sys.executable, "-c", "import salsa_ros; print(salsa_ros.__file__)"], env=env,
                        capture_output=True, text=True, timeout=60, cwd=tmp_path)
     assert str(install) in r.stdout, r.stdout + r.stderr
+    # colcon built the compiled kernel step into the install (setup.py's optional extension) where a compiler is
+    import shutil
+    r = subprocess.run([sys.executable, "-c", "from salsa_ros.runtime import kernel; print(kernel.compiled_available(),"
+                        " kernel.__file__)"], env=env, capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert r.returncode == 0 and str(install) in r.stdout, r.stdout + r.stderr
+    if shutil.which("cc") or shutil.which("gcc"):
+        assert r.stdout.split()[0] == "True", r.stdout
 
     h = harness_factory(ros_domain)
     rho = h.collect(Float64, "/salsa/spectral_radius")
