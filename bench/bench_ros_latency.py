@@ -14,6 +14,10 @@ measured in this process. Overhead = monitor median - echo median.
 
     .venv/bin/python bench/bench_ros_latency.py                # both executors
     .venv/bin/python bench/bench_ros_latency.py --executor events --duration 60
+    .venv/bin/python bench/bench_ros_latency.py --executor single --baseline-rev 8e3358d   # old code, same run
+
+--baseline-rev REV runs the monitor of that git revision (a temporary worktree, its own shipped
+configuration) first, then this tree's, against the same echo and client, and prints the ratios.
 """
 from __future__ import annotations
 
@@ -114,7 +118,7 @@ QOS_DEPTH = 100  # set from --qos-depth
 
 
 def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, domain: int,
-        kreiss_executor: str | None = None) -> dict:
+        kreiss_executor: str | None = None, tree: Path = REPO) -> dict:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -129,11 +133,11 @@ def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, d
     # with the model, executor and queue depth of this run.
     t_spawn = time.perf_counter()
     mon = subprocess.Popen([sys.executable, "-m", "salsa_ros.ros.nodes.monitor_node", "--ros-args",
-                            "--params-file", str(REPO / "config" / "pendulum.yaml"),
+                            "--params-file", str(tree / "config" / "pendulum.yaml"),
                             "-p", f"model_file:={model}", "-p", f"executor:={executor}",
                             "-p", f"qos_depth:={QOS_DEPTH}"]
                            + (["-p", f"kreiss_executor:={kreiss_executor}"] if kreiss_executor else []),
-                           env=env, cwd=REPO,
+                           env=dict(env, PYTHONPATH=str(tree)), cwd=tree,
                            stdout=open(f"{logs}/monitor.log", "w"), stderr=subprocess.STDOUT)
     echo = subprocess.Popen([sys.executable, __file__, "--echo", "--executor", executor], env=env,
                             stdout=open(f"{logs}/echo.log", "w"), stderr=subprocess.STDOUT)
@@ -239,6 +243,9 @@ def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, d
                              "reports_received": recv_reports, "reports_dropped": sent - recv_reports,
                              "monitor_evaluated": seen,
                              "monitor_compute_us_mean": float(diag[-1]["compute_time_us_mean"]) if diag else -1.0}
+        res["memory_after_throughput"] = process_memory(mon.pid)
+        res["kernel_backend"] = diag[-1].get("kernel_backend", "numpy (before the compiled step)") if diag else ""
+        res["kreiss_executor_in_use"] = diag[-1].get("kreiss_executor", "") if diag else ""
         return res
     finally:
         node.destroy_node()
@@ -263,8 +270,10 @@ def main() -> None:
     ap.add_argument("--json", type=Path, help="also write the results here")
     ap.add_argument("--qos-depth", type=int, default=100,
                     help="the monitor's subscription depth (its default is 100; earlier runs used 10)")
-    ap.add_argument("--kreiss-executor", choices=["thread", "process"], default=None,
+    ap.add_argument("--kreiss-executor", choices=["auto", "thread", "process"], default=None,
                     help="override the monitor's kreiss_executor (default: the node's, as shipped)")
+    ap.add_argument("--baseline-rev", default=None,
+                    help="also run the monitor of this git revision (temporary worktree), first, in the same run")
     a = ap.parse_args()
     global QOS_DEPTH
     QOS_DEPTH = a.qos_depth
@@ -274,29 +283,59 @@ def main() -> None:
     model, what = bench_model(tmp / "bench.npz")
     print(f"model: {what}\nmachine: {os.cpu_count()} CPUs, load average {os.getloadavg()}")
     out = {}
+    trees = [("", REPO)]
+    base_tmp = None
+    if a.baseline_rev:
+        base_tmp = Path(tempfile.mkdtemp(prefix="bench_base_")) / "tree"
+        subprocess.run(["git", "-C", str(REPO), "worktree", "add", "--detach", "-q", str(base_tmp), a.baseline_rev],
+                       check=True)
+        trees.insert(0, (f"baseline {a.baseline_rev} ", base_tmp))
+    try:
+        runs = [(ex, label, tree) for ex in (["single", "events"] if a.executor == "both" else [a.executor])
+                for label, tree in trees]
+        for ex, label, tree in runs:
+            r = run(ex, a.pings, a.duration, a.rate, model, a.domain, a.kreiss_executor, tree)
+            r["kreiss_executor"] = a.kreiss_executor or "node default"
+            r["tree"] = a.baseline_rev if label else "this tree"
+            out[label.replace(" ", "_") + ex] = r
+            _print(label + ex, a, r)
+    finally:
+        if base_tmp is not None:
+            subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(base_tmp)], check=False)
     for ex in (["single", "events"] if a.executor == "both" else [a.executor]):
-        r = run(ex, a.pings, a.duration, a.rate, model, a.domain, a.kreiss_executor)
-        r["kreiss_executor"] = a.kreiss_executor or "node default"
-        out[ex] = r
-        print(f"\nexecutor {ex} (monitor and echo); latency publish -> reply, us, {a.pings} round trips each")
-        print(f"  {'':8s} {'median':>8s} {'p90':>8s} {'p99':>8s} {'max':>8s}")
-        for k in ("echo", "monitor"):
-            s = r[k]
-            print(f"  {k:8s} {s['median']:8.0f} {s['p90']:8.0f} {s['p99']:8.0f} {s['max']:8.0f}")
-        print(f"  median overhead monitor - echo: {r['overhead_median_us']:.0f} us; lost pings {r['ping_lost']}")
-        t = r["throughput"]
-        print(f"  throughput: {t['sent']} sent at {t['achieved_send_rate_hz']:.0f} Hz for {t['duration_s']:.0f} s, "
-              f"{t['received']} rho received, {t['dropped']} dropped; {t['reports_received']} reports received, "
-              f"{t['reports_dropped']} dropped")
-        mem = r["memory"]
-        print(f"  monitor processes: {mem['processes']}, RSS {mem['rss_mb']:.0f} MB in all "
-              f"({', '.join(f'{x:.0f}' for x in mem['per_process_rss_mb'])}), PSS {mem['pss_mb']:.0f} MB, "
-              f"torch mapped: {mem['torch_mapped']}; start to first report {r['start_to_first_report_s']:.2f} s")
-        print(f"  (the monitor saw {t['monitor_evaluated']} of them: {t['sent'] - t['monitor_evaluated']} lost on the "
-              f"way in, {t['monitor_evaluated'] - t['received']} on the way back; core compute "
-              f"{t['monitor_compute_us_mean']:.0f} us mean)")
+        b = out.get(f"baseline_{a.baseline_rev}_{ex}")
+        if b:
+            r = out[ex]
+            rss, rss_b = r["memory_after_throughput"]["rss_mb"], b["memory_after_throughput"]["rss_mb"]
+            print(f"\n{ex}: overhead over the echo {r['overhead_median_us']:.0f} us against "
+                  f"{b['overhead_median_us']:.0f} us ({a.baseline_rev}); RSS {rss:.0f} MB against {rss_b:.0f} MB")
     if a.json:
         a.json.write_text(json.dumps(out, indent=2))
+
+
+def _print(ex: str, a, r: dict) -> None:
+    """Print one run's figures."""
+    print(f"\nexecutor {ex} (monitor and echo); latency publish -> reply, us, {a.pings} round trips each")
+    print(f"  {'':8s} {'median':>8s} {'p90':>8s} {'p99':>8s} {'max':>8s}")
+    for k in ("echo", "monitor"):
+        s = r[k]
+        print(f"  {k:8s} {s['median']:8.0f} {s['p90']:8.0f} {s['p99']:8.0f} {s['max']:8.0f}")
+    print(f"  median overhead monitor - echo: {r['overhead_median_us']:.0f} us; lost pings {r['ping_lost']}")
+    t = r["throughput"]
+    print(f"  throughput: {t['sent']} sent at {t['achieved_send_rate_hz']:.0f} Hz for {t['duration_s']:.0f} s, "
+          f"{t['received']} rho received, {t['dropped']} dropped; {t['reports_received']} reports received, "
+          f"{t['reports_dropped']} dropped")
+    mem = r["memory"]
+    print(f"  monitor processes: {mem['processes']}, RSS {mem['rss_mb']:.0f} MB in all "
+          f"({', '.join(f'{x:.0f}' for x in mem['per_process_rss_mb'])}), PSS {mem['pss_mb']:.0f} MB, "
+          f"torch mapped: {mem['torch_mapped']}; start to first report {r['start_to_first_report_s']:.2f} s")
+    print(f"  (the monitor saw {t['monitor_evaluated']} of them: {t['sent'] - t['monitor_evaluated']} lost on the "
+          f"way in, {t['monitor_evaluated'] - t['received']} on the way back; core compute "
+          f"{t['monitor_compute_us_mean']:.0f} us mean)")
+    m2 = r["memory_after_throughput"]
+    print(f"  after the throughput phase: {m2['processes']} process(es), RSS {m2['rss_mb']:.0f} MB "
+          f"({', '.join(f'{x:.0f}' for x in m2['per_process_rss_mb'])}); kernel {r['kernel_backend']}, "
+          f"Kreiss executor {r['kreiss_executor_in_use'] or 'process (before auto)'}")
 
 
 if __name__ == "__main__":

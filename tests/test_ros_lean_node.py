@@ -20,18 +20,26 @@ def _children(pid):
 
 
 def test_shipped_monitor_runs_without_torch(procs, ros_domain):
+    from diagnostic_msgs.msg import DiagnosticArray
     from salsa_msgs.msg import StabilityReport
+    from salsa_ros.runtime.kernel import compiled_available
     from std_msgs.msg import Float64MultiArray
     mon = procs(node_cmd("monitor_node", "--params-file", "config/pendulum.yaml"), ros_domain, "monitor")
     h = Harness(ros_domain)
     try:
         reports = h.collect(StabilityReport, "/salsa/report")
+        diag = h.collect(DiagnosticArray, "/diagnostics")
         pub = h.publisher(Float64MultiArray, "/salsa/observation")
         assert h.wait_for_subscribers(pub, 1, timeout=60), mon.output()
         ok = h.spin_until(lambda: (pub.publish(Float64MultiArray(data=[1.0, 0.0, 0.0])) or bool(reports)), 30)
         assert ok, mon.output()
+        n = len(diag)
+        assert h.spin_until(lambda: len(diag) > n, 10)
+        values = {kv.key: kv.value for kv in diag[-1].status[0].values}
+        assert values["kernel_backend"] == ("c" if compiled_available() else "numpy")
+        assert values["kreiss_executor"] == "thread"  # auto: the first Kreiss constant went to a thread
         kids = _children(mon.pid)
-        assert len(kids) == 1, kids  # the Kreiss worker
+        assert kids == [], kids  # and no second process at this rate
         for pid in [mon.pid] + kids:
             maps = _maps(pid)
             assert "torch" not in maps, f"process {pid} maps torch"

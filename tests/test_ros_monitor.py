@@ -57,7 +57,8 @@ def rig(model_path, levels, tmp_path_factory):
     log = tmp_path_factory.mktemp("mon_logs") / "monitor.log"
     params = dict(raise_threshold=levels["raise_"], clear_threshold=levels["clear"], raise_steps=3,
                   clear_steps=4, kreiss_every=5)
-    args = [f"model_file:={model_path}", f"diagnostics_rate:={DIAG_RATE}", f"stale_timeout:={STALE}"]
+    args = [f"model_file:={model_path}", f"diagnostics_rate:={DIAG_RATE}", f"stale_timeout:={STALE}",
+            "publish_set:=full"]  # eig_imag and at_risk every evaluation, checked below (lean: test_ros_publish_set)
     args += [f"{k}:={v!r}" for k, v in params.items()]
     cmd = node_cmd("monitor_node", *sum((["-p", a] for a in args), []))
     proc = NodeProcess(cmd, child_env(lease.domain_id), log)

@@ -978,6 +978,8 @@ class KreissWorker(_KreissJobs):
     the process cannot be started or dies; callers then compute in place.
     """
 
+    kind = "process"
+
     def __init__(self, on_result=None):
         super().__init__(on_result)
         pkg_root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # above salsa_ros/
@@ -1052,6 +1054,8 @@ class KreissThread(_KreissJobs):
     imported by the thread, not at construction, so it does not delay the caller's start.
     """
 
+    kind = "thread"
+
     def __init__(self, on_result=None):
         super().__init__(on_result)
         self._wake = threading.Condition(self._lock)
@@ -1102,7 +1106,82 @@ class KreissThread(_KreissJobs):
         self.alive = False
 
 
-KREISS_EXECUTORS = {"process": KreissWorker, "thread": KreissThread}
+class KreissAuto(_KreissJobs):
+    """Kreiss constants in a thread while they are cheap, in a worker process once they are not (the default).
+
+    Nothing starts before the first job: with ``kreiss_every`` 0 there is no thread, no scipy and no
+    second process. Jobs go to a ``KreissThread`` (no second interpreter: the worker process costs
+    about 55 MB); once their compute time has been more than ``duty`` of the wall time since the
+    first job (over at least ``min_jobs`` results), the thread's share of the GIL would delay the
+    caller, so later jobs go to a ``KreissWorker`` process started then (the thread finishes what it
+    holds). A process that cannot start or dies leaves the jobs on the thread. ``kind`` says which
+    executor takes new jobs ("" before the first); the interface is ``KreissWorker``'s.
+    """
+
+    def __init__(self, on_result=None, duty: float = 0.02, min_jobs: int = 5):
+        super().__init__(on_result)
+        self.duty, self.min_jobs = float(duty), int(min_jobs)
+        self.alive = True
+        self.kind = ""
+        self._subs: list = []
+        self._map: dict = {}       # (sub-executor index, its job id) -> our job id
+        self._map_lock = threading.Lock()
+        self._t0 = None
+        self._busy_us = 0.0
+        self._done = 0
+        self._no_process = False
+
+    def _start(self, cls) -> None:
+        i = len(self._subs)
+        sub = cls(on_result=lambda: self._collect(i))
+        self._subs.append(sub)
+        self.kind = "process" if cls is KreissWorker else "thread"
+
+    def _collect(self, i: int) -> None:
+        sub = self._subs[i]
+        while sub.results:
+            sj, k, us, ok = sub.results.popleft()
+            with self._map_lock:
+                job = self._map.pop((i, sj), None)
+                self._busy_us += us
+                self._done += 1
+            if job is not None:
+                self._deliver(job, k, us, ok)
+        if not sub.alive and i == len(self._subs) - 1:
+            self.alive = False
+            self._notify()
+
+    def submit(self, M: np.ndarray) -> Optional[int]:
+        """Queue I + A_t on the current executor (starting or switching it first); the job id, or None."""
+        if not self.alive:
+            return None
+        now = time.monotonic()
+        if not self._subs:
+            self._t0 = now
+            self._start(KreissThread)
+        elif (self.kind == "thread" and not self._no_process and self._done >= self.min_jobs
+              and self._busy_us * 1e-6 > self.duty * (now - self._t0)):
+            self._start(KreissWorker)
+            if not self._subs[-1].alive:  # no process here: stay on the thread
+                self._subs.pop()
+                self.kind, self._no_process = "thread", True
+        i = len(self._subs) - 1
+        with self._map_lock:  # the mapping must be there before the result can come back
+            sj = self._subs[i].submit(M)
+            if sj is None:
+                return None
+            with self._lock:
+                job = self._new_job_locked()
+            self._map[(i, sj)] = job
+        return job
+
+    def close(self, timeout: float = 2.0) -> None:
+        for sub in {id(s): s for s in self._subs}.values():
+            sub.close(timeout)
+        self.alive = False
+
+
+KREISS_EXECUTORS = {"auto": KreissAuto, "process": KreissWorker, "thread": KreissThread}
 
 
 # --- one pass per observation ----------------------------------------------------------------------------------
@@ -1134,7 +1213,7 @@ class MonitorPipeline:
 
     def __init__(self, monitor: StabilityMonitor, on_fast=None, on_report=None, worker: bool = True,
                  max_in_flight: int = 4, max_held: int = 1000, on_worker_result=None, pair_timeout: float = 0.05,
-                 clock=time.monotonic, on_action=None, kreiss_executor: str = "process", on_episode=None):
+                 clock=time.monotonic, on_action=None, kreiss_executor: str = "auto", on_episode=None):
         self.monitor = monitor
         self.on_fast = on_fast or (lambda r: None)
         self.on_report = on_report or (lambda r, ctx: None)

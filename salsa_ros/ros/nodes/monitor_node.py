@@ -5,8 +5,10 @@ Subscribes (std_msgs/Float64MultiArray) ``observation_topic`` and
 observation it publishes, in this order:
 
 * ``<output_prefix>/spectral_radius`` (Float64): rho(I + A_t), A_t from s_t and the latest a_{t-1};
-* ``<output_prefix>/eig_imag`` (Float64MultiArray): Im of the eigenvalues of I + A_t;
-* ``<output_prefix>/at_risk`` (Bool): the risk detector's flag;
+* ``<output_prefix>/eig_imag`` (Float64MultiArray): Im of the eigenvalues of I + A_t (``publish_set: full``
+  only; the report carries them);
+* ``<output_prefix>/at_risk`` (Bool): the risk detector's flag (``publish_set: lean``, the default: when it
+  changes, transient-local);
 * ``<output_prefix>/report`` (salsa_msgs/StabilityReport): everything, incl. the predicted action;
 
 and ``/diagnostics`` (DiagnosticArray) at ``diagnostics_rate`` Hz: OK / WARN /
@@ -29,6 +31,7 @@ Run: ``ros2 run salsa_ros monitor --ros-args -p model_file:=model.npz`` (or
 from __future__ import annotations
 
 import math
+import struct
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -40,6 +43,7 @@ from std_msgs.msg import Bool, Float64, Float64MultiArray
 
 from salsa_ros.runtime.monitor_core import (KREISS_EXECUTORS, LEVEL_NAMES, WRONG_LENGTH, MonitorPipeline, Rejection,
                                             StabilityMonitor, available_detectors, make_tag)
+from salsa_ros.runtime.report_cdr import ENCAPSULATION
 from salsa_ros.runtime.report_schema import FIELDS as REPORT_SCHEMA
 from salsa_ros.runtime.risk import RiskConfig
 from salsa_ros.ros.nodes.inputs import InputPathError
@@ -49,6 +53,9 @@ from salsa_ros.ros.nodes import (StartupError, as_array, declare_model_parameter
 
 #: poll period for Kreiss results while a report is held
 _FLUSH_PERIOD_S = 0.002
+
+#: std_msgs/Float64 as CDR bytes (encapsulation header, then the float64)
+_FLOAT64_CDR = struct.Struct("<4sd")
 
 #: (field, is an array) of salsa_msgs/StabilityReport, from the one schema table
 _REPORT_COPY = tuple((f.name, f.kind == "a") for f in REPORT_SCHEMA)
@@ -116,12 +123,14 @@ class MonitorBase:
                                                   additional_constraints=" | ".join(available_detectors())))
         P("kreiss_every", 50, describe("Compute the Kreiss constant of I + A_t every N evaluations (0: never).",
                                        imin=0, imax=1000000))
-        P("kreiss_executor", "process", describe("Where Kreiss constants are computed, never in the callback: "
-                                                 "process (a worker process: uses a second core, keeps the "
-                                                 "callback's latency) or thread (one process, about 30 MB less; "
-                                                 "its Python work shares the GIL with the callback).",
-                                                 additional_constraints=" | ".join(KREISS_EXECUTORS),
-                                                 read_only=True))
+        P("kreiss_executor", "auto", describe("Where Kreiss constants are computed, never in the callback: "
+                                              "auto (nothing until the first is due; a thread while they take "
+                                              "under 2% of the time, then a worker process), process (a worker "
+                                              "process from the start: uses a second core, keeps the callback's "
+                                              "latency, about 55 MB) or thread (one process; its Python work "
+                                              "shares the GIL with the callback).",
+                                              additional_constraints=" | ".join(KREISS_EXECUTORS),
+                                              read_only=True))
         P("action_diagnostics", True, describe("Compute the action-Jacobian radius and manifold gap per step."))
         P("max_message_size", 4096, describe("Input vectors with more elements are rejected (too_large) before "
                                              "they are copied.", imin=1, imax=10000000, read_only=True))
@@ -133,6 +142,11 @@ class MonitorBase:
           describe("Plausible range of s_t: upper bound per dimension (see observation_low).", read_only=True))
         P("marker_rate", 5.0, describe("Rate of the eigenvalue MarkerArray (I + A_t against the unit circle), Hz; "
                                        "0: off.", fmin=0.0, fmax=100.0, read_only=True))
+        P("publish_set", "lean", describe("Per-observation topics: lean (for 1 kHz loops: spectral_radius and report "
+                                          "every evaluation, at_risk when it changes -- transient-local, so a late "
+                                          "subscriber still gets the current flag --, no eig_imag: the report "
+                                          "carries the eigenvalues) or full (also eig_imag and at_risk every "
+                                          "evaluation).", additional_constraints="lean | full", read_only=True))
         P("marker_frame_id", "salsa_eigenplane", describe("frame_id of the eigenvalue markers (x: Re, y: Im).",
                                                           read_only=True))
         P("pair_timeout", 0.5, describe("Tagged inputs: how long an observation that arrived before its previous "
@@ -234,6 +248,11 @@ class MonitorBase:
         self._imag_msg = Float64MultiArray()
         self._imag_len = -1
         self._report_msg_obj = StabilityReport()
+        if g("publish_set") not in ("lean", "full"):
+            raise StartupError(f"publish_set must be 'lean' or 'full', got {g('publish_set')!r}")
+        self._full_set = g("publish_set") == "full"
+        self._risk_sent = False
+        self._packer = None  # ReportPacker once the first report read back right from its bytes; False: typed
         # One pass per observation (monitor_core.MonitorPipeline): the fast topics go out at once, the
         # report when its Kreiss constant is back from the Kreiss thread or process (in order); held reports are
         # flushed by the next observation or by this timer, which runs only while something is held.
@@ -312,6 +331,7 @@ class MonitorBase:
             self.pipeline.flush(wait=0.5)  # reports of the old model go out first
             old = self.core.model_id
             self.core = self.pipeline.monitor = core
+            self._risk_sent = False
             self.get_logger().info(f"model_file {self.get_parameter('model_file').value}: now monitoring model "
                                    f"{core.model_id} (was {old})")
             return
@@ -331,6 +351,7 @@ class MonitorBase:
         self.pipeline.flush(wait=0.5)
         self.core.reset()
         self.messages_lost = 0
+        self._risk_sent = False  # the detector restarted: its flag goes out with the next evaluation
         response.success, response.message = True, "a_{t-1}, detector state and counters reset"
         self.get_logger().info("reset by service call")
         return response
@@ -363,17 +384,23 @@ class MonitorBase:
                 self.get_logger().warning("at_risk RAISED: " + text)
             else:
                 self.get_logger().info("at_risk cleared: " + text)
-        self._rho_msg.data = r.spectral_radius
-        self.pub_rho.publish(self._rho_msg)
-        imag = r.eigenvalues.imag
-        if imag.size != self._imag_len:
-            fill_array(self._imag_msg, imag, "eig_imag")
-            self._imag_len = imag.size
+        if self._packer:  # CDR bytes: rclpy's typed publish converts the message first
+            self.pub_rho.publish(_FLOAT64_CDR.pack(ENCAPSULATION, r.spectral_radius))
         else:
-            self._imag_msg.data = as_array(imag)
-        self.pub_imag.publish(self._imag_msg)
-        self._risk_msg.data = r.at_risk
-        self.pub_risk.publish(self._risk_msg)
+            self._rho_msg.data = r.spectral_radius
+            self.pub_rho.publish(self._rho_msg)
+        if self._full_set:
+            imag = r.eigenvalues.imag
+            if imag.size != self._imag_len:
+                fill_array(self._imag_msg, imag, "eig_imag")
+                self._imag_len = imag.size
+            else:
+                self._imag_msg.data = as_array(imag)
+            self.pub_imag.publish(self._imag_msg)
+        if self._full_set or r.risk_changed or not self._risk_sent:  # lean: on change (transient-local)
+            self._risk_msg.data = r.at_risk
+            self.pub_risk.publish(self._risk_msg)
+            self._risk_sent = True
 
     def _on_flush_timer(self) -> None:
         if not self.pipeline.flush() and not self.pipeline.waiting:
@@ -393,7 +420,22 @@ class MonitorBase:
         if self.recorder is not None:  # first: at shutdown publishing may fail, the recording must not
             self._record(lambda rec: (rec.observation(stamp.nanoseconds, vec, label=label),
                                       rec.report(stamp.nanoseconds, r)))  # report also writes spectral_radius
-        self.pub_report.publish(self._report_msg(r, stamp.to_msg()))
+        self.pub_report.publish(self._report_out(r, stamp))
+
+    def _report_out(self, r, stamp):
+        """Return the report to publish: CDR bytes (one struct.pack) once the first read back as the typed one."""
+        if self._packer is None:
+            from rclpy.serialization import deserialize_message
+            from salsa_ros.runtime.report_cdr import ReportPacker, same_message
+            packer = ReportPacker()
+            back = deserialize_message(packer.pack(r, stamp.nanoseconds), self._Report)
+            self._packer = packer if same_message(back, self._report_msg(r, stamp.to_msg())) else False
+            if not self._packer:
+                self.get_logger().warning("packed StabilityReport bytes do not read back as the typed message with "
+                                          "this middleware: publishing typed messages (slower)")
+        if self._packer:
+            return self._packer.pack(r, stamp.nanoseconds)
+        return self._report_msg(r, stamp.to_msg())
 
     def _record(self, write) -> None:
         """Run one recorder write; an I/O error (full disk, file removed, ...) stops recording, never monitoring."""
@@ -487,6 +529,8 @@ class MonitorBase:
             message = f"inactive (lifecycle): not evaluating, {self.inactive_dropped} messages ignored; {message}"
         values.append(("inactive_ignored", str(self.inactive_dropped)))
         values.append(("input_messages_lost", str(self.messages_lost)))  # the middleware's message_lost events
+        w = self.pipeline.worker if self.pipeline is not None else None
+        values.append(("kreiss_executor", (w.kind or "none started") if w is not None else "none"))
         if getattr(self, "recording_error", ""):
             level = max(level, 1)
             message += f"; recording stopped ({self.recording_error})"
