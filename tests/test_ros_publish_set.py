@@ -58,7 +58,9 @@ def test_lean_set_rho_and_reports_every_evaluation_risk_on_change(ros_domain, pr
     send(obs[N:])
     assert h.spin_until(lambda: len(reps) == 2 * N, 20), len(reps)
     h.spin_for(0.3)
-    assert len(risk) == 2 and risk[1].data is True  # the restarted detector's flag went out again
+    # ~/reset latches False at once (a late subscriber must not get the old flag), then the restarted
+    # detector's first flag goes out again
+    assert [m.data for m in risk] == [True, False, True]
     assert imag == []
     for got, want, r in zip(reps, mine, rho):
         assert got.seq == want.seq and got.regime == want.regime and got.detector == want.detector
