@@ -14,10 +14,19 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-import scipy.linalg as sla
-from scipy.linalg import lapack as _lapack
 
+from salsa_ros.runtime.stability import lapack as _numpy_lapack
 from salsa_ros.runtime.stability.local import as_square_batch
+
+# LAPACK: the library numpy links, through ctypes (stability/lapack.py: no scipy in the monitor process, whose
+# import costs it ~18 MB), else scipy's wrappers of the same routines.
+if _numpy_lapack.ROUTINES is None:  # pragma: no cover - depends on how numpy was built
+    import scipy.linalg as sla
+    from scipy.linalg import lapack as _lapack
+    LAPACK = "scipy"
+else:
+    sla = _lapack = None
+    LAPACK = "numpy"
 
 __all__ = ["KreissResult", "kreiss_constant", "kreiss_constant_details"]
 
@@ -107,9 +116,12 @@ class _Problem:
         z = r * e
         A = self.negT.copy(order="F")
         A.flat[:: self.n + 1] += z
-        U, s, Vh, info = _lapack.zgesdd(A, overwrite_a=1)
-        if info != 0:  # pragma: no cover - fall back to numpy's driver
-            U, s, Vh = np.linalg.svd(z * self.eye - self.T)
+        if _lapack is None:
+            U, s, Vh = np.linalg.svd(A)  # zgesdd, jobz 'A', as scipy's wrapper calls it
+        else:
+            U, s, Vh, info = _lapack.zgesdd(A, overwrite_a=1)
+            if info != 0:  # pragma: no cover - fall back to numpy's driver
+                U, s, Vh = np.linalg.svd(z * self.eye - self.T)
         self.n_evals += 1
         vh = Vh[-1]  # conj(v)
         sn = float(s[-1])
@@ -203,7 +215,12 @@ class _Problem:
         B[n + idx, idx] = gamma
         B[n:, n:] = self.M0H
         self.n_eigs += 1
-        if self.real:
+        if _lapack is None and self.real:
+            ar, ai, be, info = _numpy_lapack.dggev(A, B, self._lwork)
+            al = ar + 1j * ai
+        elif _lapack is None:
+            al, be, info = _numpy_lapack.zggev(A, B, self._lwork)
+        elif self.real:
             ar, ai, be, _, _, _, info = _lapack.dggev(
                 A, B, compute_vl=0, compute_vr=0, lwork=self._lwork, overwrite_a=1, overwrite_b=1)
             al = ar + 1j * ai
@@ -211,6 +228,7 @@ class _Problem:
             al, be, _, _, _, info = _lapack.zggev(
                 A, B, compute_vl=0, compute_vr=0, lwork=self._lwork, overwrite_a=1, overwrite_b=1)
         if info != 0:  # pragma: no cover - QZ failure: retry through scipy
+            import scipy.linalg as sla_
             A2 = np.zeros((2 * n, 2 * n), complex)
             B2 = np.zeros((2 * n, 2 * n), complex)
             A2[:n, :n] = self.T
@@ -219,7 +237,7 @@ class _Problem:
             B2[:n, :n] = self.eye
             B2[n:, :n] = gamma * self.eye
             B2[n:, n:] = self.TH
-            ab = sla.eigvals(A2, B2, homogeneous_eigvals=True, check_finite=False)
+            ab = sla_.eigvals(A2, B2, homogeneous_eigvals=True, check_finite=False)
             al, be = ab[0], ab[1]
         ok = np.abs(be) > 1e-300
         z = al[ok] / be[ok]
@@ -399,7 +417,13 @@ def kreiss_constant_details(M, rtol: float = 1e-6) -> KreissResult:
         raise ValueError(f"M must have shape (n, n) for details, got {a.shape}; use kreiss_constant for batches")
     if not (np.isfinite(rtol) and rtol > 0):
         raise ValueError(f"rtol must be a positive finite float, got {rtol}")
-    T, _ = sla.schur(a, output="complex", check_finite=False)
+    if sla is None:
+        T, info = _numpy_lapack.schur_complex(a)
+        if info != 0:  # pragma: no cover - QR failure: scipy's driver says how
+            import scipy.linalg as sla_
+            T, _ = sla_.schur(a, output="complex", check_finite=False)
+    else:
+        T, _ = sla.schur(a, output="complex", check_finite=False)
     lam = np.diag(T)
     rho = float(np.max(np.abs(lam)))
     inf_z = complex(math.inf, 0.0)
