@@ -49,7 +49,8 @@ def test_schur_and_generalized_eigenvalues_equal_scipy(n, cplx):
 
 KREISS = ("import json, sys, numpy as np\nfrom salsa_ros.runtime.stability import kreiss\n"
           "rng = np.random.default_rng(2)\nout = []\n"
-          "for n in (2, 3, 4, 6):\n    for k in range(3):\n        M = rng.normal(size=(n, n)) + (1j * rng.normal(size=(n, n)) if k == 2 else 0)\n"
+          "for n in (2, 3, 4, 6):\n    for k in range(3):\n"
+          "        M = rng.normal(size=(n, n)) + (1j * rng.normal(size=(n, n)) if k == 2 else 0)\n"
           "        M *= (0.5 + 0.45 * k) / np.abs(np.linalg.eigvals(M)).max()\n"
           "        out.append(float(kreiss.kreiss_constant(M)))\n"
           "out.append(float(kreiss.kreiss_constant(np.array([[0.9, 5.0], [0.0, 0.9]]))))\n"

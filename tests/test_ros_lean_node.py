@@ -40,6 +40,9 @@ def test_shipped_monitor_runs_without_torch(procs, ros_domain):
         assert values["kreiss_executor"] == "thread"  # auto: the first Kreiss constant went to a thread
         kids = _children(mon.pid)
         assert kids == [], kids  # and no second process at this rate
+        with open(f"/proc/{mon.pid}/status") as f:  # issue 29's target for the shipped configuration
+            rss_mb = next(int(x.split()[1]) for x in f if x.startswith("VmRSS:")) / 1024
+        assert rss_mb <= 100.0, f"monitor RSS {rss_mb:.1f} MB"
         for pid in [mon.pid] + kids:
             maps = _maps(pid)
             assert "torch" not in maps, f"process {pid} maps torch"

@@ -1115,6 +1115,7 @@ class KreissThread(_KreissJobs):
 
     def __init__(self, on_result=None):
         super().__init__(on_result)
+        self.cpu_s = 0.0  # CPU time of the thread in kreiss_constant (KreissAuto's measure: not waits, not load)
         self._wake = threading.Condition(self._lock)
         self._jobs: deque = deque()
         self._closing = False
@@ -1145,11 +1146,12 @@ class KreissThread(_KreissJobs):
                 if not self._jobs:
                     break
                 job, M = self._jobs.popleft()
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             try:
                 k, ok = float(kreiss_constant(M)), True
             except Exception:  # noqa: BLE001 - a numerical failure is reported, not fatal
                 k, ok = math.nan, False
+            self.cpu_s += time.thread_time() - c0
             self._deliver(job, k, (time.perf_counter() - t0) * 1e6, ok)
         self.alive = False
         self._notify()  # let the caller notice (and give up what is still pending)
@@ -1166,13 +1168,15 @@ class KreissThread(_KreissJobs):
 class KreissAuto(_KreissJobs):
     """Kreiss constants in a thread while they are cheap, in a worker process once they are not (the default).
 
-    Nothing starts before the first job: with ``kreiss_every`` 0 there is no thread, no scipy and no
-    second process. Jobs go to a ``KreissThread`` (no second interpreter: the worker process costs
-    about 55 MB); once their compute time has been more than ``duty`` of the wall time since the
-    first job (over at least ``min_jobs`` results), the thread's share of the GIL would delay the
-    caller, so later jobs go to a ``KreissWorker`` process started then (the thread finishes what it
-    holds). A process that cannot start or dies leaves the jobs on the thread. ``kind`` says which
-    executor takes new jobs ("" before the first); the interface is ``KreissWorker``'s.
+    Nothing starts before the first job: with ``kreiss_every`` 0 there is no thread and no second
+    process. Jobs go to a ``KreissThread`` (no second interpreter: the worker process costs about
+    40 MB); once their compute time has been more than ``duty`` of the wall time since the first job
+    (over at least ``min_jobs`` results), the thread's share of the GIL would delay the caller, so
+    later jobs go to a ``KreissWorker`` process started then (the thread finishes what it holds).
+    The compute time is the thread's CPU time: on a loaded machine the wall time of a job grows
+    with the load, its share of this interpreter's GIL does not. A process that cannot start leaves
+    the jobs on the thread. ``kind`` says which executor takes new jobs ("" before the first); the
+    interface is ``KreissWorker``'s.
     """
 
     def __init__(self, on_result=None, duty: float = 0.02, min_jobs: int = 5):
@@ -1184,7 +1188,6 @@ class KreissAuto(_KreissJobs):
         self._map: dict = {}       # (sub-executor index, its job id) -> our job id
         self._map_lock = threading.Lock()
         self._t0 = None
-        self._busy_us = 0.0
         self._done = 0
         self._no_process = False
 
@@ -1200,7 +1203,6 @@ class KreissAuto(_KreissJobs):
             sj, k, us, ok = sub.results.popleft()
             with self._map_lock:
                 job = self._map.pop((i, sj), None)
-                self._busy_us += us
                 self._done += 1
             if job is not None:
                 self._deliver(job, k, us, ok)
@@ -1217,7 +1219,7 @@ class KreissAuto(_KreissJobs):
             self._t0 = now
             self._start(KreissThread)
         elif (self.kind == "thread" and not self._no_process and self._done >= self.min_jobs
-              and self._busy_us * 1e-6 > self.duty * (now - self._t0)):
+              and self._subs[0].cpu_s > self.duty * (now - self._t0)):
             self._start(KreissWorker)
             if not self._subs[-1].alive:  # no process here: stay on the thread
                 self._subs.pop()

@@ -131,7 +131,7 @@ class MonitorBase:
                                               "auto (nothing until the first is due; a thread while they take "
                                               "under 2% of the time, then a worker process), process (a worker "
                                               "process from the start: uses a second core, keeps the callback's "
-                                              "latency, about 55 MB) or thread (one process; its Python work "
+                                              "latency, about 40 MB) or thread (one process; its Python work "
                                               "shares the GIL with the callback).",
                                               additional_constraints=" | ".join(KREISS_EXECUTORS),
                                               read_only=True))
