@@ -52,6 +52,23 @@ def qos(reliability: str, depth: int, durability: str = "volatile"):
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(depth), reliability=rel, durability=dur)
 
 
+def check_topic_names(node, names) -> None:
+    """Raise StartupError naming the parameter for the first of ``names`` whose value is not a valid topic name."""
+    from rclpy.exceptions import NameValidationException
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    from rclpy.validate_topic_name import validate_topic_name
+    for param in names:
+        value = node.get_parameter(param).value
+        try:
+            validate_topic_name(value)
+            node.resolve_topic_name(value)  # what only the expanded name shows (a repeated '/')
+        except (NameValidationException, _rclpy.RCLError) as e:
+            reason = str(e).splitlines()[0]
+            reason = reason.removeprefix("Invalid topic name: ").removeprefix("failed to resolve name: ")
+            reason = reason.split(", at /")[0].rstrip(":")  # rcl appends its source location
+            raise StartupError(f"{param} {value!r} is not a valid topic name: {reason}") from None
+
+
 def qos_overrides():
     """Return rclpy's standard QoS override options for a publisher or subscription.
 
@@ -90,6 +107,42 @@ def load_model_from_parameters(node):
         raise StartupError("parameter model_file is empty; set it with -p model_file:=PATH")
     return load_model(g("model_file"), expected_obs_dim=g("expected_obs_dim") or None,
                       expected_action_dim=g("expected_action_dim") or None)
+
+
+_PARAMS_FILES: list = []
+"""The --params-file paths of this process's command line (set by spin_main)."""
+
+
+def params_files(argv) -> list:
+    """Return the paths given with ``--params-file`` after ``--ros-args`` in ``argv``."""
+    if "--ros-args" not in argv:
+        return []
+    rest = argv[argv.index("--ros-args") + 1:]
+    return [rest[i + 1] for i, a in enumerate(rest[:-1]) if a == "--params-file"]
+
+
+def inherit_params_of(node, default_name: str) -> list:
+    """A node renamed with ``-r __node:=NAME`` also takes its params files' ``/**/<default_name>`` section.
+
+    rcl applies ``/**/monitor`` only to a node called monitor, so the rename that the duplicate-name
+    error recommends would drop the model file and every setting. Values given for the new name (in a
+    file or with -p) win. Call before declaring parameters; returns the names taken over.
+    """
+    if node.get_name() == default_name or not _PARAMS_FILES:
+        return []
+    from rclpy.parameter import Parameter
+    own = node._parameter_overrides  # rclpy's overrides for this node: the new name's sections and -p values
+    taken = []
+    for path in _PARAMS_FILES:
+        try:
+            values = node_params(path, default_name)
+        except Exception:  # noqa: BLE001 - rcl parsed the file already; a problem here only loses the fallback
+            continue
+        for k, v in values.items():
+            if k not in own and v is not None:
+                own[k] = Parameter(k, value=v)
+                taken.append(k)
+    return taken
 
 
 def node_params(path, node: str) -> dict:
@@ -175,7 +228,8 @@ def spin_main(node_cls, args=None, name: str = "node", until_done: bool = False)
     ``until_done`` spins until ``node.done`` is True (then exit code 0).
     """
     import rclpy
-    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+    from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
+                                  NameValidationException)
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     from salsa_ros.runtime.model_file import ModelFileError
@@ -187,12 +241,17 @@ def spin_main(node_cls, args=None, name: str = "node", until_done: bool = False)
         print(_usage(node_cls, name))
         return 0
     _defer_sigint(rclpy)
+    _PARAMS_FILES[:] = params_files(argv)
     try:
         rclpy.init(args=args)
     except Exception as e:  # noqa: BLE001 - RCLError: e.g. a -p value that is not valid YAML
         first = str(e).splitlines()[0] if str(e) else type(e).__name__
-        print(f"[FATAL] [{name}]: cannot start: bad --ros-args ({first}); quote list items that contain "
-              f"brackets, e.g. -p \"observation_fields:=['position[0]', 'velocity[0]']\"", file=sys.stderr)
+        if "params file" in first:  # a YAML error in --params-file: the bracket hint would mislead
+            hint = "check the file's YAML near the line named (and that it is keyed /**: or /**/<node>:)"
+        else:
+            hint = ("quote list items that contain brackets, e.g. "
+                    "-p \"observation_fields:=['position[0]', 'velocity[0]']\"")
+        print(f"[FATAL] [{name}]: cannot start: bad --ros-args ({first}); {hint}", file=sys.stderr)
         return 1
     node = None
     code = 0
@@ -200,8 +259,9 @@ def spin_main(node_cls, args=None, name: str = "node", until_done: bool = False)
         try:
             node = node_cls()
         except (StartupError, ModelFileError, ValueError, InvalidParameterTypeException,
-                InvalidParameterValueException) as e:
-            rclpy.logging.get_logger(name).fatal(f"cannot start: {e}")
+                InvalidParameterValueException, NameValidationException) as e:
+            text = " ".join(x.strip() for x in str(e).splitlines()[:2])  # rclpy's name errors: reason, then name
+            rclpy.logging.get_logger(name).fatal(f"cannot start: {text}")
             return 1
         kind = getattr(node, "executor_kind", "single")
         if kind == "events":

@@ -44,9 +44,9 @@ from salsa_ros.runtime.report_schema import FIELDS as REPORT_SCHEMA
 from salsa_ros.runtime.risk import RiskConfig
 from salsa_ros.ros.nodes.input_health import LostEvents, SequenceGaps, ShareWindow, stamp_ns
 from salsa_ros.ros.nodes.inputs import InputPathError
-from salsa_ros.ros.nodes import (StartupError, as_array, declare_model_parameters, describe, fill_array,
-                                 load_model_from_parameters, main_exit, msg_tag, qos, qos_overrides, spin_main,
-                                 steady_clock)
+from salsa_ros.ros.nodes import (StartupError, as_array, check_topic_names, declare_model_parameters, describe,
+                                 fill_array, inherit_params_of, load_model_from_parameters, main_exit, msg_tag, qos,
+                                 qos_overrides, spin_main, steady_clock)
 
 #: poll period for Kreiss results while a report is held
 _FLUSH_PERIOD_S = 0.002
@@ -77,6 +77,10 @@ class MonitorBase:
     evaluating = True
 
     def _declare_parameters(self) -> None:
+        inherited = inherit_params_of(self, "monitor")  # -r __node:=NAME keeps the files' /**/monitor settings
+        if inherited:
+            self.get_logger().info(f"renamed {self.get_name()}: {len(inherited)} parameters taken from the params "
+                                   f"file's /**/monitor section (values for {self.get_name()} win)")
         P = self.declare_parameter
         declare_model_parameters(self, "Path of the salsa_ros model file (.npz) to monitor. Writable: a new "
                                        "path is loaded, checked (dimensions, calibration) and swapped in.",
@@ -181,6 +185,7 @@ class MonitorBase:
     def _setup(self) -> None:
         g = lambda n: self.get_parameter(n).value  # noqa: E731
         before = {k: {id(x) for x in v} for k, v in self._endpoints().items()}
+        check_topic_names(self, ("observation_topic", "action_topic", "episode_topic", "output_prefix"))
         model = load_model_from_parameters(self)
         self._obs_range = self._observation_range(model.obs_dim)
         self.core = self._make_core(model, {})
@@ -254,6 +259,9 @@ class MonitorBase:
                               "model_file": g("model_file")}, qos_depth=g("qos_depth"))
             except (RecordingError, OSError) as e:
                 raise StartupError(f"cannot record to {path}: {getattr(e, 'strerror', None) or e}") from None
+            except ImportError as e:  # the recording extra is optional: a one-line error, not a traceback
+                raise StartupError(f"record_path needs the mcap and mcap-ros2-support packages (pip install "
+                                   f"mcap mcap-ros2-support; rosbags for bag directories): {e}") from None
             if str(path) != g("record_path"):
                 self.get_logger().warning(f"record_path {g('record_path')} exists; recording to {path}")
         self._rho_msg, self._risk_msg = Float64(), Bool()
