@@ -36,3 +36,14 @@ def test_the_linters_do_catch_errors(tmp_path, bad, tool):
     else:
         from ament_pep257.main import main
         assert main(argv=["--add-ignore", "D213", "--", str(p)]) != 0
+
+
+def test_flake8_gives_the_same_answer_from_any_directory(tmp_path):
+    """per-file-ignores patterns are resolved against the working directory (112 errors from elsewhere before)."""
+    import subprocess
+    import sys
+    for cwd in (tmp_path, REPO / "salsa_ros" / "runtime"):  # the root is test_flake8's
+        out = subprocess.run([sys.executable, "-m", "flake8", "--config", str(REPO / "setup.cfg"),
+                              *[str(REPO / p) for p in CODE], str(REPO / "tests")],
+                             cwd=cwd, capture_output=True, text=True, timeout=600)
+        assert out.returncode == 0, f"from {cwd}:\n{out.stdout[-3000:]}"

@@ -122,7 +122,7 @@ def params_files(argv) -> list:
 
 
 def inherit_params_of(node, default_name: str) -> list:
-    """A node renamed with ``-r __node:=NAME`` also takes its params files' ``/**/<default_name>`` section.
+    """Give a node renamed with ``-r __node:=NAME`` its params files' ``/**/<default_name>`` section too.
 
     rcl applies ``/**/monitor`` only to a node called monitor, so the rename that the duplicate-name
     error recommends would drop the model file and every setting. Values given for the new name (in a
