@@ -26,9 +26,18 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- torch (2.13.0), gymnasium, stable-baselines3, mcap-ros2-support and rosbags are installed
-       with pip (requirements.txt); they are not declared here because we could not verify rosdep
-       keys for them on Jazzy. -->
+  <!-- record_path (monitor, sim) and the recordings' readers: MCAP files, rosbag2 bag directories.
+       PyPI-only packages, named by rosdep's pip convention python3-<name>-pip (mcap-ros2-support:
+       ros/rosdistro#36081, rosbags: #37795); not resolved with rosdep here (no rosdep on the
+       development machines). Without them the nodes refuse record_path in one line. -->
+  <exec_depend>python3-mcap-pip</exec_depend>
+  <exec_depend>python3-mcap-ros2-support-pip</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- the sim node's environments (gymnasium, ros/rosdistro#37334) and the demo's figure -->
+  <exec_depend>python3-gymnasium-pip</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- torch (2.13.0) and stable-baselines3 are for training (pip, requirements.txt); the nodes do not
+       import them (torch only to read a legacy .pt model file, on request). -->
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>

@@ -29,12 +29,14 @@ def test_bad_topic_names_fail_in_one_line_naming_the_parameter(ros_domain, procs
     assert "cannot start" in line and expect in line, line
 
 
-def test_record_path_without_mcap_fails_in_one_line(ros_domain, procs, ros_model_path, tmp_path):
+@pytest.mark.parametrize("module", ["monitor_node", "sim_node"])
+def test_record_path_without_mcap_fails_in_one_line(ros_domain, procs, ros_model_path, tmp_path, module):
     hide = tmp_path / "hide"
     hide.mkdir()
     (hide / "mcap.py").write_text("raise ImportError(\"No module named 'mcap' (hidden by the test)\")\n")
-    p = procs(node_cmd("monitor_node", "-p", f"model_file:={ros_model_path}", "-p",
-                       f"record_path:={tmp_path / 'run.mcap'}"), ros_domain, "monitor",
+    args = ["--params-file", str(REPO / "config" / "pendulum.yaml")] if module == "sim_node" else \
+        ["-p", f"model_file:={ros_model_path}"]
+    p = procs(node_cmd(module, *args, "-p", f"record_path:={tmp_path / 'run.mcap'}"), ros_domain, module,
               extra_env={"PYTHONPATH": str(hide)})
     line = _one_line_failure(p)
     assert "record_path needs the mcap and mcap-ros2-support packages" in line and "hidden by the test" in line

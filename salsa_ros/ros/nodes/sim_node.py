@@ -43,7 +43,10 @@ def make_env(env_id: str, kwargs: dict):
     try:
         from salsa_ros.tools.envs import make_env as _make  # registers the salsa/ ids
     except ImportError:  # pragma: no cover - envs.py is optional for stock ids
-        import gymnasium as gym
+        try:
+            import gymnasium as gym
+        except ImportError as e:  # one line, not a traceback (package.xml: python3-gymnasium-pip)
+            raise StartupError(f"the sim needs gymnasium (pip install gymnasium): {e}") from None
         _make = gym.make
     return _make(env_id, **kwargs)
 
@@ -170,6 +173,11 @@ class SimNode(Node):
             path = free_path(g("record_path"))  # never over an existing bag: a new name instead
             if str(path) != g("record_path"):
                 self.get_logger().warning(f"record_path {g('record_path')} exists; recording to {path}")
+            try:
+                import mcap_ros2.writer  # noqa: F401 - the recording extra is optional: one line, not a traceback
+            except ImportError as e:
+                raise StartupError(f"record_path needs the mcap and mcap-ros2-support packages (pip install "
+                                   f"mcap mcap-ros2-support): {e}") from None
             self.recorder = RunRecorder(
                 path,
                 topics={k: self.resolve_topic_name(g(f"{k}_topic")) for k in ("observation", "action", "episode")},
