@@ -312,3 +312,23 @@ def test_sensor_delay_scenario_feeds_observations_d_steps_old_and_executes_the_c
         want = model.fast.step(ep.obs[i], ep.prev_action[i]).action  # no command/execution mismatch
         np.testing.assert_allclose(ep.action[i], np.clip(want, -2.0, 2.0), atol=1e-12)
     assert checked >= 10
+
+
+def test_residual_detector_at_threshold_zero_alarms_on_a_residual_not_on_its_absence(small_model, episodes):
+    """The residual detector ships with threshold 0.0, where exact ties are the rule: every step with no
+    residual (the first, and any below RESIDUAL_FLOOR) scores exactly 0.0 and must not alarm, offline
+    (``run``) or online (``update``); a step with a residual does (issue 25: ``score >= threshold`` survived)."""
+    fx = D.FeatureExtractor(small_model, kreiss_every=0)
+    T = 40
+    prev = episodes.prev_action[:, :T].copy()
+    prev[:, 25:] += 0.5  # an actuator bias from step 25: executed != predicted there, equal before
+    feats = fx.batch(episodes.obs[:, :T], prev)
+    res = feats["residual"]
+    assert (res[:, 0] == 0.0).all() and (res > 0).any()  # exact zeros (the ties) and real residuals both occur
+    det = D.FeatureThreshold("residual", "residual", threshold=0.0)
+    scores, alarms = det.run(feats)
+    assert not alarms[res == 0.0].any()
+    assert alarms[res > 0].all()
+    det.reset()
+    online = [det.update({"residual": float(r)}).alarm for r in res[0]]
+    assert online == [bool(r > 0) for r in res[0]]
