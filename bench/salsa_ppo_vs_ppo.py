@@ -32,19 +32,20 @@ def main(argv=None) -> int:
     ap.add_argument("--config", default=str(REPO / "config/train/pendulum_ppo.yaml"))
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--steps", type=int, default=100_000)
-    ap.add_argument("--zoo", default="pendulum", choices=["pendulum"])
+    ap.add_argument("--zoo", default="pendulum", choices=["pendulum", "humanoid"],
+                    help="plain PPO's hyperparameters: PPO_ZOO_PENDULUM or PPO_HUMANOID (sb3_salsa_ppo)")
     ap.add_argument("--no-sde", action="store_true", help="plain PPO without gSDE")
     ap.add_argument("--out", default="runs/ppo_pendulum")
     a = ap.parse_args(argv)
     from salsa_ros import load_model
-    from salsa_ros.tools.sb3_salsa_ppo import PPO_ZOO_PENDULUM, train_plain_ppo
+    from salsa_ros.tools.sb3_salsa_ppo import PPO_HUMANOID, PPO_ZOO_PENDULUM, train_plain_ppo
     from salsa_ros.tools.train import load_config, train
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     seeds = [int(s) for s in a.seeds.split(",")]
-    zoo = dict(PPO_ZOO_PENDULUM)
+    zoo = dict(PPO_ZOO_PENDULUM if a.zoo == "pendulum" else PPO_HUMANOID)
     if a.no_sde:
-        zoo.pop("use_sde"), zoo.pop("sde_sample_freq")
+        zoo.pop("use_sde", None), zoo.pop("sde_sample_freq", None)
     cfg0 = load_config(a.config, {})
     rows = {"salsa_ppo": [], "ppo": []}
     for s in seeds:

@@ -57,7 +57,7 @@ from salsa_ros.tools.model import SalsaConfig, SalsaNet, clamp_unit, salsa_regul
 from salsa_ros.tools.sb3_salsa import freeze_autoencoder
 
 __all__ = ["PPOConfig", "SalsaPPOPolicy", "SalsaPPO", "ObsNormCallback", "make_vec_env", "build_ppo",
-           "train_plain_ppo", "PPO_ZOO_PENDULUM"]
+           "train_plain_ppo", "PPO_ZOO_PENDULUM", "PPO_HUMANOID"]
 
 
 @dataclass
@@ -109,6 +109,13 @@ class PPOConfig:
 PPO_ZOO_PENDULUM = dict(n_envs=4, n_steps=1024, gae_lambda=0.95, gamma=0.9, n_epochs=10, ent_coef=0.0,
                         learning_rate=1e-3, clip_range=0.2, use_sde=True, sde_sample_freq=4, n_timesteps=100_000)
 """RL Zoo hyperparams/ppo.yml, Pendulum-v1 (read at rl-baselines3-zoo 00128b5); batch_size is SB3's 64."""
+
+PPO_HUMANOID = dict(n_envs=4, n_steps=512, batch_size=64, n_epochs=10, gae_lambda=0.95, gamma=0.99,
+                    learning_rate=3e-4, clip_range=0.2, ent_coef=0.0, normalize=True,
+                    policy_kwargs=dict(net_arch=dict(pi=[400, 200, 100], vf=[400, 200, 100]), log_std_init=-1.0))
+"""Plain PPO beside config/train/humanoid_ppo.yaml: the same PPO settings and the paper's Humanoid networks
+(its actor and critic [400, 200, 100]); VecNormalize of observations and rewards (SALSA-PPO normalises
+observations inside the policy). log_std_init -1 in SB3's units: std 0.37 on a box of half-width 0.4."""
 
 
 # --------------------------------------------------------------------------- policy
