@@ -48,9 +48,9 @@ from salsa_ros.runtime.report_schema import FIELDS as REPORT_SCHEMA
 from salsa_ros.runtime.risk import RiskConfig
 from salsa_ros.ros.nodes.input_health import LostEvents, SequenceGaps, ShareWindow, stamp_ns
 from salsa_ros.ros.nodes.inputs import InputPathError
-from salsa_ros.ros.nodes import (StartupError, as_array, declare_model_parameters, describe, fill_array,
-                                 load_model_from_parameters, main_exit, msg_tag, qos, qos_overrides, spin_main,
-                                 steady_clock)
+from salsa_ros.ros.nodes import (StartupError, as_array, check_topic_names, declare_model_parameters, describe,
+                                 fill_array, inherit_params_of, load_model_from_parameters, main_exit, msg_tag, qos,
+                                 qos_overrides, spin_main, steady_clock)
 
 #: poll period for Kreiss results while a report is held
 _FLUSH_PERIOD_S = 0.002
@@ -84,6 +84,10 @@ class MonitorBase:
     evaluating = True
 
     def _declare_parameters(self) -> None:
+        inherited = inherit_params_of(self, "monitor")  # -r __node:=NAME keeps the files' /**/monitor settings
+        if inherited:
+            self.get_logger().info(f"renamed {self.get_name()}: {len(inherited)} parameters taken from the params "
+                                   f"file's /**/monitor section (values for {self.get_name()} win)")
         P = self.declare_parameter
         declare_model_parameters(self, "Path of the salsa_ros model file (.npz) to monitor. Writable: a new "
                                        "path is loaded, checked (dimensions, calibration) and swapped in.",
@@ -165,6 +169,17 @@ class MonitorBase:
                                         "order, and a later action of the controller ends the wait (the awaited "
                                         "one is lost). Then it is evaluated with the latest action and counted "
                                         "as prev_action_mismatch.", fmin=0.0, fmax=60.0, read_only=True))
+        P("forecast_plant", "", describe("Danger forecast (issue 27): plant model file from salsa-fit-plant; '' = no "
+                                         "forecast (report.forecast_* stay NaN). Detector 'danger' needs it.",
+                                         read_only=True))
+        P("forecast_safe_set", "", describe("Safe set of the forecast: a preset (pendulum, cartpole) or "
+                                            "constraints 'obs[i] in [lo, hi]; angle(c, s) in [lo, hi]; ...' "
+                                            "(docs/danger.md).", read_only=True))
+        P("forecast_horizon", 25, describe("Forecast horizon, steps.", imin=1, imax=1000, read_only=True))
+        P("forecast_members", 8, describe("Forecast members (noise samples; member 0 noise-free).", imin=1,
+                                          imax=4096, read_only=True))
+        P("forecast_every", 1, describe("Forecast at every N-th observation of an episode, held in between.",
+                                        imin=1, imax=100000, read_only=True))
         P("diagnostics_rate", 1.0, describe("/diagnostics publication rate, Hz.", fmin=0.01, fmax=100.0))
         P("min_evaluated_share", 0.99, describe("WARN when fewer than this share of the observations offered "
                                                 "over throughput_window were evaluated (the rest dropped before "
@@ -202,6 +217,7 @@ class MonitorBase:
     def _setup(self) -> None:
         g = lambda n: self.get_parameter(n).value  # noqa: E731
         before = {k: {id(x) for x in v} for k, v in self._endpoints().items()}
+        check_topic_names(self, ("observation_topic", "action_topic", "episode_topic", "output_prefix"))
         model = load_model_from_parameters(self)
         self._obs_range = self._observation_range(model.obs_dim)
         self.core = self._make_core(model, {})
@@ -275,6 +291,9 @@ class MonitorBase:
                               "model_file": g("model_file")}, qos_depth=g("qos_depth"))
             except (RecordingError, OSError) as e:
                 raise StartupError(f"cannot record to {path}: {getattr(e, 'strerror', None) or e}") from None
+            except ImportError as e:  # the recording extra is optional: a one-line error, not a traceback
+                raise StartupError(f"record_path needs the mcap and mcap-ros2-support packages (pip install "
+                                   f"mcap mcap-ros2-support; rosbags for bag directories): {e}") from None
             if str(path) != g("record_path"):
                 self.get_logger().warning(f"record_path {g('record_path')} exists; recording to {path}")
         self._rho_msg, self._risk_msg = Float64(), Bool()
@@ -321,10 +340,19 @@ class MonitorBase:
     def _make_core(self, model, new: dict) -> StabilityMonitor:
         """Build a StabilityMonitor of ``model`` with the current parameters updated by ``new``; raise on a bad one."""
         v = lambda n: new[n] if n in new else self.get_parameter(n).value  # noqa: E731
+        forecaster = None
+        if v("forecast_plant"):
+            from salsa_ros.runtime.forecast import load_forecaster
+            if not v("forecast_safe_set"):
+                raise StartupError("forecast_plant is set but forecast_safe_set is empty (a preset such as "
+                                   "pendulum, or constraints; docs/danger.md)")
+            forecaster = load_forecaster(model, v("forecast_plant"), v("forecast_safe_set"), v("forecast_horizon"),
+                                         v("forecast_members"))
         return StabilityMonitor(model, self._risk_config(new), kreiss_every=v("kreiss_every"),
                                 detector=v("detector"), stale_timeout=v("stale_timeout"),
                                 action_diagnostics=v("action_diagnostics"),
                                 calibration_file=v("calibration_file") or None,
+                                forecaster=forecaster, forecast_every=v("forecast_every"),
                                 max_message_size=v("max_message_size"), observation_range=self._obs_range,
                                 chatter_window=v("chatter_window"), chatter_warn=v("chatter_warn"),
                                 chatter_deadband=v("chatter_deadband"))
