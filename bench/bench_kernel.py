@@ -154,8 +154,9 @@ def main():
                f"torch {torch.__version__} load {os.getloadavg()[0]:.1f}")
     print(f"machine: {machine}")
     if args.json:
-        Path(args.json).write_text(json.dumps({"command": " ".join(sys.argv), "machine": machine, "torch": rows["torch"],
-                                               "models": summary, "rows": rows, "fresh_process": probes}, indent=1))
+        out = {"command": " ".join(sys.argv), "machine": machine, "torch": rows["torch"], "models": summary,
+               "rows": rows, "fresh_process": probes}
+        Path(args.json).write_text(json.dumps(out, indent=1))
 
 
 if __name__ == "__main__":
