@@ -21,6 +21,7 @@
     # best_effort, also accepts sensor-data (best-effort) publishers of other stacks.
     qos_reliability: reliable
     qos_depth: 1000            # deep: a burst (or a stall under load) is evaluated late rather than dropped
+    dt: 0.02                  # s per step (Box2D: 1/FPS), written into record_path for salsa-analyze
     detector: rho_persistence
     raise_threshold: 1.14
     clear_threshold: 1.10
@@ -52,6 +53,8 @@
     republish_period: 0.2
     seed: 0
     max_episodes: 0
+    wait_for_subscribers: 2    # start episode 0 once the monitor and the controller both hear the
+                               # observations: nothing is lost to a late joiner (start the nodes in any order)
     default_action: [0.0, 0.0, 0.0, 0.0]
     observation_topic: salsa/observation
     action_topic: salsa/action

@@ -17,6 +17,7 @@
     # best_effort, also accepts sensor-data (best-effort) publishers of other stacks.
     qos_reliability: reliable
     qos_depth: 1000            # deep: a burst (or a stall under load) is evaluated late rather than dropped
+    dt: 0.05                  # s per step (Pendulum's dt), written into record_path for salsa-analyze
     # Risk detector 'salsa', calibrated for pendulum_h3.npz (model ed564bf1119a) by
     # `salsa-benchmark early-warning --n-cal 300 --write-config` on calibration seeds only
     # (config/early_warning.yaml; results on disjoint test seeds in bench/results/early_warning.md).
@@ -64,6 +65,8 @@
     republish_period: 0.2
     seed: 0
     max_episodes: 0            # 0: run until stopped
+    wait_for_subscribers: 2    # start episode 0 once the monitor and the controller both hear the
+                               # observations: nothing is lost to a late joiner (start the nodes in any order)
     default_action: [0.0]
     observation_topic: salsa/observation
     action_topic: salsa/action

@@ -275,3 +275,47 @@ def test_bipedalwalker_coordinate_names_follow_the_env():
     assert obs[i("knee 1 angle")] == pytest.approx(u.joints[1].angle + 1.0, abs=1e-6)
     assert obs[i("lidar 0")] == pytest.approx(u.lidar[0].fraction, abs=1e-6)
     assert action_names(fake)[3] == "knee 2 torque"
+
+
+def _record(path, obs, act, metadata, alarm_steps=()):
+    """A monitor-style recording 10 ms apart (a 100 Hz realtime pace) with reports carrying at_risk."""
+    from salsa_ros.ros.recording import RunRecorder
+    with RunRecorder(path, metadata=metadata) as rec:
+        for t in range(len(obs)):
+            st = 10**9 + t * 10_000_000
+            rec.observation(st, obs[t], label=f"salsa:0:{t}")
+            rec.report(st, {"spectral_radius": 1.0, "at_risk": t in alarm_steps})
+            rec.action(st + 1_000_000, act[t], label=f"salsa:0:{t}")
+
+
+@pytest.mark.parametrize("recorded, given, want, known", [
+    ({"dt": "0.05"}, None, 0.05, True),     # the sim's env dt or the monitor's dt parameter
+    ({"dt": ""}, None, 1.0, False),         # a monitor run with dt 0: counted in steps
+    ({}, None, 1.0, False),                 # nothing recorded: never the 10 ms wall-clock spacing
+    ({}, 0.1, 0.1, True),                   # the user's --dt
+])
+def test_dt_comes_from_the_recording_or_the_user_never_from_the_stamps(tmp_path, small_model_path, run_arrays,
+                                                                        recorded, given, want, known):
+    _record(tmp_path / "r.mcap", run_arrays["obs"][:20], run_arrays["action"][:20], recorded)
+    analyze_run(small_model_path, tmp_path / "r.mcap", tmp_path / "o", figures=["timeseries"], dt=given)
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["dt"] == pytest.approx(want) and s["dt_known"] is known
+    assert s["wall_step_s"] == pytest.approx(0.01)  # how fast it ran is kept, apart
+
+
+def test_the_recorded_alarm_flag_is_read_counted_and_drawn(tmp_path, small_model_path, run_arrays):
+    from PIL import Image
+    obs, act = run_arrays["obs"][:40], run_arrays["action"][:40]
+    alarm = set(range(10, 16)) | {30}
+    pics = {}
+    for name, steps in (("quiet", ()), ("alarm", alarm)):
+        _record(tmp_path / f"{name}.mcap", obs, act, {"dt": "0.05"}, steps)
+        analyze_run(small_model_path, tmp_path / f"{name}.mcap", tmp_path / name, figures=["timeseries"])
+        pics[name] = np.asarray(Image.open(tmp_path / name / "timeseries.png").convert("RGB")).astype(int)
+    ts = np.load(tmp_path / "alarm" / "timeseries.npz")
+    np.testing.assert_array_equal(np.flatnonzero(ts["at_risk_recorded"] > 0.5), sorted(alarm))
+    s = json.loads((tmp_path / "alarm" / "summary.json").read_text())
+    assert (s["alarm_steps"], s["alarm_onsets"], s["steps_with_report"]) == (7, 2, 40)
+    # the shading: pixels where red clearly exceeds green and blue, absent without alarms
+    reddish = {k: int(np.sum((v[..., 0] - v[..., 1] > 25) & (v[..., 0] - v[..., 2] > 25))) for k, v in pics.items()}
+    assert reddish["alarm"] > reddish["quiet"] + 2000, reddish

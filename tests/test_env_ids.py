@@ -136,3 +136,12 @@ def test_training_configs_cite_sources_that_exist():
         for path in re.findall(r"\b(?:bench|docs|salsa_ros|config)/[\w/.-]+\.(?:py|md|yaml)", f.read_text()):
             cited = REPO / path
             assert cited.exists(), f"{f.name} cites {path}, which does not exist"
+
+
+@pytest.mark.parametrize("env_id, dt", [("Pendulum-v1", 0.05), ("salsa/ContinuousCartPole-v0", 0.02),
+                                        ("LunarLanderContinuous-v3", 0.02), ("MountainCarContinuous-v0", None)])
+def test_env_dt_is_the_step_the_env_states_and_none_otherwise(env_id, dt):
+    """What the sim records as dt: dt, tau, Box2D's 1/FPS; MountainCar states none (its render_fps is 30)."""
+    from salsa_ros.tools.envs import env_dt
+    got = env_dt(make_env(env_id))
+    assert got == (None if dt is None else pytest.approx(dt))

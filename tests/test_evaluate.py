@@ -259,3 +259,21 @@ def test_baseline_for_an_env_outside_the_zoo_table_uses_sb3_defaults_and_the_com
         last = err.strip().splitlines()[-1]
         assert e.value.code == 2 and last.startswith("salsa-eval baseline: error:") and words in last, err
         assert err.count("error:") == 1 and "Traceback" not in err
+
+
+def test_save_episodes_writes_each_step_as_logged_arrays(model_path, tmp_path):
+    """salsa-eval --save-episodes: s_t, the executed a_t and the a_{t-1} the policy saw, per step, as run_episode
+    has them, with the env's dt; what salsa-calibrate and salsa-distill read."""
+    out = tmp_path / "eps.npz"
+    assert main(["--model", str(model_path), "--env", "salsa/Pendulum-v0", "--seeds", "3,4",
+                 "--save-episodes", str(out), "--quiet"]) == 0
+    z = np.load(out, allow_pickle=False)
+    model = load_model(model_path)
+    env = make_env("salsa/Pendulum-v0")
+    eps = [run_episode(model, env, s) for s in (3, 4)]
+    np.testing.assert_array_equal(z["obs"], np.concatenate([e["observations"][:-1] for e in eps]))
+    np.testing.assert_array_equal(z["action"], np.concatenate([e["actions"] for e in eps]))
+    np.testing.assert_array_equal(z["prev_action"][200], model.reset_action)  # episode 1 starts afresh
+    np.testing.assert_array_equal(z["prev_action"][1:200], z["action"][:199])
+    assert z["episode"].tolist() == [0] * 200 + [1] * 200 and z["seed"][[0, 399]].tolist() == [3, 4]
+    assert float(z["dt"]) == 0.05 and str(z["model_id"]) == model.model_id

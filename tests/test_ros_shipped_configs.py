@@ -32,19 +32,18 @@ def test_parameter_file_runs_its_shipped_model_in_lockstep(name, ros_domain, pro
     events = h.collect(EpisodeEvent, "/salsa/episode", qos=QoSProfile(
         depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
     reports = h.collect(StabilityReport, "/salsa/report", depth=2000)
-    # The monitor is passive: the lockstep sim waits for the controller only, and an episode can end within
-    # a second or two. So, in order: the monitor, heard by this harness (else its report on s_0 can be lost);
-    # the sim, which re-publishes s_0 until the controller acts; the monitor's report on that s_0 (so it
-    # has matched the sim); only then the controller.
+    # The monitor is passive; the file's sim starts episode 0 only once the monitor and the controller both
+    # hear its observations (wait_for_subscribers: 2), so the order of the sim and the controller does not
+    # matter. The monitor first, heard by this harness, else its report on s_0 can be lost to the harness.
+    assert sim_p["wait_for_subscribers"] == 2
     mon = procs(node_cmd("monitor_node", "--params-file", params), ros_domain, "monitor")
     assert mon.wait_for_output("monitoring model", 60), mon.output()
     assert h.spin_until(lambda: h.node.count_publishers("/salsa/report") >= 1, 60), mon.output()
     h.spin_for(1.0)
+    procs(node_cmd("controller_node", "--params-file", params), ros_domain, "controller")
     sim = procs(node_cmd("sim_node", "--params-file", params, "-p", "max_episodes:=1", "-p", f"seed:={seed}"),
                 ros_domain, "sim")
     assert sim.wait_for_output("lockstep mode", 60), sim.output()
-    assert h.spin_until(lambda: len(reports) >= 1, 60), "no report on s_0:\n" + mon.output() + sim.output()
-    procs(node_cmd("controller_node", "--params-file", params), ros_domain, "controller")
     ended = (EpisodeEvent.TERMINATED, EpisodeEvent.TRUNCATED)
     assert h.spin_until(lambda: any(e.event in ended for e in events), 180), "no episode end:\n" + sim.output()
     assert sim.wait(30) == 0, sim.output()

@@ -107,6 +107,8 @@ class Run:
     dt_known: bool = False
     rho_recorded: Optional[np.ndarray] = None
     """rho(I + A_t) as recorded by the monitor, (T,), NaN where absent; None if never."""
+    at_risk_recorded: Optional[np.ndarray] = None
+    """The monitor's alarm flag (1.0 raised, 0.0 not, NaN: no report for the step), (T,); None if never."""
     episode: Optional[np.ndarray] = None
     stamps_ns: Optional[np.ndarray] = None
     info: dict = field(default_factory=dict)
@@ -123,6 +125,7 @@ _NPZ_KEYS = {
     "stamps": ("stamps_ns", "stamp_ns", "stamps"),
     "episode": ("episode", "episodes"),
     "dt": ("dt",),
+    "at_risk": ("at_risk", "alarm"),
 }
 
 
@@ -167,8 +170,10 @@ def load_run(run, model, obs_topic: str = "/salsa/observation", action_topic: Op
         Keep only this episode (when the run records episodes).
     dt : float, optional
         Seconds per step; default from the run (``dt`` key of an npz, ``dt`` in a
-        recording's ``salsa_run`` metadata, or the median stamp spacing, which in a
-        lockstep sim is the wall-clock pace, not the env's step), else 1 step.
+        recording's ``salsa_run`` metadata: the sim writes its environment's, the
+        monitor its ``dt`` parameter), else 1 step with ``dt_known`` False. The
+        spacing of the stamps is never taken for it (a lockstep sim's is its
+        wall-clock pace, a loaded machine's anything); it goes to ``info['wall_step_s']``.
     name : str, optional
         Name of the run in messages and in the result; default the file's stem, else "run".
 
@@ -182,7 +187,7 @@ def load_run(run, model, obs_topic: str = "/salsa/observation", action_topic: Op
     from salsa_ros.runtime.recordings import RecordingError, RunData, parse_index, read_run
 
     mid = model.model_id or "?"
-    stamps = rho = ep = None
+    stamps = rho = ep = risk = None
     dt_run = None
     if isinstance(run, Run):
         return run
@@ -206,10 +211,13 @@ def load_run(run, model, obs_topic: str = "/salsa/observation", action_topic: Op
         obs, act, prev = run.obs, run.action, run.prev_action
         stamps, ep = run.stamps_ns, run.episode
         rho = run.rho if np.any(np.isfinite(run.rho)) else None
-        try:  # a recorder that knows the env's step (the sim) writes it: lockstep stamps are wall-clock pace
+        risk = _recorded_flag(run)
+        try:  # a recorder that knows the step (the sim's env, the monitor's dt) writes it
             dt_run = float(run.metadata.get("salsa_run", {}).get("dt"))
         except (TypeError, ValueError):
             dt_run = None
+        if dt_run is not None and not (np.isfinite(dt_run) and dt_run > 0):
+            dt_run = None  # 0 / '' / nan: the recorder did not know
         if act.size == 0:
             act = prev = None
     elif isinstance(run, Mapping):
@@ -219,6 +227,7 @@ def load_run(run, model, obs_topic: str = "/salsa/observation", action_topic: Op
                                f"got {sorted(run)}")
         act, prev = _pick(run, "action"), _pick(run, "prev_action")
         rho, stamps, ep = _pick(run, "rho"), _pick(run, "stamps"), _pick(run, "episode")
+        risk = _pick(run, "at_risk")
         d = _pick(run, "dt")
         dt_run = float(np.asarray(d)) if d is not None else None
     else:
@@ -265,6 +274,10 @@ def load_run(run, model, obs_topic: str = "/salsa/observation", action_topic: Op
         rho = np.asarray(rho, dtype=np.float64).reshape(-1)
         if rho.shape[0] != T:
             rho = None
+    if risk is not None:
+        risk = np.asarray(risk, dtype=np.float64).reshape(-1)
+        if risk.shape[0] != T:
+            risk = None
     # a_{t-1}: recorded, else the previous step's action; the reset action at episode starts.
     reset = np.broadcast_to(model.reset_action, (T, m)).copy()
     if prev is None:
@@ -286,18 +299,34 @@ def load_run(run, model, obs_topic: str = "/salsa/observation", action_topic: Op
         obs, act, prev, ep = obs[keep], act[keep], prev[keep], ep[keep]
         stamps = stamps[keep] if stamps is not None else None
         rho = rho[keep] if rho is not None else None
-    dt_known = True
+        risk = risk[keep] if risk is not None else None
+    info: dict = {}
+    if stamps is not None and len(stamps) > 1 and np.all(np.diff(stamps) > 0):
+        info["wall_step_s"] = float(np.median(np.diff(stamps))) * 1e-9  # how fast it ran, not the system's dt
     if dt is not None:
-        dt_val = float(dt)
+        dt_val, dt_known, info["dt_source"] = float(dt), True, "--dt"
     elif dt_run is not None:
-        dt_val = dt_run
-    elif stamps is not None and len(stamps) > 1 and np.all(np.diff(stamps) > 0):
-        dt_val = float(np.median(np.diff(stamps))) * 1e-9
+        dt_val, dt_known, info["dt_source"] = dt_run, True, "recorded"
     else:
-        dt_val, dt_known = 1.0, False
+        dt_val, dt_known, info["dt_source"] = 1.0, False, "unknown (1 step)"
     if not (np.isfinite(dt_val) and dt_val > 0):
         raise AnalyzeError(f"dt must be a positive number of seconds, got {dt_val!r}")
-    return Run(obs, act, prev, name, dt_val, dt_known, rho, ep, stamps)
+    return Run(obs, act, prev, name, dt_val, dt_known, rho_recorded=rho, at_risk_recorded=risk, episode=ep,
+               stamps_ns=stamps, info=info)
+
+
+def _recorded_flag(run) -> Optional[np.ndarray]:
+    """The monitor's at_risk per observation of a RunData (NaN where no report belongs), or None."""
+    if not run.reports:
+        return None
+    import bisect
+    flag = np.full(len(run.stamps_ns), np.nan)
+    stamps = list(run.stamps_ns)
+    for d in run.reports:  # a report belongs to the latest observation logged at or before its stamp
+        i = bisect.bisect_right(stamps, d["stamp_ns"]) - 1
+        if i >= 0:
+            flag[i] = 1.0 if d.get("at_risk") else 0.0
+    return flag
 
 
 def rollout(model, env_id: Optional[str] = None, seed: int = 0, max_steps: Optional[int] = None,
@@ -341,6 +370,8 @@ def compute_timeseries(model, run: Run) -> dict:
            "regime": np.asarray(ls.regime, dtype=str)}
     if run.rho_recorded is not None:
         out["rho_recorded"] = run.rho_recorded
+    if run.at_risk_recorded is not None:
+        out["at_risk_recorded"] = run.at_risk_recorded
     if run.episode is not None:
         out["episode"] = run.episode
     return out
@@ -568,6 +599,13 @@ def _time_label(run: Run) -> str:
     return f"time step t (dt = {run.dt:g} s)" if run.dt_known else "time step t"
 
 
+def _spans(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[start, end) index pairs of the True runs of a boolean array."""
+    m = np.r_[False, np.asarray(mask, dtype=bool), False]
+    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist()))
+
+
 def plot_timeseries(model, run: Run, ts: dict, path) -> None:
     many = model.obs_dim > 8  # then the state legend goes beside the axes: a wider figure
     fig = _figure(12 if many else 9, 8.5)
@@ -598,6 +636,13 @@ def plot_timeseries(model, run: Run, ts: dict, path) -> None:
     axs[3].plot(t, ts["max_imag"], color="C2")
     axs[3].set_ylabel("max |Im λ(I + A_t)|")
     axs[3].set_xlabel(_time_label(run))
+    if "at_risk_recorded" in ts:  # the monitor's alarm flag, as it was raised live, over every panel
+        raised = np.nan_to_num(ts["at_risk_recorded"], nan=0.0) > 0.5
+        for a, b in _spans(raised):
+            for ax in axs:
+                ax.axvspan(t[a] - 0.5, t[b - 1] + 0.5, color="red", alpha=0.15, lw=0,
+                           label="alarm (monitor's at_risk)" if ax is axs[2] and a == _spans(raised)[0][0] else None)
+        axs[2].legend(loc="upper right", fontsize=8)
     if "episode" in ts:
         for b in np.flatnonzero(np.diff(ts["episode"]) != 0) + 0.5:
             for ax in axs:
@@ -919,13 +964,19 @@ def analyze_run(model_path, run, out_dir, figures: Sequence[str] = FIGURES, *, m
     ts = compute_timeseries(model, r)
     summary: dict[str, Any] = {
         "model_id": model.model_id, "env_id": model.metadata.get("env_id"), "run": r.name, "steps": len(r),
-        "dt": r.dt, "dt_known": r.dt_known, "rho_max": float(np.max(ts["rho"])),
+        "dt": r.dt, "dt_known": r.dt_known, "dt_source": r.info.get("dt_source"),
+        "wall_step_s": r.info.get("wall_step_s"), "rho_max": float(np.max(ts["rho"])),
         "rho_mean": float(np.mean(ts["rho"])), "fraction_rho_gt_1": float(np.mean(ts["rho"] > 1.0)),
         "rho_median": float(np.median(ts["rho"])), "rho_q95": float(np.quantile(ts["rho"], 0.95)),
         "rho_a_median": float(np.median(ts["rho_A"])),
         "fraction_rho_a_gt_rho": float(np.mean(ts["rho_A"] > ts["rho"])),
         "regime_counts": {k: int(np.sum(ts["regime"] == k)) for k in ("stable", "oscillatory", "unstable")},
     }
+    if r.at_risk_recorded is not None:
+        seen = np.isfinite(r.at_risk_recorded)
+        summary["alarm_steps"] = int(np.sum(r.at_risk_recorded[seen] > 0.5))
+        summary["alarm_onsets"] = len(_spans(np.nan_to_num(r.at_risk_recorded, nan=0.0) > 0.5))
+        summary["steps_with_report"] = int(seen.sum())
     if r.rho_recorded is not None:
         ok = np.isfinite(r.rho_recorded)
         summary["rho_recorded_max_abs_diff"] = (float(np.max(np.abs(r.rho_recorded[ok] - ts["rho"][ok])))

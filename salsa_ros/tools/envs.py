@@ -438,6 +438,26 @@ def make_env(env_id: str, **kwargs) -> gym.Env:
     return env
 
 
+def env_dt(env: gym.Env) -> float | None:
+    """Return the seconds one ``step`` advances the environment, where it says; else None.
+
+    ``dt`` (classic control, MuJoCo, most user envs), ``tau`` (CartPole), or ``1 / FPS`` of the
+    Box2D environments (LunarLander, BipedalWalker step their world by ``1.0 / FPS``). ``render_fps``
+    is not taken: it is a drawing rate (Pendulum draws at 30 fps and steps 0.05 s).
+    """
+    base = env.unwrapped
+    for name in ("dt", "tau"):
+        v = getattr(base, name, None)
+        if isinstance(v, (int, float)) and math.isfinite(v) and v > 0:
+            return float(v)
+    mod = sys.modules.get(type(base).__module__)
+    fps = getattr(mod, "FPS", None)
+    box2d = mod is not None and mod.__name__.startswith("gymnasium.envs.box2d")
+    if box2d and isinstance(fps, (int, float)) and fps > 0:
+        return 1.0 / float(fps)
+    return None
+
+
 def set_env_params(env: gym.Env, **params) -> dict:
     """Change physical parameters of a running env (``set_params`` or attributes)."""
     base = env.unwrapped

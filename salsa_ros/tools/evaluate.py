@@ -257,6 +257,29 @@ def evaluate_model(model_or_path, env_id: str | None, seeds: Sequence[int], env_
     return out
 
 
+def save_episodes(path, episodes: Sequence[dict], result: dict) -> None:
+    """Write ``run_episode`` results as logged arrays, one row per step (never pickled).
+
+    ``obs`` (N, n) is s_t, ``action`` (N, m) the executed a_t, ``prev_action`` (N, m) the a_{t-1} the
+    policy saw, ``episode`` (N,) the episode's index and ``seed`` (N,) its reset seed; ``dt`` the
+    environment's seconds per step (NaN when it does not say), plus ``env_id`` and ``model_id``.
+    The final observation of each episode (after its last action) is left out.
+    """
+    from salsa_ros.tools.envs import env_dt, make_env
+    env = make_env(result["env_id"], **result["env_kwargs"])
+    dt = env_dt(env)
+    env.close()
+    obs = np.concatenate([e["observations"][:-1] for e in episodes])
+    arrays = dict(obs=obs, action=np.concatenate([e["actions"] for e in episodes]),
+                  prev_action=np.concatenate([e["prev_actions"] for e in episodes]),
+                  episode=np.concatenate([np.full(e["length"], i) for i, e in enumerate(episodes)]),
+                  seed=np.concatenate([np.full(e["length"], int(e["seed"])) for e in episodes]),
+                  dt=np.float64(np.nan if dt is None else dt), env_id=np.str_(result["env_id"]),
+                  model_id=np.str_(result.get("model_id", "")))
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, **arrays)
+
+
 # --- argument parsing -------------------------------------------------------------
 def parse_seeds(text: str) -> list[int]:
     """'0-99' -> 0..99; '1,5,7' and '3' too; ranges and lists mix ('0-4,10')."""
@@ -615,6 +638,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seeds", default="0-99", help="e.g. 0-99 or 1,2,3")
     p.add_argument("--env-kwargs", default=None, help="e.g. g=15,m=1.1")
     p.add_argument("--json", default=None, help="write the results here")
+    p.add_argument("--save-episodes", default=None, metavar="NPZ",
+                   help="write every step as logged arrays (obs, action, prev_action, episode, seed, dt): "
+                        "nominal operation for salsa-calibrate or salsa-distill")
     p.add_argument("--quiet", action="store_true", help="print only the summary line")
     a = p.parse_args(argv)
     try:
@@ -624,11 +650,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         p.error(str(e))
     if a.env is not None:
         checked_env_id("salsa-eval", a.env)
+    keep = a.save_episodes is not None
     if a.model:
-        from salsa_ros.runtime.model_file import ModelFileError
+        from salsa_ros.runtime.model_file import ModelFileError, load_model
         from salsa_ros.tools.envs import EnvIdError
         try:
-            res = evaluate_model(a.model, a.env, seeds, env_kwargs, progress=not a.quiet)
+            model = load_model(a.model)
+            env_id = a.env or model.metadata["env_id"]
+            if not env_id:
+                fail("salsa-eval", f"{a.model} names no environment (distilled from logs?): give --env ID")
+            checked_env_id("salsa-eval", env_id)
+            res = evaluate_policy(model, env_id, seeds, env_kwargs, progress=not a.quiet, keep_episodes=keep)
+            res["model_id"] = model.model_id
         except (ModelFileError, EnvIdError) as e:  # e.g. a model file naming a module:Id not importable here
             fail("salsa-eval", str(e))
         label, res["model_file"] = f"SALSA model {a.model}", a.model
@@ -639,8 +672,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             sb3_model = load_sb3(a.sb3, a.algo)
         except (FileNotFoundError, ValueError) as e:
             fail("salsa-eval", str(e))
-        res = evaluate_policy(sb3_model, a.env, seeds, env_kwargs, progress=not a.quiet)
+        res = evaluate_policy(sb3_model, a.env, seeds, env_kwargs, progress=not a.quiet, keep_episodes=keep)
         label, res["model_file"], res["algo"] = f"SB3 {a.algo} {a.sb3}", a.sb3, a.algo
+    if keep:
+        save_episodes(a.save_episodes, res.pop("episodes"), res)
+        print(f"[salsa-eval] wrote {a.save_episodes}", file=sys.stderr)
     table = format_table(res, label)
     print(table.splitlines()[-1] if a.quiet else table)
     if a.json:

@@ -169,6 +169,9 @@ class MonitorBase:
                                          additional_constraints="single | events"))
         P("record_path", "", describe("Record s_t, a_t, reports and episode events to this MCAP file (*.mcap) "
                                       "or rosbag2 bag directory (other names); '' = off.", read_only=True))
+        P("dt", 0.0, describe("Seconds of the system per step (the sim's env dt, your control period), written "
+                              "into the recording for salsa-analyze; 0: unknown (it then counts steps, never the "
+                              "wall-clock spacing).", fmin=0.0, fmax=3600.0, read_only=True))
         g = lambda n: self.get_parameter(n).value  # noqa: E731
         self.executor_kind = g("executor")
         if self.executor_kind not in ("single", "events"):
@@ -258,7 +261,8 @@ class MonitorBase:
                         ("spectral_radius", f"{pre}/spectral_radius"), ("report", f"{pre}/report"),
                         ("episode", g("episode_topic")))},
                     metadata={"model_id": model.model_id, "env_id": str(model.metadata.get("env_id")),
-                              "model_file": g("model_file")}, qos_depth=g("qos_depth"))
+                              "model_file": g("model_file"), "dt": repr(g("dt")) if g("dt") > 0 else ""},
+                    qos_depth=g("qos_depth"))
             except (RecordingError, OSError) as e:
                 raise StartupError(f"cannot record to {path}: {getattr(e, 'strerror', None) or e}") from None
             if str(path) != g("record_path"):
@@ -643,6 +647,14 @@ class MonitorBase:
                             f"{self._share.window:g} s ({100 * share:.1f}% < {100 * threshold:g}%): "
                             f"{self._gaps['observation'].dropped} dropped before the callback so far, "
                             f"{obs_rejected} rejected, {waiting} waiting")
+        # steps the step tags show never arrived (lost on the way, an episode whose start never came): never
+        # evaluated, so a level and not only the counter, for a throughput window after the count last grew
+        missed, now_s = c["observations_missed"], time.monotonic()
+        last = getattr(self, "_missed_seen", (0, -math.inf))
+        if missed != last[0]:
+            self._missed_seen = last = (missed, now_s if missed > last[0] else last[1])
+        if self.evaluating and missed > 0 and now_s - last[1] < self._share.window:
+            warnings.append(f"{missed} observation step(s) never arrived (gaps in the step tags): not evaluated")
         expected = self.get_parameter("expected_publishers").value
         for src in _STREAMS:
             topic = self._subs[src].topic_name

@@ -95,6 +95,9 @@ class SimNode(Node):
         P("finish_timeout", 10.0, describe("After max_episodes: wait at most this long (s) for every reliable "
                                            "subscriber to acknowledge the last messages before exiting.",
                                            fmin=0.0, fmax=3600.0, read_only=True))
+        P("dt", 0.0, describe("Seconds per step, recorded with record_path and used for /clock; 0: the env's own "
+                              "(dt, tau or a Box2D env's 1/FPS), else unknown.", fmin=0.0, fmax=3600.0,
+                              read_only=True))
         P("publish_clock", False, describe("Publish the environment's time (steps x dt) on /clock "
                                            "(rosgraph_msgs/Clock), for nodes run with use_sim_time:=true.",
                                            read_only=True))
@@ -148,8 +151,9 @@ class SimNode(Node):
                                                qos("reliable", g("qos_depth"), "transient_local"),
                                                qos_overriding_options=ov)
         self.create_subscription(act_cls, g("action_topic"), self._on_action, q(), qos_overriding_options=ov)
-        base = self.env.unwrapped
-        self.dt = float(getattr(base, "dt", None) or getattr(base, "tau", None) or 1.0 / g("rate_hz"))
+        from salsa_ros.tools.envs import env_dt
+        self.known_dt = g("dt") or env_dt(self.env)  # the system's seconds per step; None: it does not say
+        self.dt = float(self.known_dt or 1.0 / g("rate_hz"))
         self.total_steps = 0
         self.pub_clock = None
         # the sim is the clock's source: its timers on its own /clock (use_sim_time) would wait for themselves
@@ -174,7 +178,7 @@ class SimNode(Node):
                 path,
                 topics={k: self.resolve_topic_name(g(f"{k}_topic")) for k in ("observation", "action", "episode")},
                 metadata={"env_id": g("env_id"), "env_kwargs": g("env_kwargs"), "seed": str(g("seed")),
-                          "dt": str(getattr(base, "dt", getattr(base, "tau", "")))},  # env seconds per step
+                          "dt": repr(self.known_dt) if self.known_dt else ""},  # env seconds per step
                 qos_depth=g("qos_depth"))
         self._wait_for = g("wait_for_subscribers")
         self._started = False
