@@ -294,8 +294,8 @@ def _record(path, obs, act, metadata, alarm_steps=()):
     ({}, None, 1.0, False),                 # nothing recorded: never the 10 ms wall-clock spacing
     ({}, 0.1, 0.1, True),                   # the user's --dt
 ])
-def test_dt_comes_from_the_recording_or_the_user_never_from_the_stamps(tmp_path, small_model_path, run_arrays,
-                                                                        recorded, given, want, known):
+def test_dt_comes_from_the_recording_or_the_user_never_from_the_stamps(
+        tmp_path, small_model_path, run_arrays, recorded, given, want, known):
     _record(tmp_path / "r.mcap", run_arrays["obs"][:20], run_arrays["action"][:20], recorded)
     analyze_run(small_model_path, tmp_path / "r.mcap", tmp_path / "o", figures=["timeseries"], dt=given)
     s = json.loads((tmp_path / "o" / "summary.json").read_text())

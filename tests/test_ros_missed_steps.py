@@ -7,8 +7,8 @@ from test_ros_input_health import _obs, _start, _until
 pytestmark = pytest.mark.ros
 
 
-def test_steps_missing_from_the_tags_turn_diagnostics_warn_then_clear(ros_domain, procs, harness_factory,
-                                                                       ros_model_path):
+def test_steps_missing_from_the_tags_turn_diagnostics_warn_then_clear(
+        ros_domain, procs, harness_factory, ros_model_path):
     """Episode 0's steps 0-2 and 43-45 arrive, 3-42 never do (lost upstream, say): WARN naming the 40 steps while
     it is recent; after the throughput window with nothing new missing, the WARN goes and the count stays."""
     mon, h, diag = _start(procs, ros_domain, harness_factory, ros_model_path, "throughput_window:=1.5")

@@ -316,7 +316,7 @@ def load_run(run, model, obs_topic: str = "/salsa/observation", action_topic: Op
 
 
 def _recorded_flag(run) -> Optional[np.ndarray]:
-    """The monitor's at_risk per observation of a RunData (NaN where no report belongs), or None."""
+    """Return the monitor's at_risk per observation of a RunData (NaN where no report belongs), or None."""
     if not run.reports:
         return None
     import bisect
