@@ -823,7 +823,7 @@ def plot_chatter(model, run: Run, c: dict, path) -> None:
     axs[2].set_ylim(-0.05, 1.05)
     axs[2].set_ylabel("chatter")
     axs[2].set_xlabel(_time_label(run))
-    axs[2].legend(loc="upper right", fontsize=8)
+    axs[2].legend(loc="center right", fontsize=8)
     fig.suptitle(_title(model, run, "Command chatter"), fontsize=10)
     fig.tight_layout(rect=(0, 0, 1, 0.97))
     fig.savefig(path, dpi=100)
