@@ -180,6 +180,7 @@ class Kernel:
         self._eye = np.eye(self.h)
         self._eye_m = np.eye(self.m)
         self._to_unit_scale = 2.0 / (self.high - self.low)
+        self._eig_route = None
         self._plan = None
         self.backend = "numpy"
         """Which one-row step runs: "c" (compiled) or "numpy" (see the module docstring)."""
@@ -187,6 +188,26 @@ class Kernel:
         if want not in BACKENDS:
             raise ValueError(f"SALSA_ROS_KERNEL must be one of {BACKENDS}, got {want!r}")
         self.set_backend(want, strict=False)
+
+    @property
+    def eig_route(self):
+        """Return the spectrum's route on the one-row path: None, a full dgeev per step, or a callable.
+
+        The callable, M -> (eigenvalues, rho, rho_a, max_imag, ...), replaces the full solve on the
+        one-row path (the monitor's), e.g. a DominantEig(h) where dgeev is too slow at large h. Setting
+        one puts the kernel on the numpy backend (the compiled step solves the full problem); clearing
+        it restores the backend it had.
+        """
+        return self._eig_route
+
+    @eig_route.setter
+    def eig_route(self, route) -> None:
+        if route is not None and self._eig_route is None:
+            self._backend_before_route = self.backend
+            self.set_backend("numpy")
+        elif route is None and self._eig_route is not None:
+            self.set_backend(self._backend_before_route, strict=False)
+        self._eig_route = route
 
     def set_backend(self, name: str, strict: bool = True) -> str:
         """Use the ``"c"`` or ``"numpy"`` one-row step; returns the backend in use.
@@ -415,10 +436,13 @@ class Kernel:
         u = (prev - self.low) * self._to_unit_scale - 1.0
         A = 2.0 * np.tanh(mlp_forward(self.dyn, (obs - self.obs_offset) * self.inv_obs_scale)).reshape(h, h)
         M = A + self._eye
-        eig, mod = _sorted_eigenvalues_one(M)
-        rho = mod[0]
-        rho_a = np.abs(eig - 1.0).max()
-        max_imag = np.abs(eig.imag).max()
+        if self.eig_route is None:
+            eig, mod = _sorted_eigenvalues_one(M)
+            rho = mod[0]
+            rho_a = np.abs(eig - 1.0).max()
+            max_imag = np.abs(eig.imag).max()
+        else:  # large h: tracked exterior eigenvalues, e.g. runtime/stability/dominant_eig.DominantEig
+            eig, rho, rho_a, max_imag = self.eig_route(M)[:4]
         if diagnostics:
             pre_z, je_t = _mlp_jac_one(self.enc, u, self._eye_m)      # je_t: (m, h)
             z = np.tanh(pre_z)

@@ -1,7 +1,14 @@
 """Train a SALSA controller: autoencoder pretraining, then actor-critic (SB3).
 
-    salsa-train --config config/train/pendulum.yaml [--algo td3|ddpg|sac] [--steps N]
+    salsa-train --config config/train/pendulum.yaml [--algo td3|ddpg|sac|ppo] [--steps N]
                 [--seed S] [--latent-dim H] [--manifold-penalty L] [--out runs/NAME] [--resume]
+    salsa-train --env my_envs:PointMass-v0 [--steps N] ... --out runs/NAME   # any environment
+
+``--env`` names any environment (a registered id or ``module:Id``, see
+salsa_ros.tools.envs.resolve_env_id) and overrides a config's ``env_id``. Without
+``--config`` the run uses the generic recipe: every TrainConfig default plus
+``GENERIC_RECIPE`` (the manifold condition the shipped configs use). The recipe and
+when to change it: docs/own_system.md.
 
 Stage 1 trains the action autoencoder on uniform actions and reports its grid
 reconstruction MSE and the zero-latent check. Stage 2 runs SB3 TD3/DDPG/SAC
@@ -32,6 +39,7 @@ import yaml
 from salsa_ros import save_model
 # run-folder helpers, shared with salsa-eval baseline (which imports them from checkpoints, not from here)
 from salsa_ros.tools.checkpoints import latest_checkpoint, log_progress_to, read_progress, replay_buffer_of
+from salsa_ros.tools.cli import checked_env_id, fail
 from salsa_ros.tools.model import SalsaConfig, SalsaNet, check_zero_latent, pretrain_autoencoder
 
 
@@ -97,6 +105,8 @@ class TrainConfig:
     """μ in μ·||A_t||_F² on the actor loss (pins rho(I+A) near 1 by construction)."""
     free_penalty: float = 0.0
     """ν in ν·||A_t (I - ẑẑᵀ)||_F²: removes the part of A_t the policy does not use (salsa_ros.tools.sb3_salsa)."""
+    ppo: dict = field(default_factory=dict)
+    """algo ppo only: salsa_ros.tools.sb3_salsa_ppo.PPOConfig fields (n_envs, n_steps, batch_size, ...)."""
     smooth_temporal: float = 0.0
     """λ_T of CAPS's temporal term λ_T·‖π(s_t, u_{t-1}) − π(s_{t+1}, u_t)‖ on the actor loss (model.Smoothness)."""
     smooth_spatial: float = 0.0
@@ -131,10 +141,19 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"unknown training config keys {unknown}; known: {sorted(names)}")
         cfg = cls(**d)
-        if cfg.algo not in ("td3", "ddpg", "sac"):
-            raise ValueError(f"algo must be td3, ddpg or sac, got {cfg.algo!r}")
+        if cfg.algo not in ("td3", "ddpg", "sac", "ppo"):
+            raise ValueError(f"algo must be td3, ddpg, sac or ppo, got {cfg.algo!r}")
         return cfg
 
+
+GENERIC_RECIPE = {"manifold_penalty": 10.0}
+"""What ``salsa-train --env ID`` without ``--config`` sets on top of the TrainConfig defaults.
+
+TD3, h = 3, the paper's Pendulum networks (actor and critics 100-100-100), 40000 steps after 10000
+random ones, and the manifold condition λ = 10 that every shipped config uses: without it z' leaves
+the autoencoder's image and rho(I + A_t) stops describing the actions (docs/readouts.md). No
+spectral or free penalty (a spectral penalty pins rho(I + A) at 1 by construction, docs/readouts.md).
+"""
 
 AE_FIELDS = ("latent_dim", "encoder", "decoder", "ae_steps", "ae_batch_size", "ae_lr", "min_latent_norm",
              "centre_latent", "reset_action", "actor", "critic", "seed", "env_id", "env_kwargs", "algo")
@@ -166,11 +185,8 @@ def seed_everything(seed: int, env=None) -> None:
 
 
 def make_raw_env(env_id: str, env_kwargs: dict | None = None):
-    try:
-        from salsa_ros.tools.envs import make_env
-    except ImportError:  # pragma: no cover
-        import gymnasium as gym
-        return gym.make(env_id, **(env_kwargs or {}))
+    """Make the unwrapped training environment: any id ``salsa_ros.tools.envs.make_env`` resolves."""
+    from salsa_ros.tools.envs import make_env
     return make_env(env_id, **(env_kwargs or {}))
 
 
@@ -317,7 +333,7 @@ def make_callbacks(cfg: TrainConfig, run: Path, reset_action, scfg, state: dict)
                             dynamic_ncols=True, mininterval=5.0)
 
         def _on_step(self):
-            self.bar.update(1)
+            self.bar.update(self.training_env.num_envs)  # PPO steps n_envs environments per call
             return True
 
         def _on_training_end(self):
@@ -330,11 +346,11 @@ def make_callbacks(cfg: TrainConfig, run: Path, reset_action, scfg, state: dict)
     return CallbackList(cbs)
 
 
-def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) -> dict:
-    """Run both stages; returns the provenance written to the model file."""
-    torch.set_num_threads(1)
-    from salsa_ros.tools.sb3_salsa import export_salsa_net
+def prepare_run(cfg: TrainConfig, command: str, resume: bool, log=print) -> tuple[Path, TrainConfig, list]:
+    """Create the run folder, write config.yaml (config_resume.yaml on a resume) and append to commands.txt.
 
+    Returns (run folder, the config to train with, every command of the run so far).
+    """
     run = Path(cfg.out or f"runs/{cfg.env_id.replace('/', '_')}_{cfg.algo}_s{cfg.seed}")
     run.mkdir(parents=True, exist_ok=True)
     if resume and (run / "config.yaml").exists():
@@ -351,7 +367,17 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
         (run / "config.yaml").write_text(yaml.safe_dump(asdict(cfg), sort_keys=False))
     with open(run / "commands.txt", "a") as f:
         f.write(command + "\n")
-    commands = (run / "commands.txt").read_text().splitlines()
+    return run, cfg, (run / "commands.txt").read_text().splitlines()
+
+
+def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) -> dict:
+    """Run both stages; returns the provenance written to the model file."""
+    if cfg.algo == "ppo":  # on-policy and vectorised
+        return train_ppo(cfg, command, resume, log)
+    torch.set_num_threads(1)
+    from salsa_ros.tools.sb3_salsa import export_salsa_net
+
+    run, cfg, commands = prepare_run(cfg, command, resume, log)
     t0 = time.time()
     probe = make_raw_env(cfg.env_id, cfg.env_kwargs)
     scfg = salsa_config_for(cfg, probe)
@@ -416,6 +442,80 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
     mid = save_model(run / "model.npz", net, cfg.env_id, provenance=prov)
     log(f"[done] {run / 'model.npz'} (model_id {mid}), wall {prov['wall_s']:.0f} s")
     prov["model_id"] = mid
+    return prov
+
+
+def train_ppo(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) -> dict:
+    """``train`` for ``algo: ppo`` (salsa_ros.tools.sb3_salsa_ppo): the same run folder, stages and model file.
+
+    What differs: ``ppo.n_envs`` environments (monitor_<i>.monitor.csv each), no replay buffer,
+    checkpoints every ``checkpoint_freq`` environment steps (SB3 counts callback calls, one per n_envs
+    steps), and the observation statistics carried in the policy (so in the checkpoint and the model file).
+    """
+    from dataclasses import replace
+
+    from salsa_ros.tools import sb3_salsa_ppo as P
+    from salsa_ros.tools.sb3_salsa import export_salsa_net
+
+    torch.set_num_threads(1)
+    pcfg = P.PPOConfig.from_dict(cfg.ppo)
+    if any((cfg.smooth_temporal, cfg.smooth_spatial, cfg.smooth_latent_step)):
+        raise ValueError("smooth_temporal / smooth_spatial / smooth_latent_step are not implemented for algo ppo")
+    if cfg.eval_freq % pcfg.n_envs or cfg.checkpoint_freq % pcfg.n_envs:
+        raise ValueError(f"eval_freq {cfg.eval_freq} and checkpoint_freq {cfg.checkpoint_freq} must be multiples "
+                         f"of ppo.n_envs {pcfg.n_envs} (SB3 counts steps n_envs at a time)")
+    run, cfg, commands = prepare_run(cfg, command, resume, log)
+    t0 = time.time()
+    probe = make_raw_env(cfg.env_id, cfg.env_kwargs)
+    scfg = salsa_config_for(cfg, probe)
+    probe.close()
+    reset_action = np.asarray(scfg.reset_action)
+    ck = latest_checkpoint(run / "checkpoints") if resume else None
+    seed_everything(cfg.seed)
+    venv = P.make_vec_env(lambda i: make_wrapped_env(cfg, reset_action, str(run / f"monitor_{i}"), ck is not None),
+                          pcfg.n_envs, cfg.seed, normalize_reward=pcfg.normalize_reward, gamma=cfg.gamma)
+    state: dict = {"best_mean": -np.inf, "best_step": -1}
+    if ck is not None:
+        ae_stats = json.loads((run / "ae.json").read_text())
+        model = P.SalsaPPO.load(str(ck), env=venv, device="cpu")
+        model.policy.sync_config()  # the checkpoint's buffers hold the normalisation in use
+        if (run / "state.json").exists():
+            state.update(json.loads((run / "state.json").read_text()))
+        log(f"[resume] from {ck} at step {model.num_timesteps}")
+    else:
+        ae_net, ae_stats = train_autoencoder(cfg, scfg, log)
+        (run / "ae.json").write_text(json.dumps(ae_stats, indent=1))
+        model = P.build_ppo(cfg, venv, scfg, ae_net, pcfg)
+    log_progress_to(model, run, resumed=ck is not None)
+    remaining = cfg.steps - model.num_timesteps
+    t1 = time.time()
+    if remaining > 0:
+        cbs = make_callbacks(replace(cfg, checkpoint_freq=max(1, cfg.checkpoint_freq // pcfg.n_envs)), run,
+                             reset_action, scfg, state)
+        if pcfg.normalize_obs:
+            cbs.callbacks.append(P.ObsNormCallback())
+        model.learn(remaining, callback=cbs, reset_num_timesteps=ck is None, log_interval=1)
+    seg_wall = time.time() - t1
+    state["train_wall_s"] = seg_wall + float(state.get("train_wall_s", 0.0))
+    model.save(str(run / "sb3_final.zip"))
+    net = export_salsa_net(model)
+    if cfg.ship == "best":
+        from salsa_ros import load_model
+        from salsa_ros.tools.model import torch_net
+        net = torch_net(load_model(run / "best.npz")).float()
+    prov = {"command": commands[0] if ck is not None else command,
+            "resumed_with": commands[1:] if ck is not None else [],
+            **trained_provenance(cfg, ae_stats, net), "ppo": asdict(pcfg),
+            "shipped_weights": cfg.ship, "best_periodic_eval": state, "train_wall_s": state["train_wall_s"],
+            "env_steps_per_s": float(max(0, remaining) / max(seg_wall, 1e-9))}
+    add_final_evaluation(run / "model.npz", net, cfg, prov, log)
+    prov["wall_s"] = time.time() - t0 + float(state.get("wall_s_before", 0.0))
+    (run / "state.json").write_text(json.dumps({**{k: float(v) for k, v in state.items()},
+                                                "wall_s_before": prov["wall_s"]}))
+    mid = save_model(run / "model.npz", net, cfg.env_id, provenance=prov)
+    log(f"[done] {run / 'model.npz'} (model_id {mid}), wall {prov['wall_s']:.0f} s")
+    prov["model_id"] = mid
+    venv.close()
     return prov
 
 
@@ -502,17 +602,24 @@ def package_best(run, out, command: str = "", log=print) -> dict:
 
 # --------------------------------------------------------------------------- CLI
 def load_config(path: str | None, overrides: dict) -> TrainConfig:
-    d: dict = {}
+    """Return the YAML file's settings (the generic recipe without one) with ``overrides`` on top."""
+    d: dict = dict(GENERIC_RECIPE)
     if path:
         d = yaml.safe_load(Path(path).read_text()) or {}
+        if not isinstance(d, dict):
+            raise ValueError(f"{path} is not a YAML mapping of TrainConfig fields")
     d.update({k: v for k, v in overrides.items() if v is not None})
     return TrainConfig.from_dict(d)
 
 
 def parse_args(argv=None):
     p = argparse.ArgumentParser(prog="salsa-train", description=__doc__.split("\n\n")[0])
-    p.add_argument("--config", help="YAML training config (config/train/*.yaml)")
-    p.add_argument("--algo", choices=["td3", "ddpg", "sac"])
+    p.add_argument("--config", help="YAML training config (config/train/*.yaml); without it, the generic recipe "
+                                    "(TrainConfig defaults + GENERIC_RECIPE, docs/own_system.md)")
+    p.add_argument("--env", dest="env_id", metavar="ID",
+                   help="environment: a registered id or module:Id for your own (imported from the working "
+                        "directory or PYTHONPATH); overrides the config's env_id")
+    p.add_argument("--algo", choices=["td3", "ddpg", "sac", "ppo"])
     p.add_argument("--steps", type=int)
     p.add_argument("--seed", type=int)
     p.add_argument("--latent-dim", type=int, dest="latent_dim")
@@ -537,22 +644,31 @@ def main(argv=None) -> int:
     command = "salsa-train " + shlex.join(argv_list)
     if args.package_best:
         if not args.out:
-            raise SystemExit("salsa-train: --package-best needs --out RUN (the run folder)")
+            fail("salsa-train", "--package-best needs --out RUN (the run folder)")
         package_best(args.out, args.package_best, command=command)
         return 0
-    ov = {k: getattr(args, k) for k in ("algo", "steps", "seed", "latent_dim", "manifold_penalty",
+    ov = {k: getattr(args, k) for k in ("env_id", "algo", "steps", "seed", "latent_dim", "manifold_penalty",
                                         "spectral_penalty", "free_penalty", "ae_steps", "out")}
     for kv in args.set:
         k, _, v = kv.partition("=")
-        ov[k.strip()] = yaml.safe_load(v)
+        try:
+            ov[k.strip()] = yaml.safe_load(v)
+        except yaml.YAMLError as e:
+            fail("salsa-train", f"--set {kv!r}: the value is not YAML ({type(e).__name__})")
     if args.no_progress:
         ov["progress_bar"] = False
     run_cfg = Path(args.out or "") / "config.yaml"
-    if args.resume and args.config is None and args.out and run_cfg.exists():
-        # `--resume --out RUN [--steps N]`: continue with the run's own settings, changing only what is given
-        cfg = load_config(str(run_cfg), ov)
-    else:
-        cfg = load_config(args.config, ov)
+    if args.config is not None and not Path(args.config).is_file():
+        fail("salsa-train", f"--config {args.config}: no such file")
+    try:
+        if args.resume and args.config is None and args.out and run_cfg.exists():
+            # `--resume --out RUN [--steps N]`: continue with the run's own settings, changing only what is given
+            cfg = load_config(str(run_cfg), ov)
+        else:
+            cfg = load_config(args.config, ov)
+    except (ValueError, TypeError, yaml.YAMLError) as e:
+        fail("salsa-train", str(e))
+    checked_env_id("salsa-train", cfg.env_id)  # before any training: an unknown id is one line, not a traceback
     train(cfg, command=command, resume=args.resume)
     return 0
 
