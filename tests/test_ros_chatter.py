@@ -6,6 +6,7 @@ chatter_warn 0.75) and a risk detector whose thresholds are out of reach, so a W
 import math
 
 import pytest
+import yaml
 
 from ros_utils import harness_factory, node_cmd, procs, ros_domain  # noqa: F401
 
@@ -45,8 +46,9 @@ def test_alternating_command_warns_and_a_steady_one_does_not(ros_domain, procs, 
     h = harness_factory(ros_domain)
     reports = h.collect(StabilityReport, "/salsa/report")
     diag = h.collect(DiagnosticArray, "/diagnostics")
-    pubs = (h.publisher(Float64MultiArray, "/salsa/observation", 1000),
-            h.publisher(Float64MultiArray, "/salsa/action", 1000))
+    params = yaml.safe_load(open("config/pendulum.yaml"))["/**/monitor"]["ros__parameters"]
+    pubs = (h.publisher(Float64MultiArray, "/" + params["observation_topic"], 1000),
+            h.publisher(Float64MultiArray, "/" + params["action_topic"], 1000))  # the executed action there
     assert all(h.wait_for_subscribers(p, 1, 30) for p in pubs)
 
     _drive(h, pubs, 1, [(-1.0) ** t for t in range(80)])  # ±1 N·m every step: chatter
