@@ -44,9 +44,9 @@ from salsa_ros.runtime.report_schema import FIELDS as REPORT_SCHEMA
 from salsa_ros.runtime.risk import RiskConfig
 from salsa_ros.ros.nodes.input_health import LostEvents, SequenceGaps, ShareWindow, stamp_ns
 from salsa_ros.ros.nodes.inputs import InputPathError
-from salsa_ros.ros.nodes import (StartupError, as_array, declare_model_parameters, describe, fill_array,
-                                 load_model_from_parameters, main_exit, msg_tag, qos, qos_overrides, spin_main,
-                                 steady_clock)
+from salsa_ros.ros.nodes import (StartupError, as_array, check_topic_names, declare_model_parameters, describe,
+                                 fill_array, inherit_params_of, load_model_from_parameters, main_exit, msg_tag, qos,
+                                 qos_overrides, spin_main, steady_clock)
 
 #: poll period for Kreiss results while a report is held
 _FLUSH_PERIOD_S = 0.002
@@ -77,6 +77,10 @@ class MonitorBase:
     evaluating = True
 
     def _declare_parameters(self) -> None:
+        inherited = inherit_params_of(self, "monitor")  # -r __node:=NAME keeps the files' /**/monitor settings
+        if inherited:
+            self.get_logger().info(f"renamed {self.get_name()}: {len(inherited)} parameters taken from the params "
+                                   f"file's /**/monitor section (values for {self.get_name()} win)")
         P = self.declare_parameter
         declare_model_parameters(self, "Path of the salsa_ros model file (.npz) to monitor. Writable: a new "
                                        "path is loaded, checked (dimensions, calibration) and swapped in.",
@@ -180,6 +184,9 @@ class MonitorBase:
                                          additional_constraints="single | events"))
         P("record_path", "", describe("Record s_t, a_t, reports and episode events to this MCAP file (*.mcap) "
                                       "or rosbag2 bag directory (other names); '' = off.", read_only=True))
+        P("dt", 0.0, describe("Seconds of the system per step (the sim's env dt, your control period), written "
+                              "into the recording for salsa-analyze; 0: unknown (it then counts steps, never the "
+                              "wall-clock spacing).", fmin=0.0, fmax=3600.0, read_only=True))
         g = lambda n: self.get_parameter(n).value  # noqa: E731
         self.executor_kind = g("executor")
         if self.executor_kind not in ("single", "events"):
@@ -199,6 +206,7 @@ class MonitorBase:
     def _setup(self) -> None:
         g = lambda n: self.get_parameter(n).value  # noqa: E731
         before = {k: {id(x) for x in v} for k, v in self._endpoints().items()}
+        check_topic_names(self, ("observation_topic", "action_topic", "episode_topic", "output_prefix"))
         model = load_model_from_parameters(self)
         self._obs_range = self._observation_range(model.obs_dim)
         self.core = self._make_core(model, {})
@@ -269,9 +277,13 @@ class MonitorBase:
                         ("spectral_radius", f"{pre}/spectral_radius"), ("report", f"{pre}/report"),
                         ("episode", g("episode_topic")))},
                     metadata={"model_id": model.model_id, "env_id": str(model.metadata.get("env_id")),
-                              "model_file": g("model_file")}, qos_depth=g("qos_depth"))
+                              "model_file": g("model_file"), "dt": repr(g("dt")) if g("dt") > 0 else ""},
+                    qos_depth=g("qos_depth"))
             except (RecordingError, OSError) as e:
                 raise StartupError(f"cannot record to {path}: {getattr(e, 'strerror', None) or e}") from None
+            except ImportError as e:  # the recording extra is optional: a one-line error, not a traceback
+                raise StartupError(f"record_path needs the mcap and mcap-ros2-support packages (pip install "
+                                   f"mcap mcap-ros2-support; rosbags for bag directories): {e}") from None
             if str(path) != g("record_path"):
                 self.get_logger().warning(f"record_path {g('record_path')} exists; recording to {path}")
         self._rho_msg, self._risk_msg = Float64(), Bool()
@@ -663,6 +675,14 @@ class MonitorBase:
                             f"{self._share.window:g} s ({100 * share:.1f}% < {100 * threshold:g}%): "
                             f"{self._gaps['observation'].dropped} dropped before the callback so far, "
                             f"{obs_rejected} rejected, {waiting} waiting")
+        # steps the step tags show never arrived (lost on the way, an episode whose start never came): never
+        # evaluated, so a level and not only the counter, for a throughput window after the count last grew
+        missed, now_s = c["observations_missed"], time.monotonic()
+        last = getattr(self, "_missed_seen", (0, -math.inf))
+        if missed != last[0]:
+            self._missed_seen = last = (missed, now_s if missed > last[0] else last[1])
+        if self.evaluating and missed > 0 and now_s - last[1] < self._share.window:
+            warnings.append(f"{missed} observation step(s) never arrived (gaps in the step tags): not evaluated")
         expected = self.get_parameter("expected_publishers").value
         for src in _STREAMS:
             topic = self._subs[src].topic_name
