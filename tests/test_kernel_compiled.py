@@ -213,3 +213,25 @@ def test_the_monitor_says_which_kernel_in_its_diagnostics():
     r2 = mon.on_observation([1.0, 0.0, 0.0], 0.2)
     assert dict(mon.status(0.3).values)["kernel_backend"] == "numpy"
     assert r2.spectral_radius == pytest.approx(r.spectral_radius, rel=TOL, abs=0)
+
+
+@needs_c
+def test_direct_dgeev_gives_the_gufuncs_eigenvalues_bit_for_bit(monkeypatch):
+    """The compiled step calls numpy's dgeev itself (as the gufunc does); the same M gives the same eigenvalues."""
+    from salsa_ros.runtime.stability import lapack
+    if lapack.address("dgeev") is None:
+        pytest.skip("numpy's LAPACK symbols are not found here")
+    for h, m in ((3, 1), (6, 2), (16, 3)):
+        k = _random_kernel(5, m, h, seed=h)
+        obs, prev = _pairs(k, np.random.default_rng(h), 10)
+        assert k.compiled_eig == "dgeev"
+        direct = [k.evaluate(obs[i:i + 1], prev[i:i + 1]) for i in range(10)]
+        monkeypatch.setenv("SALSA_ROS_KERNEL_EIG", "gufunc")
+        k.set_backend("c")
+        assert k.compiled_eig == "gufunc"
+        via = [k.evaluate(obs[i:i + 1], prev[i:i + 1]) for i in range(10)]
+        monkeypatch.delenv("SALSA_ROS_KERNEL_EIG")
+        for a, b in zip(direct, via):
+            assert np.array_equal(a.A, b.A) and np.array_equal(a.eigenvalues, b.eigenvalues), h
+            assert a.spectral_radius[0] == b.spectral_radius[0] and a.action_spectral_radius[0] == \
+                b.action_spectral_radius[0]

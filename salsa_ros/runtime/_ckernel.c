@@ -4,9 +4,11 @@
  * multiply-adds; this does the same arithmetic in one call: the dynamics MLP, A_t = 2 tanh(N(s)),
  * M = I + A_t, the encoder, z' = M z, the decoder, the clipped action, and with diagnostics the action
  * Jacobian J_t = d a_t / d a_{t-1}, its spectral radius before and after clipping, and the manifold gap.
- * The eigenvalues are NOT computed here: the same LAPACK dgeev numpy uses is called through numpy's
- * eigvals gufunc (passed in by the caller), so the eigenvalues agree with the numpy kernel to rounding
- * in M alone, and the ordering (descending modulus, stable) and the radii are computed here.
+ * The eigenvalues come from the LAPACK dgeev numpy itself uses: called directly when the caller passes its
+ * address (found by salsa_ros.runtime.stability.lapack), as numpy's eigvals gufunc calls it (M copied to
+ * column order, no vectors, the workspace of a size query), else through that gufunc; so they agree with
+ * the numpy kernel to rounding in M alone. The ordering (descending modulus, stable) and the radii are
+ * computed here.
  *
  * Only the Python C API is used (no numpy headers): arrays come in through the buffer protocol, so
  * the module builds wherever Python.h is (pip install -e ., colcon) with no build-time numpy.
@@ -16,6 +18,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
+#include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -41,9 +44,19 @@ typedef struct {
     Py_ssize_t sumw;  /* sum of the outputs' widths */
 } Net;
 
+/* dgeev_(jobvl, jobvr, n, a, lda, wr, wi, vl, ldvl, vr, ldvr, work, lwork, info, len(jobvl), len(jobvr));
+ * the integers are 4 or 8 bytes (LP64 or ILP64 LAPACK), passed by pointer. */
+typedef void (*dgeev_t)(const char *, const char *, const void *, double *, const void *, double *, double *,
+                        double *, const void *, double *, const void *, double *, const void *, void *, size_t,
+                        size_t);
+
 typedef struct {
     PyObject_HEAD
     Net dyn, enc, dec;
+    dgeev_t dgeev;        /* NULL: eigenvalues through the gufunc */
+    int int_size;         /* bytes of LAPACK's integer */
+    Py_ssize_t lwork;     /* dgeev's optimal workspace for n = h */
+    double *geev;         /* M in column order, wr, wi, work */
     Layer *dect;          /* the decoder's layers transposed, W (dout, din) row-major, for back-propagation */
     Py_ssize_t *idx;      /* layer_rows' nonzero-input indices */
     Py_ssize_t h, m, n;
@@ -233,6 +246,7 @@ static void Plan_dealloc(Plan *self)
     free(self->off);
     free(self->inv_scale);
     free(self->work);
+    free(self->geev);
     if (self->marr)
         PyBuffer_Release(&self->mbuf);
     if (self->jarr)
@@ -257,13 +271,30 @@ static int writable_scratch(PyObject *arr, Py_buffer *view, Py_ssize_t count, co
     return 0;
 }
 
-/* Plan(dyn, enc, dec, h, m, n, low, high, obs_offset, inv_obs_scale, M, J2, eigvals) */
+static void geev_call(Plan *self, Py_ssize_t n, double *a, double *wr, double *wi, double *work, Py_ssize_t lwork,
+                      long long *info_out)
+{
+    double dummy = 0.0;
+    if (self->int_size == 8) {
+        long long nn = n, one = 1, lw = lwork, info = 0;
+        self->dgeev("N", "N", &nn, a, &nn, wr, wi, &dummy, &one, &dummy, &one, work, &lw, &info, 1, 1);
+        *info_out = info;
+    } else {
+        int nn = (int)n, one = 1, lw = (int)lwork, info = 0;
+        self->dgeev("N", "N", &nn, a, &nn, wr, wi, &dummy, &one, &dummy, &one, work, &lw, &info, 1, 1);
+        *info_out = info;
+    }
+}
+
+/* Plan(dyn, enc, dec, h, m, n, low, high, obs_offset, inv_obs_scale, M, J2, eigvals[, dgeev address, int size]) */
 static int Plan_init(Plan *self, PyObject *args, PyObject *kwds)
 {
     PyObject *dyn, *enc, *dec, *low, *high, *off, *inv, *marr, *jarr, *eigvals;
     Py_ssize_t h, m, n;
-    if (!PyArg_ParseTuple(args, "OOOnnnOOOOOOO", &dyn, &enc, &dec, &h, &m, &n, &low, &high, &off, &inv, &marr,
-                          &jarr, &eigvals))
+    unsigned long long geev_addr = 0;
+    int int_size = 0;
+    if (!PyArg_ParseTuple(args, "OOOnnnOOOOOOO|Ki", &dyn, &enc, &dec, &h, &m, &n, &low, &high, &off, &inv, &marr,
+                          &jarr, &eigvals, &geev_addr, &int_size))
         return -1;
     if (self->work) {
         PyErr_SetString(PyExc_RuntimeError, "Plan is already initialised");
@@ -346,6 +377,48 @@ static int Plan_init(Plan *self, PyObject *args, PyObject *kwds)
     self->eigvals = eigvals;
     if (!(self->sig = PyUnicode_FromString("d->D")) || !(self->kwnames = Py_BuildValue("(s)", "signature")))
         return -1;
+    if (geev_addr && (int_size == 4 || int_size == 8)) {  /* direct dgeev: query the workspace as numpy does */
+        self->dgeev = (dgeev_t)(uintptr_t)geev_addr;
+        self->int_size = int_size;
+        double query = 0.0, wr = 0.0, wi = 0.0;
+        long long info = 0;
+        double *qa = calloc((size_t)(h * h), sizeof(double));
+        if (!qa) {
+            PyErr_NoMemory();
+            return -1;
+        }
+        geev_call(self, h, qa, &wr, &wi, &query, -1, &info);
+        free(qa);
+        self->lwork = info == 0 && query >= 1.0 ? (Py_ssize_t)query : 4 * h;
+        if (!(self->geev = malloc((size_t)(h * h + 2 * h + self->lwork) * sizeof(double)))) {
+            PyErr_NoMemory();
+            return -1;
+        }
+    }
+    return 0;
+}
+
+/* Eigenvalues of the row-major h x h matrix M into eig (2h doubles, re/im pairs), by the direct dgeev.
+ * Returns 0, or 1 where M is not finite or dgeev reports an error (the caller's numpy path handles it). */
+static int direct_eigvals(Plan *self, const double *M, double *eig)
+{
+    const Py_ssize_t h = self->h;
+    double *a = self->geev, *wr = a + h * h, *wi = wr + h, *work = wi + h;
+    for (Py_ssize_t i = 0; i < h; i++)
+        for (Py_ssize_t j = 0; j < h; j++) {
+            const double v = M[i * h + j];
+            if (!isfinite(v))
+                return 1;
+            a[j * h + i] = v;  /* column order, as numpy's linearize_matrix copies it */
+        }
+    long long info = 0;
+    geev_call(self, h, a, wr, wi, work, self->lwork, &info);
+    if (info != 0)
+        return 1;
+    for (Py_ssize_t i = 0; i < h; i++) {
+        eig[2 * i] = wr[i];
+        eig[2 * i + 1] = wi[i];
+    }
     return 0;
 }
 
@@ -629,8 +702,14 @@ static PyObject *Plan_step(Plan *self, PyObject *const *args, Py_ssize_t nargs)
     if (mode == 0)
         goto done;
     /* eigenvalues of M (numpy's dgeev), sorted by descending modulus, stable, as np.argsort(-mod, "stable") */
-    if (call_eigvals(self, self->marr, eig, h) < 0)
+    if (self->dgeev) {
+        if (direct_eigvals(self, M, eig)) {
+            status = 1;
+            goto done;
+        }
+    } else if (call_eigvals(self, self->marr, eig, h) < 0) {
         goto error;
+    }
     double *es = veig.buf;
     double rho_a = 0.0, max_imag = 0.0;
     Py_ssize_t k = 0;

@@ -233,10 +233,23 @@ class Kernel:
         h, m = self.h, self.m
         self._M, self._J2 = np.zeros((h, h)), np.zeros((2, m, m))  # scratch the C step hands to LAPACK
         f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731 - float32 converts exactly
+        from salsa_ros.runtime.stability.lapack import address
+        geev = () if os.environ.get("SALSA_ROS_KERNEL_EIG") == "gufunc" else (address("dgeev") or ())
         self._plan = _ckernel.Plan(*[[(f64(wt), f64(b), wt.shape[0], wt.shape[1]) for wt, b in net] for net in nets],
                                    h, m, self.n, self.low, self.high, self.obs_offset, self.inv_obs_scale,
-                                   self._M, self._J2, _eigvals_gufunc)
+                                   self._M, self._J2, _eigvals_gufunc, *geev)
+        self.compiled_eig = "dgeev" if geev else "gufunc"
+        """How the compiled step gets the eigenvalues of I + A_t: numpy's dgeev called from C, or its gufunc."""
         self._out_len = h * h + 2 * h + 2 * m + m * m + 6
+        # the index of each KernelStep field in the step's (1, L) buffer, made once: per step only views
+        i, j = h * h, h * h + 2 * h + 2 * m
+        k, col = j + m * m, slice(None)
+        vec = [slice(a, b) for a, b in ((i, i + h), (i + h, i + 2 * h), (j - 2 * m, j - m), (j - m, j))]
+        self._ix_one = ((0, slice(0, i)), (1, h, h), (0, slice(j, k)), (1, m, m),
+                        [(col, c) for c in range(k, k + 6)], [(col, v) for v in vec])
+        self._ix_vec = ((0, slice(0, i)), (h, h), (0, slice(j, k)), (m, m),
+                        [(0, c, Ellipsis) for c in range(k, k + 6)], [(0, v) for v in vec])
+        self._ix_action = (0, vec[3])
         self.backend = "c"
         return self.backend
 
@@ -316,7 +329,11 @@ class Kernel:
         obs = np.asarray(obs, dtype=np.float64)
         prev = np.asarray(prev_action, dtype=np.float64)
         if obs.ndim == 2 and prev.ndim == 2 and obs.shape[0] == 1 and prev.shape[0] == 1 and not self.uses_prev:
-            return self._evaluate_one(obs[0], prev[0], diagnostics)
+            if self._plan is not None:  # the compiled step reads the (1, n) rows as they are
+                r = self._compiled(obs, prev, 2 if diagnostics else 1)
+                if r is not None:
+                    return self._views(r[0], r[1], diagnostics, True)
+            return self._evaluate_one_numpy(obs[0], prev[0], diagnostics)
         if obs.ndim == 1 and prev.ndim == 1 and self._plan is not None:  # one vector each: no leading dimension
             r = self._compiled(obs, prev, 2 if diagnostics else 1)
             if r is not None:
@@ -371,9 +388,9 @@ class Kernel:
                           jac, np.reshape(jac_rho, lead), np.reshape(gap, lead), np.reshape(raw_rho, lead))
 
     def _compiled(self, obs: np.ndarray, prev: np.ndarray, mode: int):
-        """Run the compiled step; (out, eig), or None where numpy must take the row (see _ckernel.c)."""
-        out = np.empty(self._out_len)
-        eig = np.empty(self.h, dtype=np.complex128) if mode else None
+        """Run the compiled step; (out (1, L), eig (1, h)), or None where numpy must take the row (see _ckernel.c)."""
+        out = np.empty((1, self._out_len))
+        eig = np.empty((1, self.h), dtype=np.complex128) if mode else None
         try:
             status = self._plan.step(obs, prev, mode, out, eig)
         except (BufferError, ValueError):  # a non-contiguous or non-float64 row: numpy takes it
@@ -382,20 +399,12 @@ class Kernel:
 
     def _views(self, out: np.ndarray, eig: np.ndarray, diagnostics: bool, one: bool) -> KernelStep:
         """Return the KernelStep over the compiled step's buffers: leading shape (1,) if ``one``, else ()."""
-        h, m = self.h, self.m
-        i = h * h
-        j = i + 2 * h + 2 * m
-        k = j + m * m
-        if one:
-            return KernelStep(out[:i].reshape(1, h, h), eig[None], out[k:k + 1], out[k + 1:k + 2],
-                              out[k + 2:k + 3], out[None, i:i + h], out[None, i + h:i + 2 * h],
-                              out[None, j - 2 * m:j - m], out[None, j - m:j],
-                              out[j:k].reshape(1, m, m) if diagnostics else None,
-                              out[k + 3:k + 4], out[k + 4:k + 5], out[k + 5:k + 6])
-        return KernelStep(out[:i].reshape(h, h), eig, out[k, ...], out[k + 1, ...], out[k + 2, ...], out[i:i + h],
-                          out[i + h:i + 2 * h], out[j - 2 * m:j - m], out[j - m:j],
-                          out[j:k].reshape(m, m) if diagnostics else None, out[k + 3, ...], out[k + 4, ...],
-                          out[k + 5, ...])
+        a, a_shape, j, j_shape, (rho, rho_a, imag, jac_rho, gap, raw_rho), (z, zn, raw, act) = (
+            self._ix_one if one else self._ix_vec)
+        return tuple.__new__(KernelStep, (  # the NamedTuple's own __new__ is a Python function: slower
+            out[a].reshape(a_shape), eig if one else eig[0], out[rho], out[rho_a], out[imag], out[z], out[zn],
+            out[raw], out[act], out[j].reshape(j_shape) if diagnostics else None, out[jac_rho], out[gap],
+            out[raw_rho]))
 
     def _evaluate_one(self, obs: np.ndarray, prev: np.ndarray, diagnostics: bool) -> KernelStep:
         """``evaluate`` for one (s_t, a_{t-1}) pair (the monitor's hot path): the compiled step, else numpy."""
@@ -421,10 +430,7 @@ class Kernel:
         if self._plan is None:
             return None
         r = self._compiled(obs, prev, 0)
-        if r is None:
-            return None
-        j = self.h * self.h + 2 * self.h + 2 * self.m
-        return r[0][j - self.m:j]
+        return None if r is None else r[0][self._ix_action]
 
     def _evaluate_one_numpy(self, obs: np.ndarray, prev: np.ndarray, diagnostics: bool) -> KernelStep:
         """Run the numpy one-row step (reference and fallback), same values as the batched path, fewer calls.

@@ -19,7 +19,7 @@ import os
 
 import numpy as np
 
-_NAMES = ("zgees", "dggev", "zggev")
+_NAMES = ("zgees", "dggev", "zggev", "dgeev")  # dgeev: for the compiled kernel step (kernel.py), as np's eigvals
 
 
 def _candidates():
@@ -143,3 +143,11 @@ def zggev(A: np.ndarray, B: np.ndarray, lwork: int):
                     _ptr(be), _ptr(dummy), call.i(1), _ptr(dummy), call.i(1), _ptr(np.empty(lwork, np.complex128)),
                     call.i(lwork), _ptr(np.empty(8 * n)), n_chars=2)
     return al, be, info
+
+
+def address(name: str):
+    """(function address, bytes of a Fortran integer) of one routine for C callers (the kernel step), or None."""
+    if ROUTINES is None:
+        return None
+    fns, integer = ROUTINES
+    return ctypes.cast(fns[name], ctypes.c_void_p).value, ctypes.sizeof(integer)
