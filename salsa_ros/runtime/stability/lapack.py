@@ -146,7 +146,7 @@ def zggev(A: np.ndarray, B: np.ndarray, lwork: int):
 
 
 def address(name: str):
-    """(function address, bytes of a Fortran integer) of one routine for C callers (the kernel step), or None."""
+    """Return (function address, bytes of a Fortran integer) of one routine for C callers, or None."""
     if ROUTINES is None:
         return None
     fns, integer = ROUTINES
