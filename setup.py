@@ -38,6 +38,7 @@ setup(
             "salsa-distill = salsa_ros.tools.distill:main",
             "salsa-benchmark = salsa_ros.tools.benchmark:main",
             "salsa-analyze = salsa_ros.tools.analyze:main",
+            "salsa-calibrate = salsa_ros.tools.calibrate:main",
             "salsa-convert-model = salsa_ros.runtime.model_file:convert_main",
         ],
     },

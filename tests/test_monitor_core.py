@@ -674,7 +674,7 @@ def test_available_detectors_lists_every_detector_once():
     from salsa_ros.runtime.monitor_core import available_detectors
     names = available_detectors()
     assert names[0] == "rho_persistence" and len(names) == len(set(names))
-    assert set(names) == {"rho_persistence", *D.DETECTORS} and "salsa" in names and "stability" in names
+    assert set(names) == {"rho_persistence", *D.MONITOR_DETECTORS} and "salsa" in names and "nominal_density" in names
 
 
 def test_reconfigure_swaps_the_detector_with_this_model_and_toggles_diagnostics():

@@ -174,8 +174,9 @@ class FeatureExtractor:
 
     """
 
-    def __init__(self, model, env: str = "pendulum", kreiss_every: int = 10):
+    def __init__(self, model, env: str = "pendulum", kreiss_every: int = 10, raw_obs: bool = False):
         self.fast = model.fast
+        self.raw_obs = bool(raw_obs)  # obs_0 .. obs_{n-1}: s_t itself, for the environment-free detectors
         self.reset_action = np.asarray(model.reset_action, dtype=np.float64)
         self.env = env
         self._state = _state_features_for(env)
@@ -212,6 +213,9 @@ class FeatureExtractor:
         f["action_norm"] = _norm(prev)
         for k, v in self._state(obs).items():
             f["state_" + k] = float(v)
+        if self.raw_obs:
+            for i, v in enumerate(obs.tolist()):
+                f[f"obs_{i}"] = v
         self._pred_prev = pred
         self._a_prev2 = prev
         self._t += 1
@@ -256,6 +260,9 @@ class FeatureExtractor:
         f["action_norm"] = np.linalg.norm(prev, axis=-1)
         for k, v in self._state(obs).items():
             f["state_" + k] = v
+        if self.raw_obs:
+            for i in range(obs.shape[-1]):
+                f[f"obs_{i}"] = obs[..., i]
         return f
 
 
@@ -680,6 +687,8 @@ def needs_offline_features(det: "Detector") -> list:
 
 def detector_from_params(name: str, p: dict) -> Detector:
     """Rebuild a calibrated detector from its ``params()`` (as written to config/early_warning.yaml)."""
+    if name in LABEL_FREE_DETECTORS:  # fitted by salsa-calibrate (salsa_ros.tools.calibrate), defined below
+        return DensityDetector.from_params(name, p)
     proto = {d.name: d for d in default_detectors(p.get("k", 3), p.get("k", 3), p.get("feature", "rho"))}
     if name not in proto:
         raise ValueError(f"unknown detector {name!r}; known: {list(DETECTORS)}")
@@ -726,7 +735,8 @@ class MonitorDetector:
         self.name = detector.name
         # state features only for detectors that read them (they cost a few microseconds per step)
         needs_state = any(k.startswith("state_") for k in detector.needs)
-        self.features = FeatureExtractor(model, env=env if needs_state else "", kreiss_every=0)
+        self.features = FeatureExtractor(model, env=env if needs_state else "", kreiss_every=0,
+                                         raw_obs=any(k.startswith("obs_") for k in detector.needs))
         self._flag = None  # the RiskFlag over a non-persistence detector's score (set by reconfigure)
 
     def update(self, report) -> float:
@@ -791,13 +801,12 @@ def default_calibration_path():
     return src
 
 
-def load_calibration(path=None, model_id: str | None = None) -> dict:
-    """Load the calibrated detectors of a calibration file ({name: params}).
+CALIBRATION_VERSION = 1
+"""Newest calibration-file schema this code reads (salsa-calibrate writes ``version``; docs/calibration.md)."""
 
-    With ``model_id``, refuse a file calibrated for another model: the fitted
-    weights and thresholds are in that model's feature units and mean nothing
-    for another one.
-    """
+
+def load_calibration_doc(path=None) -> dict:
+    """Read the whole calibration document (model_id, version, detectors, ...); ValueError in one line if bad."""
     import yaml
     from pathlib import Path
     p = Path(path) if path else default_calibration_path()
@@ -808,11 +817,29 @@ def load_calibration(path=None, model_id: str | None = None) -> dict:
         raise ValueError(f"cannot read detector calibration {p}: {e.strerror}") from None
     except yaml.YAMLError as e:
         raise ValueError(f"detector calibration {p} is not valid YAML: {str(e).splitlines()[0]}") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("detectors", {}), dict):
+        raise ValueError(f"detector calibration {p} has no 'detectors' mapping (docs/calibration.md)")
+    v = doc.get("version", 1)
+    if not isinstance(v, int) or v > CALIBRATION_VERSION:
+        raise ValueError(f"detector calibration {p} has schema version {v!r}; this salsa_ros reads up to "
+                         f"{CALIBRATION_VERSION} (upgrade salsa_ros, or recalibrate with this one's salsa-calibrate)")
+    return doc
+
+
+def load_calibration(path=None, model_id: str | None = None) -> dict:
+    """Load the calibrated detectors of a calibration file ({name: params}).
+
+    With ``model_id``, refuse a file calibrated for another model: the fitted
+    weights and thresholds are in that model's feature units and mean nothing
+    for another one.
+    """
+    from pathlib import Path
+    p = Path(path) if path else default_calibration_path()
+    doc = load_calibration_doc(p)
     cal_id = doc.get("model_id")
     if model_id is not None and cal_id is not None and str(cal_id) != str(model_id):
         raise ValueError(f"detector calibration {p} was made for model {cal_id}, not {model_id}; "
-                         f"recalibrate with `salsa-benchmark early-warning --model ...` or use detector "
-                         f"rho_persistence")
+                         f"recalibrate with `salsa-calibrate MODEL RECORDING... --out FILE` (docs/calibration.md)")
     return doc.get("detectors", {})
 
 
@@ -826,8 +853,8 @@ def make_detector(name: str, config: RiskConfig | None = None, model=None, calib
     the step counts), as the node's parameters describe. Without a RiskConfig the
     calibrated threshold is used. ``model`` is required (features need the networks).
     """
-    if name not in DETECTORS:
-        raise ValueError(f"unknown detector {name!r}; known: {list(DETECTORS)}")
+    if name not in MONITOR_DETECTORS:
+        raise ValueError(f"unknown detector {name!r}; known: {list(MONITOR_DETECTORS)}")
     if model is None:
         raise ValueError(f"detector {name!r} needs the model (pass model=...; see salsa_ros.runtime.detectors)")
     cal = calibration
@@ -838,11 +865,168 @@ def make_detector(name: str, config: RiskConfig | None = None, model=None, calib
             cal = {}
     if name in cal:
         det = detector_from_params(name, cal[name])
+    elif name in LABEL_FREE_DETECTORS:
+        raise ValueError(f"detector {name!r} is fitted to the model's own nominal operation and has no built-in "
+                         f"weights; make them with `salsa-calibrate MODEL RECORDING... --detector {name} --out FILE` "
+                         f"and pass calibration_file")
     else:
         det = {d.name: d for d in default_detectors()}[name]
         if isinstance(det, (LogisticDetector, NoveltyDetector)):
-            raise ValueError(f"detector {name!r} needs calibrated weights (config/early_warning.yaml); none found")
+            raise ValueError(f"detector {name!r} needs calibrated weights and none were found for it; make them from "
+                             f"recordings with `salsa-calibrate MODEL RECORDING... --detector {name} --out FILE` "
+                             f"and pass calibration_file")
     md = MonitorDetector(det, model, env=env)
     if config is not None:
         md.reconfigure(config)
     return md
+
+
+# =========================================================================================================
+# label-free detectors fitted from recordings of nominal operation (salsa_ros.tools.calibrate)
+# =========================================================================================================
+COMBINED_FEATURES = STABILITY_FEATURES + MISMATCH_FEATURES + ("pred_diff", "action_diff")
+"""The monitor's per-step feature vector without the state: stability readouts, the command/execution residual
+and the action changes (predicted and executed). The label-free combined score adds s_t itself (obs_*)."""
+DENSITY_SCALE_FLOOR = 1e-3
+"""Smallest robust scale of a (transformed) feature: a feature constant on nominal operation (the residual when the
+monitor is fed the command) still gets a finite z-score, large for any departure."""
+DENSITY_Z_CLIP = 1e3
+"""|z| cap: one absurd value (a sensor glitch of 1e300) must not overflow the distance."""
+DENSITY_RIDGE = 1e-2
+"""Added to the covariance of the z-scores (in units of a robust variance): keeps it invertible when features
+are collinear or constant on nominal operation."""
+
+
+def obs_features(n: int) -> tuple:
+    """Return the feature names of the raw observation s_t of dimension n (FeatureExtractor(raw_obs=True))."""
+    return tuple(f"obs_{i}" for i in range(int(n)))
+
+
+def running_mean(x: np.ndarray, k: int) -> np.ndarray:
+    """mean(x[t-k+1..t]) with the window truncated at the start (causal), time last."""
+    x = np.asarray(x, dtype=np.float64)
+    c = np.cumsum(x, axis=-1)
+    out = c.copy()
+    out[..., k:] = c[..., k:] - c[..., :-k]
+    n = np.minimum(np.arange(1, x.shape[-1] + 1), k)
+    return out / n
+
+
+class DensityDetector(Detector):
+    """Label-free novelty: a Gaussian density of robustly standardised features, fitted on nominal operation only.
+
+    Each feature is put on the log scale where it is heavy-tailed (``_transform``), centred on its nominal
+    median and divided by its nominal robust scale ((q97.5 - q2.5) / 3.92, the standard deviation of a normal
+    law, at least DENSITY_SCALE_FLOOR: robust to 2.5% of outlying steps in each tail, and wide enough for a
+    multi-modal feature, where the IQR would be the scale of the main mode alone: cos(theta) is upright most of
+    the time and swinging up the rest, and an IQR scale saturates every swing-up at DENSITY_Z_CLIP); the squared
+    Mahalanobis distance d2_t of that z-vector to the nominal mean, under the nominal covariance (+ ridge),
+    is averaged over the last ``window`` steps (evidence adds up over a sustained departure, one outlier is
+    diluted), and the score is sqrt(mean d2 / d): about 1 on typical nominal steps whatever the dimension d.
+    No failure examples and no environment-specific features are used: ``obs_novelty`` reads s_t alone
+    (obs_0 .. obs_{n-1}), ``nominal_density`` the monitor's whole feature vector (COMBINED_FEATURES + s_t).
+    """
+
+    def __init__(self, features: Sequence[str], name: str, window: int = 1, threshold: float = math.inf,
+                 center=None, scale=None, mean=None, prec=None):
+        self.features = tuple(features)
+        self.name = name
+        self.needs = self.features
+        if isinstance(window, bool) or int(window) < 1:
+            raise ValueError(f"window must be an int >= 1, got {window!r}")
+        self.window = int(window)
+        arr = lambda v: None if v is None else np.asarray(v, dtype=np.float64)  # noqa: E731
+        self.center, self.scale, self.mean, self.prec = arr(center), arr(scale), arr(mean), arr(prec)
+        d = len(self.features)
+        for nm, v, shape in (("center", self.center, (d,)), ("scale", self.scale, (d,)), ("mean", self.mean, (d,)),
+                             ("prec", self.prec, (d, d))):
+            if v is not None and v.shape != shape:
+                raise ValueError(f"detector {name!r}: {nm} must have shape {shape} for {d} features, got {v.shape}")
+        super().__init__(threshold)
+
+    @classmethod
+    def from_params(cls, name: str, p: dict) -> "DensityDetector":
+        for k in ("features", "window", "center", "scale", "mean", "prec"):
+            if p.get(k) is None:
+                raise ValueError(f"calibration of detector {name!r} lacks {k!r} (written by salsa-calibrate)")
+        thr = math.inf if p.get("threshold") is None else float(p["threshold"])
+        return cls(p["features"], name, int(p["window"]), thr, p["center"], p["scale"], p["mean"], p["prec"])
+
+    def _z(self, f: dict) -> np.ndarray:
+        X = np.stack([_transform(k, np.nan_to_num(np.asarray(f[k], dtype=np.float64))) for k in self.features], -1)
+        return X if self.center is None else np.clip((X - self.center) / self.scale, -DENSITY_Z_CLIP, DENSITY_Z_CLIP)
+
+    def fit_nominal(self, f: dict, mask: np.ndarray) -> "DensityDetector":
+        """Fit centre, scale, mean and covariance on the masked steps of (..., T) nominal features."""
+        self.center = self.scale = None
+        X = self._z(f)[np.asarray(mask, bool)]
+        d = len(self.features)
+        if len(X) <= d:
+            raise ValueError(f"detector {self.name!r}: {len(X)} nominal steps cannot fit {d} features")
+        lo, q50, hi = np.percentile(X, [2.5, 50, 97.5], axis=0)
+        self.center, self.scale = q50, np.maximum((hi - lo) / 3.92, DENSITY_SCALE_FLOOR)
+        Z = np.clip((X - self.center) / self.scale, -DENSITY_Z_CLIP, DENSITY_Z_CLIP)
+        self.mean = Z.mean(0)
+        cov = np.atleast_2d(np.cov(Z, rowvar=False)) + DENSITY_RIDGE * np.eye(d)
+        self.prec = np.linalg.inv(cov)
+        self.reset()
+        return self
+
+    def _check_fitted(self) -> None:
+        if self.prec is None:
+            raise RuntimeError(f"detector {self.name!r} is not fitted")
+
+    def d2_batch(self, f: dict) -> np.ndarray:
+        """Squared Mahalanobis distance per step, (..., T)."""
+        self._check_fitted()
+        z = self._z(f) - self.mean
+        return np.maximum(np.einsum("...i,ij,...j->...", z, self.prec, z), 0.0)
+
+    def score_batch(self, f: dict) -> np.ndarray:
+        return np.sqrt(running_mean(self.d2_batch(f), self.window) / len(self.features))
+
+    def reset(self) -> None:
+        super().reset()
+        self._d2: deque = deque(maxlen=self.window)
+
+    def update(self, f: dict) -> DetectorStep:
+        """Online score: the same z-vector and window mean as ``score_batch``, one step at a time."""
+        self._check_fitted()
+        x = np.array([_transform_scalar(k, f[k]) for k in self.features])
+        z = np.clip((x - self.center) / self.scale, -DENSITY_Z_CLIP, DENSITY_Z_CLIP) - self.mean
+        self._d2.append(max(float(z @ self.prec @ z), 0.0))
+        s = math.sqrt(math.fsum(self._d2) / len(self._d2) / len(self.features))
+        self.alarm = s > self.threshold
+        return DetectorStep(s, self.alarm)
+
+    def params(self) -> dict:
+        lst = lambda v: None if v is None else np.asarray(v).tolist()  # noqa: E731
+        return {"threshold": self.threshold, "features": list(self.features), "window": self.window,
+                "center": lst(self.center), "scale": lst(self.scale), "mean": lst(self.mean), "prec": lst(self.prec)}
+
+
+def label_free_detector(name: str, obs_dim: int, window: int = 10) -> Detector:
+    """Return an unfitted label-free detector by name, for a model with ``obs_dim`` observations.
+
+    rho_persistence (rho(I + A_t) held for k steps), residual (||executed - predicted a_{t-1}||),
+    obs_novelty (density of s_t, window 1), nominal_density (density of the whole feature vector, ``window``).
+    """
+    if name == "rho_persistence":
+        return PersistenceDetector("rho", 3, name="rho_persistence")
+    if name == "residual":
+        return FeatureThreshold("residual", "residual")
+    if name == "obs_novelty":
+        return DensityDetector(obs_features(obs_dim), "obs_novelty", window=1)
+    if name == "nominal_density":
+        return DensityDetector(COMBINED_FEATURES + obs_features(obs_dim), "nominal_density", window=window)
+    raise ValueError(f"no label-free fit for detector {name!r}; label-free detectors: {list(CALIBRATABLE)}")
+
+
+LABEL_FREE_DETECTORS = ("obs_novelty", "nominal_density")
+"""Detectors that exist only as fitted by salsa-calibrate (no built-in weights)."""
+CALIBRATABLE = ("rho_persistence", "residual") + LABEL_FREE_DETECTORS
+"""Detectors salsa-calibrate fits from recordings of nominal operation, without failure labels."""
+MONITOR_DETECTORS = DETECTORS + LABEL_FREE_DETECTORS
+"""Every detector the monitor can run: the benchmark's (DETECTORS) and the label-free ones fitted from recordings."""
+CHANNELS["state (label-free)"] += ("obs_novelty",)
+CHANNELS["label-free combined"] = ("nominal_density",)

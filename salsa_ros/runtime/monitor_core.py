@@ -244,11 +244,48 @@ class RhoPersistenceDetector:
         self.flag.reset()
 
 
+DEFAULT_RISK = RiskConfig(raise_threshold=1.40, clear_threshold=1.40, raise_steps=3, clear_steps=5)
+"""The risk thresholds when nobody set them: rho_persistence raises after rho(I + A_t) > 1.40 for 3 steps.
+
+Chosen from data (bench/default_risk_threshold.py, bench/results/default_risk_threshold.json): the largest
+of the thresholds salsa-calibrate sets at 5% of nominal episodes (every phase, swing-up included) for the
+shipped Pendulum (1.372) and CartPole (1.064) models, rounded up to 0.05. It is not a calibration for any
+model (the old default, 1.0 for 3 steps, raised on every nominal Pendulum episode), so a monitor running it
+says so in its diagnostics (WARN "risk flag not calibrated"); docs/calibration.md."""
+CALIBRATED, MANUAL, UNCALIBRATED = "calibrated", "set by hand", "not calibrated"
+
+
+def calibration_state(model_id: str, detector: str, config: RiskConfig, calibration_file=None) -> tuple:
+    """Say whether the risk flag's thresholds are calibrated for this model: (state, detail).
+
+    CALIBRATED: the calibration file (``calibration_file``, else config/early_warning.yaml) was made for
+    ``model_id``, has ``detector`` and its threshold is the one in use (to 1e-3, a params file's rounding);
+    MANUAL: no such calibration, but the thresholds were set (the monitor cannot tell a hand calibration
+    from a guess); UNCALIBRATED: the built-in DEFAULT_RISK with no calibration for it.
+    """
+    where = calibration_file or "config/early_warning.yaml"
+    try:
+        from salsa_ros.runtime.detectors import load_calibration_doc
+        doc = load_calibration_doc(calibration_file or None)
+    except (ValueError, ImportError):
+        doc = {}
+    p = doc.get("detectors", {}).get(detector) if str(doc.get("model_id")) == str(model_id) else None
+    if isinstance(p, dict) and p.get("threshold") is not None:
+        thr = float(p["threshold"])
+        if abs(thr - config.raise_threshold) <= 1e-3 * max(1.0, abs(thr)):
+            return CALIBRATED, f"{detector} calibrated for model {model_id} ({where})"
+    default = (config.raise_threshold, config.clear_threshold, config.raise_steps, config.clear_steps) == (
+        DEFAULT_RISK.raise_threshold, DEFAULT_RISK.clear_threshold, DEFAULT_RISK.raise_steps, DEFAULT_RISK.clear_steps)
+    if default:
+        return UNCALIBRATED, f"built-in default thresholds; no calibration of {detector} for model {model_id}"
+    return MANUAL, f"thresholds set by hand; no calibration of {detector} at them for model {model_id} ({where})"
+
+
 def available_detectors() -> list[str]:
     names = [RhoPersistenceDetector.name]
     try:
         from salsa_ros.runtime import detectors  # written later; optional
-        names += [n for n in getattr(detectors, "DETECTORS", ()) if n not in names]
+        names += [n for n in getattr(detectors, "MONITOR_DETECTORS", ()) if n not in names]
     except ImportError:
         pass
     return names
@@ -266,7 +303,7 @@ def make_detector(name: str, config: RiskConfig, model=None, calibration_file: s
     if name == RhoPersistenceDetector.name:
         return RhoPersistenceDetector(config)
     from salsa_ros.runtime import detectors
-    if name not in detectors.DETECTORS:
+    if name not in detectors.MONITOR_DETECTORS:
         raise ValueError(f"unknown detector {name!r}; known: {available_detectors()}")
     cal = detectors.load_calibration(calibration_file or None, model_id=getattr(model, "model_id", None))
     return detectors.make_detector(name, config, model=model, calibration=cal)
@@ -311,8 +348,9 @@ class StabilityMonitor:
         self.fast = model.fast
         self.obs_dim, self.action_dim = int(model.obs_dim), int(model.action_dim)
         self.model_id = str(model.model_id)
-        self.risk_config = risk_config or RiskConfig()
+        self.risk_config = risk_config or RiskConfig(**vars(DEFAULT_RISK))
         self.detector = make_detector(detector, self.risk_config, model, calibration_file)
+        self.calibration = calibration_state(self.model_id, self.detector.name, self.risk_config, calibration_file)
         self.kreiss_every = self._check_kreiss_every(kreiss_every)
         self.stale_timeout = self._check_stale_timeout(stale_timeout)
         self.action_diagnostics = bool(action_diagnostics)
@@ -392,6 +430,8 @@ class StabilityMonitor:
         elif risk_config is not None:
             self.detector.reconfigure(cfg)
         self.risk_config, self.kreiss_every, self.stale_timeout = cfg, ke, st
+        if new_det is not None or risk_config is not None:
+            self.calibration = calibration_state(self.model_id, self.detector.name, cfg, self.calibration_file)
         if action_diagnostics is not None:
             self.action_diagnostics = bool(action_diagnostics)
 
@@ -807,6 +847,8 @@ class StabilityMonitor:
             level, msg = WARN, f"risk rising: {self.detector.name} score {r.risk_score:.4g}"
         elif new_bad > 0:
             level, msg = WARN, f"{new_bad} bad input message(s) rejected since last report"
+        elif self.calibration[0] == UNCALIBRATED:
+            level, msg = WARN, f"risk flag not calibrated for model {self.model_id}; run salsa-calibrate"
         else:
             level, msg = OK, f"{r.regime}, rho(I+A) {r.spectral_radius:.4f}"
         if level == STALE and bad:  # STALE must not hide why nothing is evaluated
@@ -820,6 +862,8 @@ class StabilityMonitor:
             ("risk_level", str(int(self.detector.level))),
             ("raise_threshold", f"{self.risk_config.raise_threshold:g}"),
             ("clear_threshold", f"{self.risk_config.clear_threshold:g}"),
+            ("calibration", self.calibration[0]),
+            ("calibration_detail", self.calibration[1]),
             ("spectral_radius", "nan" if r is None else repr(r.spectral_radius)),
             ("spectral_radius_a", "nan" if r is None else repr(r.spectral_radius_a)),
             ("max_imag", "nan" if r is None else repr(r.max_imag)),

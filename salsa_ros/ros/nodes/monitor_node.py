@@ -38,8 +38,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 
-from salsa_ros.runtime.monitor_core import (KREISS_EXECUTORS, LEVEL_NAMES, WRONG_LENGTH, MonitorPipeline, Rejection,
-                                            StabilityMonitor, available_detectors, make_tag)
+from salsa_ros.runtime.monitor_core import (DEFAULT_RISK, KREISS_EXECUTORS, LEVEL_NAMES, WRONG_LENGTH, MonitorPipeline,
+                                            Rejection, StabilityMonitor, available_detectors, make_tag)
 from salsa_ros.runtime.report_schema import FIELDS as REPORT_SCHEMA
 from salsa_ros.runtime.risk import RiskConfig
 from salsa_ros.ros.nodes.inputs import InputPathError
@@ -102,16 +102,21 @@ class MonitorBase:
                                      "the loop outpaces the monitor for a moment, queued observations are "
                                      "evaluated late rather than dropped.", imin=1, imax=10000,
                                      read_only=True))
-        P("raise_threshold", 1.0, describe("Risk score (rho(I+A_t) for rho_persistence) above which a step "
-                                           "counts towards raising the flag (logistic detectors: log-odds, may be "
-                                           "negative).", fmin=-100.0, fmax=100.0))
-        P("clear_threshold", 1.0, describe("Score below which a step counts towards clearing (<= raise_threshold).",
-                                           fmin=-100.0, fmax=100.0))
-        P("calibration_file", "", describe("Detector calibration YAML for detectors other than rho_persistence "
-                                           "('' = config/early_warning.yaml of this package). It must have been "
-                                           "made for the loaded model.", read_only=True))
-        P("raise_steps", 3, describe("Consecutive steps above raise_threshold to raise the flag.", imin=1, imax=100000))
-        P("clear_steps", 5, describe("Consecutive steps below clear_threshold to clear it.", imin=1, imax=100000))
+        P("raise_threshold", DEFAULT_RISK.raise_threshold, describe(
+            "Risk score (rho(I+A_t) for rho_persistence) above which a step counts towards raising the flag "
+            "(logistic detectors: log-odds, may be negative). Set it from your recordings with salsa-calibrate. "
+            "The default (1.40 for 3 steps) is not a calibration: the largest threshold salsa-calibrate sets at "
+            "5% of nominal episodes for the shipped Pendulum and CartPole models (bench/default_risk_threshold.py); "
+            "diagnostics WARN while it is in use.", fmin=-100.0, fmax=100.0))
+        P("clear_threshold", DEFAULT_RISK.clear_threshold, describe(
+            "Score below which a step counts towards clearing (<= raise_threshold).", fmin=-100.0, fmax=100.0))
+        P("calibration_file", "", describe("Detector calibration YAML, written by salsa-calibrate from recordings "
+                                           "of nominal operation ('' = config/early_warning.yaml of this package). "
+                                           "It must have been made for the loaded model.", read_only=True))
+        P("raise_steps", DEFAULT_RISK.raise_steps, describe("Consecutive steps above raise_threshold to raise the "
+                                                            "flag.", imin=1, imax=100000))
+        P("clear_steps", DEFAULT_RISK.clear_steps, describe("Consecutive steps below clear_threshold to clear it.",
+                                                            imin=1, imax=100000))
         P("detector", "rho_persistence", describe("Risk detector driving at_risk.",
                                                   additional_constraints=" | ".join(available_detectors())))
         P("kreiss_every", 50, describe("Compute the Kreiss constant of I + A_t every N evaluations (0: never).",
