@@ -10,7 +10,10 @@
     expected_obs_dim: 3
     expected_action_dim: 1
     observation_topic: salsa/observation
-    action_topic: salsa/action
+    # the executed action the sim publishes (after faults and clipping): on a robot, the actuator
+    # feedback (JointState effort, the hardware interface's state). Fed the command instead, the residual
+    # channel (executed minus predicted) is 0 by construction and blind to every actuator fault.
+    action_topic: salsa/executed_action
     episode_topic: salsa/episode
     output_prefix: salsa
     # reliable here: with our own sim in lockstep every observation must arrive. The node's default,
@@ -36,6 +39,13 @@
     diagnostics_rate: 1.0
     stale_timeout: 2.0
     executor: single
+    # Chatter readout (report.chatter, issue 26): share of sign reversals of the executed torque's change
+    # over 40 reversal opportunities (2 s), changes <= 0.1 of the half-range (0.2 N·m) not counted; WARN above
+    # 0.75 (between a random sign sequence, 0.5, and alternation at every step, 1.0), calibrated on seeds
+    # 2000-2019 (results/pendulum_smooth/selection_rule.txt); held-out test in tests/test_chatter.py.
+    chatter_window: 40
+    chatter_deadband: 0.1
+    chatter_warn: 0.75
 
 /**/controller:
   ros__parameters:

@@ -44,7 +44,7 @@ def model():
 
 def record_nominal(path, model, seeds, n_steps=200, drop=DROPPED):
     """Nominal episodes through the monitor's pipeline, recorded as monitor_node records them."""
-    from salsa_ros.ros.recording import RunRecorder
+    from salsa_ros.runtime.recordings import RunRecorder
     sc = dataclasses.replace(SCENARIOS["pendulum_nominal"], n_steps=n_steps)
     ep = simulate(sc, model, seeds)
     mon = StabilityMonitor(model, kreiss_every=0)

@@ -48,7 +48,7 @@ def _start(procs, domain, h, *params):
                 domain, "monitor")
     assert mon.wait_for_output("monitoring model", 60), mon.output()
     obs = h.publisher(type(_msg()), "/salsa/observation", 1000)
-    act = h.publisher(type(_msg()), "/salsa/action", 1000)
+    act = h.publisher(type(_msg()), "/salsa/executed_action", 1000)  # the monitor's action topic in PARAMS
     assert h.wait_for_subscribers(obs, 1, 30) and h.wait_for_subscribers(act, 1, 30)
     h.spin_for(0.5)
     return mon, obs, act
@@ -87,7 +87,7 @@ def test_sigkill_loses_at_most_about_a_second_of_recording(ros_domain, procs, ha
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_under_1khz_load_exits_0_with_bag_closed_and_worker_gone(ros_domain, procs, harness_factory,
                                                                         tmp_path, sig):
-    from salsa_ros.ros.recording import _has_footer, read_run
+    from salsa_ros.runtime.recordings import _has_footer, read_run
     h = harness_factory(ros_domain)
     bag = tmp_path / "run.mcap"
     mon, obs, act = _start(procs, ros_domain, h, f"record_path:={bag}", "kreiss_every:=20")
@@ -141,7 +141,7 @@ def test_recording_that_fails_midway_stops_recording_and_monitoring_goes_on(ros_
                            preexec_fn=_limit_file_size, start_new_session=True)
     try:
         obs = h.publisher(type(_msg()), "/salsa/observation", 1000)
-        act = h.publisher(type(_msg()), "/salsa/action", 1000)
+        act = h.publisher(type(_msg()), "/salsa/executed_action", 1000)  # the monitor's action topic in PARAMS
         assert h.wait_for_subscribers(obs, 1, 60) and h.wait_for_subscribers(act, 1, 30)
         h.spin_for(0.5)
 

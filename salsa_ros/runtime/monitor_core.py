@@ -45,6 +45,7 @@ from typing import Any, Optional
 import numpy as np
 
 from salsa_ros.runtime.risk import RISK_ALARM, RISK_OK, RISK_WARN, RiskConfig, RiskFlag  # noqa: F401
+from salsa_ros.runtime.chatter import DEFAULT_DEADBAND, DEFAULT_WINDOW, ChatterWindow
 from salsa_ros.runtime.stability.local import IMAG_TOL
 
 # Diagnostic levels: the values of diagnostic_msgs/DiagnosticStatus (kept here as ints, no ROS).
@@ -77,6 +78,8 @@ ACTION_MEMORY = 256
 """Tagged actions kept by step tag, so s_t finds the a_{t-1} of its own step whatever arrived since."""
 MAX_WAITING = 256
 """Tagged observations (and episode events) that may wait at once for earlier steps' actions."""
+SEEN_STEPS = 4096
+"""Step tags of the current episode remembered as evaluated: a replayed step among them is a duplicate."""
 
 
 def make_tag(episode: int, step: int) -> str:
@@ -146,7 +149,8 @@ class Report:
     """Latest observed-minus-predicted a (of an earlier step); empty until one is seen."""
     action_residual_norm: float = math.nan
     chatter: float = math.nan
-    """Share of sign reversals of the action change over the chatter window; NaN until it fills (not set yet)."""
+    """Share of sign reversals of the executed action's change over the chatter window (salsa_ros.runtime.chatter);
+    NaN until the window fills after an episode start."""
     forecast_time_to_exit: float = math.nan
     """Seconds until the danger forecast leaves the safe set (Inf: never within the horizon; NaN: no forecast)."""
     forecast_exit_probability: float = math.nan
@@ -285,7 +289,8 @@ def available_detectors() -> list[str]:
     names = [RhoPersistenceDetector.name]
     try:
         from salsa_ros.runtime import detectors  # written later; optional
-        names += [n for n in getattr(detectors, "MONITOR_DETECTORS", ()) if n not in names]
+        names += [n for n in getattr(detectors, "MONITOR_DETECTORS", ()) + getattr(detectors, "FORECAST_DETECTORS", ())
+                  if n not in names]
     except ImportError:
         pass
     return names
@@ -303,10 +308,22 @@ def make_detector(name: str, config: RiskConfig, model=None, calibration_file: s
     if name == RhoPersistenceDetector.name:
         return RhoPersistenceDetector(config)
     from salsa_ros.runtime import detectors
+    if name in getattr(detectors, "FORECAST_DETECTORS", ()):  # the danger channel: reads report.forecast_*
+        cal = detectors.load_calibration(calibration_file, model_id=getattr(model, "model_id", None)) \
+            if calibration_file else {}
+        return detectors.make_forecast_detector(name, config, model=model, calibration=cal)
     if name not in detectors.MONITOR_DETECTORS:
         raise ValueError(f"unknown detector {name!r}; known: {available_detectors()}")
     cal = detectors.load_calibration(calibration_file or None, model_id=getattr(model, "model_id", None))
     return detectors.make_detector(name, config, model=model, calibration=cal)
+
+
+def _forecast_detectors() -> tuple:
+    try:
+        from salsa_ros.runtime import detectors
+    except ImportError:  # pragma: no cover
+        return ()
+    return tuple(getattr(detectors, "FORECAST_DETECTORS", ()))
 
 
 def _regime(rho: float, max_imag: float, imag_tol: float) -> str:
@@ -336,20 +353,39 @@ class StabilityMonitor:
         Compute the action-Jacobian radius and the manifold gap per step.
     imag_tol : float
         Relative tolerance on |Im lambda| for the oscillatory regime.
+    forecaster : salsa_ros.runtime.forecast.Forecaster, optional
+        The danger forecast (policy and plant rolled ahead against the safe set): fills
+        ``forecast_time_to_exit`` / ``forecast_exit_probability``; the ``danger`` detector needs it.
+    forecast_every : int
+        Forecast at every this many-th observation of an episode (its first included) and hold the
+        last forecast in between, when a forecast per step does not fit the control period.
+    chatter_window : int
+        Reversal opportunities in ``Report.chatter``'s window (salsa_ros.runtime.chatter).
+    chatter_warn : float
+        Diagnostics WARN while ``Report.chatter`` exceeds it (NaN: never; a level calibrated per model).
+    chatter_deadband : float
+        |Δa| at or below this share of the action half-range is no change for the chatter share.
 
     """
 
     def __init__(self, model, risk_config: RiskConfig | None = None, kreiss_every: int = 50,
                  detector: str = RhoPersistenceDetector.name, stale_timeout: float = 2.0,
                  action_diagnostics: bool = True, imag_tol: float = IMAG_TOL, calibration_file: str | None = None,
-                 max_message_size: int = MAX_MESSAGE_SIZE, observation_range=None):
+                 max_message_size: int = MAX_MESSAGE_SIZE, observation_range=None, forecaster=None,
+                 forecast_every: int = 1, chatter_window: int = DEFAULT_WINDOW, chatter_warn: float = math.nan,
+                 chatter_deadband: float = DEFAULT_DEADBAND):
         self.model = model
+        self.forecaster = forecaster
+        self.forecast_every = self._check_forecast_every(forecast_every)
+        self._forecast_age = 0  # observations of this episode since its last forecast (0: due)
+        self._forecast_held = (math.nan, math.nan)
         self.calibration_file = calibration_file
         self.fast = model.fast
         self.obs_dim, self.action_dim = int(model.obs_dim), int(model.action_dim)
         self.model_id = str(model.model_id)
         self.risk_config = risk_config or RiskConfig(**vars(DEFAULT_RISK))
         self.detector = make_detector(detector, self.risk_config, model, calibration_file)
+        self._check_forecast_detector(self.detector.name)
         self.calibration = calibration_state(self.model_id, self.detector.name, self.risk_config, calibration_file)
         self.kreiss_every = self._check_kreiss_every(kreiss_every)
         self.stale_timeout = self._check_stale_timeout(stale_timeout)
@@ -360,6 +396,11 @@ class StabilityMonitor:
         self.max_message_size = int(max_message_size)
         self.observation_range = self._check_range(observation_range, self.obs_dim)
         self._low, self._high = self.fast.low, self.fast.high
+        if not (float(chatter_deadband) >= 0.0 and math.isfinite(float(chatter_deadband))):
+            raise ValueError(f"chatter_deadband must be a finite number >= 0, got {chatter_deadband!r}")
+        self.chatter = ChatterWindow(self.action_dim, chatter_window,
+                                     float(chatter_deadband) * (self._high - self._low) / 2.0)
+        self.chatter_warn = self._check_chatter_warn(chatter_warn)
         self.reset_counters()
         self._prev = np.array(model.reset_action, dtype=np.float64)
         self._prev_tag: Optional[tuple[int, int]] = None
@@ -371,6 +412,8 @@ class StabilityMonitor:
         self._last_obs_tag: Optional[tuple[int, int]] = None
         self._top_step: Optional[tuple[int, int]] = None  # the highest step tag seen in the current episode
         self._tail: Optional[tuple[int, int, int]] = None  # (episode, first, last) steps counted missed at its end
+        self._seen: dict = {}  # step tags evaluated in the current episode (at most SEEN_STEPS): replays are duplicates
+        self._reset_open: Optional[int] = None  # the episode a RESET event opened, until an observation is accepted
         self.last_report: Optional[Report] = None
         self.last_residual = np.zeros(0)
         self.last_residual_norm = math.nan
@@ -386,6 +429,17 @@ class StabilityMonitor:
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
             raise ValueError(f"kreiss_every must be an int >= 0, got {n!r}")
         return int(n)
+
+    @staticmethod
+    def _check_forecast_every(n) -> int:
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"forecast_every must be an int >= 1, got {n!r}")
+        return int(n)
+
+    def _check_forecast_detector(self, name: str) -> None:
+        if self.forecaster is None and name in _forecast_detectors():
+            raise ValueError(f"detector {name!r} reads the danger forecast, which needs a plant model "
+                             f"(forecast_plant; write one with salsa-fit-plant)")
 
     @staticmethod
     def _check_range(rng, n: int):
@@ -404,6 +458,13 @@ class StabilityMonitor:
         return low, high
 
     @staticmethod
+    def _check_chatter_warn(x) -> float:
+        x = float(x)
+        if not (math.isnan(x) or 0.0 <= x <= 1.0):
+            raise ValueError(f"chatter_warn must be a share in [0, 1] (or NaN: off), got {x!r}")
+        return x
+
+    @staticmethod
     def _check_stale_timeout(t) -> float:
         t = float(t)
         if not (t > 0.0 and math.isfinite(t)):
@@ -412,7 +473,7 @@ class StabilityMonitor:
 
     def reconfigure(self, risk_config: RiskConfig | None = None, kreiss_every: int | None = None,
                     detector: str | None = None, stale_timeout: float | None = None,
-                    action_diagnostics: bool | None = None) -> None:
+                    action_diagnostics: bool | None = None, chatter_warn: float | None = None) -> None:
         """Change settings at runtime. Everything is validated before anything changes.
 
         A new detector name starts a fresh detector; new thresholds on the same
@@ -422,14 +483,16 @@ class StabilityMonitor:
         cfg.validate()
         ke = self._check_kreiss_every(kreiss_every) if kreiss_every is not None else self.kreiss_every
         st = self._check_stale_timeout(stale_timeout) if stale_timeout is not None else self.stale_timeout
+        cw = self._check_chatter_warn(chatter_warn) if chatter_warn is not None else self.chatter_warn
         new_det = None
         if detector is not None and detector != self.detector.name:
+            self._check_forecast_detector(detector)
             new_det = make_detector(detector, cfg, self.model, self.calibration_file)
         if new_det is not None:
             self.detector = new_det
         elif risk_config is not None:
             self.detector.reconfigure(cfg)
-        self.risk_config, self.kreiss_every, self.stale_timeout = cfg, ke, st
+        self.risk_config, self.kreiss_every, self.stale_timeout, self.chatter_warn = cfg, ke, st, cw
         if new_det is not None or risk_config is not None:
             self.calibration = calibration_state(self.model_id, self.detector.name, cfg, self.calibration_file)
         if action_diagnostics is not None:
@@ -441,7 +504,8 @@ class StabilityMonitor:
                        "actions_accepted": 0, "duplicates": 0, "actions_clipped": 0,
                        "residuals": 0, "prev_action_mismatch": 0, "episodes": 0,
                        "risk_raised": 0, "kreiss_computed": 0, "kreiss_errors": 0, "kreiss_skipped": 0,
-                       "observations_missed": 0, "observations_out_of_order": 0, "episode_events_received": 0}
+                       "observations_missed": 0, "observations_out_of_order": 0, "episode_events_received": 0,
+                       "forecasts": 0, "forecast_outside_safe_set": 0, "chatter_raised": 0}
         self.rejections = {"observation": {k: 0 for k in BAD_KINDS if k not in (ACTION_BEFORE_OBSERVATION, BAD_EVENT)},
                            "action": {k: 0 for k in BAD_KINDS if k not in (OVERFLOW, OUT_OF_RANGE, BAD_EVENT)},
                            "episode": {BAD_EVENT: 0}}
@@ -544,9 +608,12 @@ class StabilityMonitor:
         if episode is not None and self._episode is not None and int(episode) == self._episode \
                 and self._last_obs_tag is not None and self._last_obs_tag[0] == int(episode):
             return False
+        if episode is not None and self._reset_open == int(episode):
+            return False  # a duplicate RESET (re-sent, or a second publisher): no observation since the first
         if episode is not None:
             self._episode = int(episode)
         self._reset_prev(keep_episode=self._episode)
+        self._reset_open = None if episode is None else int(episode)
         return True
 
     def reset(self) -> None:
@@ -559,12 +626,24 @@ class StabilityMonitor:
         self._tagged_actions_seen = False
         self.reset_counters()
         self._episode = None
-        self._last_obs_tag = self._top_step = self._tail = None
+        self._last_obs_tag = self._top_step = self._tail = self._reset_open = None
+        self._seen = {}
         self.last_report = None
         self.last_residual, self.last_residual_norm = np.zeros(0), math.nan
         self.last_obs_time = self.last_action_time = None
         self.last_rejection = None
         self.kreiss_last = math.nan
+
+    def reset_pairing(self) -> None:
+        """Forget what pairs s_t with a_{t-1} (time went back: a replay, a restarted clock; as tf2 clears its buffer).
+
+        a_{t-1} back to the reset action; the pending prediction and the tagged actions forgotten. The
+        step tags already evaluated stay (a replayed step is still a duplicate, a step 0 still a restart),
+        and so do the detector, the episode count and the counters.
+        """
+        self._prev = np.array(self.model.reset_action, dtype=np.float64)
+        self._prev_tag = self._pending = self._act_top = None
+        self._actions = {}
 
     def _reset_prev(self, keep_episode: Optional[int] = None) -> None:
         """a_{t-1} back to the reset action; tagged actions are forgotten except those of ``keep_episode``.
@@ -578,6 +657,8 @@ class StabilityMonitor:
         if self._act_top is not None and self._act_top[0] != keep_episode:
             self._act_top = None
         self.detector.reset()  # a new episode starts the detector afresh (as the calibration's episodes do)
+        self._forecast_age, self._forecast_held = 0, (math.nan, math.nan)
+        self.chatter.reset()  # the command's history is the episode's
         self.counts["episodes"] += 1
 
     # --- the hot path ----------------------------------------------------------------------------------------
@@ -594,7 +675,8 @@ class StabilityMonitor:
         """
         t0 = time.perf_counter()
         self.counts["observations_received"] += 1
-        if tag is not None and tag == self._last_obs_tag:
+        if tag is not None and (tag == self._last_obs_tag or (tag in self._seen and tag[1] > 0)):
+            # the last step again, or a replayed one (step 0 again is a restarted sim, handled below)
             return self.duplicate(tag, stamp, counted=True)
         o = self._validate(obs, self.obs_dim, "observation")
         if isinstance(o, Rejection):
@@ -617,6 +699,7 @@ class StabilityMonitor:
                 restart = last is not None and tag[0] <= last[0]  # not a later episode: the sim started over
                 self._episode = tag[0]
                 self._tail = None
+                self._seen.clear()
                 self._reset_prev(keep_episode=None if restart else tag[0])
             else:
                 top, tail = self._top_step, self._tail
@@ -630,6 +713,9 @@ class StabilityMonitor:
                         self.counts["observations_out_of_order"] += 1
                         self.counts["observations_missed"] = max(0, self.counts["observations_missed"] - 1)
             self._last_obs_tag = tag
+            self._seen[tag] = None
+            if len(self._seen) > SEEN_STEPS:
+                del self._seen[next(iter(self._seen))]
             if self._top_step is None or self._top_step[0] != tag[0] or tag[1] > self._top_step[1]:
                 self._top_step = tag
         prev = self._prev
@@ -649,6 +735,7 @@ class StabilityMonitor:
             return self._reject("observation", OVERFLOW, "observation gives a non-finite A_t "
                                 f"(max |s| {float(np.abs(o).max()):.3g})")
         self.counts["observations_accepted"] += 1
+        self._reset_open = None
         rho, max_imag = float(k.spectral_radius[0]), float(k.max_imag[0])
         self._seq += 1
         r = Report(seq=self._seq, stamp=float(stamp), spectral_radius=rho,
@@ -658,6 +745,12 @@ class StabilityMonitor:
                    manifold_gap=float(k.manifold_gap[0]), predicted_action=k.action[0],
                    action_residual=self.last_residual, action_residual_norm=self.last_residual_norm,
                    model_id=self.model_id, obs=o, prev_action=prev, A=A, tag=tag, kernel=k, epoch=self._epoch)
+        if self.forecaster is not None:
+            self._forecast(r)
+        was_chatter = self.chatter.value > self.chatter_warn  # False while either is NaN
+        r.chatter = self.chatter.push(prev)  # a_{t-1}: the last executed command this observation pairs with
+        if r.chatter > self.chatter_warn and not was_chatter:
+            self.counts["chatter_raised"] += 1
         was = self.detector.at_risk
         r.risk_score = float(self.detector.update(r))
         r.at_risk = bool(self.detector.at_risk)
@@ -681,6 +774,18 @@ class StabilityMonitor:
         elif complete:
             self.compute_kreiss(r)
         return r
+
+    def _forecast(self, r: Report) -> None:
+        """Fill r.forecast_* from the danger forecast: computed every ``forecast_every``-th observation, else held."""
+        if self._forecast_age % self.forecast_every == 0:
+            with np.errstate(all="ignore"):
+                f = self.forecaster.forecast(r.obs, r.prev_action)
+            self._forecast_held = (float(f.time_to_exit), float(f.exit_probability))
+            self.counts["forecasts"] += 1
+            if not bool(f.inside):
+                self.counts["forecast_outside_safe_set"] += 1
+        self._forecast_age += 1
+        r.forecast_time_to_exit, r.forecast_exit_probability = self._forecast_held
 
     def duplicate(self, tag: tuple[int, int], stamp: float, counted: bool = False) -> Rejection:
         """Count a re-published observation (same step tag): the input is alive, only repeated; not bad input.
@@ -847,6 +952,9 @@ class StabilityMonitor:
             level, msg = WARN, f"risk rising: {self.detector.name} score {r.risk_score:.4g}"
         elif new_bad > 0:
             level, msg = WARN, f"{new_bad} bad input message(s) rejected since last report"
+        elif r.chatter > self.chatter_warn:
+            level, msg = WARN, (f"command chatter: {r.chatter:.2f} of the last {self.chatter.window} action "
+                                f"changes reverse sign (chatter_warn {self.chatter_warn:g})")
         elif self.calibration[0] == UNCALIBRATED:
             level, msg = WARN, f"risk flag not calibrated for model {self.model_id}; run salsa-calibrate"
         else:
@@ -858,6 +966,7 @@ class StabilityMonitor:
         vals = [
             ("model_id", self.model_id),
             ("detector", self.detector.name),
+            ("kernel_backend", self.fast.backend),  # "c": the compiled step; "numpy": the reference/fallback
             ("at_risk", str(bool(self.detector.at_risk))),
             ("risk_level", str(int(self.detector.level))),
             ("raise_threshold", f"{self.risk_config.raise_threshold:g}"),
@@ -872,6 +981,10 @@ class StabilityMonitor:
             ("action_spectral_radius", "nan" if r is None else repr(r.action_spectral_radius)),
             ("manifold_gap", "nan" if r is None else repr(r.manifold_gap)),
             ("action_residual_norm", repr(self.last_residual_norm)),
+            ("forecast_time_to_exit", "nan" if r is None else repr(r.forecast_time_to_exit)),
+            ("forecast_exit_probability", "nan" if r is None else repr(r.forecast_exit_probability)),
+            ("chatter", "nan" if r is None else repr(r.chatter)),
+            ("chatter_warn", f"{self.chatter_warn:g}"),
             ("seconds_since_observation", f"{age:.3f}" if math.isfinite(age) else "inf"),
             ("evaluation_rate_hz", f"{rate:.1f}"),
             ("bad_input_count", str(bad)),

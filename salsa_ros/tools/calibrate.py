@@ -131,9 +131,7 @@ def _split_episodes(rec_i: int, path: str, obs, prev, ep, model, dt) -> list:
 
 
 def _read_bag(rec_i: int, path: str, model, args) -> Recording:
-    # Recording files are read by salsa_ros.ros.recording (pure Python, no rclpy), imported here, lazily,
-    # as salsa-analyze does; it moves to a module below tools/ with the recording-reader work (issue 29).
-    from salsa_ros.ros.recording import RecordingError, read_run
+    from salsa_ros.runtime.recordings import RecordingError, read_run  # mcap readers load only when needed
     try:
         run = read_run(path, obs_topic=args.obs_topic, action_topic=args.action_topic or None,
                        obs_field=args.obs_field, action_field=args.action_field, obs_index=args.obs_index,
@@ -251,7 +249,7 @@ def _read_arrays(rec_i: int, path: str, model, args) -> Recording:
         if len(ep) != len(obs):
             raise CalibrateError(f"{path}: {args.episode_key!r} has {len(ep)} entries, observations {len(obs)}")
     if args.obs_index is not None:
-        from salsa_ros.ros.recording import parse_index  # plain Python (see _read_bag)
+        from salsa_ros.runtime.recordings import parse_index
         obs = obs[:, parse_index(args.obs_index)]
     _fail_dims(path, "observation", obs.shape[1], n, model, "--obs-index")
     if not np.isfinite(obs).all():
@@ -261,7 +259,7 @@ def _read_arrays(rec_i: int, path: str, model, args) -> Recording:
     if prev is None and act is not None:
         act = np.asarray(act, dtype=np.float64).reshape(len(act), -1)
         if args.action_index is not None:
-            from salsa_ros.ros.recording import parse_index
+            from salsa_ros.runtime.recordings import parse_index
             act = act[:, parse_index(args.action_index)]
         _fail_dims(path, "action", act.shape[1], m, model, "--action-index")
         if len(act) != T:
