@@ -1,0 +1,119 @@
+"""Requested vs achieved false-alarm rates of salsa-calibrate on held-out nominal episodes (BENCHMARKS.md).
+
+    nice -n 10 .venv/bin/python bench/calibration_rates.py       # ~10 min on 2 shared cores
+
+The shipped Pendulum model (salsa_ros/models/pendulum_h3.npz) in closed loop in the batched simulator
+(salsa_ros.tools.ew_scenarios.simulate, 'pendulum_nominal': the benchmark's torque disturbance and sensor
+noise), 2400 episodes of 400 steps (20 s each: swing-up from a random reset, then balancing: ALL nominal
+operation, 13.3 h), seeds 300000-302399, written as a logged-array recording; then, for each of five hold-out
+draws (--seed 0..4, half of the episodes held out), the exact command
+
+    salsa-calibrate salsa_ros/models/pendulum_h3.npz runs/calibration_rates/nominal.npz --detector all \
+        --rate-per-hour 1 | --rate-per-episode 0.05 --seed S --out runs/calibration_rates/cal_<rate>_<S>.yaml
+
+Writes bench/results/calibration_rates.json and docs/figures/calibration_rates.png. The built-in defaults of
+the uncalibrated monitor (old: rho(I+A) > 1.0 for 3 steps; new: 1.40 for 3 steps) are measured on the same
+held-out episodes of draw 0 with the same flag code.
+"""
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from salsa_ros import load_model  # noqa: E402
+from salsa_ros.runtime import detectors as D  # noqa: E402
+from salsa_ros.tools import calibrate as C  # noqa: E402
+from salsa_ros.tools.ew_scenarios import DT, simulate  # noqa: E402
+
+MODEL = "salsa_ros/models/pendulum_h3.npz"
+SEEDS = np.arange(300000, 302400)
+SPLITS = range(5)
+RATES = (("--rate-per-hour", "1"), ("--rate-per-episode", "0.05"))
+
+
+def main() -> int:
+    t0 = time.time()
+    out_dir = REPO / "runs" / "calibration_rates"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    model = load_model(REPO / MODEL)
+    npz = out_dir / "nominal.npz"
+    ep = simulate("pendulum_nominal", model, SEEDS)
+    np.savez(npz, obs=ep.obs, action=ep.action, dt=DT, model_id=model.model_id)
+    t_sim = time.time() - t0
+    res = {"command": "nice -n 10 .venv/bin/python bench/calibration_rates.py", "model": MODEL,
+           "model_id": model.model_id, "seeds": f"{SEEDS[0]}-{SEEDS[-1]}", "episodes": len(SEEDS),
+           "steps_per_episode": int(ep.obs.shape[1]), "hours": len(SEEDS) * ep.obs.shape[1] * DT / 3600,
+           "machine": f"{platform.machine()}, 2 shared cores, Python {platform.python_version()}",
+           "simulate_s": round(t_sim, 1), "runs": []}
+    for flag, val in RATES:
+        for s in SPLITS:
+            t1 = time.time()
+            name = "hour" if "hour" in flag else "episode"
+            argv = [MODEL, str(npz.relative_to(REPO)), "--detector", "all", flag, val, "--seed", str(s),
+                    "--out", str((out_dir / f"cal_{name}_{s}.yaml").relative_to(REPO)), "--no-progress"]
+            doc = C.run(argv)
+            res["runs"].append({"rate": name, "requested": float(val), "split_seed": s,
+                                "wall_s": round(time.time() - t1, 1),
+                                "command": "salsa-calibrate " + " ".join(argv[:-1]),
+                                "detectors": {k: {"threshold": v["threshold"], **v["achieved"]}
+                                              for k, v in doc["detectors"].items()}})
+    # the uncalibrated monitor's defaults on the held-out episodes of draw 0 (same flag code as the calibration)
+    args = C.build_parser().parse_args([MODEL, str(npz), "--rate-per-hour", "1", "--out", "x"])
+    recs = C.read_recordings([str(npz)], model, args)
+    eps = [e for r in recs for e in r.episodes]
+    split = C.split_episodes(recs, eps, 0.5, "episode", 0)
+    rp = C.replay(model, eps, progress=False)
+    sc = C.score_all(D.PersistenceDetector("rho", 3, name="rho_persistence"), rp, 3)
+    hours = C._hours(eps, split.holdout)
+    res["defaults"] = {}
+    for label, thr in (("old 1.0 x 3", 1.0), ("new 1.40 x 3", 1.40)):
+        on = C.count_onsets(sc, split.holdout, C.risk_config(thr, 3, 5))[split.holdout]
+        res["defaults"][label] = {"episodes_alarmed": int((on > 0).sum()), "episodes": int(split.holdout.sum()),
+                                  "onsets": int(on.sum()), "hours": hours, "per_hour": float(on.sum() / hours),
+                                  "per_hour_ci95": C.poisson_interval(int(on.sum()), hours),
+                                  "per_episode_ci95": C.clopper_pearson(int((on > 0).sum()), int(split.holdout.sum()))}
+    res["wall_s"] = round(time.time() - t0, 1)
+    (REPO / "bench" / "results" / "calibration_rates.json").write_text(json.dumps(res, indent=1) + "\n")
+    plot(res, REPO / "docs" / "figures" / "calibration_rates.png")
+    print(json.dumps({k: v for k, v in res.items() if k != "runs"}, indent=1))
+    return 0
+
+
+def plot(res: dict, path: Path) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(10, 4))
+    FigureCanvasAgg(fig)
+    names = list(D.CALIBRATABLE)
+    for k, (rate, unit, req) in enumerate((("hour", "false alarms per hour", 1.0),
+                                           ("episode", "share of episodes alarmed", 0.05))):
+        ax = fig.add_subplot(1, 2, k + 1)
+        runs = [r for r in res["runs"] if r["rate"] == rate]
+        for i, n in enumerate(names):
+            for j, r in enumerate(runs):
+                h = r["detectors"][n]["holdout"]
+                got = h["per_hour"] if rate == "hour" else h["per_episode"]
+                lo, hi = h["per_hour_ci95"] if rate == "hour" else h["per_episode_ci95"]
+                band = h["expected95_if_calibrated"]
+                x = i + (j - 2) * 0.12
+                ax.plot([x, x], band, color="0.8", lw=6, solid_capstyle="butt")
+                ax.errorbar([x], [got], yerr=[[got - lo], [hi - got]], fmt="o", ms=4, color=f"C{i}", capsize=2)
+        ax.axhline(req, color="k", ls="--", lw=1, label=f"requested {req:g}")
+        ax.set_xticks(range(len(names)), names, rotation=15)
+        ax.set_ylabel(f"held out: {unit}")
+        ax.set_title(f"{'1 per hour' if rate == 'hour' else '5% of episodes'}: 5 hold-out draws")
+        ax.legend(loc="upper left", fontsize=8)
+    fig.suptitle("salsa-calibrate, Pendulum, all nominal operation: achieved (exact 95% CI) and, grey, where a "
+                 "calibration at the request puts it 95% of the time", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
