@@ -10,7 +10,9 @@ a smooth random policy (AR(1) actions, one observation per 15 ms MuJoCo step) wh
 else an AR(1) random walk; the model's obs_offset / obs_scale are the stream's mean and std (as a
 trained model's normalisation would be).
 
-Rows, one observation at a time on one core (time.perf_counter_ns around the call), in one process:
+Rows, one observation at a time on one core, in one process; wall time (time.perf_counter_ns) and the
+thread's CPU time (time.thread_time_ns: what the call costs when it has the core, the figure to read on a
+shared machine):
 
   kernel      Kernel.evaluate, one row, diagnostics on, full dgeev (the baseline)
   kernel_trk  the same with Kernel.eig_route = DominantEig(h) (runtime/stability/dominant_eig.py)
@@ -40,7 +42,7 @@ sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
 
-from bench_core import shipped_params, stats  # noqa: E402
+from bench_core import shipped_params, stats  # noqa: E402  (bench/ is on sys.path when run as a script)
 
 HUMANOID = dict(obs_dim=348, action_dim=17, low=-0.4, high=0.4, dynamics=[400, 200, 100], ae=[256, 256])
 
@@ -91,29 +93,63 @@ def humanoid_model(h: int, obs: np.ndarray, d: str, seed: int = 0):
     return load_model(f"{d}/humanoid_h{h}.npz")
 
 
-def time_kernel(model, obs, act, route=None) -> tuple[list, list]:
+def _clocks(fn, n: int) -> tuple[list, list]:
+    """Call fn(i) for i < n; (wall us, CPU us of this thread) per call. Under contention (other processes
+    on the cores) the wall time includes the time the thread waited for a core; the CPU time does not."""
+    wall, cpu = [], []
+    for i in range(n):
+        t0, c0 = time.perf_counter_ns(), time.thread_time_ns()
+        fn(i)
+        c1, t1 = time.thread_time_ns(), time.perf_counter_ns()
+        wall.append((t1 - t0) / 1e3)
+        cpu.append((c1 - c0) / 1e3)
+    return wall, cpu
+
+
+def time_kernel(model, obs, act, route=None) -> tuple[dict, list]:
+    """Kernel.evaluate on the stream, one row, diagnostics on; (timings, (rho, rho_a, max_imag) per step)."""
     k = model.fast
     k.eig_route = route
-    ts, out = [], []
-    prev = model.reset_action
-    for i in range(len(obs)):
-        o, p = obs[i][None], prev[None]
-        t0 = time.perf_counter_ns()
-        r = k.evaluate(o, p, True)
-        ts.append((time.perf_counter_ns() - t0) / 1e3)
+    out = []
+    prevs = np.vstack([model.reset_action[None], act[:-1]])
+
+    def one(i):
+        r = k.evaluate(obs[i][None], prevs[i][None], True)
         out.append((float(r.spectral_radius[0]), float(r.spectral_radius_a[0]), float(r.max_imag[0])))
-        prev = act[i]
-    k.eig_route = None
-    return ts, out
-
-
-def time_pipe(model, params, obs, act, route=None) -> list:
-    from bench_core import time_pipeline
-    model.fast.eig_route = route
     try:
-        return time_pipeline(model, params, obs, act, len(obs) - 50, warmup=50)
+        wall, cpu = _clocks(one, len(obs))
     finally:
+        k.eig_route = None
+    return {"wall": stats(wall), "cpu": stats(cpu), "backend": k.backend}, out
+
+
+def time_pipe(model, params, obs, act, route=None, warmup: int = 50) -> dict:
+    """MonitorPipeline.observation on the stream (its executed actions in between, not timed)."""
+    from salsa_ros.runtime.monitor_core import MonitorPipeline, StabilityMonitor
+    from salsa_ros.runtime.risk import RiskConfig
+    model.fast.eig_route = route
+    mon = StabilityMonitor(model, RiskConfig(params["raise_threshold"], params["clear_threshold"],
+                                             params["raise_steps"], params["clear_steps"]),
+                           kreiss_every=params["kreiss_every"], detector=params["detector"],
+                           action_diagnostics=params["action_diagnostics"])
+    pipe = MonitorPipeline(mon)
+
+    def one(i):
+        pipe.observation(obs[i], i * 0.015)
+    try:
+        for i in range(warmup):
+            one(i)
+            pipe.action(act[i], i * 0.015)
+        wall, cpu = [], []
+        for i in range(warmup, len(obs)):
+            w, c = _clocks(lambda _: one(i), 1)
+            wall += w
+            cpu += c
+            pipe.action(act[i], i * 0.015)
+    finally:
+        pipe.close()
         model.fast.eig_route = None
+    return {"wall": stats(wall), "cpu": stats(cpu)}
 
 
 def main():
@@ -130,30 +166,30 @@ def main():
     with tempfile.TemporaryDirectory() as td:
         for h in [int(x) for x in a.h.split(",")]:
             model = humanoid_model(h, obs, td)
-            t_full, exact = time_kernel(model, obs, act)
+            kernel, exact = time_kernel(model, obs, act)
             route = DominantEig(h)
             bounds = []
-            orig = route.__call__
 
-            def tracked(M, orig=orig):
-                r = orig(M)
+            def tracked(M, route=route, bounds=bounds):
+                r = route(M)
                 bounds.append(r.bound)
                 return r
-            t_trk, approx = time_kernel(model, obs, act, tracked)
+            kernel_trk, approx = time_kernel(model, obs, act, tracked)
             err = np.abs(np.asarray(approx) - np.asarray(exact)).max(axis=0)
             rows[f"h{h}"] = {
-                "kernel": stats(t_full), "kernel_trk": stats(t_trk),
-                "pipe": stats(time_pipe(model, p, obs, act)),
-                "pipe_trk": stats(time_pipe(model, p, obs, act, DominantEig(h))),
+                "kernel": kernel, "kernel_trk": kernel_trk,
+                "pipe": time_pipe(model, p, obs, act), "pipe_trk": time_pipe(model, p, obs, act, DominantEig(h)),
                 "rho_range": [float(np.min(np.asarray(exact)[:, 0])), float(np.max(np.asarray(exact)[:, 0]))],
                 "trk_max_err": {"rho": float(err[0]), "rho_a": float(err[1]), "max_imag": float(err[2])},
                 "trk_max_bound": float(max(bounds)), "trk_counts": dict(route.counts)}
     machine = f"{platform.machine()} cpus={os.cpu_count()} numpy {np.__version__}, load {os.getloadavg()[0]:.1f}"
     print(f"machine: {machine}; stream: {source}, {len(obs)} observations")
-    print(f"{'h':>5} {'row':>10} {'median us':>10} {'p99 us':>9}")
+    print(f"{'h':>5} {'row':>10} {'wall median us':>15} {'wall p99':>9} {'CPU median us':>14} {'CPU p99':>8}")
     for name, r in rows.items():
         for k in ("kernel", "kernel_trk", "pipe", "pipe_trk"):
-            print(f"{name:>5} {k:>10} {r[k]['median_us']:>10.0f} {r[k]['p99_us']:>9.0f}")
+            w, c = r[k]["wall"], r[k]["cpu"]
+            print(f"{name:>5} {k:>10} {w['median_us']:>15.0f} {w['p99_us']:>9.0f} {c['median_us']:>14.0f} "
+                  f"{c['p99_us']:>8.0f}")
         print(f"{name:>5} rho in [{r['rho_range'][0]:.3f}, {r['rho_range'][1]:.3f}]; tracked vs full: max |drho| "
               f"{r['trk_max_err']['rho']:.1e}, |drho_a| {r['trk_max_err']['rho_a']:.1e}, |dIm| "
               f"{r['trk_max_err']['max_imag']:.1e}, max bound {r['trk_max_bound']:.1e}, {r['trk_counts']}")
