@@ -96,3 +96,19 @@ def test_bad_ppo_settings_are_refused_with_their_name(tmp_path):
         train(_cfg(tmp_path, eval_freq=1001, ppo=dict(n_envs=4)), command="pytest")
     with pytest.raises(ValueError, match="gSDE"):
         SalsaPPOPolicy(None, None, None, salsa_config={}, use_sde=True)
+
+
+def test_resume_continues_from_the_checkpoint_with_its_normalisation(tmp_path):
+    """Statistics are applied when a rollout starts: two rollouts (the second normalised), then a resume to three."""
+    import csv
+    train(_cfg(tmp_path, steps=512, final_eval_seeds=0), command="first")
+    run = tmp_path / "run"
+    assert (run / "checkpoints" / "sb3_512_steps.zip").exists()
+    first = load_model(run / "model.npz").config.obs_scale
+    assert first != [1.0, 1.0, 1.0]
+    prov = train(_cfg(tmp_path, steps=768, final_eval_seeds=0), command="second", resume=True)
+    m = load_model(run / "model.npz")  # loads: the config's normalisation equals the weights'
+    assert prov["command"] == "first" and prov["resumed_with"] == ["second"]
+    with open(run / "progress.csv") as f:
+        assert max(float(r["time/total_timesteps"]) for r in csv.DictReader(f)) == 768
+    assert m.config.obs_scale != first  # the checkpoint's statistics went on accumulating after the resume

@@ -26,7 +26,7 @@ Observation normalisation (``normalize_obs``) lives inside the policy, in the
 SalsaNet's ``obs_offset``/``obs_scale`` buffers, so that the exported model
 file normalises exactly as the trained policy did (VecNormalize would keep it
 outside the model and also normalise the appended previous action). The
-running mean and variance are accumulated from each finished rollout and
+running mean and variance are accumulated from the states of each rollout and
 applied at the start of the next one, so that a rollout and the PPO update on
 it use one normalisation. The value network sees the same normalised state.
 
@@ -273,17 +273,19 @@ class SalsaPPO(PPO):
 
 
 class ObsNormCallback(BaseCallback):
-    """Accumulate each finished rollout's states; apply the statistics when the next rollout starts."""
+    """Accumulate the states the policy acts on, step by step; apply the statistics when the next rollout starts.
+
+    Per step (the rollout's observations, as the buffer stores them) rather than at the rollout's end, and
+    first among the callbacks: a checkpoint saved at a rollout's last step then holds that rollout's states.
+    """
 
     def _on_rollout_start(self) -> None:
         self.model.policy.apply_obs_stats()
 
-    def _on_rollout_end(self) -> None:
-        obs = self.model.rollout_buffer.observations
-        n = self.model.policy.salsa.config.obs_dim
-        self.model.policy.accumulate_obs_stats(obs.reshape(-1, obs.shape[-1])[:, :n])
-
     def _on_step(self) -> bool:
+        obs = self.locals["obs_tensor"]
+        n = self.model.policy.salsa.config.obs_dim
+        self.model.policy.accumulate_obs_stats(obs.detach().cpu().numpy().reshape(-1, obs.shape[-1])[:, :n])
         return True
 
 

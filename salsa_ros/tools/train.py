@@ -492,8 +492,8 @@ def train_ppo(cfg: TrainConfig, command: str = "", resume: bool = False, log=pri
     if remaining > 0:
         cbs = make_callbacks(replace(cfg, checkpoint_freq=max(1, cfg.checkpoint_freq // pcfg.n_envs)), run,
                              reset_action, scfg, state)
-        if pcfg.normalize_obs:
-            cbs.callbacks.append(P.ObsNormCallback())
+        if pcfg.normalize_obs:  # first: a checkpoint taken at this step then holds its states
+            cbs.callbacks.insert(0, P.ObsNormCallback())
         model.learn(remaining, callback=cbs, reset_num_timesteps=ck is None, log_interval=1)
     seg_wall = time.time() - t1
     state["train_wall_s"] = seg_wall + float(state.get("train_wall_s", 0.0))
