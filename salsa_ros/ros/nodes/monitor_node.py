@@ -5,8 +5,10 @@ Subscribes (std_msgs/Float64MultiArray) ``observation_topic`` and
 observation it publishes, in this order:
 
 * ``<output_prefix>/spectral_radius`` (Float64): rho(I + A_t), A_t from s_t and the latest a_{t-1};
-* ``<output_prefix>/eig_imag`` (Float64MultiArray): Im of the eigenvalues of I + A_t;
-* ``<output_prefix>/at_risk`` (Bool): the risk detector's flag;
+* ``<output_prefix>/eig_imag`` (Float64MultiArray): Im of the eigenvalues of I + A_t (``publish_set: full``
+  only; the report carries them);
+* ``<output_prefix>/at_risk`` (Bool): the risk detector's flag (``publish_set: lean``, the default: when it
+  changes, transient-local);
 * ``<output_prefix>/report`` (salsa_msgs/StabilityReport): everything, incl. the predicted action;
 
 and ``/diagnostics`` (DiagnosticArray) at ``diagnostics_rate`` Hz: OK / WARN /
@@ -29,6 +31,7 @@ Run: ``ros2 run salsa_ros monitor --ros-args -p model_file:=model.npz`` (or
 from __future__ import annotations
 
 import math
+import struct
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -40,16 +43,20 @@ from std_msgs.msg import Bool, Float64, Float64MultiArray
 
 from salsa_ros.runtime.monitor_core import (KREISS_EXECUTORS, LEVEL_NAMES, WRONG_LENGTH, MonitorPipeline, Rejection,
                                             StabilityMonitor, available_detectors, make_tag)
+from salsa_ros.runtime.report_cdr import ENCAPSULATION
 from salsa_ros.runtime.report_schema import FIELDS as REPORT_SCHEMA
 from salsa_ros.runtime.risk import RiskConfig
 from salsa_ros.ros.nodes.input_health import LostEvents, SequenceGaps, ShareWindow, stamp_ns
 from salsa_ros.ros.nodes.inputs import InputPathError
-from salsa_ros.ros.nodes import (StartupError, as_array, declare_model_parameters, describe, fill_array,
-                                 load_model_from_parameters, main_exit, msg_tag, qos, qos_overrides, spin_main,
-                                 steady_clock)
+from salsa_ros.ros.nodes import (StartupError, as_array, check_topic_names, declare_model_parameters, describe,
+                                 fill_array, inherit_params_of, load_model_from_parameters, main_exit, msg_tag, qos,
+                                 qos_overrides, spin_main, steady_clock)
 
 #: poll period for Kreiss results while a report is held
 _FLUSH_PERIOD_S = 0.002
+
+#: std_msgs/Float64 as CDR bytes (encapsulation header, then the float64)
+_FLOAT64_CDR = struct.Struct("<4sd")
 
 #: (field, is an array) of salsa_msgs/StabilityReport, from the one schema table
 _REPORT_COPY = tuple((f.name, f.kind == "a") for f in REPORT_SCHEMA)
@@ -77,6 +84,10 @@ class MonitorBase:
     evaluating = True
 
     def _declare_parameters(self) -> None:
+        inherited = inherit_params_of(self, "monitor")  # -r __node:=NAME keeps the files' /**/monitor settings
+        if inherited:
+            self.get_logger().info(f"renamed {self.get_name()}: {len(inherited)} parameters taken from the params "
+                                   f"file's /**/monitor section (values for {self.get_name()} win)")
         P = self.declare_parameter
         declare_model_parameters(self, "Path of the salsa_ros model file (.npz) to monitor. Writable: a new "
                                        "path is loaded, checked (dimensions, calibration) and swapped in.",
@@ -120,12 +131,14 @@ class MonitorBase:
                                                   additional_constraints=" | ".join(available_detectors())))
         P("kreiss_every", 50, describe("Compute the Kreiss constant of I + A_t every N evaluations (0: never).",
                                        imin=0, imax=1000000))
-        P("kreiss_executor", "process", describe("Where Kreiss constants are computed, never in the callback: "
-                                                 "process (a worker process: uses a second core, keeps the "
-                                                 "callback's latency) or thread (one process, about 30 MB less; "
-                                                 "its Python work shares the GIL with the callback).",
-                                                 additional_constraints=" | ".join(KREISS_EXECUTORS),
-                                                 read_only=True))
+        P("kreiss_executor", "auto", describe("Where Kreiss constants are computed, never in the callback: "
+                                              "auto (nothing until the first is due; a thread while they take "
+                                              "under 2% of the time, then a worker process), process (a worker "
+                                              "process from the start: uses a second core, keeps the callback's "
+                                              "latency, about 40 MB) or thread (one process; its Python work "
+                                              "shares the GIL with the callback).",
+                                              additional_constraints=" | ".join(KREISS_EXECUTORS),
+                                              read_only=True))
         P("action_diagnostics", True, describe("Compute the action-Jacobian radius and manifold gap per step."))
         P("chatter_window", 40, describe("Reversal opportunities in report.chatter's window (sign reversals of the "
                                          "executed action's change; salsa_ros.runtime.chatter).",
@@ -144,6 +157,11 @@ class MonitorBase:
           describe("Plausible range of s_t: upper bound per dimension (see observation_low).", read_only=True))
         P("marker_rate", 5.0, describe("Rate of the eigenvalue MarkerArray (I + A_t against the unit circle), Hz; "
                                        "0: off.", fmin=0.0, fmax=100.0, read_only=True))
+        P("publish_set", "lean", describe("Per-observation topics: lean (for 1 kHz loops: spectral_radius and report "
+                                          "every evaluation, at_risk when it changes -- transient-local, so a late "
+                                          "subscriber still gets the current flag --, no eig_imag: the report "
+                                          "carries the eigenvalues) or full (also eig_imag and at_risk every "
+                                          "evaluation).", additional_constraints="lean | full", read_only=True))
         P("marker_frame_id", "salsa_eigenplane", describe("frame_id of the eigenvalue markers (x: Re, y: Im).",
                                                           read_only=True))
         P("pair_timeout", 0.5, describe("Tagged inputs: how long an observation that arrived before its previous "
@@ -180,6 +198,9 @@ class MonitorBase:
                                          additional_constraints="single | events"))
         P("record_path", "", describe("Record s_t, a_t, reports and episode events to this MCAP file (*.mcap) "
                                       "or rosbag2 bag directory (other names); '' = off.", read_only=True))
+        P("dt", 0.0, describe("Seconds of the system per step (the sim's env dt, your control period), written "
+                              "into the recording for salsa-analyze; 0: unknown (it then counts steps, never the "
+                              "wall-clock spacing).", fmin=0.0, fmax=3600.0, read_only=True))
         g = lambda n: self.get_parameter(n).value  # noqa: E731
         self.executor_kind = g("executor")
         if self.executor_kind not in ("single", "events"):
@@ -199,6 +220,7 @@ class MonitorBase:
     def _setup(self) -> None:
         g = lambda n: self.get_parameter(n).value  # noqa: E731
         before = {k: {id(x) for x in v} for k, v in self._endpoints().items()}
+        check_topic_names(self, ("observation_topic", "action_topic", "episode_topic", "output_prefix"))
         model = load_model_from_parameters(self)
         self._obs_range = self._observation_range(model.obs_dim)
         self.core = self._make_core(model, {})
@@ -269,15 +291,24 @@ class MonitorBase:
                         ("spectral_radius", f"{pre}/spectral_radius"), ("report", f"{pre}/report"),
                         ("episode", g("episode_topic")))},
                     metadata={"model_id": model.model_id, "env_id": str(model.metadata.get("env_id")),
-                              "model_file": g("model_file")}, qos_depth=g("qos_depth"))
+                              "model_file": g("model_file"), "dt": repr(g("dt")) if g("dt") > 0 else ""},
+                    qos_depth=g("qos_depth"))
             except (RecordingError, OSError) as e:
                 raise StartupError(f"cannot record to {path}: {getattr(e, 'strerror', None) or e}") from None
+            except ImportError as e:  # the recording extra is optional: a one-line error, not a traceback
+                raise StartupError(f"record_path needs the mcap and mcap-ros2-support packages (pip install "
+                                   f"mcap mcap-ros2-support; rosbags for bag directories): {e}") from None
             if str(path) != g("record_path"):
                 self.get_logger().warning(f"record_path {g('record_path')} exists; recording to {path}")
         self._rho_msg, self._risk_msg = Float64(), Bool()
         self._imag_msg = Float64MultiArray()
         self._imag_len = -1
         self._report_msg_obj = StabilityReport()
+        if g("publish_set") not in ("lean", "full"):
+            raise StartupError(f"publish_set must be 'lean' or 'full', got {g('publish_set')!r}")
+        self._full_set = g("publish_set") == "full"
+        self._risk_sent = False
+        self._packer = None  # ReportPacker once the first report read back right from its bytes; False: typed
         # One pass per observation (monitor_core.MonitorPipeline): the fast topics go out at once, the
         # report when its Kreiss constant is back from the Kreiss thread or process (in order); held reports are
         # flushed by the next observation or by this timer, which runs only while something is held.
@@ -367,6 +398,7 @@ class MonitorBase:
             self.pipeline.flush(wait=0.5)  # reports of the old model go out first
             old = self.core.model_id
             self.core = self.pipeline.monitor = core
+            self._risk_sent = False
             self.get_logger().info(f"model_file {self.get_parameter('model_file').value}: now monitoring model "
                                    f"{core.model_id} (was {old})")
             return
@@ -388,6 +420,7 @@ class MonitorBase:
         self._stream_state_reset()
         self._risk_msg.data = False  # the latched flag: a late subscriber must not get the old at_risk True
         self.pub_risk.publish(self._risk_msg)
+        self._risk_sent = False  # the detector restarted: its flag goes out with the next evaluation
         response.success, response.message = True, "a_{t-1}, detector state and counters reset"
         self.get_logger().info("reset by service call")
         return response
@@ -474,17 +507,23 @@ class MonitorBase:
                 self.get_logger().warning("at_risk RAISED: " + text)
             else:
                 self.get_logger().info("at_risk cleared: " + text)
-        self._rho_msg.data = r.spectral_radius
-        self.pub_rho.publish(self._rho_msg)
-        imag = r.eigenvalues.imag
-        if imag.size != self._imag_len:
-            fill_array(self._imag_msg, imag, "eig_imag")
-            self._imag_len = imag.size
+        if self._packer:  # CDR bytes: rclpy's typed publish converts the message first
+            self.pub_rho.publish(_FLOAT64_CDR.pack(ENCAPSULATION, r.spectral_radius))
         else:
-            self._imag_msg.data = as_array(imag)
-        self.pub_imag.publish(self._imag_msg)
-        self._risk_msg.data = r.at_risk
-        self.pub_risk.publish(self._risk_msg)
+            self._rho_msg.data = r.spectral_radius
+            self.pub_rho.publish(self._rho_msg)
+        if self._full_set:
+            imag = r.eigenvalues.imag
+            if imag.size != self._imag_len:
+                fill_array(self._imag_msg, imag, "eig_imag")
+                self._imag_len = imag.size
+            else:
+                self._imag_msg.data = as_array(imag)
+            self.pub_imag.publish(self._imag_msg)
+        if self._full_set or r.risk_changed or not self._risk_sent:  # lean: on change (transient-local)
+            self._risk_msg.data = r.at_risk
+            self.pub_risk.publish(self._risk_msg)
+            self._risk_sent = True
 
     def _on_flush_timer(self) -> None:
         if not self.pipeline.flush() and not self.pipeline.waiting:
@@ -504,7 +543,22 @@ class MonitorBase:
         if self.recorder is not None:  # first: at shutdown publishing may fail, the recording must not
             self._record(lambda rec: (rec.observation(stamp.nanoseconds, vec, label=label),
                                       rec.report(stamp.nanoseconds, r)))  # report also writes spectral_radius
-        self.pub_report.publish(self._report_msg(r, stamp.to_msg()))
+        self.pub_report.publish(self._report_out(r, stamp))
+
+    def _report_out(self, r, stamp):
+        """Return the report to publish: CDR bytes (one struct.pack) once the first read back as the typed one."""
+        if self._packer is None:
+            from rclpy.serialization import deserialize_message
+            from salsa_ros.runtime.report_cdr import ReportPacker, same_message
+            packer = ReportPacker()
+            back = deserialize_message(packer.pack(r, stamp.nanoseconds), self._Report)
+            self._packer = packer if same_message(back, self._report_msg(r, stamp.to_msg())) else False
+            if not self._packer:
+                self.get_logger().warning("packed StabilityReport bytes do not read back as the typed message with "
+                                          "this middleware: publishing typed messages (slower)")
+        if self._packer:
+            return self._packer.pack(r, stamp.nanoseconds)
+        return self._report_msg(r, stamp.to_msg())
 
     def _record(self, write) -> None:
         """Run one recorder write; an I/O error (full disk, file removed, ...) stops recording, never monitoring."""
@@ -604,6 +658,8 @@ class MonitorBase:
             message = f"inactive (lifecycle): not evaluating, {self.inactive_dropped} messages ignored; {message}"
         values.append(("inactive_ignored", str(self.inactive_dropped)))
         level, message = self._stream_health(level, message, values)
+        w = self.pipeline.worker if self.pipeline is not None else None
+        values.append(("kreiss_executor", (w.kind or "none started") if w is not None else "none"))
         if getattr(self, "recording_error", ""):
             level = max(level, 1)
             message += f"; recording stopped ({self.recording_error})"
@@ -663,6 +719,14 @@ class MonitorBase:
                             f"{self._share.window:g} s ({100 * share:.1f}% < {100 * threshold:g}%): "
                             f"{self._gaps['observation'].dropped} dropped before the callback so far, "
                             f"{obs_rejected} rejected, {waiting} waiting")
+        # steps the step tags show never arrived (lost on the way, an episode whose start never came): never
+        # evaluated, so a level and not only the counter, for a throughput window after the count last grew
+        missed, now_s = c["observations_missed"], time.monotonic()
+        last = getattr(self, "_missed_seen", (0, -math.inf))
+        if missed != last[0]:
+            self._missed_seen = last = (missed, now_s if missed > last[0] else last[1])
+        if self.evaluating and missed > 0 and now_s - last[1] < self._share.window:
+            warnings.append(f"{missed} observation step(s) never arrived (gaps in the step tags): not evaluated")
         expected = self.get_parameter("expected_publishers").value
         for src in _STREAMS:
             topic = self._subs[src].topic_name
