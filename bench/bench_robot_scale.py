@@ -94,8 +94,11 @@ def humanoid_model(h: int, obs: np.ndarray, d: str, seed: int = 0):
 
 
 def _clocks(fn, n: int) -> tuple[list, list]:
-    """Call fn(i) for i < n; (wall us, CPU us of this thread) per call. Under contention (other processes
-    on the cores) the wall time includes the time the thread waited for a core; the CPU time does not."""
+    """Call fn(i) for i < n; return (wall us, CPU us of this thread) per call.
+
+    Under contention (other processes on the cores) the wall time includes the time the thread waited for
+    a core; the CPU time does not.
+    """
     wall, cpu = [], []
     for i in range(n):
         t0, c0 = time.perf_counter_ns(), time.thread_time_ns()
