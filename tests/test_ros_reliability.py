@@ -60,28 +60,58 @@ def _msg():
 
 
 def test_sigkill_loses_at_most_about_a_second_of_recording(ros_domain, procs, harness_factory, tmp_path):
+    """What the monitor recorded and then flushed survives a SIGKILL; only the last second may be lost.
+
+    Made deterministic (issue 25.8; it once failed on its own guard under load): the test waits for the
+    evidence instead of for wall time: the reports of the first batch (recorded before they are
+    published), then three diagnostics ticks (each writes a chunk that is due), then a second batch,
+    and the kill at once.
+    """
+    from diagnostic_msgs.msg import DiagnosticArray
     from salsa_msgs.msg import StabilityReport
 
     from salsa_ros.ros.recording import read_run
     h = harness_factory(ros_domain)
-    got = []  # (arrival time, seq) of each report: the monitor records a step before it publishes it
-    h.node.create_subscription(StabilityReport, "/salsa/report", lambda m: got.append((time.monotonic(), m.seq)),
-                               1000)
+    got = h.collect(StabilityReport, "/salsa/report")
+    diag = h.collect(DiagnosticArray, "/diagnostics")
     bag = tmp_path / "run.mcap"
     mon, obs, act = _start(procs, ros_domain, h, f"record_path:={bag}")
-    sent = _feed(h, obs, act, 50.0, 4.0)
-    killed = time.monotonic()
+    first = _feed(h, obs, act, 50.0, 2.0)
+    assert h.spin_until(lambda: any(m.seq >= len(first) for m in got), 60), (len(got), len(first))
+    ticks = len(diag)
+    assert h.spin_until(lambda: len(diag) >= ticks + 3, 30), "no diagnostics ticks"  # 1 Hz in PARAMS
+    second = _feed(h, obs, act, 50.0, 1.0, episode=1)
     os.killpg(mon.pid, signal.SIGKILL)
     mon.wait(10)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # "no footer": expected after a SIGKILL
         run = read_run(bag)
-    # a chunk goes to disk at the first write 1 s after the previous flush, or at the next 1 Hz diagnostics
-    # tick when writes stop: every report published more than 2 s before the kill must be on disk
-    due = max((seq for t, seq in got if t < killed - 2.0), default=0)
-    assert due >= 1, "no report more than 2 s before the kill: the test fed nothing usable"
-    assert len(run.obs) >= due, (len(run.obs), due, len(got), len(sent))
-    assert len(run.rho) == len(run.obs) and len(run.obs) <= len(sent)
+    assert len(first) <= len(run.obs) <= len(first) + len(second), (len(run.obs), len(first), len(second))
+    assert len(run.rho) == len(run.obs)
+
+
+def test_reports_held_for_kreiss_at_sigint_are_recorded(ros_domain, procs, harness_factory, tmp_path):
+    """Every observation evaluated before SIGINT is in the closed recording with its report, the ones held
+    for their Kreiss constant at that moment too (the pipeline hands them out before the recorder closes;
+    the reverse order lost up to kreiss_every of them and survived the suite: issue 25.8)."""
+    import re
+
+    from salsa_ros.runtime.recordings import _has_footer, read_run
+    h = harness_factory(ros_domain)
+    bag = tmp_path / "run.mcap"
+    # kreiss_every 1: every report waits for the worker, so some are held whenever the signal comes under load
+    mon, obs, act = _start(procs, ros_domain, h, f"record_path:={bag}", "kreiss_every:=1")
+    _feed(h, obs, act, 1000.0, 1.0)
+    mon.proc.send_signal(signal.SIGINT)
+    _feed(h, obs, act, 1000.0, 0.2, episode=1)  # still coming while it stops
+    assert mon.wait(20) == 0, mon.output()[-2000:]
+    m = re.search(r"stopped: (\d+) observations evaluated, (\d+) report\(s\) held", mon.output())
+    assert m, mon.output()[-2000:]
+    evaluated, held = int(m.group(1)), int(m.group(2))
+    assert held >= 1, f"nothing was held at SIGINT ({evaluated} evaluated): the test did not test the order"
+    assert _has_footer(bag)
+    run = read_run(bag)
+    assert len(run.obs) == evaluated and len(run.rho) == evaluated
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])

@@ -579,11 +579,14 @@ class MonitorBase:
             self._jump_handle.unregister()
             self._jump_handle = None
         if self.pipeline is not None:
+            held = self.pipeline.held
             try:  # held reports: wait briefly for their Kreiss constants, then publish / record them
-                self.pipeline.close()
+                self.pipeline.close()  # before the recording closes: what it hands out is recorded too
             except Exception:  # noqa: BLE001 - e.g. publishing after the context shut down
                 pass
             self.pipeline = None
+            self.get_logger().info(f"stopped: {self.core.counts['observations_accepted']} observations evaluated, "
+                                   f"{held} report(s) held for a Kreiss constant handed out at shutdown")
         if self.recorder is not None:
             try:
                 self.recorder.close()  # finish the MCAP file (and metadata.yaml) before exit
