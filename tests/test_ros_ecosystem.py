@@ -198,9 +198,10 @@ def test_sim_time_stamps_and_steady_staleness(ros_domain, procs, harness_factory
     assert np.all(stamps - steps * 0.05 > -1e-6)
     assert np.all(np.diff(stamps) >= -1e-9) and stamps.max() <= 200 * 0.05 + 1e-6
     n = len(diag)
-    assert h.spin_until(lambda: len(diag) > n and diag[-1].status[0].level == b"\x03", 5), \
+    # inputs stale: WARN from a live monitor (STALE is the aggregator's, for a monitor that stopped publishing)
+    assert h.spin_until(lambda: len(diag) > n and diag[-1].status[0].level == b"\x01", 5), \
         [d.status[0].message for d in diag[-3:]]
-    assert "no observation for" in diag[-1].status[0].message
+    assert diag[-1].status[0].message.startswith("inputs stale: no observation for")
 
 
 def test_second_monitor_with_the_same_name_is_flagged(ros_domain, procs, harness_factory, ros_model_path):

@@ -242,11 +242,15 @@ def test_burst_of_10000_messages_leaves_node_running(rig):
 
 
 def test_input_stopping_turns_diagnostics_stale_and_back(rig):
-    d = _wait_diag(rig, lambda d: d["level"] == 3, timeout=STALE + 5)
-    assert d is not None and "no observation" in d["message"]
+    """Inputs stale: WARN with inputs_stale True from a live monitor; STALE (3) is never published by the
+    node (an aggregator uses it for a status that stopped arriving). The status name has no leading slash."""
+    d = _wait_diag(rig, lambda d: d["inputs_stale"] == "True", timeout=STALE + 5)
+    assert d is not None and d["level"] == 1 and d["message"].startswith("inputs stale: no observation")
+    assert rig["diag"][-1].status[0].name == "monitor: SALSA stability"
     rig["obs"].publish(_arr(rig["levels"]["lo"]))
-    assert _wait_diag(rig, lambda d: d["level"] != 3, timeout=5) is not None
+    assert _wait_diag(rig, lambda d: d["inputs_stale"] == "False", timeout=5) is not None
     assert "STALE" in rig["proc"].output()  # logged on the change
+    assert not any(_diag_values(m)["level"] == 3 for m in rig["diag"])
 
 
 def test_runtime_reconfiguration_is_validated(rig):

@@ -9,10 +9,12 @@ observation it publishes, in this order:
 * ``<output_prefix>/at_risk`` (Bool): the risk detector's flag;
 * ``<output_prefix>/report`` (salsa_msgs/StabilityReport): everything, incl. the predicted action;
 
-and ``/diagnostics`` (DiagnosticArray) at ``diagnostics_rate`` Hz: OK / WARN /
-ERROR (at risk) / STALE (no input for ``stale_timeout`` s, on a steady clock), with
-figures and counters; ``<output_prefix>/eigenvalue_markers`` (visualization_msgs/MarkerArray)
-at ``marker_rate`` Hz: the eigenvalues of I + A_t against the unit circle, for RViz and Foxglove.
+and ``/diagnostics`` (DiagnosticArray) at ``diagnostics_rate`` Hz, status ``<node>: SALSA stability``
+(no leading slash): OK / WARN (also: inputs stale, no observation for ``stale_timeout`` s on a steady
+clock; overload, extra publishers, incompatible QoS) / ERROR (at risk), with figures and counters (STALE
+is left to an aggregator for a monitor that stopped publishing); ``<output_prefix>/eigenvalue_markers``
+(visualization_msgs/MarkerArray) at ``marker_rate`` Hz: the eigenvalues of I + A_t against the unit
+circle, for RViz and Foxglove.
 
 QoS: the inputs are subscribed best-effort by default (sensor-data style), so best-effort and
 reliable publishers both reach the monitor; at_risk is reliable + transient-local depth 1 (a late
@@ -38,8 +40,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 
-from salsa_ros.runtime.monitor_core import (KREISS_EXECUTORS, LEVEL_NAMES, WRONG_LENGTH, MonitorPipeline, Rejection,
-                                            StabilityMonitor, available_detectors, make_tag)
+from salsa_ros.runtime.monitor_core import (KREISS_EXECUTORS, LEVEL_NAMES, STALE, WARN, WRONG_LENGTH, MonitorPipeline,
+                                            Rejection, StabilityMonitor, available_detectors, make_tag)
 from salsa_ros.runtime.report_schema import FIELDS as REPORT_SCHEMA
 from salsa_ros.runtime.risk import RiskConfig
 from salsa_ros.ros.nodes.input_health import LostEvents, SequenceGaps, ShareWindow, stamp_ns
@@ -611,6 +613,11 @@ class MonitorBase:
         now = self.get_clock().now()
         h = self.core.status(time.monotonic())  # staleness on the steady clock the core's stamps use
         level, message, values = h.level, h.message, list(h.values)
+        # STALE is the aggregator's word for a status that stopped arriving (this monitor dead); inputs that
+        # stopped are a WARN of a monitor that is alive, so the two stay apart (diagnostic_aggregator)
+        values.append(("inputs_stale", str(level == STALE)))
+        if level == STALE:
+            level, message = WARN, f"inputs stale: {message}"
         if not self.evaluating:
             message = f"inactive (lifecycle): not evaluating, {self.inactive_dropped} messages ignored; {message}"
         values.append(("inactive_ignored", str(self.inactive_dropped)))
@@ -624,7 +631,8 @@ class MonitorBase:
             level = max(level, 2)
             message = f"{dup}; {message}"
             values.append(("duplicate_node_name", dup))
-        st = DiagnosticStatus(level=bytes([level]), name=f"{self.get_fully_qualified_name()}: SALSA stability",
+        name = f"{self.get_fully_qualified_name().lstrip('/')}: SALSA stability"  # aggregators: '/' splits paths
+        st = DiagnosticStatus(level=bytes([level]), name=name,
                               message=message, hardware_id=self.core.model_id,
                               values=[KeyValue(key=k, value=v) for k, v in values])
         arr = DiagnosticArray(status=[st])
