@@ -11,10 +11,12 @@ observation it publishes, in this order:
   changes, transient-local);
 * ``<output_prefix>/report`` (salsa_msgs/StabilityReport): everything, incl. the predicted action;
 
-and ``/diagnostics`` (DiagnosticArray) at ``diagnostics_rate`` Hz: OK / WARN /
-ERROR (at risk) / STALE (no input for ``stale_timeout`` s, on a steady clock), with
-figures and counters; ``<output_prefix>/eigenvalue_markers`` (visualization_msgs/MarkerArray)
-at ``marker_rate`` Hz: the eigenvalues of I + A_t against the unit circle, for RViz and Foxglove.
+and ``/diagnostics`` (DiagnosticArray) at ``diagnostics_rate`` Hz, status ``<node>: SALSA stability``
+(no leading slash): OK / WARN (also: inputs stale, no observation for ``stale_timeout`` s on a steady
+clock; overload, extra publishers, incompatible QoS) / ERROR (at risk), with figures and counters (STALE
+is left to an aggregator for a monitor that stopped publishing); ``<output_prefix>/eigenvalue_markers``
+(visualization_msgs/MarkerArray) at ``marker_rate`` Hz: the eigenvalues of I + A_t against the unit
+circle, for RViz and Foxglove.
 
 QoS: the inputs are subscribed best-effort by default (sensor-data style), so best-effort and
 reliable publishers both reach the monitor; at_risk is reliable + transient-local depth 1 (a late
@@ -41,8 +43,9 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 
-from salsa_ros.runtime.monitor_core import (KREISS_EXECUTORS, LEVEL_NAMES, WRONG_LENGTH, MonitorPipeline, Rejection,
-                                            StabilityMonitor, available_detectors, make_tag)
+from salsa_ros.runtime.monitor_core import (DEFAULT_RISK, KREISS_EXECUTORS, LEVEL_NAMES, STALE, WARN, WRONG_LENGTH,
+                                            MonitorPipeline,
+                                            Rejection, StabilityMonitor, available_detectors, make_tag)
 from salsa_ros.runtime.report_cdr import ENCAPSULATION
 from salsa_ros.runtime.report_schema import FIELDS as REPORT_SCHEMA
 from salsa_ros.runtime.risk import RiskConfig
@@ -117,16 +120,21 @@ class MonitorBase:
                                      "the loop outpaces the monitor for a moment, queued observations are "
                                      "evaluated late rather than dropped.", imin=1, imax=10000,
                                      read_only=True))
-        P("raise_threshold", 1.0, describe("Risk score (rho(I+A_t) for rho_persistence) above which a step "
-                                           "counts towards raising the flag (logistic detectors: log-odds, may be "
-                                           "negative).", fmin=-100.0, fmax=100.0))
-        P("clear_threshold", 1.0, describe("Score below which a step counts towards clearing (<= raise_threshold).",
-                                           fmin=-100.0, fmax=100.0))
-        P("calibration_file", "", describe("Detector calibration YAML for detectors other than rho_persistence "
-                                           "('' = config/early_warning.yaml of this package). It must have been "
-                                           "made for the loaded model.", read_only=True))
-        P("raise_steps", 3, describe("Consecutive steps above raise_threshold to raise the flag.", imin=1, imax=100000))
-        P("clear_steps", 5, describe("Consecutive steps below clear_threshold to clear it.", imin=1, imax=100000))
+        P("raise_threshold", DEFAULT_RISK.raise_threshold, describe(
+            "Risk score (rho(I+A_t) for rho_persistence) above which a step counts towards raising the flag "
+            "(logistic detectors: log-odds, may be negative). Set it from your recordings with salsa-calibrate. "
+            "The default (1.40 for 3 steps) is not a calibration: the largest threshold salsa-calibrate sets at "
+            "5% of nominal episodes for the shipped Pendulum and CartPole models (bench/default_risk_threshold.py); "
+            "diagnostics WARN while it is in use.", fmin=-100.0, fmax=100.0))
+        P("clear_threshold", DEFAULT_RISK.clear_threshold, describe(
+            "Score below which a step counts towards clearing (<= raise_threshold).", fmin=-100.0, fmax=100.0))
+        P("calibration_file", "", describe("Detector calibration YAML, written by salsa-calibrate from recordings "
+                                           "of nominal operation ('' = config/early_warning.yaml of this package). "
+                                           "It must have been made for the loaded model.", read_only=True))
+        P("raise_steps", DEFAULT_RISK.raise_steps, describe("Consecutive steps above raise_threshold to raise the "
+                                                            "flag.", imin=1, imax=100000))
+        P("clear_steps", DEFAULT_RISK.clear_steps, describe("Consecutive steps below clear_threshold to clear it.",
+                                                            imin=1, imax=100000))
         P("detector", "rho_persistence", describe("Risk detector driving at_risk.",
                                                   additional_constraints=" | ".join(available_detectors())))
         P("kreiss_every", 50, describe("Compute the Kreiss constant of I + A_t every N evaluations (0: never).",
@@ -625,11 +633,14 @@ class MonitorBase:
             self._jump_handle.unregister()
             self._jump_handle = None
         if self.pipeline is not None:
+            held = self.pipeline.held
             try:  # held reports: wait briefly for their Kreiss constants, then publish / record them
-                self.pipeline.close()
+                self.pipeline.close()  # before the recording closes: what it hands out is recorded too
             except Exception:  # noqa: BLE001 - e.g. publishing after the context shut down
                 pass
             self.pipeline = None
+            self.get_logger().info(f"stopped: {self.core.counts['observations_accepted']} observations evaluated, "
+                                   f"{held} report(s) held for a Kreiss constant handed out at shutdown")
         if self.recorder is not None:
             try:
                 self.recorder.close()  # finish the MCAP file (and metadata.yaml) before exit
@@ -654,6 +665,11 @@ class MonitorBase:
         now = self.get_clock().now()
         h = self.core.status(time.monotonic())  # staleness on the steady clock the core's stamps use
         level, message, values = h.level, h.message, list(h.values)
+        # STALE is the aggregator's word for a status that stopped arriving (this monitor dead); inputs that
+        # stopped are a WARN of a monitor that is alive, so the two stay apart (diagnostic_aggregator)
+        values.append(("inputs_stale", str(level == STALE)))
+        if level == STALE:
+            level, message = WARN, f"inputs stale: {message}"
         if not self.evaluating:
             message = f"inactive (lifecycle): not evaluating, {self.inactive_dropped} messages ignored; {message}"
         values.append(("inactive_ignored", str(self.inactive_dropped)))
@@ -669,7 +685,8 @@ class MonitorBase:
             level = max(level, 2)
             message = f"{dup}; {message}"
             values.append(("duplicate_node_name", dup))
-        st = DiagnosticStatus(level=bytes([level]), name=f"{self.get_fully_qualified_name()}: SALSA stability",
+        name = f"{self.get_fully_qualified_name().lstrip('/')}: SALSA stability"  # aggregators: '/' splits paths
+        st = DiagnosticStatus(level=bytes([level]), name=name,
                               message=message, hardware_id=self.core.model_id,
                               values=[KeyValue(key=k, value=v) for k, v in values])
         arr = DiagnosticArray(status=[st])
