@@ -332,3 +332,19 @@ def test_a_stand_in_previous_action_does_not_raise_the_residual_channel(model):
     assert mon.detector.unpaired_residuals == 2  # the step evaluated with the stand-in and the one after
     mon, flags = run(gain=0.5)  # an actuator fault: the residual channel raises at once
     assert flags[1] and mon.counts["prev_action_mismatch"] == 0
+
+
+def test_a_step_never_evaluated_does_not_raise_the_residual_channel(model):
+    """s_t lost (never evaluated): at t + 1 the residual would compare a_t with the prediction of step t - 1."""
+    fc = F.Forecaster(model.fast, PendulumSimPlant(), "pendulum", horizon=25, members=1)
+    mon = StabilityMonitor(model, RiskConfig(1.0, 1.0, 1, 5), kreiss_every=0, detector="danger_residual",
+                           forecaster=fc)
+    th, thd, flags = 0.6, 1.0, []  # still moving: consecutive actions differ
+    for t in range(30):
+        prev = np.asarray(mon._prev if t else model.reset_action, dtype=float)
+        a = model.fast.step(_obs(th, thd)[None], prev[None]).action[0]
+        if t != 12:  # observation 12 is lost on the way; its action is executed (and arrives) all the same
+            flags.append(mon.on_observation(_obs(th, thd), 0.05 * t, (0, t)).at_risk)
+        mon.on_action(a, 0.05 * t, (0, t))
+        th, thd = S.pendulum_step(np.array(th), np.array(thd), np.array(a[0]))
+    assert not any(flags) and mon.detector.unpaired_residuals == 1

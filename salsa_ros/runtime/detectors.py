@@ -738,7 +738,7 @@ class MonitorDetector:
         self.features = FeatureExtractor(model, env=env if needs_state else "", kreiss_every=0,
                                          raw_obs=any(k.startswith("obs_") for k in detector.needs))
         self._flag = None  # the RiskFlag over a non-persistence detector's score (set by reconfigure)
-        self._paired_before = True
+        self._paired_before, self._last_tag = True, None
         self.unpaired_residuals = 0
         """Residuals not shown to the detector because a_{t-1} of this or the previous step was a stand-in."""
 
@@ -748,12 +748,15 @@ class MonitorDetector:
         f = self.features.step(report.obs, report.prev_action, getattr(report, "kernel", None))
         f["forecast_exit_probability"] = getattr(report, "forecast_exit_probability", math.nan)  # the danger channel
         paired = getattr(report, "paired", True)
-        if not (paired and self._paired_before):
-            # a stand-in a_{t-1} (its action had not come): this residual, or the prediction it compares with,
-            # used the wrong action; it says nothing about the actuator, so the detector does not see it
+        tag, last = getattr(report, "tag", None), self._last_tag
+        follows = tag is None or last is None or (tag[0] == last[0] and tag[1] == last[1] + 1) or tag[1] == 0
+        if not (paired and self._paired_before and follows):
+            # a stand-in a_{t-1} (its action had not come), or the step before was never evaluated: this
+            # residual compares the executed a_{t-1} with a prediction made from other inputs; it says nothing
+            # about the actuator, so the detector does not see it
             f["residual"] = 0.0
             self.unpaired_residuals += 1
-        self._paired_before = paired
+        self._paired_before, self._last_tag = paired, tag
         score = self.detector.update(f).score
         if self._flag is not None:
             self._flag.update(score)
@@ -792,7 +795,7 @@ class MonitorDetector:
     def reset(self) -> None:
         self.features.reset()
         self.detector.reset()
-        self._paired_before = True
+        self._paired_before, self._last_tag = True, None
         if self._flag is not None:
             self._flag.reset()
 
