@@ -47,7 +47,8 @@ DEFAULT_MODEL = "salsa_ros/models/pendulum_h3.npz"
 CHANNEL = {"salsa": "combined (stability + mismatch + predicted change), supervised",
            "salsa@shipped": "combined (stability + mismatch + predicted change), supervised",
            "rho_persistence": "stability", "residual": "mismatch (executed vs predicted action)",
-           "state_novelty": "state (label-free)", "danger": "danger forecast (learned plant)",
+           "state_novelty": "state (label-free)", "nominal_density": "label-free combined (whole feature vector + s_t)",
+           "danger": "danger forecast (learned plant)",
            "danger@0.5": "danger forecast (learned plant)", "danger_sim": "danger forecast (simulator plant: ceiling)",
            "danger_sim@0.5": "danger forecast (simulator plant: ceiling)",
            "danger|residual": "danger forecast or mismatch"}
@@ -73,6 +74,8 @@ class HarmConfig:
     """Forecast members (member 0 noise-free)."""
     degree: int = 3
     """Degree of the fitted plant's monomials."""
+    forecast: int = 1
+    """1: score the danger forecast (the costly part: policy and plant rolled ahead per step); 0: skip it."""
     rate_per_hour: float = 1.0
     rate_per_episode: float = 0.05
     out: str = "bench/results"
@@ -153,7 +156,7 @@ def run(cfg: HarmConfig) -> dict:
     t_start = time.time()
     model = load_model(cfg.model)
     fams = list(HS.FAMILIES)
-    fx = D.FeatureExtractor(model, env="pendulum", kreiss_every=0)
+    fx = D.FeatureExtractor(model, env="pendulum", kreiss_every=0, raw_obs=True)
     shipped = D.load_calibration(model_id=model.model_id)
     salsa = D.detector_from_params("salsa", shipped["salsa"])
     # 1. calibration: nominal episodes only, all steps
@@ -171,14 +174,17 @@ def run(cfg: HarmConfig) -> dict:
                           cfg.members)
     f_cal = fx.batch(cal.obs, cal.prev_action)
     novelty = D.NoveltyDetector(D.STATE_FEATURES, "state_novelty").fit_nominal(f_cal, np.ones((N, T), bool))
+    density = D.label_free_detector("nominal_density", 3, window=10)  # salsa-calibrate's default window
+    density.fit_nominal({k: f_cal[k] for k in density.features}, np.ones((N, T), bool))
     dets = {"salsa": salsa, "rho_persistence": D.PersistenceDetector("rho", 3, name="rho_persistence"),
-            "residual": D.FeatureThreshold("residual"), "state_novelty": novelty}
+            "residual": D.FeatureThreshold("residual"), "state_novelty": novelty, "nominal_density": density}
     # the arm rule, label-free from the calibration episodes (as salsa-fit-plant --safe-set does)
     arm_steps = D.arm_steps_from_nominal(fc.safe_set.inside(cal.obs))
     danger = D.DangerDetector(arm_steps=arm_steps)
     cal_scores = detector_scores(dets, f_cal)
-    f_cal["forecast_exit_probability"] = forecast_scores(fc, cal, np.zeros(N, int), label="calibration")
-    cal_scores["danger"] = danger.score_batch(f_cal)
+    if cfg.forecast:
+        f_cal["forecast_exit_probability"] = forecast_scores(fc, cal, np.zeros(N, int), label="calibration")
+        cal_scores["danger"] = danger.score_batch(f_cal)
     thresholds = {}
     for name, s in cal_scores.items():
         thresholds[name] = {"per_hour": threshold_per_hour(s, cfg.rate_per_hour, S.DT),
@@ -193,14 +199,16 @@ def run(cfg: HarmConfig) -> dict:
         f = fx.batch(ep.obs, ep.prev_action)
         sc = detector_scores(dets, f)
         start = np.zeros(n, int) if fam == "nominal" else np.where(ep.t_onset >= 0, ep.t_onset, S.N_STEPS)
-        f["forecast_exit_probability"] = forecast_scores(fc, ep, start, label=fam)
-        sc["danger"] = danger.score_batch(f)
         nc = min(n, 2 * cfg.n_ceiling if fam == "nominal" else cfg.n_ceiling)
-        sub = S.Episodes(*[x[:nc] if isinstance(x, np.ndarray) and x.shape[:1] == (n,) else x for x in ep])
-        fs = {"forecast_exit_probability": forecast_scores(fc_sim, sub, start[:nc], label=fam + " (sim plant)")}
-        sc["danger_sim"] = np.full((n, S.N_STEPS), np.nan)
-        sc["danger_sim"][:nc] = danger.score_batch(fs)
-        results[fam] = score_family(fam, ep, sc, thresholds, fixed, nc)
+        if cfg.forecast:
+            f["forecast_exit_probability"] = forecast_scores(fc, ep, start, label=fam)
+            sc["danger"] = danger.score_batch(f)
+            sub = S.Episodes(*[x[:nc] if isinstance(x, np.ndarray) and x.shape[:1] == (n,) else x for x in ep])
+            fs = {"forecast_exit_probability": forecast_scores(fc_sim, sub, start[:nc], label=fam + " (sim plant)")}
+            sc["danger_sim"] = np.full((n, S.N_STEPS), np.nan)
+            sc["danger_sim"][:nc] = danger.score_batch(fs)
+        results[fam] = score_family(fam, ep, sc, thresholds, fixed if cfg.forecast else
+                                    {"salsa@shipped": fixed["salsa@shipped"]}, nc)
         print(f"{fam}: done ({time.time() - t_start:.0f} s)", file=sys.stderr)
     return {"config": asdict(cfg), "thresholds": thresholds, "fixed_thresholds": {k: v[1] for k, v in fixed.items()},
             "plant": {"noise_std": plant.noise_std.tolist(), **plant.info}, "arm_steps": arm_steps,
@@ -217,9 +225,10 @@ def _alarm_sets(sc: dict, thresholds: dict, fixed: dict) -> dict:
                 out[(name, rate)] = np.nan_to_num(s, nan=-np.inf) > thresholds[name][rate]
     for label, (name, thr) in fixed.items():
         out[(label, "fixed")] = np.nan_to_num(sc[name], nan=-np.inf) > thr
-    for rate in ("per_hour", "per_episode"):
-        out[("danger|residual", rate)] = out[("danger", rate)] | out[("residual", rate)]
-    out[("danger@0.5|residual", "fixed")] = out[("danger@0.5", "fixed")] | out[("residual", "per_hour")]
+    if ("danger", "per_hour") in out:
+        for rate in ("per_hour", "per_episode"):
+            out[("danger|residual", rate)] = out[("danger", rate)] | out[("residual", rate)]
+        out[("danger@0.5|residual", "fixed")] = out[("danger@0.5", "fixed")] | out[("residual", "per_hour")]
     return out
 
 
@@ -270,7 +279,8 @@ def score_family(fam: str, ep: S.Episodes, sc: dict, thresholds: dict, fixed: di
 # --- report -----------------------------------------------------------------------------------------------
 ROWS = [("salsa@shipped", "fixed"), ("salsa", "per_hour"), ("salsa", "per_episode"), ("rho_persistence", "per_hour"),
         ("rho_persistence", "per_episode"), ("residual", "per_hour"), ("state_novelty", "per_hour"),
-        ("state_novelty", "per_episode"), ("danger@0.5", "fixed"), ("danger", "per_hour"), ("danger", "per_episode"),
+        ("state_novelty", "per_episode"), ("nominal_density", "per_hour"), ("nominal_density", "per_episode"),
+        ("danger@0.5", "fixed"), ("danger", "per_hour"), ("danger", "per_episode"),
         ("danger|residual", "per_hour"), ("danger@0.5|residual", "fixed"), ("danger_sim@0.5", "fixed"),
         ("danger_sim", "per_hour")]
 
@@ -315,6 +325,8 @@ def markdown(out: dict, command: str) -> str:
                      f"{nm['episodes_alarmed']:.3f} |")
     lines += ["", "First channel on the falls `danger|residual` detected (danger / residual / same step):", ""]
     for key in ("danger|residual/per_hour", "danger@0.5|residual/fixed"):
+        if key not in r["nominal"]["detectors"]:
+            continue
         fc = {f: r[f]["detectors"][key].get("first_channel") for f in harmful + harmless}
         lines.append(f"- {key}: " + "; ".join(f"{f} {c['danger']}/{c['residual']}/{c['same_step']}"
                                               for f, c in fc.items() if c))
