@@ -155,9 +155,9 @@ def main() -> int:
     a = ap.parse_args()
     a.tmp.mkdir(parents=True, exist_ok=True)
     res = {"params": a.params, "command": " ".join(sys.argv), "runs": []}
-    for label, n, fault, seed in (("nominal", a.nominal, "", a.seed), ("harmful m=2.5", a.faulty, f"m=2.5@{ONSET}",
-                                                                     a.seed + 1000),
-                                  ("harmless m=1.6", a.faulty, f"m=1.6@{ONSET}", a.seed + 2000)):
+    plan = (("nominal", a.nominal, "", a.seed), ("harmful m=2.5", a.faulty, f"m=2.5@{ONSET}", a.seed + 1000),
+            ("harmless m=1.6", a.faulty, f"m=1.6@{ONSET}", a.seed + 2000))
+    for label, n, fault, seed in plan:
         if n <= 0:
             continue
         r = run(a.params, n, seed, fault, a.tmp, label.split()[0], a.obs_noise)

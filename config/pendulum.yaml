@@ -21,20 +21,32 @@
     qos_reliability: reliable
     qos_depth: 1000            # deep: a burst (or a stall under load) is evaluated late rather than dropped
     dt: 0.05                  # s per step (Pendulum's dt), written into record_path for salsa-analyze
-    # Risk detector 'salsa', calibrated for pendulum_h3.npz (model ed564bf1119a) by
-    # `salsa-benchmark early-warning --n-cal 300 --write-config` on calibration seeds only
-    # (config/early_warning.yaml; results on disjoint test seeds in bench/results/early_warning.md).
-    # It is a logistic combination of two channels: stability (rho(I+A), rho(A), Im, action-Jacobian
-    # radius, manifold gap) and command/execution mismatch (predicted vs executed action: an actuator
-    # check), plus the predicted action change. Its score is in log-odds; 0.7148 alarms on 5% of
-    # nominal calibration episodes (test: 5.5% of episodes; measured live through this node on 400
-    # nominal test episodes: 11.7 alarm onsets per hour of upright operation, 95% CI [7.4, 17.6],
-    # BENCHMARKS.md). Which channel carries which warning: docs/early_warning.md.
-    detector: salsa
-    raise_threshold: 0.7148
-    clear_threshold: 0.7148
+    # Risk detector 'danger_residual' (issue 27; docs/danger.md): the danger forecast OR the
+    # command/execution mismatch. Forecast: the policy and the plant model
+    # salsa_ros/models/plants/pendulum_h3.npz (salsa-fit-plant on 200 nominal episodes) rolled 25 steps
+    # (1.25 s) ahead, 8 members; its channel alarms when more than half of them leave the safe set
+    # |theta| < 1 rad, once the pendulum has been inside for 22 steps (the plant file's arm rule: 1 + the
+    # longest stay inside that nominal operation left again). Mismatch: executed minus predicted action
+    # above 1e-6 N m (exact in simulation; on a robot calibrate it on the actuator feedback). Score =
+    # max(p / 0.5, residual / 1e-6); the flag rises above 1. Levels set without looking at any fault.
+    # Harm-aware benchmark (`salsa-benchmark harm`, BENCHMARKS.md; test seeds disjoint from calibration):
+    # recall 1.00 before every fall of the four harmful families, median leads 5.2 s (gain ramp, mismatch
+    # channel), 0.25 s (angle bias), 0.40 s (mass 2.5), 0.50 s (freeze 4 of 5); 0 of 400 harmless-change
+    # episodes alarmed; nominal false alarms over all operation, swing-up included: 0 in 1.11 h (95% CI
+    # [0, 3.3] per hour; the 1/h target needs more hours to show). Live through the nodes: 0 onsets in 100
+    # nominal episodes, of which the monitor evaluated 46% on a loaded machine (bench/bench_live_harm.py).
+    # The previous detector 'salsa' (config/early_warning.yaml) stays available: 243 alarm onsets per hour
+    # of all nominal operation at its 0.7148, alarms on 98-100% of harmless-change episodes.
+    detector: danger_residual
+    raise_threshold: 1.0
+    clear_threshold: 1.0
     raise_steps: 1
     clear_steps: 5
+    forecast_plant: salsa_ros/models/plants/pendulum_h3.npz
+    forecast_safe_set: pendulum
+    forecast_horizon: 25
+    forecast_members: 8
+    forecast_every: 1
     kreiss_every: 20
     action_diagnostics: true
     diagnostics_rate: 1.0
