@@ -145,6 +145,7 @@ def test_zero_residual_gets_the_floor_threshold_and_says_why(per_episode):
     r = doc["detectors"]["residual"]
     assert r["threshold"] == C.RESIDUAL_MIN_THRESHOLD and r["achieved"]["holdout"]["onsets"] == 0
     assert "no threshold gives the requested rate" in r["note"]
+    assert r["achieved"]["holdout"]["consistent_with_request"] is None
 
 
 def test_file_schema_and_parameters(per_episode, model, capsys):
@@ -309,3 +310,42 @@ def test_uncalibrated_monitor_warns(model):
     mon.on_observation([1.0, 0.0, 0.0], 0.0)
     h = mon.status(0.1)
     assert h.level == WARN and h.message == f"risk flag not calibrated for model {model.model_id}; run salsa-calibrate"
+
+
+def test_danger_needs_the_forecast(tmp_path, model):
+    ep = simulate("pendulum_nominal", model, np.arange(130))
+    np.savez(tmp_path / "nom.npz", obs=ep.obs[:, :100], action=ep.action[:, :100], dt=DT)
+    _one_line_refusal(_cli(MODEL, tmp_path / "nom.npz", "--rate-per-episode", "0.05", "--detector", "danger",
+                           "--out", tmp_path / "o.yaml"), "detector danger reads the danger forecast",
+                      "--forecast-plant")
+
+
+def test_danger_replay_gives_the_monitors_forecast_alarms(tmp_path, model):
+    """The forecast replayed in batch (Forecaster on every step) alarms where the monitor's own forecast does."""
+    from salsa_ros.runtime.forecast import load_forecaster
+    ep = simulate("pendulum_nominal", model, np.arange(1000, 1003))  # episode 1001 leaves the set briefly
+    np.savez(tmp_path / "nom.npz", obs=ep.obs[:, :200], action=ep.action[:, :200], dt=DT)
+    args = C.build_parser().parse_args([str(MODEL), str(tmp_path / "nom.npz"), "--rate-per-episode", "0.05",
+                                        "--out", "x"])
+    (rec,) = C.read_recordings([str(tmp_path / "nom.npz")], model, args)
+    fc = load_forecaster(model, REPO / "salsa_ros" / "models" / "plants" / "pendulum_h3.npz", "pendulum", 25, 8)
+    rp = C.replay(model, rec.episodes, progress=False, forecaster=fc)
+    det = D.label_free_detector("danger", 3)
+    thr = 0.1  # low enough that something alarms
+    batch = C.count_onsets(C.score_all(det, rp, 3), np.ones(3, bool), C.risk_config(thr, 3, 5))
+    (tmp_path / "c.yaml").write_text(yaml.safe_dump({"model_id": model.model_id,
+                                                     "detectors": {"danger": {"threshold": thr}}}))
+    mon = StabilityMonitor(model, RiskConfig(thr, thr, 3, 5), kreiss_every=0, detector="danger",
+                           calibration_file=str(tmp_path / "c.yaml"), forecaster=fc)
+    online = []
+    for k, e in enumerate(rec.episodes):
+        mon.on_episode_reset(k)
+        n = 0
+        for t in range(e.steps):
+            if t:
+                mon.on_action(e.prev[t])
+            r = mon.on_observation(e.obs[t], float(t))
+            n += r.risk_changed and r.at_risk
+        online.append(n)
+    assert batch.sum() >= 1
+    np.testing.assert_array_equal(online, batch)

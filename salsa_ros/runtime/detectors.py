@@ -1020,12 +1020,14 @@ def label_free_detector(name: str, obs_dim: int, window: int = 10) -> Detector:
         return DensityDetector(obs_features(obs_dim), "obs_novelty", window=1)
     if name == "nominal_density":
         return DensityDetector(COMBINED_FEATURES + obs_features(obs_dim), "nominal_density", window=window)
+    if name == "danger":  # defined below with the forecast; its score needs forecast_exit_probability
+        return DangerDetector(math.inf, DANGER_ARM_STEPS, "danger")
     raise ValueError(f"no label-free fit for detector {name!r}; label-free detectors: {list(CALIBRATABLE)}")
 
 
 LABEL_FREE_DETECTORS = ("obs_novelty", "nominal_density")
 """Detectors that exist only as fitted by salsa-calibrate (no built-in weights)."""
-CALIBRATABLE = ("rho_persistence", "residual") + LABEL_FREE_DETECTORS
+CALIBRATABLE = ("rho_persistence", "residual") + LABEL_FREE_DETECTORS + ("danger",)
 """Detectors salsa-calibrate fits from recordings of nominal operation, without failure labels."""
 MONITOR_DETECTORS = DETECTORS + LABEL_FREE_DETECTORS
 """Every detector the monitor can run: the benchmark's (DETECTORS) and the label-free ones fitted from recordings."""

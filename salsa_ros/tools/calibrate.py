@@ -85,6 +85,9 @@ class Episode:
     prev: np.ndarray
     """Executed a_{t-1}, (T, m) (the model's reset action at the episode's first step)."""
     dt: Optional[float]
+    extra: dict = field(default_factory=dict)
+    """Per-step features recorded with the episode, (T,) each: forecast_exit_probability from the monitor's
+    reports (the danger forecast as the monitor computed it)."""
 
     @property
     def steps(self) -> int:
@@ -115,7 +118,7 @@ def _fail_dims(path, what: str, got: int, want: int, model, flag: str) -> None:
                              f"{want}; pick components with {flag}")
 
 
-def _split_episodes(rec_i: int, path: str, obs, prev, ep, model, dt) -> list:
+def _split_episodes(rec_i: int, path: str, obs, prev, ep, model, dt, extra=None) -> list:
     """Cut aligned per-step arrays into episodes where the episode index changes; a_{t-1} reset at each start."""
     T = obs.shape[0]
     starts = np.flatnonzero(np.r_[True, ep[1:] != ep[:-1]]) if T else np.zeros(0, int)
@@ -126,7 +129,7 @@ def _split_episodes(rec_i: int, path: str, obs, prev, ep, model, dt) -> list:
         p = prev[a:b].copy()
         p[0] = reset
         label = f"{Path(path).name}#{int(ep[a])}" if ep[a] >= 0 else f"{Path(path).name}@{a}"
-        out.append(Episode(rec_i, label, obs[a:b], p, dt))
+        out.append(Episode(rec_i, label, obs[a:b], p, dt, {k: v[a:b] for k, v in (extra or {}).items()}))
     return out
 
 
@@ -170,7 +173,15 @@ def _read_bag(rec_i: int, path: str, model, args) -> Recording:
     prev[np.isnan(prev).any(axis=1)] = np.asarray(model.reset_action, dtype=np.float64)  # as the monitor starts
     dt, src = _dt_from(args.dt, meta.get("dt"), "recording metadata")
     kind = "mcap" if Path(path).is_file() else "bag"
-    eps = _split_episodes(rec_i, path, run.obs, prev, ep, model, dt)
+    extra = {}
+    fep = [(r["stamp_ns"], r.get("forecast_exit_probability", math.nan)) for r in run.reports]
+    if fep and any(v == v for _, v in fep):  # the monitor ran the danger forecast: keep it, per observation
+        x = np.full(T, np.nan)
+        idx = np.searchsorted(run.stamps_ns, [st for st, _ in fep], side="right") - 1
+        ok = idx >= 0
+        x[idx[ok]] = np.asarray([v for _, v in fep], dtype=np.float64)[ok]
+        extra["forecast_exit_probability"] = x
+    eps = _split_episodes(rec_i, path, run.obs, prev, ep, model, dt, extra)
     rec = Recording(path, kind, eps, dt, src, next(iter(mids)) if mids else None, gaps)
     if dt is None and len(run.stamps_ns) > 1:
         rec.gaps["stamp_spacing_s"] = float(np.median(np.diff(run.stamps_ns))) * 1e-9
@@ -278,7 +289,10 @@ def _read_arrays(rec_i: int, path: str, model, args) -> Recording:
     mid = data.get("model_id")
     mid = str(np.asarray(mid).reshape(-1)[0]) if mid is not None and np.asarray(mid).dtype.kind in "US" else None
     dt, src = _dt_from(args.dt, data.get("dt"), f"{p.suffix[1:]} 'dt'")
-    eps = _split_episodes(rec_i, path, obs, prev, ep, model, dt)
+    extra = {}
+    if "forecast_exit_probability" in data:
+        extra["forecast_exit_probability"] = np.asarray(data["forecast_exit_probability"], np.float64).reshape(T)
+    eps = _split_episodes(rec_i, path, obs, prev, ep, model, dt, extra)
     return Recording(path, p.suffix[1:], eps, dt, src, mid, {"missing_steps": 0, "unevaluated": 0,
                                                              "missing_prev_action": int(missing.sum())})
 
@@ -319,8 +333,20 @@ class Replay:
         return (np.arange(Tc)[None, :] < lens[:, None]) & episodes_keep[idx][:, None]
 
 
-def replay(model, episodes: list, progress: bool = True) -> Replay:
-    """Run every episode through ``FeatureExtractor.batch``: the monitor's features, batched over episodes."""
+def forecast_feature(forecaster, obs: np.ndarray, prev: np.ndarray, every: int = 1) -> np.ndarray:
+    """forecast_exit_probability per step of (N, T) episodes as the monitor computes it (held between forecasts)."""
+    N, T = obs.shape[:2]
+    due = np.arange(T) % every == 0
+    p = forecaster.forecast(obs[:, due], prev[:, due]).exit_probability  # (N, T_due)
+    return p[:, np.cumsum(due) - 1]
+
+
+def replay(model, episodes: list, progress: bool = True, forecaster=None, forecast_every: int = 1) -> Replay:
+    """Run every episode through ``FeatureExtractor.batch``: the monitor's features, batched over episodes.
+
+    With a ``forecaster`` (the monitor's danger forecast) its exit probability is computed too; else one
+    recorded with the episodes (the monitor's reports) is carried along.
+    """
     fx = D.FeatureExtractor(model, env="", kreiss_every=0, raw_obs=True)
     order = np.argsort([e.steps for e in episodes], kind="stable")
     groups, cur, cur_max = [], [], 0
@@ -348,7 +374,17 @@ def replay(model, episodes: list, progress: bool = True) -> Replay:
             e = episodes[i]
             obs[r, :e.steps], obs[r, e.steps:] = e.obs, e.obs[-1]
             prev[r, :e.steps], prev[r, e.steps:] = e.prev, e.prev[-1]
-        chunks.append((np.asarray(g), lens, fx.batch(obs, prev)))
+        f = fx.batch(obs, prev)
+        if forecaster is not None:
+            with np.errstate(all="ignore"):
+                f["forecast_exit_probability"] = forecast_feature(forecaster, obs, prev, forecast_every)
+        else:
+            for k in set.intersection(*(set(episodes[i].extra) for i in g)):
+                x = np.full((len(g), Tc), np.nan)
+                for r, i in enumerate(g):
+                    x[r, :episodes[i].steps] = episodes[i].extra[k]
+                f[k] = x
+        chunks.append((np.asarray(g), lens, f))
         if bar is not None:
             bar.update(int(lens.sum()))
     if bar is not None:
@@ -673,7 +709,7 @@ def calibrate_detector(name: str, model, episodes: list, rp: Replay, split: Spli
     lo, hi = predictive_interval(unit, rate, c[expo[0]], h[expo[1]])
     got = h["per_episode"] if unit == "episode" else h["per_hour"]
     h["expected95_if_calibrated"] = [lo, hi]
-    h["consistent_with_request"] = bool(lo <= got <= hi)
+    h["consistent_with_request"] = None if "note" in out else bool(lo <= got <= hi)  # a constant score: no rate
     return out
 
 
@@ -768,6 +804,13 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--action-field", default="data")
     g.add_argument("--obs-index", default=None, help="components of the observation: '0,1,2' or '0:3'")
     g.add_argument("--action-index", default=None)
+    fc = p.add_argument_group("danger forecast (detector danger; else the forecast the monitor recorded is used)")
+    fc.add_argument("--forecast-plant", default="", help="plant model file (salsa-fit-plant), as the monitor's "
+                    "forecast_plant")
+    fc.add_argument("--forecast-safe-set", default="", help="as the monitor's forecast_safe_set")
+    fc.add_argument("--forecast-horizon", type=int, default=25)
+    fc.add_argument("--forecast-members", type=int, default=8)
+    fc.add_argument("--forecast-every", type=int, default=1)
     a = p.add_argument_group("logged arrays (.npz / .csv)")
     a.add_argument("--obs-key", default="obs")
     a.add_argument("--action-key", default="action", help="a_t, the action taken at s_t")
@@ -785,7 +828,8 @@ def _check_args(args) -> tuple:
         unit, rate = "episode", args.rate_per_episode
         if not (0 < rate < 1):
             raise CalibrateError(f"--rate-per-episode must be in (0, 1), got {rate:g}")
-    names = list(D.CALIBRATABLE) if args.detector == "all" else [s.strip() for s in args.detector.split(",") if s]
+    every = [n for n in D.CALIBRATABLE if n != "danger" or args.forecast_plant]  # 'all': danger with a plant
+    names = every if args.detector == "all" else [s.strip() for s in args.detector.split(",") if s]
     bad = [n for n in names if n not in D.CALIBRATABLE]
     if bad or not names:
         raise CalibrateError(f"cannot calibrate detector {', '.join(bad) or '(none)'} from recordings; "
@@ -833,7 +877,23 @@ def run(argv: Sequence[str] | None = None, out=sys.stdout) -> dict:
             print(f"warning: {r.path} lost {100 * lost / (r.steps + lost):.1f}% of its steps; the monitor that "
                   f"recorded it was not seeing every observation, and thresholds fitted to it inherit that",
                   file=sys.stderr)
-    rp = replay(model, episodes, progress=not args.no_progress)
+    forecaster = None
+    if "danger" in names:
+        if args.forecast_plant:
+            from salsa_ros.runtime.forecast import load_forecaster
+            if not args.forecast_safe_set:
+                raise CalibrateError("--forecast-plant needs --forecast-safe-set (as the monitor's forecast_safe_set)")
+            try:
+                forecaster = load_forecaster(model, args.forecast_plant, args.forecast_safe_set,
+                                             args.forecast_horizon, args.forecast_members)
+            except (ValueError, OSError) as e:
+                raise CalibrateError(f"danger forecast: {str(e).splitlines()[0]}") from None
+        elif not all("forecast_exit_probability" in e.extra for e in episodes):
+            raise CalibrateError("detector danger reads the danger forecast: pass --forecast-plant FILE "
+                                 "--forecast-safe-set SPEC (as the monitor's), or recordings of a monitor that ran "
+                                 "it (their reports carry forecast_exit_probability)")
+    rp = replay(model, episodes, progress=not args.no_progress, forecaster=forecaster,
+                forecast_every=args.forecast_every)
     results = {}
     for name in names:
         try:
@@ -861,10 +921,11 @@ def run(argv: Sequence[str] | None = None, out=sys.stdout) -> dict:
         thr = r["config"].raise_threshold
         lo, hi = r["holdout"]["expected95_if_calibrated"]
         band = f"{lo:.2f}-{hi:.2f}/h" if unit == "hour" else f"{100 * lo:.1f}-{100 * hi:.1f}%"
-        print(f"  {name:16s} threshold {thr:.6g}: held out {_fmt_rate(unit, r['holdout'])}, "
-              f"{'within' if r['holdout']['consistent_with_request'] else 'OUTSIDE'} the {band} a calibration at "
-              f"the request gives 95% of the time; calibration {_fmt_rate(unit, r['calibration'])}",
-              file=out)
+        ok = r["holdout"]["consistent_with_request"]
+        verdict = (f"{'within' if ok else 'OUTSIDE'} the {band} a calibration at the request gives 95% of the time"
+                   if ok is not None else "no rate to compare (constant score)")
+        print(f"  {name:16s} threshold {thr:.6g}: held out {_fmt_rate(unit, r['holdout'])}, {verdict}; "
+              f"calibration {_fmt_rate(unit, r['calibration'])}", file=out)
         if "note" in r:
             print(f"  {'':16s} note: {r['note']}", file=out)
         if not PARAM_RANGE[0] <= thr <= PARAM_RANGE[1]:
@@ -872,7 +933,12 @@ def run(argv: Sequence[str] | None = None, out=sys.stdout) -> dict:
                   f"{list(PARAM_RANGE)}", file=sys.stderr)
     first = next(iter(results))
     print(f"\nwrote {outp}; run the monitor with it ({first}):\n", file=out)
-    print(parameter_text(monitor_parameters(first, results[first]["config"], args.model, str(outp))), file=out)
+    params = monitor_parameters(first, results[first]["config"], args.model, str(outp))
+    if first == "danger" and args.forecast_plant:
+        params.update({"forecast_plant": args.forecast_plant, "forecast_safe_set": args.forecast_safe_set,
+                       "forecast_horizon": args.forecast_horizon, "forecast_members": args.forecast_members,
+                       "forecast_every": args.forecast_every})
+    print(parameter_text(params), file=out)
     return doc
 
 
