@@ -44,7 +44,8 @@ sys.path.insert(0, sys.argv[1])
 from salsa_ros import load_model
 from salsa_ros.runtime.monitor_core import StabilityMonitor
 from salsa_ros.runtime.risk import RiskConfig
-p = yaml.safe_load(open(sys.argv[1] + '/config/pendulum.yaml'))['monitor']['ros__parameters']
+p = next(v for k, v in yaml.safe_load(open(sys.argv[1] + '/config/pendulum.yaml')).items()
+         if k.split('/')[-1] == 'monitor')['ros__parameters']  # keyed 'monitor' or '/**/monitor'
 m = load_model(sys.argv[1] + '/' + p['model_file'])
 mon = StabilityMonitor(m, RiskConfig(p['raise_threshold'], p['clear_threshold'], p['raise_steps'], p['clear_steps']),
                        kreiss_every=p['kreiss_every'], detector=p['detector'],

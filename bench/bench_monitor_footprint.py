@@ -57,8 +57,11 @@ def run_variant(tree: Path, env_extra: dict, params: list, domain: int, rate: fl
     try:
         reports = h.collect(StabilityReport, "/salsa/report")
         diag = h.collect(DiagnosticArray, "/diagnostics")
-        obs_pub = h.publisher(Float64MultiArray, "/salsa/observation", 1000)
-        act_pub = h.publisher(Float64MultiArray, "/salsa/action", 1000)
+        import yaml
+        cfg = yaml.safe_load((tree / "config" / "pendulum.yaml").read_text())
+        mp = next(v for k, v in cfg.items() if k.split("/")[-1] == "monitor")["ros__parameters"]
+        obs_pub = h.publisher(Float64MultiArray, "/" + mp.get("observation_topic", "salsa/observation"), 1000)
+        act_pub = h.publisher(Float64MultiArray, "/" + mp.get("action_topic", "salsa/action"), 1000)
         assert h.wait_for_subscribers(obs_pub, 1, 90) and h.wait_for_subscribers(act_pub, 1, 30), log.read_text()
         rng = np.random.default_rng(0)
         t0, sent, first = time.monotonic(), 0, None

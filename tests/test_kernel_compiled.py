@@ -20,7 +20,8 @@ from salsa_ros.runtime import kernel as K
 ROOT = Path(__file__).resolve().parents[1]
 BUILT = glob.glob(str(ROOT / "salsa_ros" / "runtime" / "_ckernel*.so")) + glob.glob(
     str(ROOT / "salsa_ros" / "runtime" / "_ckernel*.pyd"))
-needs_c = pytest.mark.skipif(not K.compiled_available(), reason="the compiled step is not built here")
+needs_c = pytest.mark.skipif(not K.compiled_available() or os.environ.get("SALSA_ROS_KERNEL", "c") == "numpy",
+                             reason="the compiled step is not built here, or SALSA_ROS_KERNEL=numpy")
 SHIPPED = sorted(glob.glob(str(ROOT / "salsa_ros" / "models" / "*.npz")))
 TOL = 1e-12
 
@@ -197,7 +198,7 @@ def test_without_the_extension_the_numpy_kernel_runs():
     off = _backend_in_subprocess(code.format(block=""), {"SALSA_ROS_KERNEL": "numpy"})
     assert blocked.split()[:2] == ["False", "numpy"]
     assert off.split()[1] == "numpy"
-    if K.compiled_available():
+    if K.compiled_available():  # (the environment's SALSA_ROS_KERNEL is overridden here)
         on = _backend_in_subprocess(code.format(block=""), {"SALSA_ROS_KERNEL": "c"})
         assert on.split()[:2] == ["True", "c"] and on.split()[2] == blocked.split()[2] == off.split()[2]
 
@@ -208,7 +209,8 @@ def test_the_monitor_says_which_kernel_in_its_diagnostics():
     mon = StabilityMonitor(model, kreiss_every=0)
     r = mon.on_observation([1.0, 0.0, 0.0], 0.0)
     assert dict(mon.status(0.1).values)["kernel_backend"] == model.fast.backend
-    assert model.fast.backend == ("c" if K.compiled_available() else "numpy")
+    forced_off = os.environ.get("SALSA_ROS_KERNEL", "c") == "numpy"
+    assert model.fast.backend == ("c" if K.compiled_available() and not forced_off else "numpy")
     model.fast.set_backend("numpy")
     r2 = mon.on_observation([1.0, 0.0, 0.0], 0.2)
     assert dict(mon.status(0.3).values)["kernel_backend"] == "numpy"

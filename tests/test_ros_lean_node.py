@@ -1,4 +1,5 @@
 """The running monitor node (shipped configuration) has no torch in any of its processes, and reports."""
+import os
 from pathlib import Path
 
 import pytest
@@ -36,7 +37,8 @@ def test_shipped_monitor_runs_without_torch(procs, ros_domain):
         n = len(diag)
         assert h.spin_until(lambda: len(diag) > n, 10)
         values = {kv.key: kv.value for kv in diag[-1].status[0].values}
-        assert values["kernel_backend"] == ("c" if compiled_available() else "numpy")
+        on = compiled_available() and os.environ.get("SALSA_ROS_KERNEL", "c") != "numpy"
+        assert values["kernel_backend"] == ("c" if on else "numpy")
         assert values["kreiss_executor"] == "thread"  # auto: the first Kreiss constant went to a thread
         kids = _children(mon.pid)
         assert kids == [], kids  # and no second process at this rate
