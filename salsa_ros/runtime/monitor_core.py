@@ -248,11 +248,48 @@ class RhoPersistenceDetector:
         self.flag.reset()
 
 
+DEFAULT_RISK = RiskConfig(raise_threshold=1.40, clear_threshold=1.40, raise_steps=3, clear_steps=5)
+"""The risk thresholds when nobody set them: rho_persistence raises after rho(I + A_t) > 1.40 for 3 steps.
+
+Chosen from data (bench/default_risk_threshold.py, bench/results/default_risk_threshold.json): the largest
+of the thresholds salsa-calibrate sets at 5% of nominal episodes (every phase, swing-up included) for the
+shipped Pendulum (1.372) and CartPole (1.064) models, rounded up to 0.05. It is not a calibration for any
+model (the old default, 1.0 for 3 steps, raised on every nominal Pendulum episode), so a monitor running it
+says so in its diagnostics (WARN "risk flag not calibrated"); docs/calibration.md."""
+CALIBRATED, MANUAL, UNCALIBRATED = "calibrated", "set by hand", "not calibrated"
+
+
+def calibration_state(model_id: str, detector: str, config: RiskConfig, calibration_file=None) -> tuple:
+    """Say whether the risk flag's thresholds are calibrated for this model: (state, detail).
+
+    CALIBRATED: the calibration file (``calibration_file``, else config/early_warning.yaml) was made for
+    ``model_id``, has ``detector`` and its threshold is the one in use (to 1e-3, a params file's rounding);
+    MANUAL: no such calibration, but the thresholds were set (the monitor cannot tell a hand calibration
+    from a guess); UNCALIBRATED: the built-in DEFAULT_RISK with no calibration for it.
+    """
+    where = calibration_file or "config/early_warning.yaml"
+    try:
+        from salsa_ros.runtime.detectors import load_calibration_doc
+        doc = load_calibration_doc(calibration_file or None)
+    except (ValueError, ImportError):
+        doc = {}
+    p = doc.get("detectors", {}).get(detector) if str(doc.get("model_id")) == str(model_id) else None
+    if isinstance(p, dict) and p.get("threshold") is not None:
+        thr = float(p["threshold"])
+        if abs(thr - config.raise_threshold) <= 1e-3 * max(1.0, abs(thr)):
+            return CALIBRATED, f"{detector} calibrated for model {model_id} ({where})"
+    default = (config.raise_threshold, config.clear_threshold, config.raise_steps, config.clear_steps) == (
+        DEFAULT_RISK.raise_threshold, DEFAULT_RISK.clear_threshold, DEFAULT_RISK.raise_steps, DEFAULT_RISK.clear_steps)
+    if default:
+        return UNCALIBRATED, f"built-in default thresholds; no calibration of {detector} for model {model_id}"
+    return MANUAL, f"thresholds set by hand; no calibration of {detector} at them for model {model_id} ({where})"
+
+
 def available_detectors() -> list[str]:
     names = [RhoPersistenceDetector.name]
     try:
         from salsa_ros.runtime import detectors  # written later; optional
-        names += [n for n in getattr(detectors, "DETECTORS", ()) + getattr(detectors, "FORECAST_DETECTORS", ())
+        names += [n for n in getattr(detectors, "MONITOR_DETECTORS", ()) + getattr(detectors, "FORECAST_DETECTORS", ())
                   if n not in names]
     except ImportError:
         pass
@@ -275,7 +312,7 @@ def make_detector(name: str, config: RiskConfig, model=None, calibration_file: s
         cal = detectors.load_calibration(calibration_file, model_id=getattr(model, "model_id", None)) \
             if calibration_file else {}
         return detectors.make_forecast_detector(name, config, model=model, calibration=cal)
-    if name not in detectors.DETECTORS:
+    if name not in detectors.MONITOR_DETECTORS:
         raise ValueError(f"unknown detector {name!r}; known: {available_detectors()}")
     cal = detectors.load_calibration(calibration_file or None, model_id=getattr(model, "model_id", None))
     return detectors.make_detector(name, config, model=model, calibration=cal)
@@ -346,9 +383,10 @@ class StabilityMonitor:
         self.fast = model.fast
         self.obs_dim, self.action_dim = int(model.obs_dim), int(model.action_dim)
         self.model_id = str(model.model_id)
-        self.risk_config = risk_config or RiskConfig()
+        self.risk_config = risk_config or RiskConfig(**vars(DEFAULT_RISK))
         self.detector = make_detector(detector, self.risk_config, model, calibration_file)
         self._check_forecast_detector(self.detector.name)
+        self.calibration = calibration_state(self.model_id, self.detector.name, self.risk_config, calibration_file)
         self.kreiss_every = self._check_kreiss_every(kreiss_every)
         self.stale_timeout = self._check_stale_timeout(stale_timeout)
         self.action_diagnostics = bool(action_diagnostics)
@@ -455,6 +493,8 @@ class StabilityMonitor:
         elif risk_config is not None:
             self.detector.reconfigure(cfg)
         self.risk_config, self.kreiss_every, self.stale_timeout, self.chatter_warn = cfg, ke, st, cw
+        if new_det is not None or risk_config is not None:
+            self.calibration = calibration_state(self.model_id, self.detector.name, cfg, self.calibration_file)
         if action_diagnostics is not None:
             self.action_diagnostics = bool(action_diagnostics)
 
@@ -915,6 +955,8 @@ class StabilityMonitor:
         elif r.chatter > self.chatter_warn:
             level, msg = WARN, (f"command chatter: {r.chatter:.2f} of the last {self.chatter.window} action "
                                 f"changes reverse sign (chatter_warn {self.chatter_warn:g})")
+        elif self.calibration[0] == UNCALIBRATED:
+            level, msg = WARN, f"risk flag not calibrated for model {self.model_id}; run salsa-calibrate"
         else:
             level, msg = OK, f"{r.regime}, rho(I+A) {r.spectral_radius:.4f}"
         if level == STALE and bad:  # STALE must not hide why nothing is evaluated
@@ -929,6 +971,8 @@ class StabilityMonitor:
             ("risk_level", str(int(self.detector.level))),
             ("raise_threshold", f"{self.risk_config.raise_threshold:g}"),
             ("clear_threshold", f"{self.risk_config.clear_threshold:g}"),
+            ("calibration", self.calibration[0]),
+            ("calibration_detail", self.calibration[1]),
             ("spectral_radius", "nan" if r is None else repr(r.spectral_radius)),
             ("spectral_radius_a", "nan" if r is None else repr(r.spectral_radius_a)),
             ("max_imag", "nan" if r is None else repr(r.max_imag)),
@@ -1035,6 +1079,8 @@ class KreissWorker(_KreissJobs):
     the process cannot be started or dies; callers then compute in place.
     """
 
+    kind = "process"
+
     def __init__(self, on_result=None):
         super().__init__(on_result)
         pkg_root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # above salsa_ros/
@@ -1109,8 +1155,11 @@ class KreissThread(_KreissJobs):
     imported by the thread, not at construction, so it does not delay the caller's start.
     """
 
+    kind = "thread"
+
     def __init__(self, on_result=None):
         super().__init__(on_result)
+        self.cpu_s = 0.0  # CPU time of the thread in kreiss_constant (KreissAuto's measure: not waits, not load)
         self._wake = threading.Condition(self._lock)
         self._jobs: deque = deque()
         self._closing = False
@@ -1141,11 +1190,12 @@ class KreissThread(_KreissJobs):
                 if not self._jobs:
                     break
                 job, M = self._jobs.popleft()
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             try:
                 k, ok = float(kreiss_constant(M)), True
             except Exception:  # noqa: BLE001 - a numerical failure is reported, not fatal
                 k, ok = math.nan, False
+            self.cpu_s += time.thread_time() - c0
             self._deliver(job, k, (time.perf_counter() - t0) * 1e6, ok)
         self.alive = False
         self._notify()  # let the caller notice (and give up what is still pending)
@@ -1159,7 +1209,82 @@ class KreissThread(_KreissJobs):
         self.alive = False
 
 
-KREISS_EXECUTORS = {"process": KreissWorker, "thread": KreissThread}
+class KreissAuto(_KreissJobs):
+    """Kreiss constants in a thread while they are cheap, in a worker process once they are not (the default).
+
+    Nothing starts before the first job: with ``kreiss_every`` 0 there is no thread and no second
+    process. Jobs go to a ``KreissThread`` (no second interpreter: the worker process costs about
+    40 MB); once their compute time has been more than ``duty`` of the wall time since the first job
+    (over at least ``min_jobs`` results), the thread's share of the GIL would delay the caller, so
+    later jobs go to a ``KreissWorker`` process started then (the thread finishes what it holds).
+    The compute time is the thread's CPU time: on a loaded machine the wall time of a job grows
+    with the load, its share of this interpreter's GIL does not. A process that cannot start leaves
+    the jobs on the thread. ``kind`` says which executor takes new jobs ("" before the first); the
+    interface is ``KreissWorker``'s.
+    """
+
+    def __init__(self, on_result=None, duty: float = 0.02, min_jobs: int = 5):
+        super().__init__(on_result)
+        self.duty, self.min_jobs = float(duty), int(min_jobs)
+        self.alive = True
+        self.kind = ""
+        self._subs: list = []
+        self._map: dict = {}       # (sub-executor index, its job id) -> our job id
+        self._map_lock = threading.Lock()
+        self._t0 = None
+        self._done = 0
+        self._no_process = False
+
+    def _start(self, cls) -> None:
+        i = len(self._subs)
+        sub = cls(on_result=lambda: self._collect(i))
+        self._subs.append(sub)
+        self.kind = "process" if cls is KreissWorker else "thread"
+
+    def _collect(self, i: int) -> None:
+        sub = self._subs[i]
+        while sub.results:
+            sj, k, us, ok = sub.results.popleft()
+            with self._map_lock:
+                job = self._map.pop((i, sj), None)
+                self._done += 1
+            if job is not None:
+                self._deliver(job, k, us, ok)
+        if not sub.alive and i == len(self._subs) - 1:
+            self.alive = False
+            self._notify()
+
+    def submit(self, M: np.ndarray) -> Optional[int]:
+        """Queue I + A_t on the current executor (starting or switching it first); the job id, or None."""
+        if not self.alive:
+            return None
+        now = time.monotonic()
+        if not self._subs:
+            self._t0 = now
+            self._start(KreissThread)
+        elif (self.kind == "thread" and not self._no_process and self._done >= self.min_jobs
+              and self._subs[0].cpu_s > self.duty * (now - self._t0)):
+            self._start(KreissWorker)
+            if not self._subs[-1].alive:  # no process here: stay on the thread
+                self._subs.pop()
+                self.kind, self._no_process = "thread", True
+        i = len(self._subs) - 1
+        with self._map_lock:  # the mapping must be there before the result can come back
+            sj = self._subs[i].submit(M)
+            if sj is None:
+                return None
+            with self._lock:
+                job = self._new_job_locked()
+            self._map[(i, sj)] = job
+        return job
+
+    def close(self, timeout: float = 2.0) -> None:
+        for sub in {id(s): s for s in self._subs}.values():
+            sub.close(timeout)
+        self.alive = False
+
+
+KREISS_EXECUTORS = {"auto": KreissAuto, "process": KreissWorker, "thread": KreissThread}
 
 
 # --- one pass per observation ----------------------------------------------------------------------------------
@@ -1191,7 +1316,7 @@ class MonitorPipeline:
 
     def __init__(self, monitor: StabilityMonitor, on_fast=None, on_report=None, worker: bool = True,
                  max_in_flight: int = 4, max_held: int = 1000, on_worker_result=None, pair_timeout: float = 0.05,
-                 clock=time.monotonic, on_action=None, kreiss_executor: str = "process", on_episode=None):
+                 clock=time.monotonic, on_action=None, kreiss_executor: str = "auto", on_episode=None):
         self.monitor = monitor
         self.on_fast = on_fast or (lambda r: None)
         self.on_report = on_report or (lambda r, ctx: None)
