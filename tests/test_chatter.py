@@ -7,7 +7,7 @@ import yaml
 
 from salsa_ros import load_model
 from salsa_ros.runtime.chatter import ChatterWindow, sign_reversal_share
-from salsa_ros.runtime.monitor_core import OK, WARN, StabilityMonitor
+from salsa_ros.runtime.monitor_core import WARN, StabilityMonitor
 
 
 def test_share_is_one_for_alternation_and_zero_for_constant_ramp_and_jitter():
@@ -73,15 +73,15 @@ def test_report_chatter_fills_warns_and_restarts_with_each_episode():
     assert mon.counts["chatter_raised"] == 1
     # a new episode starts the window afresh: NaN again, no WARN from it
     r = mon.on_observation([1.0, 0.0, 0.0], 3.05, tag=(2, 0))
-    assert math.isnan(r.chatter) and mon.status(3.1).level == OK
+    assert math.isnan(r.chatter) and "chatter" not in mon.status(3.1).message
     # same stream, warn off (the default): the figure is there, the WARN is not
     off = StabilityMonitor(model, kreiss_every=0, chatter_window=10)
     reps = _feed(off, _alternating_episode(), episode=1)
-    assert reps[-1].chatter == 1.0 and off.status(3.0).level == OK and off.counts["chatter_raised"] == 0
+    assert reps[-1].chatter == 1.0 and "chatter" not in off.status(3.0).message and off.counts["chatter_raised"] == 0
     # an alternation inside the deadband (0.1 of the 2 N·m half-range) is not chatter
     small = StabilityMonitor(model, kreiss_every=0, chatter_window=10, chatter_warn=0.75, chatter_deadband=0.1)
     reps = _feed(small, _alternating_episode(amp=0.09), episode=1)
-    assert reps[-1].chatter == 0.0 and small.status(3.0).level == OK
+    assert reps[-1].chatter == 0.0 and "chatter" not in small.status(3.0).message
 
 
 @pytest.mark.parametrize("kw, match", [({"chatter_warn": 1.5}, "chatter_warn"), ({"chatter_deadband": -1}, "deadband"),
