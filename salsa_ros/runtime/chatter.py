@@ -8,7 +8,7 @@ so a converged policy's rounding-level jitter is not chatter. With several actio
 figure is the largest share over the dimensions.
 
 ``window`` W is the number of reversal opportunities: consecutive pairs (Δa_{t−1}, Δa_t), so W + 2
-actions. Numpy only, O(m) per step.
+actions. O(m) per step, in plain floats.
 """
 from __future__ import annotations
 
@@ -64,31 +64,36 @@ class ChatterWindow:
         if not np.all(np.isfinite(db)) or np.any(db < 0):
             raise ValueError(f"chatter deadband must be finite and >= 0, got {deadband!r}")
         self.window, self.deadband, self.m = int(window), db, int(action_dim)
+        self._db = db.tolist()
         self.reset()
 
     def reset(self) -> None:
         self._last = None
         self._last_sign = None
-        self._ring = np.zeros((self.window, self.m), dtype=np.int64)
-        self._count = np.zeros(self.m, dtype=np.int64)
+        self._ring = [[0] * self.m for _ in range(self.window)]
+        self._count = [0] * self.m
         self._i = 0
         self._n = 0
         self.value = math.nan
 
     def push(self, action) -> float:
-        a = np.asarray(action, dtype=np.float64)
+        # Plain floats: on an m-vector of a few numbers numpy's per-call overhead is most of the cost.
+        a = np.asarray(action, dtype=np.float64).ravel().tolist()
         last, self._last = self._last, a
         if last is None:
             return self.value
-        sign = _signs(a - last, self.deadband)
+        sign = [1 if d > e else (-1 if d < -e else 0) for d, e in zip((x - y for x, y in zip(a, last)), self._db)]
         prev_sign, self._last_sign = self._last_sign, sign
         if prev_sign is None:
             return self.value
-        rev = (sign * prev_sign < 0).astype(np.int64)
-        self._count += rev - self._ring[self._i]
-        self._ring[self._i] = rev
+        old, count = self._ring[self._i], self._count
+        new = [1 if p * q < 0 else 0 for p, q in zip(sign, prev_sign)]
+        for j in range(self.m):
+            count[j] += new[j] - old[j]
+        self._ring[self._i] = new
         self._i = (self._i + 1) % self.window
-        self._n = min(self._n + 1, self.window)
+        if self._n < self.window:
+            self._n += 1
         if self._n == self.window:
-            self.value = float(self._count.max()) / self.window
+            self.value = max(count) / self.window
         return self.value
