@@ -304,6 +304,14 @@ def main(argv=None) -> int:
         end = time.monotonic() + 0.5
         while time.monotonic() < end:
             ex.spin_once(timeout_sec=0.02)
+        # the lockstep sim waits for the controller, not for the monitor, whose danger forecast costs a few ms
+        # per step: let it report the backlog (up to 60 s, while reports still come) before stopping it
+        want = len({(o[1], o[2]) for o in rec.obs})
+        stop, seen, quiet = time.monotonic() + 60.0, len(rec.rep), time.monotonic()
+        while len(rec.rep) < want and time.monotonic() < stop and time.monotonic() - quiet < 3.0:
+            ex.spin_once(timeout_sec=0.05)
+            if len(rec.rep) != seen:
+                seen, quiet = len(rec.rep), time.monotonic()
     except RuntimeError as e:
         print(f"\ndemo: {e}", file=sys.stderr)
         code = 1
