@@ -1,0 +1,120 @@
+"""docs/own_system.md, run as written: every ``sh`` block of the page, in order, as one script in a fresh folder.
+
+The blocks are taken from the page itself, so page and test cannot drift. The console scripts the page calls
+(``salsa-train``, ``monitor``, ...) are the entry points of setup.py, run from this checkout. The checks are
+the page's claims: the calibrated monitor's false-alarm rate on held-out nominal operation (per episode live,
+per hour on logged episodes) is consistent with the rate asked, and the fault is detected before the failure.
+"""
+import json
+import os
+import re
+import signal
+import stat
+import subprocess
+import sys
+import time
+
+import pytest
+import yaml
+
+from ros_utils import REPO, ros_domain  # noqa: F401
+
+pytestmark = pytest.mark.ros
+
+DOC = REPO / "docs" / "own_system.md"
+TIMEOUT_S = 900
+"""The page's budget is about 6 minutes on two idle cores; this bounds a hung node, not the speed."""
+
+
+def doc_blocks() -> list[str]:
+    """The ``sh`` code blocks of the page, in order."""
+    return re.findall(r"^```sh\n(.*?)^```$", DOC.read_text(), flags=re.S | re.M)
+
+
+def console_scripts(bin_dir):
+    """One executable per console_scripts entry of setup.py, running this checkout's code with this Python."""
+    entries = re.findall(r'"([\w-]+) = ([\w.]+):(\w+)"', (REPO / "setup.py").read_text())
+    assert {"salsa-train", "salsa-calibrate", "monitor", "sim", "controller"} <= {e[0] for e in entries}
+    bin_dir.mkdir()
+    for name, module, func in entries:
+        path = bin_dir / name
+        path.write_text(f'#!/bin/sh\nexec "{sys.executable}" -c "import sys; from {module} import {func}; '
+                        f'sys.exit({func}())" "$@"\n')
+        path.chmod(path.stat().st_mode | stat.S_IXUSR)
+    return bin_dir
+
+
+def test_blocks_are_extracted():
+    blocks = doc_blocks()
+    assert len(blocks) >= 8 and "salsa-calibrate" in "".join(blocks) and "--rate-per-hour 1" in "".join(blocks)
+
+
+def test_the_tutorial_runs_end_to_end_and_its_figures_hold(tmp_path, ros_domain):
+    blocks = doc_blocks()
+    script = ["set -euo pipefail"]
+    for i, b in enumerate(blocks):
+        script += [f'echo "@@ block {i} start $(date +%s.%N)"', b, f'echo "@@ block {i} end $(date +%s.%N)"']
+    bin_dir = console_scripts(tmp_path / "bin")
+    env = dict(os.environ, PATH=f"{bin_dir}:{os.path.dirname(sys.executable)}:{os.environ['PATH']}",
+               PYTHONPATH=str(REPO), SALSA_ROS=str(REPO), ROS_DOMAIN_ID=str(ros_domain),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1",
+               RCUTILS_COLORIZED_OUTPUT="0")
+    env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
+    work = tmp_path / "work"
+    work.mkdir()
+    log = tmp_path / "tutorial.log"
+    t0 = time.monotonic()
+    with open(log, "wb") as out:
+        proc = subprocess.Popen(["bash", "-c", "\n".join(script)], cwd=work, env=env, stdout=out,
+                                stderr=subprocess.STDOUT, start_new_session=True)
+        try:
+            rc = proc.wait(TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            rc = None
+        finally:  # the page's nodes run in the background: none may outlive the test
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+    wall = time.monotonic() - t0
+    text = log.read_text(errors="replace")
+    assert rc == 0, f"the page's script ended with {rc} after {wall:.0f} s:\n{text[-6000:]}"
+    assert "Traceback" not in text, text[-6000:]
+    marks = dict(re.findall(r"@@ block (\d+ (?:start|end)) ([\d.]+)", text))
+    took = {i: float(marks[f"{i} end"]) - float(marks[f"{i} start"]) for i in range(len(blocks))}
+    print(f"tutorial: {wall:.0f} s in all; per block " + ", ".join(f"{i}: {t:.0f} s" for i, t in took.items()))
+    home = work / "my_system"
+
+    # step 6: the calibration's own hold-out is consistent with the 10% of episodes asked
+    cal = yaml.safe_load((home / "calibration.yaml").read_text())
+    held = cal["detectors"]["nominal_density"]["achieved"]["holdout"]
+    assert cal["rate"] == {"unit": "per_episode", "requested": 0.1}
+    lo, hi = held["per_episode_ci95"]
+    assert lo <= 0.1 <= hi, held
+    # step 7, live: 40 new nominal episodes alarm at a share whose interval covers 10%, and the fault is detected
+    live = json.loads((home / "live.json").read_text())
+    assert live["nominal_episodes"] == 40 and live["dt"] == 0.1
+    lo, hi = live["nominal_alarm_share_ci95"]
+    assert lo <= 0.1 <= hi, live
+    fault = live["faults"][0]
+    assert fault["episode"] == 40 and fault["failure_step"] is not None, fault  # the wind made it fail
+    assert fault["detected"] and fault["lead_steps"] >= 0, fault
+    # the figure of the fault episode: seconds on its axis (the monitor recorded dt) and the alarm drawn
+    s = json.loads((home / "figures/fault/summary.json").read_text())
+    assert s["dt"] == 0.1 and s["dt_known"] is True and s["alarm_onsets"] >= 1
+    assert (home / "figures/td3/timeseries.png").stat().st_size > 0
+    # step 8: at 1 per hour on 6.7 h of logged episodes, each detector's held-out rate is consistent with it
+    cal1 = yaml.safe_load((home / "calibration_1h.yaml").read_text())
+    for det in ("nominal_density", "rho_persistence", "obs_novelty"):
+        h = cal1["detectors"][det]["achieved"]["holdout"]
+        lo, hi = h["per_hour_ci95"]
+        assert lo <= 1.0 <= hi, (det, h)
+        f = json.loads((home / f"faults_{det}.json").read_text())
+        assert f["fault_episodes"] == 20 and f["nominal_episodes"] == 0
+        assert 0.0 <= f["recall"] <= 1.0
+    figures = {det: json.loads((home / f"faults_{det}.json").read_text()) for det in cal1["detectors"]}
+    (tmp_path / "figures.json").write_text(json.dumps({
+        "wall_s": wall, "blocks_s": took, "calibration": held, "live": live,
+        "per_hour": {d: cal1["detectors"][d]["achieved"] for d in cal1["detectors"]},
+        "faults": {d: {k: v for k, v in f.items() if k != "faults"} for d, f in figures.items()}}, indent=1))
+    print((tmp_path / "figures.json").read_text())
