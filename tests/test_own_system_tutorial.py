@@ -8,6 +8,7 @@ per hour on logged episodes) is consistent with the rate asked, and the fault is
 import json
 import os
 import re
+import resource
 import signal
 import stat
 import subprocess
@@ -64,6 +65,7 @@ def test_the_tutorial_runs_end_to_end_and_its_figures_hold(tmp_path, ros_domain)
     work.mkdir()
     log = tmp_path / "tutorial.log"
     t0 = time.monotonic()
+    cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     with open(log, "wb") as out:
         proc = subprocess.Popen(["bash", "-c", "\n".join(script)], cwd=work, env=env, stdout=out,
                                 stderr=subprocess.STDOUT, start_new_session=True)
@@ -77,12 +79,15 @@ def test_the_tutorial_runs_end_to_end_and_its_figures_hold(tmp_path, ros_domain)
             except ProcessLookupError:
                 pass
     wall = time.monotonic() - t0
+    cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)  # the page's processes, waited for (nodes via bash)
+    cpu = (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime)
     text = log.read_text(errors="replace")
     assert rc == 0, f"the page's script ended with {rc} after {wall:.0f} s:\n{text[-6000:]}"
     assert "Traceback" not in text, text[-6000:]
     marks = dict(re.findall(r"@@ block (\d+ (?:start|end)) ([\d.]+)", text))
     took = {i: float(marks[f"{i} end"]) - float(marks[f"{i} start"]) for i in range(len(blocks))}
-    print(f"tutorial: {wall:.0f} s in all; per block " + ", ".join(f"{i}: {t:.0f} s" for i, t in took.items()))
+    print(f"tutorial: {wall:.0f} s wall, {cpu:.0f} s CPU in all; per block (wall) "
+          + ", ".join(f"{i}: {t:.0f} s" for i, t in took.items()))
     home = work / "my_system"
 
     # step 6: the calibration's own hold-out is consistent with the 10% of episodes asked
@@ -114,7 +119,7 @@ def test_the_tutorial_runs_end_to_end_and_its_figures_hold(tmp_path, ros_domain)
         assert 0.0 <= f["recall"] <= 1.0
     figures = {det: json.loads((home / f"faults_{det}.json").read_text()) for det in cal1["detectors"]}
     (tmp_path / "figures.json").write_text(json.dumps({
-        "wall_s": wall, "blocks_s": took, "calibration": held, "live": live,
+        "wall_s": wall, "cpu_s": cpu, "blocks_s": took, "calibration": held, "live": live,
         "per_hour": {d: cal1["detectors"][d]["achieved"] for d in cal1["detectors"]},
         "faults": {d: {k: v for k, v in f.items() if k != "faults"} for d, f in figures.items()}}, indent=1))
     print((tmp_path / "figures.json").read_text())

@@ -254,7 +254,7 @@ class PolicyStep(NamedTuple):
 class PolicyController:
     """A foreign policy behind the controller node's model interface (``fast.step``, ``reset_action``, ...).
 
-    The node steps ``fast.step(obs, prev).action`` and resets ``prev`` to ``reset_action`` at
+    The node steps ``act(obs, prev)`` (or ``fast.step(obs, prev).action``) and resets ``prev`` to ``reset_action`` at
     episode starts exactly as for a SALSA model, so its step tags, re-publication and episode
     handling are unchanged; the foreign policy ignores ``prev``. ``model`` (the SALSA model the
     monitor watches, optional) supplies the action box and the expected dimensions.
@@ -283,8 +283,12 @@ class PolicyController:
                          "policy_file": policy.path}
         self.fast = self
 
+    def act(self, obs, prev=None) -> np.ndarray:
+        """Return the policy's (clipped) action for one observation; ``prev`` is ignored."""
+        return np.asarray(self.policy(obs), dtype=np.float64).reshape(-1)
+
     def step(self, obs, prev=None) -> PolicyStep:
-        return PolicyStep(np.asarray(self.policy(obs), dtype=np.float64).reshape(-1))
+        return PolicyStep(self.act(obs, prev))
 
 
 def policy_controller(policy_file, model_file: str = "", expected_obs_dim: int = 0) -> PolicyController:
