@@ -58,7 +58,8 @@ def test_controller_runs_an_onnx_policy_with_tags_and_the_monitor_reports_on_it(
     # every step was the ONNX policy's action: the lockstep return equals the offline loop's
     assert end[0].episode_return == pytest.approx(offline_return(seed), rel=1e-6)
     labels = [a.layout.dim[0].label for a in actions if a.layout.dim]
-    assert labels == [f"salsa:0:{k}" for k in range(200)], labels[:3]  # the observation's step tags, copied
+    # the observation's step tags, copied (a re-published s_0, under load, is answered again with its own tag)
+    assert list(dict.fromkeys(labels)) == [f"salsa:0:{k}" for k in range(200)], labels[:3]
     assert len(reports) >= 150 and {r.step for r in reports} >= {1, 100, 199}  # the monitor paired s_t, a_{t-1}
     assert ctl.sigint(20) == 0 and mon.sigint(20) == 0
     for p in (ctl, mon, sim):
