@@ -57,7 +57,8 @@ def rig(model_path, levels, tmp_path_factory):
     log = tmp_path_factory.mktemp("mon_logs") / "monitor.log"
     params = dict(raise_threshold=levels["raise_"], clear_threshold=levels["clear"], raise_steps=3,
                   clear_steps=4, kreiss_every=5)
-    args = [f"model_file:={model_path}", f"diagnostics_rate:={DIAG_RATE}", f"stale_timeout:={STALE}"]
+    args = [f"model_file:={model_path}", f"diagnostics_rate:={DIAG_RATE}", f"stale_timeout:={STALE}",
+            "publish_set:=full"]  # eig_imag and at_risk every evaluation, checked below (lean: test_ros_publish_set)
     args += [f"{k}:={v!r}" for k, v in params.items()]
     cmd = node_cmd("monitor_node", *sum((["-p", a] for a in args), []))
     proc = NodeProcess(cmd, child_env(lease.domain_id), log)
@@ -242,11 +243,15 @@ def test_burst_of_10000_messages_leaves_node_running(rig):
 
 
 def test_input_stopping_turns_diagnostics_stale_and_back(rig):
-    d = _wait_diag(rig, lambda d: d["level"] == 3, timeout=STALE + 5)
-    assert d is not None and "no observation" in d["message"]
+    """Inputs stale: WARN with inputs_stale True from a live monitor; STALE (3) is never published by the
+    node (an aggregator uses it for a status that stopped arriving). The status name has no leading slash."""
+    d = _wait_diag(rig, lambda d: d["inputs_stale"] == "True", timeout=STALE + 5)
+    assert d is not None and d["level"] == 1 and d["message"].startswith("inputs stale: no observation")
+    assert rig["diag"][-1].status[0].name == "monitor: SALSA stability"
     rig["obs"].publish(_arr(rig["levels"]["lo"]))
-    assert _wait_diag(rig, lambda d: d["level"] != 3, timeout=5) is not None
+    assert _wait_diag(rig, lambda d: d["inputs_stale"] == "False", timeout=5) is not None
     assert "STALE" in rig["proc"].output()  # logged on the change
+    assert not any(_diag_values(m)["level"] == 3 for m in rig["diag"])
 
 
 def test_runtime_reconfiguration_is_validated(rig):
