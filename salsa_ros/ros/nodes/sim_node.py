@@ -75,6 +75,13 @@ class SimNode(Node):
         P("seed", 0, describe("Episode k is reset with seed + k.", imin=0, imax=2**31 - 1, read_only=True))
         P("max_episodes", 0, describe("Exit with code 0 after this many episodes (0: run forever).",
                                       imin=0, imax=10**9, read_only=True))
+        P("pace_on_report", "", describe("Lockstep: advance a step only once the monitor's report on it (salsa_msgs/"
+                                         "StabilityReport on this topic, e.g. salsa/report) has come as well as the "
+                                         "action, so a monitor slower than the controller evaluates and records every "
+                                         "step; after report_timeout without it the step goes on and is counted. "
+                                         "'' = pace on the controller alone.", read_only=True))
+        P("report_timeout", 2.0, describe("pace_on_report: seconds to wait for a step's report.", fmin=0.01,
+                                          fmax=3600.0, read_only=True))
         P("wait_for_subscribers", 0, describe("Start the first episode only once this many subscriptions are "
                                               "matched on the observation topic (0: at once). Its RESET event "
                                               "and first observation are not lost to late joiners then.",
@@ -195,6 +202,14 @@ class SimNode(Node):
                 metadata={"env_id": g("env_id"), "env_kwargs": g("env_kwargs"), "seed": str(g("seed")),
                           "dt": repr(self.known_dt) if self.known_dt else ""},  # env seconds per step
                 qos_depth=g("qos_depth"))
+        self._pace = bool(g("pace_on_report")) and self.mode == "lockstep"
+        self._reported, self._pending, self.unreported = None, None, 0
+        self._report_timeout = float(g("report_timeout"))
+        if self._pace:
+            from salsa_msgs.msg import StabilityReport
+            self.create_subscription(StabilityReport, g("pace_on_report"), self._on_report, q(),
+                                     qos_overriding_options=ov)
+            self.create_timer(0.05, self._pace_timeout, clock=self._timer_clock)
         self._wait_for = g("wait_for_subscribers")
         self._started = False
         self._waiting_first = False
@@ -331,7 +346,25 @@ class SimNode(Node):
         if tag is not None and tag != (self.episode, self.step):
             self.ignored += 1  # an answer to a re-published or earlier observation
             return
+        if self._pace and self._reported != (self.episode, self.step):
+            self._pending = (a, time.monotonic())  # the monitor has not reported on this step yet
+            return
         self._advance(a)
+
+    def _on_report(self, msg) -> None:
+        self._reported = (int(msg.episode), int(msg.step))
+        if self._pending is not None and self._reported == (self.episode, self.step) and not self.done:
+            a, self._pending = self._pending[0], None
+            self._advance(a)
+
+    def _pace_timeout(self) -> None:
+        if self._pending is not None and time.monotonic() - self._pending[1] > self._report_timeout:
+            a, self._pending = self._pending[0], None
+            self.unreported += 1
+            self.get_logger().warning(f"no report on episode {self.episode} step {self.step} within "
+                                      f"{self._report_timeout:g} s (pace_on_report); stepping on; {self.unreported} "
+                                      f"so far", throttle_duration_sec=5.0)
+            self._advance(a)
 
     def _start(self) -> None:
         self._started = True
