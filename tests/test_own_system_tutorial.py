@@ -23,8 +23,8 @@ from ros_utils import REPO, ros_domain  # noqa: F401
 pytestmark = pytest.mark.ros
 
 DOC = REPO / "docs" / "own_system.md"
-TIMEOUT_S = 900
-"""The page's budget is about 6 minutes on two idle cores; this bounds a hung node, not the speed."""
+TIMEOUT_S = 2400
+"""Bounds a hung node, not the speed: the page takes minutes on two idle cores, far longer on a shared machine."""
 
 
 def doc_blocks() -> list[str]:
