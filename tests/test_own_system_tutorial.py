@@ -88,19 +88,27 @@ def test_the_tutorial_runs_end_to_end_and_its_figures_hold(tmp_path, ros_domain)
     took = {i: float(marks[f"{i} end"]) - float(marks[f"{i} start"]) for i in range(len(blocks))}
     print(f"tutorial: {wall:.0f} s wall, {cpu:.0f} s CPU in all; per block (wall) "
           + ", ".join(f"{i}: {t:.0f} s" for i, t in took.items()))
-    home = work / "my_system"
+    figures = check_figures(work / "my_system")
+    (tmp_path / "figures.json").write_text(json.dumps({"wall_s": wall, "cpu_s": cpu, "blocks_s": took, **figures},
+                                                      indent=1))
+    print((tmp_path / "figures.json").read_text())
 
+
+def check_figures(home) -> dict:
+    """The page's claims on the files one run of it wrote in ``home``; returns the figures for BENCHMARKS.md."""
     # step 6: the calibration's own hold-out is consistent with the 10% of episodes asked
     cal = yaml.safe_load((home / "calibration.yaml").read_text())
     held = cal["detectors"]["nominal_density"]["achieved"]["holdout"]
     assert cal["rate"] == {"unit": "per_episode", "requested": 0.1}
     lo, hi = held["per_episode_ci95"]
     assert lo <= 0.1 <= hi, held
-    # step 7, live: 40 new nominal episodes alarm at a share whose interval covers 10%, and the fault is detected
+    # step 7, live: 40 new nominal episodes alarm at a share a calibration at 10% gives 95% of the time (the
+    # band salsa-calibrate computes for a hold-out of this size: its own sampling and the calibration's), and
+    # the fault is detected before the failure
     live = json.loads((home / "live.json").read_text())
     assert live["nominal_episodes"] == 40 and live["dt"] == 0.1
-    lo, hi = live["nominal_alarm_share_ci95"]
-    assert lo <= 0.1 <= hi, live
+    band_lo, band_hi = held["expected95_if_calibrated"]
+    assert held["episodes"] == 40 and band_lo <= live["nominal_alarm_share"] <= band_hi, (live, held)
     fault = live["faults"][0]
     assert fault["episode"] == 40 and fault["failure_step"] is not None, fault  # the wind made it fail
     assert fault["detected"] and fault["lead_steps"] >= 0, fault
@@ -108,18 +116,21 @@ def test_the_tutorial_runs_end_to_end_and_its_figures_hold(tmp_path, ros_domain)
     s = json.loads((home / "figures/fault/summary.json").read_text())
     assert s["dt"] == 0.1 and s["dt_known"] is True and s["alarm_onsets"] >= 1
     assert (home / "figures/td3/timeseries.png").stat().st_size > 0
-    # step 8: at 1 per hour on 6.7 h of logged episodes, each detector's held-out rate is consistent with it
+    # step 8: at 1 per hour on 6.7 h of logged episodes: the combined score's held-out interval covers the rate
+    # asked, and every detector's held-out rate lies in the band a calibration at the request gives 95% of the
+    # time (the exact interval alone covers less often, docs/calibration.md)
     cal1 = yaml.safe_load((home / "calibration_1h.yaml").read_text())
+    assert cal1["rate"] == {"unit": "per_hour", "requested": 1.0}
+    lo, hi = cal1["detectors"]["nominal_density"]["achieved"]["holdout"]["per_hour_ci95"]
+    assert lo <= 1.0 <= hi
+    faults = {}
     for det in ("nominal_density", "rho_persistence", "obs_novelty"):
         h = cal1["detectors"][det]["achieved"]["holdout"]
-        lo, hi = h["per_hour_ci95"]
-        assert lo <= 1.0 <= hi, (det, h)
+        assert h["hours"] >= 3.0 and h["consistent_with_request"], (det, h)
         f = json.loads((home / f"faults_{det}.json").read_text())
         assert f["fault_episodes"] == 20 and f["nominal_episodes"] == 0
-        assert 0.0 <= f["recall"] <= 1.0
-    figures = {det: json.loads((home / f"faults_{det}.json").read_text()) for det in cal1["detectors"]}
-    (tmp_path / "figures.json").write_text(json.dumps({
-        "wall_s": wall, "cpu_s": cpu, "blocks_s": took, "calibration": held, "live": live,
-        "per_hour": {d: cal1["detectors"][d]["achieved"] for d in cal1["detectors"]},
-        "faults": {d: {k: v for k, v in f.items() if k != "faults"} for d, f in figures.items()}}, indent=1))
-    print((tmp_path / "figures.json").read_text())
+        faults[det] = {k: v for k, v in f.items() if k != "faults"}
+        faults[det]["alarm_before_fault"] = sum(x["alarm_before_fault"] for x in f["faults"])
+        faults[det]["leads_s"] = [x["lead_s"] for x in f["faults"]]
+    return {"calibration": held, "live": live,
+            "per_hour": {d: cal1["detectors"][d]["achieved"] for d in cal1["detectors"]}, "faults": faults}
