@@ -88,8 +88,10 @@ def test_demo_plan_with_sim_time_and_a_realtime_sim_runs(launch_mod, ros_domain,
     h = harness_factory(ros_domain)
     clock, reps = h.collect(Clock, "/clock"), h.collect(StabilityReport, "/salsa/report")
     started = [procs(_cmd(spec), ros_domain, spec["executable"]) for spec in plan]
-    assert h.spin_until(lambda: len(reps) >= 20, 60), [p.output()[-600:] for p in started]
-    assert len(clock) >= 10 and all(p.alive() for p in started)
+    # both: the params file's sim waits for the monitor and the controller (wait_for_subscribers: 2), so the
+    # reports can come before this harness has matched /clock
+    assert h.spin_until(lambda: len(reps) >= 20 and len(clock) >= 10, 60), [p.output()[-600:] for p in started]
+    assert all(p.alive() for p in started)
     t = [r.header.stamp.sec + r.header.stamp.nanosec * 1e-9 for r in reps]
     assert t[-1] > t[0] and t[-1] < 1e6  # sim time (steps x dt), not the wall clock
     for p in reversed(started):
