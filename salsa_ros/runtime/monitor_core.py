@@ -259,6 +259,22 @@ says so in its diagnostics (WARN "risk flag not calibrated"); docs/calibration.m
 CALIBRATED, MANUAL, UNCALIBRATED = "calibrated", "set by hand", "not calibrated"
 
 
+_CAL_DOCS: dict = {}
+
+
+def _calibration_doc_cached(calibration_file) -> dict:
+    """Return the calibration document, parsed once per file version (monitors are rebuilt on reconfigure)."""
+    try:
+        from salsa_ros.runtime.detectors import default_calibration_path, load_calibration_doc
+        path = os.path.abspath(calibration_file or default_calibration_path())
+        key = (path, os.stat(path).st_mtime_ns)
+        if key not in _CAL_DOCS:
+            _CAL_DOCS[key] = load_calibration_doc(path)
+        return _CAL_DOCS[key]
+    except (ValueError, ImportError, OSError):
+        return {}
+
+
 def calibration_state(model_id: str, detector: str, config: RiskConfig, calibration_file=None) -> tuple:
     """Say whether the risk flag's thresholds are calibrated for this model: (state, detail).
 
@@ -268,11 +284,7 @@ def calibration_state(model_id: str, detector: str, config: RiskConfig, calibrat
     from a guess); UNCALIBRATED: the built-in DEFAULT_RISK with no calibration for it.
     """
     where = calibration_file or "config/early_warning.yaml"
-    try:
-        from salsa_ros.runtime.detectors import load_calibration_doc
-        doc = load_calibration_doc(calibration_file or None)
-    except (ValueError, ImportError):
-        doc = {}
+    doc = _calibration_doc_cached(calibration_file)
     p = doc.get("detectors", {}).get(detector) if str(doc.get("model_id")) == str(model_id) else None
     if isinstance(p, dict) and p.get("threshold") is not None:
         thr = float(p["threshold"])
