@@ -205,6 +205,9 @@ def run_sweep(spec: SweepSpec, address: str | None = None, num_cpus: int | None 
         if address:
             ray.init(address=address, **kw)
         else:
+            # Ray starts its workers 15 nice levels below the driver by default: a sweep started with
+            # `nice -n 10` would train at 19 (last in line); the workers keep the driver's level instead
+            os.environ.setdefault("RAY_worker_niceness", "0")
             ray.init(num_cpus=num_cpus, include_dashboard=False, **kw)
         try:
             task = ray.remote(num_cpus=spec.cpus_per_run)(run_one)
@@ -214,7 +217,10 @@ def run_sweep(spec: SweepSpec, address: str | None = None, num_cpus: int | None 
                 from tqdm import tqdm
                 bar = tqdm(total=len(todo), desc=f"sweep {spec.name}", unit="run", file=sys.stderr)
             while pending:
-                done, _ = ray.wait(list(pending), num_returns=1)
+                # a timeout, so that Ctrl-C reaches Python (and the finally: ray.shutdown) while runs train
+                done, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
+                if not done:
+                    continue
                 r = pending.pop(done[0])
                 try:
                     records[r.name] = ray.get(done[0])
