@@ -4,7 +4,8 @@
 * ``kernel``: the per-step kernel (A_t, eigenvalues, radii, predicted action, Jacobian, manifold gap);
 * ``stability``: the stability maths (local, Kreiss, Floquet, model sweeps), batched over leading dimensions;
 * ``risk``, ``detectors``: the risk flag and the early-warning detectors;
-* ``monitor_core``: the monitor (``StabilityMonitor``, ``MonitorPipeline``, the Kreiss worker);
+* ``monitor_core``: the monitor (``StabilityMonitor``, ``MonitorPipeline``);
+* ``kreiss_executors``: Kreiss constants off the caller's thread (worker process, thread, automatic);
 * ``recordings``: recording runs to MCAP / rosbag2 and reading them back (plain Python; the nodes record,
   the tools read; ``salsa_ros.ros.recording`` re-exports it).
 
