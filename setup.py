@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """ament_python package; also installs with pip (`pip install -e .`)."""
 import os
 import sys

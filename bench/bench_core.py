@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """In-process cost per observation of the monitor as shipped, against the code before the lean runtime.
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/bench_core.py [--baseline-rev ef277c6] [--n 3000] [--json out.json]

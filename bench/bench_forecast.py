@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Cost per observation of the danger forecast, against the monitor's own step, in one run.
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/bench_forecast.py --n 1000 --json bench/results/forecast_cost.json

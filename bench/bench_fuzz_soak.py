@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Fuzz and soak benchmark of the shipped monitor node (config/pendulum.yaml, pendulum_h3.npz) as a process.
 
 fuzz: N messages per input topic (observation, action, episode), each either valid or bad of a

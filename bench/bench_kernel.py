@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The compiled one-row step against the numpy kernel and a SAC-sized torch actor, in one process, one core.
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/bench_kernel.py [--n 3000] [--reps 7] [--json out.json]

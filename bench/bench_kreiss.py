@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Benchmark kreiss_constant on random non-normal matrices with rho < 1.
 
 Usage: OMP_NUM_THREADS=1 python bench/bench_kreiss.py [--reps 30] [--json out.json]

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """RSS and process count of the monitor node with the shipped configuration, variants in one run.
 
 Each variant starts the monitor node (config/pendulum.yaml: detector salsa, kreiss_every 20, action

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The monitor at robot scale: per-observation cost at h = 32, 64, 128 with the paper's Humanoid networks.
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/bench_robot_scale.py [--n 600] [--json out.json]

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """End-to-end latency and 1 kHz throughput of the monitor node over DDS, against a raw rclpy echo.
 
 Processes (all on loopback, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, own ROS_DOMAIN_ID):

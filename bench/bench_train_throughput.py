@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Training throughput: SALSA-TD3 against plain SB3 TD3, measured in one run.
 
     python bench/bench_train_throughput.py [--env salsa/Pendulum-v0] [--steps 3000] [--rounds 4]

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Requested vs achieved false-alarm rates of salsa-calibrate on held-out nominal episodes (BENCHMARKS.md).
 
     nice -n 5 .venv/bin/python bench/calibration_rates.py --splits 4

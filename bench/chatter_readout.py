@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The monitor's chatter readout on nominal episodes: how often it WARNs, per model, per hour of operation.
 
     python bench/chatter_readout.py --model PATH [--model PATH ...] [--seeds 3000-3099]

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The monitor's built-in default risk threshold (rho_persistence, no calibration), chosen from data.
 
 For each shipped model with a batched simulator (Pendulum, CartPole), 200 nominal episodes (seeds 0-199,

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The shipped early-warning calibration on scenarios it never saw (ew_benchmark.HELDOUT_SCENARIOS).
 
 For each held-out scenario: 200 test episodes (seeds disjoint from every calibration and test seed of the

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 r"""Learning curves of training runs: episode return and periodic evaluations, one figure.
 
 Usage::

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Readouts and robustness of the shipped CartPole and LunarLander-hover models, and the hover crash figure.
 
     python bench/other_models_report.py [--seeds 0-29] [--out bench/results/other_models]

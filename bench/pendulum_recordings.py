@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Nominal Pendulum recordings as logged arrays: what salsa-fit-plant and salsa-calibrate read.
 
     .venv/bin/python bench/pendulum_recordings.py --n 200 --seed0 7000000 --out runs/pendulum_nominal.npz

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Which stability readout shows the paper's picture, over training seeds, and how robust each model is.
 
     python bench/phase_report.py --variant NAME=RUN[,RUN...] [--variant ...] [--seeds 0-99]

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Thresholds of the rho_persistence detector for a model without an early-warning calibration.
 
 The monitor's built-in detector raises when rho(I + A_t) stays above ``raise_threshold`` for

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Returns under changed physics for SALSA models and plain SB3 baselines, on the same seeds.
 
     python bench/robustness.py --policy NAME=salsa:PATH --policy NAME=td3:PATH.zip ... \

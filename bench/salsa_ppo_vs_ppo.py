@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """SALSA-PPO against plain SB3 PPO: the same environment, steps, seeds and evaluation seeds.
 
     OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python bench/salsa_ppo_vs_ppo.py \

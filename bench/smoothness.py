@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Smoothness of shipped (or given) SALSA models: mean |a_t - a_{t-1}| per step in steady operation, beside the return.
 
     python bench/smoothness.py [--model PATH ...] [--seeds 0-99] [--robust g=12 --robust m=1.4]

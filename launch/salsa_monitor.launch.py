@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Launch the stability monitor beside a control stack, or the whole demo loop (real ROS 2 installs only).
 
     ros2 launch salsa_ros salsa_monitor.launch.py model_file:=/path/model.npz      # the monitor alone

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """salsa_ros: an online stability monitor for SALSA latent-action controllers.
 
 The runtime (model-file reading, the per-step kernel, stability maths,

@@ -1,4 +1,6 @@
 #!/usr/bin/env bash
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 # Build msg_defs (salsa_msgs) with colcon against the PyPI ROS 2 Jazzy wheels and
 # install it into the venv prefix, so every venv Python can import salsa_msgs
 # with no `source install/setup.bash`. See ../shared/ros2-on-pypi.md.

@@ -1,4 +1,6 @@
 #!/usr/bin/env bash
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 # `make mutation`: mutmut over the runtime's core modules, each exercised by its own test files.
 # Runs in a scratch copy (mutmut writes mutants/ next to the sources); prints the survivors.
 #   scripts/mutation.sh [OUT_DIR]      (default out/mutation; results in OUT_DIR/results.txt)

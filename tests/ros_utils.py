@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Helpers for tests that start real ROS 2 nodes as processes and talk to them with rclpy.
 
 * ``DomainLease`` / the ``ros_domain`` fixture: a ROS_DOMAIN_ID from 100-200 held with a

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """salsa-analyze: the numbers behind every figure are the library's own quantities; clear errors."""
 import json
 import math

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """salsa-calibrate: label-free thresholds from recordings of nominal operation at a requested false-alarm rate.
 
 Cases fixed before the results were seen: the shipped Pendulum model; nominal episodes of the batched

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The chatter readout (issue 26): share of sign reversals of Δa, report.chatter and its diagnostics WARN."""
 import math
 

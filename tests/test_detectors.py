@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Early-warning detectors: online == offline, the fault simulator, failure definitions, a benchmark smoke run."""
 import json
 import math

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """salsa-distill: recover a known SALSA teacher; data loading; the command line."""
 import numpy as np
 import pytest

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """One resolver for environment ids (registered ids and gymnasium's module:Id), and the tools' one-line errors."""
 import subprocess
 import sys

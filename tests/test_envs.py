@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The salsa/ environments: API conformance, physics, and the hovering reward."""
 import math
 import warnings

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """salsa-eval: the episode loop, evaluation over seeds, parsing, the command line."""
 import json
 from pathlib import Path

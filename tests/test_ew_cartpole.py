@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The cart-pole early-warning scenarios: physics equal to the environment's, faults and labels as documented.
 
 Seeds are fixed in advance (0..39); every check is against something computed independently here

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """salsa-fit-plant: a plant model for the danger forecast from recordings of nominal operation."""
 import numpy as np
 import pytest

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Floquet multipliers/exponents and peak-to-peak period detection."""
 import numpy as np
 import pytest

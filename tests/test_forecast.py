@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The danger forecast (salsa_ros.runtime.forecast), its detector and its place in the monitor core."""
 import math
 

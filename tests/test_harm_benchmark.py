@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The harm-aware benchmark: its families (salsa_ros.tools.harm_scenarios) and its alarm bookkeeping."""
 import math
 

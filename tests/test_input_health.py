@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The monitor's input-stream bookkeeping (salsa_ros.ros.nodes.input_health), as plain Python."""
 import pytest
 

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Field paths into ROS messages (salsa_ros.ros.nodes.inputs): extraction, name lookup, errors."""
 import doctest
 

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The per-step kernel (numpy) against the torch model, the training-time definition, at 1e-9 in float64.
 
 The reference for the action Jacobian is torch autograd through SalsaNet.step_unit; for the gap,

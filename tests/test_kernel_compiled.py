@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The compiled one-row step (salsa_ros/runtime/_ckernel.c) against the numpy kernel, its reference, at 1e-12.
 
 Every KernelStep field, on the shipped models (a recorded closed-loop run and states around each model's

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Discrete-time Kreiss constant: known values, brute force, Kreiss matrix theorem."""
 import math
 

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The default Kreiss executor (KreissAuto): nothing before the first job, a thread while cheap, a process after.
 
 The switch is decided by the compute time against the wall time (``duty``); the cases pin it with duty = 0

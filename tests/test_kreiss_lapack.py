@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The Kreiss constant's LAPACK through ctypes (stability/lapack.py) against scipy's wrappers of the same routines.
 
 The Schur form and the generalized eigenvalues agree with scipy's; Kreiss constants computed on each

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """launch/salsa_monitor.launch.py without the ``launch`` packages (they do not install here): its node plan
 as plain Python, a static check of what it must not do, and the demo plan with use_sim_time and a realtime sim
 run as real processes (the sim's timers on the steady clock: before, nothing moved)."""

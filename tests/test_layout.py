@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The package's layout by lifecycle: runtime/ imports neither tools/ nor ros/ (nor torch, gymnasium, rclpy),
 and every entry point of setup.py resolves to a function."""
 import ast

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Behaviour kept through the lean-runtime change: a run recorded with the code before it, replayed now.
 
 tests/fixtures/pre_lean_run.npz was written by tests/fixtures/make_pre_lean_run.py at commit ef277c6

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """ament_flake8 and ament_pep257, as `colcon test` runs them in a ROS package (test/test_flake8.py style).
 
 flake8 uses ament's own settings at 120 columns (setup.cfg [flake8]); pep257 the ament convention

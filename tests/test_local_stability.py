@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """ρ(I+A), ρ(A), eigenvalues and the regime rule on matrices with known spectra."""
 import numpy as np
 import pytest

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The SALSA latent step, action normalisation, clipping and the z = 0 check."""
 import numpy as np
 import pytest

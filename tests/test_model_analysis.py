@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """sweep, action Jacobian and manifold gap against independent pointwise computations."""
 import numpy as np
 import pytest

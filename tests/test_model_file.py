@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Model file: round trip, and every way a file can be bad gives one clear error (and no allocation, no code)."""
 import json
 import os

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Kreiss-constant paths of monitor_core: the executors (KreissWorker, KreissThread) and MonitorPipeline.flush/close.
 
 What is checked: the worker process runs this package with the caller's path and leaks no descriptor, a worker

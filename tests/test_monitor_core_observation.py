@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """StabilityMonitor's per-observation path and its set-up, pinned value by value.
 
 Came from the mutation triage of salsa_ros/runtime/monitor_core.py (mutmut 3.10, the ``__init__`` /

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Pairing of observations with actions in monitor_core, edge by edge.
 
 StabilityMonitor evaluates s_t = (e, t) with the action tagged (e, t-1); MonitorPipeline makes an observation

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """MuJoCo (the optional [mujoco] extra): a Humanoid-v5 SALSA-PPO run at h = 32 writes a model file that the
 monitor core loads and evaluates on Humanoid observations. Skips without MuJoCo."""
 import numpy as np

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """`--help` on a node prints usage and exits 0 without starting a node (no DDS traffic)."""
 import os
 import subprocess

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """docs/own_system.md, run as written: every ``sh`` block of the page, in order, as one script in a fresh folder.
 
 The blocks are taken from the page itself, so page and test cannot drift. The console scripts the page calls

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """package.xml declares what the nodes and the runtime they load import (issue 25.7)."""
 import ast
 import sys

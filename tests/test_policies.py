@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Foreign policies from files (TorchScript, state_dict, pickled module, ONNX, SB3) and salsa-distill from each."""
 import json
 import zipfile

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """RunRecorder / read_run: MCAP round trip through mcap, rosbags and rclpy; clear errors."""
 import math
 import threading

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """ReportPacker's CDR bytes equal rclpy's serialization of the same StabilityReport, byte for byte.
 
 Byte for byte except the alignment padding, which rclpy's serializer leaves uninitialised (whatever

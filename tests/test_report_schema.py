@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The report schema table (salsa_ros.runtime.report_schema) against the .msg file it mirrors, and the forms
 derived from it: the node's message, the recorder's fields, the demo's columns, the core's Report."""
 import math

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Robot scale: model files up to the paper's Humanoid row (h = 128) load, oversized ones are refused before
 anything is allocated, and the tracked exterior eigenvalues (runtime/stability/dominant_eig.py) agree with
 the full solve or fall back to it."""

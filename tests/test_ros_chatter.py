@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The chatter readout through the monitor node (issue 26): report.chatter and the diagnostics WARN.
 
 The node runs as its own process with the shipped config/pendulum.yaml (chatter_window 40, deadband 0.1,

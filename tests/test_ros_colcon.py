@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The README's colcon build in a fresh workspace builds salsa_msgs and salsa_ros.
 
 The installed executables run as `ros2 run` would.

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """`python -m salsa_ros.ros.demo` (what `make demo` runs), in lockstep with its default episodes and fault:
 the shipped nodes exchange stamped messages, the fault episode raises the alarm before the pendulum falls,
 and the summary names what happened. The episodes, seed and fault are the demo's defaults, fixed in advance."""

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Simulated failures and nominal runs replayed through the real monitor node with the shipped configuration.
 
 The episodes are fixed before any detector is run: the control-loss episode is the first seed from

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The monitor among other ROS 2 nodes: QoS, the reset service, swapping the model at runtime, eigenvalue
 markers, sim time, duplicate names and plausible ranges. Each test starts its own monitor process."""
 import numpy as np

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The executed action (issue 27 item 3): the sim publishes what it applied, and the shipped wiring feeds it to the
 monitor, so a sim-side actuator fault reaches the residual channel; fed the command, the residual is blind."""
 import numpy as np

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The controller node runs a foreign policy (ONNX) with step tags while the monitor watches a SALSA model."""
 import numpy as np
 import pytest

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """What the monitor says about its inputs beyond the values it evaluates (issue 25): overload and the
 counters that reconcile it, extra publishers on its topics, publishers it cannot hear, time going back,
 replayed steps and the latched at_risk after ~/reset. Real monitor processes, real rclpy publishers."""

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The running monitor node (shipped configuration) has no torch in any of its processes, and reports."""
 import os
 from pathlib import Path

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The managed monitor (``managed_monitor``) driven through lifecycle_msgs ``change_state`` as a process."""
 import pytest
 

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Steps the step tags show never arrived are a diagnostics WARN, not only a counter (issue 24.5)."""
 import pytest
 

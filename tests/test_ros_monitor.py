@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The monitor node as a separate process, driven over DDS by a test harness.
 
 One monitor process serves the tests of this module (its start costs seconds on 2 cores);

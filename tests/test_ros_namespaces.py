@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Two robots in one domain, each sim + controller + monitor under its own namespace (`-r __ns:=/rN`),
 from the same parameter file: each monitor evaluates only its own robot's observations."""
 import numpy as np

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The lockstep sim paced on the monitor's reports as well as the controller's actions (pace_on_report)."""
 import time
 

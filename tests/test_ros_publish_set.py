@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The monitor's default publish set (lean, for 1 kHz loops) on a real node, read by real rclpy subscribers.
 
 spectral_radius and the report every evaluation (the report packed to CDR bytes by ReportPacker and

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The monitor and the sim record a run to MCAP; salsa-analyze opens it and its numbers match."""
 import json
 

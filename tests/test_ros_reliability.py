@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The monitor under crashes and signals, as a process: a SIGKILL loses about a second of recording at most,
 SIGINT and SIGTERM under a 1 kHz load exit 0 with the bag closed and the Kreiss worker gone."""
 import os

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The CartPole, LunarLander and BipedalWalker parameter files as a user runs them: sim, controller and monitor as
 processes with the file alone (its shipped model, its detector), one lockstep episode, checked against
 the same episode computed offline."""

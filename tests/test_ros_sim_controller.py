@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """sim + controller + monitor as processes: lockstep equals an offline loop, faults, realtime."""
 from pathlib import Path
 

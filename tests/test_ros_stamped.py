@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The shipped nodes with stamped messages (salsa_msgs/Observation and Action, ``message_type: stamped``):
 every observation is evaluated with the action executed at the step before, by episode and step."""
 import numpy as np

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The monitor fed sensor_msgs/JointState and nav_msgs/Odometry through configured field paths (real nodes)."""
 import numpy as np
 import pytest

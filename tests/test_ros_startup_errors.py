@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Start-up problems answered in one line (issue 25.7): bad topic names, record_path without the recording
 packages, a broken params file; and ``-r __node:=NAME`` keeping the params file's ``/**/monitor`` settings."""
 import pytest

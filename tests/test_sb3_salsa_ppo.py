@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """SALSA-PPO: the Gaussian mean is the model file's action, the previous executed action is in the
 observation, the observation normalisation travels with the model, and a tiny salsa-train run ships."""
 import numpy as np

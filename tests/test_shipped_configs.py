@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The shipped CartPole, LunarLander and BipedalWalker models run through the monitor core with their config files."""
 from pathlib import Path
 

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Every shipped model loads through load_model with its provenance intact and consistent."""
 from pathlib import Path
 

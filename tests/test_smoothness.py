@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Smoothness terms on the actor loss (issue 26): CAPS temporal/spatial and the relative latent step."""
 import numpy as np
 import pytest

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """salsa-sweep: a tiny grid (two seeds, a few hundred steps) on a local Ray instance, its results table and
 curves, each run's provenance, and the resume rules (finished runs skipped, an interrupted one resumed)."""
 import json

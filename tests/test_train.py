@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Training pipeline: autoencoder, SB3 actor export, seeding, a short learning run."""
 import numpy as np
 import pytest

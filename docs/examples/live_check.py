@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Read a live monitor recording back: false alarms on nominal episodes, detection and lead on fault episodes.
 
     python live_check.py rec/live.mcap --fault-episodes 40 --fault-step 40 [--json out.json]

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Write one detector of a salsa-calibrate file as a monitor parameter file.
 
     python monitor_params.py calibration.yaml [--detector NAME] --out calibrated.yaml

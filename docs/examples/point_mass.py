@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """A 2-D point mass pushed to a target: the custom environment of docs/own_system.md.
 
 Importing this module registers ``PointMass-v0`` with gymnasium, so every salsa_ros tool

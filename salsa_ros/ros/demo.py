@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """`make demo`: sim + controller + monitor on the shipped Pendulum model, live in the terminal.
 
 Starts the three nodes as processes (DDS on loopback, own ROS_DOMAIN_ID),

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Recording runs to MCAP and reading them back: re-exported from ``salsa_ros.runtime.recordings``.
 
 The recorder and the reader are plain Python (no rclpy), so they live in the runtime, where the tools

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The runtime: what runs beside the robot, on numpy and scipy only (no torch, no ROS).
 
 * ``model_file``: reading and writing model files (schema-checked ``.npz``; loading never executes code);

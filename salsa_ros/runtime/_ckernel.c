@@ -1,3 +1,5 @@
+/* Copyright 2026 salsa_ros developers */
+/* SPDX-License-Identifier: Apache-2.0 */
 /* The compiled one-row step of salsa_ros.runtime.kernel.Kernel (optional; the numpy kernel is the reference).
  *
  * Kernel._evaluate_one spends its ~60 us in about 45 numpy calls on a problem of a few thousand

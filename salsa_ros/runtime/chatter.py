@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Command chatter: the share of sign reversals of the action change Δa_t = a_t − a_{t−1} over a window.
 
 A policy that holds an equilibrium by alternating its command every step (the paper's Case 1 with a

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Early-warning detectors over the monitor's stream (observations and executed actions).
 
 Pure Python/numpy, no ROS: the offline benchmark (``salsa_ros.tools.ew_benchmark``) and

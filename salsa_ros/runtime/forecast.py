@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The danger forecast: roll the exact policy and a plant model ahead and see whether it leaves the safe set.
 
 From the current observation s_t and the executed a_{t-1}, ``Forecaster.forecast``

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The per-step kernel: one SALSA step and everything the monitor reads from it, in numpy.
 
 From the model's arrays, s_t and the executed a_{t-1}, ``Kernel.evaluate``

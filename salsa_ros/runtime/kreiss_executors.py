@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Kreiss constants off the caller's thread: a worker process, a thread, or the automatic choice between them.
 
 Moved out of monitor_core.py (which re-exports these names) so that each module holds one concern: the

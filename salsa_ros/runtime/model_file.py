@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The salsa_ros model file: weights plus metadata, readable with numpy alone.
 
 Format (schema 2, ``.npz``): a zip of ``.npy`` arrays, read with

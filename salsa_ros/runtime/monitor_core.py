@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The monitor's per-message logic as plain Python (no ROS imports).
 
 ``StabilityMonitor`` is what ``salsa_ros.ros.nodes.monitor_node`` wires to topics:

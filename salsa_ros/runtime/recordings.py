@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Record a run (observations, actions, stability reports, episode events) to MCAP, and read it back.
 
 Pure Python: no rclpy. Messages are CDR-serialised with ``mcap_ros2`` from the

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """A StabilityReport as the CDR bytes a ROS 2 middleware sends, packed in one ``struct`` call.
 
 rclpy's typed ``publish`` converts a message field by field: each property setter checks its value's

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The one table of the stability report's fields, from which every other form is derived.
 
 ``msg_defs/msg/StabilityReport.msg`` stays the ROS source of the message (tests/test_report_schema.py

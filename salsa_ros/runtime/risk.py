@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Risk flag logic: a threshold, N consecutive steps to raise, hysteresis to clear.
 
 Pure Python, no ROS, so the monitor node and the offline benchmark run the

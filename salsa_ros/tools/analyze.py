@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """salsa-analyze: the paper's interpretability figures from a model file and a recorded run.
 
 A run is an ``.npz`` (arrays ``obs`` (T, n), optional ``action`` (T, m)), an

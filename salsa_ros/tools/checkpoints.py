@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """A training run's folder: SB3 checkpoints, their replay buffers, and the learning curve (progress.csv).
 
 salsa-train and ``salsa-eval baseline`` both write and resume run folders through these helpers, so

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """One-line command-line errors shared by the salsa-* tools.
 
 A user's mistake (an unknown environment id, a file that is not a policy, a missing

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 r"""Fit a SALSA model to an existing policy, non-invasively; ``salsa-distill``.
 
 The source policy is only observed: (obs, action) sequences are collected by

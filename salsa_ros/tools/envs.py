@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Gymnasium environments used by salsa_ros, registered under ``salsa/``.
 
 ``salsa/Pendulum-v0``

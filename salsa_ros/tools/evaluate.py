@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 r"""Closed-loop evaluation of SALSA and Stable-Baselines3 policies; ``salsa-eval``.
 
 Every policy, SALSA or not, is run through the same loop (``run_episode``):

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """``salsa-benchmark early-warning``: failure scenarios x detectors -> recall, lead time, AUROC.
 
 Protocol (docs/early_warning.md has the full text):

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Early-warning metrics: event recall at a fixed false-alarm rate, lead times, per-step AUROC/AUPRC.
 
 No point-adjusted scores (an event is not credited for steps it did not alarm

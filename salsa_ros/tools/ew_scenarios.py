@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Failure scenarios with ground-truth failure events, for the early-warning benchmark.
 
 A batched numpy copy of gymnasium's Pendulum-v1 runs many episodes at once,

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Fault injection for the sim node (pure Python, no ROS).
 
 A ``FaultSchedule`` says what goes wrong and when, in steps within an episode

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """``salsa-fit-plant``: a plant model for the danger forecast, fitted on recordings of nominal operation.
 
     salsa-fit-plant MODEL RECORDING... --out plant.npz [--degree 3] [--unit-pair 0,1] [--dt 0.05]

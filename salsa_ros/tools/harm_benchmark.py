@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """``salsa-benchmark harm``: alarms for danger, not change (issue 27 item 1).
 
 Protocol (the families are fixed in ``salsa_ros.tools.harm_scenarios``; docs/danger.md has the text):

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The harm-aware benchmark's disturbance families: changes that lead to failure and changes that do not.
 
 Fixed here, in a committed file, before any detector was run on them (issue 27 item 1).

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The SALSA latent-action policy in torch.
 
 One control step (paper Algorithm 1, with the executed action re-encoded):

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 r"""Foreign policies (not SALSA) loaded from files, as ``policy(obs, prev_action) -> action``.
 
 Used by salsa-distill (to roll a policy out and fit a SALSA model to it) and by the

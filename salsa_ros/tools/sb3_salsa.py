@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """SALSA actors for Stable-Baselines3 (TD3, DDPG and SAC).
 
 The SALSA policy a_t = clip(Dec((I + A(s_t)) Enc(a_{t-1}))) needs the previous

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """SALSA-PPO: Proximal Policy Optimisation (Stable-Baselines3) with the SALSA actor.
 
 The policy's action distribution is a diagonal Gaussian whose mean is the

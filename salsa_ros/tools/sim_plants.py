@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Simulators as plant models for the danger forecast: the benchmark's ceiling.
 
 A plant model for ``salsa_ros.runtime.forecast.Forecaster`` is anything with

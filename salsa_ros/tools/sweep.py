@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """``salsa-sweep``: a grid of salsa-train runs (environments x variants x seeds) on Ray.
 
     salsa-sweep config/sweeps/latent_ablation.yaml [--address ray://host:10001] [--num-cpus N]

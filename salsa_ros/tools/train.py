@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Train a SALSA controller: autoencoder pretraining, then actor-critic (SB3).
 
     salsa-train --config config/train/pendulum.yaml [--algo td3|ddpg|sac|ppo] [--steps N]

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """ROS 2 nodes of salsa_ros: thin wiring around the pure-Python core.
 
 * ``monitor_node``: the stability monitor (salsa_ros.runtime.monitor_core) on topics;

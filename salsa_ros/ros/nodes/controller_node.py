@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Controller node: a SALSA model (salsa_ros.load_model), or a foreign policy, acting on observations.
 
 With ``policy_file`` set it runs a Stable-Baselines3, TorchScript or ONNX policy instead

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """What the monitor knows about its input streams beyond the messages it evaluates (plain Python, no rclpy).
 
 * ``SequenceGaps``: messages that never reached the callback, from the gaps in the publisher's

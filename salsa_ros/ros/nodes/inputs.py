@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Observation and action vectors from common ROS message types, through configured field paths.
 
 A field path names a number or a numeric array in the message: ``data`` (all of a

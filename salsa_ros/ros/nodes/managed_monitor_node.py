@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The stability monitor as a managed (lifecycle) node: ``ros2 run salsa_ros managed_monitor``.
 
 Same parameters, topics, services and diagnostics as ``monitor`` (salsa_ros.ros.nodes.monitor_node),

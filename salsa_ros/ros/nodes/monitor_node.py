@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The stability monitor node: salsa_ros.runtime.monitor_core.StabilityMonitor on topics.
 
 Subscribes (std_msgs/Float64MultiArray) ``observation_topic`` and

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Simulation node: any gymnasium environment on topics, with fault injection.
 
 Publishes observations (``message_type`` multiarray: Float64MultiArray, first dimension labelled

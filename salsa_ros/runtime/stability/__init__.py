@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Stability analysis of the one-step latent propagator M_t = I + A_t.
 
 Pure numpy/scipy functions batched over leading dimensions, plus the few that

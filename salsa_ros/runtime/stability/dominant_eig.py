@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The exterior eigenvalues of M_t = I + A_t at large h, warm-started from the previous observation.
 
 The monitor reads three numbers from the spectrum of M = I + A_t: rho(M) = max |lambda|,

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Floquet analysis of a periodic latent propagator and period detection.
 
 Over one period of T steps the latent state is propagated by the monodromy

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Discrete-time Kreiss constant with a global (certified) supremum.
 
 K(M) = sup_{|z|>1} (|z| - 1) ||(zI - M)^{-1}||_2 = sup_{r>1} (r - 1) / h(r),

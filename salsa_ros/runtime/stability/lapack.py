@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """The LAPACK drivers of the Kreiss constant that numpy does not wrap, from the LAPACK numpy itself links.
 
 ``kreiss.py`` needs a complex Schur form (zgees), generalized eigenvalues (dggev / zggev) and an SVD

@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Local (one-step) stability of the latent update z' = (I + A_t) z.
 
 The paper (Section 3.4) defines local stability by rho(I + A_t) < 1 but its

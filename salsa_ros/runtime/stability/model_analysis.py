@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """Stability quantities that need the model: sweep, action Jacobian, manifold gap."""
 from __future__ import annotations
 
