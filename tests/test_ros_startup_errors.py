@@ -61,7 +61,10 @@ def test_a_renamed_monitor_keeps_the_params_file_settings(ros_domain, procs, har
                        "-r", "__node:=pendulum_monitor", "-p", "kreiss_every:=7"), ros_domain, "monitor")
     assert p.wait_for_output("monitoring model ed564bf1119a", 60), p.output()
     h = harness_factory(ros_domain)
-    got = h.get_parameters("pendulum_monitor", ["detector", "raise_threshold", "qos_reliability", "kreiss_every"])
+    from salsa_ros.ros.nodes import node_params
+    names = ["detector", "raise_threshold", "qos_reliability", "model_file"]
+    want = {k: node_params(REPO / "config" / "pendulum.yaml", "monitor")[k] for k in names}
+    assert want["qos_reliability"] == "reliable"  # not the built-in default: the file's value is what arrives
     # the file's values for /**/monitor; a -p for the new name wins over them
-    assert got == {"detector": "salsa", "raise_threshold": 0.7148, "qos_reliability": "reliable", "kreiss_every": 7}
+    assert h.get_parameters("pendulum_monitor", names + ["kreiss_every"]) == {**want, "kreiss_every": 7}
     assert p.sigint(20) == 0, p.output()
