@@ -87,6 +87,8 @@ class MonitorBase:
     pipeline = None
     recorder = None
     evaluating = True
+    _closing = False  # set by _teardown: publishing may fail from then on, recording must not stop
+    reports_emitted = 0  # reports handed out by the pipeline (published and recorded)
 
     def _declare_parameters(self) -> None:
         inherited = inherit_params_of(self, "monitor")  # -r __node:=NAME keeps the files' /**/monitor settings
@@ -550,10 +552,17 @@ class MonitorBase:
     def _emit(self, r, context) -> None:
         """Publish the report of one evaluation (and record the step)."""
         stamp, vec, label = context
+        self.reports_emitted += 1
         if self.recorder is not None:  # first: at shutdown publishing may fail, the recording must not
             self._record(lambda rec: (rec.observation(stamp.nanoseconds, vec, label=label),
                                       rec.report(stamp.nanoseconds, r)))  # report also writes spectral_radius
-        self.pub_report.publish(self._report_out(r, stamp))
+        if not self._closing:
+            self.pub_report.publish(self._report_out(r, stamp))
+            return
+        try:  # at shutdown the context may be gone: one failed publish must not cost the reports behind it
+            self.pub_report.publish(self._report_out(r, stamp))
+        except Exception:  # noqa: BLE001 - RCLError / InvalidHandle after the context shut down
+            pass
 
     def _report_out(self, r, stamp):
         """Return the report to publish: CDR bytes (one struct.pack) once the first read back as the typed one."""
@@ -636,13 +645,17 @@ class MonitorBase:
             self._jump_handle = None
         if self.pipeline is not None:
             held = self.pipeline.held
+            self._closing = True
+            fast = self.pipeline.on_fast
+            self.pipeline.on_fast = lambda r: self._shutdown_safe(fast, r)
             try:  # held reports: wait briefly for their Kreiss constants, then publish / record them
                 self.pipeline.close()  # before the recording closes: what it hands out is recorded too
             except Exception:  # noqa: BLE001 - e.g. publishing after the context shut down
                 pass
             self.pipeline = None
             self.get_logger().info(f"stopped: {self.core.counts['observations_accepted']} observations evaluated, "
-                                   f"{held} report(s) held for a Kreiss constant handed out at shutdown")
+                                   f"{self.reports_emitted} reports handed out, {held} of them held for a Kreiss "
+                                   f"constant at shutdown")
         if self.recorder is not None:
             try:
                 self.recorder.close()  # finish the MCAP file (and metadata.yaml) before exit
@@ -654,6 +667,13 @@ class MonitorBase:
                 getattr(self, f"destroy_{kind}")(x)
         self._owned = {}
         self.core = None
+
+    @staticmethod
+    def _shutdown_safe(fn, *args) -> None:
+        try:
+            fn(*args)
+        except Exception:  # noqa: BLE001 - publishing after the context shut down; the recording goes on
+            pass
 
     def _rejected(self, r: Rejection) -> None:
         if r.is_bad:
