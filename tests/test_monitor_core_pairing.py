@@ -416,3 +416,28 @@ def test_an_observation_whose_action_is_kept_never_waits_even_when_the_latest_ma
     assert not mon.awaits_previous_action((2, 1))
     assert mon.awaits_previous_action((2, 2))  # a_(2,1) has not come and nothing later of episode 2 has
     assert mon.on_observation(OBS, 0.2, (2, 1)).prev_action.tolist() == [0.25]
+
+
+@pytest.mark.parametrize("event", [True, False])
+def test_step_zero_is_evaluated_with_the_reset_action_even_after_a_late_action_of_the_last_episode(model_prev, event):
+    """RESET of episode 1 (or none), then a_(0,1) late, then s_(1,0): a_{-1} of a tagged step 0 is the reset action.
+
+    Found by the own-system tutorial's live check: the late a_(0,1) became the stand-in a_{t-1} (no tag had
+    been set since the reset), s_(1,0) was evaluated with it, and the residual channel read 0.3 on a nominal
+    step 1 (the combined score about 2000)."""
+    m = model_prev
+    rng = np.random.default_rng(31)
+    obs, acts = rng.uniform(-1, 1, size=(4, 4)), rng.uniform(-1, 1, size=(3, 2))
+    mon = StabilityMonitor(m, kreiss_every=0)
+    mon.on_observation(obs[0], 0.0, (0, 0))
+    mon.on_action(acts[0], 0.0, (0, 0))
+    mon.on_observation(obs[1], 0.1, (0, 1))
+    if event:
+        assert mon.on_episode_event(EVENT_RESET, 1, 0) is True
+    mon.on_action(acts[1], 0.1, (0, 1))  # late: episode 0's last action, after episode 1 was opened (or not)
+    r10 = mon.on_observation(obs[2], 0.2, (1, 0))
+    mon.on_action(acts[2], 0.2, (1, 0))
+    r11 = mon.on_observation(obs[3], 0.3, (1, 1))
+    out = [(t, r.prev_action, r.spectral_radius) for t, r in (("10", r10), ("11", r11))]
+    _check_pairs(m, out, obs[2:], [m.reset_action, acts[2]])
+    assert mon.counts["prev_action_mismatch"] == 0

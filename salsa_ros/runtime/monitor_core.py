@@ -417,7 +417,8 @@ class StabilityMonitor:
                                      float(chatter_deadband) * (self._high - self._low) / 2.0)
         self.chatter_warn = self._check_chatter_warn(chatter_warn)
         self.reset_counters()
-        self._prev = np.array(model.reset_action, dtype=np.float64)
+        self._reset_action = np.array(model.reset_action, dtype=np.float64)
+        self._prev = self._reset_action.copy()
         self._prev_tag: Optional[tuple[int, int]] = None
         self._pending: Optional[tuple[np.ndarray, Optional[tuple[int, int]]]] = None
         self._actions: dict = {}  # step tag -> (clipped, as received) action, oldest first, at most ACTION_MEMORY
@@ -735,7 +736,9 @@ class StabilityMonitor:
                 self._top_step = tag
         prev = self._prev
         paired = True
-        if tag is not None and tag[1] > 0:
+        if tag is not None and tag[1] == 0:
+            prev = self._reset_action  # a tagged step 0 opens an episode: its a_{-1} is the reset action
+        elif tag is not None and tag[1] > 0:
             found = self._actions.get((tag[0], tag[1] - 1))  # the action executed at the step before, by its tag
             if found is not None:
                 prev = found[0]
@@ -930,8 +933,10 @@ class StabilityMonitor:
             if self._act_top is None or tag > self._act_top:
                 self._act_top = tag
         prev = self._prev_tag
-        if tag is None or prev is None or tag >= prev:
-            self._prev, self._prev_tag = inside, tag  # the latest action; a late one of an earlier step is not
+        if tag is None or ((prev is None or tag >= prev) and (self._episode is None or tag[0] >= self._episode)):
+            # the latest action; a late one of an earlier step is not, nor one of an episode before the current
+            # one (after a RESET event no tag is set, and a late last action would stand in for a_{-1})
+            self._prev, self._prev_tag = inside, tag
         return ActionResult(residual, norm, clipped)
 
     def _residual(self, a: np.ndarray, pred: np.ndarray):
