@@ -1,3 +1,5 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
 """``salsa-sweep``: a grid of salsa-train runs (environments x variants x seeds) on Ray.
 
     salsa-sweep config/sweeps/latent_ablation.yaml [--address ray://host:10001] [--num-cpus N]
@@ -310,9 +312,9 @@ def plot_curves(spec: SweepSpec, path: Path | None = None, points: int = 50) -> 
             ax.fill_between(grid, ys.min(0), ys.max(0), alpha=0.2)
         ax.set_title(env)
         ax.set_xlabel("environment steps")
-        ax.set_ylabel("training episode return (SB3 rollout/ep_rew_mean)")
+        ax.set_ylabel("training episode return", fontsize=8)
         ax.legend(fontsize=7)
-    fig.suptitle(f"sweep {spec.name}: mean over seeds, band min-max")
+    fig.suptitle(f"sweep {spec.name}: mean over seeds, band min-max", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
