@@ -332,11 +332,14 @@ def test_danger_replay_gives_the_monitors_forecast_alarms(tmp_path, model):
     (rec,) = C.read_recordings([str(tmp_path / "nom.npz")], model, args)
     fc = load_forecaster(model, REPO / "salsa_ros" / "models" / "plants" / "pendulum_h3.npz", "pendulum", 25, 8)
     rp = C.replay(model, rec.episodes, progress=False, forecaster=fc)
-    det = D.label_free_detector("danger", 3)
+    det = C.fit_detector("danger", model, rp, np.ones(3, bool), 10)  # as salsa-calibrate builds it
+    mon = StabilityMonitor(model, kreiss_every=0, detector="danger", forecaster=fc)
+    assert det.arm_steps == fc.arm_steps == mon.detector.detector.arm_steps  # the plant file's, as the monitor's
+    det.arm_steps = 10  # shorter than the plant's (22), so that episode 1001's brief exit alarms; in the file too
     thr = 0.1  # low enough that something alarms
     batch = C.count_onsets(C.score_all(det, rp, 3), np.ones(3, bool), C.risk_config(thr, 3, 5))
     (tmp_path / "c.yaml").write_text(yaml.safe_dump({"model_id": model.model_id,
-                                                     "detectors": {"danger": {"threshold": thr}}}))
+                                                     "detectors": {"danger": {"threshold": thr, "arm_steps": 10}}}))
     mon = StabilityMonitor(model, RiskConfig(thr, thr, 3, 5), kreiss_every=0, detector="danger",
                            calibration_file=str(tmp_path / "c.yaml"), forecaster=fc)
     online = []

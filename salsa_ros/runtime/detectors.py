@@ -1022,8 +1022,11 @@ class DensityDetector(Detector):
                 "center": lst(self.center), "scale": lst(self.scale), "mean": lst(self.mean), "prec": lst(self.prec)}
 
 
-def label_free_detector(name: str, obs_dim: int, window: int = 10) -> Detector:
+def label_free_detector(name: str, obs_dim: int, window: int = 10, arm_steps: int | None = None) -> Detector:
     """Return an unfitted label-free detector by name, for a model with ``obs_dim`` observations.
+
+    ``arm_steps`` (danger only): the forecaster's, from its plant file, as the monitor takes it when the
+    calibration file does not say; DANGER_ARM_STEPS where None.
 
     rho_persistence (rho(I + A_t) held for k steps), residual (||executed - predicted a_{t-1}||),
     obs_novelty (density of s_t, window 1), nominal_density (density of the whole feature vector, ``window``).
@@ -1037,7 +1040,7 @@ def label_free_detector(name: str, obs_dim: int, window: int = 10) -> Detector:
     if name == "nominal_density":
         return DensityDetector(COMBINED_FEATURES + obs_features(obs_dim), "nominal_density", window=window)
     if name == "danger":  # defined below with the forecast; its score needs forecast_exit_probability
-        return DangerDetector(math.inf, DANGER_ARM_STEPS, "danger")
+        return DangerDetector(math.inf, DANGER_ARM_STEPS if arm_steps is None else arm_steps, "danger")
     raise ValueError(f"no label-free fit for detector {name!r}; label-free detectors: {list(CALIBRATABLE)}")
 
 

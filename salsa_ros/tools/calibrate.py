@@ -327,6 +327,8 @@ class Replay:
     chunks: list
     """[(episode indices (Nc,), lengths (Nc,), features {name: (Nc, Tc)})]."""
     n_episodes: int
+    arm_steps: Optional[int] = None
+    """The danger detector's arm_steps of the forecaster replayed (its plant file's), as the monitor takes it."""
 
     def mask(self, c: int, episodes_keep: np.ndarray) -> np.ndarray:
         """Select the real steps of chunk c that belong to kept episodes: (Nc, Tc) bool."""
@@ -391,7 +393,7 @@ def replay(model, episodes: list, progress: bool = True, forecaster=None, foreca
             bar.update(int(lens.sum()))
     if bar is not None:
         bar.close()
-    return Replay(chunks, len(episodes))
+    return Replay(chunks, len(episodes), getattr(forecaster, "arm_steps", None))
 
 
 # =========================================================================================================
@@ -633,7 +635,7 @@ def check_enough(unit: str, rate: float, episodes: list, split: Split, fraction:
 
 
 def fit_detector(name: str, model, rp: Replay, cal: np.ndarray, window: int) -> D.Detector:
-    det = D.label_free_detector(name, model.obs_dim, window=window)
+    det = D.label_free_detector(name, model.obs_dim, window=window, arm_steps=rp.arm_steps)
     if isinstance(det, D.DensityDetector):
         feats = {k: np.concatenate([f[k][rp.mask(c, cal)] for c, (_, _, f) in enumerate(rp.chunks)])
                  for k in det.features}
