@@ -115,10 +115,9 @@ def test_reports_held_for_kreiss_at_sigint_are_recorded(ros_domain, procs, harne
     assert _has_footer(bag)
     run = read_run(bag)
     assert len(run.obs) == emitted and len(run.rho) == emitted  # every report handed out is recorded
-    # KNOWN DEFECT (found 17:27 on main, not yet located): one evaluated observation's report is not handed
-    # out at shutdown (3 of 3 runs: 135/134, 77/76, 98/97 evaluated/handed out; the pipeline alone, fed the
-    # same way, hands out all). Tolerated here so that the order check above lands; see issue 25's note.
-    assert evaluated - 1 <= emitted <= evaluated
+    # and every evaluation is handed out: one evaluated while SIGINT shut the context down used to raise in
+    # its publish and never reach the recorder (3 of 3 runs: 135/134, 77/76, 98/97 evaluated/handed out)
+    assert emitted == evaluated
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])

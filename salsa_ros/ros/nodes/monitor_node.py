@@ -324,7 +324,7 @@ class MonitorBase:
         # One pass per observation (monitor_core.MonitorPipeline): the fast topics go out at once, the
         # report when its Kreiss constant is back from the Kreiss thread or process (in order); held reports are
         # flushed by the next observation or by this timer, which runs only while something is held.
-        self.pipeline = MonitorPipeline(self.core, on_fast=self._publish_fast, on_report=self._emit,
+        self.pipeline = MonitorPipeline(self.core, on_fast=self._publish_fast_guarded, on_report=self._emit,
                                         on_action=self._record_action, pair_timeout=g("pair_timeout"),
                                         kreiss_executor=g("kreiss_executor"), on_episode=self._record_episode)
         self._flush_timer = self.create_timer(_FLUSH_PERIOD_S, self._on_flush_timer, clock=self._steady)
@@ -511,6 +511,18 @@ class MonitorBase:
         self._last_stamp_ns = ns
         return Time(nanoseconds=ns, clock_type=self.get_clock().clock_type)
 
+    def _publish_fast_guarded(self, r) -> None:
+        """Publish the fast topics; after SIGINT shut the context down (inside this very callback) go on.
+
+        Otherwise the exception would leave the pipeline between evaluating s_t and handing out its report:
+        evaluated, counted, never recorded (one per shutdown under load).
+        """
+        try:
+            self._publish_fast(r)
+        except Exception:  # noqa: BLE001 - RCLError / InvalidHandle after the context shut down
+            if self.context.ok() and not self._closing:
+                raise
+
     def _publish_fast(self, r) -> None:
         if r.risk_changed:
             text = (f"{r.detector} score {r.risk_score:.4g} (rho(I+A) {r.spectral_radius:.4f}, {r.regime}) "
@@ -556,13 +568,11 @@ class MonitorBase:
         if self.recorder is not None:  # first: at shutdown publishing may fail, the recording must not
             self._record(lambda rec: (rec.observation(stamp.nanoseconds, vec, label=label),
                                       rec.report(stamp.nanoseconds, r)))  # report also writes spectral_radius
-        if not self._closing:
-            self.pub_report.publish(self._report_out(r, stamp))
-            return
         try:  # at shutdown the context may be gone: one failed publish must not cost the reports behind it
             self.pub_report.publish(self._report_out(r, stamp))
         except Exception:  # noqa: BLE001 - RCLError / InvalidHandle after the context shut down
-            pass
+            if self.context.ok() and not self._closing:
+                raise
 
     def _report_out(self, r, stamp):
         """Return the report to publish: CDR bytes (one struct.pack) once the first read back as the typed one."""
