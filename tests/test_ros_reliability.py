@@ -126,7 +126,9 @@ def test_signal_under_1khz_load_exits_0_with_bag_closed_and_worker_gone(ros_doma
     from salsa_ros.runtime.recordings import _has_footer, read_run
     h = harness_factory(ros_domain)
     bag = tmp_path / "run.mcap"
-    mon, obs, act = _start(procs, ros_domain, h, f"record_path:={bag}", "kreiss_every:=20")
+    # the worker process explicitly: the default executor ("auto") starts one only when a thread cannot keep up
+    mon, obs, act = _start(procs, ros_domain, h, f"record_path:={bag}", "kreiss_every:=20",
+                           "kreiss_executor:=process")
     kids = _children(mon.pid)
     assert kids, "no Kreiss worker process under the monitor"
     _feed(h, obs, act, 1000.0, 2.0)
