@@ -249,6 +249,21 @@ def _monomials(d: int, degree: int) -> list[tuple]:
     return list(combinations_with_replacement(range(d + 1), degree))
 
 
+def resolve_plant_path(path) -> Path:
+    """``path`` itself if it exists, else a shipped plant model of that name (``salsa_ros/models/plants/``).
+
+    As ``model_file`` (runtime.model_file.resolve_model_path): only a bare file name or the repository-relative
+    ``salsa_ros/models/plants/<name>`` of config/*.yaml falls back, so the parameter files work from a colcon
+    install; any other missing path stays an error.
+    """
+    from salsa_ros.runtime.model_file import SHIPPED_MODELS_DIR
+    p = Path(path).expanduser()
+    if p.exists() or p.is_absolute() or p.parent.as_posix() not in (".", "plants", "salsa_ros/models/plants"):
+        return p
+    cand = SHIPPED_MODELS_DIR / "plants" / p.name
+    return cand if p.name and cand.is_file() else p
+
+
 class PolynomialPlant:
     """s_{t+1} = s_t + W^T phi(((s_t, a_t) - mean) / scale) + noise: a ridge regression on monomials.
 
@@ -345,7 +360,7 @@ class PolynomialPlant:
 
     @classmethod
     def load(cls, path) -> "PolynomialPlant":
-        p = Path(path)
+        p = resolve_plant_path(path)
         try:
             with np.load(p, allow_pickle=False) as z:
                 arrays = {k: z[k] for k in z.files}
