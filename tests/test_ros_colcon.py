@@ -113,7 +113,9 @@ def test_ros2_run_equivalent_starts_installed_nodes(install, ros_domain, procs, 
     assert len(rho) >= 30, (len(rho), mon.output())  # it publishes (a loaded test process may miss some)
     from salsa_ros import load_model
     shipped = load_model(REPO / "salsa_ros" / "models" / "pendulum_h3.npz").model_id
-    assert f"monitoring model {shipped}" in mon.output() and "detector salsa" in mon.output(), mon.output()
+    import yaml
+    want = yaml.safe_load(open(params))["/**/monitor"]["ros__parameters"]["detector"]  # the file's, as shipped
+    assert f"monitoring model {shipped}" in mon.output() and f"detector {want}" in mon.output(), mon.output()
     for p in (mon, ctl):
         assert p.sigint(20) == 0, p.output()
         assert "Traceback" not in p.output()

@@ -51,7 +51,8 @@ def _obs(values, tag=None):
 
 def test_overload_warns_with_figures_and_every_observation_is_accounted_for(
         ros_domain, procs, harness_factory, ros_model_path):
-    """Observations and actions at 2 kHz, far above what the monitor evaluates: WARN naming the evaluated share, and
+    """Observations and actions at 8 kHz, far above what the monitor evaluates (since the compiled step it keeps up
+    with the issue's 2 kHz on an idle machine, and 2 kHz made this test pass or fail by timing): WARN naming the evaluated share, and
     offered = taken + dropped, taken = accepted + rejected + duplicates + waiting, to the message."""
     mon, h, diag = _start(procs, ros_domain, harness_factory, ros_model_path, "throughput_window:=2.0")
     from rclpy.qos import qos_profile_sensor_data
@@ -61,10 +62,10 @@ def test_overload_warns_with_figures_and_every_observation_is_accounted_for(
     h.spin_for(0.5)
     act = h.node.create_publisher(Float64MultiArray, "/salsa/action", qos_profile_sensor_data)
     assert h.wait_for_subscribers(act, 1, 30)
-    burst, tail, rate = 10000, 20, 2000.0
+    burst, tail, rate = 40000, 20, 8000.0
     o, a = _obs([0.3, -0.2, 0.5]), _obs([0.1])
     t0 = time.perf_counter()
-    for k in range(burst):  # observations and actions at 2 kHz each: the issue's overload
+    for k in range(burst):  # observations and actions at 8 kHz each: four times the issue's overload
         while time.perf_counter() < t0 + k / rate:
             pass
         pub.publish(o)
