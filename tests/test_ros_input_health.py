@@ -51,8 +51,9 @@ def _obs(values, tag=None):
 
 def test_overload_warns_with_figures_and_every_observation_is_accounted_for(
         ros_domain, procs, harness_factory, ros_model_path):
-    """Observations and actions at 8 kHz, far above what the monitor evaluates (since the compiled step it keeps up
-    with the issue's 2 kHz on an idle machine, and 2 kHz made this test pass or fail by timing): WARN naming the evaluated share, and
+    """Observations and actions at 8 kHz, far above what the monitor evaluates (since the compiled step it keeps
+    up with the issue's 2 kHz on an idle machine, so 2 kHz passed or failed by timing): WARN naming the evaluated
+    share, and
     offered = taken + dropped, taken = accepted + rejected + duplicates + waiting, to the message."""
     mon, h, diag = _start(procs, ros_domain, harness_factory, ros_model_path, "throughput_window:=2.0")
     from rclpy.qos import qos_profile_sensor_data
