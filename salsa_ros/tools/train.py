@@ -210,6 +210,15 @@ def salsa_config_for(cfg: TrainConfig, env) -> SalsaConfig:
 
 
 # --------------------------------------------------------------------------- stage 1
+def probed_salsa_config(cfg: TrainConfig) -> SalsaConfig:
+    """salsa_config_for from a raw environment opened (and closed) for its spaces: what both training loops need."""
+    probe = make_raw_env(cfg.env_id, cfg.env_kwargs)
+    try:
+        return salsa_config_for(cfg, probe)
+    finally:
+        probe.close()
+
+
 def train_autoencoder(cfg: TrainConfig, scfg: SalsaConfig, log=print) -> tuple[SalsaNet, dict]:
     torch.manual_seed(cfg.seed)
     net = SalsaNet(scfg)
@@ -381,9 +390,7 @@ def train(cfg: TrainConfig, command: str = "", resume: bool = False, log=print) 
 
     run, cfg, commands = prepare_run(cfg, command, resume, log)
     t0 = time.time()
-    probe = make_raw_env(cfg.env_id, cfg.env_kwargs)
-    scfg = salsa_config_for(cfg, probe)
-    probe.close()
+    scfg = probed_salsa_config(cfg)
     reset_action = np.asarray(scfg.reset_action)
 
     ck = latest_checkpoint(run / "checkpoints") if resume else None
@@ -468,9 +475,7 @@ def train_ppo(cfg: TrainConfig, command: str = "", resume: bool = False, log=pri
                          f"of ppo.n_envs {pcfg.n_envs} (SB3 counts steps n_envs at a time)")
     run, cfg, commands = prepare_run(cfg, command, resume, log)
     t0 = time.time()
-    probe = make_raw_env(cfg.env_id, cfg.env_kwargs)
-    scfg = salsa_config_for(cfg, probe)
-    probe.close()
+    scfg = probed_salsa_config(cfg)
     reset_action = np.asarray(scfg.reset_action)
     ck = latest_checkpoint(run / "checkpoints") if resume else None
     seed_everything(cfg.seed)
