@@ -172,6 +172,11 @@ def _monitor_onsets(model, cal_file, name, det_params, episodes):
     cfg = RiskConfig(det_params["threshold"], det_params["clear_threshold"], det_params["raise_steps"],
                      det_params["clear_steps"])
     mon = StabilityMonitor(model, cfg, kreiss_every=0, detector=name, calibration_file=str(cal_file))
+    return _onsets_of(mon, episodes)
+
+
+def _onsets_of(mon, episodes):
+    """Alarm onsets per episode of ``mon`` fed each episode's observations and executed actions in turn."""
     out = []
     for k, e in enumerate(episodes):
         mon.on_episode_reset(k)
@@ -342,15 +347,6 @@ def test_danger_replay_gives_the_monitors_forecast_alarms(tmp_path, model):
                                                      "detectors": {"danger": {"threshold": thr, "arm_steps": 10}}}))
     mon = StabilityMonitor(model, RiskConfig(thr, thr, 3, 5), kreiss_every=0, detector="danger",
                            calibration_file=str(tmp_path / "c.yaml"), forecaster=fc)
-    online = []
-    for k, e in enumerate(rec.episodes):
-        mon.on_episode_reset(k)
-        n = 0
-        for t in range(e.steps):
-            if t:
-                mon.on_action(e.prev[t])
-            r = mon.on_observation(e.obs[t], float(t))
-            n += r.risk_changed and r.at_risk
-        online.append(n)
+    online = _onsets_of(mon, rec.episodes)
     assert batch.sum() >= 1
     np.testing.assert_array_equal(online, batch)
