@@ -287,3 +287,34 @@ def test_package_best_writes_the_runs_best_weights_with_full_provenance(tmp_path
     with pytest.raises(SystemExit) as e:  # one line, exit 2, as for every command-line mistake
         main(["--package-best", str(tmp_path / "x.npz")])
     assert e.value.code == 2 and "salsa-train: error: --package-best needs --out" in capsys.readouterr().err
+
+
+def test_set_dynamics_uses_prev_action_trains_the_papers_formulation(tmp_path):
+    """`--set dynamics_uses_prev_action=true` gives A_t = N(s_t, a_{t-1}) in the trained model file.
+
+    The file's dynamics network takes n + m inputs, A_t changes with a_{t-1} at a fixed state, and the
+    loaded kernel acts as the SB3 actor did on the same wrapped observations (the previous action in both).
+    """
+    from salsa_ros.tools.sb3_salsa import SalsaTD3
+    from salsa_ros.tools.train import main
+    out = tmp_path / "run"
+    sets = ["dynamics_uses_prev_action=true", "actor=[32, 32]", "critic=[64, 64]", "encoder=[16, 16]",
+            "decoder=[32, 32]", "ae_batch_size=256", "learning_starts=200", "batch_size=64", "eval_freq=0",
+            "final_eval_seeds=0", "checkpoint_freq=100000"]
+    main(["--env", "Pendulum-v1", "--steps", "500", "--seed", "0", "--ae-steps", "200", "--out", str(out),
+          "--no-progress", *[a for s in sets for a in ("--set", s)]])
+    m = load_model(out / "model.npz")
+    assert m.config.dynamics_uses_prev_action is True
+    assert m.arrays["dynamics_net.0.weight"].shape == (32, 3 + 1)
+    s = np.array([0.3, -0.2, 1.0])
+    A1, A2 = m.dynamics(s, np.array([-1.5])), m.dynamics(s, np.array([1.5]))
+    assert np.abs(A1 - A2).max() > 1e-4  # a_{t-1} reaches A_t
+    with pytest.raises(ValueError):
+        TrainConfig.from_dict({"dynamics_uses_prev_action": "yes"})
+    sb3 = SalsaTD3.load(str(out / "sb3_final.zip"), device="cpu")
+    env = PrevActionWrapper(make_raw_env("Pendulum-v1"), reset_action=m.reset_action)
+    obs, _ = env.reset(seed=5)
+    for _ in range(30):
+        a_sb3, _ = sb3.predict(obs, deterministic=True)
+        np.testing.assert_allclose(a_sb3, m.act(obs[:3], env.prev_action), atol=1e-5, rtol=0)
+        obs, *_ = env.step(a_sb3 - 0.4)  # off-policy previous actions too

@@ -109,6 +109,8 @@ class TrainConfig:
     """ν in ν·||A_t (I - ẑẑᵀ)||_F²: removes the part of A_t the policy does not use (salsa_ros.tools.sb3_salsa)."""
     ppo: dict = field(default_factory=dict)
     """algo ppo only: salsa_ros.tools.sb3_salsa_ppo.PPOConfig fields (n_envs, n_steps, batch_size, ...)."""
+    dynamics_uses_prev_action: bool = False
+    """The paper's A_t = N(s_t, a_{t-1}): the latent-dynamics network also sees the previous action (normalised)."""
     smooth_temporal: float = 0.0
     """λ_T of CAPS's temporal term λ_T·‖π(s_t, u_{t-1}) − π(s_{t+1}, u_t)‖ on the actor loss (model.Smoothness)."""
     smooth_spatial: float = 0.0
@@ -143,6 +145,9 @@ class TrainConfig:
         if unknown:
             raise ValueError(f"unknown training config keys {unknown}; known: {sorted(names)}")
         cfg = cls(**d)
+        if not isinstance(cfg.dynamics_uses_prev_action, bool):
+            raise ValueError("dynamics_uses_prev_action must be true or false, got "
+                             f"{cfg.dynamics_uses_prev_action!r}")
         if cfg.algo not in ("td3", "ddpg", "sac", "ppo"):
             raise ValueError(f"algo must be td3, ddpg, sac or ppo, got {cfg.algo!r}")
         return cfg
@@ -158,7 +163,8 @@ spectral or free penalty (a spectral penalty pins rho(I + A) at 1 by constructio
 """
 
 AE_FIELDS = ("latent_dim", "encoder", "decoder", "ae_steps", "ae_batch_size", "ae_lr", "min_latent_norm",
-             "centre_latent", "reset_action", "actor", "critic", "seed", "env_id", "env_kwargs", "algo")
+             "centre_latent", "reset_action", "actor", "critic", "seed", "env_id", "env_kwargs", "algo",
+             "dynamics_uses_prev_action")
 """Fields fixed by the first run of a run directory (a resume cannot change them)."""
 
 
@@ -206,7 +212,8 @@ def salsa_config_for(cfg: TrainConfig, env) -> SalsaConfig:
     return SalsaConfig(obs_dim=int(np.prod(ob.shape)), action_dim=int(np.prod(ac.shape)),
                        latent_dim=int(cfg.latent_dim), action_low=low, action_high=high,
                        encoder_hidden=list(cfg.encoder), decoder_hidden=list(cfg.decoder),
-                       dynamics_hidden=list(cfg.actor), reset_action=[float(x) for x in reset])
+                       dynamics_hidden=list(cfg.actor), reset_action=[float(x) for x in reset],
+                       dynamics_uses_prev_action=bool(cfg.dynamics_uses_prev_action))
 
 
 # --------------------------------------------------------------------------- stage 1
