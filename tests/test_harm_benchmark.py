@@ -91,3 +91,27 @@ def test_poisson_interval():
     lo, hi = HB.poisson_interval(10, 1.0)
     assert lo == pytest.approx(4.7954, rel=1e-4) and hi == pytest.approx(18.3904, rel=1e-4)
     assert not math.isnan(lo)
+
+
+def test_another_model_needs_its_own_calibration_and_gets_it_with_calibration(tmp_path, capsys):
+    """`--model` of another model: the shipped calibration is refused in one line; `--calibration` is read."""
+    import json
+
+    import yaml
+    other = "tests/fixtures/pendulum_h3_v1.npz"
+    small = ["--model", other, "--forecast", "0", "--n-cal", "6", "--n-nominal-test", "3", "--n-test", "1",
+             "--n-ceiling", "0", "--out", str(tmp_path / "out")]
+    with pytest.raises(SystemExit) as e:
+        HB.main(small)
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "not 6757dd0a0057" in err and "--calibration" in err
+    doc = yaml.safe_load(open("config/early_warning.yaml"))
+    doc["model_id"] = load_model(other).model_id
+    doc["detectors"]["salsa"]["threshold"] = 0.123  # a value only this file has
+    cal = tmp_path / "cal.yaml"
+    cal.write_text(yaml.safe_dump(doc))
+    assert HB.main(small + ["--calibration", str(cal)]) == 0
+    out = json.loads((tmp_path / "out" / "harm_benchmark.json").read_text())
+    assert out["config"]["model"] == other and out["fixed_thresholds"]["salsa@shipped"] == 0.123
+    assert set(out["results"]) == set(HS.FAMILIES)

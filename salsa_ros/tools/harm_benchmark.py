@@ -62,6 +62,10 @@ class HarmConfig:
 
     model: str = DEFAULT_MODEL
     """SALSA Pendulum model file."""
+    calibration: str = ""
+    """Detector calibration the supervised ``salsa`` detector is read from (empty: config/early_warning.yaml,
+    fitted for the shipped model). Another model needs one fitted for it, e.g. the early_warning.yaml that
+    ``salsa-benchmark early-warning --model M --out DIR`` writes to DIR."""
     n_cal: int = 200
     """Nominal calibration episodes (400 steps, 20 s each)."""
     n_nominal_test: int = 200
@@ -159,7 +163,7 @@ def run(cfg: HarmConfig) -> dict:
     model = load_model(cfg.model)
     fams = list(HS.FAMILIES)
     fx = D.FeatureExtractor(model, env="pendulum", kreiss_every=0, raw_obs=True)
-    shipped = D.load_calibration(model_id=model.model_id)
+    shipped = D.load_calibration(cfg.calibration or None, model_id=model.model_id)
     salsa = D.detector_from_params("salsa", shipped["salsa"])
     # 1. calibration: nominal episodes only, all steps
     cal = HS.simulate_family("nominal", model, SEED_CAL + np.arange(cfg.n_cal))
@@ -352,7 +356,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     args = build_parser().parse_args(argv)
     cfg = HarmConfig(**vars(args))
-    out = run(cfg)
+    try:
+        out = run(cfg)
+    except ValueError as e:  # a calibration of another model, an unreadable file: one line, exit 2
+        from salsa_ros.tools.cli import fail
+        fail("salsa-benchmark harm", f"{e} (--calibration FILE)")
     d = Path(cfg.out)
     d.mkdir(parents=True, exist_ok=True)
     command = "salsa-benchmark harm " + " ".join(sys.argv[2:] if argv is None else argv)
