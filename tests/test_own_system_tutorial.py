@@ -27,6 +27,26 @@ pytestmark = pytest.mark.ros
 DOC = REPO / "docs" / "own_system.md"
 TIMEOUT_S = 2400
 """Bounds a hung node, not the speed: the page takes minutes on two idle cores, far longer on a shared machine."""
+BLOCK_TIMEOUT_S = 900
+"""One block (a step of the page) past this fails the test with that block's text and output (not after 2400 s)."""
+WAIT_TIMEOUT_S = 60
+"""The page's ``wait $MON $CTL`` after ``kill -INT``: a node still running this long after SIGINT fails its step."""
+PRELUDE = f"""
+wait() {{  # the page's `wait PID...`, bounded: a node that outlives its SIGINT fails here, with ps of it
+  local end=$((SECONDS + {WAIT_TIMEOUT_S})) p
+  for p in "$@"; do
+    while kill -0 "$p" 2>/dev/null; do
+      if (( SECONDS >= end )); then
+        echo "@@ hang: process $p still running {WAIT_TIMEOUT_S} s after the page's kill"
+        ps -o pid,stat,nlwp,args -p "$p"
+        return 124
+      fi
+      sleep 0.2
+    done
+  done
+  builtin wait "$@"
+}}
+"""
 
 
 def doc_blocks() -> list[str]:
@@ -54,7 +74,7 @@ def test_blocks_are_extracted():
 
 def test_the_tutorial_runs_end_to_end_and_its_figures_hold(tmp_path, ros_domain):
     blocks = doc_blocks()
-    script = ["set -euo pipefail"]
+    script = ["set -euo pipefail", PRELUDE]
     for i, b in enumerate(blocks):
         script += [f'echo "@@ block {i} start $(date +%s.%N)"', b, f'echo "@@ block {i} end $(date +%s.%N)"']
     bin_dir = console_scripts(tmp_path / "bin")
@@ -72,9 +92,7 @@ def test_the_tutorial_runs_end_to_end_and_its_figures_hold(tmp_path, ros_domain)
         proc = subprocess.Popen(["bash", "-c", "\n".join(script)], cwd=work, env=env, stdout=out,
                                 stderr=subprocess.STDOUT, start_new_session=True)
         try:
-            rc = proc.wait(TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            rc = None
+            rc, stuck = _wait_blocks(proc, log, blocks, t0)
         finally:  # the page's nodes run in the background: none may outlive the test
             try:
                 os.killpg(proc.pid, signal.SIGKILL)
@@ -84,6 +102,7 @@ def test_the_tutorial_runs_end_to_end_and_its_figures_hold(tmp_path, ros_domain)
     cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)  # the page's processes, waited for (nodes via bash)
     cpu = (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime)
     text = log.read_text(errors="replace")
+    assert stuck is None, stuck
     assert rc == 0, f"the page's script ended with {rc} after {wall:.0f} s:\n{text[-6000:]}"
     assert "Traceback" not in text, text[-6000:]
     marks = dict(re.findall(r"@@ block (\d+ (?:start|end)) ([\d.]+)", text))
@@ -94,6 +113,24 @@ def test_the_tutorial_runs_end_to_end_and_its_figures_hold(tmp_path, ros_domain)
     (tmp_path / "figures.json").write_text(json.dumps({"wall_s": wall, "cpu_s": cpu, "blocks_s": took, **figures},
                                                       indent=1))
     print((tmp_path / "figures.json").read_text())
+
+
+def _wait_blocks(proc, log, blocks, t0):
+    """Wait for the script; (exit code or None, a message naming the block that ran past BLOCK_TIMEOUT_S or None)."""
+    while time.monotonic() - t0 < TIMEOUT_S:
+        try:
+            return proc.wait(5.0), None
+        except subprocess.TimeoutExpired:
+            pass
+        text = log.read_text(errors="replace")
+        started = re.findall(r"@@ block (\d+) start ([\d.]+)", text)
+        if started and f"@@ block {started[-1][0]} end" not in text:
+            i, since = int(started[-1][0]), float(started[-1][1])
+            if time.time() - since > BLOCK_TIMEOUT_S:
+                out = text[text.rindex(f"@@ block {i} start"):]
+                return None, (f"block {i} still running after {BLOCK_TIMEOUT_S} s:\n{blocks[i]}\n--- its output "
+                              f"(last 6000 characters):\n{out[-6000:]}")
+    return None, f"the page's script still running after {TIMEOUT_S} s"
 
 
 def check_figures(home) -> dict:

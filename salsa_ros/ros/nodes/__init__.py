@@ -226,7 +226,8 @@ def spin_main(node_cls, args=None, name: str = "node", until_done: bool = False)
     """Jazzy main(): init, build the node, spin, clean up; returns the exit code.
 
     A StartupError or salsa_ros.ModelFileError raised while building the node
-    is logged as one line and gives exit code 1. SIGINT gives exit code 0.
+    is logged as one line and gives exit code 1. SIGINT or SIGTERM gives exit code 0, promptly: the
+    spin loop ends on our own stop request, not only on rclpy's context shutdown (see _StopRequest).
     ``until_done`` spins until ``node.done`` is True (then exit code 0).
     """
     import rclpy
@@ -242,7 +243,7 @@ def spin_main(node_cls, args=None, name: str = "node", until_done: bool = False)
         # Answer --help without joining the ROS graph: no DDS traffic for a usage question.
         print(_usage(node_cls, name))
         return 0
-    _defer_sigint(rclpy)
+    stop = _defer_sigint()
     _PARAMS_FILES[:] = params_files(argv)
     try:
         rclpy.init(args=args)
@@ -265,6 +266,10 @@ def spin_main(node_cls, args=None, name: str = "node", until_done: bool = False)
             text = " ".join(x.strip() for x in str(e).splitlines()[:2])  # rclpy's name errors: reason, then name
             rclpy.logging.get_logger(name).fatal(f"cannot start: {text}")
             return 1
+        except Exception:  # noqa: BLE001 - a signal during start shut the context down under the constructor
+            if stop.requested and not rclpy.ok():
+                return 0
+            raise
         kind = getattr(node, "executor_kind", "single")
         if kind == "events":
             from rclpy.experimental import EventsExecutor
@@ -272,16 +277,20 @@ def spin_main(node_cls, args=None, name: str = "node", until_done: bool = False)
         else:
             executor = SingleThreadedExecutor()
         executor.add_node(node)
+        stop.attach(node)
+        running = lambda: rclpy.ok() and not stop.requested  # noqa: E731
         if until_done:
-            while rclpy.ok() and not node.done:
+            while running() and not node.done:
                 executor.spin_once(timeout_sec=0.05)
-            node.finish(executor)
+            if node.done:
+                node.finish(executor)
         elif kind == "events":
             # EventsExecutor.spin() does not return on SIGINT here; short spin_once calls do.
-            while rclpy.ok():
+            while running():
                 executor.spin_once(timeout_sec=0.1)
         else:
-            executor.spin()
+            while running():  # not executor.spin(): it stops only when rclpy's context shutdown is seen
+                executor.spin_once()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as e:  # noqa: BLE001
@@ -295,28 +304,58 @@ def spin_main(node_cls, args=None, name: str = "node", until_done: bool = False)
     finally:
         if node is not None:
             node.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            rclpy.try_shutdown()
+        except Exception:  # noqa: BLE001 - RCLError "rcl_shutdown already called": rclpy's signal thread
+            if not stop.requested:  # shut the context down between try_shutdown's check and its call
+                raise
     return code
 
 
-def _defer_sigint(rclpy) -> None:
-    """Let SIGINT stop the node between callbacks, never inside one.
+class _StopRequest:
+    """A SIGINT or SIGTERM seen by this process: ``requested``, and a wake-up of the spin loop.
 
-    rclpy's own handler shuts the context down (the executor then stops between callbacks) and then calls
-    the handler that was there before it; Python's default raises KeyboardInterrupt wherever the main thread
-    is, e.g. in the middle of a recorder write (the likely cause of a closed MCAP file once found unreadable
-    after SIGINT under load). Ours ignores the first SIGINT and raises at the next (a second Ctrl-C while
-    shutting down still interrupts).
+    rclpy's handler (chained to ours) shuts the context down and triggers the executors' signal guard
+    condition from a helper thread, in that thread's own order. An executor woken by the guard before the
+    shutdown lands sees a valid context, waits again, and with no timer of its own (the controller) sleeps
+    for ever: the controller that a tutorial run left hanging on its first SIGINT until a second one. Our
+    handler runs in the main thread as soon as that wake-up returns it to Python; it records the request
+    and triggers a guard condition of the node, whose (empty) callback is work: ``spin_once`` returns and
+    the loop, which checks ``requested``, ends whatever the context's state.
+    """
+
+    def __init__(self):
+        self.requested = False
+        self._guard = None
+
+    def attach(self, node) -> None:
+        self._guard = node.create_guard_condition(lambda: None)
+        if self.requested:
+            self._guard.trigger()
+
+    def __call__(self, signum, frame) -> None:
+        if self.requested:  # a second signal while shutting down interrupts whatever runs
+            raise KeyboardInterrupt
+        self.requested = True
+        if self._guard is not None:
+            self._guard.trigger()
+
+
+def _defer_sigint() -> _StopRequest:
+    """Let SIGINT and SIGTERM stop the node between callbacks, never inside one; returns the request.
+
+    Python's default SIGINT handler raises KeyboardInterrupt wherever the main thread is, e.g. in the
+    middle of a recorder write (the likely cause of a closed MCAP file once found unreadable after SIGINT
+    under load). Ours records the first signal and wakes the spin loop, which ends after the callback
+    under way; rclpy's handler, installed by rclpy.init on top and chained to ours, still shuts the
+    context down. A second signal raises KeyboardInterrupt (a second Ctrl-C while shutting down still
+    interrupts). Install before rclpy.init.
     """
     import signal
-    seen = []
-
-    def on_sigint(signum, frame):
-        seen.append(signum)
-        if len(seen) > 1:
-            raise KeyboardInterrupt
-
-    signal.signal(signal.SIGINT, on_sigint)
+    stop = _StopRequest()
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+    return stop
 
 
 def _raised_inside_rclpy(e: BaseException) -> bool:
