@@ -1,5 +1,5 @@
 # make test  - create .venv if needed, build msg_defs, run the test suite
-# make demo  - run sim + controller + monitor on the shipped Pendulum model
+# make demo  - sim + controller + monitor on the shipped Pendulum model: the alarm on a harmful and a harmless change
 SHELL := /bin/bash
 PY ?= python3
 VENV := .venv

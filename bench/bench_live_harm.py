@@ -3,7 +3,7 @@
 """The shipped Pendulum configuration live: sim, controller and monitor as processes, alarms per hour of all operation.
 
     ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST .venv/bin/python bench/bench_live_harm.py \
-        [--params config/pendulum.yaml] [--nominal 100] [--faulty 10] [--seed 30000] [--json out.json]
+        [--params config/pendulum.yaml] [--nominal 100] [--faulty 10] [--seed 30000] [--chunk 100] [--json out.json]
 
 Three runs of the three nodes with the parameter file as shipped (its detector, thresholds, forecast),
 lockstep, gymnasium's Pendulum through salsa/Pendulum-v0 (episodes of 200 steps, reset with seed + k),
@@ -18,8 +18,16 @@ with sensor noise on every observation (``--obs-noise``, the sim's fault_obs_noi
   harmless  --faulty episodes with the mass 1 -> 1.6 at step 100 (mass_1_6): the share alarmed after the
             change.
 
+The sim is paced on the monitor as well as the controller (its ``pace_on_report: salsa/report``; ``--no-pace``
+for the controller alone, as the shipped file runs): a step is taken only once the monitor has reported on it, so
+the monitor evaluates every observation however slow its forecast is on a loaded machine. That it did is read
+from the monitor's own diagnostics counters (observations_accepted against the steps the sim ran,
+observations_missed, the sim's count of steps it stepped on after report_timeout without a report), not assumed.
+Runs of more than ``--chunk`` episodes are split into fresh node processes of ``--chunk`` episodes each, seeded
+seed + k as one run would be; the JSON is rewritten after every chunk.
+
 The flag is the monitor's at_risk in its StabilityReports (reliable, depth 2000; every step is checked
-to have been reported).
+to have been reported); its own count of raises (risk_raised) is reported beside the onsets counted here.
 """
 from __future__ import annotations
 
@@ -27,6 +35,7 @@ import argparse
 import json
 import math
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -42,19 +51,44 @@ DT = 0.05
 ONSET = 100
 
 
-def run(params: str, n: int, seed: int, fault: str, tmp: Path, label: str, noise: float) -> dict:
+DIAG_KEYS = ("observations_received", "observations_accepted", "duplicates", "observations_missed",
+             "observations_rejected", "observations_unaccounted", "prev_action_mismatch", "residuals", "forecasts",
+             "risk_raised", "evaluated_share", "compute_time_us_mean")
+
+
+def run_chunk(params: str, n: int, seed: int, fault: str, tmp: Path, label: str, noise: float, pace: bool,
+              report_timeout: float, bar=None) -> dict:
+    """One start of the three nodes for ``n`` episodes seeded seed + k: per-step arrays and the counters."""
     from ros_utils import DomainLease, Harness, NodeProcess, child_env, node_cmd
     from salsa_msgs.msg import StabilityReport
     from std_msgs.msg import Float64MultiArray
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     from salsa_ros.runtime.monitor_core import parse_tag
+    a = {k: np.full((n, 200), np.nan) for k in ("at_risk", "tte", "pexit", "resid", "theta")}
+    diag = []
+
+    def on_report(r):  # into arrays as they come: 100s of thousands of messages are not kept
+        if 0 <= r.episode < n and 0 <= r.step < 200:
+            i, t = r.episode, r.step
+            a["at_risk"][i, t], a["tte"][i, t] = r.at_risk, r.forecast_time_to_exit
+            a["pexit"][i, t], a["resid"][i, t] = r.forecast_exit_probability, r.action_residual_norm
+            if bar is not None and t == 199:
+                bar.update(1)
+
+    def on_obs(m):
+        tag = parse_tag(m.layout.dim[0].label) if m.layout.dim else None
+        if tag is not None and 0 <= tag[0] < n and 0 <= tag[1] < 200:
+            a["theta"][tag] = math.atan2(m.data[1], m.data[0])
+
     lease = DomainLease()
     env = child_env(lease.domain_id)
     h = Harness(lease.domain_id, name=f"bench_{label}")
-    from diagnostic_msgs.msg import DiagnosticArray
-    reports = h.collect(StabilityReport, "/salsa/report", depth=2000)
-    diag = h.collect(DiagnosticArray, "/diagnostics", depth=100)
-    obs = h.collect(Float64MultiArray, "/salsa/observation", depth=2000)
+    q = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
+    h.node.create_subscription(StabilityReport, "/salsa/report", on_report, q)
+    h.node.create_subscription(Float64MultiArray, "/salsa/observation", on_obs, q)
+    h.node.create_subscription(DiagnosticArray, "/diagnostics", diag.append, 100)
     procs = []
     try:
         mon = NodeProcess(node_cmd("monitor_node", "--params-file", params), env, tmp / f"{label}_monitor.log")
@@ -67,6 +101,8 @@ def run(params: str, n: int, seed: int, fault: str, tmp: Path, label: str, noise
         h.spin_for(2.0)
         args = ["--params-file", params, "-p", f"max_episodes:={n}", "-p", f"seed:={seed}",
                 "-p", "wait_for_subscribers:=3"]
+        if pace:  # the sim's documented option: a step waits for the monitor's report on it too
+            args += ["-p", "pace_on_report:=salsa/report", "-p", f"report_timeout:={report_timeout}"]
         if fault:
             args += ["-p", f"fault_param_changes:={fault}"]
         if noise:
@@ -74,45 +110,50 @@ def run(params: str, n: int, seed: int, fault: str, tmp: Path, label: str, noise
         t0 = time.monotonic()
         sim = NodeProcess(node_cmd("sim_node", *args), env, tmp / f"{label}_sim.log")
         procs.append(sim)
-        assert h.spin_until(lambda: not sim.alive(), 600 + 20 * n), sim.output()[-2000:]
-        want = 200 * n
-        h.spin_until(lambda: len(reports) >= want, 120)
+        assert h.spin_until(lambda: not sim.alive(), 600 + 30 * n), sim.output()[-2000:]
+        h.spin_until(lambda: np.isfinite(a["at_risk"]).all(), 120)
         wall = time.monotonic() - t0
-        h.spin_for(1.5)  # a last diagnostics tick
+        last = len(diag)
+        h.spin_until(lambda: len(diag) > last + 1, 5.0)  # a diagnostics tick after the last report
+        sim_log = sim.output()
     finally:
         for p in procs:
             p.kill()
         h.close()
         lease.release()
-    flags = np.zeros((n, 200), bool)
-    seen = np.zeros((n, 200), bool)
-    tte = np.full((n, 200), np.nan)
-    pexit = np.full((n, 200), np.nan)
-    resid = np.full((n, 200), np.nan)
-    for r in reports:
-        if 0 <= r.episode < n and 0 <= r.step < 200:
-            flags[r.episode, r.step] = r.at_risk
-            seen[r.episode, r.step] = True
-            tte[r.episode, r.step] = r.forecast_time_to_exit
-            pexit[r.episode, r.step] = r.forecast_exit_probability
-            resid[r.episode, r.step] = r.action_residual_norm
-    theta = np.full((n, 200), np.nan)
-    for m in obs:
-        tag = parse_tag(m.layout.dim[0].label) if m.layout.dim else None
-        if tag is not None and 0 <= tag[0] < n and 0 <= tag[1] < 200:
-            theta[tag] = math.atan2(m.data[1], m.data[0])
+    vals = {kv.key: kv.value for kv in diag[-1].status[0].values} if diag else {}
+    counts = {k: vals.get(k) for k in DIAG_KEYS}
+    found = re.findall(r"stepping on; (\d+) so far", sim_log)
+    counts["sim_stepped_without_report"] = int(found[-1]) if found else 0
+    return {"arrays": a, "counts": counts, "wall_s": wall}
+
+
+def summarise(label: str, n: int, seed: int, fault: str, chunks: list[dict]) -> dict:
+    """Onsets, the rate per hour of all operation with its exact interval, falls and leads, over the chunks."""
+    a = {k: np.concatenate([c["arrays"][k] for c in chunks]) for k in chunks[0]["arrays"]}
+    seen = np.isfinite(a["at_risk"])
+    flags = np.nan_to_num(a["at_risk"]) > 0.5
+    pexit, resid, theta = a["pexit"], a["resid"], a["theta"]
     prev = np.concatenate([np.zeros((n, 1), bool), flags[:, :-1]], axis=1)
     recent = np.zeros_like(flags)
     for j in range(1, 6):  # the monitor's clear_steps: a raise within 5 steps of the last alarm is the same one
         recent[:, j:] |= flags[:, :-j]
     onsets = flags & ~recent
-    out = {"label": label, "episodes": n, "seed": seed, "fault": fault, "steps_reported": int(seen.sum()),
-           "steps": 200 * n, "wall_s": wall, "onsets": int(onsets.sum()), "hours": 200 * n * DT / 3600.0,
+
+    def total(key):
+        v = [c["counts"].get(key) for c in chunks]
+        return None if any(x is None for x in v) else sum(int(float(x)) for x in v)
+    counts = {k: total(k) for k in DIAG_KEYS if k not in ("evaluated_share", "compute_time_us_mean")}
+    counts["sim_stepped_without_report"] = sum(c["counts"]["sim_stepped_without_report"] for c in chunks)
+    acc = counts.get("observations_accepted")
+    out = {"label": label, "episodes": n, "seed": seed, "fault": fault, "chunks": len(chunks),
+           "steps": 200 * n, "steps_reported": int(seen.sum()), "wall_s": sum(c["wall_s"] for c in chunks),
+           "monitor_counts": counts,
+           # the monitor's own count of what it evaluated, against the steps the sim ran
+           "evaluated_share": None if acc is None else acc / (200 * n),
+           "onsets": int(onsets.sum()), "hours": 200 * n * DT / 3600.0,
            "episodes_alarmed": float(flags.any(axis=1).mean()), "rising_edges": int((flags & ~prev).sum()),
            "forecast_made": float((~np.isnan(pexit)).mean())}
-    vals = {kv.key: kv.value for kv in diag[-1].status[0].values} if diag else {}
-    out["monitor_counts"] = {k: vals.get(k) for k in ("observations_accepted", "prev_action_mismatch",
-                                                      "observations_missed", "residuals", "forecasts")}
     # which channel raised each onset: the forecast (p > 0.5) or the mismatch (residual above 1e-6)
     ons = np.argwhere(onsets)
     out["onset_channels"] = {"forecast": int(sum(pexit[i, t] > 0.5 for i, t in ons)),
@@ -139,6 +180,8 @@ def run(params: str, n: int, seed: int, fault: str, tmp: Path, label: str, noise
         out.update({"upright_at_change": int(up.sum()), "fell": int((fell & up).sum()),
                     "recall": float(np.mean(det)) if det else None,
                     "lead_median_s": float(np.median(leads)) if leads else None,
+                    "leads_s": leads,
+                    "no_fall_episodes": int(ok.sum()),
                     "no_fall_alarmed_after_change": float(flags[ok, ONSET:].any(axis=1).mean()) if ok.any() else None})
     return out
 
@@ -149,22 +192,39 @@ def main() -> int:
     ap.add_argument("--nominal", type=int, default=100)
     ap.add_argument("--faulty", type=int, default=10)
     ap.add_argument("--seed", type=int, default=30000)
+    ap.add_argument("--chunk", type=int, default=100, help="episodes per start of the nodes")
+    ap.add_argument("--no-pace", dest="pace", action="store_false",
+                    help="pace the lockstep sim on the controller alone (the monitor may fall behind and lose steps)")
+    ap.add_argument("--report-timeout", type=float, default=30.0,
+                    help="the sim's report_timeout: a step whose report has not come after this long goes on, counted")
     ap.add_argument("--obs-noise", type=float, default=0.01,
                     help="sensor noise on every observation component in every run (the sim's fault_obs_noise_std; "
                          "without any noise a settled pendulum sits at its fixed point and even 2.5x the mass holds)")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--tmp", type=Path, default=REPO / "runs" / "live_harm")
     a = ap.parse_args()
+    from tqdm import tqdm
     a.tmp.mkdir(parents=True, exist_ok=True)
-    res = {"params": a.params, "command": " ".join(sys.argv), "runs": []}
+    from salsa_ros.ros.demo import monitor_params_digest
+    # which monitor parameters the figures are of: the demo warns when the shipped file has moved on since
+    res = {"params": a.params, "monitor_params_digest": monitor_params_digest(Path(a.params)),
+           "command": " ".join(sys.argv), "pace_on_report": a.pace, "runs": []}
     plan = (("nominal", a.nominal, "", a.seed), ("harmful m=2.5", a.faulty, f"m=2.5@{ONSET}", a.seed + 1000),
             ("harmless m=1.6", a.faulty, f"m=1.6@{ONSET}", a.seed + 2000))
     for label, n, fault, seed in plan:
         if n <= 0:
             continue
-        r = run(a.params, n, seed, fault, a.tmp, label.split()[0], a.obs_noise)
+        chunks = []
+        with tqdm(total=n, desc=label, unit="ep", file=sys.stderr) as bar:
+            for c0 in range(0, n, a.chunk):
+                m = min(a.chunk, n - c0)
+                chunks.append(run_chunk(a.params, m, seed + c0, fault, a.tmp, f"{label.split()[0]}_{c0}",
+                                        a.obs_noise, a.pace, a.report_timeout, bar))
+                r = summarise(label, sum(len(c["arrays"]["at_risk"]) for c in chunks), seed, fault, chunks)
+                if a.json:  # a partial result survives a stopped run
+                    a.json.write_text(json.dumps({**res, "runs": res["runs"] + [r]}, indent=1))
         res["runs"].append(r)
-        print(json.dumps(r))
+        print(json.dumps({k: v for k, v in r.items() if k != "leads_s"}), flush=True)
     if a.json:
         a.json.write_text(json.dumps(res, indent=1))
     return 0

@@ -1,24 +1,37 @@
 # Copyright 2026 salsa_ros developers
 # SPDX-License-Identifier: Apache-2.0
-"""`make demo`: sim + controller + monitor on the shipped Pendulum model, live in the terminal.
+"""`make demo`: the shipped alarm on a harmful and a harmless disturbance side by side, through the three nodes.
 
-Starts the three nodes as processes (DDS on loopback, own ROS_DOMAIN_ID),
-shows rho(I + A_t), max |Im lambda| and the risk flag while a few episodes run
-with a control-loss fault (zero action for some steps after the swing-up) in one
-of them, then writes
+Starts the sim, the SALSA controller and the monitor as processes (DDS on loopback, own ROS_DOMAIN_ID) with
+config/pendulum.yaml as shipped (its detector, the danger forecast or the command/execution mismatch), sensor
+noise 0.01 on every observation component, and runs three episodes:
 
-* ``<out>/run.npz``: the recorded time series (observations, actions, reports,
-  episode events, with receive times and step tags) for later analysis;
-* ``<out>/demo_timeseries.png``: action, state, rho(I + A_t) with the rho = 1 line,
-  and max |Im lambda| against time, the fault interval shaded;
+* episode 0, nominal: swing-up and balancing, every alarm a false alarm;
+* episode 1, harmful: the pendulum's mass 1 -> 3.0 at step 100 (5 s), more than the torque limit holds up;
+* episode 2, harmless: the mass 1 -> 1.6 at step 100, which the controller absorbs.
 
-and exits by itself (``--timeout`` bounds the whole run).
+The changes are set on the running sim through its parameter service (``fault_param_changes``, as
+``ros2 param set /sim fault_param_changes "m=3.0@100"`` would) while the episode before runs. In lockstep
+(the default) the sim waits for the monitor's report on every step as well as the action
+(``pace_on_report``), so every observation is evaluated however slow the machine; the monitor's own
+diagnostics say so at the end. Then it writes
 
-    .venv/bin/python -m salsa_ros.ros.demo [--mode realtime|lockstep] [--episodes 3] [--model PATH]
+* ``<out>/demo_side_by_side.png``: per episode the pole angle against the safe set |theta| < 1 rad, the
+  forecast's exit probability against its 0.5 level, the alarm shaded, the change and the fall marked;
+* ``<out>/run.npz``: the recorded time series (observations, actions, reports, episode events);
+* with figures on, salsa-analyze's figures of the harmful episode from the monitor's own MCAP recording;
+
+and prints, per episode, the alarms and what they were (false alarm, warning with its lead before the
+fall, alarm on a harmless change), beside the shipped alarm's measured rates: false alarms per hour of all
+nominal operation, alarms on harmless changes and leads (bench/results/live_harm.json and
+harm_benchmark.json; BENCHMARKS.md). ``--timeout`` bounds the whole run.
+
+    .venv/bin/python -m salsa_ros.ros.demo [--mode lockstep|realtime] [--harmful m=3.0@100] [--harmless m=1.6@100]
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import subprocess
@@ -35,6 +48,15 @@ REP = ("t", *SCALAR_COLUMNS)  # the columns of the recorded report rows
 C = {name: i for i, name in enumerate(REP)}
 SHIPPED = Path(__file__).resolve().parents[1] / "models" / "pendulum_h3.npz"
 PARAMS = REPO / "config" / "pendulum.yaml"
+RESULTS = REPO / "bench" / "results"
+DT = 0.05
+"""Pendulum's seconds per step."""
+SAFE_ANGLE = 1.0
+"""The safe set of config/pendulum.yaml (forecast_safe_set: pendulum): |theta| < 1 rad; beyond it is a fall."""
+P_LEVEL = 0.5
+"""The forecast channel's level: more than half of the members leave the safe set within the horizon."""
+RESIDUAL_LEVEL = 1e-6
+"""The mismatch channel's level in simulation (config/pendulum.yaml)."""
 
 
 class Recorder:
@@ -90,153 +112,227 @@ class Recorder:
                 "reward": arr(self.rewards, 2)}
 
 
-def status_line(rec: Recorder, fault_ep: int, fault: tuple[int, int]) -> str:
-    if not rec.rep:
-        return "waiting for the first report ..."
-    last = dict(zip(REP, rec.rep[-1]))
-    t, rho, im, level = last["t"], last["spectral_radius"], last["max_imag"], last["risk_level"]
-    ep, step = (int(rec.obs[-1][1]), int(rec.obs[-1][2])) if rec.obs else (-1, -1)
-    f = " FAULT: zero action" if ep == fault_ep and fault[0] <= step < fault[1] else ""
-    flag = {0: "ok   ", 1: "warn ", 2: "ALARM"}.get(int(level), "?")
-    return (f"t {t:6.1f}s  episode {ep} step {step:3d}  rho(I+A) {rho:.4f}  max|Im lam| {im:.4f}  "
-            f"risk {flag}{f}")
+def parse_change(text: str) -> tuple[float, int]:
+    """'m=3.0@100' -> (3.0, 100): the demo's disturbances are mass changes (fault_param_changes syntax)."""
+    from salsa_ros.tools.faults import parse_param_changes
+    items = parse_param_changes(text)
+    if len(items) != 1 or list(items[0][1]) != ["m"]:
+        raise ValueError(f"a demo disturbance is one mass change, 'm=VALUE@STEP', got {text!r}")
+    return items[0][1]["m"], items[0][0]
 
 
-def alarm_summary(data: dict, fault_ep: int, fault: tuple[int, int], far: float | None = None) -> list[str]:
-    """Lines naming every alarm: in the fault episode with its lead over the fall, elsewhere as false alarms.
+def episode_table(data: dict, n_episodes: int, steps: int = 200) -> dict:
+    """Per-step arrays (n_episodes, steps) from the recorded rows: theta, at_risk, p, residual (NaN: not seen)."""
+    out = {k: np.full((n_episodes, steps), np.nan) for k in ("theta", "at_risk", "p", "residual")}
+    for r in data["obs"]:
+        e, t = int(r[1]), int(r[2])
+        if 0 <= e < n_episodes and 0 <= t < steps:
+            out["theta"][e, t] = np.arctan2(r[4], r[3])
+    for r in data["report"]:
+        e, t = int(r[C["episode"]]), int(r[C["step"]])
+        if 0 <= e < n_episodes and 0 <= t < steps:
+            out["at_risk"][e, t] = r[C["at_risk"]]
+            out["p"][e, t] = r[C["forecast_exit_probability"]]
+            out["residual"][e, t] = r[C["action_residual_norm"]]
+    return out
 
-    Reports carry the (episode, step) of the observation they evaluated; the state at that step
-    comes from the observations this process received (steps it missed are skipped). The
-    benchmark's rules (salsa_ros.tools.ew_scenarios) say what a fall and upright operation are: the fall
-    is the first step at or after the fault with |theta| > FAIL_ANGLE, and an episode counts as
-    upright from its first ARM_STEPS consecutive steps with |theta| < ARM_ANGLE (the shipped
-    threshold is calibrated on upright operation).
+
+def raises(at_risk: np.ndarray) -> np.ndarray:
+    """Return the steps where the monitor's flag rose (it carries its own raise/clear hysteresis): (T,) -> indices."""
+    f = np.nan_to_num(np.asarray(at_risk, float)) > 0.5
+    return np.flatnonzero(f & ~np.concatenate([[False], f[:-1]]))
+
+
+def summarise(tab: dict, plan: list[tuple[str, float, int]]) -> tuple[list[str], dict]:
+    """Say what the demo's episodes showed, one line per alarm and per episode, and the numbers behind them.
+
+    ``plan[k]`` = (kind, mass, change step) of episode k, kind 'nominal' | 'harmful' | 'harmless'. Every step
+    before a change is nominal operation (swing-up included): a raise there is a false alarm. A fall is the
+    first step at or after the change with |theta| > 1 rad (outside the safe set); a raise in [change, fall)
+    is a warning, its lead the fall's step minus its step; a raise after a harmless change that did not
+    fall is an alarm on a harmless change. The channel of a raise: the forecast (p > 0.5) or the mismatch.
     """
-    from salsa_ros.tools.ew_scenarios import ARM_ANGLE, ARM_STEPS, DT, FAIL_ANGLE
-    obs, rep = data["obs"], data["report"]
-    seen, rows = set(), []
-    for r in obs:
-        key = (int(r[1]), int(r[2]))
-        if key not in seen:  # the sim re-publishes a step in realtime mode; the monitor skips the repeats
-            seen.add(key)
-            rows.append(r)
-    if not rows or not len(rep):
-        return ["demo: no reports to summarise"]
-    rows = np.array(rows)
-    where = {(int(r[1]), int(r[2])): i for i, r in enumerate(rows)}
-    idx = np.array([where.get((int(r[C["episode"]]), int(r[C["step"]])), -1) for r in rep])
-    ok = idx >= 0
-    rep, idx = rep[ok], idx[ok]
-    if not len(rep):
-        return ["demo: no reports to summarise"]
-    ep, step = rows[idx, 1].astype(int), rows[idx, 2].astype(int)
-    theta_all = np.arctan2(rows[:, 4], rows[:, 3])
-    theta = theta_all[idx]
-    t_arm = {}
-    for e in np.unique(rows[:, 1].astype(int)):
-        th = np.abs(theta_all[rows[:, 1].astype(int) == e]) < ARM_ANGLE
-        run = 0
-        for t, up in enumerate(th):
-            run = run + 1 if up else 0
-            if run >= ARM_STEPS:
-                t_arm[e] = t
-                break
-    risk = rep[:, C["at_risk"]] > 0.5
-    new_ep = np.concatenate([[True], ep[1:] != ep[:-1]])
-    onset = risk & (~np.concatenate([[False], risk[:-1]]) | new_ep)
-    lines = []
-    fell = np.flatnonzero((ep == fault_ep) & (step >= fault[0]) & (np.abs(theta) > FAIL_ANGLE))
-    t_fall = int(step[fell[0]]) if fell.size else None
-    upright_false = 0
-    for i in np.flatnonzero(onset):
-        e, t = int(ep[i]), int(step[i])
-        if e == fault_ep and t >= fault[0] and (t_fall is None or t <= t_fall):
-            lead = "" if t_fall is None else (f", {t_fall - t} steps ({(t_fall - t) * DT:.2f} s) before the "
-                                              f"pendulum fell (|theta| > {FAIL_ANGLE:g} at step {t_fall})")
-            lines.append(f"demo: ALARM in episode {e} at step {t}, {t - fault[0]} steps after the fault began{lead}")
-        elif e not in t_arm or t < t_arm[e]:
-            lines.append(f"demo: alarm in episode {e} at step {t} during the swing-up (|theta| {abs(theta[i]):.2f} rad;"
-                         f" outside the calibrated upright operation)")
-        elif e == fault_ep and t_fall is not None and t > t_fall:
-            lines.append(f"demo: alarm in episode {e} at step {t} after the fall (the new swing-up)")
+    lines, nominal_steps, false_alarms, res = [], 0, 0, {"episodes": []}
+    for k, (kind, mass, at) in enumerate(plan):
+        th, flag = tab["theta"][k], tab["at_risk"][k]
+        change = len(th) if kind == "nominal" else at
+        up = raises(flag)
+        nominal_steps += int(np.isfinite(flag[:change]).sum())
+        fa = [int(t) for t in up if t < change]
+        false_alarms += len(fa)
+        for t in fa:
+            lines.append(f"demo: FALSE ALARM in episode {k} ({kind}) at step {t} (t = {t * DT:.2f} s, |theta| "
+                         f"{abs(th[t]):.2f} rad), before any change")
+        ep = {"episode": k, "kind": kind, "false_alarms": fa, "fell_at": None, "warned_at": None, "lead_s": None,
+              "channel": None, "alarmed_after_change": None}
+        if kind != "nominal":
+            after = np.abs(th[change:]) > SAFE_ANGLE
+            fall = change + int(np.argmax(after)) if after.any() else None
+            ep["fell_at"] = fall
+            warn = [int(t) for t in up if t >= change and (fall is None or t < fall)]
+            ep["alarmed_after_change"] = bool(warn)
+            what = f"mass 1 -> {mass:g} at step {change} (t = {change * DT:.1f} s)"
+            if fall is not None:
+                if warn:
+                    t = warn[0]
+                    ch = "forecast" if tab["p"][k, t] > P_LEVEL else (
+                        "mismatch" if tab["residual"][k, t] > RESIDUAL_LEVEL else "?")
+                    ep.update(warned_at=t, lead_s=(fall - t) * DT, channel=ch)
+                    lines.append(f"demo: episode {k} ({kind}, {what}): fell at step {fall} (|theta| > "
+                                 f"{SAFE_ANGLE:g} rad); ALARM at step {t}, {(fall - t) * DT:.2f} s before the fall "
+                                 f"({ch} channel, p = {tab['p'][k, t]:.2f})")
+                else:
+                    lines.append(f"demo: episode {k} ({kind}, {what}): fell at step {fall}, NO warning before it")
+            elif warn:
+                lines.append(f"demo: episode {k} ({kind}, {what}): did not fall; ALARM on a harmless change at "
+                             f"step {warn[0]}")
+            else:
+                lines.append(f"demo: episode {k} ({kind}, {what}): did not fall; no alarm after the change")
         else:
-            upright_false += 1
-            lines.append(f"demo: FALSE ALARM in episode {e} at step {t} while upright "
-                         f"(|theta| {abs(theta[i]):.2f} rad)")
-    if not any("ALARM in" in x and "FALSE" not in x for x in lines):
-        lines.append(f"demo: no alarm during the fault in episode {fault_ep}" +
-                     (f" (the pendulum fell at step {t_fall})" if t_fall is not None else " (it did not fall)"))
-    if far is not None:
-        lines.append(f"demo: {upright_false} false alarm(s) in upright operation; the shipped threshold is "
-                     f"calibrated to alarm in about {far:.0%} of nominal upright episodes")
-    return lines
+            lines.append(f"demo: episode {k} (nominal, swing-up included): {len(fa)} alarm(s) in "
+                         f"{np.isfinite(flag).sum() * DT:.1f} s")
+        res["episodes"].append(ep)
+    res.update(nominal_s=nominal_steps * DT, false_alarms=false_alarms)
+    lines.append(f"demo: {false_alarms} false alarm(s) in {nominal_steps * DT:.1f} s of nominal operation "
+                 f"(every step before a change, swing-ups included)")
+    return lines, res
 
 
-def plot(data: dict, path: Path, fault_ep: int, fault: tuple[int, int]) -> None:
+def monitor_params_digest(params: Path = PARAMS) -> str:
+    """Return a digest of the monitor's parameters in a parameter file: which shipped alarm a measured figure is of."""
+    import hashlib
+
+    import yaml
+    mon = yaml.safe_load(Path(params).read_text())["/**/monitor"]["ros__parameters"]
+    return hashlib.sha256(json.dumps(mon, sort_keys=True).encode()).hexdigest()[:12]
+
+
+def shipped_rates(results: Path = RESULTS, params: Path = PARAMS) -> list[str]:
+    """Return the shipped alarm's measured rates, from the committed benchmark results, as lines to print."""
+    lines = []
+    try:
+        live = json.loads((results / "live_harm.json").read_text())
+    except (OSError, ValueError):
+        live = None
+    if live:
+        stale = "" if live.get("monitor_params_digest") == monitor_params_digest(params) else (
+            " [measured with other monitor parameters than config/pendulum.yaml has now: "
+            "rerun bench/bench_live_harm.py]")
+        for r in live["runs"]:
+            if r["label"] == "nominal":
+                lo, hi = r["per_hour_ci"]
+                lines.append(f"  live, through the nodes: {r['onsets']} false alarm(s) in {r['hours']:.2f} h of "
+                             f"nominal operation, all phases ({r['episodes']} episodes, "
+                             f"{100 * (r.get('evaluated_share') or 0):.1f}% of steps evaluated): "
+                             f"{r['per_hour']:.2f}/h, 95% interval [{lo:.2f}, {hi:.2f}]{stale}")
+            elif r.get("fault", "").startswith("m="):
+                what = r["fault"].split("@")[0].replace("m=", "mass 1 -> ")
+                if r.get("fell"):
+                    lines.append(f"  live, {what}: {r['fell']} of {r['upright_at_change']} fell; recall "
+                                 f"{r['recall']:.2f}, median lead {r['lead_median_s']:.2f} s; "
+                                 f"{100 * (r['no_fall_alarmed_after_change'] or 0):.0f}% of the "
+                                 f"{r.get('no_fall_episodes', '?')} that held alarmed")
+                else:
+                    lines.append(f"  live, {what}: none of {r['upright_at_change']} fell; "
+                                 f"{100 * (r['no_fall_alarmed_after_change'] or 0):.0f}% alarmed after the change")
+    try:
+        hb = json.loads((results / "harm_benchmark.json").read_text())
+        key = "danger@0.5|residual/fixed"
+        fam = hb["results"]
+        nm = fam["nominal"]["detectors"][key]
+        harm = [f"{f} {fam[f]['detectors'][key]['recall']:.2f}/{fam[f]['detectors'][key]['lead_median_s']:.2f} s"
+                for f in fam if f != "nominal" and hb["families"][f]["expected"] == "harmful"]
+        harmless = [f"{f} {100 * fam[f]['detectors'][key]['no_fall_alarmed']:.0f}%"
+                    for f in fam if f != "nominal" and hb["families"][f]["expected"] == "harmless"]
+        lines.append(f"  offline harm-aware benchmark ({key}): nominal {nm['onsets']} in {nm['hours']:.2f} h "
+                     f"[{nm['per_hour_ci'][0]:.1f}, {nm['per_hour_ci'][1]:.1f}]/h; recall/median lead "
+                     + ", ".join(harm) + "; harmless changes alarmed " + ", ".join(harmless))
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    return (["demo: the shipped alarm as measured (BENCHMARKS.md, 'Harm-aware benchmark'):"] + lines) if lines else []
+
+
+def plot(tab: dict, plan: list[tuple[str, float, int]], res: dict, path: Path) -> None:
+    """Draw one column per episode: theta against the safe set, the exit probability against 0.5, the alarm shaded."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    obs, act, rep = data["obs"], data["act"], data["report"]
-    fig, ax = plt.subplots(4, 1, figsize=(11, 9), sharex=True)
-    if len(act):
-        ax[0].plot(act[:, 0], act[:, 3], lw=0.8, label="controller action a_t")
-    ax[0].set_ylabel("action (torque)")
-    if len(obs):
-        ax[1].plot(obs[:, 0], np.arctan2(obs[:, 4], obs[:, 3]), lw=0.8, label="theta (0 = upright)")
-        ax[1].plot(obs[:, 0], obs[:, 5], lw=0.8, alpha=0.7, label="theta dot")
-    ax[1].set_ylabel("state")
-    if len(rep):
-        ax[2].plot(rep[:, 0], rep[:, C["spectral_radius"]], lw=0.8, label="rho(I + A_t)")
-        risk = rep[:, C["at_risk"]] > 0.5
-        if risk.any():
-            ax[2].fill_between(rep[:, 0], 0, 1, where=risk, transform=ax[2].get_xaxis_transform(),
-                               color="red", alpha=0.15, label="at_risk")
-        ax[3].plot(rep[:, 0], rep[:, C["max_imag"]], lw=0.8, color="tab:purple", label="max |Im lambda|")
-    ax[2].axhline(1.0, color="k", ls="--", lw=0.8, label="rho = 1")
-    ax[2].set_ylabel("spectral radius")
-    ax[3].set_ylabel("max |Im lambda|")
-    ax[3].set_xlabel("time since start of recording, s")
-    # shade the fault interval, found from the step tags of the observations
-    if len(obs):
-        sel = (obs[:, 1] == fault_ep) & (obs[:, 2] >= fault[0]) & (obs[:, 2] < fault[1])
-        if sel.any():
-            for a in ax:
-                a.axvspan(obs[sel, 0].min(), obs[sel, 0].max(), color="orange", alpha=0.2,
-                          label="fault: zero action" if a is ax[0] else None)
-    for ev in data["events"]:
-        if int(ev[1]) == 0:
-            for a in ax:
-                a.axvline(ev[0], color="grey", lw=0.5)
-    for a in ax:
-        a.legend(loc="upper right", fontsize=8)
-    fig.suptitle("salsa_ros demo: Pendulum, SALSA controller, online stability monitor")
+    n = len(plan)
+    fig, ax = plt.subplots(2, n, figsize=(4.6 * n, 5.6), sharex=True, sharey="row", squeeze=False)
+    t = np.arange(tab["theta"].shape[1]) * DT
+    for k, (kind, mass, at) in enumerate(plan):
+        ep = res["episodes"][k]
+        a0, a1 = ax[0, k], ax[1, k]
+        a0.plot(t, tab["theta"][k], lw=1.0, color="tab:blue", label="theta (0 = upright)")
+        a0.axhspan(-SAFE_ANGLE, SAFE_ANGLE, color="tab:green", alpha=0.08, label="safe set |theta| < 1")
+        a1.plot(t, tab["p"][k], lw=1.0, color="tab:purple", label="forecast exit probability")
+        a1.axhline(P_LEVEL, color="k", ls="--", lw=0.8, label="alarm level 0.5")
+        flag = np.nan_to_num(tab["at_risk"][k]) > 0.5
+        for a in (a0, a1):
+            if flag.any():
+                a.fill_between(t, 0, 1, where=flag, transform=a.get_xaxis_transform(), color="red", alpha=0.25,
+                               step="post", label="alarm (at_risk)")
+            if kind != "nominal":
+                a.axvline(at * DT, color="orange", lw=1.5, label=f"mass 1 -> {mass:g}")
+            if ep["fell_at"] is not None:
+                a.axvline(ep["fell_at"] * DT, color="k", lw=1.0, ls=":", label="fall (|theta| > 1)")
+        if kind == "nominal":
+            title = f"nominal: {len(ep['false_alarms'])} false alarm(s)"
+        elif ep["fell_at"] is not None:
+            title = (f"harmful, m 1 -> {mass:g}: fell, alarm {ep['lead_s']:.2f} s before" if ep["lead_s"] is not None
+                     else f"harmful, m 1 -> {mass:g}: fell, no warning")
+        else:
+            title = f"{kind}, m 1 -> {mass:g}: held, " + ("ALARM" if ep["alarmed_after_change"] else "no alarm")
+        a0.set_title(f"episode {k}, {title}", fontsize=10)
+        a1.set_xlabel("time in episode, s")
+        a1.set_ylim(-0.05, 1.05)
+    ax[0, 0].set_ylabel("theta, rad")
+    ax[1, 0].set_ylabel("P(leave the safe set within 1.25 s)")
+    for a in ax.ravel():
+        a.legend(loc="upper left", fontsize=7)
+    fig.suptitle("salsa_ros demo: the shipped alarm (config/pendulum.yaml) live on a harmful and a harmless change")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
+def _set_sim_param(node, ex, client, name: str, value: str, timeout: float = 10.0) -> bool:
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    if not client.wait_for_service(timeout_sec=timeout):
+        return False
+    fut = client.call_async(SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()]))
+    end = time.monotonic() + timeout
+    while not fut.done() and time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.02)
+    return fut.done() and all(r.successful for r in fut.result().results)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", type=Path, default=SHIPPED)
-    ap.add_argument("--mode", choices=["realtime", "lockstep"], default="realtime")
-    ap.add_argument("--rate", type=float, default=20.0, help="realtime step rate, Hz (Pendulum dt = 0.05 s)")
-    ap.add_argument("--episodes", type=int, default=3)
-    ap.add_argument("--fault-episode", type=int, default=1)
-    ap.add_argument("--fault-steps", default="120:150", help="zero-action steps START:END in that episode")
+    ap.add_argument("--mode", choices=["realtime", "lockstep"], default="lockstep",
+                    help="lockstep: the sim waits for the action and the monitor's report on each step; realtime: "
+                         "20 Hz, zero-order hold")
+    ap.add_argument("--harmful", default="m=3.0@100", help="episode 1's change (fault_param_changes syntax)")
+    ap.add_argument("--harmless", default="m=1.6@100", help="episode 2's change")
+    ap.add_argument("--obs-noise", type=float, default=0.01, help="sensor noise on every observation component")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--domain", type=int, default=int(os.environ.get("SALSA_DEMO_DOMAIN_ID", 42)))
     ap.add_argument("--out", type=Path, default=REPO / "out" / "demo")
-    ap.add_argument("--timeout", type=float, default=110.0, help="give up after this many seconds")
+    ap.add_argument("--timeout", type=float, default=150.0, help="give up after this many seconds")
     ap.add_argument("--no-figures", action="store_true", help="skip the salsa-analyze figures at the end")
     a = ap.parse_args(argv)
     if not a.model.exists():
-        print(f"demo: model file {a.model} not found. The shipped Pendulum model is trained by "
-              f"another step of the project; until it lands, pass --model PATH to a salsa_ros model "
-              f"file for Pendulum.", file=sys.stderr)
+        print(f"demo: model file {a.model} not found (pass --model PATH to a salsa_ros model file for Pendulum)",
+              file=sys.stderr)
         return 2
-    from salsa_ros.tools.faults import parse_intervals
-    fault = parse_intervals(a.fault_steps)[0]
+    try:
+        plan = [("nominal", 1.0, 200), ("harmful", *parse_change(a.harmful)), ("harmless", *parse_change(a.harmless))]
+    except ValueError as e:
+        print(f"demo: {e}", file=sys.stderr)
+        return 2
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(a.domain),
                OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0")
@@ -251,6 +347,8 @@ def main(argv=None) -> int:
                                 start_new_session=True)
 
     import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rcl_interfaces.srv import SetParameters
     from rclpy.executors import SingleThreadedExecutor
     deadline = time.monotonic() + a.timeout
     ctx = rclpy.Context()
@@ -259,6 +357,9 @@ def main(argv=None) -> int:
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     rec = Recorder(node)
+    diag = []
+    node.create_subscription(DiagnosticArray, "/diagnostics", diag.append, 10)
+    sim_params = node.create_client(SetParameters, "/sim/set_parameters")
     procs = {}
     tty = sys.stdout.isatty()
     code = 0
@@ -268,52 +369,56 @@ def main(argv=None) -> int:
         stamped = ["-p", "observation_type:=salsa_msgs/msg/Observation", "-p", "action_type:=salsa_msgs/msg/Action"]
         procs["monitor"] = start("monitor_node", *model, *stamped, "-p", f"record_path:={bag.resolve()}")
         procs["controller"] = start("controller_node", *model, "-p", "message_type:=stamped")
-        print(f"demo: starting monitor and controller on {a.model.name} (ROS_DOMAIN_ID {a.domain}, loopback) ...")
+        print(f"demo: starting monitor and controller on {a.model.name} (ROS_DOMAIN_ID {a.domain}, loopback) ...",
+              flush=True)
         # the sim starts once controller and monitor listen, so no step goes unanswered
         while node.count_subscribers("/salsa/observation") < 3 and time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.1)
             for n, p in procs.items():
                 if p.poll() is not None:
                     raise RuntimeError(f"{n} exited with {p.returncode}; see {a.out / (n + '.log')}")
+        pace = ["-p", "pace_on_report:=salsa/report", "-p", "report_timeout:=10.0"] if a.mode == "lockstep" else []
         procs["sim"] = start("sim_node", "-p", "message_type:=stamped", "-p", f"mode:={a.mode}",
-                             "-p", f"rate_hz:={a.rate}",
-                             "-p", "wait_for_subscribers:=3",
-                             "-p", f"max_episodes:={a.episodes}", "-p", f"seed:={a.seed}",
-                             "-p", f"fault_zero_action:={fault[0]}:{fault[1]}",
-                             "-p", f"fault_episodes:={a.fault_episode}")
-        print(f"demo: {a.episodes} episodes in {a.mode} mode; control loss (zero action) in episode "
-              f"{a.fault_episode}, steps [{fault[0]}, {fault[1]})")
-        last = 0.0
-        n_events = 0
+                             "-p", "wait_for_subscribers:=3", *pace,
+                             "-p", f"max_episodes:={len(plan)}", "-p", f"seed:={a.seed}",
+                             "-p", f"fault_obs_noise_std:={a.obs_noise}")
+        print(f"demo: {len(plan)} episodes in {a.mode} mode, sensor noise {a.obs_noise:g}: 0 nominal, "
+              f"1 harmful ({a.harmful}), 2 harmless ({a.harmless})", flush=True)
+        last, n_events, armed = 0.0, 0, 0
         while procs["sim"].poll() is None and time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.02)
+            ep, step = (int(rec.obs[-1][1]), int(rec.obs[-1][2])) if rec.obs else (-1, -1)
+            # set episode k's change on the running sim while episode k - 1 runs past its own change step
+            if armed + 1 < len(plan) and (ep > armed or (ep == armed and step >= 150)):
+                kind, mass, at = plan[armed + 1]
+                ok = _set_sim_param(node, ex, sim_params, "fault_param_changes", f"m={mass:g}@{at}")
+                if not ok:
+                    raise RuntimeError(f"could not set the sim's fault_param_changes for episode {armed + 1}")
+                armed += 1
             now = time.monotonic()
             if now - last > (0.2 if tty else 2.0):
                 last = now
-                line = status_line(rec, a.fault_episode, fault)
+                line = status_line(rec, plan)
                 print(("\r" + line.ljust(110)) if tty else line, end="" if tty else "\n", flush=True)
             while n_events < len(rec.events):
-                t, kind, ep, step, ret, _ = rec.events[n_events]
+                t, kind, e, s, ret, _ = rec.events[n_events]
                 n_events += 1
                 if kind != 0:
-                    print(("\n" if tty else "") + f"demo: episode {ep} ended after {step} steps, return {ret:.1f}")
+                    print(("\n" if tty else "") + f"demo: episode {e} ended after {s} steps, return {ret:.1f}")
         if procs["sim"].poll() is None:
             print("\ndemo: timeout; stopping", file=sys.stderr)
             code = 1
         elif procs["sim"].returncode != 0:
             print(f"\ndemo: sim exited with {procs['sim'].returncode}; see {a.out / 'sim.log'}", file=sys.stderr)
             code = 1
-        end = time.monotonic() + 0.5
-        while time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.02)
-        # the lockstep sim waits for the controller, not for the monitor, whose danger forecast costs a few ms
-        # per step: let it report the backlog (up to 60 s, while reports still come) before stopping it
         want = len({(o[1], o[2]) for o in rec.obs})
-        stop, seen, quiet = time.monotonic() + 60.0, len(rec.rep), time.monotonic()
-        while len(rec.rep) < want and time.monotonic() < stop and time.monotonic() - quiet < 3.0:
+        stop = time.monotonic() + 20.0
+        while (len(rec.rep) < want or not diag) and time.monotonic() < stop:
             ex.spin_once(timeout_sec=0.05)
-            if len(rec.rep) != seen:
-                seen, quiet = len(rec.rep), time.monotonic()
+        n_diag = len(diag)
+        stop = time.monotonic() + 3.0
+        while len(diag) == n_diag and time.monotonic() < stop:  # a diagnostics tick after the last report
+            ex.spin_once(timeout_sec=0.05)
     except RuntimeError as e:
         print(f"\ndemo: {e}", file=sys.stderr)
         code = 1
@@ -334,36 +439,47 @@ def main(argv=None) -> int:
         for f in logs.values():
             f.close()
     data = rec.arrays()
-    meta = dict(model=str(a.model), mode=a.mode, rate_hz=a.rate, episodes=a.episodes, seed=a.seed,
-                fault_episode=a.fault_episode, fault_zero_action=f"{fault[0]}:{fault[1]}")
+    meta = dict(model=str(a.model), mode=a.mode, seed=a.seed, obs_noise=a.obs_noise, harmful=a.harmful,
+                harmless=a.harmless)
     np.savez(a.out / "run.npz", **data, meta=np.array(repr(meta)))
-    plot(data, a.out / "demo_timeseries.png", a.fault_episode, fault)
-    rep = data["report"]
-    if len(rep):
-        rho = rep[:, C["spectral_radius"]]
-        print(f"demo: {len(rep)} reports; rho(I+A) median {np.median(rho):.4f}, max {rho.max():.4f}; "
-              f"at_risk in {100 * rep[:, C['at_risk']].mean():.1f}% of steps; "
-              f"mean compute {np.mean(rep[:, C['compute_time_us']]):.0f} us")
-    try:
-        import yaml
-        far = yaml.safe_load((REPO / "config" / "early_warning.yaml").read_text()).get("far")
-    except (OSError, ValueError):
-        far = None
-    for line in alarm_summary(data, a.fault_episode, fault, far):
+    tab = episode_table(data, len(plan))
+    lines, res = summarise(tab, plan)
+    if diag:
+        vals = {kv.key: kv.value for kv in diag[-1].status[0].values}
+        acc, total = int(vals.get("observations_accepted", 0)), len(plan) * 200
+        print(f"demo: the monitor evaluated {acc} of the {total} observations ({100 * acc / total:.1f}%; "
+              f"observations_missed {vals.get('observations_missed')}, mean compute "
+              f"{float(vals.get('compute_time_us_mean', 'nan')) / 1000:.2f} ms per step)")
+    for line in lines:
         print(line)
-    print(f"demo: wrote {a.out / 'run.npz'} and {a.out / 'demo_timeseries.png'}")
+    for line in shipped_rates():
+        print(line)
+    plot(tab, plan, res, a.out / "demo_side_by_side.png")
+    print(f"demo: wrote {a.out / 'demo_side_by_side.png'} and {a.out / 'run.npz'}")
     if code == 0 and not a.no_figures:
         code = write_figures(a)
     return code
 
 
+def status_line(rec: Recorder, plan) -> str:
+    if not rec.rep:
+        return "waiting for the first report ..."
+    last = dict(zip(REP, rec.rep[-1]))
+    ep, step = int(last["episode"]), int(last["step"])
+    kind, mass, at = plan[ep] if 0 <= ep < len(plan) else ("?", 1.0, 10**9)
+    what = f"  mass {mass:g} ({kind})" if kind != "nominal" and step >= at else ""
+    flag = "ALARM" if last["at_risk"] > 0.5 else "ok   "
+    return (f"t {last['t']:6.1f}s  episode {ep} step {step:3d}  P(exit) {last['forecast_exit_probability']:.2f}  "
+            f"risk {flag}{what}")
+
+
 def write_figures(a) -> int:
-    """salsa-analyze on the monitor's MCAP recording of the fault episode."""
+    """salsa-analyze on the monitor's MCAP recording of the harmful episode (1)."""
     from salsa_ros.tools.analyze import AnalyzeError, analyze_run
     t0 = time.monotonic()
-    print(f"demo: salsa-analyze on {a.out / 'monitor_bag'} (episode {a.fault_episode}) ...", flush=True)
+    print(f"demo: salsa-analyze on {a.out / 'monitor_bag'} (episode 1) ...", flush=True)
     try:
-        files = analyze_run(a.model, a.out / "monitor_bag", a.out / "figures", episode=a.fault_episode,
+        files = analyze_run(a.model, a.out / "monitor_bag", a.out / "figures", episode=1,
                             dt=0.05, gif=False, kreiss_every=4)
     except (AnalyzeError, ValueError, OSError) as e:
         print(f"demo: salsa-analyze failed: {e}", file=sys.stderr)
