@@ -75,7 +75,8 @@ def shipped_params() -> dict:
 
 
 def time_pipeline(model, params: dict, obs, act, n: int, warmup: int = 200) -> list:
-    from salsa_ros.runtime.monitor_core import MonitorPipeline, StabilityMonitor
+    from salsa_ros.runtime.monitor_core import StabilityMonitor
+    from salsa_ros.runtime.pipeline import MonitorPipeline
     from salsa_ros.runtime.risk import RiskConfig
     mon = StabilityMonitor(model, RiskConfig(params["raise_threshold"], params["clear_threshold"],
                                              params["raise_steps"], params["clear_steps"]),

@@ -130,7 +130,8 @@ def time_kernel(model, obs, act, route=None) -> tuple[dict, list]:
 
 def time_pipe(model, params, obs, act, route=None, warmup: int = 50) -> dict:
     """MonitorPipeline.observation on the stream (its executed actions in between, not timed)."""
-    from salsa_ros.runtime.monitor_core import MonitorPipeline, StabilityMonitor
+    from salsa_ros.runtime.monitor_core import StabilityMonitor
+    from salsa_ros.runtime.pipeline import MonitorPipeline
     from salsa_ros.runtime.risk import RiskConfig
     model.fast.eig_route = route
     mon = StabilityMonitor(model, RiskConfig(params["raise_threshold"], params["clear_threshold"],

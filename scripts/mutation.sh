@@ -15,9 +15,11 @@ if [ -z "${KEEP_WORK:-}" ]; then trap 'rm -rf "$WORK"' EXIT; else echo "scratch 
 cp -r salsa_ros tests config setup.py "$WORK"/
 # mutate only these; every other module of the package is listed in do_not_mutate (computed, so a new
 # file is never mutated by accident)
-# (MUTATION_TARGETS="salsa_ros/runtime/monitor_core.py" re-runs one module; the figure in BENCHMARKS.md is all five)
+# (MUTATION_TARGETS="salsa_ros/runtime/monitor_core.py" re-runs one module; the figure in BENCHMARKS.md is all five,
+# when pipeline.py and detector_choice.py were still part of monitor_core.py)
 TARGETS=${MUTATION_TARGETS:-"salsa_ros/runtime/stability/local.py salsa_ros/runtime/risk.py salsa_ros/tools/ew_metrics.py
-salsa_ros/runtime/monitor_core.py salsa_ros/runtime/kernel.py"}
+salsa_ros/runtime/monitor_core.py salsa_ros/runtime/pipeline.py salsa_ros/runtime/detector_choice.py
+salsa_ros/runtime/kernel.py"}
 {
   cat <<'CFG'
 [tool:pytest]

@@ -29,7 +29,8 @@ import yaml
 from ros_utils import REPO
 from salsa_ros import load_model
 from salsa_ros.runtime import detectors as D
-from salsa_ros.runtime.monitor_core import (EVENT_RESET, MonitorPipeline, StabilityMonitor, WARN, make_tag)
+from salsa_ros.runtime.monitor_core import (EVENT_RESET, StabilityMonitor, WARN, make_tag)
+from salsa_ros.runtime.pipeline import MonitorPipeline
 from salsa_ros.runtime.risk import RiskConfig
 from salsa_ros.tools import calibrate as C
 from salsa_ros.tools.ew_scenarios import DT, SCENARIOS, simulate

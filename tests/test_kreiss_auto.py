@@ -11,7 +11,8 @@ import time
 import numpy as np
 import pytest
 
-from salsa_ros.runtime.monitor_core import KreissAuto, MonitorPipeline, StabilityMonitor
+from salsa_ros.runtime.monitor_core import KreissAuto, StabilityMonitor
+from salsa_ros.runtime.pipeline import MonitorPipeline
 from salsa_ros.runtime.stability import kreiss_constant
 
 

@@ -199,7 +199,7 @@ def test_status_levels(model):
 
 # --- the pipeline: one pass per observation, Kreiss constants from the worker, in order -----------------------------
 def _pipeline_run(model, n, kreiss_every, **kw):
-    from salsa_ros.runtime.monitor_core import MonitorPipeline
+    from salsa_ros.runtime.pipeline import MonitorPipeline
     mon = StabilityMonitor(model, kreiss_every=kreiss_every)
     fast, done = [], []
     pipe = MonitorPipeline(mon, on_fast=lambda r: fast.append(r.seq), on_report=lambda r, ctx: done.append((r, ctx)),
@@ -249,7 +249,7 @@ def test_pipeline_without_a_worker_skips_instead_of_blocking(model, executor):
 
 
 def test_pipeline_refuses_an_unknown_kreiss_executor(model):
-    from salsa_ros.runtime.monitor_core import MonitorPipeline
+    from salsa_ros.runtime.pipeline import MonitorPipeline
     with pytest.raises(ValueError, match="kreiss_executor must be one of"):
         MonitorPipeline(StabilityMonitor(model, kreiss_every=1), kreiss_executor="gpu")
 
@@ -296,7 +296,7 @@ def test_stale_does_not_hide_rejected_input(model):
 
 def test_pipeline_pairs_each_observation_with_its_previous_action_whatever_the_arrival_order(model):
     """s_(0,1) arrives before a_(0,0): it waits for it, and is evaluated with a_(0,0), not the reset action."""
-    from salsa_ros.runtime.monitor_core import MonitorPipeline
+    from salsa_ros.runtime.pipeline import MonitorPipeline
     now = [0.0]
     mon = StabilityMonitor(model, kreiss_every=0)
     out = []
@@ -354,7 +354,7 @@ def test_action_that_overtakes_its_observation_is_kept_for_the_next_step_and_its
 
 def test_pipeline_queues_observations_behind_the_one_that_waits(model):
     """Arrival order s0 a0 s1 s2 s3 a1 a2 EVENT(reset 1) s(1,0) a3 (lost: none); each s_t with a_{t-1}."""
-    from salsa_ros.runtime.monitor_core import MonitorPipeline
+    from salsa_ros.runtime.pipeline import MonitorPipeline
     mon = StabilityMonitor(model, kreiss_every=0)
     out, events = [], []
     pipe = MonitorPipeline(mon, on_report=lambda r, ctx: out.append((ctx, r.prev_action[0])), worker=False,
@@ -387,7 +387,7 @@ def test_pipeline_pairs_by_tag_under_any_interleaving_of_the_two_streams(model_p
 
     The model's A_t depends on a_{t-1}, so a wrong pairing changes rho; the reference is numpy written here.
     """
-    from salsa_ros.runtime.monitor_core import MonitorPipeline
+    from salsa_ros.runtime.pipeline import MonitorPipeline
     rng = np.random.default_rng(seed)
     T = 60
     obs = rng.uniform(-1, 1, size=(T, 4))

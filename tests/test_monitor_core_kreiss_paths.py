@@ -24,7 +24,8 @@ import pytest
 
 from conftest import STABLE_M
 from salsa_ros.runtime import monitor_core
-from salsa_ros.runtime.monitor_core import KreissThread, KreissWorker, MonitorPipeline, StabilityMonitor
+from salsa_ros.runtime.monitor_core import KreissThread, KreissWorker, StabilityMonitor
+from salsa_ros.runtime.pipeline import MonitorPipeline
 from salsa_ros.runtime.stability.kreiss import kreiss_constant
 
 OBS = [0.1, 0.2, 0.3]

@@ -20,7 +20,8 @@ import pytest
 
 from conftest import STABLE_M
 from salsa_ros.runtime.monitor_core import (ACTION_MEMORY, EVENT_RESET, EVENT_TRUNCATED, MAX_WAITING, ActionResult,
-                                            MonitorPipeline, Report, StabilityMonitor)
+                                            Report, StabilityMonitor)
+from salsa_ros.runtime.pipeline import MonitorPipeline
 
 OBS = [0.1, 0.2, 0.3]  # an observation of the small model (its A_t does not see a_{t-1})
 

@@ -4,7 +4,7 @@
 
 Moved out of monitor_core.py (which re-exports these names) so that each module holds one concern: the
 monitor there, the executors here, each computing ``salsa_ros.runtime.stability.kreiss_constant`` of the
-matrices it is given and handing results back by job id (see ``MonitorPipeline`` in monitor_core).
+matrices it is given and handing results back by job id (see ``MonitorPipeline`` in pipeline.py).
 """
 from __future__ import annotations
 

@@ -23,20 +23,14 @@ monitor drop re-published duplicates, reset a_{t-1} at a new episode even if the
 episode event arrives after the first observation, match a_t to its prediction,
 and count observations evaluated with an a_{t-1} that is not the previous step's.
 
-Risk detectors. The risk logic sits behind one seam, ``make_detector(name,
-config)``; a detector has ``name``, ``update(report) -> score`` (called once per
-accepted observation with the stability fields of the report filled in),
-``at_risk``, ``level``, ``reconfigure(config)`` and ``reset()``. Only
-``rho_persistence`` (``salsa_ros.runtime.risk.RiskFlag`` on rho(I + A_t)) lives here;
-other names are looked up in ``salsa_ros.runtime.detectors.make_detector`` if that module
-exists.
+Risk detectors sit behind one seam, ``make_detector(name, config)`` (salsa_ros.runtime.detector_choice).
+What the node calls once per message, with the publication order, the pairing waits and the Kreiss
+executors, is ``salsa_ros.runtime.pipeline.MonitorPipeline``.
 """
 from __future__ import annotations
 
 import math
-import os
 import time
-from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
@@ -48,6 +42,11 @@ from salsa_ros.runtime.chatter import DEFAULT_DEADBAND, DEFAULT_WINDOW, ChatterW
 from salsa_ros.runtime.kreiss_executors import (KREISS_EXECUTORS, KreissAuto, KreissThread,  # noqa: F401
                                                 KreissWorker, _read_exact, kreiss_worker_main)
 from salsa_ros.runtime.stability.local import IMAG_TOL
+# which detector runs and whether it is calibrated: detector_choice.py (its names re-exported here, where
+# callers have imported them from)
+from salsa_ros.runtime.detector_choice import (CALIBRATED, DEFAULT_RISK, MANUAL, UNCALIBRATED,  # noqa: F401
+                                               RhoPersistenceDetector, _forecast_detectors, available_detectors,
+                                               calibration_state, make_detector)
 
 # Diagnostic levels: the values of diagnostic_msgs/DiagnosticStatus (kept here as ints, no ROS).
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -217,130 +216,6 @@ class Health:
     message: str
     values: list
     """(key, value-as-str) pairs."""
-
-
-# --- risk detectors ---------------------------------------------------------------------------------
-class RhoPersistenceDetector:
-    """rho(I + A_t) through RiskFlag: raise after raise_steps above, clear after clear_steps below."""
-
-    name = "rho_persistence"
-
-    def __init__(self, config: RiskConfig):
-        self.flag = RiskFlag(config)
-
-    def update(self, report: Report) -> float:
-        score = float(report.spectral_radius)
-        self.flag.update(score)
-        return score
-
-    @property
-    def at_risk(self) -> bool:
-        return self.flag.at_risk
-
-    @property
-    def level(self) -> int:
-        return self.flag.level
-
-    @property
-    def config(self) -> RiskConfig:
-        return self.flag.config
-
-    def reconfigure(self, config: RiskConfig) -> None:
-        self.flag.reconfigure(config)
-
-    def reset(self) -> None:
-        self.flag.reset()
-
-
-DEFAULT_RISK = RiskConfig(raise_threshold=1.40, clear_threshold=1.40, raise_steps=3, clear_steps=5)
-"""The risk thresholds when nobody set them: rho_persistence raises after rho(I + A_t) > 1.40 for 3 steps.
-
-Chosen from data (bench/default_risk_threshold.py, bench/results/default_risk_threshold.json): the largest
-of the thresholds salsa-calibrate sets at 5% of nominal episodes (every phase, swing-up included) for the
-shipped Pendulum (1.372) and CartPole (1.064) models, rounded up to 0.05. It is not a calibration for any
-model (the old default, 1.0 for 3 steps, raised on every nominal Pendulum episode), so a monitor running it
-says so in its diagnostics (WARN "risk flag not calibrated"); docs/calibration.md."""
-CALIBRATED, MANUAL, UNCALIBRATED = "calibrated", "set by hand", "not calibrated"
-
-
-_CAL_DOCS: dict = {}
-
-
-def _calibration_doc_cached(calibration_file) -> dict:
-    """Return the calibration document, parsed once per file version (monitors are rebuilt on reconfigure)."""
-    try:
-        from salsa_ros.runtime.detectors import default_calibration_path, load_calibration_doc
-        path = os.path.abspath(calibration_file or default_calibration_path())
-        key = (path, os.stat(path).st_mtime_ns)
-        if key not in _CAL_DOCS:
-            _CAL_DOCS[key] = load_calibration_doc(path)
-        return _CAL_DOCS[key]
-    except (ValueError, ImportError, OSError):
-        return {}
-
-
-def calibration_state(model_id: str, detector: str, config: RiskConfig, calibration_file=None) -> tuple:
-    """Say whether the risk flag's thresholds are calibrated for this model: (state, detail).
-
-    CALIBRATED: the calibration file (``calibration_file``, else config/early_warning.yaml) was made for
-    ``model_id``, has ``detector`` and its threshold is the one in use (to 1e-3, a params file's rounding);
-    MANUAL: no such calibration, but the thresholds were set (the monitor cannot tell a hand calibration
-    from a guess); UNCALIBRATED: the built-in DEFAULT_RISK with no calibration for it.
-    """
-    where = calibration_file or "config/early_warning.yaml"
-    doc = _calibration_doc_cached(calibration_file)
-    p = doc.get("detectors", {}).get(detector) if str(doc.get("model_id")) == str(model_id) else None
-    if isinstance(p, dict) and p.get("threshold") is not None:
-        thr = float(p["threshold"])
-        if abs(thr - config.raise_threshold) <= 1e-3 * max(1.0, abs(thr)):
-            return CALIBRATED, f"{detector} calibrated for model {model_id} ({where})"
-    default = (config.raise_threshold, config.clear_threshold, config.raise_steps, config.clear_steps) == (
-        DEFAULT_RISK.raise_threshold, DEFAULT_RISK.clear_threshold, DEFAULT_RISK.raise_steps, DEFAULT_RISK.clear_steps)
-    if default:
-        return UNCALIBRATED, f"built-in default thresholds; no calibration of {detector} for model {model_id}"
-    return MANUAL, f"thresholds set by hand; no calibration of {detector} at them for model {model_id} ({where})"
-
-
-def available_detectors() -> list[str]:
-    names = [RhoPersistenceDetector.name]
-    try:
-        from salsa_ros.runtime import detectors  # written later; optional
-        names += [n for n in getattr(detectors, "MONITOR_DETECTORS", ()) + getattr(detectors, "FORECAST_DETECTORS", ())
-                  if n not in names]
-    except ImportError:
-        pass
-    return names
-
-
-def make_detector(name: str, config: RiskConfig, model=None, calibration_file: str | None = None, forecaster=None):
-    """Return the risk detector called ``name`` (ValueError naming the known ones if unknown).
-
-    Detectors other than the built-in ``rho_persistence`` come from
-    ``salsa_ros.runtime.detectors``; they need the model (their features use its
-    networks) and the calibration file (``config/early_warning.yaml`` by default),
-    which must have been made for this model.
-    """
-    config.validate()
-    if name == RhoPersistenceDetector.name:
-        return RhoPersistenceDetector(config)
-    from salsa_ros.runtime import detectors
-    if name in getattr(detectors, "FORECAST_DETECTORS", ()):  # the danger channel: reads report.forecast_*
-        cal = detectors.load_calibration(calibration_file, model_id=getattr(model, "model_id", None)) \
-            if calibration_file else {}
-        return detectors.make_forecast_detector(name, config, model=model, calibration=cal,
-                                                arm_steps=getattr(forecaster, "arm_steps", None))
-    if name not in detectors.MONITOR_DETECTORS:
-        raise ValueError(f"unknown detector {name!r}; known: {available_detectors()}")
-    cal = detectors.load_calibration(calibration_file or None, model_id=getattr(model, "model_id", None))
-    return detectors.make_detector(name, config, model=model, calibration=cal)
-
-
-def _forecast_detectors() -> tuple:
-    try:
-        from salsa_ros.runtime import detectors
-    except ImportError:  # pragma: no cover
-        return ()
-    return tuple(getattr(detectors, "FORECAST_DETECTORS", ()))
 
 
 def _regime(rho: float, max_imag: float, imag_tol: float) -> str:
@@ -1024,197 +899,3 @@ class StabilityMonitor:
                   if c["kreiss_computed"] and self._kreiss_us_sum else "nan"),
                  ("last_rejection", "" if self.last_rejection is None else self.last_rejection.detail)]
         return Health(level, msg, vals)
-
-
-# --- one pass per observation ----------------------------------------------------------------------------------
-class MonitorPipeline:
-    """What the node calls once per message: evaluation, publication order and Kreiss bookkeeping, without ROS.
-
-    ``observation(obs, stamp, tag, context)`` evaluates s_t (``StabilityMonitor``),
-    calls ``on_fast(report)`` at once (the node publishes rho, Im lambda and the
-    risk flag there) and ``on_report(report, context)`` when the report is
-    complete, always in evaluation order. A report whose Kreiss constant is due
-    waits for it, computed by a ``KreissWorker`` process or a ``KreissThread``
-    (``kreiss_executor``), and so do the reports
-    after it (order is kept); ``flush()`` hands out what has come back (the node
-    calls it from a short timer while ``held`` is non-zero). No Kreiss constant
-    is ever computed in the caller: when the worker is busy (``max_in_flight``
-    jobs) or gone, the report goes out with kreiss NaN and counts["kreiss_skipped"]
-    counts it. With ``worker=False`` (offline use) Kreiss constants are computed
-    in the caller and nothing is held.
-
-    Pairing. s_t must be evaluated with the a_{t-1} executed before it, whatever order or rate the
-    topics deliver in. With step tags the monitor keeps recent actions by tag, so s_t = (e, t) is
-    evaluated with a_(e, t-1) even when later actions came first. When a_(e, t-1) has not come yet
-    (``StabilityMonitor.awaits_previous_action``), s_t waits for it; later observations and episode
-    events wait behind it, in order. Each waiting observation is evaluated when its action comes, or
-    when a later action of its controller proves that action lost, or after ``pair_timeout`` seconds
-    (``flush``), or when more than MAX_WAITING wait; the last three use the latest action and count
-    ``prev_action_mismatch``. Untagged streams are paired in arrival order.
-    """
-
-    def __init__(self, monitor: StabilityMonitor, on_fast=None, on_report=None, worker: bool = True,
-                 max_in_flight: int = 4, max_held: int = 1000, on_worker_result=None, pair_timeout: float = 0.05,
-                 clock=time.monotonic, on_action=None, kreiss_executor: str = "auto", on_episode=None):
-        self.monitor = monitor
-        self.on_fast = on_fast or (lambda r: None)
-        self.on_report = on_report or (lambda r, ctx: None)
-        self.on_action = on_action or (lambda res, ctx: None)
-        self.on_episode = on_episode or (lambda res, ctx: None)
-        self.max_in_flight, self.max_held = int(max_in_flight), int(max_held)
-        self.pair_timeout = float(pair_timeout)
-        self._clock = clock
-        self._held: deque = deque()   # (Report, context), in evaluation order
-        self._jobs: dict = {}         # worker job id -> Report
-        self._waiting: deque = deque()  # ("obs", (obs, stamp, tag, context), arrival) or ("event", ...), in order
-        if kreiss_executor not in KREISS_EXECUTORS:
-            raise ValueError(f"kreiss_executor must be one of {sorted(KREISS_EXECUTORS)}, got {kreiss_executor!r}")
-        self.worker = KREISS_EXECUTORS[kreiss_executor](on_result=on_worker_result) if worker else None
-
-    @property
-    def held(self) -> int:
-        """Count the reports evaluated but not yet handed to on_report (waiting for a Kreiss constant)."""
-        return len(self._held)
-
-    def observation(self, obs, stamp: float, tag=None, context=None):
-        """Pass one observation through the monitor.
-
-        Returns the Report, the Rejection, or None while it waits for the
-        action of an earlier step (see Pairing).
-        """
-        w = self._waiting
-        if w:
-            if tag is not None and any(k == "obs" and x[2] == tag for k, x, _ in w):
-                return self.monitor.duplicate(tag, stamp)  # a re-published copy of a waiting step
-            last = next(x[2] for k, x, _ in reversed(w) if k == "obs")
-            if tag is not None and tag > last and len(w) < MAX_WAITING and self.monitor.expects_tagged_actions:
-                w.append(("obs", (obs, stamp, tag, context), self._clock()))  # in order, behind the others
-                return None
-            self._release(len(w))  # untagged, out of order, too many, or no actions seen: they go with what there is
-        if self.monitor.awaits_previous_action(tag):
-            w.append(("obs", (obs, stamp, tag, context), self._clock()))
-            return None
-        return self._evaluate(obs, stamp, tag, context)
-
-    def episode_event(self, event, episode, step=0, context=None):
-        """Pass an EpisodeEvent to the monitor after the observations that came before it.
-
-        Returns the monitor's answer (True, False or the Rejection) or None
-        while it waits behind observations; ``on_episode(result, context)``
-        is called when it is applied.
-        """
-        e = self.monitor.check_episode_event(event, episode, step)
-        if isinstance(e, Rejection):
-            return e
-        if self._waiting:
-            self._waiting.append(("event", (e, context), self._clock()))
-            return None
-        return self._apply_event(e, context)
-
-    def _apply_event(self, e, context):
-        res = self.monitor.apply_episode_event(*e)
-        self.on_episode(res, context)
-        return res
-
-    @property
-    def waiting(self) -> bool:
-        """Tell whether an observation is waiting for an earlier step's action."""
-        return bool(self._waiting)
-
-    def _release(self, n: int) -> None:
-        """Evaluate the first ``n`` waiting observations with what there is, then what is ready behind them."""
-        w = self._waiting
-        while w and n > 0:
-            if self._pop_front() == "obs":
-                n -= 1
-        self._release_ready()
-
-    def _release_ready(self) -> None:
-        """Evaluate waiting observations from the front as long as their a_{t-1} is in or proven lost."""
-        w = self._waiting
-        while w and not (w[0][0] == "obs" and self.monitor.awaits_previous_action(w[0][1][2])):
-            self._pop_front()
-
-    def _pop_front(self) -> str:
-        """Evaluate (or apply) the first waiting item, whatever it waits for; returns its kind."""
-        kind, item, _ = self._waiting.popleft()
-        if kind == "obs":
-            self._evaluate(*item)
-        else:
-            self._apply_event(*item)
-        return kind
-
-    def _evaluate(self, obs, stamp, tag, context):
-        mon = self.monitor
-        r = mon.on_observation(obs, stamp, tag, complete=self.worker is None)
-        if isinstance(r, Rejection):
-            return r
-        self.on_fast(r)
-        if r.kreiss_pending:
-            w = self.worker
-            job = None
-            if w.alive and w.outstanding < self.max_in_flight and len(self._held) < self.max_held:
-                job = w.submit(mon.kreiss_matrix(r))
-            if job is None:
-                mon.skip_kreiss(r)
-            else:
-                self._jobs[job] = r
-        if not self._held and not r.kreiss_pending:
-            self.on_report(r, context)  # the common case: nothing held, hand it out now
-        else:
-            self._held.append((r, context))
-            self.flush()
-        return r
-
-    def action(self, action, stamp: float | None = None, tag=None, context=None):
-        """Record a_t, then evaluate the observations waiting for it (or for one it proves lost), if any.
-
-        ``on_action(result, context)`` is called once the action is accepted.
-        """
-        res = self.monitor.on_action(action, stamp, tag)
-        if not isinstance(res, Rejection):
-            self.on_action(res, context)
-            if self._waiting:
-                self._release_ready()
-        return res
-
-    def flush(self, wait: float = 0.0) -> int:
-        """Attach Kreiss constants that came back, hand out held reports up to the first still pending.
-
-        ``wait`` > 0 waits up to that many seconds for outstanding results (shutdown);
-        what is still missing then goes out with kreiss NaN. Returns how many are still held.
-        """
-        wt = self._waiting
-        if wt and wait > 0:
-            self._release(len(wt))
-        while wt and self._clock() - wt[0][2] >= self.pair_timeout:
-            self._release(1)  # its action did not come in time: evaluated with the latest one
-        w = self.worker
-        if w is None:
-            return 0
-        deadline = time.monotonic() + wait
-        while True:
-            while w.results:
-                job, k, us, ok = w.results.popleft()
-                r = self._jobs.pop(job, None)
-                if r is not None and r.kreiss_pending:
-                    self.monitor.apply_kreiss(r, k, us, ok)
-            if not self._jobs or time.monotonic() >= deadline or not w.alive:
-                break
-            time.sleep(0.001)
-        if self._jobs and (wait > 0 or not w.alive):
-            for r in self._jobs.values():
-                if r.kreiss_pending:
-                    self.monitor.skip_kreiss(r)
-            self._jobs.clear()
-        held = self._held
-        while held and not held[0][0].kreiss_pending:
-            self.on_report(*held.popleft())
-        return len(held)
-
-    def close(self, wait: float = 0.5) -> None:
-        """Hand out every held report (waiting up to ``wait`` s for Kreiss results), stop the worker."""
-        self.flush(wait=wait)
-        if self.worker is not None:
-            self.worker.close()
-            self.worker = None

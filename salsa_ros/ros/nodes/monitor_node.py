@@ -46,8 +46,8 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 
 from salsa_ros.runtime.monitor_core import (DEFAULT_RISK, KREISS_EXECUTORS, LEVEL_NAMES, STALE, WARN, WRONG_LENGTH,
-                                            MonitorPipeline,
                                             Rejection, StabilityMonitor, available_detectors, make_tag)
+from salsa_ros.runtime.pipeline import MonitorPipeline
 from salsa_ros.runtime.report_cdr import ENCAPSULATION
 from salsa_ros.runtime.report_schema import FIELDS as REPORT_SCHEMA
 from salsa_ros.runtime.risk import RiskConfig
@@ -321,7 +321,7 @@ class MonitorBase:
         self._full_set = g("publish_set") == "full"
         self._risk_sent = False
         self._packer = None  # ReportPacker once the first report read back right from its bytes; False: typed
-        # One pass per observation (monitor_core.MonitorPipeline): the fast topics go out at once, the
+        # One pass per observation (runtime/pipeline.py): the fast topics go out at once, the
         # report when its Kreiss constant is back from the Kreiss thread or process (in order); held reports are
         # flushed by the next observation or by this timer, which runs only while something is held.
         self.pipeline = MonitorPipeline(self.core, on_fast=self._publish_fast_guarded, on_report=self._emit,
