@@ -10,6 +10,7 @@ is microseconds, so the first test widens it on purpose: a preloaded shim delays
 signal thread by 0.3 s (the real rcl, real rclpy; only the scheduling is made unlucky). The other tests
 run several instances at once, signalled together as ``kill -INT $MON $CTL`` does, over several rounds.
 """
+import re
 import shutil
 import signal
 import subprocess
@@ -194,5 +195,10 @@ def test_one_sigint_mid_lockstep_ends_every_node_and_the_recording_is_closed(
         times += [t for _, t in results]
         assert _has_footer(bag)  # the recording was finished, not cut
         run = read_run(bag)
-        assert len(run.obs) >= 40 and len(run.rho) == len(run.obs)
+        m = re.search(r"stopped: (\d+) observations evaluated, (\d+) reports handed out", mon.output())
+        assert m, mon.output()[-2000:]
+        evaluated, emitted = int(m.group(1)), int(m.group(2))
+        # every evaluation went out and into the closed file (40 reports were heard before the signal, a few of
+        # them maybe the previous round's, taken late by this harness)
+        assert 20 <= evaluated == emitted == len(run.obs) == len(run.rho), (evaluated, emitted, len(run.obs))
     print(f"{variant}: exit after one SIGINT mid-lockstep in {min(times):.2f}-{max(times):.2f} s")
