@@ -23,8 +23,10 @@ for the controller alone, as the shipped file runs): a step is taken only once t
 the monitor evaluates every observation however slow its forecast is on a loaded machine. That it did is read
 from the monitor's own diagnostics counters (observations_accepted against the steps the sim ran,
 observations_missed, the sim's count of steps it stepped on after report_timeout without a report), not assumed.
-Runs of more than ``--chunk`` episodes are split into fresh node processes of ``--chunk`` episodes each, seeded
-seed + k as one run would be; the JSON is rewritten after every chunk.
+Runs of more than ``--chunk`` episodes are split into fresh node processes of ``--chunk`` episodes each: episode k
+is reset with seed + k as in one run, its sensor noise drawn from the chunk's sim seed (seed + first episode of the
+chunk) and its index in the chunk. The JSON is rewritten after every chunk; the per-step arrays (theta, flag,
+exit probability, residual) go to ``--tmp``/<run>_steps.npz.
 
 The flag is the monitor's at_risk in its StabilityReports (reliable, depth 2000; every step is checked
 to have been reported); its own count of raises (risk_raised) is reported beside the onsets counted here.
@@ -158,7 +160,9 @@ def summarise(label: str, n: int, seed: int, fault: str, chunks: list[dict]) -> 
     ons = np.argwhere(onsets)
     out["onset_channels"] = {"forecast": int(sum(pexit[i, t] > 0.5 for i, t in ons)),
                              "residual": int(sum(resid[i, t] > 1e-6 for i, t in ons))}
-    out["onset_steps"] = [[int(i), int(t), float(pexit[i, t]), float(resid[i, t])] for i, t in ons][:20]
+    # episode, step, exit probability, residual, theta there and the largest |theta| in the 40 steps after
+    out["onset_steps"] = [[int(i), int(t), float(pexit[i, t]), float(resid[i, t]), float(theta[i, t]),
+                           float(np.nanmax(np.abs(theta[i, t:t + 40])))] for i, t in ons][:20]
     from scipy.stats import chi2
     k = out["onsets"]
     out["per_hour"] = k / out["hours"]
@@ -221,6 +225,8 @@ def main() -> int:
                 chunks.append(run_chunk(a.params, m, seed + c0, fault, a.tmp, f"{label.split()[0]}_{c0}",
                                         a.obs_noise, a.pace, a.report_timeout, bar))
                 r = summarise(label, sum(len(c["arrays"]["at_risk"]) for c in chunks), seed, fault, chunks)
+                np.savez(a.tmp / f"{label.split()[0]}_steps.npz",
+                         **{k: np.concatenate([c["arrays"][k] for c in chunks]) for k in chunks[0]["arrays"]})
                 if a.json:  # a partial result survives a stopped run
                     a.json.write_text(json.dumps({**res, "runs": res["runs"] + [r]}, indent=1))
         res["runs"].append(r)

@@ -14,7 +14,9 @@ from typing import Sequence
 SUBCOMMANDS = {"early-warning": ("salsa_ros.tools.ew_benchmark",
                                  "failure scenarios x detectors: recall, lead time, AUROC"),
                "harm": ("salsa_ros.tools.harm_benchmark",
-                        "harmful and harmless changes x detectors: recall, lead, harmless alarms, FA per hour")}
+                        "harmful and harmless changes x detectors: recall, lead, harmless alarms, FA per hour"),
+               "harm-cartpole": ("salsa_ros.tools.harm_benchmark_cartpole",
+                                 "the harm-aware benchmark on CartPole (failure: CartPole-v1's termination)")}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

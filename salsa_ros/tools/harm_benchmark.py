@@ -142,8 +142,8 @@ def forecast_scores(fc: F.Forecaster, ep: S.Episodes, from_step: np.ndarray, chu
     need = np.arange(T)[None, :] >= np.asarray(from_step)[:, None]
     out = np.where(fc.safe_set.inside(ep.obs), 0.0, np.nan)
     idx = np.flatnonzero(need.ravel())
-    o = ep.obs.reshape(N * T, 3)
-    p = ep.prev_action.reshape(N * T, 1)
+    o = ep.obs.reshape(N * T, -1)
+    p = ep.prev_action.reshape(N * T, -1)
     flat = out.reshape(-1)
     for i in tqdm(range(0, idx.size, chunk), desc=f"forecast {label}", leave=False, mininterval=5.0):
         j = idx[i:i + chunk]
@@ -238,7 +238,8 @@ def _alarm_sets(sc: dict, thresholds: dict, fixed: dict) -> dict:
     return out
 
 
-def score_family(fam: str, ep: S.Episodes, sc: dict, thresholds: dict, fixed: dict, n_ceiling: int) -> dict:
+def score_family(fam: str, ep: S.Episodes, sc: dict, thresholds: dict, fixed: dict, n_ceiling: int,
+                 dt: float = S.DT) -> dict:
     n, T = ep.obs.shape[:2]
     steps = np.arange(T)[None, :]
     res = {"n": int(n), "valid": int(ep.valid.sum()), "fell": int(ep.failed.sum()), "detectors": {}}
@@ -250,7 +251,7 @@ def score_family(fam: str, ep: S.Episodes, sc: dict, thresholds: dict, fixed: di
         key = f"{label}/{rate}"
         if fam == "nominal":
             k = int(onsets(a).sum())
-            hours = a.size * S.DT / 3600.0
+            hours = a.size * dt / 3600.0
             lo, hi = poisson_interval(k, hours)
             armed = (e.t_arm >= 0)[:, None] & (steps >= np.where(e.t_arm >= 0, e.t_arm, T)[:, None])
             res["detectors"][key] = {"onsets": k, "hours": hours, "per_hour": k / hours, "per_hour_ci": [lo, hi],
@@ -263,7 +264,7 @@ def score_family(fam: str, ep: S.Episodes, sc: dict, thresholds: dict, fixed: di
         win = a & (steps >= onset) & (steps < end)
         hit = win.any(axis=1)
         first = np.where(hit, np.argmax(win, axis=1), -1)
-        leads = (e.t_fail - first)[fell & hit] * S.DT
+        leads = (e.t_fail - first)[fell & hit] * dt
         ok = e.valid & ~fell
         d = {"falls": int(fell.sum()), "recall": float(hit[fell].mean()) if fell.any() else math.nan,
              "lead_median_s": float(np.median(leads)) if leads.size else math.nan,
@@ -295,12 +296,12 @@ def _f(x, p=2):
     return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{p}f}"
 
 
-def markdown(out: dict, command: str) -> str:
+def markdown(out: dict, command: str, harmful=HS.HARMFUL, harmless=HS.HARMLESS, title: str = "Pendulum",
+             rows=None, channels=None) -> str:
     r = out["results"]
-    harmful = [f for f in HS.HARMFUL]
-    harmless = [f for f in HS.HARMLESS]
-    hours = r["nominal"]["detectors"]["salsa/per_hour"]["hours"]
-    lines = ["# Harm-aware benchmark (Pendulum)", "", "    " + command, "",
+    harmful, harmless = list(harmful), list(harmless)
+    hours = next(iter(r["nominal"]["detectors"].values()))["hours"]
+    lines = [f"# Harm-aware benchmark ({title})", "", "    " + command, "",
              f"Model {out['config']['model']}; {out['config']['n_cal']} nominal calibration episodes, "
              f"{out['config']['n_nominal_test']} nominal test episodes ({hours:.2f} h), "
              f"{out['config']['n_test']} test episodes per family; simulator-plant ceiling on the first "
@@ -311,7 +312,7 @@ def markdown(out: dict, command: str) -> str:
              "| detector | threshold | channel | " + " | ".join(harmful) + " | " + " | ".join(harmless) +
              " | nominal FA/h | nominal episodes |",
              "|---" * (4 + len(harmful) + len(harmless)) + "|---|"]
-    for label, rate in ROWS:
+    for label, rate in rows or ROWS:
         key = f"{label}/{rate}"
         if key not in r["nominal"]["detectors"]:
             continue
@@ -326,7 +327,7 @@ def markdown(out: dict, command: str) -> str:
         nm = r["nominal"]["detectors"][key]
         thr = out["fixed_thresholds"].get(label, out["thresholds"].get(label.split("|")[0], {}).get(rate))
         lines.append(f"| {label} | {rate}: {_f(thr, 4) if isinstance(thr, float) else thr} | "
-                     f"{CHANNEL.get(label, '')} | " + " | ".join(cells) +
+                     f"{(channels or CHANNEL).get(label, '')} | " + " | ".join(cells) +
                      f" | {nm['per_hour']:.2f} [{nm['per_hour_ci'][0]:.2f}, {nm['per_hour_ci'][1]:.2f}] | "
                      f"{nm['episodes_alarmed']:.3f} |")
     lines += ["", "First channel on the falls `danger|residual` detected (danger / residual / same step):", ""]
