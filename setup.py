@@ -46,6 +46,7 @@ setup(
         "console_scripts": [
             "monitor = salsa_ros.ros.nodes.monitor_node:main",
             "managed_monitor = salsa_ros.ros.nodes.managed_monitor_node:main",
+            "multi_monitor = salsa_ros.ros.nodes.multi_monitor_node:main",
             "sim = salsa_ros.ros.nodes.sim_node:main",
             "controller = salsa_ros.ros.nodes.controller_node:main",
             "salsa-train = salsa_ros.tools.train:main",

@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any, NamedTuple, Optional
 
 import numpy as np
 
@@ -195,6 +195,20 @@ class Report:
     @property
     def eig_imag(self) -> np.ndarray:
         return self.eigenvalues.imag
+
+
+class Begun(NamedTuple):
+    """An observation between ``begin_observation`` and ``finish_observation``: what the kernel step needs."""
+
+    t0: float
+    """time.perf_counter() when it began (compute_time_us counts from here)."""
+    obs: np.ndarray
+    """The validated s_t, (n,)."""
+    prev: np.ndarray
+    """The a_{t-1} it is evaluated with, (m,)."""
+    paired: bool
+    tag: Optional[tuple[int, int]]
+    stamp: float
 
 
 @dataclass(frozen=True)
@@ -565,6 +579,21 @@ class StabilityMonitor:
         it is due (every ``kreiss_every``-th evaluation) ``r.kreiss_pending`` is
         set, and with ``complete=True`` (offline use) it is computed here; the
         node's ``MonitorPipeline`` has a worker process compute it instead.
+
+        In three parts, so that a batch of monitors of one model can share the kernel pass
+        (salsa_ros.runtime.fleet): ``begin_observation`` (validation, duplicates, tags, pairing),
+        the kernel (``step_kernel``, or one row of a batched pass) and ``finish_observation``.
+        """
+        b = self.begin_observation(obs, stamp, tag)
+        if isinstance(b, Rejection):
+            return b
+        return self.finish_observation(b, self.step_kernel(b), complete)
+
+    def begin_observation(self, obs, stamp: float, tag: Optional[tuple[int, int]] = None):
+        """Everything of ``on_observation`` before the kernel: a ``Begun`` (s_t, its a_{t-1}) or a Rejection.
+
+        It changes the monitor's state (counters, step tags), so ``finish_observation`` of its result
+        must come before this monitor's next message.
         """
         t0 = time.perf_counter()
         self.counts["observations_received"] += 1
@@ -622,12 +651,25 @@ class StabilityMonitor:
             else:  # never came (or not yet): the latest action stands in, counted
                 self.counts["prev_action_mismatch"] += 1
                 paired = False
+        return Begun(t0, o, prev, paired, tag, stamp)
+
+    def step_kernel(self, b: "Begun"):
+        """Return the kernel's pass for one begun observation (batch of one); None where the eigen-solve failed."""
         with np.errstate(all="ignore"):
             try:
-                k = self.fast.evaluate(o[None], prev[None], self.action_diagnostics)
-                A = k.A[0]
+                return self.fast.evaluate(b.obs[None], b.prev[None], self.action_diagnostics)
             except np.linalg.LinAlgError:  # a NaN A_t (inf - inf inside the net) fails the eigen-solve first
-                A = None
+                return None
+
+    def finish_observation(self, b: "Begun", k, complete: bool = True, t0: Optional[float] = None):
+        """Everything of ``on_observation`` after the kernel: the Report (or an overflow Rejection).
+
+        ``k``: the kernel's pass for ``b`` with batch one (``step_kernel``), None if it failed. ``t0``:
+        where ``compute_time_us`` starts (default: ``begin_observation``'s start; a batch passes its
+        share of the shared pass).
+        """
+        o, prev, tag, stamp = b.obs, b.prev, b.tag, b.stamp
+        A = None if k is None else k.A[0]
         if A is None or not np.isfinite(A).all():
             return self._reject("observation", OVERFLOW, "observation gives a non-finite A_t "
                                 f"(max |s| {float(np.abs(o).max()):.3g})")
@@ -642,7 +684,7 @@ class StabilityMonitor:
                    manifold_gap=float(k.manifold_gap[0]), predicted_action=k.action[0],
                    action_residual=self.last_residual, action_residual_norm=self.last_residual_norm,
                    model_id=self.model_id, obs=o, prev_action=prev, A=A, tag=tag, kernel=k, epoch=self._epoch,
-                   paired=paired)
+                   paired=b.paired)
         if self.forecaster is not None:
             self._forecast(r)
         was_chatter = self.chatter.value > self.chatter_warn  # False while either is NaN
@@ -666,7 +708,7 @@ class StabilityMonitor:
         else:
             self._pending = (r.predicted_action, tag)
         r.kreiss_pending = self.kreiss_due(r)
-        r.compute_time_us = (time.perf_counter() - t0) * 1e6
+        r.compute_time_us = (time.perf_counter() - (b.t0 if t0 is None else t0)) * 1e6
         if not r.kreiss_pending:
             self._account(r)
         elif complete:

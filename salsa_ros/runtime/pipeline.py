@@ -44,7 +44,8 @@ class MonitorPipeline:
 
     def __init__(self, monitor: StabilityMonitor, on_fast=None, on_report=None, worker: bool = True,
                  max_in_flight: int = 4, max_held: int = 1000, on_worker_result=None, pair_timeout: float = 0.05,
-                 clock=time.monotonic, on_action=None, kreiss_executor: str = "auto", on_episode=None):
+                 clock=time.monotonic, on_action=None, kreiss_executor: str = "auto", on_episode=None,
+                 executor=None):
         self.monitor = monitor
         self.on_fast = on_fast or (lambda r: None)
         self.on_report = on_report or (lambda r, ctx: None)
@@ -58,7 +59,21 @@ class MonitorPipeline:
         self._waiting: deque = deque()  # ("obs", (obs, stamp, tag, context), arrival) or ("event", ...), in order
         if kreiss_executor not in KREISS_EXECUTORS:
             raise ValueError(f"kreiss_executor must be one of {sorted(KREISS_EXECUTORS)}, got {kreiss_executor!r}")
-        self.worker = KREISS_EXECUTORS[kreiss_executor](on_result=on_worker_result) if worker else None
+        if not worker:
+            self.worker = None
+        elif executor is not None:  # one executor shared by several pipelines (salsa_ros.runtime.fleet)
+            self.worker = executor
+        else:
+            self.worker = KREISS_EXECUTORS[kreiss_executor](on_result=on_worker_result)
+        self.batch = None
+        """A salsa_ros.runtime.fleet.Batch: new observations are begun and wait there for a kernel pass shared
+        with other monitors of the model (None: evaluated at once). Every entry point first settles this
+        pipeline's observation there, so its messages are still handled in arrival order."""
+
+    def _settle(self) -> None:
+        """Finish this pipeline's observation waiting in the shared batch, if one is (before its next message)."""
+        if self.batch is not None and self in self.batch:
+            self.batch.run()
 
     @property
     def held(self) -> int:
@@ -69,8 +84,10 @@ class MonitorPipeline:
         """Pass one observation through the monitor.
 
         Returns the Report, the Rejection, or None while it waits for the
-        action of an earlier step (see Pairing).
+        action of an earlier step (see Pairing) or, with a ``batch``, for the
+        kernel pass it shares with other monitors of the model.
         """
+        self._settle()
         w = self._waiting
         if w:
             if tag is not None and any(k == "obs" and x[2] == tag for k, x, _ in w):
@@ -83,6 +100,8 @@ class MonitorPipeline:
         if self.monitor.awaits_previous_action(tag):
             w.append(("obs", (obs, stamp, tag, context), self._clock()))
             return None
+        if self.batch is not None:  # only here: an observation released from waiting is evaluated at once
+            return self.batch.add(self, obs, stamp, tag, context)
         return self._evaluate(obs, stamp, tag, context)
 
     def episode_event(self, event, episode, step=0, context=None):
@@ -92,6 +111,7 @@ class MonitorPipeline:
         while it waits behind observations; ``on_episode(result, context)``
         is called when it is applied.
         """
+        self._settle()
         e = self.monitor.check_episode_event(event, episode, step)
         if isinstance(e, Rejection):
             return e
@@ -134,10 +154,13 @@ class MonitorPipeline:
         return kind
 
     def _evaluate(self, obs, stamp, tag, context):
-        mon = self.monitor
-        r = mon.on_observation(obs, stamp, tag, complete=self.worker is None)
+        return self.hand_out(self.monitor.on_observation(obs, stamp, tag, complete=self.worker is None), context)
+
+    def hand_out(self, r, context):
+        """Publish an evaluated observation's Report (fast topics, Kreiss job, report in order); a Rejection as is."""
         if isinstance(r, Rejection):
             return r
+        mon = self.monitor
         self.on_fast(r)
         if r.kreiss_pending:
             w = self.worker
@@ -160,6 +183,7 @@ class MonitorPipeline:
 
         ``on_action(result, context)`` is called once the action is accepted.
         """
+        self._settle()
         res = self.monitor.on_action(action, stamp, tag)
         if not isinstance(res, Rejection):
             self.on_action(res, context)
@@ -173,6 +197,7 @@ class MonitorPipeline:
         ``wait`` > 0 waits up to that many seconds for outstanding results (shutdown);
         what is still missing then goes out with kreiss NaN. Returns how many are still held.
         """
+        self._settle()
         wt = self._waiting
         if wt and wait > 0:
             self._release(len(wt))
