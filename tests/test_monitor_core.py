@@ -198,6 +198,14 @@ def test_status_levels(model):
 
 
 # --- the pipeline: one pass per observation, Kreiss constants from the worker, in order -----------------------------
+def _wait(pred, timeout: float) -> bool:
+    import time as _time
+    end = _time.monotonic() + timeout
+    while not pred() and _time.monotonic() < end:
+        _time.sleep(0.01)
+    return bool(pred())
+
+
 def _pipeline_run(model, n, kreiss_every, **kw):
     from salsa_ros.runtime.pipeline import MonitorPipeline
     mon = StabilityMonitor(model, kreiss_every=kreiss_every)
@@ -216,6 +224,8 @@ def test_pipeline_hands_out_every_report_in_order_with_the_workers_kreiss(stable
     want = kreiss_constant(STABLE_M)
     assert 1.0 < want < np.inf and kreiss_constant(2 * np.eye(3) - STABLE_M) == np.inf
     mon, pipe, obs, fast, done = _pipeline_run(model, 40, 5, max_in_flight=100, kreiss_executor=executor)
+    # a process still starting gets no jobs (tests/test_kreiss_startup.py): this case is the running worker's
+    assert _wait(lambda: pipe.worker.ready, 60)
     # the caller never computes a Kreiss constant itself
     mon._kreiss = lambda A: (_ for _ in ()).throw(AssertionError("Kreiss computed in the caller"))
     prev = model.reset_action

@@ -174,6 +174,30 @@ def test_eigenvalue_markers_match_the_report(ros_domain, procs, harness_factory,
     assert f"{reps[0].spectral_radius:.4f}" in text.text
 
 
+@pytest.mark.parametrize("stamped", [False, True])
+def test_eigenvalue_markers_default_to_a_frame_rviz_shows_without_tf(ros_domain, procs, harness_factory,
+                                                                     ros_model_path, stamped):
+    """No TF is published for the eigenvalue plane: by default the markers use the observation's own frame
+    (types with a header), else 'map', RViz's default fixed frame (issue 25: 'salsa_eigenplane' had no TF)."""
+    from visualization_msgs.msg import MarkerArray
+    extra = ["observation_type:=salsa_msgs/msg/Observation"] if stamped else []
+    _start_monitor(procs, ros_domain, ros_model_path, "marker_rate:=20.0", *extra)
+    h = harness_factory(ros_domain)
+    marks = h.collect(MarkerArray, "/salsa/eigenvalue_markers")
+    if stamped:
+        from salsa_msgs.msg import Observation
+        pub = h.publisher(Observation, "/salsa/observation", 100)
+        assert h.wait_for_subscribers(pub, 1, 30)
+        h.spin_for(0.5)
+        msg = Observation(data=OBS[1])
+        msg.header.frame_id = "base_link"
+        pub.publish(msg)
+    else:
+        _matched_publisher(h, "/salsa/observation").publish(_vec(OBS[1]))
+    assert h.spin_until(lambda: len(marks) >= 1, 10)
+    assert {m.header.frame_id for m in marks[0].markers} == {"base_link" if stamped else "map"}
+
+
 def test_sim_time_stamps_and_steady_staleness(ros_domain, procs, harness_factory, ros_model_path):
     """With use_sim_time the reports carry the sim's time; when the sim dies (its /clock frozen) the monitor
     still turns STALE, because staleness runs on a steady clock."""
@@ -200,10 +224,12 @@ def test_sim_time_stamps_and_steady_staleness(ros_domain, procs, harness_factory
     assert np.all(stamps - steps * 0.05 > -1e-6)
     assert np.all(np.diff(stamps) >= -1e-9) and stamps.max() <= 200 * 0.05 + 1e-6
     n = len(diag)
-    # inputs stale: WARN from a live monitor (STALE is the aggregator's, for a monitor that stopped publishing)
-    assert h.spin_until(lambda: len(diag) > n and diag[-1].status[0].level == b"\x01", 5), \
-        [d.status[0].message for d in diag[-3:]]
-    assert diag[-1].status[0].message.startswith("inputs stale: no observation for")
+    # inputs stale: WARN from a live monitor (STALE is the aggregator's, for a monitor that stopped publishing);
+    # other WARNs of the run (chatter, steps missed under load) may come first and are then joined by it
+    assert h.spin_until(lambda: len(diag) > n and "inputs stale: no observation for" in diag[-1].status[0].message,
+                        10), [d.status[0].message for d in diag[-3:]]
+    st = diag[-1].status[0]
+    assert st.level == b"\x01" and {kv.key: kv.value for kv in st.values}["inputs_stale"] == "True"
 
 
 def test_second_monitor_with_the_same_name_is_flagged(ros_domain, procs, harness_factory, ros_model_path):

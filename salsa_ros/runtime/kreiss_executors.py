@@ -24,6 +24,7 @@ import numpy as np
 # --- Kreiss constants off the caller's thread ----------------------------------------------------------------
 _JOB = struct.Struct("<qq")       # job id, n; then n*n float64 of the matrix (C order)
 _RESULT = struct.Struct("<qddq")  # job id, value, compute time (us), ok
+_READY = -1                       # the job id of the worker's first record: imports done, jobs are answered now
 
 
 def _read_exact(f, n: int) -> bytes:
@@ -43,6 +44,8 @@ def kreiss_worker_main() -> None:
     from salsa_ros.runtime.stability.kreiss import kreiss_constant
     fin, fout = sys.stdin.buffer, sys.stdout.buffer
     try:
+        fout.write(_RESULT.pack(_READY, 0.0, 0.0, 1))  # a second or two after the start under load (imports)
+        fout.flush()
         while True:
             job, n = _JOB.unpack(_read_exact(fin, _JOB.size))
             M = np.frombuffer(_read_exact(fin, 8 * n * n), dtype=np.float64).reshape(n, n)
@@ -97,12 +100,16 @@ class KreissWorker(_KreissJobs):
     is ``salsa_ros.runtime.stability.kreiss.kreiss_constant(M)`` of the same float64
     matrix, so it equals a computation in the caller. ``alive`` turns False if
     the process cannot be started or dies; callers then compute in place.
+    ``ready`` turns True once the process has imported what it computes with
+    (its first record): jobs submitted before wait for that, up to 2 s under
+    load, so MonitorPipeline does not hold reports for them (issue 25).
     """
 
     kind = "process"
 
     def __init__(self, on_result=None):
         super().__init__(on_result)
+        self.ready = False
         pkg_root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # above salsa_ros/
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join([pkg_root] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
@@ -141,6 +148,9 @@ class KreissWorker(_KreissJobs):
         try:
             while True:
                 job, k, us, ok = _RESULT.unpack(_read_exact(out, _RESULT.size))
+                if job == _READY:
+                    self.ready = True
+                    continue
                 self._deliver(job, k, us, bool(ok))
         except (EOFError, OSError, ValueError):
             pass
@@ -176,6 +186,7 @@ class KreissThread(_KreissJobs):
     """
 
     kind = "thread"
+    ready = True  # its first job waits only for the scipy import, a fraction of a second
 
     def __init__(self, on_result=None):
         super().__init__(on_result)
@@ -239,8 +250,9 @@ class KreissAuto(_KreissJobs):
     later jobs go to a ``KreissWorker`` process started then (the thread finishes what it holds).
     The compute time is the thread's CPU time: on a loaded machine the wall time of a job grows
     with the load, its share of this interpreter's GIL does not. A process that cannot start leaves
-    the jobs on the thread. ``kind`` says which executor takes new jobs ("" before the first); the
-    interface is ``KreissWorker``'s.
+    the jobs on the thread, and so does one still starting (not ``ready``: its first result would hold
+    every report behind it for the second or two its imports take). ``kind`` says which executor was
+    chosen for new jobs ("" before the first); the interface is ``KreissWorker``'s.
     """
 
     def __init__(self, on_result=None, duty: float = 0.02, min_jobs: int = 5):
@@ -254,6 +266,11 @@ class KreissAuto(_KreissJobs):
         self._t0 = None
         self._done = 0
         self._no_process = False
+
+    @property
+    def ready(self) -> bool:
+        """Tell whether a job submitted now is answered without waiting for a process to start."""
+        return not self._subs or any(s.ready and s.alive for s in self._subs)
 
     def _start(self, cls) -> None:
         i = len(self._subs)
@@ -289,6 +306,8 @@ class KreissAuto(_KreissJobs):
                 self._subs.pop()
                 self.kind, self._no_process = "thread", True
         i = len(self._subs) - 1
+        if i > 0 and not self._subs[i].ready and self._subs[i - 1].alive:
+            i -= 1  # the process is still starting: the thread goes on meanwhile
         with self._map_lock:  # the mapping must be there before the result can come back
             sj = self._subs[i].submit(M)
             if sj is None:

@@ -29,7 +29,8 @@ class MonitorPipeline:
     calls it from a short timer while ``held`` is non-zero). No Kreiss constant
     is ever computed in the caller: when the worker is busy (``max_in_flight``
     jobs) or gone, the report goes out with kreiss NaN and counts["kreiss_skipped"]
-    counts it. With ``worker=False`` (offline use) Kreiss constants are computed
+    counts it, and so while the worker is not yet ``ready`` (a process importing
+    at start or configure). With ``worker=False`` (offline use) Kreiss constants are computed
     in the caller and nothing is held.
 
     Pairing. s_t must be evaluated with the a_{t-1} executed before it, whatever order or rate the
@@ -165,7 +166,10 @@ class MonitorPipeline:
         if r.kreiss_pending:
             w = self.worker
             job = None
-            if w.alive and w.outstanding < self.max_in_flight and len(self._held) < self.max_held:
+            # a worker still starting (a process importing, up to 2 s under load) would hold this report and
+            # every one behind it: the report goes out now, without its Kreiss constant (counted as skipped)
+            if (w.alive and getattr(w, "ready", True) and w.outstanding < self.max_in_flight
+                    and len(self._held) < self.max_held):
                 job = w.submit(mon.kreiss_matrix(r))
             if job is None:
                 mon.skip_kreiss(r)

@@ -174,8 +174,11 @@ class MonitorBase:
                                           "subscriber still gets the current flag --, no eig_imag: the report "
                                           "carries the eigenvalues) or full (also eig_imag and at_risk every "
                                           "evaluation).", additional_constraints="lean | full", read_only=True))
-        P("marker_frame_id", "salsa_eigenplane", describe("frame_id of the eigenvalue markers (x: Re, y: Im).",
-                                                          read_only=True))
+        P("marker_frame_id", "", describe("frame_id of the eigenvalue markers (x: Re, y: Im). '': the last "
+                                          "observation's header.frame_id (types with a header), else 'map' "
+                                          "(RViz's default fixed frame: shown with no TF at all). A frame of "
+                                          "your TF tree (e.g. base_link) puts the plot on the robot.",
+                                          read_only=True))
         P("pair_timeout", 0.5, describe("Tagged inputs: how long an observation that arrived before its previous "
                                         "step's action waits for it (s); later observations wait behind it, in "
                                         "order, and a later action of the controller ends the wait (the awaited "
@@ -203,7 +206,7 @@ class MonitorBase:
                                              "action_topic (a second controller on the action topic corrupts "
                                              "a_{t-1}); checked in the graph at each diagnostics tick. 0: off.",
                                              imin=0, imax=1000))
-        P("stale_timeout", 2.0, describe("Seconds without an observation before diagnostics turn STALE.",
+        P("stale_timeout", 2.0, describe("Seconds without an observation before diagnostics turn WARN 'inputs stale'.",
                                          fmin=0.01, fmax=3600.0))
         P("executor", "single", describe("Executor: single (SingleThreadedExecutor) or events "
                                          "(rclpy.experimental.EventsExecutor).", read_only=True,
@@ -449,6 +452,7 @@ class MonitorBase:
         if self.core is None or not hasattr(self, "_incompatible"):  # kept by ~/reset: the publisher is still there
             self._incompatible = {}
         self._last_stamp_ns = None
+        self._obs_frame = ""
         self.stamps_backwards = 0
         self.clock_jumps_back = 0
         if getattr(self, "_share", None) is not None:
@@ -480,6 +484,8 @@ class MonitorBase:
             self._inactive["observation"] += 1
             return
         stamp = self._observation_stamp(msg)
+        if self._obs_stamped:
+            self._obs_frame = msg.header.frame_id  # the markers' default frame
         try:
             vec = self._obs_vec(msg)
         except InputPathError as e:
@@ -833,8 +839,10 @@ class MonitorBase:
         if r is None or r.seq == self._marker_seq:
             return
         self._marker_seq = r.seq
-        self.pub_markers.publish(eigenvalue_markers(r.eigenvalues, self.get_parameter("marker_frame_id").value,
-                                                    self.get_clock().now().to_msg(), r.spectral_radius))
+        # an unset frame: the inputs' own, else RViz's default fixed frame (no TF is published for the plane)
+        frame = self.get_parameter("marker_frame_id").value or self._obs_frame or "map"
+        self.pub_markers.publish(eigenvalue_markers(r.eigenvalues, frame, self.get_clock().now().to_msg(),
+                                                    r.spectral_radius))
 
 
 class MonitorNode(MonitorBase, Node):
