@@ -26,18 +26,24 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- Keys as in ros/rosdistro rosdep/python.yaml (checked at 662921b, 2026-08-22); the PyPI-only ones
+       resolve through pip. Not resolved with rosdep here (no rosdep on the development machines). -->
   <!-- record_path (monitor, sim) and the recordings' readers: MCAP files, rosbag2 bag directories.
-       PyPI-only packages, named by rosdep's pip convention python3-<name>-pip (mcap-ros2-support:
-       ros/rosdistro#36081, rosbags: #37795); not resolved with rosdep here (no rosdep on the
-       development machines). Without them the nodes refuse record_path in one line. -->
-  <exec_depend>python3-mcap-pip</exec_depend>
-  <exec_depend>python3-mcap-ros2-support-pip</exec_depend>
+       The key mcap-ros2-support (no python3- prefix) installs mcap with it. Without them the nodes
+       refuse record_path in one line. -->
+  <exec_depend>mcap-ros2-support</exec_depend>
   <exec_depend>python3-rosbags-pip</exec_depend>
-  <!-- the sim node's environments (gymnasium, ros/rosdistro#37334) and the demo's figure -->
+  <!-- the sim node's environments and the figures (the demo's, salsa-analyze's) -->
   <exec_depend>python3-gymnasium-pip</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- torch (2.13.0) and stable-baselines3 are for training (pip, requirements.txt); the nodes do not
-       import them (torch only to read a legacy .pt model file, on request). -->
+  <exec_depend>python3-pil</exec_depend>
+  <!-- the tools (salsa-train, salsa-eval, salsa-distill, salsa-calibrate, ...; docs/own_system.md runs
+       them) and the controller's policy_file (an SB3 zip, TorchScript or ONNX policy). torch: the
+       development machines pin the CPU wheel 2.13.0 (requirements.txt). -->
+  <exec_depend>python3-torch</exec_depend>
+  <exec_depend>python3-stable-baselines3-pip</exec_depend>
+  <exec_depend>python3-onnxruntime-pip</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
 
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>

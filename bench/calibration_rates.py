@@ -2,18 +2,20 @@
 # SPDX-License-Identifier: Apache-2.0
 """Requested vs achieved false-alarm rates of salsa-calibrate on held-out nominal episodes (BENCHMARKS.md).
 
-    nice -n 5 .venv/bin/python bench/calibration_rates.py --splits 4
+    nice -n 5 .venv/bin/python bench/calibration_rates.py --splits 20
 
 The shipped Pendulum model (salsa_ros/models/pendulum_h3.npz) in closed loop in the batched simulator
 (salsa_ros.tools.ew_scenarios.simulate, 'pendulum_nominal': the benchmark's torque disturbance and sensor
 noise), 2400 episodes of 400 steps (20 s each: swing-up from a random reset, then balancing: ALL nominal
-operation, 13.3 h), seeds 300000-302399, written as a logged-array recording; then, for each of four hold-out
-draws (--seed 0..3, half of the episodes held out), the exact command
+operation, 13.3 h), seeds 300000-302399, written as a logged-array recording; then, for each of --splits hold-out
+draws (--seed 0..N-1, half of the episodes held out), the exact command
 
     salsa-calibrate salsa_ros/models/pendulum_h3.npz runs/calibration_rates/nominal.npz --detector all \
         --rate-per-hour 1 | --rate-per-episode 0.05 --seed S --out runs/calibration_rates/cal_<rate>_<S>.yaml
 
-Writes bench/results/calibration_rates.json and docs/figures/calibration_rates.png. The built-in defaults of
+Writes bench/results/calibration_rates.json and docs/figures/calibration_rates.png, with how often over the draws
+the exact interval and the band a calibration at the request gives 95% of the time hold the request / the
+held-out rate (a perfect procedure: about 83% and 95%). The built-in defaults of
 the uncalibrated monitor (old: rho(I+A) > 1.0 for 3 steps; new: 1.40 for 3 steps) are measured on the same
 held-out episodes of draw 0 with the same flag code.
 
@@ -23,6 +25,7 @@ runs/calibration_rates/cal_<rate>_<S>.yaml exists (written by that command, or b
 script) is read instead of recomputed.
 """
 import json
+import os
 import platform
 import sys
 import time
@@ -47,7 +50,7 @@ def main() -> int:
     import yaml
     ap = argparse.ArgumentParser()
     ap.add_argument("--rates", default="hour,episode")
-    ap.add_argument("--splits", type=int, default=5, help="hold-out draws 0 .. N-1 per rate")
+    ap.add_argument("--splits", type=int, default=20, help="hold-out draws 0 .. N-1 per rate")
     a = ap.parse_args()
     t0 = time.time()
     out_dir = REPO / "runs" / "calibration_rates"
@@ -58,10 +61,11 @@ def main() -> int:
         ep = simulate("pendulum_nominal", model, SEEDS)
         np.savez(npz, obs=ep.obs, action=ep.action, dt=DT, model_id=model.model_id)
     t_sim = time.time() - t0
-    res = {"command": "nice -n 5 .venv/bin/python bench/calibration_rates.py --splits 4", "model": MODEL,
+    res = {"command": f"nice -n 5 .venv/bin/python bench/calibration_rates.py --splits {a.splits}", "model": MODEL,
            "model_id": model.model_id, "seeds": f"{SEEDS[0]}-{SEEDS[-1]}", "episodes": len(SEEDS),
            "steps_per_episode": 400, "hours": len(SEEDS) * 400 * DT / 3600,
-           "machine": f"{platform.machine()}, 2 shared cores (load 15-18), Python {platform.python_version()}",
+           "machine": f"{platform.machine()}, {os.cpu_count()} cores shared, Python {platform.python_version()}",
+           "load_average_at_start": round(os.getloadavg()[0], 1),
            "simulate_s": round(t_sim, 1), "runs": []}
     # one replay; each draw then runs salsa-calibrate's own steps (read, split, fit, threshold, hold-out)
     args = C.build_parser().parse_args([MODEL, str(npz), "--rate-per-hour", "1", "--out", "x"])
@@ -104,11 +108,30 @@ def main() -> int:
                                   "onsets": int(on.sum()), "hours": hours, "per_hour": float(on.sum() / hours),
                                   "per_hour_ci95": C.poisson_interval(int(on.sum()), hours),
                                   "per_episode_ci95": C.clopper_pearson(int((on > 0).sum()), int(split.holdout.sum()))}
+    res["coverage"] = coverage(res)
+    res["load_average_at_end"] = round(os.getloadavg()[0], 1)
     res["wall_s"] = round(time.time() - t0, 1)
     (REPO / "bench" / "results" / "calibration_rates.json").write_text(json.dumps(res, indent=1) + "\n")
     plot(res, REPO / "docs" / "figures" / "calibration_rates.png")
     print(json.dumps({k: v for k, v in res.items() if k != "runs"}, indent=1))
     return 0
+
+
+def coverage(res: dict) -> dict:
+    """Per rate and detector: in how many draws the exact interval holds the request, and the band the rate."""
+    out = {}
+    for r in res["runs"]:
+        for n, d in r["detectors"].items():
+            h = d["holdout"]
+            if h.get("consistent_with_request") is None:
+                continue
+            lo, hi = h["per_hour_ci95"] if r["rate"] == "hour" else h["per_episode_ci95"]
+            c = out.setdefault(r["rate"], {}).setdefault(n, {"draws": 0, "exact_interval_covers": 0,
+                                                            "in_band": 0})
+            c["draws"] += 1
+            c["exact_interval_covers"] += int(lo <= r["requested"] <= hi)
+            c["in_band"] += int(bool(h["consistent_with_request"]))
+    return out
 
 
 def plot(res: dict, path: Path) -> None:
@@ -127,9 +150,9 @@ def plot(res: dict, path: Path) -> None:
                 got = h["per_hour"] if rate == "hour" else h["per_episode"]
                 lo, hi = h["per_hour_ci95"] if rate == "hour" else h["per_episode_ci95"]
                 band = h["expected95_if_calibrated"]
-                x = i + (j - (len(runs) - 1) / 2) * 0.12
-                ax.plot([x, x], band, color="0.8", lw=6, solid_capstyle="butt")
-                ax.errorbar([x], [got], yerr=[[got - lo], [hi - got]], fmt="o", ms=4, color=f"C{i}", capsize=2)
+                x = i + (j - (len(runs) - 1) / 2) * min(0.12, 0.8 / len(runs))
+                ax.plot([x, x], band, color="0.8", lw=max(1.5, 6 * min(1.0, 5 / len(runs))), solid_capstyle="butt")
+                ax.errorbar([x], [got], yerr=[[got - lo], [hi - got]], fmt="o", ms=3, color=f"C{i}", capsize=1)
         ax.axhline(req, color="k", ls="--", lw=1, label=f"requested {req:g}")
         ax.set_xticks(range(len(names)), names, rotation=15)
         ax.set_ylabel(f"held out: {unit}")

@@ -5,7 +5,7 @@
 Cases fixed before the results were seen: the shipped Pendulum model; nominal episodes of the batched
 simulator (every phase: swing-up and upright, the benchmark's torque and sensor noise): a recording written by
 the monitor's own pipeline and recorder (seeds 0-39, 200 steps each, 5 steps of one episode never reach the
-monitor), with logged arrays (seeds 1000-1599 of 200 steps for 5% of episodes; 2000-3149 of 400 steps, 6.4 h,
+monitor), with logged arrays (seeds 1000-1599 of 200 steps for 5% of episodes; 2000-3599 of 400 steps, 8.9 h,
 for 1 per hour); detectors rho_persistence, obs_novelty, nominal_density (the residual is 0 on every nominal
 step here: it has its own case).
 
@@ -15,7 +15,9 @@ rate only up to its own sampling noise). The exact interval of the held-out rate
 often than 95% even for a perfect procedure (about 83% at a 50/50 split), so it is reported, not asserted.
 A first design with 160 recorded episodes alone (80 to calibrate) and that interval missed 5% for
 nominal_density (0 of 80 held out, interval up to 4.5%); it also found a bug (the flag's raise window counted
-before raise_steps steps existed) and an in-sample bias (thresholds now on out-of-fold scores).
+before raise_steps steps existed) and an in-sample bias (thresholds were then set on out-of-fold scores, which
+bench/calibration_rates.py found biased low in turn: a fitted detector is now fitted on a quarter of the calibration
+episodes and thresholded on the rest with that same fit; the per-hour data grew from 6.4 h to the 8 h that needs).
 """
 import dataclasses
 import math
@@ -88,7 +90,7 @@ def data(tmp_path_factory, model):
     tiny = d / "tiny.mcap"
     record_nominal(tiny, model, np.arange(900, 902), n_steps=50, drop=(-1, ()))
     _sim_npz(d / "nominal_ep.npz", model, np.arange(1000, 1600), 200)  # 600 episodes of 10 s
-    _sim_npz(d / "nominal_h.npz", model, np.arange(2000, 3150), 400)  # 1150 episodes of 20 s: 6.4 h
+    _sim_npz(d / "nominal_h.npz", model, np.arange(2000, 3600), 400)  # 1600 episodes of 20 s: 8.9 h
     return {"dir": d, "mcap": mcap, "tiny": tiny, "npz_ep": d / "nominal_ep.npz", "npz_h": d / "nominal_h.npz",
             "rec_ep": rec_ep}
 
@@ -158,13 +160,39 @@ def test_file_schema_and_parameters(per_episode, model, capsys):
     assert on_disk["recordings"][0]["gaps"]["missing_steps"] == 5
     assert [r["episodes"] for r in on_disk["recordings"]] == [40, 600]
     assert on_disk["split"] == {"holdout_by": "episode", "seed": 0, "holdout_episodes": 320,
-                                "calibration_episodes": 320}
+                                "calibration_episodes": 320, "fit_share": 0.25, "fit_episodes": 80}
     p = C.monitor_parameters("nominal_density", C.risk_config(doc["detectors"]["nominal_density"]["threshold"], 3, 5),
                              str(MODEL), str(out))
     text = C.parameter_text(p)
     thr = doc["detectors"]["nominal_density"]["threshold"]
     assert f"-p raise_threshold:={thr!r}" in text and f"    calibration_file: {out}\n" in text
     assert yaml.safe_load(text.split("params file:\n\n")[1])["/**/monitor"]["ros__parameters"]["raise_threshold"] == thr
+
+
+@pytest.mark.parametrize("name", ["obs_novelty", "nominal_density"])
+def test_fitted_detector_is_thresholded_with_its_own_fit_on_other_episodes(per_episode, data, model, name):
+    """The density in the file is the one fitted on the fit part alone, and its threshold is the lowest at which
+    that same fit alarms on at most 5% of the other calibration episodes (not a threshold from other fits)."""
+    doc, out = per_episode
+    args = C.build_parser().parse_args([str(MODEL), str(data["mcap"]), str(data["npz_ep"]), "--rate-per-episode",
+                                        "0.05", "--dt", "0.05", "--out", "x"])
+    recs = C.read_recordings(args.recordings, model, args)
+    eps = [e for r in recs for e in r.episodes]
+    split = C.split_episodes(recs, eps, 0.5, "episode", 0)
+    thr_part = split.threshold_part(True)
+    assert not (split.fit & thr_part).any() and not (split.fit & split.holdout).any()
+    assert split.fit.sum() == 80 and thr_part.sum() == 240
+    p = doc["detectors"][name]
+    assert p["fitted_on"]["episodes"] == 80 and p["achieved"]["calibration"]["episodes"] == 240
+    rp = C.replay(model, eps, progress=False)
+    ref = C.fit_detector(name, model, rp, split.fit, 10)
+    np.testing.assert_allclose(p["center"], ref.center, rtol=1e-12)
+    np.testing.assert_allclose(p["prec"], ref.prec, rtol=1e-9)
+    det = D.detector_from_params(name, D.load_calibration(str(out), model.model_id)[name])  # what the monitor runs
+    peaks = C.episode_peaks(C.score_all(det, rp, 3), len(eps))[thr_part]
+    allowed = math.floor(0.05 * thr_part.sum())
+    thr = p["threshold"]
+    assert (peaks > thr).sum() <= allowed < (peaks > np.max(peaks[peaks < thr])).sum()
 
 
 def _monitor_onsets(model, cal_file, name, det_params, episodes):
@@ -276,10 +304,13 @@ def test_refuses_too_short_for_the_rate(tmp_path, model):
     ep = simulate("pendulum_nominal", model, np.arange(9))  # 9 x 400 steps x 0.05 s = 3 minutes
     np.savez(tmp_path / "short.npz", obs=ep.obs, action=ep.action, dt=DT)
     line = _one_line_refusal(_cli(MODEL, tmp_path / "short.npz", "--rate-per-hour", "1", "--out", tmp_path / "o.yaml"),
-                             "3.0 min", "too short", "6.00 h in all")
+                             "3.0 min", "too short", "8.00 h in all", "fitted on another 25%")
     assert not (tmp_path / "o.yaml").exists(), line
     _one_line_refusal(_cli(MODEL, tmp_path / "short.npz", "--rate-per-episode", "0.05", "--out", tmp_path / "o.yaml"),
-                      "too few", "at least 60 episodes each")
+                      "too few", "at least 60 episodes each", "160 in all")
+    # rho_persistence alone is not fitted: every calibration episode sets its threshold (6 h, 120 episodes)
+    _one_line_refusal(_cli(MODEL, tmp_path / "short.npz", "--rate-per-hour", "1", "--detector", "rho_persistence",
+                           "--out", tmp_path / "o.yaml"), "too short", "6.00 h in all")
 
 
 def test_refuses_another_models_recording(data):

@@ -118,7 +118,7 @@ def check_figures(home) -> dict:
     s = json.loads((home / "figures/fault/summary.json").read_text())
     assert s["dt"] == 0.1 and s["dt_known"] is True and s["alarm_onsets"] >= 1
     assert (home / "figures/td3/timeseries.png").stat().st_size > 0
-    # step 8: at 1 per hour on 6.7 h of logged episodes: the combined score's held-out interval covers the rate
+    # step 8: at 1 per hour on 8.2 h of logged episodes: the combined score's held-out interval covers the rate
     # asked, and every detector's held-out rate lies in the band a calibration at the request gives 95% of the
     # time (the exact interval alone covers less often, docs/calibration.md)
     cal1 = yaml.safe_load((home / "calibration_1h.yaml").read_text())

@@ -21,7 +21,8 @@ What it does, in order (docs/calibration.md has the file's schema and the rules)
 2. Replays each episode through the monitor's own feature path (``runtime.detectors.FeatureExtractor``: one
    batched kernel pass with the executed actions, exactly the numbers ``MonitorDetector`` computes online).
 3. Holds out whole episodes (or whole recordings), fits each detector label-free on the rest (nominal
-   operation only: no failure examples), and sets its threshold so that the monitor's flag, run as the
+   operation only: no failure examples; a fitted detector on FIT_SHARE of them, its threshold set on the
+   others with that same fit), and sets its threshold so that the monitor's flag, run as the
    monitor runs it (``RiskFlag``: raise after ``raise_steps`` steps above, clear after ``clear_steps``
    below), raises at most the requested rate: alarm onsets per hour of operation (steps x dt), or the share
    of episodes with an alarm.
@@ -578,16 +579,36 @@ def predictive_interval(unit: str, rate: float, cal_exposure: float, hold_exposu
 # =========================================================================================================
 # calibration
 # =========================================================================================================
+FIT_SHARE = 0.25
+"""Share of the calibration episodes a fitted detector (obs_novelty, nominal_density) is fitted on; its threshold
+is set on the other calibration episodes, scored by that same fit: the detector the monitor runs. Scored by
+other fits (out of fold), the episode peaks move with the fit (sd 0.01-0.04 for Pendulum's obs_novelty, where
+the 90-99% quantiles of the peaks span 0.06), the threshold lands on the mixture's upper tail and the held-out
+rate came out low (2.7% for 5% over 6 draws); scored in-sample, the fit's own episodes look less novel.
+Fitted on one part and thresholded on another, threshold and held-out episodes are exchangeable given the fit
+(split conformal): the held-out rate is the request up to sampling (4.8% +- 1.0% over 20 draws)."""
+
+
 @dataclass
 class Split:
     holdout: np.ndarray
     """(n_episodes,) bool: held-out episodes."""
     by: str
     seed: int
+    fit: Optional[np.ndarray] = None
+    """(n_episodes,) bool: the calibration episodes a fitted detector is fitted on (FIT_SHARE of them); the
+    other calibration episodes set its threshold. None: every calibration episode sets the threshold."""
+    fit_share: float = FIT_SHARE
+
+    def threshold_part(self, fitted: bool) -> np.ndarray:
+        """The episodes a detector's threshold is set on: all calibration episodes, less the fit's if fitted."""
+        cal = ~self.holdout
+        return cal & ~self.fit if fitted and self.fit is not None else cal
 
 
-def split_episodes(recs: list, episodes: list, fraction: float, by: str, seed: int) -> Split:
-    """Hold out whole episodes (or whole recordings), drawn with ``seed``."""
+def split_episodes(recs: list, episodes: list, fraction: float, by: str, seed: int,
+                   fit_share: float = FIT_SHARE) -> Split:
+    """Hold out whole episodes (or whole recordings), drawn with ``seed``; then draw the fit part of the rest."""
     rng = np.random.default_rng(seed)
     n = len(episodes)
     if by == "recording":
@@ -597,41 +618,55 @@ def split_episodes(recs: list, episodes: list, fraction: float, by: str, seed: i
                                  "instead: --holdout-by episode)")
         k = min(max(1, int(round(fraction * R))), R - 1)
         held = set(rng.permutation(R)[:k].tolist())
-        return Split(np.array([e.recording in held for e in episodes]), by, seed)
-    if n < 2:
-        raise CalibrateError(f"the recordings hold {n} episode; holding out whole episodes needs at least 2 "
-                             f"(record more, or give episode boundaries with --episode-key / episode events)")
-    k = min(max(1, int(round(fraction * n))), n - 1)
-    h = np.zeros(n, bool)
-    h[rng.permutation(n)[:k]] = True
-    return Split(h, by, seed)
+        h = np.array([e.recording in held for e in episodes])
+    else:
+        if n < 2:
+            raise CalibrateError(f"the recordings hold {n} episode; holding out whole episodes needs at least 2 "
+                                 f"(record more, or give episode boundaries with --episode-key / episode events)")
+        k = min(max(1, int(round(fraction * n))), n - 1)
+        h = np.zeros(n, bool)
+        h[rng.permutation(n)[:k]] = True
+    cal = np.flatnonzero(~h)  # the fit part by episode, with its own stream: the hold-out draw stays as it was
+    fit = np.zeros(n, bool)
+    if len(cal) >= 2:
+        fit[np.random.default_rng([seed, 2]).permutation(cal)[:min(max(1, int(round(fit_share * len(cal)))),
+                                                                     len(cal) - 1)]] = True
+    return Split(h, by, seed, fit, fit_share)
 
 
 def _hours(episodes: list, keep: np.ndarray) -> float:
     return float(sum(e.steps * e.dt for e, k in zip(episodes, keep) if k)) / 3600.0
 
 
-def check_enough(unit: str, rate: float, episodes: list, split: Split, fraction: float) -> None:
-    """Refuse (one line) when a part cannot expect MIN_EXPECTED alarms at the requested rate."""
-    cal, hold = ~split.holdout, split.holdout
+def check_enough(unit: str, rate: float, episodes: list, split: Split, fraction: float, fitted: bool = False) -> None:
+    """Refuse (one line) when a part cannot expect MIN_EXPECTED alarms at the requested rate.
+
+    The parts are the threshold's (the calibration episodes, less a fitted detector's fit part) and the hold-out.
+    """
+    thr, hold = split.threshold_part(fitted), split.holdout
+    if fitted and split.fit is not None and not split.fit.any():
+        raise CalibrateError(f"{int((~hold).sum())} calibration episode(s): a fitted detector needs at least 2 "
+                             f"(one part to fit it, one to set its threshold); record more episodes")
+    share = min(fraction, (1 - fraction) * ((1 - split.fit_share) if fitted else 1.0))  # of all, the smaller part
+    fit_note = (f" (a fitted detector is fitted on another {100 * split.fit_share:g}% of the calibration episodes)"
+                if fitted else "")
     if unit == "hour":
-        hc, hh = _hours(episodes, cal), _hours(episodes, hold)
+        hc, hh = _hours(episodes, thr), _hours(episodes, hold)
         need = MIN_EXPECTED / rate
         if min(hc, hh) < need:
             total = _hours(episodes, np.ones(len(episodes), bool))
-            need_total = need / min(fraction, 1 - fraction)
             raise CalibrateError(
-                f"{total * 60:.1f} min of nominal operation ({hc * 60:.1f} to calibrate, {hh * 60:.1f} held out) is "
-                f"too short to calibrate and test {rate:g} false alarm(s) per hour: each part must expect "
-                f"{MIN_EXPECTED} alarms, so at least {need:.2f} h each, {need_total:.2f} h in all")
+                f"{total * 60:.1f} min of nominal operation ({hc * 60:.1f} to set the threshold, {hh * 60:.1f} held "
+                f"out) is too short to calibrate and test {rate:g} false alarm(s) per hour: each part must expect "
+                f"{MIN_EXPECTED} alarms, so at least {need:.2f} h each, {need / share:.2f} h in all{fit_note}")
     else:
-        nc, nh = int(cal.sum()), int(hold.sum())
+        nc, nh = int(thr.sum()), int(hold.sum())
         need = int(math.ceil(MIN_EXPECTED / rate - 1e-9))
         if min(nc, nh) < need:
             raise CalibrateError(
-                f"{nc + nh} episodes ({nc} to calibrate, {nh} held out) are too few to calibrate and test "
-                f"{rate:g} of episodes with an alarm: each part must expect {MIN_EXPECTED} alarmed episodes, so "
-                f"at least {need} episodes each, {int(math.ceil(need / min(fraction, 1 - fraction) - 1e-9))} in all")
+                f"{len(episodes)} episodes ({nc} to set the threshold, {nh} held out) are too few to calibrate and "
+                f"test {rate:g} of episodes with an alarm: each part must expect {MIN_EXPECTED} alarmed episodes, "
+                f"so at least {need} episodes each, {int(math.ceil(need / share - 1e-9))} in all{fit_note}")
 
 
 def fit_detector(name: str, model, rp: Replay, cal: np.ndarray, window: int) -> D.Detector:
@@ -643,55 +678,36 @@ def fit_detector(name: str, model, rp: Replay, cal: np.ndarray, window: int) -> 
     return det
 
 
-FOLDS = 5
-"""A fitted detector's threshold is set on out-of-fold scores of the calibration episodes (each scored by a fit
-made without it): scored in-sample, the episodes that shaped the covariance look less novel than new ones do,
-and the threshold would come out low."""
-
-
-def out_of_fold(name: str, model, rp: Replay, cal: np.ndarray, window: int, raise_steps: int, seed: int) -> Scored:
-    """Flag scores of the calibration episodes, each from a detector fitted on the other folds (FOLDS folds)."""
-    idx = np.random.default_rng([seed, 1]).permutation(np.flatnonzero(cal))
-    fold_of = np.full(len(cal), -1)
-    for k, part in enumerate(np.array_split(idx, min(FOLDS, len(idx)))):
-        fold_of[part] = k
-    out = None
-    for k in range(fold_of.max() + 1):
-        sc = score_all(fit_detector(name, model, rp, cal & (fold_of != k), window), rp, raise_steps)
-        if out is None:
-            out = sc
-            continue
-        for c, e in enumerate(sc.episode_of):
-            rows = fold_of[e] == k
-            for a, b in ((out.scores, sc.scores), (out.sustained, sc.sustained)):
-                a[c][rows] = b[c][rows]
-    return out
-
-
 def calibrate_detector(name: str, model, episodes: list, rp: Replay, split: Split, unit: str, rate: float,
                        raise_steps: int, clear_steps: int, window: int) -> dict:
-    """Fit one detector on the calibration episodes, set its threshold, measure it on the held-out ones."""
-    cal, hold = ~split.holdout, split.holdout
-    det = fit_detector(name, model, rp, cal, window)
+    """Fit one detector, set its threshold, measure it on the held-out episodes.
+
+    A fitted detector is fitted on the split's fit part and thresholded on the other calibration episodes with
+    that same fit (FIT_SHARE); any other on all calibration episodes.
+    """
+    fitted = name in D.LABEL_FREE_DETECTORS
+    cal, hold = split.threshold_part(fitted), split.holdout
+    det = fit_detector(name, model, rp, split.fit if fitted else cal, window)
     sc = score_all(det, rp, raise_steps)
-    fitted = isinstance(det, D.DensityDetector)
-    sc_cal = out_of_fold(name, model, rp, cal, window, raise_steps, split.seed) if fitted else sc
     cfg_of = lambda thr: risk_config(thr, raise_steps, clear_steps)  # noqa: E731
     if unit == "episode":
-        thr = threshold_per_episode(episode_peaks(sc_cal, len(episodes))[cal], rate)
+        thr = threshold_per_episode(episode_peaks(sc, len(episodes))[cal], rate)
     else:
-        thr = threshold_per_hour(sc_cal, cal, cfg_of, rate, _hours(episodes, cal))
+        thr = threshold_per_hour(sc, cal, cfg_of, rate, _hours(episodes, cal))
     if name == "residual":
         thr = max(thr, RESIDUAL_MIN_THRESHOLD)
     if not math.isfinite(thr):
         raise CalibrateError(f"detector {name}: no finite threshold (every score is NaN or infinite)")
     cfg = cfg_of(thr)
-    onsets = count_onsets(sc, hold, cfg) + count_onsets(sc_cal, cal, cfg)  # calibration: out of fold
+    onsets = count_onsets(sc, hold | cal, cfg)
     spread = np.concatenate([r[np.isfinite(r)] for r in sc.sustained])
     det.threshold = thr
     if isinstance(det, D.PersistenceDetector):
         det.k, det.window, det.clear_steps, det.clear_margin = raise_steps, raise_steps, clear_steps, 0.0
     out = {"detector": det, "config": cfg, "onsets": onsets}
+    if fitted:
+        out["fit"] = {"episodes": int(split.fit.sum()),
+                      "steps": int(sum(e.steps for e, k in zip(episodes, split.fit) if k))}
     if spread.size and spread.min() == spread.max():
         out["note"] = (f"its score is {spread.min():g} on every nominal step: no threshold gives the requested rate; "
                        f"above it nothing alarms")
@@ -728,6 +744,8 @@ def calibration_doc(model, model_path: str, recs: list, split: Split, unit: str,
         p.update({"raise_steps": raise_steps, "clear_threshold": r["config"].clear_threshold,
                   "clear_steps": clear_steps,
                   "achieved": {"calibration": r["calibration"], "holdout": r["holdout"]}})
+        if "fit" in r:
+            p["fitted_on"] = r["fit"]
         if "note" in r:
             p["note"] = r["note"]
         if isinstance(r["detector"], D.PersistenceDetector):
@@ -742,7 +760,8 @@ def calibration_doc(model, model_path: str, recs: list, split: Split, unit: str,
         "flag": {"raise_steps": raise_steps, "clear_steps": clear_steps,
                  "clear_threshold": "equal to the threshold"},
         "split": {"holdout_by": split.by, "seed": split.seed, "holdout_episodes": int(split.holdout.sum()),
-                  "calibration_episodes": int((~split.holdout).sum())},
+                  "calibration_episodes": int((~split.holdout).sum()), "fit_share": split.fit_share,
+                  "fit_episodes": int(split.fit.sum())},
         "recordings": [{"path": r.path, "kind": r.kind, "episodes": len(r.episodes), "steps": r.steps,
                         "dt": r.dt, "dt_source": r.dt_source, "gaps": r.gaps} for r in recs],
         "recommended_detector": next(iter(results)),
@@ -797,6 +816,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--holdout", type=float, default=0.5, help="share of episodes (or recordings) held out to "
                    "measure the achieved rate (default 0.5)")
     p.add_argument("--holdout-by", choices=("episode", "recording"), default="episode")
+    p.add_argument("--fit-share", type=float, default=FIT_SHARE, help="obs_novelty / nominal_density: share of "
+                   f"the calibration episodes the density is fitted on; the rest set its threshold (default "
+                   f"{FIT_SHARE:g})")
     p.add_argument("--seed", type=int, default=0, help="seed of the hold-out draw")
     p.add_argument("--dt", type=float, default=None, help="seconds per step (default: from the recording)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -843,6 +865,8 @@ def _check_args(args) -> tuple:
             raise CalibrateError(f"--{k.replace('_', '-')} must be >= 1, got {getattr(args, k)}")
     if not 0 < args.holdout < 1:
         raise CalibrateError(f"--holdout must be in (0, 1), got {args.holdout:g}")
+    if not 0 < args.fit_share < 1:
+        raise CalibrateError(f"--fit-share must be in (0, 1), got {args.fit_share:g}")
     if args.dt is not None and not (math.isfinite(args.dt) and args.dt > 0):
         raise CalibrateError(f"--dt must be a positive number of seconds, got {args.dt:g}")
     return unit, rate, names
@@ -866,8 +890,8 @@ def run(argv: Sequence[str] | None = None, out=sys.stdout) -> dict:
                         f"which in a lockstep sim is not the plant's step)") if "stamp_spacing_s" in r.gaps else ""
                 raise CalibrateError(f"{r.path} does not record its step time; pass --dt SECONDS (the "
                                      f"environment's step){hint}")
-    split = split_episodes(recs, episodes, args.holdout, args.holdout_by, args.seed)
-    check_enough(unit, rate, episodes, split, args.holdout)
+    split = split_episodes(recs, episodes, args.holdout, args.holdout_by, args.seed, args.fit_share)
+    check_enough(unit, rate, episodes, split, args.holdout, any(n in D.LABEL_FREE_DETECTORS for n in names))
     total_steps = sum(r.steps for r in recs)
     for r in recs:
         g = r.gaps
