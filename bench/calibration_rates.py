@@ -126,8 +126,7 @@ def coverage(res: dict) -> dict:
             if h.get("consistent_with_request") is None:
                 continue
             lo, hi = h["per_hour_ci95"] if r["rate"] == "hour" else h["per_episode_ci95"]
-            c = out.setdefault(r["rate"], {}).setdefault(n, {"draws": 0, "exact_interval_covers": 0,
-                                                            "in_band": 0})
+            c = out.setdefault(r["rate"], {}).setdefault(n, dict(draws=0, exact_interval_covers=0, in_band=0))
             c["draws"] += 1
             c["exact_interval_covers"] += int(lo <= r["requested"] <= hi)
             c["in_band"] += int(bool(h["consistent_with_request"]))

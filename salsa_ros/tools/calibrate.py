@@ -601,7 +601,7 @@ class Split:
     fit_share: float = FIT_SHARE
 
     def threshold_part(self, fitted: bool) -> np.ndarray:
-        """The episodes a detector's threshold is set on: all calibration episodes, less the fit's if fitted."""
+        """Return the episodes a threshold is set on: all calibration episodes, less the fit part if fitted."""
         cal = ~self.holdout
         return cal & ~self.fit if fitted and self.fit is not None else cal
 
@@ -629,8 +629,8 @@ def split_episodes(recs: list, episodes: list, fraction: float, by: str, seed: i
     cal = np.flatnonzero(~h)  # the fit part by episode, with its own stream: the hold-out draw stays as it was
     fit = np.zeros(n, bool)
     if len(cal) >= 2:
-        fit[np.random.default_rng([seed, 2]).permutation(cal)[:min(max(1, int(round(fit_share * len(cal)))),
-                                                                     len(cal) - 1)]] = True
+        k_fit = min(max(1, int(round(fit_share * len(cal)))), len(cal) - 1)
+        fit[np.random.default_rng([seed, 2]).permutation(cal)[:k_fit]] = True
     return Split(h, by, seed, fit, fit_share)
 
 
