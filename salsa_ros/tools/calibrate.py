@@ -945,6 +945,9 @@ def run(argv: Sequence[str] | None = None, out=sys.stdout) -> dict:
     req = f"{rate:g}/h" if unit == "hour" else f"{100 * rate:g}% of episodes"
     print(f"\n{total_steps} steps in {len(episodes)} episodes; hold-out {int(split.holdout.sum())} "
           f"{'episodes' if split.by == 'episode' else 'episodes (whole recordings)'}; requested {req}", file=out)
+    if any("fit" in r for r in results.values()):
+        print(f"fitted detectors: fitted on {int(split.fit.sum())} calibration episodes, thresholded on the other "
+              f"{int(split.threshold_part(True).sum())} (--fit-share {split.fit_share:g})", file=out)
     for name, r in results.items():
         thr = r["config"].raise_threshold
         lo, hi = r["holdout"]["expected95_if_calibrated"]
