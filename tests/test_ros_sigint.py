@@ -105,6 +105,8 @@ def _node_args(kind: str, model, policy, i: int) -> tuple[str, list, str]:
         return "controller_node", [*rename, "-p", m, "-p", f"policy_file:={policy}"], "controlling with model"
     if kind == "monitor":
         return "monitor_node", [*rename, "-p", m], "monitoring model"
+    if kind == "monitor_events":
+        return "monitor_node", [*rename, "-p", m, "-p", "executor:=events"], "monitoring model"
     if kind == "managed_monitor":
         return "managed_monitor_node", [*rename, "-p", m], "unconfigured"
     if kind == "sim":
@@ -113,7 +115,7 @@ def _node_args(kind: str, model, policy, i: int) -> tuple[str, list, str]:
     raise AssertionError(kind)
 
 
-KINDS = ["controller", "controller_policy", "sim", "monitor", "managed_monitor"]
+KINDS = ["controller", "controller_policy", "sim", "monitor", "monitor_events", "managed_monitor"]
 
 
 @pytest.mark.parametrize("kind", KINDS)
