@@ -102,7 +102,7 @@ def test_each_robots_reports_equal_a_single_monitors_on_the_same_messages(model)
     ref, ref_mons = _reference(model, msgs, n)
     got = {i: [] for i in range(n)}
     fleet = Fleet({i: _monitor(model) for i in range(n)}, on_report=lambda i, r, ctx: got[i].append(r), worker=False,
-                  clock=lambda: 0.0, pair_timeout=1e9)
+                  clock=lambda: 0.0, pair_timeout=1e9, min_batch=2)
     _feed(msgs, fleet.observation, fleet.action, fleet.run)
     fleet.close()
     for i in range(n):
@@ -117,7 +117,7 @@ def test_each_robots_reports_equal_a_single_monitors_on_the_same_messages(model)
     # batched: every evaluation went through a shared pass (none waited for an action here), fewer passes than
     # evaluations, and some pass had every robot in it
     b = fleet.batch
-    assert b.rows == sum(len(g) for g in got.values())
+    assert b.rows + b.single_rows == sum(len(g) for g in got.values()) and b.single_rows > 0  # 1-row groups
     assert b.passes < b.rows / 2 and b.largest == n
 
 
@@ -125,7 +125,7 @@ def test_a_waiting_observation_is_paired_as_a_single_monitor_pairs_it(model):
     """s_t before a_{t-1} (tagged): it waits for the action, then is evaluated with it, in the fleet as alone."""
     got, ref = {0: [], 1: []}, []
     fleet = Fleet({0: _monitor(model), 1: _monitor(model)}, on_report=lambda i, r, ctx: got[i].append(r),
-                  worker=False, clock=lambda: 0.0, pair_timeout=1e9)
+                  worker=False, clock=lambda: 0.0, pair_timeout=1e9, min_batch=1)
     single = MonitorPipeline(_monitor(model), on_report=lambda r, ctx: ref.append(r), worker=False,
                              clock=lambda: 0.0, pair_timeout=1e9)
     for target, obs_of, act_of in ((fleet, lambda t, o: fleet.observation(0, o, t, _tag(t)),
@@ -153,7 +153,7 @@ def test_a_waiting_observation_is_paired_as_a_single_monitor_pairs_it(model):
 def test_an_overflowing_row_is_that_robots_rejection_and_the_others_are_evaluated(model):
     got = {i: [] for i in range(3)}
     fleet = Fleet({i: _monitor(model, detector="rho_persistence") for i in range(3)},
-                  on_report=lambda i, r, ctx: got[i].append(r), worker=False)
+                  on_report=lambda i, r, ctx: got[i].append(r), worker=False, min_batch=2)
     for i in range(3):
         r = fleet.observation(i, [1e308, 1e308, 1e308] if i == 1 else _obs(i, 0), 0.0)
         assert r is None  # begun, waiting for the batch (finite input: the overflow shows in the pass)
@@ -175,7 +175,7 @@ def test_kreiss_constants_from_one_shared_executor_reach_their_own_robot(model):
     got = {i: [] for i in range(n)}
     fleet = Fleet({i: _monitor(model, detector="rho_persistence", kreiss_every=7) for i in range(n)},
                   on_report=lambda i, r, ctx: got[i].append(r), kreiss_executor="thread", max_in_flight=1000,
-                  pair_timeout=1e9)
+                  pair_timeout=1e9, min_batch=2)
     assert isinstance(fleet.kreiss, KreissShare)
     _feed(msgs, fleet.observation, fleet.action, fleet.run)
     fleet.close(wait=20.0)
@@ -189,6 +189,27 @@ def test_kreiss_constants_from_one_shared_executor_reach_their_own_robot(model):
                 done += 1
         assert fleet.monitor(i).counts["kreiss_computed"] == sum(1 for r in ref[i] if not math.isnan(r.kreiss))
     assert done >= n * (steps // 7 - 1)
+
+
+def test_below_min_batch_a_compiled_kernel_steps_the_rows_one_by_one_with_the_same_values(model):
+    if model.fast.backend != "c":
+        pytest.skip("the compiled step is not built here: every group of two or more rows shares the pass")
+    msgs = _messages(4, 40, seed=9)
+    out = {}
+    for mb in (1, 5):
+        got = {i: [] for i in range(4)}
+        fleet = Fleet({i: _monitor(model) for i in range(4)}, on_report=lambda i, r, ctx: got[i].append(r),
+                      worker=False, clock=lambda: 0.0, pair_timeout=1e9, min_batch=mb)
+        _feed(msgs, fleet.observation, fleet.action, fleet.run)
+        fleet.close()
+        out[mb] = (got, fleet.batch)
+    assert out[5][1].passes == 0 and out[5][1].single_rows == sum(len(g) for g in out[5][0].values())
+    assert out[1][1].single_rows == 0 and out[1][1].largest == 4
+    for i in range(4):
+        for a, b in zip(out[1][0][i], out[5][0][i], strict=True):
+            _same(a, b)
+    with pytest.raises(ValueError, match="min_batch"):
+        Fleet({0: _monitor(model)}, min_batch=0)
 
 
 def test_a_fleet_runs_one_model_and_at_least_one_robot(model, tmp_path):

@@ -55,7 +55,8 @@ def test_three_robots_in_one_multi_monitor_each_equal_a_single_monitor(ros_domai
     sets = [x for k, v in MON.items() for x in ("-p", f"{k}:={v}")]
     mon = procs(node_cmd("multi_monitor_node", "-p", f"model_file:={MODEL}", "-p", f"robots:=[{', '.join(ROBOTS)}]",
                          "-p", "action_topic:=salsa/executed_action", "-p", "qos_reliability:=reliable",
-                         "-p", "qos_depth:=1000", "-p", "chatter_warn:=0.75", *sets), ros_domain, "multi")
+                         "-p", "qos_depth:=1000", "-p", "chatter_warn:=0.75", "-p", "min_batch:=1", *sets),
+                ros_domain, "multi")
     started = {}
     for ns in ROBOTS:
         started[ns] = procs(node_cmd("controller_node", "--params-file", PARAMS, "-r", f"__ns:=/{ns}"), ros_domain,
@@ -101,8 +102,10 @@ def test_three_robots_in_one_multi_monitor_each_equal_a_single_monitor(ros_domai
         assert int(last[name]["observations_taken"]) == len(reps[ns]) + int(last[name]["duplicates"])
         assert last[name]["robot"] == ns
     fleet = next(v for k, v in last.items() if k.endswith(": SALSA fleet"))
-    # most evaluations went through the shared pass (the rest had waited for their a_{t-1}: evaluated when it came)
+    # min_batch 1: every evaluation that did not wait for its a_{t-1} (those are evaluated when it comes) went
+    # through the shared pass; most did
     assert sum(len(reps[ns]) for ns in ROBOTS) >= int(fleet["rows"]) >= 0.5 * sum(len(reps[ns]) for ns in ROBOTS)
+    assert int(fleet["rows_one_by_one"]) == 0
     assert int(fleet["batches"]) <= int(fleet["rows"])
     assert int(fleet["robots"]) == 3
     for p in (mon, *started.values()):

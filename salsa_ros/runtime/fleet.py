@@ -18,6 +18,14 @@ The Kreiss constants of all robots go to one executor (``kreiss_executor``: one 
 process for the fleet, not one per robot); each pipeline sees its own jobs and results through a
 ``KreissShare`` view.
 
+When the pass is shared. The batched numpy pass has a fixed cost per call and the compiled one-row step
+(runtime/_ckernel.c) none of numpy's per-call overhead, so below ``min_batch`` rows a compiled kernel steps the
+rows one by one (the same values to 1e-12); at or above it, and always on the numpy backend, the rows go
+through one ``Kernel.evaluate``. The default 32 is from bench/bench_many_robots.py's kernel figures
+(BENCHMARKS.md, "Many robots"): per row, the shipped Pendulum model with diagnostics, the batched pass
+costs 76 / 32 / 15 us at 3 / 10 / 100 rows against 12-14 us for the compiled one-row step; without
+diagnostics 4.7 us at 100 rows. ``min_batch=1`` shares every pass.
+
 What is not shared: the risk detector, the chatter window and the danger forecast run per robot in
 Python (the forecast, 25 closed-loop steps of 8 members, is the costly one: it is not batched across
 robots here).
@@ -52,17 +60,26 @@ def kernel_rows(fast, obs: np.ndarray, prev: np.ndarray, diagnostics: bool) -> O
     return [new(KernelStep, tuple(None if f is None else f[i:i + 1] for f in fields)) for i in range(obs.shape[0])]
 
 
+MIN_BATCH = 32
+"""Rows from which a compiled kernel's observations share one batched pass (see the module docstring)."""
+
+
 class Batch:
     """Begun observations of several monitors of one model, waiting for one shared kernel pass."""
 
-    def __init__(self):
+    def __init__(self, min_batch: int = MIN_BATCH):
+        if isinstance(min_batch, bool) or int(min_batch) < 1:
+            raise ValueError(f"min_batch must be an int >= 1, got {min_batch!r}")
+        self.min_batch = int(min_batch)
         self._items: dict = {}  # id(pipeline) -> (pipeline, Begun, context, seconds its begin took)
         self.passes = 0
-        """Kernel passes run (one per ``run`` with rows, per group of one model and diagnostics setting)."""
+        """Shared kernel passes run (one per ``run`` and group of one model and diagnostics setting)."""
         self.rows = 0
         """Observations evaluated through those passes."""
         self.largest = 0
         """The most rows one pass has had."""
+        self.single_rows = 0
+        """Observations of a group below ``min_batch`` rows on a compiled kernel, stepped one by one."""
 
     def __contains__(self, pipe) -> bool:
         return id(pipe) in self._items
@@ -93,15 +110,19 @@ class Batch:
             mon0 = group[0][0].monitor
             t1 = time.perf_counter()
             rows = None
-            if len(group) > 1:
+            shared = len(group) >= self.min_batch or (len(group) > 1 and mon0.fast.backend != "c")
+            if shared:
                 rows = kernel_rows(mon0.fast, np.stack([it[1].obs for it in group]),
                                    np.stack([it[1].prev for it in group]), mon0.action_diagnostics)
             if rows is None:
                 rows = [it[0].monitor.step_kernel(it[1]) for it in group]
             share = (time.perf_counter() - t1) / len(group)  # each robot's share of the pass
-            self.passes += 1
-            self.rows += len(group)
-            self.largest = max(self.largest, len(group))
+            if shared:
+                self.passes += 1
+                self.rows += len(group)
+                self.largest = max(self.largest, len(group))
+            else:
+                self.single_rows += len(group)
             for (pipe, b, context, began), k in zip(group, rows):
                 mon = pipe.monitor
                 # compute_time_us: this robot's begin, its share of the pass and its own finish
@@ -182,19 +203,19 @@ class Fleet:
     ``on_episode(name, result, context)``. ``observation`` begins an observation and returns None
     while it waits for the batch (or the Rejection, or None while it waits for an earlier step's
     action); ``run()`` evaluates the batch: the caller calls it when the messages that arrived
-    together have been taken (the node: once per executor round).
+    together have been taken (the node: once per executor round). ``min_batch``: see the module docstring.
     """
 
     def __init__(self, monitors: dict, on_fast: Callable = None, on_report: Callable = None,
                  on_action: Callable = None, on_episode: Callable = None, pair_timeout: float = 0.05,
                  kreiss_executor: str = "auto", worker: bool = True, max_in_flight: int = 4,
-                 clock=time.monotonic):
+                 clock=time.monotonic, min_batch: int = MIN_BATCH):
         if not monitors:
             raise ValueError("a fleet needs at least one robot")
         kernels = {id(m.fast) for m in monitors.values()}
         if len(kernels) != 1:
             raise ValueError("every robot of a fleet must run the same loaded model (one kernel)")
-        self.batch = Batch()
+        self.batch = Batch(min_batch)
         self.kreiss = KreissShare(kreiss_executor) if worker else None
         self.pipelines: dict[str, MonitorPipeline] = {}
         bind = lambda f, name: (lambda *a: f(name, *a)) if f is not None else None  # noqa: E731

@@ -8,7 +8,8 @@ as the sim and controller publish; salsa_msgs/EpisodeEvent) and ``/<ns>/<output_
 ``.../report`` and ``.../at_risk`` (on change, transient-local) are published, as a monitor started
 with ``-r __ns:=/<ns>`` would. Each robot has its own pairing, detector state and counters; the kernel
 pass is shared: the observations taken in one executor round are evaluated in one batched call
-(``Fleet.run`` from a guard condition, which the executor serves after the round's subscriptions).
+(``Fleet.run`` from a guard condition, which the executor serves after the round's subscriptions), from
+``min_batch`` of them on (fewer take the compiled one-row step each: cheaper there).
 ``/diagnostics``: one status per robot (``<node>/<ns>: SALSA stability``, the single monitor's values
 plus ``observations_taken``) and one for the fleet (batches, rows per batch).
 
@@ -27,7 +28,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 
-from salsa_ros.runtime.fleet import Fleet
+from salsa_ros.runtime.fleet import MIN_BATCH, Fleet
 from salsa_ros.runtime.monitor_core import (DEFAULT_RISK, KREISS_EXECUTORS, STALE, WARN, Rejection,
                                             available_detectors)
 from salsa_ros.runtime.report_cdr import ENCAPSULATION, ReportPacker, same_message
@@ -67,7 +68,8 @@ class MultiMonitorNode(Node):
         cores = {r: self._make_core(model, {}) for r in robots}
         self.robots = robots
         self.fleet = Fleet(cores, on_fast=self._publish_fast, on_report=self._publish_report,
-                           pair_timeout=g("pair_timeout"), kreiss_executor=g("kreiss_executor"))
+                           pair_timeout=g("pair_timeout"), kreiss_executor=g("kreiss_executor"),
+                           min_batch=g("min_batch"))
         from salsa_msgs.msg import EpisodeEvent, StabilityReport
         self._Report = StabilityReport
         self._report_msg_obj = StabilityReport()
@@ -137,6 +139,10 @@ class MultiMonitorNode(Node):
             P(n, v, describe(f"Per robot{same}", **kw, **ro))
         P("detector", "rho_persistence", describe("Risk detector of every robot" + same, **ro,
                                                   additional_constraints=" | ".join(available_detectors())))
+        P("min_batch", MIN_BATCH, describe("Observations taken together share one batched kernel pass from this many "
+                                           "on (fewer: the compiled one-row step each, cheaper there; "
+                                           "salsa_ros.runtime.fleet). 1: always shared.", imin=1, imax=1000000,
+                                           **ro))
         P("kreiss_executor", "auto", describe("One Kreiss executor for all robots: auto | process | thread" + same,
                                               **ro))
 
@@ -215,6 +221,7 @@ class MultiMonitorNode(Node):
         b = self.fleet.batch
         kind = self.fleet.kreiss.executor.kind if self.fleet.kreiss is not None else "none"
         fleet_values = [("robots", str(len(self.robots))), ("batches", str(b.passes)), ("rows", str(b.rows)),
+                        ("rows_one_by_one", str(b.single_rows)), ("min_batch", str(b.min_batch)),
                         ("rows_per_batch_mean", f"{b.rows / b.passes:.2f}" if b.passes else "nan"),
                         ("rows_per_batch_max", str(b.largest)), ("kreiss_executor", kind or "none started")]
         statuses.append(DiagnosticStatus(level=bytes([0]), name=f"{fq}: SALSA fleet", message=f"{len(self.robots)} "
