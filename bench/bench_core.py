@@ -7,9 +7,12 @@
 What is timed, one observation at a time on one core (time.perf_counter_ns around the call):
 
   shipped   MonitorPipeline.observation with the shipped model and config/pendulum.yaml's monitor
-            parameters (detector, thresholds, action diagnostics, kreiss_every; the Kreiss worker
-            process on, as in the node), fed a recorded closed-loop run (tests/fixtures/pre_lean_run.npz)
-            with its executed actions in between (on_action is not timed)
+            parameters (detector, thresholds, action diagnostics, kreiss_every, chatter, the danger
+            forecast when the file sets forecast_plant; the Kreiss executor on, as in the node), fed a
+            recorded closed-loop run (tests/fixtures/pre_lean_run.npz) with its executed actions in
+            between (on_action is not timed)
+  no_forecast  the same without the danger forecast, detector salsa at its calibrated threshold (the
+            shipped configuration when the issue-29 target was set, 8e3358d's: what the target means)
   kernel    Kernel.evaluate alone (one row, diagnostics on): the floor of the above
   h8, h16   the same pipeline on an untrained model with h = 8 / 16 (Pendulum-sized networks),
             detector rho_persistence (calibrated detectors exist for the shipped model only)
@@ -17,7 +20,8 @@ What is timed, one observation at a time on one core (time.perf_counter_ns aroun
             (a temporary git worktree, its own shipped model and config), same observations, same
             process settings, run as a child process in the same session
 
-Target (lean-runtime issue): shipped median <= 50 us and p99 <= 150 us at h = 3.
+Target (lean-runtime issue, issue 29): median <= 50 us and p99 <= 150 us at h = 3, set on the
+configuration of ``no_forecast``. --profile PATH writes a cProfile of no_forecast (not timed) there.
 """
 from __future__ import annotations
 
@@ -78,11 +82,18 @@ def time_pipeline(model, params: dict, obs, act, n: int, warmup: int = 200) -> l
     from salsa_ros.runtime.monitor_core import StabilityMonitor
     from salsa_ros.runtime.pipeline import MonitorPipeline
     from salsa_ros.runtime.risk import RiskConfig
+    forecaster = None
+    if params.get("forecast_plant"):
+        from salsa_ros.runtime.forecast import load_forecaster
+        forecaster = load_forecaster(model, REPO / params["forecast_plant"], params["forecast_safe_set"],
+                                     params["forecast_horizon"], params["forecast_members"])
+    chatter = {k: params[k] for k in ("chatter_window", "chatter_deadband", "chatter_warn") if k in params}
     mon = StabilityMonitor(model, RiskConfig(params["raise_threshold"], params["clear_threshold"],
                                              params["raise_steps"], params["clear_steps"]),
                            kreiss_every=params["kreiss_every"], detector=params["detector"],
                            action_diagnostics=params["action_diagnostics"],
-                           calibration_file=params.get("calibration_file") or None)
+                           calibration_file=params.get("calibration_file") or None, forecaster=forecaster,
+                           forecast_every=params.get("forecast_every", 1), **chatter)
     pipe = MonitorPipeline(mon)
     ts = []
     for i in range(n + warmup):
@@ -127,6 +138,7 @@ def main():
     ap.add_argument("--n", type=int, default=3000, help="timed observations per case")
     ap.add_argument("--baseline-rev", default=None, help="git revision to time as the baseline (e.g. ef277c6)")
     ap.add_argument("--json", help="write results here")
+    ap.add_argument("--profile", help="write a cProfile (pstats) of the no_forecast case here, and print its top")
     args = ap.parse_args()
     from salsa_ros import load_model
     d = np.load(FIXTURE)
@@ -134,7 +146,19 @@ def main():
     p = shipped_params()
     model = load_model(REPO / p["model_file"])
     rows = {"shipped": {"detector": p["detector"], "kreiss_every": p["kreiss_every"], "model_id": model.model_id,
+                        "forecast": bool(p.get("forecast_plant")),
                         **stats(time_pipeline(model, p, obs, act, args.n))}}
+    nf = {k: v for k, v in p.items() if not k.startswith("forecast_")}
+    nf.update(detector="salsa", raise_threshold=0.7148, clear_threshold=0.7148, raise_steps=1, clear_steps=5)
+    rows["no_forecast"] = {"detector": "salsa", "kreiss_every": nf["kreiss_every"], "forecast": False,
+                           **stats(time_pipeline(model, nf, obs, act, args.n))}
+    if args.profile:
+        import cProfile
+        import pstats
+        prof = cProfile.Profile()
+        prof.runcall(time_pipeline, model, nf, obs, act, args.n)
+        prof.dump_stats(args.profile)
+        pstats.Stats(prof).sort_stats("tottime").print_stats(25)
     k = model.fast
     kt = []
     for i in range(args.n):
@@ -155,11 +179,12 @@ def main():
     print(f"machine: {machine}")
     print(f"{'case':>9} {'median us':>10} {'mean us':>8} {'p99 us':>8}  notes")
     for name, r in rows.items():
-        note = ", ".join(f"{k}={r[k]}" for k in ("detector", "kreiss_every", "rev") if k in r)
+        note = ", ".join(f"{k}={r[k]}" for k in ("detector", "kreiss_every", "forecast", "rev") if k in r)
         print(f"{name:>9} {r['median_us']:>10.1f} {r['mean_us']:>8.1f} {r['p99_us']:>8.1f}  {note}")
     if "baseline" in rows:
-        print(f"baseline/shipped median: {rows['baseline']['median_us'] / rows['shipped']['median_us']:.1f}x, "
-              f"p99: {rows['baseline']['p99_us'] / rows['shipped']['p99_us']:.1f}x")
+        for case in ("shipped", "no_forecast"):
+            print(f"baseline/{case} median: {rows['baseline']['median_us'] / rows[case]['median_us']:.2f}x, "
+                  f"p99: {rows['baseline']['p99_us'] / rows[case]['p99_us']:.2f}x")
     if args.json:
         Path(args.json).write_text(json.dumps({"command": " ".join(sys.argv), "machine": machine, "rows": rows},
                                               indent=1))

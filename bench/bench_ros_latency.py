@@ -18,6 +18,11 @@ measured in this process. Overhead = monitor median - echo median.
     .venv/bin/python bench/bench_ros_latency.py --executor events --duration 60
     .venv/bin/python bench/bench_ros_latency.py --executor single --baseline-rev 8e3358d   # old code, same run
 
+    .venv/bin/python bench/bench_ros_latency.py --executor single --baseline-rev 8e3358d \
+        --monitor-param detector:=salsa --monitor-param raise_threshold:=0.7148 \
+        --monitor-param clear_threshold:=0.7148 --monitor-param "forecast_plant:=''"   # this tree without the forecast
+
+--monitor-param NAME:=VALUE (repeatable) overrides a setting of this tree's monitor (not the baseline's).
 --baseline-rev REV runs the monitor of that git revision (a temporary worktree, its own shipped
 configuration) first, then this tree's, against the same echo and client, and prints the ratios.
 """
@@ -117,6 +122,7 @@ def stats(x_us) -> dict:
 
 
 QOS_DEPTH = 100  # set from --qos-depth
+MONITOR_PARAMS: list = []  # set from --monitor-param
 
 
 def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, domain: int,
@@ -138,7 +144,8 @@ def run(executor: str, n_ping: int, duration: float, rate: float, model: Path, d
                             "--params-file", str(tree / "config" / "pendulum.yaml"),
                             "-p", f"model_file:={model}", "-p", f"executor:={executor}",
                             "-p", f"qos_depth:={QOS_DEPTH}"]
-                           + (["-p", f"kreiss_executor:={kreiss_executor}"] if kreiss_executor else []),
+                           + (["-p", f"kreiss_executor:={kreiss_executor}"] if kreiss_executor else [])
+                           + ([x for kv in MONITOR_PARAMS for x in ("-p", kv)] if tree == REPO else []),
                            env=dict(env, PYTHONPATH=str(tree)), cwd=tree,
                            stdout=open(f"{logs}/monitor.log", "w"), stderr=subprocess.STDOUT)
     echo = subprocess.Popen([sys.executable, __file__, "--echo", "--executor", executor], env=env,
@@ -274,11 +281,14 @@ def main() -> None:
                     help="the monitor's subscription depth (its default is 100; earlier runs used 10)")
     ap.add_argument("--kreiss-executor", choices=["auto", "thread", "process"], default=None,
                     help="override the monitor's kreiss_executor (default: the node's, as shipped)")
+    ap.add_argument("--monitor-param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="override a setting of this tree's monitor (repeatable)")
     ap.add_argument("--baseline-rev", default=None,
                     help="also run the monitor of this git revision (temporary worktree), first, in the same run")
     a = ap.parse_args()
     global QOS_DEPTH
     QOS_DEPTH = a.qos_depth
+    MONITOR_PARAMS[:] = a.monitor_param
     if a.echo:
         return echo_main(a.executor)
     tmp = Path(tempfile.mkdtemp(prefix="bench_model_"))

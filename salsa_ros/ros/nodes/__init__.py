@@ -277,7 +277,8 @@ def spin_main(node_cls, args=None, name: str = "node", until_done: bool = False)
         else:
             executor = SingleThreadedExecutor()
         executor.add_node(node)
-        stop.attach(node)
+        if kind != "events":  # the EventsExecutor refuses guard conditions; its loop below wakes every 0.1 s anyway
+            stop.attach(node)
         running = lambda: rclpy.ok() and not stop.requested  # noqa: E731
         if until_done:
             while running() and not node.done:

@@ -7,9 +7,11 @@
 as the sim and controller publish; salsa_msgs/EpisodeEvent) and ``/<ns>/<output_prefix>/spectral_radius``,
 ``.../report`` and ``.../at_risk`` (on change, transient-local) are published, as a monitor started
 with ``-r __ns:=/<ns>`` would. Each robot has its own pairing, detector state and counters; the kernel
-pass is shared: the observations taken in one executor round are evaluated in one batched call
-(``Fleet.run`` from a guard condition, which the executor serves after the round's subscriptions), from
-``min_batch`` of them on (fewer take the compiled one-row step each: cheaper there).
+pass is shared: the observations that arrive within ``batch_delay`` of the first are evaluated in one
+batched call (``Fleet.run`` from a one-shot timer; a robot's next message runs it at once), from
+``min_batch`` of them on (fewer take the compiled one-row step each: cheaper there). The executor is the
+EventsExecutor by default: the SingleThreadedExecutor rebuilds its wait set of 3N subscriptions at every
+round, which costs more than the monitor itself from a few tens of robots on (BENCHMARKS.md).
 ``/diagnostics``: one status per robot (``<node>/<ns>: SALSA stability``, the single monitor's values
 plus ``observations_taken``) and one for the fleet (batches, rows per batch).
 
@@ -63,6 +65,9 @@ class MultiMonitorNode(Node):
         if g("kreiss_executor") not in KREISS_EXECUTORS:
             raise StartupError(f"kreiss_executor must be one of {' | '.join(KREISS_EXECUTORS)}, "
                                f"got {g('kreiss_executor')!r}")
+        self.executor_kind = g("executor")  # spin_main builds the executor this names
+        if self.executor_kind not in ("single", "events"):
+            raise StartupError(f"executor must be 'single' or 'events', got {self.executor_kind!r}")
         model = load_model_from_parameters(self)
         self._obs_range = None  # (the single monitor's observation_low/high are not offered here)
         cores = {r: self._make_core(model, {}) for r in robots}
@@ -95,9 +100,11 @@ class MultiMonitorNode(Node):
             self.create_subscription(EpisodeEvent, f"/{r}/{g('episode_topic')}",
                                      lambda m, r=r: self.fleet.episode_event(r, m.event, m.episode, m.step),
                                      qos("reliable", g("qos_depth")))
-        self._run_guard = self.create_guard_condition(self._run_batch)
-        self._run_due = False
         self._steady = steady_clock()
+        # the batch runs from a one-shot timer armed by its first observation: what arrives within batch_delay
+        # joins it (a guard condition would be served right after the round, but the EventsExecutor has none)
+        self._run_timer = self.create_timer(g("batch_delay"), self._run_batch, clock=self._steady)
+        self._run_timer.cancel()
         self.create_timer(1.0 / g("diagnostics_rate"), self._publish_diagnostics, clock=self._steady)
         self._flush_timer = self.create_timer(0.002, self._on_flush_timer, clock=self._steady)
         self._flush_timer.cancel()
@@ -143,6 +150,14 @@ class MultiMonitorNode(Node):
                                            "on (fewer: the compiled one-row step each, cheaper there; "
                                            "salsa_ros.runtime.fleet). 1: always shared.", imin=1, imax=1000000,
                                            **ro))
+        P("batch_delay", 0.001, describe("Seconds a new batch waits for more robots' observations before its kernel "
+                                         "pass (each robot's next message runs it at once).", fmin=0.0, fmax=1.0,
+                                         **ro))
+        P("executor", "events", describe("Executor: events (rclpy.experimental.EventsExecutor, the default here: its "
+                                         "cost per message does not grow with the number of subscriptions) or single "
+                                         "(SingleThreadedExecutor: rebuilds its wait set of 3 subscriptions per "
+                                         "robot at every round; bench/bench_many_robots.py).",
+                                         additional_constraints="single | events", **ro))
         P("kreiss_executor", "auto", describe("One Kreiss executor for all robots: auto | process | thread" + same,
                                               **ro))
 
@@ -153,9 +168,8 @@ class MultiMonitorNode(Node):
         r = self.fleet.observation(robot, msg.data, time.monotonic(), tag, self.get_clock().now())
         if isinstance(r, Rejection):
             return self._rejected(robot, r)
-        if len(self.fleet.batch) and not self._run_due:
-            self._run_due = True
-            self._run_guard.trigger()  # served after this round's other subscriptions
+        if len(self.fleet.batch) and self._run_timer.is_canceled():
+            self._run_timer.reset()
         self._arm_flush()
 
     def _on_action(self, robot: str, msg) -> None:
@@ -165,7 +179,7 @@ class MultiMonitorNode(Node):
         self._arm_flush()
 
     def _run_batch(self) -> None:
-        self._run_due = False
+        self._run_timer.cancel()
         self.fleet.run()
         self._arm_flush()
 
