@@ -1,6 +1,6 @@
 # Copyright 2026 salsa_ros developers
 # SPDX-License-Identifier: Apache-2.0
-"""Many robots, one monitor process: N robots at 100 Hz each through one multi_monitor node.
+r"""Many robots, one monitor process: N robots at 100 Hz each through one multi_monitor node.
 
     ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST OMP_NUM_THREADS=1 .venv/bin/python bench/bench_many_robots.py \\
         --robots 10 100 --rate 100 --duration 20 --json bench/results/many_robots.json
@@ -224,7 +224,7 @@ def run_ros(n: int, rate: float, duration: float, publishers: int, domain: int, 
 
 
 def run_inprocess(n: int, rounds: int, params: dict) -> dict:
-    """The fleet without ROS: N robots' rounds (s_t of each, then a_t of each), µs per observation."""
+    """Time the fleet without ROS: N robots' rounds (s_t of each, then a_t of each), µs per observation."""
     from salsa_ros import load_model
     from salsa_ros.runtime.fleet import Fleet
     from salsa_ros.runtime.monitor_core import StabilityMonitor
