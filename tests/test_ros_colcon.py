@@ -35,7 +35,7 @@ def install(tmp_path_factory):
                PATH=f"{VENV / 'bin'}:{os.environ['PATH']}", VIRTUAL_ENV=str(VENV))
     cmd = [str(COLCON), *line.split()[1:], "--event-handlers", "console_direct-",
            "--cmake-args", f"-DPython3_EXECUTABLE={sys.executable}", "-DBUILD_TESTING=OFF"]
-    r = subprocess.run(cmd, cwd=ws, env=env, capture_output=True, text=True, timeout=400)
+    r = subprocess.run(cmd, cwd=ws, env=env, capture_output=True, text=True, timeout=900)  # 400 s: too short at load 26
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     return ws / "install"
 

@@ -148,7 +148,9 @@ def test_signal_under_1khz_load_exits_0_with_bag_closed_and_worker_gone(ros_doma
     # the worker exits when the monitor closes its stdin; under load that can trail the monitor by a moment
     assert wait_until(lambda: not worker_alive(), 2.0), "the Kreiss worker outlived the monitor by 2 s"
     assert _has_footer(bag)  # closed, not recovered
-    run = read_run(bag)
+    # observations and reports only: at load 26 the monitor took none of the queued actions before the signal
+    # (a recording with no action topic, which read_run's default action_topic refuses)
+    run = read_run(bag, action_topic=None)
     # what was evaluated is in the closed file (how much depends on the machine's load: 2000 were sent)
     assert 1 <= len(run.obs) <= 2000 and len(run.rho) == len(run.obs)
     print(f"{signal.Signals(sig).name}: exit 0 after {took:.2f} s")  # timed in bench/bench_fuzz_soak.py

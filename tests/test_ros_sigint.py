@@ -19,12 +19,15 @@ import warnings
 
 import pytest
 
-from ros_utils import harness_factory, node_cmd, procs, ros_domain, ros_model_path  # noqa: F401
+from ros_utils import REPO, harness_factory, node_cmd, procs, ros_domain, ros_model_path  # noqa: F401
 
 pytestmark = pytest.mark.ros
 
-EXIT_S = 10.0
-"""A hung node never exits; a healthy one takes well under a second idle and a few seconds under load."""
+EXIT_S = 20.0
+"""A hung node never exits; a healthy one takes under a second idle, 3.3 s at most at load 11 (with torch), and
+once more than 10 s in a full ROS series at load 26 (a second series and a busy loop beside it)."""
+LATE_S = 30.0
+"""After EXIT_S, how much longer a process gets to tell a slow exit from a hang in the failure message."""
 ROUNDS = 2
 INSTANCES = 3
 
@@ -88,10 +91,27 @@ def _interrupt_together(nodes, limit: float = EXIT_S) -> list:
     return out
 
 
-def _check_exits(nodes, results, what: str) -> None:
+def _stacks(p) -> str:
+    """py-spy's dump of a process's threads where py-spy is installed (the evidence for a hang), else ''."""
+    spy = shutil.which("py-spy") or str(REPO / ".venv" / "bin" / "py-spy")
+    try:
+        return subprocess.run([spy, "dump", "--native", "-p", str(p.pid)], capture_output=True, text=True,
+                              timeout=60).stdout[-6000:]
+    except (OSError, subprocess.TimeoutExpired):
+        return ""
+
+
+def _check_exits(nodes, results, what: str, limit: float = EXIT_S) -> None:
     for p, (code, took) in zip(nodes, results):
-        assert code == 0, f"{what}: exit {code} after {took} s on one SIGINT (None: still running)\n" \
-                          + p.output()[-3000:]
+        if code is None:  # slow or hung: its threads now, then LATE_S more to tell which
+            stacks = _stacks(p)
+            t0 = time.monotonic()
+            late = p.wait(LATE_S)
+            fate = (f"exited {late} {limit + time.monotonic() - t0:.1f} s after the signal" if late is not None
+                    else f"still running {limit + LATE_S:.0f} s after the signal")
+            raise AssertionError(f"{what}: no exit within {limit} s of one SIGINT; {fate}\n{stacks}\n"
+                                 + p.output()[-3000:])
+        assert code == 0, f"{what}: exit {code} after {took} s on one SIGINT\n" + p.output()[-3000:]
         assert "Traceback" not in p.output(), p.output()[-3000:]
 
 
@@ -129,7 +149,7 @@ def test_one_sigint_ends_the_node_when_rclpy_shuts_the_context_down_late(
     assert p.wait_for_output(up, 120), p.output()
     time.sleep(0.5)  # idle in its wait set
     (code, took), = _interrupt_together([p], limit=5.0)
-    _check_exits([p], [(code, took)], kind)
+    _check_exits([p], [(code, took)], kind, limit=5.0)
     print(f"{kind}: exit {took:.2f} s after one SIGINT, rcl_shutdown 0.3 s late")
 
 
