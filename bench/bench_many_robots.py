@@ -19,7 +19,7 @@ received and evaluated per robot (the monitor's /diagnostics: observations_taken
 the fleet's kernel passes and rows per pass, the monitor process's CPU share over the publishing window
 (utime + stime from /proc) and its RSS at the end; the publishers' CPU too. Then, in this process, the
 same fleet without ROS (salsa_ros.runtime.fleet.Fleet, worker off) fed N robots' rounds: the monitor's
-own cost per observation, against a single StabilityMonitor per robot -- what is left of the node's
+own cost per observation, against a single monitor's MonitorPipeline per robot -- what is left of the node's
 CPU is rclpy and the middleware (taking, deserialising, dispatching, publishing).
 
 Monitor settings: the shipped model with detector salsa at its calibrated threshold (config/early_warning.yaml),
@@ -56,8 +56,12 @@ def _offset(i: int) -> int:
     return (37 * i) % 400
 
 
-def publish_main(robots: list[str], rate: float, duration: float, start_at: float, out: str) -> None:
-    """One publisher process: its robots' s_t, a_t pairs every 1/rate s from wall-clock ``start_at`` on."""
+def publish_main(robots: list[str], rate: float, duration: float, go: str, out: str) -> None:
+    """One publisher process: its robots' s_t, a_t pairs every 1/rate s from the wall-clock time in ``go`` on.
+
+    It writes ``out + ".ready"`` once every publisher of its robots has matched the monitor's
+    subscription; the bench writes ``go`` (the common start time) when every publisher is ready.
+    """
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rclpy.serialization import serialize_message
@@ -82,10 +86,14 @@ def publish_main(robots: list[str], rate: float, duration: float, start_at: floa
             rows.append((serialize_message(loop_message(Float64MultiArray, obs[j], tag)),
                          serialize_message(loop_message(Float64MultiArray, act[j], tag))))
         msgs[r] = rows
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 300
     while time.monotonic() < deadline and not all(p.get_subscription_count() >= 1 for pp in pubs.values()
                                                   for p in pp):
         time.sleep(0.05)
+    Path(out + ".ready").write_text("ready")
+    while not Path(go).exists():
+        time.sleep(0.02)
+    start_at = float(Path(go).read_text())
     sent = {r: 0 for r in robots}
     late = 0
     time.sleep(max(0.0, start_at - time.time()))
@@ -159,13 +167,20 @@ def run_ros(n: int, rate: float, duration: float, publishers: int, domain: int, 
             ex.spin_once(timeout_sec=0.1)
             if mon.poll() is not None:
                 raise RuntimeError(f"monitor exited: {(logs / 'monitor.log').read_text()[-2000:]}")
-        start_at = time.time() + 8.0 + 0.1 * n  # every publisher serialised its messages and matched by then
         shares = [robots[i::publishers] for i in range(publishers)]
         outs = [logs / f"pub{i}.json" for i in range(publishers)]
+        go = logs / "go"
         procs = [subprocess.Popen([sys.executable, __file__, "--publish", ",".join(sh), "--rate", str(rate),
-                                   "--duration", str(duration), "--start-at", repr(start_at), "--out", str(o)],
+                                   "--duration", str(duration), "--go", str(go), "--out", str(o)],
                                   env=env, cwd=REPO, stdout=open(logs / f"pub{i}.log", "w"), stderr=subprocess.STDOUT)
                  for i, (sh, o) in enumerate(zip(shares, outs)) if sh]
+        t_match = time.monotonic()
+        end = t_match + 300  # discovery of 2 N writers by 3 N readers takes long on a loaded machine
+        while time.monotonic() < end and not all(Path(str(o) + ".ready").exists() for o in outs[:len(procs)]):
+            ex.spin_once(timeout_sec=0.05)
+        match_s = time.monotonic() - t_match
+        start_at = time.time() + 1.0
+        go.write_text(repr(start_at))
         while time.time() < start_at:
             ex.spin_once(timeout_sec=0.05)
         c0, w0 = _cpu_s(mon.pid), time.monotonic()
@@ -198,6 +213,8 @@ def run_ros(n: int, rate: float, duration: float, publishers: int, domain: int, 
                       "compute_us_mean": float(d.get("compute_time_us_mean", "nan"))}
         fleet = next(v for k, v in last.items() if k.endswith("SALSA fleet"))
         res = {"robots": n, "rate_hz": rate, "duration_s": duration, "publishers": len(procs),
+               "matching_s": match_s, "monitor_cpu_us_per_message": 1e6 * (c2 - c0) / max(1, sum(
+                   p["taken"] + p["actions_accepted"] for p in per.values())),
                "late_ticks": late, "sent": sum(p["sent"] for p in per.values()),
                "taken": sum(p["taken"] for p in per.values()), "evaluated": sum(p["evaluated"] for p in per.values()),
                "actions_accepted": sum(p["actions_accepted"] for p in per.values()),
@@ -226,8 +243,9 @@ def run_ros(n: int, rate: float, duration: float, publishers: int, domain: int, 
 def run_inprocess(n: int, rounds: int, params: dict) -> dict:
     """Time the fleet without ROS: N robots' rounds (s_t of each, then a_t of each), µs per observation."""
     from salsa_ros import load_model
-    from salsa_ros.runtime.fleet import Fleet
+    from salsa_ros.runtime.fleet import MIN_BATCH, Fleet
     from salsa_ros.runtime.monitor_core import StabilityMonitor
+    from salsa_ros.runtime.pipeline import MonitorPipeline
     from salsa_ros.runtime.risk import RiskConfig
     model = load_model(MODEL)
     d = np.load(RUN)
@@ -238,8 +256,8 @@ def run_inprocess(n: int, rounds: int, params: dict) -> dict:
                                                   params["raise_steps"], params["clear_steps"]),
                                 kreiss_every=params["kreiss_every"], detector=params["detector"],
                                 action_diagnostics=params["action_diagnostics"])
-    fleet = Fleet({i: mon() for i in range(n)}, worker=False)
-    singles = [mon() for _ in range(n)]
+    fleet = Fleet({i: mon() for i in range(n)}, worker=False, min_batch=int(params.get("min_batch", MIN_BATCH)))
+    singles = [MonitorPipeline(mon(), worker=False) for _ in range(n)]  # what the single monitor node runs
     t_fleet = t_single = 0.0
     for t in range(rounds):
         rows = [((_offset(i) + t) % len(obs), ((_offset(i) + t) // len(obs))) for i in range(n)]
@@ -252,18 +270,19 @@ def run_inprocess(n: int, rounds: int, params: dict) -> dict:
             fleet.action(i, act[j], t, (e, j))
         t0 = time.perf_counter()
         for i, (j, e) in enumerate(rows):
-            singles[i].on_observation(obs[j], t, (e, j))
+            singles[i].observation(obs[j], t, (e, j))
         t_single += time.perf_counter() - t0
         for i, (j, e) in enumerate(rows):
-            singles[i].on_action(act[j], t, (e, j))
+            singles[i].action(act[j], t, (e, j))
     return {"robots": n, "rounds": rounds, "fleet_us_per_obs": t_fleet / (n * rounds) * 1e6,
-            "single_us_per_obs": t_single / (n * rounds) * 1e6}
+            "single_us_per_obs": t_single / (n * rounds) * 1e6, "shared_passes": fleet.batch.passes,
+            "shared_rows": fleet.batch.rows}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--publish", help=argparse.SUPPRESS)
-    ap.add_argument("--start-at", type=float, help=argparse.SUPPRESS)
+    ap.add_argument("--go", help=argparse.SUPPRESS)
     ap.add_argument("--out", help=argparse.SUPPRESS)
     ap.add_argument("--robots", type=int, nargs="+", default=[10, 100])
     ap.add_argument("--rate", type=float, default=100.0, help="per robot, Hz")
@@ -273,10 +292,11 @@ def main() -> None:
     ap.add_argument("--monitor-param", action="append", default=[], metavar="NAME:=VALUE",
                     help="override a monitor setting (repeatable)")
     ap.add_argument("--rounds", type=int, default=300, help="in-process rounds per N")
+    ap.add_argument("--no-ros", action="store_true", help="the in-process figures only")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args()
     if args.publish:
-        return publish_main(args.publish.split(","), args.rate, args.duration, args.start_at, args.out)
+        return publish_main(args.publish.split(","), args.rate, args.duration, args.go, args.out)
     import yaml
     params = dict(MONITOR)
     for kv in args.monitor_param:
@@ -291,6 +311,8 @@ def main() -> None:
         res["inprocess"].append(ip)
         print(f"N={n} in-process: fleet {ip['fleet_us_per_obs']:.1f} us per observation, single monitors "
               f"{ip['single_us_per_obs']:.1f} us")
+        if args.no_ros:
+            continue
         r = run_ros(n, args.rate, args.duration, min(args.publishers, n), args.domain, params)
         res["ros"].append(r)
         print(f"N={n} x {args.rate:g} Hz for {args.duration:g} s: sent {r['sent']}, taken {r['taken']}, evaluated "
@@ -299,7 +321,8 @@ def main() -> None:
               f"{r['rows_per_batch_mean']:.1f} rows per pass (max {r['rows_per_batch_max']}); monitor CPU "
               f"{100 * r['monitor_cpu_share']:.0f}% of a core, RSS {r['monitor_rss_mb']:.0f} MB; publishers CPU "
               f"{100 * r['publishers_cpu_share']:.0f}%, {r['late_ticks']} late ticks; compute "
-              f"{r['compute_us_mean']:.1f} us per observation; load {r['load_avg']}")
+              f"{r['compute_us_mean']:.1f} us per observation; monitor CPU per message taken "
+              f"{r['monitor_cpu_us_per_message']:.0f} us; matching took {r['matching_s']:.1f} s; load {r['load_avg']}")
     if args.json:
         args.json.write_text(json.dumps(res, indent=1))
 
