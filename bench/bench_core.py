@@ -57,20 +57,27 @@ mon = StabilityMonitor(m, RiskConfig(p['raise_threshold'], p['clear_threshold'],
                        kreiss_every=p['kreiss_every'], detector=p['detector'],
                        action_diagnostics=p['action_diagnostics'])
 d = np.load(sys.argv[4]); obs, act = d['obs'], d['act']
-n = int(sys.argv[2]); ts = []
+n = int(sys.argv[2]); ts = []; cpu = []
 for i in range(n + 200):
     o, a = obs[i % len(obs)], act[i % len(obs)]
-    t0 = time.perf_counter_ns(); mon.on_observation(o, i * 0.05); t = time.perf_counter_ns() - t0
+    c0 = time.thread_time_ns(); t0 = time.perf_counter_ns(); mon.on_observation(o, i * 0.05)
+    t = time.perf_counter_ns() - t0; c = time.thread_time_ns() - c0
     mon.on_action(a, i * 0.05)
-    if i >= 200: ts.append(t / 1e3)
-json.dump({'detector': p['detector'], 'kreiss_every': p['kreiss_every'], 'times_us': ts}, open(sys.argv[3], 'w'))
+    if i >= 200: ts.append(t / 1e3); cpu.append(c / 1e3)
+json.dump({'detector': p['detector'], 'kreiss_every': p['kreiss_every'], 'times_us': ts, 'cpu_us': cpu},
+          open(sys.argv[3], 'w'))
 """
 
 
-def stats(t) -> dict:
+def stats(t, cpu=None) -> dict:
     t = np.asarray(t, dtype=float)
-    return {"median_us": float(np.median(t)), "mean_us": float(t.mean()), "p99_us": float(np.percentile(t, 99)),
-            "max_us": float(t.max()), "n": int(t.size)}
+    out = {"median_us": float(np.median(t)), "mean_us": float(t.mean()), "p99_us": float(np.percentile(t, 99)),
+           "max_us": float(t.max()), "n": int(t.size)}
+    if cpu is not None:
+        c = np.asarray(cpu, dtype=float)
+        out.update(cpu_median_us=float(np.median(c)), cpu_mean_us=float(c.mean()),
+                   cpu_p99_us=float(np.percentile(c, 99)))
+    return out
 
 
 def shipped_params() -> dict:
@@ -95,17 +102,20 @@ def time_pipeline(model, params: dict, obs, act, n: int, warmup: int = 200) -> l
                            calibration_file=params.get("calibration_file") or None, forecaster=forecaster,
                            forecast_every=params.get("forecast_every", 1), **chatter)
     pipe = MonitorPipeline(mon)
-    ts = []
+    ts, cpu = [], []
     for i in range(n + warmup):
         o, a = obs[i % len(obs)], act[i % len(obs)]
+        c0 = time.thread_time_ns()
         t0 = time.perf_counter_ns()
         pipe.observation(o, i * 0.05)
         t = time.perf_counter_ns() - t0
+        c = time.thread_time_ns() - c0
         pipe.action(a, i * 0.05)
         if i >= warmup:
             ts.append(t / 1e3)
+            cpu.append(c / 1e3)
     pipe.close()
-    return ts
+    return ts, cpu  # cpu: the thread's CPU time per call; on a loaded machine the wall time's tail is the queue
 
 
 def random_model(h: int, d: str):
@@ -130,7 +140,8 @@ def baseline(rev: str, n: int) -> dict:
             res = json.loads(out.read_text())
         finally:
             subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(tree)], check=False)
-    return {"rev": rev, "detector": res["detector"], "kreiss_every": res["kreiss_every"], **stats(res["times_us"])}
+    return {"rev": rev, "detector": res["detector"], "kreiss_every": res["kreiss_every"],
+            **stats(res["times_us"], res["cpu_us"])}
 
 
 def main():
@@ -147,11 +158,11 @@ def main():
     model = load_model(REPO / p["model_file"])
     rows = {"shipped": {"detector": p["detector"], "kreiss_every": p["kreiss_every"], "model_id": model.model_id,
                         "forecast": bool(p.get("forecast_plant")),
-                        **stats(time_pipeline(model, p, obs, act, args.n))}}
+                        **stats(*time_pipeline(model, p, obs, act, args.n))}}
     nf = {k: v for k, v in p.items() if not k.startswith("forecast_")}
     nf.update(detector="salsa", raise_threshold=0.7148, clear_threshold=0.7148, raise_steps=1, clear_steps=5)
     rows["no_forecast"] = {"detector": "salsa", "kreiss_every": nf["kreiss_every"], "forecast": False,
-                           **stats(time_pipeline(model, nf, obs, act, args.n))}
+                           **stats(*time_pipeline(model, nf, obs, act, args.n))}
     if args.profile:
         import cProfile
         import pstats
@@ -170,17 +181,19 @@ def main():
     with tempfile.TemporaryDirectory() as td:
         for h in (8, 16):
             m = random_model(h, td)
-            ph = dict(p, detector="rho_persistence", raise_threshold=1.1315, clear_threshold=1.1315,
+            ph = dict(nf, detector="rho_persistence", raise_threshold=1.1315, clear_threshold=1.1315,
                       calibration_file="")
-            rows[f"h{h}"] = {"detector": "rho_persistence", **stats(time_pipeline(m, ph, obs, act, args.n))}
+            rows[f"h{h}"] = {"detector": "rho_persistence", **stats(*time_pipeline(m, ph, obs, act, args.n))}
     if args.baseline_rev:
         rows["baseline"] = baseline(args.baseline_rev, args.n)
     machine = f"{platform.machine()} {platform.processor() or ''} cpus={os.cpu_count()} numpy {np.__version__}"
     print(f"machine: {machine}")
-    print(f"{'case':>9} {'median us':>10} {'mean us':>8} {'p99 us':>8}  notes")
+    print(f"{'case':>11} {'median us':>10} {'mean us':>8} {'p99 us':>8}  notes (cpu: the thread's CPU time)")
     for name, r in rows.items():
         note = ", ".join(f"{k}={r[k]}" for k in ("detector", "kreiss_every", "forecast", "rev") if k in r)
-        print(f"{name:>9} {r['median_us']:>10.1f} {r['mean_us']:>8.1f} {r['p99_us']:>8.1f}  {note}")
+        cpu = (f"  cpu median {r['cpu_median_us']:.1f} mean {r['cpu_mean_us']:.1f} p99 {r['cpu_p99_us']:.1f}"
+               if "cpu_median_us" in r else "")
+        print(f"{name:>11} {r['median_us']:>10.1f} {r['mean_us']:>8.1f} {r['p99_us']:>8.1f}  {note}{cpu}")
     if "baseline" in rows:
         for case in ("shipped", "no_forecast"):
             print(f"baseline/{case} median: {rows['baseline']['median_us'] / rows[case]['median_us']:.2f}x, "

@@ -427,6 +427,17 @@ class Kernel:
         r = self._compiled(obs, prev, 2 if diagnostics else 1)
         return None if r is None else self._views(r[0], r[1], diagnostics, False)
 
+    def compiled_row(self, obs: np.ndarray, prev: np.ndarray, diagnostics: bool = True) -> Optional[KernelStep]:
+        """Run the compiled step on one (n,) observation and (m,) action; the KernelStep with batch one.
+
+        What ``evaluate(obs[None], prev[None], diagnostics)`` returns on the compiled backend, without its
+        entry (the monitor's hot path, which has validated both); None as ``compiled_step``.
+        """
+        if self._plan is None:
+            return None
+        r = self._compiled(obs, prev, 2 if diagnostics else 1)
+        return None if r is None else self._views(r[0], r[1], diagnostics, True)
+
     def compiled_action(self, obs: np.ndarray, prev: np.ndarray) -> Optional[np.ndarray]:
         """Return a_t (m,), clipped, by the compiled step (no eigenvalues or diagnostics); None as ``compiled_step``."""
         if self._plan is None:

@@ -655,6 +655,9 @@ class StabilityMonitor:
 
     def step_kernel(self, b: "Begun"):
         """Return the kernel's pass for one begun observation (batch of one); None where the eigen-solve failed."""
+        k = self.fast.compiled_row(b.obs, b.prev, self.action_diagnostics)  # no numpy arithmetic: no errstate
+        if k is not None:
+            return k
         with np.errstate(all="ignore"):
             try:
                 return self.fast.evaluate(b.obs[None], b.prev[None], self.action_diagnostics)
