@@ -19,7 +19,7 @@ received and evaluated per robot (the monitor's /diagnostics: observations_taken
 the fleet's kernel passes and rows per pass, the monitor process's CPU share over the publishing window
 (utime + stime from /proc) and its RSS at the end; the publishers' CPU too. Then, in this process, the
 same fleet without ROS (salsa_ros.runtime.fleet.Fleet, worker off) fed N robots' rounds: the monitor's
-own cost per observation (median round / N), against a single monitor's MonitorPipeline per robot -- what is
+own CPU time per observation (median round / N), against a single monitor's MonitorPipeline per robot -- what is
 left of the node's
 CPU is rclpy and the middleware (taking, deserialising, dispatching, publishing).
 
@@ -259,20 +259,20 @@ def run_inprocess(n: int, rounds: int, params: dict) -> dict:
                                 action_diagnostics=params["action_diagnostics"])
     fleet = Fleet({i: mon() for i in range(n)}, worker=False, min_batch=int(params.get("min_batch", MIN_BATCH)))
     singles = [MonitorPipeline(mon(), worker=False) for _ in range(n)]  # what the single monitor node runs
-    t_fleet, t_single = [], []  # seconds per round of N observations
+    t_fleet, t_single = [], []  # CPU seconds per round of N observations
     for t in range(rounds):
         rows = [((_offset(i) + t) % len(obs), ((_offset(i) + t) // len(obs))) for i in range(n)]
-        t0 = time.perf_counter()
-        for i, (j, e) in enumerate(rows):
+        t0 = time.thread_time()  # CPU time: a round of 100 takes tens of ms, and the wall time of that is
+        for i, (j, e) in enumerate(rows):  # mostly the queue for a core on a loaded machine
             fleet.observation(i, obs[j], t, (e, j))
         fleet.run()
-        t_fleet.append(time.perf_counter() - t0)
+        t_fleet.append(time.thread_time() - t0)
         for i, (j, e) in enumerate(rows):
             fleet.action(i, act[j], t, (e, j))
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         for i, (j, e) in enumerate(rows):
             singles[i].observation(obs[j], t, (e, j))
-        t_single.append(time.perf_counter() - t0)
+        t_single.append(time.thread_time() - t0)
         for i, (j, e) in enumerate(rows):
             singles[i].action(act[j], t, (e, j))
     # the median round: a mean would be the machine's scheduler stalls on a loaded machine

@@ -9,9 +9,10 @@ as the sim and controller publish; salsa_msgs/EpisodeEvent) and ``/<ns>/<output_
 with ``-r __ns:=/<ns>`` would. Each robot has its own pairing, detector state and counters; the kernel
 pass is shared: the observations that arrive within ``batch_delay`` of the first are evaluated in one
 batched call (``Fleet.run`` from a one-shot timer; a robot's next message runs it at once), from
-``min_batch`` of them on (fewer take the compiled one-row step each: cheaper there). The executor is the
-EventsExecutor by default: the SingleThreadedExecutor rebuilds its wait set of 3N subscriptions at every
-round, which costs more than the monitor itself from a few tens of robots on (BENCHMARKS.md).
+``min_batch`` of them on (fewer take the compiled one-row step each: cheaper there). The executor
+(``executor``): the SingleThreadedExecutor by default, which rebuilds its wait set of 3N subscriptions at every
+round (its cost per message grows with N); the EventsExecutor's does not, but at 100 robots it stopped
+taking messages after 10 per subscription (BENCHMARKS.md, "Many robots in one process").
 ``/diagnostics``: one status per robot (``<node>/<ns>: SALSA stability``, the single monitor's values
 plus ``observations_taken``) and one for the fleet (batches, rows per batch).
 
@@ -153,10 +154,11 @@ class MultiMonitorNode(Node):
         P("batch_delay", 0.001, describe("Seconds a new batch waits for more robots' observations before its kernel "
                                          "pass (each robot's next message runs it at once).", fmin=0.0, fmax=1.0,
                                          **ro))
-        P("executor", "events", describe("Executor: events (rclpy.experimental.EventsExecutor, the default here: its "
-                                         "cost per message does not grow with the number of subscriptions) or single "
-                                         "(SingleThreadedExecutor: rebuilds its wait set of 3 subscriptions per "
-                                         "robot at every round; bench/bench_many_robots.py).",
+        P("executor", "single", describe("Executor: single (SingleThreadedExecutor: rebuilds its wait set of 3 "
+                                         "subscriptions per robot at every round, so its cost per message grows with "
+                                         "the robots) or events (rclpy.experimental.EventsExecutor: a flat cost per "
+                                         "message, but at 100 robots it took 10 messages per subscription and then "
+                                         "none; BENCHMARKS.md, Many robots).",
                                          additional_constraints="single | events", **ro))
         P("kreiss_executor", "auto", describe("One Kreiss executor for all robots: auto | process | thread" + same,
                                               **ro))
