@@ -1,17 +1,23 @@
 # Parameters of the three salsa_ros nodes on the continuous CartPole, keyed by node name.
 #   ros2 run salsa_ros {sim,controller,monitor} --ros-args --params-file config/cartpole.yaml
 # The shipped model: salsa_ros/models/cartpole_h3.npz (model_id e5956aac28e2; MODELS.md).
-# Detector: rho_persistence on rho(I+A), raise above 1.0685 for 2 steps, the threshold and k the early-warning
-# benchmark calibrated for this model at 5 % of nominal episodes (bench/results/early_warning_cartpole/: 300
-# calibration episodes per scenario, 500 steps, force disturbance N(0, 0.2^2) N and sensor noise). On its test seeds that
-# threshold alarmed on 10.5 % of nominal episodes (53 alarm onsets per hour), and caught 100 % of pole-length
-# changes (median lead 2.4 s), 97-98 % of pushes and sensing delays, 51 % of actuator gain losses; rho alone
-# ranks steps poorly there (AUROC 0.11-0.66), and a state-novelty score does better (docs/early_warning.md).
-# Without noise (this sim's default), balancing: rho(I+A) per step median 1.034, q95 1.051, with single steps up
-# to 1.10 near the episode's start; the largest 2-step-sustained value is 1.0605 (seeds 2000-2019) and 1.0615
-# (held-out seeds 3000-3099, 0 of 100 episodes raise the flag), a margin of 0.007 under the threshold
-# (bench/results/cartpole_config_thresholds.json, command inside). Noise, or k = 1, would raise it.
-# Before 2026-12-18 this file raised at 1.0 for 10 steps, which every nominal episode does.
+# Detector (issue 27; BENCHMARKS.md "Harm-aware benchmark: CartPole"): obs_novelty, the density of s_t itself,
+# fitted label-free and set by salsa-calibrate at 1 false alarm per hour of nominal operation
+# (config/cartpole_calibration.yaml: 2200 nominal episodes, 6.1 h, of the benchmark's protocol -- force
+# disturbance N(0, 0.2^2) N and sensor noise -- reset seeds 7400000+, made by
+#   python -m salsa_ros.tools.harm_scenarios_cartpole --episodes 2200 --out runs/cp_nominal_rec.npz
+#   salsa-calibrate salsa_ros/models/cartpole_h3.npz runs/cp_nominal_rec.npz --rate-per-hour 1 \
+#       --detector nominal_density,obs_novelty,rho_persistence,residual --raise-steps 1 --clear-steps 5 --out ...
+# ). Measured: 2.95 false alarms per hour [95% 1.35, 5.59] on salsa-calibrate's held-out 3.06 h, and 2.5/h
+# [0.81, 5.83] on the harm-aware benchmark's 2 h of nominal test operation (every step from the reset;
+# `salsa-benchmark harm-cartpole`, test seeds disjoint): the 1/h asked for is not reached. On the benchmark's
+# families: recall 1.00 before every termination of the four harmful ones, median leads 1.03 s (actuator gain
+# ramp), 2.62 s (angle-bias ramp), 0.26 s (sensing delay 8 steps), 0.12 s (big push; the simulator-plant
+# forecast's ceiling is 0.13 s), 0 of 400 harmless-change episodes alarmed. The warnings are the state's:
+# rho_persistence calibrated the same way catches 26-60% of the falls; the old alarm of this file
+# (rho_persistence above 1.0685 for 2 steps) raised 133.5 alarms per hour of that operation and alarmed on
+# 67% of the 1-step sensing delays. Picked by the rule in docs/danger.md (CartPole). calibration_file is
+# relative to the working directory: from a colcon install pass its absolute path (share/salsa_ros/config/).
 /**/monitor:
   ros__parameters:
     model_file: salsa_ros/models/cartpole_h3.npz
@@ -29,10 +35,11 @@
     qos_reliability: reliable
     qos_depth: 1000            # deep: a burst (or a stall under load) is evaluated late rather than dropped
     dt: 0.02                  # s per step (CartPole's tau), written into record_path for salsa-analyze
-    detector: rho_persistence
-    raise_threshold: 1.0685
-    clear_threshold: 1.0685
-    raise_steps: 2             # 0.04 s at CartPole's 50 Hz
+    calibration_file: config/cartpole_calibration.yaml
+    detector: obs_novelty
+    raise_threshold: 7.8943544385664985
+    clear_threshold: 7.8943544385664985
+    raise_steps: 1
     clear_steps: 5
     kreiss_every: 50
     action_diagnostics: true

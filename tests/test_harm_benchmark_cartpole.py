@@ -52,3 +52,36 @@ def test_cartpole_sim_plant_is_the_physics_and_forecasts_a_fall_it_cannot_catch(
     obs = np.array([[0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.15, 3.0]])  # at rest; leaning 8.6 deg and falling fast
     p = fc.forecast(obs, np.zeros((2, 1))).exit_probability
     assert p[0] == 0.0 and p[1] == 1.0
+
+
+def test_a_salsa_calibrate_file_is_scored_at_its_own_thresholds(tmp_path):
+    import yaml
+    from salsa_ros import load_model
+    from salsa_ros.runtime import detectors as D
+    from salsa_ros.tools import harm_benchmark as HB
+    from salsa_ros.tools.calibrate import main as calibrate
+    model = load_model(HBC.DEFAULT_MODEL)
+    rec = tmp_path / "nominal.npz"
+    HC.write_nominal_recording(rec, model, 7_500_000 + np.arange(120))  # seeds of neither calibration nor test
+    cal = tmp_path / "cal.yaml"
+    assert calibrate([HBC.DEFAULT_MODEL, str(rec), "--rate-per-episode", "0.05", "--detector", "obs_novelty",
+                      "--raise-steps", "1", "--out", str(cal), "--no-progress"]) == 0
+    p = yaml.safe_load(cal.read_text())["detectors"]["obs_novelty"]
+    cfg = HBC.CartPoleHarmConfig(n_cal=4, n_nominal_test=6, n_test=2, n_ceiling=0, forecast=0, calibration=str(cal))
+    out = HBC.run(cfg)
+    assert out["fixed_thresholds"]["obs_novelty@calibrated"] == p["threshold"]
+    nom = HC.simulate_family("nominal", model, HBC.SEED_TEST + np.arange(6))
+    f = D.FeatureExtractor(model, env="cartpole", kreiss_every=0, raw_obs=True).batch(nom.obs, nom.prev_action)
+    score = D.detector_from_params("obs_novelty", p).score_batch(f)
+    want = int(HB.onsets((score > p["threshold"]) & HBC.alive_mask(nom)).sum())
+    assert out["results"]["nominal"]["detectors"]["obs_novelty@calibrated/fixed"]["onsets"] == want
+    # and before the falls of a harmful family: the lead of the first alarm after the onset, as the file's detector
+    fi = list(HC.FAMILIES).index("angle_bias_ramp")
+    ep = HC.simulate_family("angle_bias_ramp", model, HBC.SEED_TEST + 10000 * fi + np.arange(2))
+    f = D.FeatureExtractor(model, env="cartpole", kreiss_every=0, raw_obs=True).batch(ep.obs, ep.prev_action)
+    alarm = D.detector_from_params("obs_novelty", p).score_batch(f) > p["threshold"]
+    leads = [(ep.t_fail[i] - (ep.t_onset[i] + np.argmax(alarm[i, ep.t_onset[i]:ep.t_fail[i]]))) * HC.DT
+             for i in range(2) if ep.t_fail[i] >= 0 and alarm[i, ep.t_onset[i]:ep.t_fail[i]].any()]
+    assert leads, "the bias ramp ran the cart off the track unnoticed"
+    d = out["results"]["angle_bias_ramp"]["detectors"]["obs_novelty@calibrated/fixed"]
+    assert d["lead_median_s"] == pytest.approx(float(np.median(leads)))

@@ -12,8 +12,9 @@ from test_ros_sim_controller import offline_returns
 
 pytestmark = pytest.mark.ros
 
-# config -> (episode seed fixed in advance, whether the config's flag may rise on it); on CartPole's 1000
-# nominal steps 2-step-sustained rho(I+A) stays under its threshold 1.0685
+# config -> (episode seed fixed in advance, whether the config's flag may rise on it); CartPole's alarm (the
+# calibrated obs_novelty, 1 false alarm per hour of the benchmark's noisy nominal operation) on the sim's
+# noise-free episode
 CASES = {"cartpole.yaml": (11, False), "lunarlander.yaml": (11, None), "bipedalwalker.yaml": (11, None)}
 
 
@@ -59,10 +60,16 @@ def test_parameter_file_runs_its_shipped_model_in_lockstep(name, ros_domain, pro
     assert [r.step for r in reports] == list(range(len(rhos)))
     assert {r.model_id for r in reports} == {model.model_id}
     np.testing.assert_allclose([r.spectral_radius for r in reports], rhos, rtol=0, atol=1e-9)
-    # the flag follows the file's detector on those radii
+    # the flag follows the file's detector: on those radii for rho_persistence; else on the detector's own score
+    # (a calibrated density: config/cartpole_calibration.yaml), reported on every step
     flag = RiskFlag(RiskConfig(mon_p["raise_threshold"], mon_p["clear_threshold"], mon_p["raise_steps"],
                                mon_p["clear_steps"]))
-    want = flag.run(rhos)
+    if mon_p["detector"] == "rho_persistence":
+        want = flag.run(rhos)
+    else:
+        scores = [r.risk_score for r in reports]
+        assert np.isfinite(scores).all()
+        want = flag.run(scores)
     assert [r.at_risk for r in reports] == want
     assert {r.detector for r in reports} == {mon_p["detector"]}
     if may_raise is False:

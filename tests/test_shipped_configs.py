@@ -14,7 +14,7 @@ from salsa_ros.runtime.risk import RiskConfig
 REPO = Path(__file__).resolve().parents[1]
 # config -> (steps run, steps required, largest manifold gap at the last step, flag must stay down)
 CASES = {
-    # the whole 1000-step balancing episode: 2-step-sustained rho(I+A) stays under the config's 1.0685
+    # the whole 1000-step noise-free balancing episode: the calibrated obs_novelty stays under its threshold
     "cartpole.yaml": (1000, 1000, 0.5, True),
     "lunarlander.yaml": (1000, 51, 0.5, False),
     # a whole walk (up to 1600 steps)
@@ -41,8 +41,10 @@ def test_shipped_model_through_the_monitor_core(name):
     cfg = REPO / "config" / name
     p = node_params(cfg, "monitor")
     m = load_model(REPO / p["model_file"])
+    cal = str(REPO / p["calibration_file"]) if p.get("calibration_file") else None
     mon = StabilityMonitor(m, RiskConfig(p["raise_threshold"], p["clear_threshold"], p["raise_steps"],
-                                         p["clear_steps"]), kreiss_every=0, detector=p["detector"])
+                                         p["clear_steps"]), kreiss_every=0, detector=p["detector"],
+                           calibration_file=cal)
     env = make_env(node_params(cfg, "sim")["env_id"])
     obs, _ = env.reset(seed=7)
     prev = m.reset_action.copy()
@@ -84,26 +86,19 @@ def test_thresholds_are_the_ones_measured_for_the_shipped_model(name, measured):
         assert p[key] == measured["thresholds"][key], key
 
 
-def test_cartpole_thresholds_are_the_early_warning_benchmarks_calibration():
-    """config/cartpole.yaml takes rho_persistence's threshold and k from the cart-pole early-warning
-    benchmark's calibration for the same model (its header quotes that run's test figures)."""
-    import json
+def test_cartpole_alarm_is_its_salsa_calibrate_file():
+    """config/cartpole.yaml runs the detector, threshold and flag steps that salsa-calibrate wrote into
+    config/cartpole_calibration.yaml for the same model, and its header quotes that file's held-out rate."""
+    import yaml
     p = node_params(REPO / "config" / "cartpole.yaml", "monitor")
-    ew = json.loads((REPO / "bench" / "results" / "early_warning_cartpole" / "early_warning.json").read_text())
-    assert ew["model_id"] == load_model(REPO / p["model_file"]).model_id
-    det = ew["detectors"]["rho_persistence"]
-    assert p["detector"] == "rho_persistence" and det["feature"] == "rho"
-    assert p["raise_threshold"] == pytest.approx(det["threshold"], abs=5e-5)
-    assert p["clear_threshold"] == pytest.approx(det["clear_threshold"], abs=5e-5)
-    assert (p["raise_steps"], p["clear_steps"]) == (det["k"], det["clear_steps"])
-
-
-def test_cartpole_noise_free_check_is_of_the_configs_thresholds():
-    """The held-out noise-free check the header of config/cartpole.yaml quotes ran the file's model and detector."""
-    import json
-    p = node_params(REPO / "config" / "cartpole.yaml", "monitor")
-    checked = json.loads((REPO / "bench" / "results" / "cartpole_config_thresholds.json").read_text())
-    assert checked["model_id"] == load_model(REPO / p["model_file"]).model_id
-    for key in ("raise_threshold", "clear_threshold", "raise_steps", "clear_steps"):
-        assert p[key] == checked["thresholds"][key], key
-    assert checked["held_out"]["nominal_raised"] == 0
+    doc = yaml.safe_load((REPO / p["calibration_file"]).read_text())
+    assert doc["model_id"] == load_model(REPO / p["model_file"]).model_id
+    det = doc["detectors"][p["detector"]]
+    assert p["detector"] == "obs_novelty"
+    assert p["raise_threshold"] == det["threshold"] and p["clear_threshold"] == det["clear_threshold"]
+    assert (p["raise_steps"], p["clear_steps"]) == (det["raise_steps"], det["clear_steps"])
+    held = det["achieved"]["holdout"]
+    header = " ".join(line.lstrip("#").strip() for line in (REPO / "config" / "cartpole.yaml").read_text().splitlines()
+                      if line.startswith("#"))
+    lo, hi = held["per_hour_ci95"]
+    assert f"{held['per_hour']:.2f} false alarms per hour [95% {lo:.2f}, {hi:.2f}]" in header

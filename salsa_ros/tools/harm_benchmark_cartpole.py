@@ -14,7 +14,8 @@ them), the failure being CartPole-v1's termination (|x| > 2.4 m or |theta| > 12 
    and its arm rule (``arm_steps_from_nominal``), the state novelty's mean and covariance, and every
    detector's threshold at 1 alarm onset per hour and at 5% of episodes. The shipped cartpole detector
    (config/cartpole.yaml before this benchmark: rho_persistence above 1.0685 for 2 steps) is also scored
-   at its threshold, and the danger detector at its fixed level p > 0.5.
+   at its threshold, and the danger detector at its fixed level p > 0.5. With ``--calibration FILE`` (a
+   salsa-calibrate file for the model) its detectors are also scored at the thresholds the file sets.
 3. Test and attribution: as the Pendulum benchmark (``score_family``), with CartPole's dt = 0.02 s.
    Nominal false alarms are counted over every step of every nominal test episode up to its
    termination, per hour of that operation.
@@ -42,10 +43,18 @@ SEED_TEST = 7_300_000
 DEFAULT_MODEL = "salsa_ros/models/cartpole_h3.npz"
 SHIPPED_RHO = (1.0685, 2)
 """config/cartpole.yaml's detector before this benchmark: rho(I + A) above 1.0685 for 2 steps."""
-CHANNEL = {**HB.CHANNEL, "rho_persistence@shipped": "stability (the file's alarm before)"}
-ROWS = [("rho_persistence@shipped", "fixed"), ("rho_persistence", "per_hour"), ("rho_persistence", "per_episode"),
+CHANNEL = {**HB.CHANNEL, "rho_persistence@shipped": "stability (the file's alarm before)",
+           "obs_novelty": "state (label-free, s_t itself)",
+           "obs_novelty@calibrated": "state (label-free, s_t itself), salsa-calibrate's file",
+           "nominal_density@calibrated": "label-free combined, salsa-calibrate's file",
+           "rho_persistence@calibrated": "stability, salsa-calibrate's file",
+           "residual@calibrated": "mismatch, salsa-calibrate's file"}
+ROWS = [("obs_novelty@calibrated", "fixed"), ("nominal_density@calibrated", "fixed"),
+        ("rho_persistence@calibrated", "fixed"), ("residual@calibrated", "fixed"),
+        ("rho_persistence@shipped", "fixed"), ("rho_persistence", "per_hour"), ("rho_persistence", "per_episode"),
         ("residual", "per_hour"), ("state_novelty", "per_hour"), ("state_novelty", "per_episode"),
-        ("nominal_density", "per_hour"), ("nominal_density", "per_episode"), ("danger@0.5", "fixed"),
+        ("nominal_density", "per_hour"), ("nominal_density", "per_episode"), ("obs_novelty", "per_hour"),
+        ("obs_novelty", "per_episode"), ("danger@0.5", "fixed"),
         ("danger", "per_hour"), ("danger", "per_episode"), ("danger|residual", "per_hour"),
         ("danger@0.5|residual", "fixed"), ("danger_sim@0.5", "fixed"), ("danger_sim", "per_hour")]
 
@@ -100,10 +109,11 @@ def run(cfg: CartPoleHarmConfig) -> dict:
                           cfg.members)
     f_cal = fx.batch(cal.obs, cal.prev_action)
     novelty = D.NoveltyDetector(D.CARTPOLE_STATE_FEATURES, "state_novelty").fit_nominal(f_cal, alive)
-    density = D.label_free_detector("nominal_density", 4, window=10)
-    density.fit_nominal({k: f_cal[k] for k in density.features}, alive)
     dets = {"rho_persistence": D.PersistenceDetector("rho", SHIPPED_RHO[1], name="rho_persistence"),
-            "residual": D.FeatureThreshold("residual"), "state_novelty": novelty, "nominal_density": density}
+            "residual": D.FeatureThreshold("residual"), "state_novelty": novelty}
+    for name, window in (("nominal_density", 10), ("obs_novelty", 1)):  # salsa-calibrate's two, its windows
+        dets[name] = D.label_free_detector(name, 4, window=window)
+        dets[name].fit_nominal({k: f_cal[k] for k in dets[name].features}, alive)
     arm_steps = D.arm_steps_from_nominal(fc.safe_set.inside(cal.obs) & alive)
     danger = D.DangerDetector(arm_steps=arm_steps)
     cal_scores = _masked(HB.detector_scores(dets, f_cal), alive)
@@ -117,6 +127,12 @@ def run(cfg: CartPoleHarmConfig) -> dict:
                             "per_episode": HB.threshold_per_episode(s, cfg.rate_per_episode)}
     fixed = {"rho_persistence@shipped": ("rho_persistence", SHIPPED_RHO[0]),
              "danger@0.5": ("danger", D.DANGER_THRESHOLD), "danger_sim@0.5": ("danger_sim", D.DANGER_THRESHOLD)}
+    # a salsa-calibrate file's detectors, each at the threshold the file sets (the shipped alarm's own numbers)
+    calibrated = {}
+    if cfg.calibration:
+        for name, p in D.load_calibration(cfg.calibration, model_id=model.model_id).items():
+            calibrated[name] = D.detector_from_params(name, p)
+            fixed[f"{name}@calibrated"] = (f"{name}@calibrated", float(p["threshold"]))
     # 2. test
     results = {}
     for fi, fam in enumerate(HC.FAMILIES):
@@ -125,6 +141,7 @@ def run(cfg: CartPoleHarmConfig) -> dict:
         live = alive_mask(ep) if fam == "nominal" else np.ones(ep.obs.shape[:2], bool)
         f = fx.batch(ep.obs, ep.prev_action)
         sc = HB.detector_scores(dets, f)
+        sc.update({f"{k}@calibrated": v for k, v in HB.detector_scores(calibrated, f).items()})
         start = np.zeros(n, int) if fam == "nominal" else np.where(ep.t_onset >= 0, ep.t_onset, T)
         nc = min(n, 2 * cfg.n_ceiling if fam == "nominal" else cfg.n_ceiling)
         if cfg.forecast:
@@ -135,7 +152,7 @@ def run(cfg: CartPoleHarmConfig) -> dict:
             sc["danger_sim"] = np.full((n, T), np.nan)
             sc["danger_sim"][:nc] = danger.score_batch(fs)
         sc = _masked(sc, live)
-        fx_ = fixed if cfg.forecast else {"rho_persistence@shipped": fixed["rho_persistence@shipped"]}
+        fx_ = fixed if cfg.forecast else {k: v for k, v in fixed.items() if not k.startswith("danger")}
         res = HB.score_family(fam, ep, sc, thresholds, fx_, nc, dt=HC.DT)
         if fam == "nominal":  # per hour of the operation before a termination, not of the frozen steps after it
             res["terminated"] = int((ep.t_fail >= 0).sum())

@@ -141,3 +141,37 @@ def simulate_family(family: str, model, seeds, force_noise: float = S.CARTPOLE_F
     we = np.where(t_fail >= 0, t_fail, T)
     return S.Episodes(f"harm_cartpole_{family}", seeds, obs, prev_a, act, theta, thdot, t_arm, t_onset, t_fail, ws,
                       we, param)
+
+
+def write_nominal_recording(path, model, seeds) -> int:
+    """Write nominal episodes as a salsa-calibrate npz (obs, executed action, episode per step, dt, model_id).
+
+    Only the steps before a termination are written (the frozen state after it is not operation). Returns the
+    number of steps written.
+    """
+    ep = simulate_family("nominal", model, seeds)
+    T = ep.obs.shape[1]
+    alive = np.arange(T)[None, :] < np.where(ep.t_fail >= 0, ep.t_fail, T)[:, None]
+    episode = np.broadcast_to(np.arange(len(seeds))[:, None], alive.shape)[alive]
+    np.savez(path, obs=ep.obs[alive], action=ep.action[alive], episode=episode, dt=np.float64(DT),
+             model_id=np.array(model.model_id))
+    return int(alive.sum())
+
+
+def main(argv=None) -> int:
+    """``python -m salsa_ros.tools.harm_scenarios_cartpole --episodes N --seed S --out rec.npz``."""
+    import argparse
+    from salsa_ros import load_model
+    ap = argparse.ArgumentParser(description="nominal CartPole episodes of this protocol as a salsa-calibrate npz")
+    ap.add_argument("--model", default="salsa_ros/models/cartpole_h3.npz")
+    ap.add_argument("--episodes", type=int, default=1000)
+    ap.add_argument("--seed", type=int, default=7_400_000, help="first reset seed (disjoint from the benchmark's)")
+    ap.add_argument("--out", required=True)
+    a = ap.parse_args(argv)
+    n = write_nominal_recording(a.out, load_model(a.model), a.seed + np.arange(a.episodes))
+    print(f"wrote {n} steps ({n * DT / 3600:.2f} h) of {a.episodes} nominal episodes to {a.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
