@@ -62,7 +62,7 @@ def test_a_salsa_calibrate_file_is_scored_at_its_own_thresholds(tmp_path):
     from salsa_ros.tools.calibrate import main as calibrate
     model = load_model(HBC.DEFAULT_MODEL)
     rec = tmp_path / "nominal.npz"
-    HC.write_nominal_recording(rec, model, 7_500_000 + np.arange(120))  # seeds of neither calibration nor test
+    HC.write_nominal_recording(rec, model, 7_500_000 + np.arange(240))  # seeds of neither calibration nor test
     cal = tmp_path / "cal.yaml"
     assert calibrate([HBC.DEFAULT_MODEL, str(rec), "--rate-per-episode", "0.05", "--detector", "obs_novelty",
                       "--raise-steps", "1", "--out", str(cal), "--no-progress"]) == 0
