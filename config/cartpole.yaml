@@ -3,16 +3,16 @@
 # The shipped model: salsa_ros/models/cartpole_h3.npz (model_id e5956aac28e2; MODELS.md).
 # Detector (issue 27; BENCHMARKS.md "Harm-aware benchmark: CartPole"): obs_novelty, the density of s_t itself,
 # fitted label-free and set by salsa-calibrate at 1 false alarm per hour of nominal operation
-# (config/cartpole_calibration.yaml: 2200 nominal episodes, 6.1 h, of the benchmark's protocol -- force
+# (config/cartpole_calibration.yaml: 3000 nominal episodes, 8.3 h, of the benchmark's protocol -- force
 # disturbance N(0, 0.2^2) N and sensor noise -- reset seeds 7400000+, made by
-#   python -m salsa_ros.tools.harm_scenarios_cartpole --episodes 2200 --out runs/cp_nominal_rec.npz
-#   salsa-calibrate salsa_ros/models/cartpole_h3.npz runs/cp_nominal_rec.npz --rate-per-hour 1 \
-#       --detector nominal_density,obs_novelty,rho_persistence,residual --raise-steps 1 --clear-steps 5 --out ...
-# ). Measured: 2.95 false alarms per hour [95% 1.35, 5.59] on salsa-calibrate's held-out 3.06 h, and 2.5/h
-# [0.81, 5.83] on the harm-aware benchmark's 2 h of nominal test operation (every step from the reset;
-# `salsa-benchmark harm-cartpole`, test seeds disjoint): the 1/h asked for is not reached. On the benchmark's
-# families: recall 1.00 before every termination of the four harmful ones, median leads 1.03 s (actuator gain
-# ramp), 2.62 s (angle-bias ramp), 0.26 s (sensing delay 8 steps), 0.12 s (big push; the simulator-plant
+#   python -m salsa_ros.tools.harm_scenarios_cartpole --episodes 3000 --out runs/cp_nominal_rec8.npz
+#   salsa-calibrate salsa_ros/models/cartpole_h3.npz runs/cp_nominal_rec8.npz --rate-per-hour 1 \
+#       --detector obs_novelty,nominal_density,rho_persistence,residual --raise-steps 1 --clear-steps 5 --out ...
+# ). Measured: 1.20 false alarms per hour [95% 0.39, 2.80] on salsa-calibrate's held-out 4.17 h, and 1.00/h
+# [0.12, 3.61] on the harm-aware benchmark's 2 h of nominal test operation (every step from the reset;
+# `salsa-benchmark harm-cartpole`, test seeds disjoint): at the 1/h asked for, the upper ends above it. On the
+# benchmark's families: recall 1.00 before every termination of the four harmful ones, median leads 1.01 s
+# (actuator gain ramp), 2.61 s (angle-bias ramp), 0.26 s (sensing delay 8 steps), 0.12 s (big push; the simulator-plant
 # forecast's ceiling is 0.13 s), 0 of 400 harmless-change episodes alarmed. The warnings are the state's:
 # rho_persistence calibrated the same way catches 26-60% of the falls; the old alarm of this file
 # (rho_persistence above 1.0685 for 2 steps) raised 133.5 alarms per hour of that operation and alarmed on
@@ -37,8 +37,8 @@
     dt: 0.02                  # s per step (CartPole's tau), written into record_path for salsa-analyze
     calibration_file: config/cartpole_calibration.yaml
     detector: obs_novelty
-    raise_threshold: 7.8943544385664985
-    clear_threshold: 7.8943544385664985
+    raise_threshold: 7.972153575045381
+    clear_threshold: 7.972153575045381
     raise_steps: 1
     clear_steps: 5
     kreiss_every: 50
