@@ -21,10 +21,14 @@ process for the fleet, not one per robot); each pipeline sees its own jobs and r
 When the pass is shared. The batched numpy pass has a fixed cost per call and the compiled one-row step
 (runtime/_ckernel.c) none of numpy's per-call overhead, so below ``min_batch`` rows a compiled kernel steps the
 rows one by one (the same values to 1e-12); at or above it, and always on the numpy backend, the rows go
-through one ``Kernel.evaluate``. The default 32 is from bench/bench_many_robots.py's kernel figures
-(BENCHMARKS.md, "Many robots"): per row, the shipped Pendulum model with diagnostics, the batched pass
-costs 76 / 32 / 15 us at 3 / 10 / 100 rows against 12-14 us for the compiled one-row step; without
-diagnostics 4.7 us at 100 rows. ``min_batch=1`` shares every pass.
+through one ``Kernel.evaluate``. The default, 128, is above every batch measured: per row, the shipped
+Pendulum model with diagnostics, the batched pass costs 76 / 32 / 15 us at 3 / 10 / 100 rows against 12-14 us
+for the compiled one-row step (4.7 us at 100 rows without diagnostics), and a fleet of 100 robots sharing
+every pass cost 117 us of CPU per observation against 106 us for the robots' single pipelines
+(bench/bench_many_robots.py, BENCHMARKS.md "Many robots in one process"). The step's arithmetic (the
+dynamics network, 21 k multiply-adds per row) is the same either way; what a batch saves is per-call
+overhead, which the compiled step has little of. ``min_batch=1`` shares every pass (the numpy backend
+shares every group of two or more).
 
 What is not shared: the risk detector, the chatter window and the danger forecast run per robot in
 Python (the forecast, 25 closed-loop steps of 8 members, is the costly one: it is not batched across
@@ -60,7 +64,7 @@ def kernel_rows(fast, obs: np.ndarray, prev: np.ndarray, diagnostics: bool) -> O
     return [new(KernelStep, tuple(None if f is None else f[i:i + 1] for f in fields)) for i in range(obs.shape[0])]
 
 
-MIN_BATCH = 32
+MIN_BATCH = 128
 """Rows from which a compiled kernel's observations share one batched pass (see the module docstring)."""
 
 
