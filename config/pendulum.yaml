@@ -33,8 +33,9 @@
     # recall 1.00 before every fall of the four harmful families, median leads 5.2 s (gain ramp, mismatch
     # channel), 0.25 s (angle bias), 0.40 s (mass 2.5), 0.50 s (freeze 4 of 5); 0 of 400 harmless-change
     # episodes alarmed; nominal false alarms over all operation, swing-up included: 0 in 1.11 h (95% CI
-    # [0, 3.3] per hour; the 1/h target needs more hours to show). Live through the nodes: 0 onsets in 100
-    # nominal episodes, of which the monitor evaluated 46% on a loaded machine (bench/bench_live_harm.py).
+    # [0, 3.3] per hour; the 1/h target needs more hours to show). Live through the nodes, every observation
+    # evaluated (the sim paced on the monitor's report; bench/bench_live_harm.py): 4 onsets in 550 nominal
+    # episodes, 1.53 h = 2.6/h [0.7, 6.7], all at the step the forecast arms on a swing-up that then left.
     # The previous detector 'salsa' (config/early_warning.yaml) stays available: 243 alarm onsets per hour
     # of all nominal operation at its 0.7148, alarms on 98-100% of harmless-change episodes.
     detector: danger_residual
