@@ -16,8 +16,8 @@
 # forecast's ceiling is 0.13 s), 0 of 400 harmless-change episodes alarmed. The warnings are the state's:
 # rho_persistence calibrated the same way catches 26-60% of the falls; the old alarm of this file
 # (rho_persistence above 1.0685 for 2 steps) raised 133.5 alarms per hour of that operation and alarmed on
-# 67% of the 1-step sensing delays. Picked by the rule in docs/danger.md (CartPole). calibration_file is
-# relative to the working directory: from a colcon install pass its absolute path (share/salsa_ros/config/).
+# 67% of the 1-step sensing delays. Picked by the rule in docs/danger.md (CartPole). calibration_file
+# config/<name> falls back to the package's own config/ (source tree or colcon install), as model_file does.
 /**/monitor:
   ros__parameters:
     model_file: salsa_ros/models/cartpole_h3.npz

@@ -102,3 +102,25 @@ def test_cartpole_alarm_is_its_salsa_calibrate_file():
                       if line.startswith("#"))
     lo, hi = held["per_hour_ci95"]
     assert f"{held['per_hour']:.2f} false alarms per hour [95% {lo:.2f}, {hi:.2f}]" in header
+
+
+def test_shipped_calibration_file_is_found_from_any_working_directory(tmp_path, monkeypatch):
+    """config/cartpole.yaml names its calibration as config/cartpole_calibration.yaml (repository-relative):
+    started from another directory (a colcon install's share/, a user's workspace), the monitor must still
+    read that file and report the detector as calibrated, not fall back to "not calibrated"; a missing
+    path that is not a shipped name stays an error."""
+    from salsa_ros.runtime import detectors as D
+    from salsa_ros.runtime.detector_choice import CALIBRATED, calibration_state
+    p = node_params(REPO / "config" / "cartpole.yaml", "monitor")
+    model = load_model(REPO / p["model_file"])
+    monkeypatch.chdir(tmp_path)
+    assert not Path(p["calibration_file"]).exists()  # the test means something only away from the repo
+    cal = D.load_calibration(p["calibration_file"], model_id=model.model_id)
+    assert cal["obs_novelty"]["threshold"] == p["raise_threshold"]
+    cfg = RiskConfig(p["raise_threshold"], p["clear_threshold"], p["raise_steps"], p["clear_steps"])
+    assert calibration_state(model.model_id, p["detector"], cfg, p["calibration_file"])[0] == CALIBRATED
+    mon = StabilityMonitor(model, cfg, kreiss_every=0, detector=p["detector"],
+                           calibration_file=p["calibration_file"])
+    assert isinstance(mon.on_observation(np.zeros(4), 0.0, (0, 0)), Report)
+    with pytest.raises(ValueError, match="cannot read detector calibration"):
+        D.load_calibration("elsewhere/cartpole_calibration.yaml", model_id=model.model_id)

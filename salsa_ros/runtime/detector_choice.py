@@ -68,8 +68,8 @@ _CAL_DOCS: dict = {}
 def _calibration_doc_cached(calibration_file) -> dict:
     """Return the calibration document, parsed once per file version (monitors are rebuilt on reconfigure)."""
     try:
-        from salsa_ros.runtime.detectors import default_calibration_path, load_calibration_doc
-        path = os.path.abspath(calibration_file or default_calibration_path())
+        from salsa_ros.runtime.detectors import load_calibration_doc, resolve_calibration_path
+        path = os.path.abspath(resolve_calibration_path(calibration_file))
         key = (path, os.stat(path).st_mtime_ns)
         if key not in _CAL_DOCS:
             _CAL_DOCS[key] = load_calibration_doc(path)

@@ -802,20 +802,43 @@ class MonitorDetector:
             self._flag.reset()
 
 
-def default_calibration_path():
-    """config/early_warning.yaml: in the source tree, else in an installed package's share/ directory."""
+def _shipped_config_file(name: str):
+    """config/<name> of this package: in the source tree, else in an installed package's share/ directory."""
     from pathlib import Path
-    src = Path(__file__).resolve().parents[2] / "config" / "early_warning.yaml"  # salsa_ros/runtime/ -> repo
+    src = Path(__file__).resolve().parents[2] / "config" / name  # salsa_ros/runtime/ -> repo
     if src.is_file():
         return src
-    try:  # a colcon install: share/salsa_ros/config/early_warning.yaml
+    try:  # a colcon install: share/salsa_ros/config/<name>
         from ament_index_python.packages import get_package_share_directory
-        share = Path(get_package_share_directory("salsa_ros")) / "config" / "early_warning.yaml"
+        share = Path(get_package_share_directory("salsa_ros")) / "config" / name
         if share.is_file():
             return share
     except Exception:  # noqa: BLE001 - no ament index (pip install): fall through
         pass
     return src
+
+
+def default_calibration_path():
+    """config/early_warning.yaml: in the source tree, else in an installed package's share/ directory."""
+    return _shipped_config_file("early_warning.yaml")
+
+
+def resolve_calibration_path(path):
+    """``path`` itself if it exists, else the shipped calibration file of that name (config/).
+
+    The shipped parameter files name their calibration as ``config/<name>.yaml``, relative to the
+    repository; from a colcon install (``ros2 run ... --params-file share/salsa_ros/config/...``, any
+    working directory) that path does not exist, so a bare name or ``config/<name>`` falls back to the
+    package's own config/ (as model_file and forecast_plant do). Any other missing path stays an error.
+    """
+    from pathlib import Path
+    if not path:
+        return default_calibration_path()
+    p = Path(path).expanduser()
+    if p.exists() or p.is_absolute() or p.parent.as_posix() not in (".", "config"):
+        return p
+    cand = _shipped_config_file(p.name)
+    return cand if cand.is_file() else p
 
 
 CALIBRATION_VERSION = 1
@@ -825,8 +848,7 @@ CALIBRATION_VERSION = 1
 def load_calibration_doc(path=None) -> dict:
     """Read the whole calibration document (model_id, version, detectors, ...); ValueError in one line if bad."""
     import yaml
-    from pathlib import Path
-    p = Path(path) if path else default_calibration_path()
+    p = resolve_calibration_path(path)
     try:
         with open(p) as fh:
             doc = yaml.safe_load(fh) or {}
@@ -850,8 +872,7 @@ def load_calibration(path=None, model_id: str | None = None) -> dict:
     weights and thresholds are in that model's feature units and mean nothing
     for another one.
     """
-    from pathlib import Path
-    p = Path(path) if path else default_calibration_path()
+    p = resolve_calibration_path(path)
     doc = load_calibration_doc(p)
     cal_id = doc.get("model_id")
     if model_id is not None and cal_id is not None and str(cal_id) != str(model_id):
