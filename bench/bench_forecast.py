@@ -16,6 +16,8 @@ recorded closed-loop run tests/fixtures/pre_lean_run.npz with its executed actio
                 safe set pendulum, H = 25, K = 8)
   monitor+fc    StabilityMonitor.on_observation with that forecaster, every observation (forecast_every 1)
   monitor+fc/2  the same with forecast_every 2 (the mean over observations halves; the max does not)
+  greybox       GreyBoxForecaster.observe + forecast (torque gain and offset identified over 40 steps)
+  monitor+gb    StabilityMonitor.on_observation with the grey-box forecaster, every observation (shipped)
 
 The target (issue 27): the forecast's cost per observation at the shipped rate <= 10% of the control
 period (Pendulum: 5 ms of 50 ms).
@@ -59,6 +61,7 @@ def main() -> int:
     d = np.load(REPO / "tests" / "fixtures" / "pre_lean_run.npz")
     obs, act = d["obs"], d["act"]
     fc = F.load_forecaster(model, PLANT, "pendulum", horizon=25, members=8)
+    gb = F.load_forecaster(model, PLANT, "pendulum", horizon=25, members=8, greybox_window=F.GREYBOX_WINDOW)
     n = a.n
 
     def loop(fn, warm=100):
@@ -74,9 +77,11 @@ def main() -> int:
     prevs = np.vstack([model.reset_action[None], act[:-1]])
     out, wall = {}, {}
     cases = {"kernel": lambda i: model.fast.evaluate(obs[i % len(obs)][None], prevs[i % len(obs)][None]),
-             "forecast": lambda i: fc.forecast(obs[i % len(obs)], prevs[i % len(obs)])}
+             "forecast": lambda i: fc.forecast(obs[i % len(obs)], prevs[i % len(obs)]),
+             "greybox": lambda i: (gb.observe(obs[i % len(obs)], prevs[i % len(obs)]),
+                                   gb.forecast(obs[i % len(obs)], prevs[i % len(obs)]))}
     for label, kw in (("monitor", {}), ("monitor+fc", {"forecaster": fc}),
-                      ("monitor+fc/2", {"forecaster": fc, "forecast_every": 2})):
+                      ("monitor+fc/2", {"forecaster": fc, "forecast_every": 2}), ("monitor+gb", {"forecaster": gb})):
         mon = StabilityMonitor(model, RiskConfig(0.7148, 0.7148, 1, 5), kreiss_every=0, detector="salsa", **kw)
 
         def one(i, mon=mon):  # the action of the step before, then s_t (only the observation is evaluated)
@@ -87,15 +92,20 @@ def main() -> int:
         cpu, w = loop(fn)
         out[label], wall[label] = stats(cpu), stats(w)
     share = (out["monitor+fc"]["mean_us"] - out["monitor"]["mean_us"]) / 50_000.0
+    share_gb = (out["monitor+gb"]["mean_us"] - out["monitor"]["mean_us"]) / 50_000.0
     res = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}, "
                       f"numpy {np.__version__}", "n": n, "load_avg": os.getloadavg(), "cpu_us": out, "wall_us": wall,
-           "forecast_share_of_50ms_mean": share,
+           "forecast_share_of_50ms_mean": share, "greybox_share_of_50ms_mean": share_gb,
+           "greybox_over_forecast_median": out["greybox"]["median_us"] / out["forecast"]["median_us"],
            "forecast_over_kernel_median": out["forecast"]["median_us"] / out["kernel"]["median_us"]}
     for k, v in out.items():
         print(f"{k:14s} CPU median {v['median_us']:9.1f}  mean {v['mean_us']:9.1f}  p99 {v['p99_us']:9.1f} us"
               f"   (wall median {wall[k]['median_us']:9.1f} us)")
     print(f"forecast / kernel (CPU medians): {res['forecast_over_kernel_median']:.1f}; the forecast adds "
-          f"{100 * share:.1f}% of the 50 ms control period to the monitor (CPU means); load {res['load_avg']}")
+          f"{100 * share:.1f}% of the 50 ms control period to the monitor (CPU means), the grey-box one "
+          f"{100 * share_gb:.1f}% (grey-box / nominal forecast, CPU medians: "
+          f"{res['greybox_over_forecast_median']:.2f}); "
+          f"load {res['load_avg']}")
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=1))
     return 0

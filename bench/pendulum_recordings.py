@@ -3,11 +3,17 @@
 """Nominal Pendulum recordings as logged arrays: what salsa-fit-plant and salsa-calibrate read.
 
     .venv/bin/python bench/pendulum_recordings.py --n 200 --seed0 7000000 --out runs/pendulum_nominal.npz
+    .venv/bin/python bench/pendulum_recordings.py --n 1100 --seed0 7300000 --out runs/pendulum_cal6h.npz \
+        --forecast-plant salsa_ros/models/plants/pendulum_h3.npz --forecast-greybox-window 40 --workers 2
 
 The shipped model in closed loop on the harm-aware benchmark's nominal family (salsa_ros.tools.harm_scenarios:
 Pendulum-v1 with its unmeasured torque disturbance and sensor noise), episodes seed0 .. seed0 + n - 1
 (the benchmark's calibration seeds by default), 400 steps each. Keys: obs (what the controller saw),
-action (the executed action), episode, dt.
+action (the executed action), episode, dt. With ``--forecast-plant`` also forecast_exit_probability, the
+danger forecast as the monitor with those parameters (safe set pendulum, H 25, K 8) records it, so
+salsa-calibrate reads it as recorded instead of replaying it; computed only where the danger detector is
+armed (the plant file's arm_steps: elsewhere its score is 0 whatever the forecast says), 0 elsewhere inside
+the safe set and NaN outside.
 """
 import argparse
 import sys
@@ -29,12 +35,23 @@ def main() -> int:
     p.add_argument("--n", type=int, default=200)
     p.add_argument("--seed0", type=int, default=HB.SEED_CAL)
     p.add_argument("--out", default="runs/pendulum_nominal.npz")
+    p.add_argument("--forecast-plant", default="")
+    p.add_argument("--forecast-greybox-window", type=int, default=0)
+    p.add_argument("--workers", type=int, default=1)
     a = p.parse_args()
-    ep = HS.simulate_family("nominal", load_model(a.model), a.seed0 + np.arange(a.n))
+    model = load_model(a.model)
+    ep = HS.simulate_family("nominal", model, a.seed0 + np.arange(a.n))
     N, T = ep.obs.shape[:2]
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
+    extra = {}
+    if a.forecast_plant:
+        from salsa_ros.runtime.forecast import load_forecaster
+        fc = load_forecaster(model, a.forecast_plant, "pendulum", 25, 8, greybox_window=a.forecast_greybox_window)
+        p_exit = HB.forecast_scores(fc, ep, np.zeros(N, int), label="recording", arm_steps=fc.arm_steps,
+                                    workers=a.workers)
+        extra["forecast_exit_probability"] = p_exit.reshape(N * T)
     np.savez(a.out, obs=ep.obs.reshape(N * T, 3), action=ep.action.reshape(N * T, 1),
-             episode=np.repeat(ep.seeds, T), dt=S.DT)
+             episode=np.repeat(ep.seeds, T), dt=S.DT, **extra)
     print(f"{N} episodes x {T} steps -> {a.out}")
     return 0
 

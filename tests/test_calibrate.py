@@ -327,15 +327,21 @@ def test_danger_needs_the_forecast(tmp_path, model):
                       "--forecast-plant")
 
 
-def test_danger_replay_gives_the_monitors_forecast_alarms(tmp_path, model):
-    """The forecast replayed in batch (Forecaster on every step) alarms where the monitor's own forecast does."""
+@pytest.mark.parametrize("window", [0, 40])
+def test_danger_replay_gives_the_monitors_forecast_alarms(tmp_path, model, window):
+    """The forecast replayed in batch (Forecaster on every step) alarms where the monitor's own forecast does.
+
+    window 40: the grey-box forecast, its identification replayed in batch (identify_batch) as the monitor
+    runs it online.
+    """
     from salsa_ros.runtime.forecast import load_forecaster
     ep = simulate("pendulum_nominal", model, np.arange(1000, 1003))  # episode 1001 leaves the set briefly
     np.savez(tmp_path / "nom.npz", obs=ep.obs[:, :200], action=ep.action[:, :200], dt=DT)
     args = C.build_parser().parse_args([str(MODEL), str(tmp_path / "nom.npz"), "--rate-per-episode", "0.05",
                                         "--out", "x"])
     (rec,) = C.read_recordings([str(tmp_path / "nom.npz")], model, args)
-    fc = load_forecaster(model, REPO / "salsa_ros" / "models" / "plants" / "pendulum_h3.npz", "pendulum", 25, 8)
+    fc = load_forecaster(model, REPO / "salsa_ros" / "models" / "plants" / "pendulum_h3.npz", "pendulum", 25, 8,
+                         greybox_window=window)
     rp = C.replay(model, rec.episodes, progress=False, forecaster=fc)
     det = C.fit_detector("danger", model, rp, np.ones(3, bool), 10)  # as salsa-calibrate builds it
     mon = StabilityMonitor(model, kreiss_every=0, detector="danger", forecaster=fc)

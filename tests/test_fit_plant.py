@@ -72,3 +72,14 @@ def test_fit_plant_calibrates_the_danger_arm_rule_from_the_recordings(tmp_path, 
     assert f"armed after {want} consecutive steps" in capsys.readouterr().out
     assert fit_plant.main([MODEL, str(path), "--out", str(tmp_path / "q.npz")]) == 0
     assert "arm_steps" not in F.PolynomialPlant.load(tmp_path / "q.npz").info  # no safe set, no arm rule
+
+
+def test_fit_plant_iv_option_writes_an_iv_plant_with_its_own_default_ridge(tmp_path, recording):
+    path, ep = recording
+    out = tmp_path / "iv.npz"
+    assert fit_plant.main([MODEL, str(path), "--out", str(out), "--unit-pair", "0,1", "--fit", "iv"]) == 0
+    plant = F.PolynomialPlant.load(out)
+    assert plant.info["fit"] == "iv" and plant.info["ridge"] == 1e-3
+    # a different estimator on the same data: not the least-squares coefficients
+    assert fit_plant.main([MODEL, str(path), "--out", str(tmp_path / "ls.npz"), "--unit-pair", "0,1"]) == 0
+    assert not np.allclose(F.PolynomialPlant.load(tmp_path / "ls.npz").W, plant.W)

@@ -364,3 +364,107 @@ def test_a_shipped_plant_resolves_from_any_working_directory(tmp_path, monkeypat
     assert resolve_plant_path("pendulum_h3.npz") == want
     assert resolve_plant_path("elsewhere/pendulum_h3.npz") == Path("elsewhere/pendulum_h3.npz")  # no silent switch
     assert PolynomialPlant.load("salsa_ros/models/plants/pendulum_h3.npz").W.shape[0] > 0
+
+
+# --- the plant fit under sensor noise and the grey-box correction (issue 27, plant b) ------------------------
+@pytest.fixture(scope="module")
+def nominal_fit(model):
+    """LS and IV plants fitted on 60 nominal Pendulum episodes of the harm benchmark's protocol (sensor noise)."""
+    from salsa_ros.tools import harm_scenarios as HS
+    ep = HS.simulate_family("nominal", model, 8_800_000 + np.arange(60))
+    N, T = ep.obs.shape[:2]
+    follows = np.ones((N, T - 1), bool)
+    follows[:, -1] = False
+    args = (ep.obs[:, :-1].reshape(-1, 3), ep.action[:, :-1].reshape(-1, 1), ep.obs[:, 1:].reshape(-1, 3), S.DT, 3)
+    ls = F.fit_polynomial_plant(*args, 1e-4, [(0, 1)], follows=follows.ravel())
+    iv = F.fit_polynomial_plant(*args, 1e-3, [(0, 1)], follows=follows.ravel(), fit="iv")
+    return ls, iv
+
+
+def test_the_iv_fit_learns_the_actuator_that_least_squares_gets_wrong(nominal_fit):
+    from salsa_ros.tools import harm_scenarios as HS
+    ls, iv = nominal_fit
+    r = np.random.default_rng(1)  # states and torques of balancing and of a fall in progress
+    th, thd, a = r.uniform(-0.8, 0.8, 400), r.uniform(-2.0, 2.0, 400), r.uniform(-2.0, 2.0, 400)
+    o = S.pendulum_obs(th, thd)
+    true = HS.plant_step(th, thd, a)[1]
+    err = {k: np.sqrt(((p.step(o, a[:, None])[:, 2] - true) ** 2).mean()) for k, p in (("ls", ls), ("iv", iv))}
+    assert err["iv"] < 0.5 * err["ls"], err
+    assert iv.info["fit"] == "iv" and ls.info["fit"] == "ls"
+    with pytest.raises(ValueError, match="needs follows"):
+        F.fit_polynomial_plant(o, a[:, None], o, S.DT, 1, fit="iv")
+
+
+def test_usable_transitions_leave_out_repeated_readings():
+    o = np.array([[0.0, 1, 0], [1, 1, 0], [1, 1, 0], [2, 1, 0], [3, 1, 0], [np.nan, 1, 0], [5, 1, 0], [6, 1, 0]])
+    # 0->1 ok; 1->2 repeats; 2->3 starts from a repeat; 3->4 ok; 4->5, 5->6 non-finite; 6->7 ok
+    assert F.usable_transitions(o).tolist() == [True, False, False, True, False, False, True]
+
+
+def test_greybox_plant_is_the_base_without_params_and_the_input_correction_with_them():
+    r = np.random.default_rng(4)
+    W = r.normal(size=(len(F._monomials(4, 1)), 3)) * 0.1  # degree 1: linear in the action, so exact
+    base = F.PolynomialPlant(1, np.zeros(4), np.ones(4), W, np.zeros(3), 3, 1, 0.05)
+    gp = F.GreyBoxPlant(base)
+    o, a = r.normal(size=(30, 3)), r.normal(size=(30, 1))
+    prm = np.stack([r.uniform(-0.6, 0.3, 30), r.uniform(-1, 1, 30)], axis=1)
+    assert np.array_equal(gp.step(o, a), base.step(o, a))
+    assert np.abs(gp.step(o, a, prm) - base.step(o, (1 + prm[:, :1]) * a + prm[:, 1:])).max() < 1e-9
+    r_, X = gp.regressors(o, a, base.step(o, (1 + prm[:, :1]) * a + prm[:, 1:]))
+    assert np.abs((X @ prm[:, :, None])[:, :, 0] - r_).max() < 1e-9  # the residual is linear in (g, c)
+
+
+def test_greybox_identifies_a_heavier_pendulum_and_stays_near_nominal_without_change(model, nominal_fit):
+    from salsa_ros.tools import harm_scenarios as HS
+    gp = F.GreyBoxPlant(nominal_fit[1])
+    ident = F.GreyBoxIdentifier(gp, 40, 2.0)
+    T = np.arange(S.N_STEPS)
+    for fam, seeds in (("nominal", 8_900_000 + np.arange(8)), ("mass_2_5", 8_910_000 + np.arange(8))):
+        ep = HS.simulate_family(fam, model, seeds)
+        theta, L = F.identify_batch(ident, ep.obs, ep.prev_action)
+        t0 = np.where(ep.t_onset >= 0, ep.t_onset, np.maximum(ep.t_arm, 0))[:, None] + 40
+        end = np.where(ep.failed, ep.t_fail, S.N_STEPS)[:, None]
+        rows = (T[None] >= t0) & (T[None] < end - 1)
+        assert rows.sum() > 200
+        # one-step prediction of the next observation's theta_dot with the estimate at t (from steps <= t)
+        o, a, o1 = ep.obs[:, :-1][rows[:, :-1]], ep.action[:, :-1][rows[:, :-1]], ep.obs[:, 1:][rows[:, :-1]]
+        e_nom = np.sqrt(((gp.step(o, a)[:, 2] - o1[:, 2]) ** 2).mean())
+        e_gb = np.sqrt(((gp.step(o, a, theta[:, :-1][rows[:, :-1]])[:, 2] - o1[:, 2]) ** 2).mean())
+        if fam == "nominal":
+            # nothing to correct: the correction costs nothing, and the uncertainty fed to the members is the
+            # size of the estimate's own scatter over nominal steps (within a factor 2 per parameter)
+            assert e_gb < 1.05 * e_nom, (e_gb, e_nom)
+            ratio = np.median(np.sqrt((L[rows] ** 2).sum(-1)), axis=0) / theta[rows].std(axis=0)
+            assert ((ratio > 0.5) & (ratio < 2.0)).all(), ratio
+        else:  # g -> 1/2.5 - 1: the corrected plant predicts the heavier pendulum's steps better
+            assert e_gb < 0.9 * e_nom, (e_gb, e_nom)
+
+
+def test_the_monitor_runs_the_greybox_forecast_as_the_batch_path(model, nominal_fit, tmp_path):
+    from salsa_ros.tools import harm_benchmark as HB
+    from salsa_ros.tools import harm_scenarios as HS
+    path = nominal_fit[1].save(tmp_path / "iv.npz")
+    gb = F.load_forecaster(model, path, "pendulum", 25, 8, greybox_window=40)
+    assert isinstance(gb, F.GreyBoxForecaster)
+    ep = HS.simulate_family("freeze_3of5", model, [11, 12])
+    want = HB.forecast_scores(gb, ep, np.zeros(2, int))
+    theta, L = F.identify_batch(gb.identifier, ep.obs, ep.prev_action)
+    mon = StabilityMonitor(model, kreiss_every=0, detector="danger", forecaster=gb)
+    for i in range(2):
+        mon.on_episode_reset()  # the identification is the episode's: a second episode starts from the prior
+        for t in range(S.N_STEPS):
+            r = mon.on_observation(ep.obs[i, t], 0.05 * t)
+            mon.on_action(ep.action[i, t], 0.05 * t)
+            got = r.forecast_exit_probability
+            assert got == want[i, t] or (math.isnan(got) and math.isnan(want[i, t])), (i, t)
+            assert np.abs(gb.last_estimate[0] - theta[i, t]).max() < 1e-9
+    vals = dict(mon.status(1.0).values)
+    assert [float(v) for v in vals["forecast_greybox_estimate"].split()] == pytest.approx(theta[1, -1], abs=1e-3)
+    assert int(vals["forecast_greybox_skipped"]) == gb.identifier.skipped > 100  # frozen readings left out
+    # a transition the monitor cannot vouch for (a stand-in previous action) is left out and counted
+    ident = F.GreyBoxIdentifier(F.GreyBoxPlant(nominal_fit[1]), 40, 2.0)
+    for t in range(5):
+        ident.observe(ep.obs[0, t], ep.prev_action[0, t], follows=t != 3)
+    assert ident.skipped == 1 and len(ident._G) == 3
+    with pytest.raises(ValueError, match="forecast_greybox_window"):
+        F.load_forecaster(model, path, "pendulum", greybox_window=-1)

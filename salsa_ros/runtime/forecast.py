@@ -391,9 +391,21 @@ class PolynomialPlant:
             raise PlantFileError(f"{p}: bad plant metadata ({e})") from None
 
 
+PLANT_FITS = ("ls", "iv")
+
+
 def fit_polynomial_plant(obs, action, next_obs, dt: float, degree: int = 3, ridge: float = 1e-4,
-                         unit_pairs=(), holdout=None, info: Optional[dict] = None, follows=None) -> PolynomialPlant:
+                         unit_pairs=(), holdout=None, info: Optional[dict] = None, follows=None,
+                         fit: str = "ls", process_noise: bool = True) -> PolynomialPlant:
     """Fit s' - s = W^T phi((s, a)) by ridge regression on transitions (rows of obs, action, next_obs).
+
+    ``fit``: 'ls', least squares; 'iv', instrumental variables (needs ``follows``): the features of the
+    previous transition of the same episode instrument this one's, W = (Z^T Phi + ridge)^-1 Z^T dS. Why:
+    the observed s_t carries sensor noise v_t and the controller turns it into action (its local gain
+    on Pendulum's angle is tens of N m per rad), so least squares attributes part of v_t's effect to
+    a_t and learns a wrong actuator (on Pendulum an action gain 0.07-0.18 where the physics has 0.15,
+    depending on the state). phi(s_{t-1}, a_{t-1}) predicts phi(s_t, a_t) well and is uncorrelated
+    with v_t, v_{t+1} and the process noise w_t, so the IV fit is consistent.
 
     ``ridge`` multiplies the identity added to the normal equations of the standardised
     features (the constant is not penalised). ``holdout`` (bool mask of rows, optional):
@@ -407,6 +419,7 @@ def fit_polynomial_plant(obs, action, next_obs, dt: float, degree: int = 3, ridg
     covary by -var(v) and var(w) = var(e) + 2 cov(e_t, e_{t+1}). The residual std counts
     the sensor noise as if it drove the plant, which over a horizon of H steps spreads the
     members sqrt(H) times the sensor noise apart for nothing. Both go to ``info``.
+    ``process_noise`` False keeps the residual std even where ``follows`` is given (for the iv fit).
     """
     S = np.asarray(obs, dtype=np.float64)
     U = np.asarray(action, dtype=np.float64)
@@ -417,9 +430,17 @@ def fit_polynomial_plant(obs, action, next_obs, dt: float, degree: int = 3, ridg
     if not (np.isfinite(S).all() and np.isfinite(U).all() and np.isfinite(S1).all()):
         raise ValueError("transitions contain NaN or Inf")
     n, m = S.shape[1], U.shape[1]
+    if fit not in PLANT_FITS:
+        raise ValueError(f"plant fit must be one of {PLANT_FITS}, got {fit!r}")
+    if fit == "iv" and follows is None:
+        raise ValueError("the iv fit needs follows (which transition follows which) for its instruments")
     X = np.concatenate([S, U], axis=1)
     hold = np.zeros(len(S), bool) if holdout is None else np.asarray(holdout, bool)
     fit_rows = ~hold
+    if fit == "iv":  # rows with a predecessor in the same episode (its features are the instruments)
+        has_prev = np.zeros(len(S), bool)
+        has_prev[1:] = np.asarray(follows, bool)[:-1]
+        fit_rows = fit_rows & has_prev
     F = len(_monomials(n + m, degree))
     if fit_rows.sum() < 2 * F:
         raise ValueError(f"{int(fit_rows.sum())} transitions are too few for a degree-{degree} plant with {F} "
@@ -433,15 +454,17 @@ def fit_polynomial_plant(obs, action, next_obs, dt: float, degree: int = 3, ridg
     P = Phi[fit_rows]
     reg = ridge * len(P) * np.eye(F)
     reg[0, 0] = 0.0
-    W = np.linalg.solve(P.T @ P + reg, P.T @ Y[fit_rows])
+    Z = P if fit == "ls" else Phi[np.flatnonzero(fit_rows) - 1]
+    W = np.linalg.solve(Z.T @ P + reg, Z.T @ Y[fit_rows])
     rows = hold if hold.any() else fit_rows
     plant = PolynomialPlant(degree, mean, scale, W, np.zeros(n), n, m, dt, unit_pairs, info)
     resid_all = S1 - plant.step(S.copy(), U)
     resid = resid_all[rows]
     plant.noise_std = resid.std(0)
     plant.info.setdefault("transitions", int(len(S)))
+    plant.info["fit"] = fit
     plant.info.setdefault("residual_rms", [float(v) for v in np.sqrt((resid ** 2).mean(0))])
-    if follows is not None:
+    if follows is not None and process_noise:
         nxt = np.asarray(follows, bool)[:-1] & rows[:-1] & rows[1:]
         if nxt.sum() < 2 * F:
             raise ValueError(f"{int(nxt.sum())} consecutive transition pairs are too few to separate process and "
@@ -541,8 +564,12 @@ class Forecaster:
         self._gain, self._offset = g, b
         self._identity = bool((g == 1.0).all() and (b == 0.0).all())
 
-    def forecast(self, obs, prev_action) -> Forecast:
-        """Forecast from s_t (..., n) and the executed a_{t-1} (..., m), broadcast against each other."""
+    def forecast(self, obs, prev_action, plant_params=None) -> Forecast:
+        """Forecast from s_t (..., n) and the executed a_{t-1} (..., m), broadcast against each other.
+
+        ``plant_params`` (..., K, P), optional: per row and member, the extra argument of the plant's
+        ``step(obs, action, params)`` (a ``GreyBoxPlant``'s identified gain and offset draws).
+        """
         k = self.kernel
         obs = np.asarray(obs, dtype=np.float64)
         prev = np.asarray(prev_action, dtype=np.float64)
@@ -551,11 +578,15 @@ class Forecaster:
         K, H = self.members, self.horizon
         o = np.broadcast_to(obs, lead + (k.n,)).reshape(B, k.n)
         p = np.broadcast_to(prev, lead + (k.m,)).reshape(B, k.m)
+        pp = None
+        if plant_params is not None:
+            pp = np.asarray(plant_params, dtype=np.float64)
+            pp = np.broadcast_to(pp, lead + (K, pp.shape[-1])).reshape(B, K, pp.shape[-1])
         inside0 = self.safe_set.inside(o)
         exit_steps = np.zeros((B, K), dtype=np.int64)
         rows = np.flatnonzero(inside0)
         if rows.size:
-            exit_steps[rows] = self._roll(o[rows], p[rows])
+            exit_steps[rows] = self._roll(o[rows], p[rows], None if pp is None else pp[rows])
         hit = exit_steps <= H
         prob = hit.mean(axis=1)
         t_rank = np.sort(exit_steps, axis=1)[:, self._rank]
@@ -564,11 +595,12 @@ class Forecaster:
         tte = np.where(inside0, tte, np.nan)
         return Forecast(tte.reshape(lead), prob.reshape(lead), inside0.reshape(lead), exit_steps.reshape(lead + (K,)))
 
-    def _roll(self, o: np.ndarray, p: np.ndarray) -> np.ndarray:
+    def _roll(self, o: np.ndarray, p: np.ndarray, pp: Optional[np.ndarray] = None) -> np.ndarray:
         """First exit step (1..H, H + 1: none) of each of K members from each of the B rows, (B, K)."""
         k, pol, K, H = self.kernel, self.policy, self.members, self.horizon
         B = o.shape[0]
         s = np.repeat(o, K, axis=0)      # row b * K + j: member j of row b
+        pp = None if pp is None else pp.reshape(B * K, -1)
         u_prev = np.repeat(pol.to_unit(p), K, axis=0)
         if not self._identity:
             gain = np.tile(np.broadcast_to(self._gain, (K, k.m)), (B, 1))
@@ -583,7 +615,8 @@ class Forecaster:
                 a = np.minimum(np.maximum(gain[live] * a + offset[live], k.low), k.high)
                 u = pol.to_unit(a)
             with np.errstate(all="ignore"):
-                s = self.plant.step(s, a) + self._noise[step - 1][member]
+                s = (self.plant.step(s, a) if pp is None else self.plant.step(s, a, pp[live])) \
+                    + self._noise[step - 1][member]
                 out = ~self.safe_set.inside(s) | ~np.isfinite(s).all(axis=1)  # a diverged plant has left too
             if out.any():
                 first[live[out]] = step
@@ -595,13 +628,268 @@ class Forecaster:
         return first.reshape(B, K)
 
 
+# =========================================================================================================
+# grey-box correction: the nominal plant with the torque gain and offset identified online
+# =========================================================================================================
+GREYBOX_WINDOW = 40
+"""Transitions (steps) in the identification window: 2 s at Pendulum's 20 Hz."""
+GREYBOX_PRIOR_GAIN_SD = 0.5
+"""Prior sd of the gain deviation (1 + g is the gain): the estimate shrinks to the nominal plant when the window
+carries little information (upright, the torque hardly varies)."""
+GREYBOX_PRIOR_OFFSET_SD = 0.5
+"""Prior sd of the offset, as a share of the action's half-range (1 N m for Pendulum's +-2)."""
+
+
+class GreyBoxPlant:
+    """A fitted nominal plant whose action input is corrected to (1 + g) a + c (per action component).
+
+        s_{t+1} = f(s_t, a_t) + J_a(s_t, a_t) (g * a_t + c)
+
+    f is the nominal plant (a ``PolynomialPlant``), J_a its action Jacobian (a forward difference):
+    the correction is linear in (g, c), which is what makes it identifiable by least squares from the
+    one-step residual of f, and it extrapolates linearly where a polynomial fitted on nominal actions
+    would not be trusted (an offset of 1 N m moves the plant's input outside the torque box). On
+    Pendulum a mass change is a gain (g = 1/m - 1) and an angle bias an offset (c = -(m g l / 2) sin b
+    per unit of gain: the controller holds the observed angle at 0, gravity pulls at the true one).
+    ``step(obs, action, params)`` with params (B, 2m) = (g, c); without params it is f itself.
+    """
+
+    def __init__(self, base: PolynomialPlant):
+        self.base = base
+        self.obs_dim, self.action_dim, self.dt = base.obs_dim, base.action_dim, base.dt
+        self.noise_std, self.info = base.noise_std, base.info
+        self.n_params = 2 * base.action_dim
+        self._h = 0.01 * base.in_scale[base.obs_dim:]  # difference step: 1% of the nominal action's spread
+        self.half_range = None
+        """The action's half-range, set by the Forecaster's kernel (scales the offset's prior)."""
+
+    def jacobian(self, obs, action):
+        """J_a (..., n, m) by forward differences, and f(s, a) (..., n): one stacked call of the base plant."""
+        obs = np.asarray(obs, dtype=np.float64)
+        action = np.asarray(action, dtype=np.float64)
+        m = self.action_dim
+        if obs.ndim == 2 and action.shape == (obs.shape[0], m):  # the forecast's rows: no broadcasting
+            B = obs.shape[0]
+            a2 = np.tile(action, (m + 1, 1))
+            for i in range(m):
+                a2[(i + 1) * B:(i + 2) * B, i] += self._h[i]
+            f = self.base.step(np.tile(obs, (m + 1, 1)), a2)
+            f0 = f[:B]
+            return ((f[B:].reshape(m, B, -1) - f0) / self._h[:, None, None]).transpose(1, 2, 0), f0
+        lead = np.broadcast_shapes(obs.shape[:-1], action.shape[:-1])
+        o = np.broadcast_to(obs, lead + obs.shape[-1:])
+        a = np.broadcast_to(action, lead + (m,))
+        # (s, a), (s, a + h e_1), ..., (s, a + h e_m) in one batch: on the forecast's few rows the per-call
+        # overhead, not the arithmetic, is the cost
+        shifts = np.concatenate([np.zeros((1, m)), np.diag(self._h)], axis=0)          # (m + 1, m)
+        shifted = a[None] + shifts.reshape((m + 1,) + (1,) * len(lead) + (m,))
+        f = self.base.step(np.broadcast_to(o, (m + 1,) + o.shape), shifted)
+        f0 = f[0]
+        J = np.moveaxis((f[1:] - f0) / self._h.reshape((m,) + (1,) * (len(lead) + 1)), 0, -1)
+        return J, f0
+
+    def step(self, obs, action, params=None) -> np.ndarray:
+        if params is None:
+            return self.base.step(obs, action)
+        m = self.action_dim
+        J, f0 = self.jacobian(obs, action)
+        delta = params[..., :m] * action + params[..., m:]
+        f0 += (J * delta[..., None, :]).sum(axis=-1)
+        return self.base.project(f0)
+
+    def regressors(self, obs, action, next_obs):
+        """Compute the one-step residual r = s' - f(s, a) (..., n) and its regressors X (..., n, 2m): r ~ X (g, c)."""
+        J, f0 = self.jacobian(obs, action)
+        r = np.asarray(next_obs, dtype=np.float64) - f0
+        return r, np.concatenate([J * np.asarray(action, dtype=np.float64)[..., None, :], J], axis=-1)
+
+
+def usable_transitions(obs) -> np.ndarray:
+    """(..., T - 1) bool: transition t -> t + 1 carries dynamics (finite, neither end a repeated reading).
+
+    A live sensor with noise never repeats a reading bit for bit; a repeated one is a held (frozen)
+    value, and a transition from or to it is not the plant's: it would be read as a huge gain change.
+    """
+    o = np.asarray(obs, dtype=np.float64)
+    fin = np.isfinite(o).all(axis=-1)
+    same = (o[..., 1:, :] == o[..., :-1, :]).all(axis=-1)        # obs_{t+1} repeats obs_t
+    ok = fin[..., 1:] & fin[..., :-1] & ~same
+    ok[..., 1:] &= ~same[..., :-1]                                 # obs_t repeats obs_{t-1}
+    return ok
+
+
+class GreyBoxIdentifier:
+    """Identify (g, c) of a ``GreyBoxPlant`` from the last ``window`` usable transitions, with its uncertainty.
+
+    Weighted least squares on the one-step residual of the nominal plant (each component divided by
+    its held-out residual rms, ``plant.info['residual_rms']``), with a Gaussian prior at the nominal
+    plant (sd GREYBOX_PRIOR_GAIN_SD on g, GREYBOX_PRIOR_OFFSET_SD of the action half-range on c):
+
+        P = (sum X^T X / s^2 + Prior^-1)^-1,   theta = P sum X^T r / s^2
+
+    Why the residual of the fitted plant and not a fresh regression: the nominal fit took the sensor
+    noise's errors-in-variables bias into its coefficients (the residual is orthogonal to a and 1 on
+    nominal data by construction), so theta is about 0 on nominal operation instead of the plain
+    regression's attenuated gain (0.34 for a true 0.75 in the issue's prototype).
+
+    ``observe(obs, prev_action)`` online (one step of one episode; ``reset()`` between episodes),
+    ``estimate()`` -> (theta (P,), chol of P (P, P)). ``identify_batch`` gives the same numbers for
+    whole episodes at once (tested).
+    """
+
+    def __init__(self, plant: GreyBoxPlant, window: int = GREYBOX_WINDOW, half_range=1.0):
+        if isinstance(window, bool) or int(window) != window or not 1 <= int(window) <= 100000:
+            raise ValueError(f"grey-box window must be an int in [1, 100000] steps, got {window!r}")
+        self.plant, self.window = plant, int(window)
+        rms = np.asarray(plant.info.get("residual_rms", plant.noise_std), dtype=np.float64)
+        self.inv_sd = 1.0 / np.where(rms > 0, rms, 1.0)
+        m = plant.action_dim
+        hr = np.broadcast_to(np.asarray(half_range, dtype=np.float64), (m,))
+        self.prior_prec = np.diag(np.concatenate([np.full(m, GREYBOX_PRIOR_GAIN_SD ** -2),
+                                                  (GREYBOX_PRIOR_OFFSET_SD * hr) ** -2]))
+        self.reset()
+
+    def reset(self) -> None:
+        self._obs = []      # the last two observations (the repeated-reading rule needs both)
+        self._G, self._g = [], []  # per usable transition in the window: X^T X / s^2, X^T r / s^2
+        self._since = []    # window age bookkeeping: one entry per transition (usable or not)
+        self.skipped = 0
+        """Transitions left out (a repeated reading or non-finite values)."""
+
+    def _terms(self, r, X):
+        Xw = X * self.inv_sd[..., :, None]
+        rw = r * self.inv_sd
+        return np.einsum("...ip,...iq->...pq", Xw, Xw), np.einsum("...ip,...i->...p", Xw, rw)
+
+    def observe(self, obs, prev_action, follows: bool = True) -> None:
+        """Take s_t and the executed a_{t-1}: the transition (s_{t-1}, a_{t-1}) -> s_t joins the window.
+
+        ``follows`` False: s_t does not follow the last observation by one step with a_{t-1} (a lost
+        observation, a stand-in action): that transition is left out (counted in ``skipped``).
+        """
+        o = np.array(obs, dtype=np.float64).reshape(-1)
+        self._obs.append(o)
+        if len(self._obs) > 3:
+            self._obs.pop(0)
+        if len(self._obs) < 2:
+            return
+        hist = np.stack(self._obs)
+        ok = bool(follows) and bool(usable_transitions(hist)[-1])
+        if ok:
+            r, X = self.plant.regressors(hist[-2:-1], np.asarray(prev_action, dtype=np.float64).reshape(1, -1),
+                                         hist[-1:])
+            G, g = self._terms(r[0], X[0])
+            ok = bool(np.isfinite(G).all() and np.isfinite(g).all())
+        if not ok:
+            self.skipped += 1
+        self._since.append(ok)
+        if ok:
+            self._G.append(G)
+            self._g.append(g)
+        if len(self._since) > self.window:
+            if self._since.pop(0):
+                self._G.pop(0)
+                self._g.pop(0)
+
+    def estimate(self):
+        """(theta (P,), L (P, P)) with L L^T the posterior covariance."""
+        G = self.prior_prec + (np.sum(self._G, axis=0) if self._G else 0.0)
+        g = np.sum(self._g, axis=0) if self._g else np.zeros(len(G))
+        return _posterior(G, g)
+
+
+def _posterior(G, g):
+    cov = np.linalg.inv(G)
+    cov = 0.5 * (cov + np.swapaxes(cov, -1, -2))
+    return (cov @ g[..., None])[..., 0], np.linalg.cholesky(cov)
+
+
+def identify_batch(ident: GreyBoxIdentifier, obs, prev_action):
+    """Run a ``GreyBoxIdentifier`` over whole episodes at once, the online numbers.
+
+    obs (N, T, n), executed a_{t-1} (N, T, m) -> the estimate available at each step t (after
+    observing s_t): theta (N, T, P), L (N, T, P, P).
+    """
+    o = np.asarray(obs, dtype=np.float64)
+    pa = np.asarray(prev_action, dtype=np.float64)
+    N, T = o.shape[:2]
+    P = ident.prior_prec.shape[0]
+    ok = usable_transitions(o)                                   # (N, T-1): transition t -> t+1
+    with np.errstate(all="ignore"):
+        r, X = ident.plant.regressors(o[:, :-1], pa[:, 1:], o[:, 1:])
+        G, g = ident._terms(r, X)
+    ok &= np.isfinite(G).all(axis=(-1, -2)) & np.isfinite(g).all(axis=-1)
+    G = np.where(ok[..., None, None], G, 0.0)
+    g = np.where(ok[..., None], g, 0.0)
+    # window sums: at step t the transitions j -> j+1 with t - window <= j <= t - 1
+    cG = np.concatenate([np.zeros((N, 1, P, P)), np.cumsum(G, axis=1)], axis=1)    # cG[:, t] = sum_{j<t}
+    cg = np.concatenate([np.zeros((N, 1, P)), np.cumsum(g, axis=1)], axis=1)
+    t = np.arange(T)
+    lo = np.maximum(t - ident.window, 0)
+    sG = cG[:, t] - cG[:, lo]
+    sg = cg[:, t] - cg[:, lo]
+    return _posterior(ident.prior_prec + sG, sg)
+
+
+def member_params(theta, L, members: int, seed: int = 0):
+    """Draws of (g, c) for K members: theta + L z_k with a fixed table z (member 0: z = 0), (..., K, P)."""
+    theta = np.asarray(theta, dtype=np.float64)
+    z = np.random.default_rng([int(seed), 3141]).standard_normal((int(members), theta.shape[-1]))
+    z[0] = 0.0
+    return theta[..., None, :] + np.einsum("...pq,kq->...kp", L, z)
+
+
+class GreyBoxForecaster:
+    """A ``Forecaster`` on a ``GreyBoxPlant`` with the identification run online beside it.
+
+    ``observe(obs, prev_action)`` every observation (the monitor calls it even where ``forecast_every``
+    skips the forecast), ``forecast(obs, prev_action)`` forecasts with the current estimate's member
+    draws (the estimate's uncertainty is part of the ensemble, beside the process noise), ``reset()``
+    at an episode's start. ``last_estimate`` holds (theta, L) for the diagnostics.
+    """
+
+    def __init__(self, forecaster: Forecaster, window: int = GREYBOX_WINDOW):
+        if not isinstance(forecaster.plant, GreyBoxPlant):
+            raise ValueError("GreyBoxForecaster needs a Forecaster on a GreyBoxPlant")
+        self.inner = forecaster
+        k = forecaster.kernel
+        self.identifier = GreyBoxIdentifier(forecaster.plant, window, np.asarray(k._half_range, dtype=np.float64))
+        self.safe_set, self.arm_steps, self.dt = forecaster.safe_set, forecaster.arm_steps, forecaster.dt
+        self.horizon, self.members, self.window = forecaster.horizon, forecaster.members, int(window)
+        self.last_estimate = self.identifier.estimate()
+
+    def reset(self) -> None:
+        self.identifier.reset()
+        self.last_estimate = self.identifier.estimate()
+
+    def observe(self, obs, prev_action, follows: bool = True) -> None:
+        self.identifier.observe(obs, prev_action, follows)
+
+    def forecast(self, obs, prev_action) -> Forecast:
+        theta, L = self.last_estimate = self.identifier.estimate()
+        return self.inner.forecast(obs, prev_action, member_params(theta, L, self.members, self.inner.seed))
+
+    def forecast_batch(self, obs, prev_action, theta, L) -> Forecast:
+        """Forecast rows with their own estimates (``identify_batch``): the benchmark's path."""
+        return self.inner.forecast(obs, prev_action, member_params(theta, L, self.members, self.inner.seed))
+
+
 def load_forecaster(model, plant_file, safe_set, horizon: int = 25, members: int = 16, exit_quantile: float = 0.5,
-                    noise_scale: float = 1.0, seed: int = 0) -> Forecaster:
-    """Build a Forecaster for a loaded SalsaModel from a plant model file (``salsa-fit-plant``); one-line errors."""
+                    noise_scale: float = 1.0, seed: int = 0, greybox_window: int = 0):
+    """Build a Forecaster for a loaded SalsaModel from a plant model file (``salsa-fit-plant``); one-line errors.
+
+    ``greybox_window`` > 0: a ``GreyBoxForecaster`` (torque gain and offset identified online over that
+    many steps); 0: the nominal plant alone.
+    """
+    if isinstance(greybox_window, bool) or int(greybox_window) != greybox_window or int(greybox_window) < 0:
+        raise ValueError(f"forecast_greybox_window must be an int >= 0 steps, got {greybox_window!r}")
     plant = PolynomialPlant.load(plant_file)
     mid = str(getattr(model, "model_id", ""))
     fitted_for = plant.info.get("model_id")
     if fitted_for and mid and fitted_for != mid:
         # the plant does not depend on the policy, but its data range does: say so, do not refuse
         plant.info["note"] = f"fitted on recordings of model {fitted_for}, used with {mid}"
-    return Forecaster(model.fast, plant, safe_set, horizon, members, exit_quantile, noise_scale, seed=seed)
+    if not greybox_window:
+        return Forecaster(model.fast, plant, safe_set, horizon, members, exit_quantile, noise_scale, seed=seed)
+    fc = Forecaster(model.fast, GreyBoxPlant(plant), safe_set, horizon, members, exit_quantile, noise_scale, seed=seed)
+    return GreyBoxForecaster(fc, int(greybox_window))

@@ -396,6 +396,7 @@ class StabilityMonitor:
         self.forecast_every = self._check_forecast_every(forecast_every)
         self._forecast_age = 0  # observations of this episode since its last forecast (0: due)
         self._forecast_held = (math.nan, math.nan)
+        self._forecast_tag = None  # the last observation's tag (the grey-box identifier needs consecutive steps)
         self.calibration_file = calibration_file
         self.fast = model.fast
         self.obs_dim, self.action_dim = int(model.obs_dim), int(model.action_dim)
@@ -676,6 +677,9 @@ class StabilityMonitor:
             self._act_top = None
         self.detector.reset()  # a new episode starts the detector afresh (as the calibration's episodes do)
         self._forecast_age, self._forecast_held = 0, (math.nan, math.nan)
+        self._forecast_tag = None
+        if hasattr(self.forecaster, "reset"):  # the grey-box identification is the episode's
+            self.forecaster.reset()
         self.chatter.reset()  # the command's history is the episode's
         self.counts["episodes"] += 1
 
@@ -798,8 +802,23 @@ class StabilityMonitor:
             self.compute_kreiss(r)
         return r
 
+    def _greybox_diagnostics(self) -> list:
+        """List the grey-box forecast's identified gain deviation and offset (with their sd), when it runs."""
+        est = getattr(self.forecaster, "last_estimate", None)
+        if est is None:
+            return []
+        theta, L = est
+        sd = np.sqrt((L * L).sum(axis=-1))
+        return [("forecast_greybox_estimate", " ".join(f"{v:.4g}" for v in theta)),
+                ("forecast_greybox_sd", " ".join(f"{v:.3g}" for v in sd)),
+                ("forecast_greybox_skipped", str(self.forecaster.identifier.skipped))]
+
     def _forecast(self, r: Report) -> None:
         """Fill r.forecast_* from the danger forecast: computed every ``forecast_every``-th observation, else held."""
+        if hasattr(self.forecaster, "observe"):  # grey-box identification: every observation, decimated or not
+            last, self._forecast_tag = self._forecast_tag, r.tag
+            step_on = r.tag is None or last is None or (r.tag[0] == last[0] and r.tag[1] == last[1] + 1)
+            self.forecaster.observe(r.obs, r.prev_action, bool(r.paired and step_on))
         if self._forecast_age % self.forecast_every == 0:
             with np.errstate(all="ignore"):
                 f = self.forecaster.forecast(r.obs, r.prev_action)
@@ -1008,6 +1027,7 @@ class StabilityMonitor:
             ("action_residual_norm", repr(self.last_residual_norm)),
             ("forecast_time_to_exit", "nan" if r is None else repr(r.forecast_time_to_exit)),
             ("forecast_exit_probability", "nan" if r is None else repr(r.forecast_exit_probability)),
+            *self._greybox_diagnostics(),
             ("chatter", "nan" if r is None else repr(r.chatter)),
             ("chatter_warn", f"{self.chatter_warn:g}"),
             ("seconds_since_observation", f"{age:.3f}" if math.isfinite(age) else "inf"),

@@ -7,8 +7,10 @@
 Reads the same recordings as ``salsa-calibrate`` and ``salsa-analyze`` (the monitor's
 MCAP recordings, rosbag2 bags, or npz arrays with obs/action/episode), takes every
 transition (s_t, a_t) -> s_{t+1} within an episode where the executed a_t is known,
-and fits s_{t+1} - s_t by ridge regression on the monomials of the standardised
-(s_t, a_t) up to ``--degree`` (``salsa_ros.runtime.forecast.PolynomialPlant``). The
+and fits s_{t+1} - s_t on the monomials of the standardised (s_t, a_t) up to ``--degree``
+(``salsa_ros.runtime.forecast.PolynomialPlant``): by ridge least squares (``--fit ls``, the default)
+or instrumental variables (``--fit iv``: the previous step's features instrument this one's, consistent
+when the controller turns sensor noise into action). The
 one-step residual, measured on held-out episodes (the last ``--holdout`` share of
 them), gives the forecast's member noise: by default the process noise alone, the
 sensor noise taken out (``fit_polynomial_plant``'s errors-in-variables estimate). The file is arrays only
@@ -102,7 +104,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("recordings", nargs="+", help="nominal recordings: .mcap, rosbag2 directory or .npz")
     p.add_argument("--out", required=True, help="plant model file to write (.npz)")
     p.add_argument("--degree", type=int, default=3, help="monomial degree of the regression (1..4; default 3)")
-    p.add_argument("--ridge", type=float, default=1e-4, help="ridge penalty on the standardised features")
+    p.add_argument("--ridge", type=float, default=None,
+                   help="ridge penalty on the standardised features (default 1e-3 for --fit iv, 1e-4 for ls)")
+    p.add_argument("--fit", choices=("ls", "iv"), default="ls",
+                   help="ls (default): ridge least squares; iv: instrumental variables, the previous step's "
+                        "features instrumenting this one's, consistent when the controller turns sensor noise "
+                        "into action (the shipped Pendulum plant; it needs more data: on 10 episodes its "
+                        "held-out residual is 1.7x the least-squares one, on 200 the same)")
     p.add_argument("--unit-pair", action="append", default=[], metavar="C,S",
                    help="observation components that are cos/sin of an angle (kept on the unit circle; repeatable)")
     p.add_argument("--holdout", type=float, default=0.2,
@@ -142,11 +150,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                              f"(is {args.action_topic or 'the executed action'} recorded?)")
         if not 0.0 <= args.holdout < 1.0:
             raise ValueError(f"--holdout must be in [0, 1), got {args.holdout}")
+        ridge = args.ridge if args.ridge is not None else (1e-3 if args.fit == "iv" else 1e-4)
         n_groups = int(G.max()) + 1
         n_hold = int(round(args.holdout * n_groups)) if n_groups > 1 else 0
         hold = G >= n_groups - n_hold if n_hold else None
         info = {"model_id": model.model_id, "recordings": [str(r) for r in args.recordings],
-                "episodes": n_groups, "holdout_episodes": n_hold, "degree": args.degree, "ridge": args.ridge,
+                "episodes": n_groups, "holdout_episodes": n_hold, "degree": args.degree, "ridge": ridge,
                 "command": "salsa-fit-plant " + " ".join(sys.argv[1:] if argv is None else argv)}
         if args.safe_set:  # the danger detector's arm rule, from the same nominal recordings
             from salsa_ros.runtime.detectors import arm_steps_from_nominal
@@ -154,8 +163,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             ss = parse_safe_set(args.safe_set).check_dim(model.obs_dim)
             info["safe_set"] = ss.text()
             info["arm_steps"] = max(arm_steps_from_nominal(_episode_inside(ss, r)) for r in runs)
-        plant = fit_polynomial_plant(S, U, S1, dt, args.degree, args.ridge, _pairs(args.unit_pair), hold, info,
-                                     follows=None if args.noise == "residual" else follows)
+        plant = fit_polynomial_plant(S, U, S1, dt, args.degree, ridge, _pairs(args.unit_pair), hold, info,
+                                     follows=follows, fit=args.fit, process_noise=args.noise == "process")
         out = plant.save(args.out)
     except (AnalyzeError, ModelFileError, ValueError, OSError) as e:
         print(f"salsa-fit-plant: error: {e}", file=sys.stderr)

@@ -50,10 +50,14 @@ CHANNEL = {"salsa": "combined (stability + mismatch + predicted change), supervi
            "salsa@shipped": "combined (stability + mismatch + predicted change), supervised",
            "rho_persistence": "stability", "residual": "mismatch (executed vs predicted action)",
            "state_novelty": "state (label-free)", "nominal_density": "label-free combined (whole feature vector + s_t)",
-           "danger": "danger forecast (learned plant)",
-           "danger@0.5": "danger forecast (learned plant)", "danger_sim": "danger forecast (simulator plant: ceiling)",
+           "danger": "danger forecast (learned plant, grey-box where greybox > 0)",
+           "danger@0.5": "danger forecast (learned plant, grey-box where greybox > 0)",
+           "danger_nominal": "danger forecast (learned nominal plant alone: ablation)",
+           "danger_nominal@0.5": "danger forecast (learned nominal plant alone: ablation)",
+           "danger_sim": "danger forecast (simulator plant: ceiling)",
            "danger_sim@0.5": "danger forecast (simulator plant: ceiling)",
-           "danger|residual": "danger forecast or mismatch"}
+           "danger|residual": "danger forecast or mismatch", "danger@0.5|residual": "danger forecast or mismatch",
+           "danger_nominal@0.5|residual": "danger forecast (nominal plant alone) or mismatch"}
 
 
 @dataclass
@@ -70,12 +74,22 @@ class HarmConfig:
     """Test episodes per disturbance family."""
     n_ceiling: int = 50
     """Test episodes per family (and 2x for nominal) also scored with the simulator as the plant (the ceiling)."""
+    n_ablation: int = 50
+    """Test episodes per family (and 2x for nominal) also scored with the nominal plant alone (when greybox > 0)."""
     horizon: int = 25
     """Forecast horizon H, steps (1.25 s)."""
     members: int = 8
     """Forecast members (member 0 noise-free)."""
     degree: int = 3
     """Degree of the fitted plant's monomials."""
+    plant_fit: str = "iv"
+    """How the plant is fitted: 'iv' (instrumental variables, consistent under sensor noise) or 'ls'."""
+    ridge: float = 1e-3
+    """Ridge penalty of the plant fit (salsa-fit-plant's --ridge)."""
+    greybox: int = 40
+    """Grey-box window (steps): the torque gain and offset identified online; 0: the nominal plant alone."""
+    workers: int = 1
+    """Processes sharing the forecasts (the same numbers for any count)."""
     forecast: int = 1
     """1: score the danger forecast (the costly part: policy and plant rolled ahead per step); 0: skip it."""
     rate_per_hour: float = 1.0
@@ -126,25 +140,54 @@ def threshold_per_episode(scores: np.ndarray, share: float) -> float:
 
 
 # --- scores -----------------------------------------------------------------------------------------------
-def forecast_scores(fc: F.Forecaster, ep: S.Episodes, from_step: np.ndarray, chunk: int = 512,
-                    label: str = "") -> np.ndarray:
+def forecast_scores(fc, ep: S.Episodes, from_step: np.ndarray, chunk: int = 512, label: str = "",
+                    arm_steps: Optional[int] = None, workers: int = 1) -> np.ndarray:
     """forecast_exit_probability (N, T) for steps t >= from_step[i].
 
     Before from_step nothing is scored, but the danger detector's arming counts steps inside the safe
-    set: there the probability reads 0 where s_t is inside and NaN where it is outside.
+    set: there the probability reads 0 where s_t is inside and NaN where it is outside; with
+    ``arm_steps`` also where the danger detector is not armed yet (its score is 0 there anyway). A
+    ``GreyBoxForecaster`` forecasts each step with the estimate identified from the episode up to it
+    (``identify_batch``, the online identifier's numbers).
     """
     from tqdm import tqdm
     N, T = ep.obs.shape[:2]
+    inside = fc.safe_set.inside(ep.obs)
     need = np.arange(T)[None, :] >= np.asarray(from_step)[:, None]
-    out = np.where(fc.safe_set.inside(ep.obs), 0.0, np.nan)
+    if arm_steps is not None:  # where the detector is not armed its score is 0 whatever the forecast says
+        need &= D.inside_run(inside) >= max(int(arm_steps), 1)
+    out = np.where(inside, 0.0, np.nan)
     idx = np.flatnonzero(need.ravel())
     o = ep.obs.reshape(N * T, 3)
     p = ep.prev_action.reshape(N * T, 1)
+    args = [o, p]
+    if isinstance(fc, F.GreyBoxForecaster):
+        theta, L = F.identify_batch(fc.identifier, ep.obs, ep.prev_action)
+        args += [theta.reshape(N * T, -1), L.reshape(N * T, *L.shape[-2:])]
     flat = out.reshape(-1)
-    for i in tqdm(range(0, idx.size, chunk), desc=f"forecast {label}", leave=False, mininterval=5.0):
-        j = idx[i:i + chunk]
-        flat[j] = fc.forecast(o[j], p[j]).exit_probability
+    parts = [idx[i:i + chunk] for i in range(0, idx.size, chunk)]
+    global _POOL_FC
+    _POOL_FC = fc
+    if workers > 1 and len(parts) > 1:
+        import multiprocessing as mp
+        with mp.get_context("fork").Pool(workers) as pool:  # forked: the workers share fc and the arrays
+            it = pool.imap(_forecast_chunk, [[a[j] for a in args] for j in parts])
+            for j, v in zip(parts, tqdm(it, total=len(parts), desc=f"forecast {label}", leave=False,
+                                        mininterval=5.0)):
+                flat[j] = v
+    else:
+        for j in tqdm(parts, desc=f"forecast {label}", leave=False, mininterval=5.0):
+            flat[j] = _forecast_chunk([a[j] for a in args])
     return out
+
+
+_POOL_FC = None
+
+
+def _forecast_chunk(a):
+    fc = _POOL_FC
+    f = fc.forecast_batch(*a) if isinstance(fc, F.GreyBoxForecaster) else fc.forecast(*a)
+    return f.exit_probability
 
 
 def detector_scores(dets: dict, f: dict) -> dict:
@@ -169,9 +212,14 @@ def run(cfg: HarmConfig) -> dict:
     follows[:, -1] = False
     hold = np.zeros((N, T - 1), bool)
     hold[int(0.8 * N):] = True
-    plant = F.fit_polynomial_plant(S0, U0, S1, S.DT, cfg.degree, unit_pairs=[(0, 1)], holdout=hold.ravel(),
-                                   follows=follows.ravel(), info={"fitted_on": f"{N} nominal calibration episodes"})
-    fc = F.Forecaster(model.fast, plant, "pendulum", cfg.horizon, cfg.members)
+    plant = F.fit_polynomial_plant(S0, U0, S1, S.DT, cfg.degree, cfg.ridge, unit_pairs=[(0, 1)],
+                                   holdout=hold.ravel(), follows=follows.ravel(), fit=cfg.plant_fit,
+                                   info={"fitted_on": f"{N} nominal calibration episodes"})
+    fc_nominal = F.Forecaster(model.fast, plant, "pendulum", cfg.horizon, cfg.members)
+    fc = fc_nominal
+    if cfg.greybox:
+        fc = F.GreyBoxForecaster(F.Forecaster(model.fast, F.GreyBoxPlant(plant), "pendulum", cfg.horizon,
+                                              cfg.members), cfg.greybox)
     fc_sim = F.Forecaster(model.fast, PendulumSimPlant(noise_std=plant.noise_std), "pendulum", cfg.horizon,
                           cfg.members)
     f_cal = fx.batch(cal.obs, cal.prev_action)
@@ -184,8 +232,9 @@ def run(cfg: HarmConfig) -> dict:
     arm_steps = D.arm_steps_from_nominal(fc.safe_set.inside(cal.obs))
     danger = D.DangerDetector(arm_steps=arm_steps)
     cal_scores = detector_scores(dets, f_cal)
+    fkw = {"arm_steps": arm_steps, "workers": cfg.workers}
     if cfg.forecast:
-        f_cal["forecast_exit_probability"] = forecast_scores(fc, cal, np.zeros(N, int), label="calibration")
+        f_cal["forecast_exit_probability"] = forecast_scores(fc, cal, np.zeros(N, int), label="calibration", **fkw)
         cal_scores["danger"] = danger.score_batch(f_cal)
     thresholds = {}
     for name, s in cal_scores.items():
@@ -193,6 +242,14 @@ def run(cfg: HarmConfig) -> dict:
                             "per_episode": threshold_per_episode(s, cfg.rate_per_episode)}
     fixed = {"salsa@shipped": ("salsa", float(shipped["salsa"]["threshold"])),
              "danger@0.5": ("danger", D.DANGER_THRESHOLD), "danger_sim@0.5": ("danger_sim", D.DANGER_THRESHOLD)}
+    subsets = {}  # forecast variants scored on the first episodes of each family: (forecaster, episodes per family)
+    if cfg.greybox and cfg.n_ablation:
+        fixed["danger_nominal@0.5"] = ("danger_nominal", D.DANGER_THRESHOLD)
+        subsets["danger_nominal"] = (fc_nominal, cfg.n_ablation)
+    if cfg.n_ceiling:
+        subsets["danger_sim"] = (fc_sim, cfg.n_ceiling)
+    else:
+        del fixed["danger_sim@0.5"]
     # 2. test
     results = {}
     for fi, fam in enumerate(fams):
@@ -201,18 +258,22 @@ def run(cfg: HarmConfig) -> dict:
         f = fx.batch(ep.obs, ep.prev_action)
         sc = detector_scores(dets, f)
         start = np.zeros(n, int) if fam == "nominal" else np.where(ep.t_onset >= 0, ep.t_onset, S.N_STEPS)
-        nc = min(n, 2 * cfg.n_ceiling if fam == "nominal" else cfg.n_ceiling)
+        sub_n = {}
         if cfg.forecast:
-            f["forecast_exit_probability"] = forecast_scores(fc, ep, start, label=fam)
+            f["forecast_exit_probability"] = forecast_scores(fc, ep, start, label=fam, **fkw)
             sc["danger"] = danger.score_batch(f)
-            sub = S.Episodes(*[x[:nc] if isinstance(x, np.ndarray) and x.shape[:1] == (n,) else x for x in ep])
-            fs = {"forecast_exit_probability": forecast_scores(fc_sim, sub, start[:nc], label=fam + " (sim plant)")}
-            sc["danger_sim"] = np.full((n, S.N_STEPS), np.nan)
-            sc["danger_sim"][:nc] = danger.score_batch(fs)
+            for name, (fc_v, n_v) in subsets.items():
+                nc = sub_n[name] = min(n, 2 * n_v if fam == "nominal" else n_v)
+                sub = S.Episodes(*[x[:nc] if isinstance(x, np.ndarray) and x.shape[:1] == (n,) else x for x in ep])
+                fs = {"forecast_exit_probability": forecast_scores(fc_v, sub, start[:nc], label=f"{fam} ({name})",
+                                                                   **fkw)}
+                sc[name] = np.full((n, S.N_STEPS), np.nan)
+                sc[name][:nc] = danger.score_batch(fs)
         results[fam] = score_family(fam, ep, sc, thresholds, fixed if cfg.forecast else
-                                    {"salsa@shipped": fixed["salsa@shipped"]}, nc)
+                                    {"salsa@shipped": fixed["salsa@shipped"]}, sub_n)
         print(f"{fam}: done ({time.time() - t_start:.0f} s)", file=sys.stderr)
     return {"config": asdict(cfg), "thresholds": thresholds, "fixed_thresholds": {k: v[1] for k, v in fixed.items()},
+            "fixed_scores": {k: v[0] for k, v in fixed.items()},
             "plant": {"noise_std": plant.noise_std.tolist(), **plant.info}, "arm_steps": arm_steps,
             "results": results,
             "wall_s": time.time() - t_start, "families": {k: asdict(v) for k, v in HS.FAMILIES.items()}}
@@ -231,16 +292,28 @@ def _alarm_sets(sc: dict, thresholds: dict, fixed: dict) -> dict:
         for rate in ("per_hour", "per_episode"):
             out[("danger|residual", rate)] = out[("danger", rate)] | out[("residual", rate)]
         out[("danger@0.5|residual", "fixed")] = out[("danger@0.5", "fixed")] | out[("residual", "per_hour")]
+        if ("danger_nominal@0.5", "fixed") in out:
+            out[("danger_nominal@0.5|residual", "fixed")] = out[("danger_nominal@0.5", "fixed")] | \
+                out[("residual", "per_hour")]
     return out
 
 
-def score_family(fam: str, ep: S.Episodes, sc: dict, thresholds: dict, fixed: dict, n_ceiling: int) -> dict:
+def _score_name(label: str, fixed: dict) -> str:
+    """Name the score an alarm row reads: 'danger_nominal@0.5|residual' -> 'danger_nominal' (its first channel's)."""
+    first = label.split("|")[0]
+    return fixed[first][0] if first in fixed else first
+
+
+def score_family(fam: str, ep: S.Episodes, sc: dict, thresholds: dict, fixed: dict, sub_n: dict) -> dict:
+    """Score every detector's alarms on one family; ``sub_n``: {score name: episodes it was computed on}."""
     n, T = ep.obs.shape[:2]
     steps = np.arange(T)[None, :]
-    res = {"n": int(n), "valid": int(ep.valid.sum()), "fell": int(ep.failed.sum()), "detectors": {}}
+    res = {"n": int(n), "valid": int(ep.valid.sum()), "fell": int(ep.failed.sum()), "detectors": {},
+           "subsets": {k: int(v) for k, v in sub_n.items()}}
     sets = _alarm_sets(sc, thresholds, fixed)
     for (label, rate), alarm in sets.items():
-        rows = slice(0, n_ceiling) if label.startswith("danger_sim") else slice(0, n)
+        base = _score_name(label, fixed)
+        rows = slice(0, sub_n.get(base, n))
         a, e = alarm[rows], S.Episodes(*[x[rows] if isinstance(x, np.ndarray) and x.shape[:1] == (n,) else x
                                          for x in ep])
         key = f"{label}/{rate}"
@@ -265,8 +338,8 @@ def score_family(fam: str, ep: S.Episodes, sc: dict, thresholds: dict, fixed: di
              "lead_median_s": float(np.median(leads)) if leads.size else math.nan,
              "lead_iqr_s": [float(np.percentile(leads, 25)), float(np.percentile(leads, 75))] if leads.size else [],
              "no_fall": int(ok.sum()), "no_fall_alarmed": float(hit[ok].mean()) if ok.any() else math.nan}
-        if label.startswith("danger|residual") or label.startswith("danger@0.5|residual"):
-            dn = "danger" if rate != "fixed" else "danger@0.5"
+        if "|residual" in label:
+            dn = label.split("|")[0] if rate == "fixed" else "danger"
             da = sets[(dn, rate)][rows]
             ra = sets[("residual", "per_hour" if rate == "fixed" else rate)][rows]
             fd = np.where((da & (steps >= onset) & (steps < end)).any(1), np.argmax(da & (steps >= onset), 1), T)
@@ -283,8 +356,8 @@ ROWS = [("salsa@shipped", "fixed"), ("salsa", "per_hour"), ("salsa", "per_episod
         ("rho_persistence", "per_episode"), ("residual", "per_hour"), ("state_novelty", "per_hour"),
         ("state_novelty", "per_episode"), ("nominal_density", "per_hour"), ("nominal_density", "per_episode"),
         ("danger@0.5", "fixed"), ("danger", "per_hour"), ("danger", "per_episode"),
-        ("danger|residual", "per_hour"), ("danger@0.5|residual", "fixed"), ("danger_sim@0.5", "fixed"),
-        ("danger_sim", "per_hour")]
+        ("danger|residual", "per_hour"), ("danger@0.5|residual", "fixed"), ("danger_nominal@0.5", "fixed"),
+        ("danger_nominal@0.5|residual", "fixed"), ("danger_sim@0.5", "fixed")]
 
 
 def _f(x, p=2):
@@ -299,8 +372,9 @@ def markdown(out: dict, command: str) -> str:
     lines = ["# Harm-aware benchmark (Pendulum)", "", "    " + command, "",
              f"Model {out['config']['model']}; {out['config']['n_cal']} nominal calibration episodes, "
              f"{out['config']['n_nominal_test']} nominal test episodes ({hours:.2f} h), "
-             f"{out['config']['n_test']} test episodes per family; simulator-plant ceiling on the first "
-             f"{out['config']['n_ceiling']} of each (2x nominal). Wall time {out['wall_s'] / 60:.1f} min.", "",
+             f"{out['config']['n_test']} test episodes per family; plant fit {out['config'].get('plant_fit', 'ls')}, "
+             f"grey-box window {out['config'].get('greybox', 0)} steps; rows marked (first N) are scored on the "
+             f"first N episodes of each family (2N nominal). Wall time {out['wall_s'] / 60:.1f} min.", "",
              "Falls per family (test): " + ", ".join(f"{f} {r[f]['fell']}/{r[f]['valid']}" for f in harmful + harmless),
              "", "Recall / median lead (s) before falls; share of no-fall episodes alarmed after the change; nominal "
              "false alarms per hour of all operation (95% CI) and share of nominal episodes alarmed.", "",
@@ -321,12 +395,15 @@ def markdown(out: dict, command: str) -> str:
             cells.append(f"{_f(d['no_fall_alarmed'])}" + fell)
         nm = r["nominal"]["detectors"][key]
         thr = out["fixed_thresholds"].get(label, out["thresholds"].get(label.split("|")[0], {}).get(rate))
-        lines.append(f"| {label} | {rate}: {_f(thr, 4) if isinstance(thr, float) else thr} | "
+        fixed_scores = {k: (v,) for k, v in out.get("fixed_scores", {}).items()}
+        sub = r["nominal"].get("subsets", {}).get(_score_name(label, fixed_scores))
+        shown = f"{label} (first {sub // 2})" if sub else label
+        lines.append(f"| {shown} | {rate}: {_f(thr, 4) if isinstance(thr, float) else thr} | "
                      f"{CHANNEL.get(label, '')} | " + " | ".join(cells) +
                      f" | {nm['per_hour']:.2f} [{nm['per_hour_ci'][0]:.2f}, {nm['per_hour_ci'][1]:.2f}] | "
                      f"{nm['episodes_alarmed']:.3f} |")
     lines += ["", "First channel on the falls `danger|residual` detected (danger / residual / same step):", ""]
-    for key in ("danger|residual/per_hour", "danger@0.5|residual/fixed"):
+    for key in ("danger|residual/per_hour", "danger@0.5|residual/fixed", "danger_nominal@0.5|residual/fixed"):
         if key not in r["nominal"]["detectors"]:
             continue
         fc = {f: r[f]["detectors"][key].get("first_channel") for f in harmful + harmless}

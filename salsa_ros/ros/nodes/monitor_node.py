@@ -190,6 +190,10 @@ class MonitorBase:
         P("forecast_horizon", 25, describe("Forecast horizon, steps.", imin=1, imax=1000, read_only=True))
         P("forecast_members", 8, describe("Forecast members (noise samples; member 0 noise-free).", imin=1,
                                           imax=4096, read_only=True))
+        P("forecast_greybox_window", 0, describe("Grey-box correction of the forecast's plant: its torque gain and "
+                                                 "offset identified online over this many steps (with their "
+                                                 "uncertainty in the members); 0 = the nominal plant alone.",
+                                                 imin=0, imax=100000, read_only=True))
         P("forecast_every", 1, describe("Forecast at every N-th observation of an episode, held in between.",
                                         imin=1, imax=100000, read_only=True))
         P("diagnostics_rate", 1.0, describe("/diagnostics publication rate, Hz.", fmin=0.01, fmax=100.0))
@@ -363,7 +367,7 @@ class MonitorBase:
                 raise StartupError("forecast_plant is set but forecast_safe_set is empty (a preset such as "
                                    "pendulum, or constraints; docs/danger.md)")
             forecaster = load_forecaster(model, v("forecast_plant"), v("forecast_safe_set"), v("forecast_horizon"),
-                                         v("forecast_members"))
+                                         v("forecast_members"), greybox_window=v("forecast_greybox_window"))
         return StabilityMonitor(model, self._risk_config(new), kreiss_every=v("kreiss_every"),
                                 detector=v("detector"), stale_timeout=v("stale_timeout"),
                                 action_diagnostics=v("action_diagnostics"),
