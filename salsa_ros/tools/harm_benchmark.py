@@ -66,6 +66,10 @@ class HarmConfig:
 
     model: str = DEFAULT_MODEL
     """SALSA Pendulum model file."""
+    calibration: str = ""
+    """Detector calibration the supervised ``salsa`` detector is read from (empty: config/early_warning.yaml,
+    fitted for the shipped model). Another model needs one fitted for it, e.g. the early_warning.yaml that
+    ``salsa-benchmark early-warning --model M --out DIR`` writes to DIR."""
     n_cal: int = 200
     """Nominal calibration episodes (400 steps, 20 s each)."""
     n_nominal_test: int = 200
@@ -158,8 +162,8 @@ def forecast_scores(fc, ep: S.Episodes, from_step: np.ndarray, chunk: int = 512,
         need &= D.inside_run(inside) >= max(int(arm_steps), 1)
     out = np.where(inside, 0.0, np.nan)
     idx = np.flatnonzero(need.ravel())
-    o = ep.obs.reshape(N * T, 3)
-    p = ep.prev_action.reshape(N * T, 1)
+    o = ep.obs.reshape(N * T, -1)
+    p = ep.prev_action.reshape(N * T, -1)
     args = [o, p]
     if isinstance(fc, F.GreyBoxForecaster):
         theta, L = F.identify_batch(fc.identifier, ep.obs, ep.prev_action)
@@ -202,7 +206,7 @@ def run(cfg: HarmConfig) -> dict:
     model = load_model(cfg.model)
     fams = list(HS.FAMILIES)
     fx = D.FeatureExtractor(model, env="pendulum", kreiss_every=0, raw_obs=True)
-    shipped = D.load_calibration(model_id=model.model_id)
+    shipped = D.load_calibration(cfg.calibration or None, model_id=model.model_id)
     salsa = D.detector_from_params("salsa", shipped["salsa"])
     # 1. calibration: nominal episodes only, all steps
     cal = HS.simulate_family("nominal", model, SEED_CAL + np.arange(cfg.n_cal))
@@ -304,8 +308,14 @@ def _score_name(label: str, fixed: dict) -> str:
     return fixed[first][0] if first in fixed else first
 
 
-def score_family(fam: str, ep: S.Episodes, sc: dict, thresholds: dict, fixed: dict, sub_n: dict) -> dict:
-    """Score every detector's alarms on one family; ``sub_n``: {score name: episodes it was computed on}."""
+def score_family(fam: str, ep: S.Episodes, sc: dict, thresholds: dict, fixed: dict, sub_n, dt: float = S.DT) -> dict:
+    """Score every detector's alarms on one family.
+
+    ``sub_n``: {score name: episodes it was computed on} for scores computed on the first episodes only;
+    an int: the simulator-plant ceiling's (``danger_sim``) count.
+    """
+    if not isinstance(sub_n, dict):
+        sub_n = {"danger_sim": int(sub_n)}
     n, T = ep.obs.shape[:2]
     steps = np.arange(T)[None, :]
     res = {"n": int(n), "valid": int(ep.valid.sum()), "fell": int(ep.failed.sum()), "detectors": {},
@@ -319,7 +329,7 @@ def score_family(fam: str, ep: S.Episodes, sc: dict, thresholds: dict, fixed: di
         key = f"{label}/{rate}"
         if fam == "nominal":
             k = int(onsets(a).sum())
-            hours = a.size * S.DT / 3600.0
+            hours = a.size * dt / 3600.0
             lo, hi = poisson_interval(k, hours)
             armed = (e.t_arm >= 0)[:, None] & (steps >= np.where(e.t_arm >= 0, e.t_arm, T)[:, None])
             res["detectors"][key] = {"onsets": k, "hours": hours, "per_hour": k / hours, "per_hour_ci": [lo, hi],
@@ -332,7 +342,7 @@ def score_family(fam: str, ep: S.Episodes, sc: dict, thresholds: dict, fixed: di
         win = a & (steps >= onset) & (steps < end)
         hit = win.any(axis=1)
         first = np.where(hit, np.argmax(win, axis=1), -1)
-        leads = (e.t_fail - first)[fell & hit] * S.DT
+        leads = (e.t_fail - first)[fell & hit] * dt
         ok = e.valid & ~fell
         d = {"falls": int(fell.sum()), "recall": float(hit[fell].mean()) if fell.any() else math.nan,
              "lead_median_s": float(np.median(leads)) if leads.size else math.nan,
@@ -364,12 +374,12 @@ def _f(x, p=2):
     return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{p}f}"
 
 
-def markdown(out: dict, command: str) -> str:
+def markdown(out: dict, command: str, harmful=HS.HARMFUL, harmless=HS.HARMLESS, title: str = "Pendulum",
+             rows=None, channels=None) -> str:
     r = out["results"]
-    harmful = [f for f in HS.HARMFUL]
-    harmless = [f for f in HS.HARMLESS]
-    hours = r["nominal"]["detectors"]["salsa/per_hour"]["hours"]
-    lines = ["# Harm-aware benchmark (Pendulum)", "", "    " + command, "",
+    harmful, harmless = list(harmful), list(harmless)
+    hours = next(iter(r["nominal"]["detectors"].values()))["hours"]
+    lines = [f"# Harm-aware benchmark ({title})", "", "    " + command, "",
              f"Model {out['config']['model']}; {out['config']['n_cal']} nominal calibration episodes, "
              f"{out['config']['n_nominal_test']} nominal test episodes ({hours:.2f} h), "
              f"{out['config']['n_test']} test episodes per family; plant fit {out['config'].get('plant_fit', 'ls')}, "
@@ -381,7 +391,7 @@ def markdown(out: dict, command: str) -> str:
              "| detector | threshold | channel | " + " | ".join(harmful) + " | " + " | ".join(harmless) +
              " | nominal FA/h | nominal episodes |",
              "|---" * (4 + len(harmful) + len(harmless)) + "|---|"]
-    for label, rate in ROWS:
+    for label, rate in rows or ROWS:
         key = f"{label}/{rate}"
         if key not in r["nominal"]["detectors"]:
             continue
@@ -399,7 +409,7 @@ def markdown(out: dict, command: str) -> str:
         sub = r["nominal"].get("subsets", {}).get(_score_name(label, fixed_scores))
         shown = f"{label} (first {sub // 2})" if sub else label
         lines.append(f"| {shown} | {rate}: {_f(thr, 4) if isinstance(thr, float) else thr} | "
-                     f"{CHANNEL.get(label, '')} | " + " | ".join(cells) +
+                     f"{(channels or CHANNEL).get(label, '')} | " + " | ".join(cells) +
                      f" | {nm['per_hour']:.2f} [{nm['per_hour_ci'][0]:.2f}, {nm['per_hour_ci'][1]:.2f}] | "
                      f"{nm['episodes_alarmed']:.3f} |")
     lines += ["", "First channel on the falls `danger|residual` detected (danger / residual / same step):", ""]
@@ -429,7 +439,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     args = build_parser().parse_args(argv)
     cfg = HarmConfig(**vars(args))
-    out = run(cfg)
+    try:
+        out = run(cfg)
+    except ValueError as e:  # a calibration of another model, an unreadable file: one line, exit 2
+        from salsa_ros.tools.cli import fail
+        fail("salsa-benchmark harm", f"{e} (--calibration FILE)")
     d = Path(cfg.out)
     d.mkdir(parents=True, exist_ok=True)
     command = "salsa-benchmark harm " + " ".join(sys.argv[2:] if argv is None else argv)
