@@ -35,6 +35,14 @@
     # episodes alarmed; nominal false alarms over all operation, swing-up included: 0 in 1.11 h (95% CI
     # [0, 3.3] per hour; the 1/h target needs more hours to show). Live through the nodes: 0 onsets in 100
     # nominal episodes, of which the monitor evaluated 46% on a loaded machine (bench/bench_live_harm.py).
+    # p > 0.5 kept as set by hand: salsa-calibrate at 1/h needs 6 h of nominal recordings with the forecast
+    # (it refuses the 1.11 h of runs/pendulum_nominal.npz) and was not run this session.
+    # Option (issue 27, plant b; BENCHMARKS.md "Grey-box forecast"): forecast_plant
+    # salsa_ros/models/plants/pendulum_h3_iv.npz (instrumental-variables fit) with forecast_greybox_window: 40
+    # (torque gain and offset identified online over 2 s): median leads 5.2 / 0.60 / 0.90 / 0.65 s, 4% of
+    # freeze-3-of-5 episodes alarmed, 0% of the other harmless ones, and 1.32 nominal false alarms per hour
+    # [0.43, 3.09] over 3.78 h (all during the swing-up's end): leads met, the 1/h target missed; 8.0% of the
+    # 50 ms period in CPU against 5.2% for this configuration.
     # The previous detector 'salsa' (config/early_warning.yaml) stays available: 243 alarm onsets per hour
     # of all nominal operation at its 0.7148, alarms on 98-100% of harmless-change episodes.
     detector: danger_residual

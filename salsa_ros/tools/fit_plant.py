@@ -109,7 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fit", choices=("ls", "iv"), default="ls",
                    help="ls (default): ridge least squares; iv: instrumental variables, the previous step's "
                         "features instrumenting this one's, consistent when the controller turns sensor noise "
-                        "into action (the shipped Pendulum plant; it needs more data: on 10 episodes its "
+                        "into action (models/plants/pendulum_h3_iv.npz; it needs more data: on 10 episodes its "
                         "held-out residual is 1.7x the least-squares one, on 200 the same)")
     p.add_argument("--unit-pair", action="append", default=[], metavar="C,S",
                    help="observation components that are cos/sin of an angle (kept on the unit circle; repeatable)")
