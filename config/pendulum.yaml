@@ -36,6 +36,14 @@
     # [0, 3.3] per hour; the 1/h target needs more hours to show). Live through the nodes, every observation
     # evaluated (the sim paced on the monitor's report; bench/bench_live_harm.py): 4 onsets in 550 nominal
     # episodes, 1.53 h = 2.6/h [0.7, 6.7], all at the step the forecast arms on a swing-up that then left.
+    # p > 0.5 kept as set by hand: salsa-calibrate at 1/h needs 6 h of nominal recordings with the forecast
+    # (it refuses the 1.11 h of runs/pendulum_nominal.npz) and was not run this session.
+    # Option (issue 27, plant b; BENCHMARKS.md "Grey-box forecast"): forecast_plant
+    # salsa_ros/models/plants/pendulum_h3_iv.npz (instrumental-variables fit) with forecast_greybox_window: 40
+    # (torque gain and offset identified online over 2 s): median leads 5.2 / 0.60 / 0.90 / 0.65 s, 4% of
+    # freeze-3-of-5 episodes alarmed, 0% of the other harmless ones, and 1.32 nominal false alarms per hour
+    # [0.43, 3.09] over 3.78 h (all during the swing-up's end): leads met, the 1/h target missed; 8.0% of the
+    # 50 ms period in CPU against 5.2% for this configuration.
     # The previous detector 'salsa' (config/early_warning.yaml) stays available: 243 alarm onsets per hour
     # of all nominal operation at its 0.7148, alarms on 98-100% of harmless-change episodes.
     detector: danger_residual
