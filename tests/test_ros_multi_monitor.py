@@ -70,12 +70,15 @@ def test_three_robots_in_one_multi_monitor_each_equal_a_single_monitor(ros_domai
                                "-p", f"seed:={20 + i}", "-p", "wait_for_subscribers:=3"), ros_domain, f"sim_{ns}")
             for i, ns in enumerate(ROBOTS)}
     assert h.spin_until(lambda: not any(p.alive() for p in sims.values()), 180), mon.output()
-    h.spin_until(lambda: all(len(reps[ns]) >= len(obs[ns]) for ns in ROBOTS), 20)
+    h.spin_until(lambda: all(len(reps[ns]) >= len(obs[ns]) and len(act[ns]) >= len(obs[ns]) for ns in ROBOTS), 20)
     h.spin_for(1.5)  # a diagnostics tick after the last report
     checked = {}
     for ns in ROBOTS:
         o = {parse_tag(m.layout.dim[0].label): np.array(m.data) for m in obs[ns] if m.layout.dim}
         a = {parse_tag(m.layout.dim[0].label): np.array(m.data) for m in act[ns] if m.layout.dim}
+        # the replay pairs s_t with the recorded a_(e, t-1): an action the recorder lost (a loaded harness, the sim
+        # gone before acknowledging it) would make the reference, not the monitor, wrong
+        assert set(a) == set(o), (ns, sorted(set(o) - set(a))[:5])
         ref = _reference(o, a)
         assert len(reps[ns]) == len(o) >= 150, (ns, len(reps[ns]), len(o))  # every observation evaluated
         n = 0

@@ -125,3 +125,47 @@ def test_realtime_mode_steps_at_its_rate_and_takes_fault_changes(ros_domain, pro
     assert len(rewards) >= 20
     assert all(-16.3 <= r.data <= 0.0 for r in rewards)
     assert "faults now: zero action [0,10)" in sim.output()
+
+
+# A reader of the executed actions only, stopped (SIGSTOP) once it is matched: it cannot acknowledge anything.
+_FROZEN_READER = """
+import rclpy, sys
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray
+rclpy.init()
+node = rclpy.create_node("frozen_reader")
+sub = node.create_subscription(Float64MultiArray, "/salsa/executed_action", lambda m: None,
+                               QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+while node.count_publishers("/salsa/executed_action") < 1:
+    rclpy.spin_once(node, timeout_sec=0.05)
+rclpy.spin_once(node, timeout_sec=0.5)
+print("matched", flush=True)
+while True:
+    rclpy.spin_once(node, timeout_sec=0.05)
+"""
+
+
+def test_the_sim_waits_for_its_executed_actions_to_be_acknowledged_before_it_exits(
+        ros_domain, procs, harness_factory):
+    """A loaded reader of executed_action (the multi monitor test's recorder) lost the run's last 52 of 200 actions
+    when the sim exited before they were acknowledged; its replay then paired s_t with the wrong a_{t-1}."""
+    import signal
+    import sys
+
+    from std_msgs.msg import Float64MultiArray
+    h = harness_factory(ros_domain)
+    obs = h.collect(Float64MultiArray, "/salsa/observation")
+    sim = procs(node_cmd("sim_node", "--params-file", PARAMS, "-p", "max_episodes:=1", "-p", "seed:=3",
+                         "-p", "wait_for_subscribers:=2", "-p", "finish_timeout:=4.0"), ros_domain, "sim")
+    reader = procs([sys.executable, "-c", _FROZEN_READER], ros_domain, "reader")
+    assert reader.wait_for_output("matched", 90), reader.output()
+    reader.proc.send_signal(signal.SIGSTOP)
+    try:
+        ctl = procs(node_cmd("controller_node", "--params-file", PARAMS), ros_domain, "ctl")
+        assert h.spin_until(lambda: len(obs) >= 100, 120), sim.output()  # the run is under way
+        assert h.spin_until(lambda: not sim.alive(), 120), sim.output()
+        # what was not acknowledged is named, and only after finish_timeout (before: it exited at once, silently)
+        assert "exiting with messages not acknowledged" in sim.output(), sim.output()
+    finally:
+        reader.proc.send_signal(signal.SIGCONT)
+    assert ctl.sigint(20) == 0, ctl.output()

@@ -400,7 +400,9 @@ class SimNode(Node):
         """
         from rclpy.duration import Duration
         end = time.monotonic() + float(self.get_parameter("finish_timeout").value)
-        pubs = [self.pub_obs, self.pub_reward, self.pub_event]
+        # the executed actions too: a monitor (or a recorder) pairs s_{t+1} with them, and one lost here is
+        # evaluated with the wrong a_{t-1}
+        pubs = [p for p in (self.pub_obs, self.pub_reward, self.pub_event, self.pub_executed) if p is not None]
         while rclpy.ok() and time.monotonic() < end:
             executor.spin_once(timeout_sec=0.02)
             if all(p.wait_for_all_acked(Duration(seconds=0.0)) for p in pubs):
