@@ -209,7 +209,7 @@ def main() -> int:
     ap.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep")
     ap.add_argument("--rate", type=float, default=200.0, help="realtime step rate, Hz")
     ap.add_argument("--hog", type=int, default=0, help="busy-loop processes beside it")
-    ap.add_argument("--domain", type=int, default=int(os.environ.get("BENCH_DOMAIN_ID", 88)))
+    ap.add_argument("--domain", type=int, default=int(os.environ.get("BENCH_DOMAIN_ID", 15)))
     ap.add_argument("--json", type=Path)
     a = ap.parse_args()
     res = run(a)

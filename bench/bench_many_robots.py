@@ -290,7 +290,7 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=100.0, help="per robot, Hz")
     ap.add_argument("--duration", type=float, default=20.0, help="publishing window, s")
     ap.add_argument("--publishers", type=int, default=4, help="publisher processes")
-    ap.add_argument("--domain", type=int, default=int(os.environ.get("BENCH_DOMAIN_ID", 89)))
+    ap.add_argument("--domain", type=int, default=int(os.environ.get("BENCH_DOMAIN_ID", 16)))
     ap.add_argument("--monitor-param", action="append", default=[], metavar="NAME:=VALUE",
                     help="override a monitor setting (repeatable)")
     ap.add_argument("--rounds", type=int, default=300, help="in-process rounds per N")

@@ -104,7 +104,7 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--baseline-rev", default=None)
     ap.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated, of " + ", ".join(VARIANTS))
-    ap.add_argument("--domain", type=int, default=int(os.environ.get("BENCH_DOMAIN_ID", 86)))
+    ap.add_argument("--domain", type=int, default=int(os.environ.get("BENCH_DOMAIN_ID", 17)))
     ap.add_argument("--json", type=Path)
     a = ap.parse_args()
     logs = Path(tempfile.mkdtemp(prefix="bench_footprint_"))

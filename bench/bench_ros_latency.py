@@ -275,7 +275,7 @@ def main() -> None:
     ap.add_argument("--pings", type=int, default=2000, help="ping-pong round trips per target")
     ap.add_argument("--duration", type=float, default=60.0, help="throughput phase, s")
     ap.add_argument("--rate", type=float, default=1000.0, help="throughput phase rate, Hz")
-    ap.add_argument("--domain", type=int, default=int(os.environ.get("BENCH_DOMAIN_ID", 87)))
+    ap.add_argument("--domain", type=int, default=int(os.environ.get("BENCH_DOMAIN_ID", 18)))
     ap.add_argument("--json", type=Path, help="also write the results here")
     ap.add_argument("--qos-depth", type=int, default=100,
                     help="the monitor's subscription depth (its default is 100; earlier runs used 10)")

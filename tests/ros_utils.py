@@ -2,7 +2,7 @@
 # SPDX-License-Identifier: Apache-2.0
 """Helpers for tests that start real ROS 2 nodes as processes and talk to them with rclpy.
 
-* ``DomainLease`` / the ``ros_domain`` fixture: a ROS_DOMAIN_ID from 100-200 held with a
+* ``DomainLease`` / the ``ros_domain`` fixture: a ROS_DOMAIN_ID from 20-101 held with a
   file lock, so parallel test runs on this machine never share a domain.
 * ``NodeProcess``: a child process (its own session) with output to a file,
   ``wait_for_output``, ``sigint`` (returns the exit code) and ``kill``.

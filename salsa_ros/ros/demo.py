@@ -319,7 +319,7 @@ def main(argv=None) -> int:
     ap.add_argument("--harmless", default="m=1.6@100", help="episode 2's change")
     ap.add_argument("--obs-noise", type=float, default=0.01, help="sensor noise on every observation component")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--domain", type=int, default=int(os.environ.get("SALSA_DEMO_DOMAIN_ID", 42)))
+    ap.add_argument("--domain", type=int, default=int(os.environ.get("SALSA_DEMO_DOMAIN_ID", 19)))
     ap.add_argument("--out", type=Path, default=REPO / "out" / "demo")
     ap.add_argument("--timeout", type=float, default=150.0, help="give up after this many seconds")
     ap.add_argument("--no-figures", action="store_true", help="skip the salsa-analyze figures at the end")
