@@ -586,9 +586,19 @@ def simulate_cartpole(scenario: Scenario | str, model, seeds, force_noise: float
         nxt = cartpole_step(state, a[:, 0] * 10.0 + dist[:, t, 0], length=length)
         state = np.where(alive[:, None], nxt, state)  # frozen after a failure
         prev = a
+    return cartpole_episodes(sc.name, seeds, obs, prev_a, act, theta, thdot, t_arm, t_onset, t_fail, param)
+
+
+def cartpole_episodes(name, seeds, obs, prev_a, act, theta, thdot, t_arm, t_onset, t_fail, param) -> Episodes:
+    """Return a CartPole batch's Episodes from its per-step arrays and events (T = obs.shape[1] steps).
+
+    ``t_fail`` is T where no termination came (then -1); an onset at or after T never happened (-1);
+    the scoring window runs from the arming step to the termination (or the end).
+    """
+    T = obs.shape[1]
     pre_window = t_fail >= T
     ws = np.where((t_arm >= 0) & ~pre_window, t_arm, -1)
     t_fail = np.where(pre_window, -1, t_fail)
     t_onset = np.where(t_onset >= T, -1, t_onset)  # onset after the end: no fault happened
     we = np.where(t_fail >= 0, t_fail, T)
-    return Episodes(sc.name, seeds, obs, prev_a, act, theta, thdot, t_arm, t_onset, t_fail, ws, we, param)
+    return Episodes(name, seeds, obs, prev_a, act, theta, thdot, t_arm, t_onset, t_fail, ws, we, param)

@@ -134,13 +134,8 @@ def simulate_family(family: str, model, seeds, force_noise: float = S.CARTPOLE_F
         nxt = S.cartpole_step(state, a[:, 0] * 10.0 + dist[:, t, 0], masspole=mp, masscart=mc)
         state = np.where(alive[:, None], nxt, state)  # frozen after the termination
         prev = a
-    early = t_fail >= T
-    ws = np.where((t_arm >= 0) & ~early, t_arm, -1)
-    t_fail = np.where(early, -1, t_fail)
-    t_onset = np.where(t_onset >= T, -1, t_onset)  # onset after the end: no change happened
-    we = np.where(t_fail >= 0, t_fail, T)
-    return S.Episodes(f"harm_cartpole_{family}", seeds, obs, prev_a, act, theta, thdot, t_arm, t_onset, t_fail, ws,
-                      we, param)
+    return S.cartpole_episodes(f"harm_cartpole_{family}", seeds, obs, prev_a, act, theta, thdot, t_arm, t_onset,
+                               t_fail, param)
 
 
 def write_nominal_recording(path, model, seeds) -> int:
