@@ -225,3 +225,65 @@ def test_one_sigint_mid_lockstep_ends_every_node_and_the_recording_is_closed(
         # them maybe the previous round's, taken late by this harness)
         assert 20 <= evaluated == emitted == len(run.obs) == len(run.rho), (evaluated, emitted, len(run.obs))
     print(f"{variant}: exit after one SIGINT mid-lockstep in {min(times):.2f}-{max(times):.2f} s")
+
+
+HANG_SHIM = r"""
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <stdlib.h>
+#include <unistd.h>
+/* Two teardown hangs that real DDS code has shown (eProsima/Fast-DDS#235, ros2/rclpy#456), on purpose:
+   SALSA_HANG=node_fini: rcl_node_fini never returns (a participant's threads that never join, under the GIL);
+   SALSA_HANG=exit: a destructor at process exit never returns (a static singleton's teardown). */
+int rcl_node_fini(void * node)
+{
+  static int (*real)(void *) = 0;
+  const char * h = getenv("SALSA_HANG");
+  if (h && h[0] == 'n') {for (;;) {pause();}}
+  if (!real) {real = (int (*)(void *))dlsym(dlopen("librcl.so", RTLD_LAZY | RTLD_NOLOAD), "rcl_node_fini");}
+  return real(node);
+}
+__attribute__((destructor)) static void hang_at_exit(void)
+{
+  const char * h = getenv("SALSA_HANG");
+  if (h && h[0] == 'e') {for (;;) {pause();}}
+}
+"""
+
+
+@pytest.fixture(scope="module")
+def hang_shim(tmp_path_factory):
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.skip("no C compiler to build the LD_PRELOAD shim")
+    d = tmp_path_factory.mktemp("hang")
+    (d / "hang.c").write_text(HANG_SHIM)
+    subprocess.run([cc, "-shared", "-fPIC", "-O2", "-o", str(d / "hang.so"), str(d / "hang.c"), "-ldl"], check=True)
+    return d / "hang.so"
+
+
+def test_a_teardown_stuck_at_process_exit_does_not_keep_the_node_alive(ros_domain, procs, hang_shim):
+    """After one SIGINT everything of the node's is closed in Python, and the process leaves without the
+    interpreter's and the C++ destructors' teardown: a destructor that never returns is never reached
+    (before: the node ran until killed)."""
+    module, args, up = _node_args("sim", None, None, 0)
+    p = procs(node_cmd(module, *args), ros_domain, "sim_exit_hang",
+              extra_env={"LD_PRELOAD": str(hang_shim), "SALSA_HANG": "exit"})
+    assert p.wait_for_output(up, 120), p.output()
+    (code, took), = _interrupt_together([p])
+    _check_exits([p], [(code, took)], "sim, destructor stuck at exit")
+
+
+def test_a_teardown_stuck_in_dds_ends_within_the_deadline_with_every_threads_stack(ros_domain, procs, hang_shim):
+    """A node teardown that never returns (rcl_node_fini blocked, the GIL held): the process prints where
+    each thread is and exits 1 about TEARDOWN_DEADLINE_S after the signal, instead of running for ever."""
+    from salsa_ros.ros.nodes import TEARDOWN_DEADLINE_S
+    module, args, up = _node_args("sim", None, None, 0)
+    p = procs(node_cmd(module, *args), ros_domain, "sim_fini_hang",
+              extra_env={"LD_PRELOAD": str(hang_shim), "SALSA_HANG": "node_fini"})
+    assert p.wait_for_output(up, 120), p.output()
+    (code, took), = _interrupt_together([p], limit=TEARDOWN_DEADLINE_S + EXIT_S)
+    assert code == 1, (code, took, p.output()[-3000:])
+    assert TEARDOWN_DEADLINE_S - 0.5 <= took <= TEARDOWN_DEADLINE_S + EXIT_S, took
+    out = p.output()
+    assert "Timeout (0:00:10)!" in out and "destroy_node" in out, out[-3000:]  # faulthandler's dump: where it sat

@@ -303,6 +303,8 @@ def spin_main(node_cls, args=None, name: str = "node", until_done: bool = False)
         if rclpy.ok() or not _raised_inside_rclpy(e):
             raise
     finally:
+        if stop.requested:  # a teardown stuck in DDS ends the process with its stacks, not never
+            _arm_teardown_deadline()
         if node is not None:
             node.destroy_node()
         try:
@@ -310,7 +312,48 @@ def spin_main(node_cls, args=None, name: str = "node", until_done: bool = False)
         except Exception:  # noqa: BLE001 - RCLError "rcl_shutdown already called": rclpy's signal thread
             if not stop.requested:  # shut the context down between try_shutdown's check and its call
                 raise
+    if stop.requested:
+        _exit_now(code)
     return code
+
+
+TEARDOWN_DEADLINE_S = 10.0
+"""After a stop request, the longest the node's own teardown (recorder and worker closed, DDS entities
+destroyed, the context shut down) may take before the process prints every thread's stack and exits with
+code 1. A healthy teardown takes well under a second; launch's default escalation is SIGTERM 5 s after
+SIGINT and SIGKILL 5 s later."""
+
+
+def _arm_teardown_deadline(seconds: float = TEARDOWN_DEADLINE_S) -> None:
+    """faulthandler's timer: a C thread that needs no GIL, so it fires even when the main thread sits in
+    DDS code holding it (what a CI run once showed as a sim still running 50 s after one SIGINT, with
+    no Python left to tell where)."""
+    import faulthandler
+    faulthandler.dump_traceback_later(seconds, exit=True, file=sys.stderr)
+
+
+def _exit_now(code: int) -> None:
+    """End the process after a stop request without the interpreter's own teardown.
+
+    Everything of ours is closed by then (the recorder's file, the Kreiss worker, the node's DDS entities,
+    the context). What the interpreter's teardown and C++ static destructors would still do is release
+    DDS and rclpy singletons, which is where a node can hang on exit beyond any Python-level deadline
+    (faulthandler is off by then); the kernel releases the same memory and sockets. C stdio is flushed
+    first: rcutils writes the last log lines there.
+    """
+    import ctypes
+    import faulthandler
+    faulthandler.cancel_dump_traceback_later()
+    for f in (sys.stdout, sys.stderr):
+        try:
+            f.flush()
+        except (OSError, ValueError):
+            pass
+    try:
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):
+        pass
+    os._exit(code)
 
 
 class _StopRequest:
