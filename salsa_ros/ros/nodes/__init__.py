@@ -325,9 +325,11 @@ SIGINT and SIGKILL 5 s later."""
 
 
 def _arm_teardown_deadline(seconds: float = TEARDOWN_DEADLINE_S) -> None:
-    """faulthandler's timer: a C thread that needs no GIL, so it fires even when the main thread sits in
-    DDS code holding it (what a CI run once showed as a sim still running 50 s after one SIGINT, with
-    no Python left to tell where)."""
+    """Arm faulthandler's timer: dump every thread's stack and exit 1 after ``seconds``.
+
+    A C thread that needs no GIL, so it fires even when the main thread sits in DDS code holding it (what
+    a CI run once showed as a sim still running 50 s after one SIGINT, with no Python left to tell where).
+    """
     import faulthandler
     faulthandler.dump_traceback_later(seconds, exit=True, file=sys.stderr)
 
