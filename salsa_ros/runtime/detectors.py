@@ -829,16 +829,12 @@ def resolve_calibration_path(path):
     The shipped parameter files name their calibration as ``config/<name>.yaml``, relative to the
     repository; from a colcon install (``ros2 run ... --params-file share/salsa_ros/config/...``, any
     working directory) that path does not exist, so a bare name or ``config/<name>`` falls back to the
-    package's own config/ (as model_file and forecast_plant do). Any other missing path stays an error.
+    package's own config/ (model_file.shipped_fallback, as for model_file and forecast_plant).
     """
-    from pathlib import Path
+    from salsa_ros.runtime.model_file import shipped_fallback
     if not path:
         return default_calibration_path()
-    p = Path(path).expanduser()
-    if p.exists() or p.is_absolute() or p.parent.as_posix() not in (".", "config"):
-        return p
-    cand = _shipped_config_file(p.name)
-    return cand if cand.is_file() else p
+    return shipped_fallback(path, (".", "config"), _shipped_config_file)
 
 
 CALIBRATION_VERSION = 1

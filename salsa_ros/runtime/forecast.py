@@ -252,16 +252,12 @@ def _monomials(d: int, degree: int) -> list[tuple]:
 def resolve_plant_path(path) -> Path:
     """``path`` itself if it exists, else a shipped plant model of that name (``salsa_ros/models/plants/``).
 
-    As ``model_file`` (runtime.model_file.resolve_model_path): only a bare file name or the repository-relative
-    ``salsa_ros/models/plants/<name>`` of config/*.yaml falls back, so the parameter files work from a colcon
-    install; any other missing path stays an error.
+    As ``model_file`` (runtime.model_file.shipped_fallback): only a bare file name or the repository-relative
+    ``salsa_ros/models/plants/<name>`` of config/*.yaml falls back; any other missing path stays an error.
     """
-    from salsa_ros.runtime.model_file import SHIPPED_MODELS_DIR
-    p = Path(path).expanduser()
-    if p.exists() or p.is_absolute() or p.parent.as_posix() not in (".", "plants", "salsa_ros/models/plants"):
-        return p
-    cand = SHIPPED_MODELS_DIR / "plants" / p.name
-    return cand if p.name and cand.is_file() else p
+    from salsa_ros.runtime.model_file import SHIPPED_MODELS_DIR, shipped_fallback
+    return shipped_fallback(path, (".", "plants", "salsa_ros/models/plants"),
+                            lambda name: SHIPPED_MODELS_DIR / "plants" / name)
 
 
 class PolynomialPlant:

@@ -370,26 +370,31 @@ def shipped_models() -> list[str]:
     return sorted(f.name for f in SHIPPED_MODELS_DIR.glob("*" + SUFFIX)) if SHIPPED_MODELS_DIR.is_dir() else []
 
 
-def resolve_model_path(path) -> Path:
-    """``path`` itself if it exists, else a shipped model of that name.
+def shipped_fallback(path, parents: tuple, find) -> Path:
+    """``path`` itself if it exists, else ``find(name)`` where that is a file: a shipped file of that name.
 
-    The fallback applies only to a bare file name (``pendulum_h3.npz``, or
-    ``pendulum_h3``) and to the repository-relative ``salsa_ros/models/<name>``
-    of config/*.yaml, so the parameter files work from any working directory,
-    a colcon install included. Any other path means exactly that file: a
-    missing directory is an error, never a silent switch to a shipped model.
+    The fallback applies only where ``path``'s directory is one of ``parents`` (a bare name, or the
+    repository-relative directory that config/*.yaml uses), so the parameter files work from any working
+    directory, a colcon install included. Any other path means exactly that file: a missing directory is an
+    error (the caller's, naming ``path``), never a silent switch to a shipped file. Shared by model files,
+    plant files (runtime.forecast) and calibration files (runtime.detectors).
     """
     p = Path(path).expanduser()
-    if p.exists() or p.is_absolute():
+    if p.exists() or p.is_absolute() or not p.name or p.parent.as_posix() not in parents:
         return p
-    parent = p.parent.as_posix()
-    if parent not in (".", "salsa_ros/models"):
-        return p
-    for name in (p.name, p.name + SUFFIX):
-        cand = SHIPPED_MODELS_DIR / name
-        if p.name and cand.is_file():
-            return cand
-    return p
+    cand = find(p.name)
+    return cand if cand is not None and cand.is_file() else p
+
+
+def resolve_model_path(path) -> Path:
+    """``path`` itself if it exists, else a shipped model of that name (``pendulum_h3.npz`` or ``pendulum_h3``).
+
+    Falls back for a bare name and the ``salsa_ros/models/<name>`` of config/*.yaml (``shipped_fallback``).
+    """
+    def find(name):
+        return next((SHIPPED_MODELS_DIR / n for n in (name, name + SUFFIX) if (SHIPPED_MODELS_DIR / n).is_file()),
+                    None)
+    return shipped_fallback(path, (".", "salsa_ros/models"), find)
 
 
 def _fail(p, what: str):
