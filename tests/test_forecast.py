@@ -209,6 +209,44 @@ def test_danger_detector_arms_after_consecutive_steps_inside_online_equals_batch
     assert D.inside_run(np.array([[True, True, False, True]])).tolist() == [[1, 2, 0, 1]]
 
 
+def test_the_held_rule_arms_only_once_the_forecast_has_said_safe_and_stays_armed_within_the_stay():
+    nan = math.nan
+    # a swing-up the forecast sees leaving (p > 0 throughout its stay), out, then caught: 0, 0, 0, later danger
+    p = np.array([0.6, 0.9, 0.9, 0.7, 0.9, nan, 0.0, 0.0, 0.0, 0.9, 0.0, 0.8, nan, 0.0, 0.7])
+    held = D.DangerDetector(threshold=0.5, arm_steps=3, arm="held")
+    want = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0.9, 0, 0.8, 0, 0, 0]  # armed from the 3rd zero, until the stay ends
+    assert held.score_batch({"forecast_exit_probability": p}).tolist() == want
+    online = [held.update({"forecast_exit_probability": float(x)}) for x in p]
+    assert [s.score for s in online] == want and [s.alarm for s in online] == [w > 0.5 for w in want]
+    inside = D.DangerDetector(threshold=0.5, arm_steps=3)  # time inside alone alarms on the swing-up
+    assert inside.score_batch({"forecast_exit_probability": p})[:5].tolist() == [0, 0, 0.9, 0.7, 0.9]
+    with pytest.raises(ValueError, match="arm rule"):
+        D.DangerDetector(arm="latched")
+
+
+def test_held_online_equals_batch_on_random_sequences():
+    r = np.random.default_rng(5)
+    for k in range(20):
+        p = r.choice([0.0, 0.0, 0.0, 0.125, 0.5, 0.625, 1.0, math.nan], size=60)
+        for rule in D.ARM_RULES:
+            det = D.DangerDetector(threshold=0.5, arm_steps=int(r.integers(1, 5)), arm=rule)
+            batch = det.score_batch({"forecast_exit_probability": p})
+            online = [det.update({"forecast_exit_probability": float(x)}).score for x in p]
+            assert np.array_equal(batch, online), (rule, k)
+
+
+def test_held_arm_steps_from_nominal_is_one_more_than_the_longest_safe_run_in_a_stay_that_left():
+    nan = math.nan
+    p = np.full((3, 20), nan)
+    p[0, 1:7] = [0, 0, 0, 0.5, 1, 1]          # left after a run of 3 zeros
+    p[0, 9:20] = 0.0                           # 11 zeros to the end: never left, does not count
+    p[1, 0:8] = [0, 0, 0.2, 0, 0, 0, 0, 0.9]   # left after a run of 4 zeros (with a break before)
+    assert D.held_arm_steps_from_nominal(p) == 5
+    assert D.held_arm_steps_from_nominal(p[2:]) == 1    # never inside
+    p[1, 0:8] = 0.7                            # a stay that left with no zero: nothing to exceed there
+    assert D.held_arm_steps_from_nominal(p) == 4
+
+
 # --- the monitor core ---------------------------------------------------------------------------------------
 def test_monitor_fills_the_forecast_fields_and_decimates(model):
     fc = F.Forecaster(model.fast, PendulumSimPlant(), "pendulum", horizon=40, members=1, actuator_gain=0.0)

@@ -127,7 +127,8 @@ def make_detector(name: str, config: RiskConfig, model=None, calibration_file: s
         cal = detectors.load_calibration(calibration_file, model_id=getattr(model, "model_id", None)) \
             if calibration_file else {}
         return detectors.make_forecast_detector(name, config, model=model, calibration=cal,
-                                                arm_steps=getattr(forecaster, "arm_steps", None))
+                                                arm_steps=getattr(forecaster, "arm_steps", None),
+                                                arm=getattr(forecaster, "arm_rule", None))
     if name not in detectors.MONITOR_DETECTORS:
         raise ValueError(f"unknown detector {name!r}; known: {available_detectors()}")
     cal = detectors.load_calibration(calibration_file or None, model_id=getattr(model, "model_id", None))

@@ -1039,11 +1039,12 @@ class DensityDetector(Detector):
                 "center": lst(self.center), "scale": lst(self.scale), "mean": lst(self.mean), "prec": lst(self.prec)}
 
 
-def label_free_detector(name: str, obs_dim: int, window: int = 10, arm_steps: int | None = None) -> Detector:
+def label_free_detector(name: str, obs_dim: int, window: int = 10, arm_steps: int | None = None,
+                        arm: str = "inside") -> Detector:
     """Return an unfitted label-free detector by name, for a model with ``obs_dim`` observations.
 
-    ``arm_steps`` (danger only): the forecaster's, from its plant file, as the monitor takes it when the
-    calibration file does not say; DANGER_ARM_STEPS where None.
+    ``arm_steps`` and ``arm`` (danger only): the forecaster's, from its plant file, as the monitor takes them
+    when the calibration file does not say; DANGER_ARM_STEPS where None (ARM_RULES).
 
     rho_persistence (rho(I + A_t) held for k steps), residual (||executed - predicted a_{t-1}||),
     obs_novelty (density of s_t, window 1), nominal_density (density of the whole feature vector, ``window``).
@@ -1057,7 +1058,7 @@ def label_free_detector(name: str, obs_dim: int, window: int = 10, arm_steps: in
     if name == "nominal_density":
         return DensityDetector(COMBINED_FEATURES + obs_features(obs_dim), "nominal_density", window=window)
     if name == "danger":  # defined below with the forecast; its score needs forecast_exit_probability
-        return DangerDetector(math.inf, DANGER_ARM_STEPS if arm_steps is None else arm_steps, "danger")
+        return DangerDetector(math.inf, DANGER_ARM_STEPS if arm_steps is None else arm_steps, "danger", arm)
     raise ValueError(f"no label-free fit for detector {name!r}; label-free detectors: {list(CALIBRATABLE)}")
 
 
@@ -1111,6 +1112,48 @@ def arm_steps_from_nominal(inside: np.ndarray) -> int:
     return int(run[:, :-1][ends].max()) + 1 if ends.any() else 1
 
 
+ARM_RULES = ("inside", "held")
+"""How the danger detector arms. "inside": once s_t has been inside the safe set for arm_steps consecutive
+steps. "held": once, within the current stay inside the set, the forecast's exit probability has been 0 for
+arm_steps consecutive steps; armed until s_t leaves the set (a swing-up the forecast sees leaving never arms
+it). Calibrated by ``arm_steps_from_nominal`` and ``held_arm_steps_from_nominal`` respectively."""
+
+
+def held_armed(p: np.ndarray, arm_steps: int) -> np.ndarray:
+    """The "held" arm rule, batched (time last): armed where, earlier in the current stay inside the safe
+    set (p not NaN), p has been 0 for ``arm_steps`` consecutive steps (up to and including t)."""
+    p = np.asarray(p, dtype=np.float64)
+    inside = ~np.isnan(p)
+    ok = inside_run(inside & (p == 0.0)) >= max(int(arm_steps), 1)
+    t = np.arange(p.shape[-1])
+    last_ok = np.maximum.accumulate(np.where(ok, t, -1), axis=-1)
+    last_out = np.maximum.accumulate(np.where(inside, -1, t), axis=-1)
+    return inside & (last_ok > last_out)
+
+
+def held_arm_steps_from_nominal(p: np.ndarray) -> int:
+    """Calibrate the "held" arm rule: 1 + the longest run of p = 0 within a stay that nominal operation left.
+
+    ``p`` (N, T): the forecast's exit probability of N nominal episodes, NaN where s_t is outside the safe
+    set. A stay is a run of steps inside; one that ends inside the episode (s_{t+1} outside) was left. Arming
+    after one more zero-probability step than the longest such run inside any stay that was left means no
+    nominal calibration stay is armed and then leaves. 1 when nominal operation never left the set.
+    """
+    p = np.asarray(p, dtype=np.float64)
+    if p.ndim == 1:
+        p = p[None]
+    inside = ~np.isnan(p)
+    zero = inside_run(inside & (p == 0.0))
+    best = 0
+    for i in range(p.shape[0]):
+        ends = np.flatnonzero(inside[i, :-1] & ~inside[i, 1:])  # last step of each stay that was left
+        starts = np.flatnonzero(inside[i] & np.concatenate([[True], ~inside[i, :-1]]))
+        for e in ends:
+            b = starts[starts <= e].max()
+            best = max(best, int(zero[i, b:e + 1].max()))
+    return best + 1 if best or (inside[:, :-1] & ~inside[:, 1:]).any() else 1
+
+
 class DangerDetector(Detector):
     """The danger channel: the forecast's exit probability, once s_t has been in the safe set for ``arm_steps``.
 
@@ -1121,32 +1164,41 @@ class DangerDetector(Detector):
 
     needs = ("forecast_exit_probability",)
 
-    def __init__(self, threshold: float = DANGER_THRESHOLD, arm_steps: int = DANGER_ARM_STEPS, name: str = "danger"):
+    def __init__(self, threshold: float = DANGER_THRESHOLD, arm_steps: int = DANGER_ARM_STEPS, name: str = "danger",
+                 arm: str = "inside"):
         if isinstance(arm_steps, bool) or int(arm_steps) != arm_steps or int(arm_steps) < 0:
             raise ValueError(f"arm_steps must be an int >= 0, got {arm_steps!r}")
-        self.arm_steps = int(arm_steps)
+        if arm not in ARM_RULES:
+            raise ValueError(f"arm rule must be one of {list(ARM_RULES)}, got {arm!r}")
+        self.arm_steps, self.arm = int(arm_steps), arm
         self.name = name
         super().__init__(threshold)
 
     def reset(self) -> None:
         super().reset()
-        self._run = 0
+        self._run, self._zero, self._held = 0, 0, False
 
     def score_batch(self, f):
         p = np.asarray(f["forecast_exit_probability"], dtype=np.float64)
-        inside = ~np.isnan(p)
-        armed = inside_run(inside) >= max(self.arm_steps, 1)
+        if self.arm == "held":
+            armed = held_armed(p, self.arm_steps)
+        else:
+            armed = inside_run(~np.isnan(p)) >= max(self.arm_steps, 1)
         return np.where(armed, np.nan_to_num(p, nan=0.0), 0.0)
 
     def update(self, f):
         p = float(f["forecast_exit_probability"])
-        self._run = self._run + 1 if p == p else 0
-        s = p if self._run >= max(self.arm_steps, 1) else 0.0
+        inside = p == p
+        self._run = self._run + 1 if inside else 0
+        self._zero = self._zero + 1 if inside and p == 0.0 else 0
+        self._held = inside and (self._held or self._zero >= max(self.arm_steps, 1))
+        armed = self._held if self.arm == "held" else self._run >= max(self.arm_steps, 1)
+        s = p if armed else 0.0
         self.alarm = s > self.threshold
         return DetectorStep(s, self.alarm)
 
     def params(self):
-        return {"threshold": self.threshold, "arm_steps": self.arm_steps}
+        return {"threshold": self.threshold, "arm_steps": self.arm_steps, "arm": self.arm}
 
 
 DANGER_RESIDUAL_THRESHOLD = 1e-6
@@ -1168,12 +1220,12 @@ class DangerResidualDetector(Detector):
 
     def __init__(self, threshold: float = 1.0, p_threshold: float = DANGER_THRESHOLD,
                  r_threshold: float = DANGER_RESIDUAL_THRESHOLD, arm_steps: int = DANGER_ARM_STEPS,
-                 name: str = "danger_residual"):
+                 name: str = "danger_residual", arm: str = "inside"):
         if not (p_threshold > 0 and r_threshold > 0):
             raise ValueError(f"p_threshold and r_threshold must be > 0, got {p_threshold!r}, {r_threshold!r}")
-        self.danger = DangerDetector(math.inf, arm_steps)
+        self.danger = DangerDetector(math.inf, arm_steps, arm=arm)
         self.p_threshold, self.r_threshold = float(p_threshold), float(r_threshold)
-        self.arm_steps = self.danger.arm_steps
+        self.arm_steps, self.arm = self.danger.arm_steps, self.danger.arm
         self.name = name
         super().__init__(threshold)
 
@@ -1194,28 +1246,30 @@ class DangerResidualDetector(Detector):
 
     def params(self):
         return {"threshold": self.threshold, "p_threshold": self.p_threshold, "r_threshold": self.r_threshold,
-                "arm_steps": self.arm_steps}
+                "arm_steps": self.arm_steps, "arm": self.arm}
 
 
 def make_forecast_detector(name: str, config: RiskConfig | None = None, model=None, calibration: dict | None = None,
-                           arm_steps: int | None = None):
+                           arm_steps: int | None = None, arm: str | None = None):
     """Build a monitor detector of FORECAST_DETECTORS (as ``make_detector``); the RiskConfig sets its threshold.
 
-    arm_steps: the calibration file's, else ``arm_steps`` (the plant file's, from its nominal recordings),
-    else DANGER_ARM_STEPS.
+    arm_steps and the arm rule: the calibration file's, else ``arm_steps`` / ``arm`` (the plant file's, from
+    its nominal recordings), else DANGER_ARM_STEPS and "inside".
     """
     if name not in FORECAST_DETECTORS:
         raise ValueError(f"unknown forecast detector {name!r}; known: {list(FORECAST_DETECTORS)}")
     if model is None:
         raise ValueError(f"detector {name!r} needs the model (pass model=...)")
     p = (calibration or {}).get(name, {})
-    arm = int(p.get("arm_steps", DANGER_ARM_STEPS if arm_steps is None else arm_steps))
+    steps = int(p.get("arm_steps", DANGER_ARM_STEPS if arm_steps is None else arm_steps))
+    rule = str(p.get("arm", arm or "inside"))
     if name == "danger":
-        det = DangerDetector(DANGER_THRESHOLD if p.get("threshold") is None else float(p["threshold"]), arm, name)
+        det = DangerDetector(DANGER_THRESHOLD if p.get("threshold") is None else float(p["threshold"]), steps, name,
+                             rule)
     else:
         det = DangerResidualDetector(1.0 if p.get("threshold") is None else float(p["threshold"]),
                                      float(p.get("p_threshold", DANGER_THRESHOLD)),
-                                     float(p.get("r_threshold", DANGER_RESIDUAL_THRESHOLD)), arm, name)
+                                     float(p.get("r_threshold", DANGER_RESIDUAL_THRESHOLD)), steps, name, rule)
     md = MonitorDetector(det, model, env="")
     if config is not None:
         md.reconfigure(config)

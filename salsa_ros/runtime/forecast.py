@@ -541,7 +541,9 @@ class Forecaster:
         self.dt = float(plant.dt)
         arm = getattr(plant, "info", {}).get("arm_steps")
         self.arm_steps = None if arm is None else int(arm)
-        """The danger detector's arm rule calibrated with the plant (salsa-fit-plant --safe-set), if any."""
+        """The danger detector's arm_steps calibrated with the plant (salsa-fit-plant --safe-set), if any."""
+        self.arm_rule = str(getattr(plant, "info", {}).get("arm_rule", "inside"))
+        """Which rule those arm_steps are for (detectors.ARM_RULES); "inside" for plant files that do not say."""
         self.seed = int(seed)
         self.set_actuator(actuator_gain, actuator_offset)
         std = np.asarray(getattr(plant, "noise_std", np.zeros(n)), dtype=np.float64) * self.noise_scale
@@ -851,6 +853,7 @@ class GreyBoxForecaster:
         k = forecaster.kernel
         self.identifier = GreyBoxIdentifier(forecaster.plant, window, np.asarray(k._half_range, dtype=np.float64))
         self.safe_set, self.arm_steps, self.dt = forecaster.safe_set, forecaster.arm_steps, forecaster.dt
+        self.arm_rule = forecaster.arm_rule
         self.horizon, self.members, self.window = forecaster.horizon, forecaster.members, int(window)
         self.last_estimate = self.identifier.estimate()
 

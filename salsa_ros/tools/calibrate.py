@@ -330,6 +330,8 @@ class Replay:
     n_episodes: int
     arm_steps: Optional[int] = None
     """The danger detector's arm_steps of the forecaster replayed (its plant file's), as the monitor takes it."""
+    arm_rule: str = "inside"
+    """The arm rule those arm_steps are for (the plant file's)."""
 
     def mask(self, c: int, episodes_keep: np.ndarray) -> np.ndarray:
         """Select the real steps of chunk c that belong to kept episodes: (Nc, Tc) bool."""
@@ -399,7 +401,8 @@ def replay(model, episodes: list, progress: bool = True, forecaster=None, foreca
             bar.update(int(lens.sum()))
     if bar is not None:
         bar.close()
-    return Replay(chunks, len(episodes), getattr(forecaster, "arm_steps", None))
+    return Replay(chunks, len(episodes), getattr(forecaster, "arm_steps", None),
+                  getattr(forecaster, "arm_rule", "inside"))
 
 
 # =========================================================================================================
@@ -675,7 +678,7 @@ def check_enough(unit: str, rate: float, episodes: list, split: Split, fraction:
 
 
 def fit_detector(name: str, model, rp: Replay, cal: np.ndarray, window: int) -> D.Detector:
-    det = D.label_free_detector(name, model.obs_dim, window=window, arm_steps=rp.arm_steps)
+    det = D.label_free_detector(name, model.obs_dim, window=window, arm_steps=rp.arm_steps, arm=rp.arm_rule)
     if isinstance(det, D.DensityDetector):
         feats = {k: np.concatenate([f[k][rp.mask(c, cal)] for c, (_, _, f) in enumerate(rp.chunks)])
                  for k in det.features}
