@@ -17,39 +17,14 @@ PARAMS = str(REPO / "config" / "pendulum.yaml")
 
 
 def offline_returns(model, env_id, seed, n_episodes, schedule):
-    """What the lockstep sim + controller must produce, computed in one loop without ROS."""
-    from salsa_ros.tools.envs import make_env, set_env_params
-    from salsa_ros.tools.faults import FaultInjector
+    """What the lockstep sim + controller must produce, computed in one loop without ROS (tools.sim_offline)."""
     from salsa_ros.runtime.stability import local_stability
-    env = make_env(env_id)
-    inj = FaultInjector(schedule, seed)
-    low, high = env.action_space.low.astype(float), env.action_space.high.astype(float)
-    rets, rhos = [], []
-    for ep in range(n_episodes):
-        nominal = {}
-        obs, _ = env.reset(seed=seed + ep)
-        inj.start_episode(ep)
-        prev, step, ret = model.reset_action.copy(), 0, 0.0
-        while True:
-            o = inj.observation(np.asarray(obs, dtype=np.float64), step)
-            rhos.append(float(local_stability(model.fast.dynamics(o, prev)).spectral_radius))
-            a = model.fast.step(o, prev).action
-            prev = a
-            ch = inj.changes(step)
-            for k in ch:
-                nominal.setdefault(k, getattr(env.unwrapped, k))
-            if ch:
-                set_env_params(env, **ch)
-            ex = np.clip(inj.action(a, step), low, high)
-            obs, r, term, trunc, _ = env.step(ex.reshape(env.action_space.shape).astype(env.action_space.dtype))
-            step += 1
-            ret += float(r)
-            if term or trunc:
-                break
-        if nominal:
-            set_env_params(env, **nominal)
-        rets.append(ret)
-    return rets, np.array(rhos)
+    from salsa_ros.tools.sim_offline import run_offline
+    run = run_offline(model, env_id, seed, n_episodes, schedule)
+    first = np.r_[True, run.episode[1:] != run.episode[:-1]]
+    prev = np.where(first[:, None], model.reset_action, np.roll(run.command, 1, axis=0))
+    rhos = [float(local_stability(model.fast.dynamics(o, p)).spectral_radius) for o, p in zip(run.obs, prev)]
+    return list(run.returns), np.array(rhos)
 
 
 def test_lockstep_run_equals_offline_loop_with_faults(ros_domain, procs, harness_factory, ros_model_path):
