@@ -11,9 +11,9 @@ Pendulum-v1 with its unmeasured torque disturbance and sensor noise), episodes s
 (the benchmark's calibration seeds by default), 400 steps each. Keys: obs (what the controller saw),
 action (the executed action), episode, dt. With ``--forecast-plant`` also forecast_exit_probability, the
 danger forecast as the monitor with those parameters (safe set pendulum, H 25, K 8) records it, so
-salsa-calibrate reads it as recorded instead of replaying it; computed only where the danger detector is
-armed (the plant file's arm_steps: elsewhere its score is 0 whatever the forecast says), 0 elsewhere inside
-the safe set and NaN outside.
+salsa-calibrate reads it as recorded instead of replaying it; NaN outside the safe set. Under the plant
+file's "inside" arm rule it is computed only where the detector is armed (elsewhere its score is 0 whatever
+the forecast says) and 0 elsewhere inside; under "held" at every step inside (the rule reads it to arm).
 """
 import argparse
 import sys
@@ -47,7 +47,9 @@ def main() -> int:
     if a.forecast_plant:
         from salsa_ros.runtime.forecast import load_forecaster
         fc = load_forecaster(model, a.forecast_plant, "pendulum", 25, 8, greybox_window=a.forecast_greybox_window)
-        p_exit = HB.forecast_scores(fc, ep, np.zeros(N, int), label="recording", arm_steps=fc.arm_steps,
+        inside_rule = fc.arm_rule == "inside"  # the held rule reads p before it arms: compute it everywhere inside
+        p_exit = HB.forecast_scores(fc, ep, np.zeros(N, int), label="recording",
+                                    arm_steps=fc.arm_steps if inside_rule else None,
                                     workers=a.workers)
         extra["forecast_exit_probability"] = p_exit.reshape(N * T)
     np.savez(a.out, obs=ep.obs.reshape(N * T, 3), action=ep.action.reshape(N * T, 1),

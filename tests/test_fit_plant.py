@@ -62,14 +62,28 @@ def test_fit_plant_errors_are_one_line(tmp_path, recording, capsys):
 
 
 def test_fit_plant_calibrates_the_danger_arm_rule_from_the_recordings(tmp_path, recording, capsys):
-    from salsa_ros.runtime.detectors import arm_steps_from_nominal
+    from salsa_ros.runtime.detectors import arm_steps_from_nominal, held_arm_steps_from_nominal
+    from salsa_ros.tools.harm_benchmark import forecast_scores
     path, ep = recording
     out = tmp_path / "plant.npz"
-    assert fit_plant.main([MODEL, str(path), "--out", str(out), "--unit-pair", "0,1", "--safe-set", "pendulum"]) == 0
+    # inside: time inside the set alone
+    assert fit_plant.main([MODEL, str(path), "--out", str(out), "--unit-pair", "0,1", "--safe-set", "pendulum",
+                           "--arm", "inside"]) == 0
     want = arm_steps_from_nominal(F.parse_safe_set("pendulum").inside(ep.obs))
     info = F.PolynomialPlant.load(out).info
     assert info["arm_steps"] == want > 1 and info["safe_set"] == "angle(0, 1) in [-1, 1]"
-    assert f"armed after {want} consecutive steps" in capsys.readouterr().out
+    assert info["arm_rule"] == "inside" and f"armed after {want} consecutive steps" in capsys.readouterr().out
+    # held (the default): the fitted plant's own forecast on the recordings, as the benchmark computes it
+    assert fit_plant.main([MODEL, str(path), "--out", str(out), "--unit-pair", "0,1", "--safe-set", "pendulum",
+                           "--members", "4"]) == 0
+    plant = F.PolynomialPlant.load(out)
+    p = forecast_scores(F.Forecaster(load_model(MODEL).fast, plant, "pendulum", 25, 4), ep, np.zeros(len(ep.obs), int))
+    held = held_arm_steps_from_nominal(p)
+    assert plant.info["arm_rule"] == "held" and plant.info["arm_steps"] == held
+    assert plant.info["arm_horizon"] == 25 and plant.info["arm_members"] == 4
+    assert f"p = 0 for {held} consecutive steps" in capsys.readouterr().out
+    fc = F.load_forecaster(load_model(MODEL), out, "pendulum", 25, 4)
+    assert (fc.arm_rule, fc.arm_steps) == ("held", held)  # what the monitor takes
     assert fit_plant.main([MODEL, str(path), "--out", str(tmp_path / "q.npz")]) == 0
     assert "arm_steps" not in F.PolynomialPlant.load(tmp_path / "q.npz").info  # no safe set, no arm rule
 

@@ -336,6 +336,25 @@ def test_the_monitor_takes_the_arm_rule_of_the_plant_file(model, tmp_path):
     assert flags == [False, False, False, True, True, True]
 
 
+def test_the_monitor_takes_the_held_arm_rule_of_the_plant_file(model, tmp_path):
+    r = np.random.default_rng(2)
+    th, thd, u = r.uniform(-3, 3, 3000), r.uniform(-4, 4, 3000), r.uniform(-2, 2, (3000, 1))
+    th1, thd1 = S.pendulum_step(th, thd, u[:, 0])
+    pl = F.fit_polynomial_plant(S.pendulum_obs(th, thd), u, S.pendulum_obs(th1, thd1), dt=0.05,
+                                unit_pairs=[(0, 1)], info={"arm_steps": 4, "arm_rule": "held"})
+    fc = F.load_forecaster(model, pl.save(tmp_path / "p.npz"), "pendulum", horizon=40, members=1)
+    assert (fc.arm_steps, fc.arm_rule) == (4, "held")
+    fc.set_actuator(0.0)  # a dead actuator from the start: the forecast never says safe, so it never arms
+    mon = StabilityMonitor(model, RiskConfig(0.5, 0.5, 1, 5), kreiss_every=0, detector="danger", forecaster=fc)
+    flags = []
+    for t in range(8):
+        rep = mon.on_observation(_obs(0.2), 0.05 * t)
+        flags.append(rep.at_risk)
+        assert rep.forecast_exit_probability == 1.0
+        mon.on_action([0.0], 0.05 * t)
+    assert flags == [False] * 8
+
+
 def test_danger_residual_alarms_on_either_channel_online_equals_batch():
     nan = math.nan
     p = np.array([0.9, 0.9, 0.9, 0.9, 0.2, 0.2, nan, 0.2, 0.6])

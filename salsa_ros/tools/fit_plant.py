@@ -72,6 +72,29 @@ def _episode_inside(safe_set, run) -> np.ndarray:
     return out
 
 
+def _episode_exit_probability(forecaster, model, run, chunk: int = 4096) -> np.ndarray:
+    """(episodes, longest) forecast exit probability of a Run as the monitor computes it, NaN outside the set.
+
+    a_{t-1} is the executed action of the step before (the model's reset action at an episode's first step),
+    as the monitor pairs it; episodes padded with NaN (outside).
+    """
+    ep = run.episode if run.episode is not None else np.zeros(len(run), dtype=np.int64)
+    first = np.r_[True, ep[1:] != ep[:-1]]
+    prev = np.where(first[:, None], np.asarray(model.reset_action, dtype=np.float64), np.roll(run.action, 1, axis=0))
+    inside = forecaster.safe_set.inside(run.obs) & np.isfinite(prev).all(axis=1)
+    p = np.full(len(run.obs), np.nan)
+    idx = np.flatnonzero(inside)
+    with np.errstate(all="ignore"):
+        for i in range(0, idx.size, chunk):
+            j = idx[i:i + chunk]
+            p[j] = forecaster.forecast(run.obs[j], prev[j]).exit_probability
+    parts = np.split(p, np.flatnonzero(first[1:]) + 1) if len(p) else []
+    out = np.full((len(parts), max(len(x) for x in parts)), np.nan)
+    for i, x in enumerate(parts):
+        out[i, :len(x)] = x
+    return out
+
+
 def _pairs(items: Sequence[str]) -> list[tuple[int, int]]:
     out = []
     for it in items:
@@ -125,8 +148,18 @@ def build_parser() -> argparse.ArgumentParser:
                         "/salsa/executed_action where a recording has it (the sim publishes it, the shipped monitor "
                         "records it), else /salsa/action (what the sim's own record_path stores: executed)")
     p.add_argument("--safe-set", default=None,
-                   help="safe set to print in the parameter lines (a preset: " + ", ".join(SAFE_SET_PRESETS) +
-                        ", or constraints; docs/danger.md)")
+                   help="safe set (a preset: " + ", ".join(SAFE_SET_PRESETS) + ", or constraints; docs/danger.md): "
+                        "printed in the parameter lines, and the danger detector's arm rule is calibrated for it")
+    p.add_argument("--arm", choices=("held", "inside"), default="held",
+                   help="the danger detector's arm rule calibrated with --safe-set: held (default): armed once the "
+                        "forecast (this plant, the model, --horizon, --members) has said p = 0 for one step more "
+                        "than any nominal stay inside the set that was left again; inside: after one step more "
+                        "inside the set than the longest such stay")
+    p.add_argument("--horizon", type=int, default=None,
+                   help="forecast horizon for --arm held, steps (default: 1.25 s worth; use the monitor's "
+                        "forecast_horizon)")
+    p.add_argument("--members", type=int, default=8, help="forecast members for --arm held (the monitor's "
+                                                           "forecast_members; default 8)")
     return p
 
 
@@ -157,14 +190,24 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         info = {"model_id": model.model_id, "recordings": [str(r) for r in args.recordings],
                 "episodes": n_groups, "holdout_episodes": n_hold, "degree": args.degree, "ridge": ridge,
                 "command": "salsa-fit-plant " + " ".join(sys.argv[1:] if argv is None else argv)}
+        ss = None
         if args.safe_set:  # the danger detector's arm rule, from the same nominal recordings
             from salsa_ros.runtime.detectors import arm_steps_from_nominal
             from salsa_ros.runtime.forecast import parse_safe_set
             ss = parse_safe_set(args.safe_set).check_dim(model.obs_dim)
             info["safe_set"] = ss.text()
-            info["arm_steps"] = max(arm_steps_from_nominal(_episode_inside(ss, r)) for r in runs)
+            if args.arm == "inside":
+                info["arm_rule"] = "inside"
+                info["arm_steps"] = max(arm_steps_from_nominal(_episode_inside(ss, r)) for r in runs)
         plant = fit_polynomial_plant(S, U, S1, dt, args.degree, ridge, _pairs(args.unit_pair), hold, info,
                                      follows=follows, fit=args.fit, process_noise=args.noise == "process")
+        if ss is not None and args.arm == "held":  # needs the fitted plant: the forecast it will give
+            from salsa_ros.runtime.detectors import held_arm_steps_from_nominal
+            from salsa_ros.runtime.forecast import Forecaster
+            horizon = args.horizon if args.horizon is not None else max(1, int(round(1.25 / dt)))
+            fc = Forecaster(model.fast, plant, ss, horizon, args.members)
+            plant.info.update(arm_rule="held", arm_horizon=horizon, arm_members=args.members, arm_steps=max(
+                held_arm_steps_from_nominal(_episode_exit_probability(fc, model, r)) for r in runs))
         out = plant.save(args.out)
     except (AnalyzeError, ModelFileError, ValueError, OSError) as e:
         print(f"salsa-fit-plant: error: {e}", file=sys.stderr)
@@ -174,7 +217,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     print(f"fitted {len(S)} transitions of {n_groups} episodes, degree {plant.degree}: residual rms per "
           f"component on {where}: {rms}; member noise ({plant.info['noise'].split(' ')[0]}) "
           + ", ".join(f"{v:.3g}" for v in plant.noise_std))
-    if "arm_steps" in plant.info:
+    if plant.info.get("arm_rule") == "held":
+        print(f"danger detector: armed once the forecast (H {plant.info['arm_horizon']}, K "
+              f"{plant.info['arm_members']}) has said p = 0 for {plant.info['arm_steps']} consecutive steps inside "
+              f"the safe set (1 + the longest such run in a nominal stay that was left again)")
+    elif "arm_steps" in plant.info:
         print(f"danger detector: armed after {plant.info['arm_steps']} consecutive steps inside the safe set "
               f"(1 + the longest stay inside that nominal operation left again)")
     print(f"wrote {out}; monitor parameters:")

@@ -150,7 +150,8 @@ def forecast_scores(fc, ep: S.Episodes, from_step: np.ndarray, chunk: int = 512,
 
     Before from_step nothing is scored, but the danger detector's arming counts steps inside the safe
     set: there the probability reads 0 where s_t is inside and NaN where it is outside; with
-    ``arm_steps`` also where the danger detector is not armed yet (its score is 0 there anyway). A
+    ``arm_steps`` (the "inside" arm rule only) also where the danger detector is not armed yet (its score is 0
+    there anyway; the "held" rule reads the forecast to arm, so pass None). A
     ``GreyBoxForecaster`` forecasts each step with the estimate identified from the episode up to it
     (``identify_batch``, the online identifier's numbers).
     """
@@ -232,13 +233,15 @@ def run(cfg: HarmConfig) -> dict:
     density.fit_nominal({k: f_cal[k] for k in density.features}, np.ones((N, T), bool))
     dets = {"salsa": salsa, "rho_persistence": D.PersistenceDetector("rho", 3, name="rho_persistence"),
             "residual": D.FeatureThreshold("residual"), "state_novelty": novelty, "nominal_density": density}
-    # the arm rule, label-free from the calibration episodes (as salsa-fit-plant --safe-set does)
-    arm_steps = D.arm_steps_from_nominal(fc.safe_set.inside(cal.obs))
-    danger = D.DangerDetector(arm_steps=arm_steps)
+    # the arm rule, label-free from the calibration episodes (as salsa-fit-plant --safe-set does): "held", the
+    # forecast at every step inside the set (results/danger_arm: it replaced time inside the set alone)
+    arm_steps = None
     cal_scores = detector_scores(dets, f_cal)
-    fkw = {"arm_steps": arm_steps, "workers": cfg.workers}
+    fkw = {"workers": cfg.workers}
     if cfg.forecast:
         f_cal["forecast_exit_probability"] = forecast_scores(fc, cal, np.zeros(N, int), label="calibration", **fkw)
+        arm_steps = D.held_arm_steps_from_nominal(f_cal["forecast_exit_probability"])
+        danger = D.DangerDetector(arm_steps=arm_steps, arm="held")
         cal_scores["danger"] = danger.score_batch(f_cal)
     thresholds = {}
     for name, s in cal_scores.items():
@@ -261,7 +264,7 @@ def run(cfg: HarmConfig) -> dict:
         ep = HS.simulate_family(fam, model, SEED_TEST + 10000 * fi + np.arange(n))
         f = fx.batch(ep.obs, ep.prev_action)
         sc = detector_scores(dets, f)
-        start = np.zeros(n, int) if fam == "nominal" else np.where(ep.t_onset >= 0, ep.t_onset, S.N_STEPS)
+        start = np.zeros(n, int)  # the held arm rule reads the forecast before the change too
         sub_n = {}
         if cfg.forecast:
             f["forecast_exit_probability"] = forecast_scores(fc, ep, start, label=fam, **fkw)
@@ -419,8 +422,8 @@ def markdown(out: dict, command: str, harmful=HS.HARMFUL, harmless=HS.HARMLESS, 
         fc = {f: r[f]["detectors"][key].get("first_channel") for f in harmful + harmless}
         lines.append(f"- {key}: " + "; ".join(f"{f} {c['danger']}/{c['residual']}/{c['same_step']}"
                                               for f, c in fc.items() if c))
-    lines += ["", f"Danger detector: armed after {out.get('arm_steps', '?')} consecutive steps inside the safe set "
-              "(1 + the longest stay inside that a nominal calibration episode left again).",
+    lines += ["", f"Danger detector: armed once the forecast has said p = 0 for {out.get('arm_steps', '?')} consecutive steps inside the safe set "
+              "(1 + the longest such run within a stay inside that a nominal calibration episode left again).",
               "", f"Plant model: degree {out['config']['degree']} ridge regression on the calibration episodes' "
               f"transitions, member noise (process, errors in variables) "
               + ", ".join(f"{v:.4f}" for v in out["plant"]["noise_std"]) + "; one-step residual rms on held-out "
