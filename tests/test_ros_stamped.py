@@ -25,8 +25,13 @@ def test_stamped_loop_pairs_every_observation_with_its_previous_action(ros_domai
     ctl = procs(node_cmd("controller_node", "--params-file", PARAMS, "-p", "message_type:=stamped"), ros_domain, "ctl")
     assert mon.wait_for_output("monitoring model", 60) and ctl.wait_for_output("controlling", 60)
     node = h.node
+    # and this test's readers know the writers whose every message it counts: reports are volatile, and under
+    # load discovery takes seconds (bench/late_join.py), so a sim started before that loses the first ones to us
     assert h.spin_until(lambda: node.count_subscribers("/salsa/observation") >= 3
-                        and node.count_subscribers("/salsa/executed_action") >= 1, 60), mon.output() + ctl.output()
+                        and node.count_subscribers("/salsa/executed_action") >= 1
+                        and node.count_publishers("/salsa/report") >= 1
+                        and node.count_publishers("/salsa/action") >= 1, 60), mon.output() + ctl.output()
+    h.spin_for(1.0)
     sim = procs(node_cmd("sim_node", "--params-file", PARAMS, "-p", "message_type:=stamped", "-p", "max_episodes:=1",
                          "-p", "seed:=5", "-p", "wait_for_subscribers:=3"), ros_domain, "sim")
     assert h.spin_until(lambda: not sim.alive(), 120), sim.output()
