@@ -23,27 +23,30 @@
     dt: 0.05                  # s per step (Pendulum's dt), written into record_path for salsa-analyze
     # Risk detector 'danger_residual' (issue 27; docs/danger.md): the danger forecast OR the
     # command/execution mismatch. Forecast: the policy and the plant model
-    # salsa_ros/models/plants/pendulum_h3.npz (salsa-fit-plant on 200 nominal episodes) rolled 25 steps
-    # (1.25 s) ahead, 8 members; its channel alarms when more than half of them leave the safe set
-    # |theta| < 1 rad, once the pendulum has been inside for 22 steps (the plant file's arm rule: 1 + the
-    # longest stay inside that nominal operation left again). Mismatch: executed minus predicted action
-    # above 1e-6 N m (exact in simulation; on a robot calibrate it on the actuator feedback). Score =
+    # salsa_ros/models/plants/pendulum_h3_sim.npz rolled 25 steps (1.25 s) ahead, 8 members; its channel alarms
+    # when more than half of them leave the safe set |theta| < 1 rad. Plant and arm rule come from the
+    # own-system workflow on recordings of this sim's nominal operation (docs/danger.md "The shipped alarm"):
+    #   python -m salsa_ros.tools.sim_offline salsa_ros/models/pendulum_h3.npz --env-id salsa/Pendulum-v0 \
+    #       --episodes 1100 --seed 50000 --obs-noise 0.01 --out runs/pendulum_sim_nominal_1100.npz   (3.06 h)
+    #   salsa-fit-plant salsa_ros/models/pendulum_h3.npz runs/pendulum_sim_nominal_1100.npz \
+    #       --out salsa_ros/models/plants/pendulum_h3_sim.npz --unit-pair 0,1 --safe-set pendulum
+    # The detector arms once the forecast has said p = 0 for 5 consecutive steps inside the set (the plant
+    # file's "held" arm rule: 1 + the longest such run in a nominal stay that was left again), so a swing-up
+    # that the forecast sees leaving never arms it. Mismatch: executed minus predicted action above 1e-6 N m
+    # (exact in simulation; on a robot calibrate it on the actuator feedback). Score =
     # max(p / 0.5, residual / 1e-6); the flag rises above 1. Levels set without looking at any fault.
-    # Harm-aware benchmark (`salsa-benchmark harm`, BENCHMARKS.md; test seeds disjoint from calibration):
-    # recall 1.00 before every fall of the four harmful families, median leads 5.2 s (gain ramp, mismatch
-    # channel), 0.25 s (angle bias), 0.40 s (mass 2.5), 0.50 s (freeze 4 of 5); 0 of 400 harmless-change
-    # episodes alarmed; nominal false alarms over all operation, swing-up included: 0 in 1.11 h (95% CI
-    # [0, 3.3] per hour; the 1/h target needs more hours to show). Live through the nodes, every observation
-    # evaluated (the sim paced on the monitor's report; bench/bench_live_harm.py): 4 onsets in 550 nominal
-    # episodes, 1.53 h = 2.6/h [0.7, 6.7], all at the step the forecast arms on a swing-up that then left.
-    # p > 0.5 kept as set by hand: salsa-calibrate at 1/h needs 6 h of nominal recordings with the forecast
-    # (it refuses the 1.11 h of runs/pendulum_nominal.npz) and was not run this session.
+    # Measured (BENCHMARKS.md "The shipped alarm, recalibrated"): the same episodes as the live benchmark
+    # without ROS (bench/sim_danger_rates.py, seeds 60000+, sensor noise 0.01): 0 false alarms in 1100 nominal
+    # episodes, 3.06 h of all operation, swing-up included (95% CI [0, 1.21] per hour; the previous plant
+    # and arm rule: 14, 4.58/h); mass 1 -> 2.5 at step 100: 8 of 100 fell, all warned, median lead 0.50 s;
+    # mass 3.0: 100 of 100 fell, all warned, 0.45 s; mass 1.6: 0 of 100 alarmed. Live through the nodes:
+    # see BENCHMARKS.md. Harm-aware benchmark (its own protocol and calibration; `salsa-benchmark harm`):
+    # recall 1.00 before every fall of the four harmful families, leads 0.25-0.50 s with the nominal plant.
+    # p > 0.5 is a level set by hand, not a calibrated rate.
     # Option (issue 27, plant b; BENCHMARKS.md "Grey-box forecast"): forecast_plant
     # salsa_ros/models/plants/pendulum_h3_iv.npz (instrumental-variables fit) with forecast_greybox_window: 40
-    # (torque gain and offset identified online over 2 s): median leads 5.2 / 0.60 / 0.90 / 0.65 s, 4% of
-    # freeze-3-of-5 episodes alarmed, 0% of the other harmless ones, and 1.32 nominal false alarms per hour
-    # [0.43, 3.09] over 3.78 h (all during the swing-up's end): leads met, the 1/h target missed; 8.0% of the
-    # 50 ms period in CPU against 5.2% for this configuration.
+    # (torque gain and offset identified online over 2 s): median leads 5.2 / 0.60 / 0.90 / 0.65 s on the
+    # harm-aware benchmark, 1.32 nominal false alarms per hour [0.43, 3.09] there with its old arm rule.
     # The previous detector 'salsa' (config/early_warning.yaml) stays available: 243 alarm onsets per hour
     # of all nominal operation at its 0.7148, alarms on 98-100% of harmless-change episodes.
     detector: danger_residual
@@ -51,7 +54,7 @@
     clear_threshold: 1.0
     raise_steps: 1
     clear_steps: 5
-    forecast_plant: salsa_ros/models/plants/pendulum_h3.npz
+    forecast_plant: salsa_ros/models/plants/pendulum_h3_sim.npz
     forecast_safe_set: pendulum
     forecast_horizon: 25
     forecast_members: 8

@@ -411,16 +411,16 @@ def test_a_step_never_evaluated_does_not_raise_the_residual_channel(model):
 
 
 def test_a_shipped_plant_resolves_from_any_working_directory(tmp_path, monkeypatch):
-    """config/pendulum.yaml names salsa_ros/models/plants/pendulum_h3.npz; from a colcon install's working
+    """config/pendulum.yaml names salsa_ros/models/plants/pendulum_h3_sim.npz; from a colcon install's working
     directory that relative path does not exist and the shipped file is used, as for model_file."""
     from salsa_ros.runtime.forecast import PolynomialPlant, resolve_plant_path
     from salsa_ros.runtime.model_file import SHIPPED_MODELS_DIR
     monkeypatch.chdir(tmp_path)
-    want = SHIPPED_MODELS_DIR / "plants" / "pendulum_h3.npz"
-    assert resolve_plant_path("salsa_ros/models/plants/pendulum_h3.npz") == want
-    assert resolve_plant_path("pendulum_h3.npz") == want
-    assert resolve_plant_path("elsewhere/pendulum_h3.npz") == Path("elsewhere/pendulum_h3.npz")  # no silent switch
-    assert PolynomialPlant.load("salsa_ros/models/plants/pendulum_h3.npz").W.shape[0] > 0
+    want = SHIPPED_MODELS_DIR / "plants" / "pendulum_h3_sim.npz"
+    assert resolve_plant_path("salsa_ros/models/plants/pendulum_h3_sim.npz") == want
+    assert resolve_plant_path("pendulum_h3_sim.npz") == want
+    assert resolve_plant_path("elsewhere/pendulum_h3_sim.npz") == Path("elsewhere/pendulum_h3_sim.npz")  # no silent switch
+    assert PolynomialPlant.load("salsa_ros/models/plants/pendulum_h3_sim.npz").W.shape[0] > 0
 
 
 # --- the plant fit under sensor noise and the grey-box correction (issue 27, plant b) ------------------------
