@@ -11,7 +11,9 @@ noise drawn from its generator seeded [SEED, e]) and the controller's a_t = mode
 model's reset action (tests/test_ros_sim_controller.py holds the nodes to this loop). The file is what
 salsa-fit-plant and salsa-calibrate read: obs (what the controller and the monitor saw), action (the
 executed action, after faults and clipping: what the sim publishes on salsa/executed_action), episode, dt.
-It takes seconds where the nodes take minutes, for the same trajectories.
+It takes seconds where the nodes take minutes, for the same trajectories. (``salsa-eval --save-episodes``
+logs a model's own evaluation episodes; this is the sim node's loop: its seeding and its faults, sensor
+noise included, as the monitor beside it sees them.)
 """
 from __future__ import annotations
 
