@@ -7,6 +7,7 @@ import signal
 import time
 import warnings
 
+import numpy as np
 import pytest
 
 from ros_utils import REPO, harness_factory, node_cmd, procs, ros_domain, wait_until  # noqa: F401
@@ -17,23 +18,29 @@ PARAMS = str(REPO / "config" / "pendulum.yaml")
 OBS = [0.9, 0.1, 0.3]
 
 
-def _feed(h, obs_pub, act_pub, rate_hz: float, seconds: float, episode: int = 0):
-    """Tagged observation + action pairs at ``rate_hz`` for ``seconds``; returns the send times (monotonic)."""
+def _feed(h, obs_pub, act_pub, rate_hz: float, seconds: float, episode: int = 0, jitter: float = 0.0):
+    """Tagged observation + action pairs at ``rate_hz`` for ``seconds``; returns the send times (monotonic).
+
+    Paced with timed waits (a busy-waiting feeder takes a whole core from the monitor it feeds); ``jitter``:
+    uniform noise of that size on the observation (data that does not compress to nothing).
+    """
     from salsa_ros.runtime.monitor_core import make_tag
     from salsa_ros.ros.nodes import fill_array
     from std_msgs.msg import Float64MultiArray
+    rng = np.random.default_rng(episode)
     sent = []
     t0 = time.monotonic()
     step = 0
     while time.monotonic() - t0 < seconds:
         tag = make_tag(episode, step)
-        obs_pub.publish(fill_array(Float64MultiArray(), OBS, tag))
+        o = np.asarray(OBS) + (rng.uniform(-jitter, jitter, 3) if jitter else 0.0)
+        obs_pub.publish(fill_array(Float64MultiArray(), o.tolist(), tag))
         act_pub.publish(fill_array(Float64MultiArray(), [0.1], tag))
         sent.append(time.monotonic())
         step += 1
         nxt = t0 + step / rate_hz
-        while time.monotonic() < nxt:
-            h.executor.spin_once(timeout_sec=0)
+        while (left := nxt - time.monotonic()) > 0:
+            h.executor.spin_once(timeout_sec=left)
     return sent
 
 
@@ -188,8 +195,8 @@ def test_recording_that_fails_midway_stops_recording_and_monitoring_goes_on(ros_
         def stopped():
             return any(kv.key == "recording_error" for d in diag for kv in d.status[0].values)
         sent = 0
-        while not stopped() and sent < 40000:
-            _feed(h, obs, act, 500.0, 1.0, episode=sent // 500)
+        while not stopped() and sent < 40000:  # noisy observations: identical ones compress to a few bytes each
+            _feed(h, obs, act, 500.0, 1.0, episode=sent // 500, jitter=0.05)
             sent += 500
         assert stopped(), "the recording never failed: the file-size limit did not bite"
         d = next(d for d in diag if any(kv.key == "recording_error" for kv in d.status[0].values))
