@@ -1,7 +1,9 @@
 # Copyright 2026 salsa_ros developers
 # SPDX-License-Identifier: Apache-2.0
-"""The danger detector's arm rule: time inside the safe set ("inside") against a forecast that has held safe
-("held"), on the harm-aware benchmark's protocol (results/danger_arm/rule.txt, written before this ran).
+"""The danger detector's arm rule: time inside the safe set against a forecast that has held safe.
+
+"inside" against "held", on the harm-aware benchmark's protocol (results/danger_arm/rule.txt, written before
+this ran).
 
     OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python bench/arm_rule_study.py --out bench/results/arm_rule
 

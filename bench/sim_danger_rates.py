@@ -1,6 +1,6 @@
 # Copyright 2026 salsa_ros developers
 # SPDX-License-Identifier: Apache-2.0
-"""bench_live_harm.py's episodes without ROS: the shipped danger alarm on the lockstep loop, in minutes.
+r"""bench_live_harm.py's episodes without ROS: the shipped danger alarm on the lockstep loop, in minutes.
 
     OMP_NUM_THREADS=1 nice -n 10 .venv/bin/python bench/sim_danger_rates.py --nominal 1100 --faulty 100 \\
         --seed 60000 --json bench/results/sim_danger_rates.json
@@ -72,8 +72,8 @@ def main() -> int:
     from salsa_ros.runtime.forecast import load_forecaster
     mp = node_params(a.params, "monitor")
     model = load_model(REPO / mp["model_file"])
-    fc = load_forecaster(model, REPO / (a.plant or mp["forecast_plant"]), mp["forecast_safe_set"], mp["forecast_horizon"],
-                         mp["forecast_members"])
+    fc = load_forecaster(model, REPO / (a.plant or mp["forecast_plant"]), mp["forecast_safe_set"],
+                         mp["forecast_horizon"], mp["forecast_members"])
     det = D.make_forecast_detector(mp["detector"], model=model, arm_steps=fc.arm_steps, arm=fc.arm_rule).detector
     res = {"params": a.params, "plant": a.plant or mp["forecast_plant"], "command": " ".join(sys.argv),
            "detector": det.params(), "runs": []}

@@ -419,7 +419,7 @@ def test_a_shipped_plant_resolves_from_any_working_directory(tmp_path, monkeypat
     want = SHIPPED_MODELS_DIR / "plants" / "pendulum_h3_sim.npz"
     assert resolve_plant_path("salsa_ros/models/plants/pendulum_h3_sim.npz") == want
     assert resolve_plant_path("pendulum_h3_sim.npz") == want
-    assert resolve_plant_path("elsewhere/pendulum_h3_sim.npz") == Path("elsewhere/pendulum_h3_sim.npz")  # no silent switch
+    assert resolve_plant_path("elsewhere/pendulum_h3_sim.npz") == Path("elsewhere/pendulum_h3_sim.npz")  # no switch
     assert PolynomialPlant.load("salsa_ros/models/plants/pendulum_h3_sim.npz").W.shape[0] > 0
 
 

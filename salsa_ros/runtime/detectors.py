@@ -1120,8 +1120,11 @@ it). Calibrated by ``arm_steps_from_nominal`` and ``held_arm_steps_from_nominal`
 
 
 def held_armed(p: np.ndarray, arm_steps: int) -> np.ndarray:
-    """The "held" arm rule, batched (time last): armed where, earlier in the current stay inside the safe
-    set (p not NaN), p has been 0 for ``arm_steps`` consecutive steps (up to and including t)."""
+    """Return where the "held" arm rule is armed, batched (time last).
+
+    Armed where, earlier in the current stay inside the safe set (p not NaN), p has been 0 for ``arm_steps``
+    consecutive steps (up to and including t).
+    """
     p = np.asarray(p, dtype=np.float64)
     inside = ~np.isnan(p)
     ok = inside_run(inside & (p == 0.0)) >= max(int(arm_steps), 1)

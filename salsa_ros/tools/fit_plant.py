@@ -158,8 +158,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--horizon", type=int, default=None,
                    help="forecast horizon for --arm held, steps (default: 1.25 s worth; use the monitor's "
                         "forecast_horizon)")
-    p.add_argument("--members", type=int, default=8, help="forecast members for --arm held (the monitor's "
-                                                           "forecast_members; default 8)")
+    p.add_argument("--members", type=int, default=8,
+                   help="forecast members for --arm held (the monitor's forecast_members; default 8)")
     return p
 
 

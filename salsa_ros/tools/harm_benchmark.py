@@ -422,7 +422,8 @@ def markdown(out: dict, command: str, harmful=HS.HARMFUL, harmless=HS.HARMLESS, 
         fc = {f: r[f]["detectors"][key].get("first_channel") for f in harmful + harmless}
         lines.append(f"- {key}: " + "; ".join(f"{f} {c['danger']}/{c['residual']}/{c['same_step']}"
                                               for f, c in fc.items() if c))
-    lines += ["", f"Danger detector: armed once the forecast has said p = 0 for {out.get('arm_steps', '?')} consecutive steps inside the safe set "
+    lines += ["", f"Danger detector: armed once the forecast has said p = 0 for {out.get('arm_steps', '?')} "
+              "consecutive steps inside the safe set "
               "(1 + the longest such run within a stay inside that a nominal calibration episode left again).",
               "", f"Plant model: degree {out['config']['degree']} ridge regression on the calibration episodes' "
               f"transitions, member noise (process, errors in variables) "

@@ -1,6 +1,6 @@
 # Copyright 2026 salsa_ros developers
 # SPDX-License-Identifier: Apache-2.0
-"""The lockstep sim and controller as one offline loop: recordings of nominal operation without ROS.
+r"""The lockstep sim and controller as one offline loop: recordings of nominal operation without ROS.
 
     python -m salsa_ros.tools.sim_offline MODEL --env-id salsa/Pendulum-v0 --episodes 1100 --seed 50000 \\
         --obs-noise 0.01 --out runs/pendulum_sim_nominal.npz
