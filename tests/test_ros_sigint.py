@@ -224,6 +224,12 @@ def test_one_sigint_mid_lockstep_ends_every_node_and_the_recording_is_closed(
         # every evaluation went out and into the closed file (40 reports were heard before the signal, a few of
         # them maybe the previous round's, taken late by this harness)
         assert 20 <= evaluated == emitted == len(run.obs) == len(run.rho), (evaluated, emitted, len(run.obs))
+        if managed:  # the next round's client must not find this round's (gone) server still in the graph: a
+            # request sent only to it was never answered (a series beside a busy loop, round 2's configure)
+            from lifecycle_msgs.srv import ChangeState
+            probe = h.node.create_client(ChangeState, "/monitor/change_state")
+            assert h.spin_until(lambda: not probe.service_is_ready(), 60), "the stopped monitor's service stays"
+            h.node.destroy_client(probe)
     print(f"{variant}: exit after one SIGINT mid-lockstep in {min(times):.2f}-{max(times):.2f} s")
 
 
