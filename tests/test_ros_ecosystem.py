@@ -219,9 +219,12 @@ def test_sim_time_stamps_and_steady_staleness(ros_domain, procs, harness_factory
     stamps = np.array([r.header.stamp.sec + 1e-9 * r.header.stamp.nanosec for r in reps])
     steps = np.array([r.step for r in reps])
     # stamps are values of the sim's /clock (multiples of dt = 0.05 s), not wall time (1.7e9 s): never before
-    # the step's own time (its /clock goes out before it; later when the observation waited in the queue)
+    # the step's own time (its /clock goes out before it; later when the observation waited in the queue).
+    # Two topics are not ordered with each other: beside a busy loop an observation once came before its
+    # step's /clock tick and was stamped with the step before's time. Never earlier than that, and rarely.
     assert np.allclose(stamps / 0.05, np.round(stamps / 0.05), atol=1e-6)
-    assert np.all(stamps - steps * 0.05 > -1e-6)
+    lag = steps * 0.05 - stamps
+    assert np.all(lag < 0.05 + 1e-6) and np.mean(lag > 1e-6) <= 0.05, lag[lag > 1e-6]
     assert np.all(np.diff(stamps) >= -1e-9) and stamps.max() <= 200 * 0.05 + 1e-6
     n = len(diag)
     # inputs stale: WARN from a live monitor (STALE is the aggregator's, for a monitor that stopped publishing);

@@ -209,7 +209,12 @@ def test_one_sigint_mid_lockstep_ends_every_node_and_the_recording_is_closed(
                 fut = cli.call_async(ChangeState.Request(transition=Transition(id=t)))
                 assert h.spin_until(fut.done, 60) and fut.result().success, mon.output()
             h.node.destroy_client(cli)
-        n0 = len(reports)
+        else:
+            assert mon.wait_for_output("monitoring model", 120), mon.output()
+        assert ctl.wait_for_output("controlling", 120) and sim.wait_for_output("lockstep mode", 120), \
+            ctl.output() + sim.output()
+        h.spin_for(0.5)  # the previous round's reports still queued here are taken before counting
+        n0 = len(reports)  # 40 of this round's: all three nodes up, the sim stepping
         assert h.spin_until(lambda: len(reports) >= n0 + 40, 180), sim.output()[-2000:] + mon.output()[-2000:]
         assert sim.alive() and ctl.alive() and mon.alive()  # mid-lockstep: the sim runs until stopped
         nodes = [mon, ctl, sim]
