@@ -20,6 +20,7 @@ bench/calibration_rates.py found biased low in turn: a fitted detector is now fi
 episodes and thresholded on the rest with that same fit; the per-hour data grew from 6.4 h to the 8 h that needs).
 """
 import dataclasses
+import io
 import math
 import subprocess
 import sys
@@ -381,7 +382,7 @@ def test_danger_needs_the_forecast(tmp_path, model):
     ep = simulate("pendulum_nominal", model, np.arange(130))
     np.savez(tmp_path / "nom.npz", obs=ep.obs[:, :100], action=ep.action[:, :100], dt=DT)
     _one_line_refusal(_cli(MODEL, tmp_path / "nom.npz", "--rate-per-episode", "0.05", "--detector", "danger",
-                           "--out", tmp_path / "o.yaml"), "detector danger reads the danger forecast",
+                           "--out", tmp_path / "o.yaml"), "danger_residual read the danger forecast",
                       "--forecast-plant")
 
 
@@ -414,3 +415,43 @@ def test_danger_replay_gives_the_monitors_forecast_alarms(tmp_path, model, windo
     online = _onsets_of(mon, rec.episodes)
     assert batch.sum() >= 1
     np.testing.assert_array_equal(online, batch)
+
+
+def test_danger_residual_calibrates_one_threshold_on_both_channels_and_the_monitor_alarms_as_replayed(tmp_path, model):
+    """salsa-calibrate --detector danger_residual on sim recordings with the shipped held-rule plant: the file
+    carries the combined threshold t (the forecast at p > 0.5 t, the mismatch at residual > 1e-6 t), the plant's
+    arm rule, and the monitor built from it alarms on the held-out episodes exactly where the replay does."""
+    from salsa_ros.runtime.forecast import load_forecaster
+    from salsa_ros.tools.sim_offline import run_offline
+    from salsa_ros.tools.faults import FaultSchedule
+    # nominal episodes, a mass the policy cannot hold (the forecast channel) and a weak actuator (the mismatch)
+    parts = [run_offline(model, "salsa/Pendulum-v0", 91000, 30, FaultSchedule(obs_noise_std=0.01)),
+             run_offline(model, "salsa/Pendulum-v0", 91100, 12,
+                         FaultSchedule.from_strings(param_changes="m=3.0@100", obs_noise_std=0.01)),
+             run_offline(model, "salsa/Pendulum-v0", 91200, 12,
+                         FaultSchedule(action_gain=[0.6], obs_noise_std=0.01))]
+    ep = np.concatenate([r.episode + 100 * i for i, r in enumerate(parts)])
+    np.savez(tmp_path / "sim.npz", obs=np.concatenate([r.obs for r in parts]), episode=ep, dt=0.05,
+             action=np.concatenate([r.action for r in parts]))
+    nominal = parts[0]  # calibrated on nominal operation alone, as a user would
+    np.savez(tmp_path / "nominal.npz", obs=nominal.obs, action=nominal.action, episode=nominal.episode, dt=0.05)
+    plant = REPO / "salsa_ros" / "models" / "plants" / "pendulum_h3_sim.npz"
+    out = tmp_path / "cal.yaml"
+    C.run([str(MODEL), str(tmp_path / "nominal.npz"), "--rate-per-episode", "0.2", "--detector", "danger_residual",
+           "--raise-steps", "1", "--forecast-plant", str(plant), "--forecast-safe-set", "pendulum", "--out", str(out),
+           "--no-progress"], out=io.StringIO())
+    d = yaml.safe_load(out.read_text())["detectors"]["danger_residual"]
+    assert (d["p_threshold"], d["r_threshold"], d["arm"], d["arm_steps"]) == (0.5, 1e-6, "held", 5)
+    thr = float(d["threshold"])
+    args = C.build_parser().parse_args([str(MODEL), str(tmp_path / "sim.npz"), "--rate-per-episode", "0.2",
+                                        "--out", "x"])
+    (rec,) = C.read_recordings([str(tmp_path / "sim.npz")], model, args)
+    fc = load_forecaster(model, plant, "pendulum", 25, 8)
+    rp = C.replay(model, rec.episodes, progress=False, forecaster=fc)
+    det = C.fit_detector("danger_residual", model, rp, np.ones(len(rec.episodes), bool), 10)
+    batch = C.count_onsets(C.score_all(det, rp, 1), np.ones(len(rec.episodes), bool), C.risk_config(thr, 1, 5))
+    mon = StabilityMonitor(model, RiskConfig(thr, thr, 1, 5), kreiss_every=0, detector="danger_residual",
+                           calibration_file=str(out), forecaster=fc)
+    assert (mon.detector.detector.arm, mon.detector.detector.arm_steps) == ("held", 5)
+    assert (batch[30:42] > 0).sum() >= 6 and (batch[42:] > 0).sum() >= 6  # both channels raise it
+    np.testing.assert_array_equal(_onsets_of(mon, rec.episodes), batch)

@@ -1059,12 +1059,15 @@ def label_free_detector(name: str, obs_dim: int, window: int = 10, arm_steps: in
         return DensityDetector(COMBINED_FEATURES + obs_features(obs_dim), "nominal_density", window=window)
     if name == "danger":  # defined below with the forecast; its score needs forecast_exit_probability
         return DangerDetector(math.inf, DANGER_ARM_STEPS if arm_steps is None else arm_steps, "danger", arm)
+    if name == "danger_residual":  # its threshold t scales both channels: p > 0.5 t or residual > 1e-6 t
+        return DangerResidualDetector(math.inf, arm_steps=DANGER_ARM_STEPS if arm_steps is None else arm_steps,
+                                      arm=arm)
     raise ValueError(f"no label-free fit for detector {name!r}; label-free detectors: {list(CALIBRATABLE)}")
 
 
 LABEL_FREE_DETECTORS = ("obs_novelty", "nominal_density")
 """Detectors that exist only as fitted by salsa-calibrate (no built-in weights)."""
-CALIBRATABLE = ("rho_persistence", "residual") + LABEL_FREE_DETECTORS + ("danger",)
+CALIBRATABLE = ("rho_persistence", "residual") + LABEL_FREE_DETECTORS + ("danger", "danger_residual")
 """Detectors salsa-calibrate fits from recordings of nominal operation, without failure labels."""
 MONITOR_DETECTORS = DETECTORS + LABEL_FREE_DETECTORS
 """Every detector the monitor can run: the benchmark's (DETECTORS) and the label-free ones fitted from recordings."""

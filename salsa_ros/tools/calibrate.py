@@ -864,7 +864,7 @@ def _check_args(args) -> tuple:
         unit, rate = "episode", args.rate_per_episode
         if not (0 < rate < 1):
             raise CalibrateError(f"--rate-per-episode must be in (0, 1), got {rate:g}")
-    every = [n for n in D.CALIBRATABLE if n != "danger" or args.forecast_plant]  # 'all': danger with a plant
+    every = [n for n in D.CALIBRATABLE if n not in D.FORECAST_DETECTORS or args.forecast_plant]  # with a plant
     names = every if args.detector == "all" else [s.strip() for s in args.detector.split(",") if s]
     bad = [n for n in names if n not in D.CALIBRATABLE]
     if bad or not names:
@@ -916,7 +916,7 @@ def run(argv: Sequence[str] | None = None, out=sys.stdout) -> dict:
                   f"recorded it was not seeing every observation, and thresholds fitted to it inherit that",
                   file=sys.stderr)
     forecaster = None
-    if "danger" in names:
+    if any(n in D.FORECAST_DETECTORS for n in names):
         if args.forecast_plant:
             from salsa_ros.runtime.forecast import load_forecaster
             if not args.forecast_safe_set:
@@ -928,9 +928,9 @@ def run(argv: Sequence[str] | None = None, out=sys.stdout) -> dict:
             except (ValueError, OSError) as e:
                 raise CalibrateError(f"danger forecast: {str(e).splitlines()[0]}") from None
         elif not all("forecast_exit_probability" in e.extra for e in episodes):
-            raise CalibrateError("detector danger reads the danger forecast: pass --forecast-plant FILE "
-                                 "--forecast-safe-set SPEC (as the monitor's), or recordings of a monitor that ran "
-                                 "it (their reports carry forecast_exit_probability)")
+            raise CalibrateError("detectors danger and danger_residual read the danger forecast: pass "
+                                 "--forecast-plant FILE --forecast-safe-set SPEC (as the monitor's), or recordings "
+                                 "of a monitor that ran it (their reports carry forecast_exit_probability)")
     rp = replay(model, episodes, progress=not args.no_progress, forecaster=forecaster,
                 forecast_every=args.forecast_every)
     results = {}
@@ -976,7 +976,7 @@ def run(argv: Sequence[str] | None = None, out=sys.stdout) -> dict:
     first = next(iter(results))
     print(f"\nwrote {outp}; run the monitor with it ({first}):\n", file=out)
     params = monitor_parameters(first, results[first]["config"], args.model, str(outp))
-    if first == "danger" and args.forecast_plant:
+    if first in D.FORECAST_DETECTORS and args.forecast_plant:
         params.update({"forecast_plant": args.forecast_plant, "forecast_safe_set": args.forecast_safe_set,
                        "forecast_horizon": args.forecast_horizon, "forecast_members": args.forecast_members,
                        "forecast_every": args.forecast_every,
