@@ -9,8 +9,8 @@ The same episodes as ``bench/bench_live_harm.py --seed SEED`` (chunks of ``--chu
 SEED + c0 per chunk, sensor noise 0.01, the change m -> 2.5 / 1.6 at step 100 on seeds SEED + 1000 / + 2000)
 from ``salsa_ros.tools.sim_offline`` (the loop the lockstep nodes are tested equal to), and the monitor's
 danger_residual detector built from the parameter file as the monitor builds it (plant file, safe set,
-horizon, members, arm rule; detector_choice.make_detector), scored batched (online == batch, tested). The flag
-is the detector's alarm (raise_steps 1); onsets, rates, falls and leads are counted by bench_live_harm's own
+horizon, members, arm rule, calibration file; detectors.make_forecast_detector), scored batched (online ==
+batch, tested). The flag is the score above the file's raise_threshold (raise_steps 1); onsets, rates, falls and leads are counted by bench_live_harm's own
 ``summarise``. What it does not include: ROS transport and pacing (every observation is evaluated here).
 """
 from __future__ import annotations
@@ -74,9 +74,13 @@ def main() -> int:
     model = load_model(REPO / mp["model_file"])
     fc = load_forecaster(model, REPO / (a.plant or mp["forecast_plant"]), mp["forecast_safe_set"],
                          mp["forecast_horizon"], mp["forecast_members"])
-    det = D.make_forecast_detector(mp["detector"], model=model, arm_steps=fc.arm_steps, arm=fc.arm_rule).detector
+    cal = D.load_calibration(REPO / mp["calibration_file"], model_id=model.model_id) \
+        if mp.get("calibration_file") else {}
+    det = D.make_forecast_detector(mp["detector"], model=model, calibration=cal, arm_steps=fc.arm_steps,
+                                   arm=fc.arm_rule).detector
+    threshold = float(mp.get("raise_threshold", det.threshold))  # the flag's level: the monitor's RiskConfig
     res = {"params": a.params, "plant": a.plant or mp["forecast_plant"], "command": " ".join(sys.argv),
-           "detector": det.params(), "runs": []}
+           "detector": det.params(), "raise_threshold": threshold, "runs": []}
     plan = (("nominal", a.nominal, "", a.seed), ("harmful m=2.5", a.faulty, f"m=2.5@{ONSET}", a.seed + 1000),
             ("harmful m=3.0", a.faulty, f"m=3.0@{ONSET}", a.seed + 3000),
             ("harmless m=1.6", a.faulty, f"m=1.6@{ONSET}", a.seed + 2000))
@@ -86,7 +90,7 @@ def main() -> int:
         t0 = time.time()
         arr = episodes(model, fc, seed, n, a.chunk, fault, a.obs_noise)
         score = det.score_batch({"forecast_exit_probability": arr["pexit"], "residual": arr["resid"]})
-        arr["at_risk"] = (score > det.threshold).astype(float)
+        arr["at_risk"] = (score > threshold).astype(float)
         r = summarise(label, n, seed, fault, [{"arrays": arr, "counts": {"sim_stepped_without_report": 0},
                                                "wall_s": time.time() - t0}])
         res["runs"].append(r)

@@ -32,15 +32,22 @@
     #       --out salsa_ros/models/plants/pendulum_h3_sim.npz --unit-pair 0,1 --safe-set pendulum
     # The detector arms once the forecast has said p = 0 for 5 consecutive steps inside the set (the plant
     # file's "held" arm rule: 1 + the longest such run in a nominal stay that was left again), so a swing-up
-    # that the forecast sees leaving never arms it. Mismatch: executed minus predicted action above 1e-6 N m
-    # (exact in simulation; on a robot calibrate it on the actuator feedback). Score =
-    # max(p / 0.5, residual / 1e-6); the flag rises above 1. Levels set without looking at any fault.
-    # Measured (BENCHMARKS.md "The shipped alarm, recalibrated"): the same episodes as the live benchmark
+    # that the forecast sees leaving never arms it. Mismatch: executed minus predicted action (exact in
+    # simulation; on a robot calibrate it on the actuator feedback). Score = max(p / 0.5, residual / 1e-6);
+    # the flag rises above 0.125 (config/pendulum_calibration.yaml, salsa-calibrate at 1 false alarm per hour
+    # on 6.11 h of nominal recordings of this sim, seeds 80000-82199, nothing faulty seen:
+    #   salsa-calibrate salsa_ros/models/pendulum_h3.npz runs/pendulum_sim_nominal_2200_s80000.npz \
+    #       --rate-per-hour 1 --detector danger_residual --raise-steps 1 --clear-steps 5 \
+    #       --forecast-plant salsa_ros/models/plants/pendulum_h3_sim.npz --forecast-safe-set pendulum \
+    #       --out config/pendulum_calibration.yaml
+    # held out: 2 onsets in 3.06 h = 0.65/h [0.08, 2.36]): the forecast channel at p > 0.0625 (one member of
+    # 8 leaving), the mismatch above 1.25e-7 N m.
+    # Measured (BENCHMARKS.md "The shipped alarm recalibrated"): the same episodes as the live benchmark
     # without ROS (bench/sim_danger_rates.py, seeds 60000+, sensor noise 0.01): 0 false alarms in 1100 nominal
     # episodes, 3.06 h of all operation, swing-up included (95% CI [0, 1.21] per hour; the previous plant
     # and arm rule: 14, 4.58/h); mass 1 -> 2.5 at step 100: 8 of 100 fell, all warned, median lead 0.50 s;
-    # mass 3.0: 100 of 100 fell, all warned, 0.45 s; mass 1.6: 0 of 100 alarmed. Live through the nodes:
-    # see BENCHMARKS.md. Harm-aware benchmark (its own protocol and calibration; `salsa-benchmark harm`):
+    # mass 3.0: 100 of 100 fell, all warned, 0.45 s; mass 1.6: 0 of 100 alarmed (the same with p > 0.5).
+    # Live through the nodes: BENCHMARKS.md. Harm-aware benchmark (its own protocol and calibration; `salsa-benchmark harm`):
     # recall 1.00 before every fall of the four harmful families, leads 0.25-0.50 s with the nominal plant.
     # p > 0.5 is a level set by hand, not a calibrated rate.
     # Option (issue 27, plant b; BENCHMARKS.md "Grey-box forecast"): forecast_plant
@@ -50,8 +57,9 @@
     # The previous detector 'salsa' (config/early_warning.yaml) stays available: 243 alarm onsets per hour
     # of all nominal operation at its 0.7148, alarms on 98-100% of harmless-change episodes.
     detector: danger_residual
-    raise_threshold: 1.0
-    clear_threshold: 1.0
+    calibration_file: config/pendulum_calibration.yaml
+    raise_threshold: 0.125
+    clear_threshold: 0.125
     raise_steps: 1
     clear_steps: 5
     forecast_plant: salsa_ros/models/plants/pendulum_h3_sim.npz
