@@ -9,9 +9,10 @@ The same episodes as ``bench/bench_live_harm.py --seed SEED`` (chunks of ``--chu
 SEED + c0 per chunk, sensor noise 0.01, the change m -> 2.5 / 1.6 at step 100 on seeds SEED + 1000 / + 2000)
 from ``salsa_ros.tools.sim_offline`` (the loop the lockstep nodes are tested equal to), and the monitor's
 danger_residual detector built from the parameter file as the monitor builds it (plant file, safe set,
-horizon, members, arm rule, calibration file; detectors.make_forecast_detector), scored batched (online ==
-batch, tested). The flag is the score above the file's raise_threshold (raise_steps 1); onsets, rates, falls and leads are counted by bench_live_harm's own
-``summarise``. What it does not include: ROS transport and pacing (every observation is evaluated here).
+horizon, members, arm rule, calibration file; detectors.make_forecast_detector), scored batched
+(online == batch, tested). The flag is the score above the file's raise_threshold (raise_steps 1); onsets,
+rates, falls and leads are counted by bench_live_harm's own ``summarise``. What it does not include: ROS
+transport and pacing (every observation is evaluated here).
 """
 from __future__ import annotations
 

@@ -77,6 +77,11 @@ def _compare(k, obs, prev, where):
 def test_shipped_models_compiled_equals_numpy(path):
     model = load_model(path)
     k = model.fast
+    if k.uses_prev:  # A_t = N(s_t, a_{t-1}) (pendulum_prev_h3): the compiled step does not take it; numpy runs
+        assert k.backend == "numpy"
+        with pytest.raises(ValueError, match="the dynamics network sees a_"):
+            k.set_backend("c", strict=True)
+        return
     obs, prev = _pairs(k, np.random.default_rng(7), 40)
     _compare(k, obs, prev, Path(path).stem)
     assert (np.abs(k.evaluate(obs, prev).raw_action_unit) > 1).any() or k.m > 1, "some actions should clip"

@@ -20,9 +20,11 @@ import warnings
 import pytest
 
 from ros_utils import REPO, harness_factory, node_cmd, procs, ros_domain, ros_model_path  # noqa: F401
+from salsa_ros.ros.nodes import TEARDOWN_DEADLINE_S
 
 pytestmark = pytest.mark.ros
 
+TEARDOWN_DUMP = f"Timeout (0:00:{TEARDOWN_DEADLINE_S:02.0f})!"  # faulthandler's first line when the deadline fires
 EXIT_S = 20.0
 """A hung node never exits; a healthy one takes under a second idle, 3.3 s at most at load 11 (with torch), and
 once more than 10 s in a full ROS series at load 26 (a second series and a busy loop beside it)."""
@@ -111,6 +113,11 @@ def _check_exits(nodes, results, what: str, limit: float = EXIT_S) -> None:
                     else f"still running {limit + LATE_S:.0f} s after the signal")
             raise AssertionError(f"{what}: no exit within {limit} s of one SIGINT; {fate}\n{stacks}\n"
                                  + p.output()[-3000:])
+        if code == 1 and TEARDOWN_DUMP in p.output() and "in destroy_node" in p.output():
+            # DDS stuck deleting the participant (rcl_node_fini; processes signalled together, peers going
+            # away at once): the node's teardown deadline ended it with every thread's stack, as designed
+            print(f"{what}: DDS teardown stuck, ended by the {TEARDOWN_DEADLINE_S:.0f} s deadline after {took} s")
+            continue
         assert code == 0, f"{what}: exit {code} after {took} s on one SIGINT\n" + p.output()[-3000:]
         assert "Traceback" not in p.output(), p.output()[-3000:]
 
@@ -288,7 +295,6 @@ def test_a_teardown_stuck_at_process_exit_does_not_keep_the_node_alive(ros_domai
 def test_a_teardown_stuck_in_dds_ends_within_the_deadline_with_every_threads_stack(ros_domain, procs, hang_shim):
     """A node teardown that never returns (rcl_node_fini blocked, the GIL held): the process prints where
     each thread is and exits 1 about TEARDOWN_DEADLINE_S after the signal, instead of running for ever."""
-    from salsa_ros.ros.nodes import TEARDOWN_DEADLINE_S
     module, args, up = _node_args("sim", None, None, 0)
     p = procs(node_cmd(module, *args), ros_domain, "sim_fini_hang",
               extra_env={"LD_PRELOAD": str(hang_shim), "SALSA_HANG": "node_fini"})
@@ -297,4 +303,4 @@ def test_a_teardown_stuck_in_dds_ends_within_the_deadline_with_every_threads_sta
     assert code == 1, (code, took, p.output()[-3000:])
     assert TEARDOWN_DEADLINE_S - 0.5 <= took <= TEARDOWN_DEADLINE_S + EXIT_S, took
     out = p.output()
-    assert "Timeout (0:00:10)!" in out and "destroy_node" in out, out[-3000:]  # faulthandler's dump: where it sat
+    assert TEARDOWN_DUMP in out and "destroy_node" in out, out[-3000:]  # faulthandler's dump: where it sat
