@@ -17,7 +17,7 @@ The changes are set on the running sim through its parameter service (``fault_pa
 diagnostics say so at the end. Then it writes
 
 * ``<out>/demo_side_by_side.png``: per episode the pole angle against the safe set |theta| < 1 rad, the
-  forecast's exit probability against its 0.5 level, the alarm shaded, the change and the fall marked;
+  forecast's exit probability against its alarm level, the alarm shaded, the change and the fall marked;
 * ``<out>/run.npz``: the recorded time series (observations, actions, reports, episode events);
 * with figures on, salsa-analyze's figures of the harmful episode from the monitor's own MCAP recording;
 
@@ -53,10 +53,22 @@ DT = 0.05
 """Pendulum's seconds per step."""
 SAFE_ANGLE = 1.0
 """The safe set of config/pendulum.yaml (forecast_safe_set: pendulum): |theta| < 1 rad; beyond it is a fall."""
-P_LEVEL = 0.5
-"""The forecast channel's level: more than half of the members leave the safe set within the horizon."""
-RESIDUAL_LEVEL = 1e-6
-"""The mismatch channel's level in simulation (config/pendulum.yaml)."""
+
+
+def alarm_levels(params: Path = PARAMS) -> tuple[float, float]:
+    """Return (p, residual) at which the shipped danger_residual flag rises.
+
+    Its p_threshold and r_threshold (the calibration file's, else 0.5 and 1e-6) times the parameter file's
+    raise_threshold.
+    """
+    import yaml
+    mon = yaml.safe_load(Path(params).read_text())["/**/monitor"]["ros__parameters"]
+    t = float(mon.get("raise_threshold", 1.0))
+    cal = {}
+    if mon.get("calibration_file"):
+        doc = yaml.safe_load((REPO / mon["calibration_file"]).read_text()) or {}
+        cal = (doc.get("detectors") or {}).get(mon.get("detector", ""), {}) or {}
+    return float(cal.get("p_threshold", 0.5)) * t, float(cal.get("r_threshold", 1e-6)) * t
 
 
 class Recorder:
@@ -150,7 +162,8 @@ def summarise(tab: dict, plan: list[tuple[str, float, int]]) -> tuple[list[str],
     before a change is nominal operation (swing-up included): a raise there is a false alarm. A fall is the
     first step at or after the change with |theta| > 1 rad (outside the safe set); a raise in [change, fall)
     is a warning, its lead the fall's step minus its step; a raise after a harmless change that did not
-    fall is an alarm on a harmless change. The channel of a raise: the forecast (p > 0.5) or the mismatch.
+    fall is an alarm on a harmless change. The channel of a raise: the forecast (p above its level,
+    ``alarm_levels``) or the mismatch.
     """
     lines, nominal_steps, false_alarms, res = [], 0, 0, {"episodes": []}
     for k, (kind, mass, at) in enumerate(plan):
@@ -175,8 +188,8 @@ def summarise(tab: dict, plan: list[tuple[str, float, int]]) -> tuple[list[str],
             if fall is not None:
                 if warn:
                     t = warn[0]
-                    ch = "forecast" if tab["p"][k, t] > P_LEVEL else (
-                        "mismatch" if tab["residual"][k, t] > RESIDUAL_LEVEL else "?")
+                    ch = "forecast" if tab["p"][k, t] > alarm_levels()[0] else (
+                        "mismatch" if tab["residual"][k, t] > alarm_levels()[1] else "?")
                     ep.update(warned_at=t, lead_s=(fall - t) * DT, channel=ch)
                     lines.append(f"demo: episode {k} ({kind}, {what}): fell at step {fall} (|theta| > "
                                  f"{SAFE_ANGLE:g} rad); ALARM at step {t}, {(fall - t) * DT:.2f} s before the fall "
@@ -253,7 +266,7 @@ def shipped_rates(results: Path = RESULTS, params: Path = PARAMS) -> list[str]:
 
 
 def plot(tab: dict, plan: list[tuple[str, float, int]], res: dict, path: Path) -> None:
-    """Draw one column per episode: theta against the safe set, the exit probability against 0.5, the alarm shaded."""
+    """Draw one column per episode: theta against the safe set, the exit probability against its level."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -266,7 +279,8 @@ def plot(tab: dict, plan: list[tuple[str, float, int]], res: dict, path: Path) -
         a0.plot(t, tab["theta"][k], lw=1.0, color="tab:blue", label="theta (0 = upright)")
         a0.axhspan(-SAFE_ANGLE, SAFE_ANGLE, color="tab:green", alpha=0.08, label="safe set |theta| < 1")
         a1.plot(t, tab["p"][k], lw=1.0, color="tab:purple", label="forecast exit probability")
-        a1.axhline(P_LEVEL, color="k", ls="--", lw=0.8, label="alarm level 0.5")
+        p_level = alarm_levels()[0]
+        a1.axhline(p_level, color="k", ls="--", lw=0.8, label=f"alarm level {p_level:g}")
         flag = np.nan_to_num(tab["at_risk"][k]) > 0.5
         for a in (a0, a1):
             if flag.any():
