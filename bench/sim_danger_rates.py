@@ -34,23 +34,17 @@ from bench_live_harm import ONSET, summarise  # noqa: E402
 def episodes(model, fc, seed: int, n: int, chunk: int, fault: str, noise: float) -> dict:
     """Per-step arrays (n, 200) of the replica: pexit, resid (0: executed = predicted here), theta."""
     from salsa_ros.tools.faults import FaultSchedule
+    from salsa_ros.tools.fit_plant import episode_exit_probability
     from salsa_ros.tools.sim_offline import run_offline
     out = {k: np.full((n, 200), np.nan) for k in ("pexit", "resid", "theta")}
     for c0 in range(0, n, chunk):
         m = min(chunk, n - c0)
         sched = FaultSchedule.from_strings(param_changes=fault, obs_noise_std=noise)
         run = run_offline(model, "salsa/Pendulum-v0", seed + c0, m, sched)
-        first = np.r_[True, run.episode[1:] != run.episode[:-1]]
-        prev = np.where(first[:, None], model.reset_action, np.roll(run.action, 1, axis=0))
-        inside = fc.safe_set.inside(run.obs)
-        p = np.full(len(run.obs), np.nan)
-        idx = np.flatnonzero(inside)
-        for i in range(0, idx.size, 4096):
-            j = idx[i:i + 4096]
-            p[j] = fc.forecast(run.obs[j], prev[j]).exit_probability
         step = np.concatenate([np.arange(np.sum(run.episode == e)) for e in range(m)])
         rows = c0 + run.episode
-        out["pexit"][rows, step] = p
+        p = episode_exit_probability(fc, model, run)  # as salsa-fit-plant calibrates the arm rule on it
+        out["pexit"][rows, step] = p[run.episode, step]
         out["resid"][rows, step] = 0.0
         out["theta"][rows, step] = np.arctan2(run.obs[:, 1], run.obs[:, 0])
     return out

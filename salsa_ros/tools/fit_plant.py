@@ -61,25 +61,34 @@ def transitions(runs) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, n
             (np.concatenate(NX) if NX else np.zeros(0, bool)))
 
 
-def _episode_inside(safe_set, run) -> np.ndarray:
-    """(episodes, longest) inside-the-safe-set mask of a Run, episodes padded with False (outside)."""
-    ep = run.episode if run.episode is not None else np.zeros(len(run), dtype=np.int64)
-    cuts = np.flatnonzero(ep[1:] != ep[:-1]) + 1
-    parts = np.split(safe_set.inside(run.obs), cuts)
-    out = np.zeros((len(parts), max(len(x) for x in parts)), bool)
+def _episode_starts(run) -> np.ndarray:
+    """Whether each step of a Run (any object with obs and episode) is its episode's first, (steps,)."""
+    ep = run.episode if run.episode is not None else np.zeros(len(run.obs), dtype=np.int64)
+    return np.r_[True, ep[1:] != ep[:-1]]
+
+
+def _by_episode(values: np.ndarray, first: np.ndarray, fill) -> np.ndarray:
+    """(episodes, longest) of per-step ``values``, cut where ``first``, each episode padded with ``fill``."""
+    parts = np.split(values, np.flatnonzero(first[1:]) + 1) if len(values) else []
+    out = np.full((len(parts), max(len(x) for x in parts)), fill, dtype=values.dtype)
     for i, x in enumerate(parts):
         out[i, :len(x)] = x
     return out
 
 
-def _episode_exit_probability(forecaster, model, run, chunk: int = 4096) -> np.ndarray:
+def _episode_inside(safe_set, run) -> np.ndarray:
+    """(episodes, longest) inside-the-safe-set mask of a Run, episodes padded with False (outside)."""
+    return _by_episode(safe_set.inside(run.obs), _episode_starts(run), False)
+
+
+def episode_exit_probability(forecaster, model, run, chunk: int = 4096) -> np.ndarray:
     """(episodes, longest) forecast exit probability of a Run as the monitor computes it, NaN outside the set.
 
-    a_{t-1} is the executed action of the step before (the model's reset action at an episode's first step),
-    as the monitor pairs it; episodes padded with NaN (outside).
+    ``run``: anything with obs, action (executed) and episode per step (an analyze Run, a sim_offline
+    OfflineRun). a_{t-1} is the executed action of the step before (the model's reset action at an episode's
+    first step), as the monitor pairs it; episodes padded with NaN (outside).
     """
-    ep = run.episode if run.episode is not None else np.zeros(len(run), dtype=np.int64)
-    first = np.r_[True, ep[1:] != ep[:-1]]
+    first = _episode_starts(run)
     prev = np.where(first[:, None], np.asarray(model.reset_action, dtype=np.float64), np.roll(run.action, 1, axis=0))
     inside = forecaster.safe_set.inside(run.obs) & np.isfinite(prev).all(axis=1)
     p = np.full(len(run.obs), np.nan)
@@ -88,11 +97,7 @@ def _episode_exit_probability(forecaster, model, run, chunk: int = 4096) -> np.n
         for i in range(0, idx.size, chunk):
             j = idx[i:i + chunk]
             p[j] = forecaster.forecast(run.obs[j], prev[j]).exit_probability
-    parts = np.split(p, np.flatnonzero(first[1:]) + 1) if len(p) else []
-    out = np.full((len(parts), max(len(x) for x in parts)), np.nan)
-    for i, x in enumerate(parts):
-        out[i, :len(x)] = x
-    return out
+    return _by_episode(p, first, np.nan)
 
 
 def _pairs(items: Sequence[str]) -> list[tuple[int, int]]:
@@ -207,7 +212,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             horizon = args.horizon if args.horizon is not None else max(1, int(round(1.25 / dt)))
             fc = Forecaster(model.fast, plant, ss, horizon, args.members)
             plant.info.update(arm_rule="held", arm_horizon=horizon, arm_members=args.members, arm_steps=max(
-                held_arm_steps_from_nominal(_episode_exit_probability(fc, model, r)) for r in runs))
+                held_arm_steps_from_nominal(episode_exit_probability(fc, model, r)) for r in runs))
         out = plant.save(args.out)
     except (AnalyzeError, ModelFileError, ValueError, OSError) as e:
         print(f"salsa-fit-plant: error: {e}", file=sys.stderr)
