@@ -69,16 +69,21 @@ int rcl_shutdown(void * context)
 """
 
 
-@pytest.fixture(scope="module")
-def late_shutdown_shim(tmp_path_factory):
+def _build_shim(tmp_path_factory, name: str, source: str):
+    """Compile an LD_PRELOAD shim from C source; skip where no C compiler is."""
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None:
         pytest.skip("no C compiler to build the LD_PRELOAD shim")
-    d = tmp_path_factory.mktemp("shim")
-    (d / "late_shutdown.c").write_text(SHIM)
-    subprocess.run([cc, "-shared", "-fPIC", "-O2", "-o", str(d / "late_shutdown.so"), str(d / "late_shutdown.c"),
-                    "-ldl"], check=True)
-    return d / "late_shutdown.so"
+    d = tmp_path_factory.mktemp(name)
+    (d / f"{name}.c").write_text(source)
+    subprocess.run([cc, "-shared", "-fPIC", "-O2", "-o", str(d / f"{name}.so"), str(d / f"{name}.c"), "-ldl"],
+                   check=True)
+    return d / f"{name}.so"
+
+
+@pytest.fixture(scope="module")
+def late_shutdown_shim(tmp_path_factory):
+    return _build_shim(tmp_path_factory, "late_shutdown", SHIM)
 
 
 def _interrupt_together(nodes, limit: float = EXIT_S) -> list:
@@ -271,13 +276,7 @@ __attribute__((destructor)) static void hang_at_exit(void)
 
 @pytest.fixture(scope="module")
 def hang_shim(tmp_path_factory):
-    cc = shutil.which("cc") or shutil.which("gcc")
-    if cc is None:
-        pytest.skip("no C compiler to build the LD_PRELOAD shim")
-    d = tmp_path_factory.mktemp("hang")
-    (d / "hang.c").write_text(HANG_SHIM)
-    subprocess.run([cc, "-shared", "-fPIC", "-O2", "-o", str(d / "hang.so"), str(d / "hang.c"), "-ldl"], check=True)
-    return d / "hang.so"
+    return _build_shim(tmp_path_factory, "hang", HANG_SHIM)
 
 
 def test_a_teardown_stuck_at_process_exit_does_not_keep_the_node_alive(ros_domain, procs, hang_shim):
