@@ -190,6 +190,13 @@ def summarise(label: str, n: int, seed: int, fault: str, chunks: list[dict]) -> 
     return out
 
 
+def families(nominal: int, faulty: int, seed: int) -> tuple:
+    """(label, episodes, fault, sim seed) of each family: nominal from ``seed``, the harmful and the harmless
+    mass change from ``seed`` + 1000 / + 2000 (bench/sim_danger_rates.py replays the same)."""
+    return (("nominal", nominal, "", seed), ("harmful m=2.5", faulty, f"m=2.5@{ONSET}", seed + 1000),
+            ("harmless m=1.6", faulty, f"m=1.6@{ONSET}", seed + 2000))
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--params", default=str(REPO / "config" / "pendulum.yaml"))
@@ -213,9 +220,7 @@ def main() -> int:
     # which monitor parameters the figures are of: the demo warns when the shipped file has moved on since
     res = {"params": a.params, "monitor_params_digest": monitor_params_digest(Path(a.params)),
            "command": " ".join(sys.argv), "pace_on_report": a.pace, "runs": []}
-    plan = (("nominal", a.nominal, "", a.seed), ("harmful m=2.5", a.faulty, f"m=2.5@{ONSET}", a.seed + 1000),
-            ("harmless m=1.6", a.faulty, f"m=1.6@{ONSET}", a.seed + 2000))
-    for label, n, fault, seed in plan:
+    for label, n, fault, seed in families(a.nominal, a.faulty, a.seed):
         if n <= 0:
             continue
         chunks = []

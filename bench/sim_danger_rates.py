@@ -28,7 +28,7 @@ sys.path.insert(0, str(REPO / "bench"))
 
 import numpy as np  # noqa: E402
 
-from bench_live_harm import ONSET, summarise  # noqa: E402
+from bench_live_harm import ONSET, families, summarise  # noqa: E402
 
 
 def episodes(model, fc, seed: int, n: int, chunk: int, fault: str, noise: float) -> dict:
@@ -76,9 +76,8 @@ def main() -> int:
     threshold = float(mp.get("raise_threshold", det.threshold))  # the flag's level: the monitor's RiskConfig
     res = {"params": a.params, "plant": a.plant or mp["forecast_plant"], "command": " ".join(sys.argv),
            "detector": det.params(), "raise_threshold": threshold, "runs": []}
-    plan = (("nominal", a.nominal, "", a.seed), ("harmful m=2.5", a.faulty, f"m=2.5@{ONSET}", a.seed + 1000),
-            ("harmful m=3.0", a.faulty, f"m=3.0@{ONSET}", a.seed + 3000),
-            ("harmless m=1.6", a.faulty, f"m=1.6@{ONSET}", a.seed + 2000))
+    nominal, harmful, harmless = families(a.nominal, a.faulty, a.seed)
+    plan = (nominal, harmful, ("harmful m=3.0", a.faulty, f"m=3.0@{ONSET}", a.seed + 3000), harmless)
     for label, n, fault, seed in plan:
         if n <= 0:
             continue
