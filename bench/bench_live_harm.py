@@ -191,8 +191,11 @@ def summarise(label: str, n: int, seed: int, fault: str, chunks: list[dict]) -> 
 
 
 def families(nominal: int, faulty: int, seed: int) -> tuple:
-    """(label, episodes, fault, sim seed) of each family: nominal from ``seed``, the harmful and the harmless
-    mass change from ``seed`` + 1000 / + 2000 (bench/sim_danger_rates.py replays the same)."""
+    """Return (label, episodes, fault, sim seed) of each family.
+
+    Nominal from ``seed``, the harmful and the harmless mass change from ``seed`` + 1000 / + 2000
+    (bench/sim_danger_rates.py replays the same).
+    """
     return (("nominal", nominal, "", seed), ("harmful m=2.5", faulty, f"m=2.5@{ONSET}", seed + 1000),
             ("harmless m=1.6", faulty, f"m=1.6@{ONSET}", seed + 2000))
 
