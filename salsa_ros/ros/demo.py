@@ -166,6 +166,7 @@ def summarise(tab: dict, plan: list[tuple[str, float, int]]) -> tuple[list[str],
     ``alarm_levels``) or the mismatch.
     """
     lines, nominal_steps, false_alarms, res = [], 0, 0, {"episodes": []}
+    p_level, r_level = alarm_levels()
     for k, (kind, mass, at) in enumerate(plan):
         th, flag = tab["theta"][k], tab["at_risk"][k]
         change = len(th) if kind == "nominal" else at
@@ -188,8 +189,8 @@ def summarise(tab: dict, plan: list[tuple[str, float, int]]) -> tuple[list[str],
             if fall is not None:
                 if warn:
                     t = warn[0]
-                    ch = "forecast" if tab["p"][k, t] > alarm_levels()[0] else (
-                        "mismatch" if tab["residual"][k, t] > alarm_levels()[1] else "?")
+                    ch = "forecast" if tab["p"][k, t] > p_level else (
+                        "mismatch" if tab["residual"][k, t] > r_level else "?")
                     ep.update(warned_at=t, lead_s=(fall - t) * DT, channel=ch)
                     lines.append(f"demo: episode {k} ({kind}, {what}): fell at step {fall} (|theta| > "
                                  f"{SAFE_ANGLE:g} rad); ALARM at step {t}, {(fall - t) * DT:.2f} s before the fall "
@@ -271,6 +272,7 @@ def plot(tab: dict, plan: list[tuple[str, float, int]], res: dict, path: Path) -
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     n = len(plan)
+    p_level = alarm_levels()[0]
     fig, ax = plt.subplots(2, n, figsize=(4.6 * n, 5.6), sharex=True, sharey="row", squeeze=False)
     t = np.arange(tab["theta"].shape[1]) * DT
     for k, (kind, mass, at) in enumerate(plan):
@@ -279,7 +281,6 @@ def plot(tab: dict, plan: list[tuple[str, float, int]], res: dict, path: Path) -
         a0.plot(t, tab["theta"][k], lw=1.0, color="tab:blue", label="theta (0 = upright)")
         a0.axhspan(-SAFE_ANGLE, SAFE_ANGLE, color="tab:green", alpha=0.08, label="safe set |theta| < 1")
         a1.plot(t, tab["p"][k], lw=1.0, color="tab:purple", label="forecast exit probability")
-        p_level = alarm_levels()[0]
         a1.axhline(p_level, color="k", ls="--", lw=0.8, label=f"alarm level {p_level:g}")
         flag = np.nan_to_num(tab["at_risk"][k]) > 0.5
         for a in (a0, a1):
