@@ -55,7 +55,11 @@ def test_three_robots_in_one_multi_monitor_each_equal_a_single_monitor(ros_domai
     sets = [x for k, v in MON.items() for x in ("-p", f"{k}:={v}")]
     mon = procs(node_cmd("multi_monitor_node", "-p", f"model_file:={MODEL}", "-p", f"robots:=[{', '.join(ROBOTS)}]",
                          "-p", "action_topic:=salsa/executed_action", "-p", "qos_reliability:=reliable",
-                         "-p", "qos_depth:=1000", "-p", "chatter_warn:=0.75", "-p", "min_batch:=1", *sets),
+                         "-p", "qos_depth:=1000", "-p", "chatter_warn:=0.75", "-p", "min_batch:=1",
+                         # the reference pairs every s_t with its a_(t-1); on a loaded machine a reliable message can
+                         # come seconds late (a retransmission), and after the node's default 0.5 s the monitor
+                         # rightly evaluates with the latest action (CI, r3 step 100: exactly the a_98 result)
+                         "-p", "pair_timeout:=30.0", *sets),
                 ros_domain, "multi")
     started = {}
     for ns in ROBOTS:
@@ -101,6 +105,7 @@ def test_three_robots_in_one_multi_monitor_each_equal_a_single_monitor(ros_domai
     for ns in ROBOTS:
         name = next(k for k in last if k.endswith(f"/{ns}: SALSA stability"))
         assert int(last[name]["observations_accepted"]) == len(reps[ns])
+        assert int(last[name]["prev_action_mismatch"]) == 0  # every s_t waited for its own a_(t-1)
         # taken in the callback = evaluated + re-published copies (the sim repeats s_t while it waits for a_t)
         assert int(last[name]["observations_taken"]) == len(reps[ns]) + int(last[name]["duplicates"])
         assert last[name]["robot"] == ns
