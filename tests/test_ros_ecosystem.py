@@ -267,9 +267,12 @@ def test_plausible_range_from_parameters(ros_domain, procs, harness_factory, ros
     diag = h.collect(DiagnosticArray, "/diagnostics")
     obs = _matched_publisher(h, "/salsa/observation")
     obs.publish(_vec([0.2, 0.3, 9.5]))  # |theta_dot| beyond 8: out of range
+    assert h.spin_until(lambda: len(diag) and _diag_values(diag).get("rejected_observation_out_of_range") == "1", 10)
+    assert not reps  # rejected: no report
+    # only after the rejection is seen: two messages to a best-effort subscription are not ordered for sure (a
+    # fresh clone once evaluated the good one first, so its report counted 0 rejections)
     obs.publish(_vec(OBS[0]))
     assert h.spin_until(lambda: len(reps) == 1, 10)
-    assert h.spin_until(lambda: len(diag) and _diag_values(diag).get("rejected_observation_out_of_range") == "1", 5)
     assert reps[0].bad_input_count == 1
 
 
