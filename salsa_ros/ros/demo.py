@@ -46,13 +46,19 @@ from salsa_ros.runtime.report_schema import SCALAR_COLUMNS, scalar_row
 REPO = Path(__file__).resolve().parents[2]
 REP = ("t", *SCALAR_COLUMNS)  # the columns of the recorded report rows
 C = {name: i for i, name in enumerate(REP)}
-SHIPPED = Path(__file__).resolve().parents[1] / "models" / "pendulum_h3.npz"
 PARAMS = REPO / "config" / "pendulum.yaml"
 RESULTS = REPO / "bench" / "results"
 DT = 0.05
 """Pendulum's seconds per step."""
 SAFE_ANGLE = 1.0
 """The safe set of config/pendulum.yaml (forecast_safe_set: pendulum): |theta| < 1 rad; beyond it is a fall."""
+
+
+def shipped_model(params: Path = PARAMS) -> Path:
+    """Return the model file the parameter file's monitor watches (the demo's default ``--model``)."""
+    import yaml
+    mon = yaml.safe_load(Path(params).read_text())["/**/monitor"]["ros__parameters"]
+    return REPO / mon["model_file"]
 
 
 def alarm_levels(params: Path = PARAMS) -> tuple[float, float]:
@@ -326,7 +332,8 @@ def _set_sim_param(node, ex, client, name: str, value: str, timeout: float = 10.
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--model", type=Path, default=SHIPPED)
+    ap.add_argument("--model", type=Path, default=None,
+                    help="model file for the controller and the monitor (default: config/pendulum.yaml's)")
     ap.add_argument("--mode", choices=["realtime", "lockstep"], default="lockstep",
                     help="lockstep: the sim waits for the action and the monitor's report on each step; realtime: "
                          "20 Hz, zero-order hold")
@@ -339,6 +346,7 @@ def main(argv=None) -> int:
     ap.add_argument("--timeout", type=float, default=150.0, help="give up after this many seconds")
     ap.add_argument("--no-figures", action="store_true", help="skip the salsa-analyze figures at the end")
     a = ap.parse_args(argv)
+    a.model = a.model or shipped_model()
     if not a.model.exists():
         print(f"demo: model file {a.model} not found (pass --model PATH to a salsa_ros model file for Pendulum)",
               file=sys.stderr)
