@@ -115,3 +115,18 @@ def test_another_model_needs_its_own_calibration_and_gets_it_with_calibration(tm
     out = json.loads((tmp_path / "out" / "harm_benchmark.json").read_text())
     assert out["config"]["model"] == other and out["fixed_thresholds"]["salsa@shipped"] == 0.123
     assert set(out["results"]) == set(HS.FAMILIES)
+
+
+def test_calibration_none_leaves_out_the_supervised_rows_and_nothing_else(tmp_path):
+    """`--calibration none` (a model no early-warning run fitted): no salsa rows; the label-free rows are there."""
+    import json
+    other = "tests/fixtures/pendulum_h3_v1.npz"
+    assert HB.main(["--model", other, "--forecast", "0", "--n-cal", "6", "--n-nominal-test", "3", "--n-test", "1",
+                    "--n-ceiling", "0", "--calibration", "none", "--out", str(tmp_path / "out")]) == 0
+    out = json.loads((tmp_path / "out" / "harm_benchmark.json").read_text())
+    keys = set(out["results"]["nominal"]["detectors"])
+    assert not any(k.startswith("salsa") for k in keys) and "salsa@shipped" not in out["fixed_thresholds"]
+    assert {"rho_persistence/per_hour", "residual/per_hour", "state_novelty/per_hour",
+            "nominal_density/per_hour"} <= keys
+    md = (tmp_path / "out" / "harm_benchmark.md").read_text()
+    assert "| salsa" not in md and "| rho_persistence |" in md

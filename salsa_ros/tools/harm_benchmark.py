@@ -69,7 +69,8 @@ class HarmConfig:
     calibration: str = ""
     """Detector calibration the supervised ``salsa`` detector is read from (empty: config/early_warning.yaml,
     fitted for the shipped model). Another model needs one fitted for it, e.g. the early_warning.yaml that
-    ``salsa-benchmark early-warning --model M --out DIR`` writes to DIR."""
+    ``salsa-benchmark early-warning --model M --out DIR`` writes to DIR. ``none``: no supervised ``salsa``
+    rows (a model nobody fitted them for; every label-free and danger row is unaffected)."""
     n_cal: int = 200
     """Nominal calibration episodes (400 steps, 20 s each)."""
     n_nominal_test: int = 200
@@ -207,8 +208,8 @@ def run(cfg: HarmConfig) -> dict:
     model = load_model(cfg.model)
     fams = list(HS.FAMILIES)
     fx = D.FeatureExtractor(model, env="pendulum", kreiss_every=0, raw_obs=True)
-    shipped = D.load_calibration(cfg.calibration or None, model_id=model.model_id)
-    salsa = D.detector_from_params("salsa", shipped["salsa"])
+    supervised = cfg.calibration != "none"
+    shipped = D.load_calibration(cfg.calibration or None, model_id=model.model_id) if supervised else {}
     # 1. calibration: nominal episodes only, all steps
     cal = HS.simulate_family("nominal", model, SEED_CAL + np.arange(cfg.n_cal))
     N, T = cal.obs.shape[:2]
@@ -231,8 +232,10 @@ def run(cfg: HarmConfig) -> dict:
     novelty = D.NoveltyDetector(D.STATE_FEATURES, "state_novelty").fit_nominal(f_cal, np.ones((N, T), bool))
     density = D.label_free_detector("nominal_density", 3, window=10)  # salsa-calibrate's default window
     density.fit_nominal({k: f_cal[k] for k in density.features}, np.ones((N, T), bool))
-    dets = {"salsa": salsa, "rho_persistence": D.PersistenceDetector("rho", 3, name="rho_persistence"),
+    dets = {"rho_persistence": D.PersistenceDetector("rho", 3, name="rho_persistence"),
             "residual": D.FeatureThreshold("residual"), "state_novelty": novelty, "nominal_density": density}
+    if supervised:
+        dets = {"salsa": D.detector_from_params("salsa", shipped["salsa"]), **dets}
     # the arm rule, label-free from the calibration episodes (as salsa-fit-plant --safe-set does): "held", the
     # forecast at every step inside the set (results/danger_arm: it replaced time inside the set alone)
     arm_steps = None
@@ -247,8 +250,10 @@ def run(cfg: HarmConfig) -> dict:
     for name, s in cal_scores.items():
         thresholds[name] = {"per_hour": threshold_per_hour(s, cfg.rate_per_hour, S.DT),
                             "per_episode": threshold_per_episode(s, cfg.rate_per_episode)}
-    fixed = {"salsa@shipped": ("salsa", float(shipped["salsa"]["threshold"])),
+    fixed = {"salsa@shipped": ("salsa", float(shipped["salsa"]["threshold"])) if supervised else None,
              "danger@0.5": ("danger", D.DANGER_THRESHOLD), "danger_sim@0.5": ("danger_sim", D.DANGER_THRESHOLD)}
+    if not supervised:
+        del fixed["salsa@shipped"]
     subsets = {}  # forecast variants scored on the first episodes of each family: (forecaster, episodes per family)
     if cfg.greybox and cfg.n_ablation:
         fixed["danger_nominal@0.5"] = ("danger_nominal", D.DANGER_THRESHOLD)
@@ -277,7 +282,7 @@ def run(cfg: HarmConfig) -> dict:
                 sc[name] = np.full((n, S.N_STEPS), np.nan)
                 sc[name][:nc] = danger.score_batch(fs)
         results[fam] = score_family(fam, ep, sc, thresholds, fixed if cfg.forecast else
-                                    {"salsa@shipped": fixed["salsa@shipped"]}, sub_n)
+                                    {k: v for k, v in fixed.items() if k == "salsa@shipped"}, sub_n)
         print(f"{fam}: done ({time.time() - t_start:.0f} s)", file=sys.stderr)
     return {"config": asdict(cfg), "thresholds": thresholds, "fixed_thresholds": {k: v[1] for k, v in fixed.items()},
             "fixed_scores": {k: v[0] for k, v in fixed.items()},
