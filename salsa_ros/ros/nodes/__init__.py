@@ -11,6 +11,7 @@ parameters, the step-tag helpers on Float64MultiArray, and the Jazzy ``main``.
 """
 from __future__ import annotations
 
+import functools
 import os
 import sys
 from array import array
@@ -222,6 +223,23 @@ def _usage(node_cls, name: str) -> str:
             f"or config/*.yaml.")
 
 
+@functools.lru_cache(maxsize=None)
+def quiet_single_threaded_executor():
+    """Return rclpy's SingleThreadedExecutor with a class-level ``_sigint_gc = None`` (made once, on first use).
+
+    rclpy's ``Executor.__del__`` reads ``self._sigint_gc``, which ``__init__`` sets last; a SIGINT that shuts
+    the context down while the executor is being built makes ``__init__`` raise (handled as a stop), and the
+    half-built object's ``__del__`` then printed "Exception ignored ... AttributeError: _sigint_gc" at exit (a
+    fresh-clone run of tests/test_ros_sigint.py, a sim signalled 0.07 s after start).
+    """
+    from rclpy.executors import SingleThreadedExecutor
+
+    class QuietSingleThreadedExecutor(SingleThreadedExecutor):
+        _sigint_gc = None
+
+    return QuietSingleThreadedExecutor
+
+
 def spin_main(node_cls, args=None, name: str = "node", until_done: bool = False) -> int:
     """Jazzy main(): init, build the node, spin, clean up; returns the exit code.
 
@@ -233,7 +251,7 @@ def spin_main(node_cls, args=None, name: str = "node", until_done: bool = False)
     import rclpy
     from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
                                   NameValidationException)
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
 
     from salsa_ros.runtime.model_file import ModelFileError
 
@@ -275,7 +293,7 @@ def spin_main(node_cls, args=None, name: str = "node", until_done: bool = False)
             from rclpy.experimental import EventsExecutor
             executor = EventsExecutor()
         else:
-            executor = SingleThreadedExecutor()
+            executor = quiet_single_threaded_executor()()
         executor.add_node(node)
         if kind != "events":  # the EventsExecutor refuses guard conditions; its loop below wakes every 0.1 s anyway
             stop.attach(node)
