@@ -3,6 +3,7 @@
 """Cost per observation of the danger forecast, against the monitor's own step, in one run.
 
     OMP_NUM_THREADS=1 .venv/bin/python bench/bench_forecast.py --n 1000 --json bench/results/forecast_cost.json
+        [--model M --plant P]   (default: config/pendulum.yaml's monitor model_file and forecast_plant)
 
 What is timed (one observation at a time, one core): the CPU time of the calling thread
 (time.thread_time_ns) around one call, and the wall time (time.perf_counter_ns) beside it. On a shared
@@ -11,9 +12,9 @@ time is what the call costs a core of its own. On the
 recorded closed-loop run tests/fixtures/pre_lean_run.npz with its executed actions:
 
   kernel        Kernel.evaluate of the shipped model (one row, diagnostics on): the monitor's floor
-  monitor       StabilityMonitor.on_observation, detector salsa, no forecast (config/pendulum.yaml's monitor)
-  forecast      Forecaster.forecast alone (the shipped plant salsa_ros/models/plants/pendulum_h3.npz,
-                safe set pendulum, H = 25, K = 8)
+  monitor       StabilityMonitor.on_observation, no forecast: detector salsa where config/early_warning.yaml
+                was fitted for the model (pendulum_h3.npz), else rho_persistence
+  forecast      Forecaster.forecast alone (the plant, safe set pendulum, H = 25, K = 8)
   monitor+fc    StabilityMonitor.on_observation with that forecaster, every observation (forecast_every 1)
   monitor+fc/2  the same with forecast_every 2 (the mean over observations halves; the max does not)
   greybox       GreyBoxForecaster.observe + forecast (torque gain and offset identified over 40 steps)
@@ -38,8 +39,14 @@ sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
 
-PLANT = REPO / "salsa_ros" / "models" / "plants" / "pendulum_h3.npz"
-MODEL = REPO / "salsa_ros" / "models" / "pendulum_h3.npz"
+PARAMS = REPO / "config" / "pendulum.yaml"
+
+
+def shipped() -> tuple[Path, Path]:
+    """(model file, plant file) of config/pendulum.yaml's monitor: what ships."""
+    import yaml
+    mon = yaml.safe_load(PARAMS.read_text())["/**/monitor"]["ros__parameters"]
+    return REPO / mon["model_file"], REPO / mon["forecast_plant"]
 
 
 def stats(t) -> dict:
@@ -52,16 +59,26 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--n", type=int, default=1000)
     p.add_argument("--json", default="")
+    p.add_argument("--model", default="", help="model file (default: config/pendulum.yaml's)")
+    p.add_argument("--plant", default="", help="plant file (default: config/pendulum.yaml's forecast_plant)")
     a = p.parse_args()
+    model_path, plant_path = shipped()
+    model_path, plant_path = Path(a.model or model_path), Path(a.plant or plant_path)
     from salsa_ros import load_model
     from salsa_ros.runtime import forecast as F
     from salsa_ros.runtime.monitor_core import StabilityMonitor
     from salsa_ros.runtime.risk import RiskConfig
-    model = load_model(MODEL)
+    from salsa_ros.runtime import detectors as D
+    model = load_model(model_path)
+    try:
+        D.load_calibration(None, model_id=model.model_id)
+        detector = "salsa"
+    except ValueError:  # config/early_warning.yaml belongs to another model
+        detector = "rho_persistence"
     d = np.load(REPO / "tests" / "fixtures" / "pre_lean_run.npz")
     obs, act = d["obs"], d["act"]
-    fc = F.load_forecaster(model, PLANT, "pendulum", horizon=25, members=8)
-    gb = F.load_forecaster(model, PLANT, "pendulum", horizon=25, members=8, greybox_window=F.GREYBOX_WINDOW)
+    fc = F.load_forecaster(model, plant_path, "pendulum", horizon=25, members=8)
+    gb = F.load_forecaster(model, plant_path, "pendulum", horizon=25, members=8, greybox_window=F.GREYBOX_WINDOW)
     n = a.n
 
     def loop(fn, warm=100):
@@ -82,7 +99,7 @@ def main() -> int:
                                    gb.forecast(obs[i % len(obs)], prevs[i % len(obs)]))}
     for label, kw in (("monitor", {}), ("monitor+fc", {"forecaster": fc}),
                       ("monitor+fc/2", {"forecaster": fc, "forecast_every": 2}), ("monitor+gb", {"forecaster": gb})):
-        mon = StabilityMonitor(model, RiskConfig(0.7148, 0.7148, 1, 5), kreiss_every=0, detector="salsa", **kw)
+        mon = StabilityMonitor(model, RiskConfig(0.7148, 0.7148, 1, 5), kreiss_every=0, detector=detector, **kw)
 
         def one(i, mon=mon):  # the action of the step before, then s_t (only the observation is evaluated)
             mon.on_action(prevs[i % len(obs)], i * 0.05)
@@ -93,7 +110,9 @@ def main() -> int:
         out[label], wall[label] = stats(cpu), stats(w)
     share = (out["monitor+fc"]["mean_us"] - out["monitor"]["mean_us"]) / 50_000.0
     share_gb = (out["monitor+gb"]["mean_us"] - out["monitor"]["mean_us"]) / 50_000.0
-    res = {"machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}, "
+    res = {"model": str(model_path.relative_to(REPO) if model_path.is_relative_to(REPO) else model_path),
+           "model_id": model.model_id, "plant": str(plant_path.name), "monitor_detector": detector,
+           "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}, "
                       f"numpy {np.__version__}", "n": n, "load_avg": os.getloadavg(), "cpu_us": out, "wall_us": wall,
            "forecast_share_of_50ms_mean": share, "greybox_share_of_50ms_mean": share_gb,
            "greybox_over_forecast_median": out["greybox"]["median_us"] / out["forecast"]["median_us"],

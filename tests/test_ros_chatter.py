@@ -42,7 +42,10 @@ def test_alternating_command_warns_and_a_steady_one_does_not(ros_domain, procs, 
     from salsa_msgs.msg import StabilityReport
     from std_msgs.msg import Float64MultiArray
     args = ["--params-file", "config/pendulum.yaml", "-p", "detector:=rho_persistence", "-p", "raise_threshold:=50.0",
-            "-p", "clear_threshold:=49.0", "-p", "diagnostics_rate:=5.0", "-p", "kreiss_every:=0"]
+            "-p", "clear_threshold:=49.0", "-p", "diagnostics_rate:=5.0", "-p", "kreiss_every:=0",
+            # no forecast (ms per step): 80 steps arrive in 0.2 s, and behind them an a_(t-1) can wait longer than
+            # pair_timeout, so s_t would pair with an older action (seen beside a live benchmark)
+            "-p", "forecast_plant:=''", "-p", "pair_timeout:=30.0"]
     proc = procs(node_cmd("monitor_node", *args), ros_domain, "monitor")
     assert proc.wait_for_output("monitoring model", 60), proc.output()
     h = harness_factory(ros_domain)
