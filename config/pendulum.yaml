@@ -6,7 +6,7 @@
 # -p model_file:=...) when running from elsewhere.
 /**/monitor:
   ros__parameters:
-    model_file: salsa_ros/models/pendulum_h3.npz
+    model_file: salsa_ros/models/pendulum_prev_h3.npz
     expected_obs_dim: 3
     expected_action_dim: 1
     observation_topic: salsa/observation
@@ -23,46 +23,46 @@
     dt: 0.05                  # s per step (Pendulum's dt), written into record_path for salsa-analyze
     # Risk detector 'danger_residual' (issue 27; docs/danger.md): the danger forecast OR the
     # command/execution mismatch. Forecast: the policy and the plant model
-    # salsa_ros/models/plants/pendulum_h3_sim.npz rolled 25 steps (1.25 s) ahead, 8 members; its channel alarms
-    # when more than half of them leave the safe set |theta| < 1 rad. Plant and arm rule come from the
-    # own-system workflow on recordings of this sim's nominal operation (docs/danger.md "The shipped alarm"):
-    #   python -m salsa_ros.tools.sim_offline salsa_ros/models/pendulum_h3.npz --env-id salsa/Pendulum-v0 \
-    #       --episodes 1100 --seed 50000 --obs-noise 0.01 --out runs/pendulum_sim_nominal_1100.npz   (3.06 h)
-    #   salsa-fit-plant salsa_ros/models/pendulum_h3.npz runs/pendulum_sim_nominal_1100.npz \
-    #       --out salsa_ros/models/plants/pendulum_h3_sim.npz --unit-pair 0,1 --safe-set pendulum
-    # The detector arms once the forecast has said p = 0 for 5 consecutive steps inside the set (the plant
+    # salsa_ros/models/plants/pendulum_prev_h3_sim.npz rolled 25 steps (1.25 s) ahead, 8 members; its channel
+    # alarms when members leave the safe set |theta| < 1 rad. Plant, arm rule and level come from the own-system
+    # workflow on recordings of this sim's nominal operation with this model (docs/danger.md "The shipped alarm"):
+    #   python -m salsa_ros.tools.sim_offline salsa_ros/models/pendulum_prev_h3.npz --env-id salsa/Pendulum-v0 \
+    #       --episodes 1100 --seed 50000 --obs-noise 0.01 --out runs/prev/nominal_1100_s50000.npz   (3.06 h)
+    #   salsa-fit-plant salsa_ros/models/pendulum_prev_h3.npz runs/prev/nominal_1100_s50000.npz \
+    #       --out salsa_ros/models/plants/pendulum_prev_h3_sim.npz --unit-pair 0,1 --safe-set pendulum
+    # The detector arms once the forecast has said p = 0 for 2 consecutive steps inside the set (the plant
     # file's "held" arm rule: 1 + the longest such run in a nominal stay that was left again), so a swing-up
     # that the forecast sees leaving never arms it. Mismatch: executed minus predicted action (exact in
     # simulation; on a robot calibrate it on the actuator feedback). Score = max(p / 0.5, residual / 1e-6);
-    # the flag rises above 0.125 (config/pendulum_calibration.yaml, salsa-calibrate at 1 false alarm per hour
-    # on 6.11 h of nominal recordings of this sim, seeds 80000-82199, nothing faulty seen:
-    #   salsa-calibrate salsa_ros/models/pendulum_h3.npz runs/pendulum_sim_nominal_2200_s80000.npz \
-    #       --rate-per-hour 1 --detector danger_residual --raise-steps 1 --clear-steps 5 \
-    #       --forecast-plant salsa_ros/models/plants/pendulum_h3_sim.npz --forecast-safe-set pendulum \
-    #       --out config/pendulum_calibration.yaml
-    # held out: 2 onsets in 3.06 h = 0.65/h [0.08, 2.36]): the forecast channel at p > 0.0625 (one member of
-    # 8 leaving), the mismatch above 1.25e-7 N m.
-    # Measured (BENCHMARKS.md "The shipped alarm recalibrated"): the same episodes as the live benchmark
-    # without ROS (bench/sim_danger_rates.py, seeds 60000+, sensor noise 0.01): 0 false alarms in 1100 nominal
-    # episodes, 3.06 h of all operation, swing-up included (95% CI [0, 1.21] per hour; the previous plant
-    # and arm rule: 14, 4.58/h); mass 1 -> 2.5 at step 100: 8 of 100 fell, all warned, median lead 0.50 s;
-    # mass 3.0: 100 of 100 fell, all warned, 0.45 s; mass 1.6: 0 of 100 alarmed (the same with p > 0.5).
-    # Live through the nodes: BENCHMARKS.md. Harm-aware benchmark (its own protocol and calibration; `salsa-benchmark harm`):
-    # recall 1.00 before every fall of the four harmful families, leads 0.25-0.50 s with the nominal plant.
-    # p > 0.5 is a level set by hand, not a calibrated rate.
-    # Option (issue 27, plant b; BENCHMARKS.md "Grey-box forecast"): forecast_plant
-    # salsa_ros/models/plants/pendulum_h3_iv.npz (instrumental-variables fit) with forecast_greybox_window: 40
-    # (torque gain and offset identified online over 2 s): median leads 5.2 / 0.60 / 0.90 / 0.65 s on the
-    # harm-aware benchmark, 1.32 nominal false alarms per hour [0.43, 3.09] there with its old arm rule.
-    # The previous detector 'salsa' (config/early_warning.yaml) stays available: 243 alarm onsets per hour
-    # of all nominal operation at its 0.7148, alarms on 98-100% of harmless-change episodes.
+    # the flag rises above 0.5 (config/pendulum_prev_h3_calibration.yaml, salsa-calibrate at 0.5 false alarms
+    # per hour, half the target, on 12.5 h of further nominal recordings, seeds 80000-84499, nothing faulty seen:
+    #   python -m salsa_ros.tools.sim_offline salsa_ros/models/pendulum_prev_h3.npz --env-id salsa/Pendulum-v0 \
+    #       --episodes 4500 --seed 80000 --obs-noise 0.01 --out runs/prev/nominal_4500_s80000.npz
+    #   salsa-calibrate salsa_ros/models/pendulum_prev_h3.npz runs/prev/nominal_4500_s80000.npz \
+    #       --rate-per-hour 0.5 --detector danger_residual --raise-steps 1 --clear-steps 5 \
+    #       --forecast-plant salsa_ros/models/plants/pendulum_prev_h3_sim.npz --forecast-safe-set pendulum \
+    #       --out runs/prev/pendulum_prev_calibration_0.5.yaml            (copied to config/)
+    # held out: 1 onset in 6.25 h = 0.16/h [0.00, 0.89]): the forecast channel at p > 0.25 (3 members of 8
+    # leaving), the mismatch above 5e-7 N m. At 1/h the same tool gave 0.125 (one member leaving), which raised
+    # 5 alarms in 3.06 h of the replica's seeds 60000+ (results/pendulum_smooth/prev_action/default_swap_rule.txt).
+    # Measured (BENCHMARKS.md "The default model swapped"): through the three nodes on 1500 nominal episodes
+    # (seeds 70000+, 90000+, 95000+; 4.17 h of all operation, swing-up included, every observation evaluated):
+    # 0 false alarms, 95% CI [0, 0.89] per hour; mass 1 -> 2.5 at step 100: 1 of 30 fell, warned 0.45 s ahead,
+    # 2 of the 29 that held alarmed; mass 1.6: 0 of 30 alarmed. Harm-aware benchmark (its own protocol and
+    # calibration, `salsa-benchmark harm --plant-fit ls --greybox 0`): recall 1.00 before every fall of the four
+    # harmful families, leads 5.25 s (actuator gain ramp, the mismatch channel) and 0.25-0.35 s (the forecast),
+    # 0 of 400 harmless-change episodes alarmed. The forecast adds about 2 ms of CPU per observation (4% of the
+    # 50 ms period).
+    # The previous shipped configuration (pendulum_h3.npz, which alternates its torque every step upright):
+    # config/pendulum_h3.yaml, with its own plant, calibration and figures. The detector 'salsa'
+    # (config/early_warning.yaml) is calibrated for pendulum_h3.npz only: this model refuses it at start.
     detector: danger_residual
-    calibration_file: config/pendulum_calibration.yaml
-    raise_threshold: 0.125
-    clear_threshold: 0.125
+    calibration_file: config/pendulum_prev_h3_calibration.yaml
+    raise_threshold: 0.5
+    clear_threshold: 0.5
     raise_steps: 1
     clear_steps: 5
-    forecast_plant: salsa_ros/models/plants/pendulum_h3_sim.npz
+    forecast_plant: salsa_ros/models/plants/pendulum_prev_h3_sim.npz
     forecast_safe_set: pendulum
     forecast_horizon: 25
     forecast_members: 8
@@ -82,7 +82,7 @@
 
 /**/controller:
   ros__parameters:
-    model_file: salsa_ros/models/pendulum_h3.npz
+    model_file: salsa_ros/models/pendulum_prev_h3.npz
     expected_obs_dim: 3
     expected_action_dim: 1
     observation_topic: salsa/observation

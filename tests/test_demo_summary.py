@@ -58,3 +58,29 @@ def test_the_params_digest_follows_the_monitor_section_only(tmp_path):
     cfg["/**/monitor"]["ros__parameters"]["raise_threshold"] = 0.9
     (tmp_path / "b.yaml").write_text(yaml.safe_dump(cfg))
     assert demo.monitor_params_digest(tmp_path / "b.yaml") != base
+
+
+def test_the_measured_rates_say_when_they_were_made_for_another_model_or_other_parameters(tmp_path):
+    """shipped_rates marks the live file measured with other monitor parameters and the harm-aware file measured
+    on another model than the parameter file's; with matching files there is no marker."""
+    import json
+    res = tmp_path / "results"
+    res.mkdir()
+    live = {"monitor_params_digest": demo.monitor_params_digest(), "runs": [
+        {"label": "nominal", "onsets": 0, "hours": 4.0, "episodes": 1440, "evaluated_share": 1.0, "per_hour": 0.0,
+         "per_hour_ci": [0.0, 0.92], "fault": ""}]}
+    harm = {"config": {"model": str(demo.shipped_model())}, "families": {"gain_ramp": {"expected": "harmful"}},
+            "results": {f: {"detectors": {"danger@0.5|residual/fixed": {
+                "onsets": 0, "hours": 1.11, "per_hour_ci": [0.0, 3.3], "recall": 1.0, "lead_median_s": 5.25,
+                "no_fall_alarmed": 0.0}}} for f in ("nominal", "gain_ramp")}}
+    (res / "live_harm.json").write_text(json.dumps(live))
+    (res / "harm_benchmark.json").write_text(json.dumps(harm))
+    text = "\n".join(demo.shipped_rates(res))
+    assert "0 false alarm(s) in 4.00 h" in text and "gain_ramp 1.00/5.25 s" in text
+    assert "other monitor parameters" not in text and "not config/pendulum.yaml's model" not in text
+    live["monitor_params_digest"] = "0" * 12
+    harm["config"]["model"] = "salsa_ros/models/some_other_model.npz"
+    (res / "live_harm.json").write_text(json.dumps(live))
+    (res / "harm_benchmark.json").write_text(json.dumps(harm))
+    text = "\n".join(demo.shipped_rates(res))
+    assert "other monitor parameters" in text and "measured on some_other_model.npz" in text

@@ -40,7 +40,12 @@ def test_shipped_monitor_runs_without_torch(procs, ros_domain):
         assert h.spin_until(lambda: len(diag) > n, 10)
         values = {kv.key: kv.value for kv in diag[-1].status[0].values}
         on = compiled_available() and os.environ.get("SALSA_ROS_KERNEL", "c") != "numpy"
-        assert values["kernel_backend"] == ("c" if on else "numpy")
+        # the compiled step takes networks that see s_t alone; the shipped pendulum_prev_h3.npz's also sees a_{t-1}
+        from salsa_ros import load_model
+        from salsa_ros.ros.nodes import node_params
+        shipped = load_model(Path(__file__).resolve().parents[1] / node_params(
+            Path(__file__).resolve().parents[1] / "config" / "pendulum.yaml", "monitor")["model_file"])
+        assert values["kernel_backend"] == ("c" if on and not shipped.fast.uses_prev else "numpy")
         assert values["kreiss_executor"] == "thread"  # auto: the first Kreiss constant went to a thread
         kids = _children(mon.pid)
         assert kids == [], kids  # and no second process at this rate
@@ -65,8 +70,8 @@ def test_kreiss_thread_mode_is_one_process_with_kreiss_values(procs, ros_domain)
     from salsa_ros.runtime.stability import kreiss_constant
     from std_msgs.msg import Float64MultiArray
     model = load_model(Path(__file__).resolve().parents[1] / "salsa_ros" / "models" / "pendulum_h3.npz")
-    mon = procs(node_cmd("monitor_node", "--params-file", "config/pendulum.yaml", "-p", "kreiss_executor:=thread",
-                         "-p", "kreiss_every:=2"), ros_domain, "monitor")
+    mon = procs(node_cmd("monitor_node", "--params-file", "config/pendulum_h3.yaml", "-p", "kreiss_executor:=thread",
+                         "-p", "kreiss_every:=2"), ros_domain, "monitor")  # pendulum_h3's: A_t from s_t alone
     h = Harness(ros_domain)
     try:
         reports = h.collect(StabilityReport, "/salsa/report")

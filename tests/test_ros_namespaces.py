@@ -9,7 +9,9 @@ from ros_utils import REPO, harness_factory, node_cmd, procs, ros_domain  # noqa
 
 pytestmark = pytest.mark.ros
 
-PARAMS = str(REPO / "config" / "pendulum.yaml")
+# pendulum_h3.npz's configuration: its A_t is a function of s_t alone, so each report's rho is checked from the
+# recorded observation without the actions (config/pendulum.yaml's model also sees a_{t-1})
+PARAMS = str(REPO / "config" / "pendulum_h3.yaml")
 
 
 def test_two_namespaced_robots_side_by_side(ros_domain, procs, harness_factory):

@@ -43,7 +43,8 @@ def test_stamped_loop_pairs_every_observation_with_its_previous_action(ros_domai
         return {kv.key: kv.value for kv in diag[-1].status[0].values} if diag else {}
     assert h.spin_until(lambda: vals().get("observations_accepted") == "200", 10), vals()
     h.spin_for(0.6)
-    model = load_model(REPO / "salsa_ros" / "models" / "pendulum_h3.npz")
+    from salsa_ros.ros.nodes import node_params
+    model = load_model(REPO / node_params(PARAMS, "monitor")["model_file"])  # what the nodes run
     o = {(m.episode, m.step): np.array(m.data) for m in obs}
     a = {(m.episode, m.step): np.array(m.data) for m in acts}
     stamps = {(m.episode, m.step): (m.header.stamp.sec, m.header.stamp.nanosec) for m in obs}
@@ -59,7 +60,7 @@ def test_stamped_loop_pairs_every_observation_with_its_previous_action(ros_domai
         if k not in o or (r.step > 0 and (0, r.step - 1) not in a):
             continue  # this test's subscriber missed the message (see above); the monitor did not
         prev = model.reset_action if r.step == 0 else a[(0, r.step - 1)]
-        A = model.dynamics(o[k])
+        A = model.dynamics(o[k], prev)  # the shipped model's N sees a_{t-1}: the pairing shows in rho too
         want = model.decode((np.eye(3) + A) @ model.encode(prev))
         np.testing.assert_allclose(r.predicted_action, np.clip(want, model.action_low, model.action_high), atol=1e-9)
         assert r.spectral_radius == pytest.approx(float(np.abs(np.linalg.eigvals(np.eye(3) + A)).max()), abs=1e-9)

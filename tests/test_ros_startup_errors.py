@@ -59,9 +59,11 @@ def test_a_renamed_monitor_keeps_the_params_file_settings(ros_domain, procs, har
     """``-r __node:=NAME``, which the duplicate-name error recommends, with the shipped file keyed /**/monitor."""
     p = procs(node_cmd("monitor_node", "--params-file", str(REPO / "config" / "pendulum.yaml"),
                        "-r", "__node:=pendulum_monitor", "-p", "kreiss_every:=7"), ros_domain, "monitor")
-    assert p.wait_for_output("monitoring model ed564bf1119a", 60), p.output()
-    h = harness_factory(ros_domain)
+    from salsa_ros import load_model
     from salsa_ros.ros.nodes import node_params
+    mid = load_model(REPO / node_params(REPO / "config" / "pendulum.yaml", "monitor")["model_file"]).model_id
+    assert p.wait_for_output(f"monitoring model {mid}", 60), p.output()
+    h = harness_factory(ros_domain)
     names = ["detector", "raise_threshold", "qos_reliability", "model_file"]
     want = {k: node_params(REPO / "config" / "pendulum.yaml", "monitor")[k] for k in names}
     assert want["qos_reliability"] == "reliable"  # not the built-in default: the file's value is what arrives

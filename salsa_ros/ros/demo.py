@@ -264,9 +264,12 @@ def shipped_rates(results: Path = RESULTS, params: Path = PARAMS) -> list[str]:
                 for f in fam if f != "nominal" and hb["families"][f]["expected"] == "harmful"]
         harmless = [f"{f} {100 * fam[f]['detectors'][key]['no_fall_alarmed']:.0f}%"
                     for f in fam if f != "nominal" and hb["families"][f]["expected"] == "harmless"]
+        other = "" if Path(hb["config"]["model"]).name == shipped_model(params).name else (
+            f" [measured on {Path(hb['config']['model']).name}, not config/pendulum.yaml's model: rerun "
+            "salsa-benchmark harm]")
         lines.append(f"  offline harm-aware benchmark ({key}): nominal {nm['onsets']} in {nm['hours']:.2f} h "
                      f"[{nm['per_hour_ci'][0]:.1f}, {nm['per_hour_ci'][1]:.1f}]/h; recall/median lead "
-                     + ", ".join(harm) + "; harmless changes alarmed " + ", ".join(harmless))
+                     + ", ".join(harm) + "; harmless changes alarmed " + ", ".join(harmless) + other)
     except (OSError, ValueError, KeyError, TypeError):
         pass
     return (["demo: the shipped alarm as measured (BENCHMARKS.md, 'Harm-aware benchmark'):"] + lines) if lines else []
