@@ -87,9 +87,9 @@ def test_ros2_run_equivalent_starts_installed_nodes(install, ros_domain, procs, 
     from std_msgs.msg import Float64MultiArray
     h.collect(Float64MultiArray, "/salsa/observation")  # the sim waits for this match too (below)
     params = str(share / "config" / "pendulum.yaml")
-    # No model_file override: the parameter file's repo-relative salsa_ros/models/pendulum_h3.npz does
+    # No model_file override: the parameter file's repo-relative salsa_ros/models/pendulum_prev_h3.npz does
     # not exist in cwd, so it must resolve to the installed shipped model, and the monitor's calibrated
-    # detector must find config/early_warning.yaml in the install's share/ directory.
+    # detector must find its calibration_file and forecast_plant in the install.
     started = []
 
     def start(name, *extra):
@@ -112,9 +112,10 @@ def test_ros2_run_equivalent_starts_installed_nodes(install, ros_domain, procs, 
     h.spin_for(0.3)
     assert len(rho) >= 30, (len(rho), mon.output())  # it publishes (a loaded test process may miss some)
     from salsa_ros import load_model
-    shipped = load_model(REPO / "salsa_ros" / "models" / "pendulum_h3.npz").model_id
     import yaml
-    want = yaml.safe_load(open(params))["/**/monitor"]["ros__parameters"]["detector"]  # the file's, as shipped
+    mon_params = yaml.safe_load(open(params))["/**/monitor"]["ros__parameters"]
+    shipped = load_model(REPO / mon_params["model_file"]).model_id  # the file's model, found in the install
+    want = mon_params["detector"]  # the file's, as shipped
     assert f"monitoring model {shipped}" in mon.output() and f"detector {want}" in mon.output(), mon.output()
     for p in (mon, ctl):
         assert p.sigint(20) == 0, p.output()
