@@ -44,8 +44,8 @@ PARAMS = REPO / "config" / "pendulum.yaml"
 
 def shipped() -> tuple[Path, Path]:
     """(model file, plant file) of config/pendulum.yaml's monitor: what ships."""
-    import yaml
-    mon = yaml.safe_load(PARAMS.read_text())["/**/monitor"]["ros__parameters"]
+    from salsa_ros.ros.nodes import node_params
+    mon = node_params(PARAMS, "monitor")
     return REPO / mon["model_file"], REPO / mon["forecast_plant"]
 
 

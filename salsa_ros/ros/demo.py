@@ -56,9 +56,8 @@ SAFE_ANGLE = 1.0
 
 def shipped_model(params: Path = PARAMS) -> Path:
     """Return the model file the parameter file's monitor watches (the demo's default ``--model``)."""
-    import yaml
-    mon = yaml.safe_load(Path(params).read_text())["/**/monitor"]["ros__parameters"]
-    return REPO / mon["model_file"]
+    from salsa_ros.ros.nodes import node_params
+    return REPO / node_params(params, "monitor")["model_file"]
 
 
 def alarm_levels(params: Path = PARAMS) -> tuple[float, float]:
@@ -68,7 +67,9 @@ def alarm_levels(params: Path = PARAMS) -> tuple[float, float]:
     raise_threshold.
     """
     import yaml
-    mon = yaml.safe_load(Path(params).read_text())["/**/monitor"]["ros__parameters"]
+
+    from salsa_ros.ros.nodes import node_params
+    mon = node_params(params, "monitor")
     t = float(mon.get("raise_threshold", 1.0))
     cal = {}
     if mon.get("calibration_file"):
@@ -222,8 +223,8 @@ def monitor_params_digest(params: Path = PARAMS) -> str:
     """Return a digest of the monitor's parameters in a parameter file: which shipped alarm a measured figure is of."""
     import hashlib
 
-    import yaml
-    mon = yaml.safe_load(Path(params).read_text())["/**/monitor"]["ros__parameters"]
+    from salsa_ros.ros.nodes import node_params
+    mon = node_params(params, "monitor")
     return hashlib.sha256(json.dumps(mon, sort_keys=True).encode()).hexdigest()[:12]
 
 

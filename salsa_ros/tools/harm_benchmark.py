@@ -250,10 +250,8 @@ def run(cfg: HarmConfig) -> dict:
     for name, s in cal_scores.items():
         thresholds[name] = {"per_hour": threshold_per_hour(s, cfg.rate_per_hour, S.DT),
                             "per_episode": threshold_per_episode(s, cfg.rate_per_episode)}
-    fixed = {"salsa@shipped": ("salsa", float(shipped["salsa"]["threshold"])) if supervised else None,
-             "danger@0.5": ("danger", D.DANGER_THRESHOLD), "danger_sim@0.5": ("danger_sim", D.DANGER_THRESHOLD)}
-    if not supervised:
-        del fixed["salsa@shipped"]
+    fixed = {"salsa@shipped": ("salsa", float(shipped["salsa"]["threshold"]))} if supervised else {}
+    fixed.update({"danger@0.5": ("danger", D.DANGER_THRESHOLD), "danger_sim@0.5": ("danger_sim", D.DANGER_THRESHOLD)})
     subsets = {}  # forecast variants scored on the first episodes of each family: (forecaster, episodes per family)
     if cfg.greybox and cfg.n_ablation:
         fixed["danger_nominal@0.5"] = ("danger_nominal", D.DANGER_THRESHOLD)
