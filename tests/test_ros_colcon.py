@@ -112,8 +112,8 @@ def test_ros2_run_equivalent_starts_installed_nodes(install, ros_domain, procs, 
     h.spin_for(0.3)
     assert len(rho) >= 30, (len(rho), mon.output())  # it publishes (a loaded test process may miss some)
     from salsa_ros import load_model
-    import yaml
-    mon_params = yaml.safe_load(open(params))["/**/monitor"]["ros__parameters"]
+    from salsa_ros.ros.nodes import node_params
+    mon_params = node_params(params, "monitor")
     shipped = load_model(REPO / mon_params["model_file"]).model_id  # the file's model, found in the install
     want = mon_params["detector"]  # the file's, as shipped
     assert f"monitoring model {shipped}" in mon.output() and f"detector {want}" in mon.output(), mon.output()
