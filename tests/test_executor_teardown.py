@@ -8,6 +8,8 @@ import sys
 
 import pytest
 
+from ros_utils import DomainLease, child_env
+
 SCRIPT = """
 import gc, rclpy
 from salsa_ros.ros.nodes import quiet_single_threaded_executor
@@ -25,7 +27,12 @@ print("end")
 
 @pytest.mark.parametrize("cls, quiet", [("SingleThreadedExecutor", False), ("quiet_single_threaded_executor()", True)])
 def test_an_executor_built_on_a_shut_down_context_is_collected_quietly(cls, quiet):
-    r = subprocess.run([sys.executable, "-c", SCRIPT.format(cls=cls)], capture_output=True, text=True, timeout=60)
+    lease = DomainLease()  # rclpy.init makes a DDS context: loopback and a domain of its own
+    try:
+        r = subprocess.run([sys.executable, "-c", SCRIPT.format(cls=cls)], capture_output=True, text=True,
+                           timeout=60, env=child_env(lease.domain_id))
+    finally:
+        lease.release()
     assert r.returncode == 0, r.stderr
     assert "raised RCLError" in r.stdout and "end" in r.stdout  # __init__ did fail: the case is real
     # rclpy's own class prints the AttributeError from __del__ (the case can fail); ours does not
