@@ -130,3 +130,40 @@ def test_calibration_none_leaves_out_the_supervised_rows_and_nothing_else(tmp_pa
             "nominal_density/per_hour"} <= keys
     md = (tmp_path / "out" / "harm_benchmark.md").read_text()
     assert "| salsa" not in md and "| rho_persistence |" in md
+
+
+def test_heldout_sensor_families_do_what_they_say(model):
+    """The held-out sensor families: their hold patterns, the delay's age, and seeds independent of the selection."""
+    assert HS.HELDOUT == ("freeze_random_50", "freeze_random_80", "freeze_2of3", "freeze_burst_8of25", "delay_2")
+    assert list(HS.ALL_FAMILIES)[:len(HS.FAMILIES)] == list(HS.FAMILIES)  # the main families keep their seeds
+    for fam, pattern in (("freeze_2of3", lambda k: k % 3 != 0), ("freeze_burst_8of25", lambda k: k % 25 >= 17)):
+        ep = HS.simulate_family(fam, model, SEEDS)
+        for i in np.flatnonzero(ep.t_onset >= 0):
+            t0, end = ep.t_onset[i], (ep.t_fail[i] if ep.t_fail[i] >= 0 else S.N_STEPS)
+            same = [np.array_equal(ep.obs[i, t], ep.obs[i, t - 1]) for t in range(t0 + 1, end)]
+            assert same == [pattern(t - t0) for t in range(t0 + 1, end)], fam
+    shares = []
+    for fam, p in (("freeze_random_50", 0.5), ("freeze_random_80", 0.8)):
+        ep = HS.simulate_family(fam, model, np.arange(600, 640))
+        rep = [np.array_equal(ep.obs[i, t], ep.obs[i, t - 1]) for i in np.flatnonzero(ep.t_onset >= 0)
+               for t in range(ep.t_onset[i] + 1, ep.t_fail[i] if ep.t_fail[i] >= 0 else S.N_STEPS)]
+        shares.append(np.mean(rep))
+        assert abs(np.mean(rep) - p) < 0.05 and len(rep) > 500, fam
+    late = HS.simulate_family("delay_2", model, SEEDS)
+    for i in np.flatnonzero(late.t_onset >= 0):
+        t0 = int(late.t_onset[i])
+        # s_t0 and s_t0+1 are the readings taken at t0 - 2 and t0 - 1, which the policy saw then
+        assert np.array_equal(late.obs[i, t0], late.obs[i, t0 - 2])
+        assert np.array_equal(late.obs[i, t0 + 1], late.obs[i, t0 - 1])
+        assert not (late.obs[i, t0 + 1:] == late.obs[i, t0:-1]).all(-1).any()  # never a repeated reading
+
+
+def test_families_option_selects_and_refuses_in_one_line(capsys):
+    assert HB.select_families("main") == list(HS.FAMILIES)
+    assert HB.select_families("heldout") == ["nominal", *HS.HELDOUT]
+    assert HB.select_families("delay_2,freeze_4of5") == ["nominal", "delay_2", "freeze_4of5"]
+    with pytest.raises(SystemExit) as e:
+        HB.main(["--families", "freeze_9of5", "--forecast", "0"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "freeze_9of5" in err

@@ -99,6 +99,10 @@ class HarmConfig:
     """1: score the danger forecast (the costly part: policy and plant rolled ahead per step); 0: skip it."""
     rate_per_hour: float = 1.0
     rate_per_episode: float = 0.05
+    families: str = "main"
+    """Test families: 'main' (nominal and the eight of harm_scenarios.FAMILIES), 'heldout' (nominal and the
+    held-out sensor families, harm_scenarios.HELDOUT), 'all', or a comma list. A family's seeds do not depend on
+    which others run."""
     out: str = "bench/results"
     """Directory for harm_benchmark.{md,json}."""
 
@@ -206,7 +210,7 @@ def run(cfg: HarmConfig) -> dict:
     from salsa_ros.tools.sim_plants import PendulumSimPlant
     t_start = time.time()
     model = load_model(cfg.model)
-    fams = list(HS.FAMILIES)
+    fams = select_families(cfg.families)
     fx = D.FeatureExtractor(model, env="pendulum", kreiss_every=0, raw_obs=True)
     supervised = cfg.calibration != "none"
     shipped = D.load_calibration(cfg.calibration or None, model_id=model.model_id) if supervised else {}
@@ -262,9 +266,9 @@ def run(cfg: HarmConfig) -> dict:
         del fixed["danger_sim@0.5"]
     # 2. test
     results = {}
-    for fi, fam in enumerate(fams):
+    for fam in fams:
         n = cfg.n_nominal_test if fam == "nominal" else cfg.n_test
-        ep = HS.simulate_family(fam, model, SEED_TEST + 10000 * fi + np.arange(n))
+        ep = HS.simulate_family(fam, model, SEED_TEST + 10000 * list(HS.ALL_FAMILIES).index(fam) + np.arange(n))
         f = fx.batch(ep.obs, ep.prev_action)
         sc = detector_scores(dets, f)
         start = np.zeros(n, int)  # the held arm rule reads the forecast before the change too
@@ -286,7 +290,20 @@ def run(cfg: HarmConfig) -> dict:
             "fixed_scores": {k: v[0] for k, v in fixed.items()},
             "plant": {"noise_std": plant.noise_std.tolist(), **plant.info}, "arm_steps": arm_steps,
             "results": results,
-            "wall_s": time.time() - t_start, "families": {k: asdict(v) for k, v in HS.FAMILIES.items()}}
+            "wall_s": time.time() - t_start, "families": {k: asdict(HS.ALL_FAMILIES[k]) for k in fams}}
+
+
+def select_families(spec: str) -> list:
+    """The --families value as family names, nominal first (its false alarms are every run's negatives)."""
+    named = {"main": list(HS.FAMILIES), "heldout": ["nominal", *HS.HELDOUT], "all": list(HS.ALL_FAMILIES)}
+    if spec in named:
+        return named[spec]
+    names = [f.strip() for f in str(spec).split(",") if f.strip()]
+    bad = [f for f in names if f not in HS.ALL_FAMILIES]
+    if bad or not names:
+        raise ValueError(f"unknown families {bad or spec!r}: main, heldout, all or a comma list of "
+                         f"{', '.join(HS.ALL_FAMILIES)}")
+    return ["nominal"] + [f for f in names if f != "nominal"]
 
 
 def _alarm_sets(sc: dict, thresholds: dict, fixed: dict) -> dict:
@@ -383,7 +400,8 @@ def _f(x, p=2):
 def markdown(out: dict, command: str, harmful=HS.HARMFUL, harmless=HS.HARMLESS, title: str = "Pendulum",
              rows=None, channels=None) -> str:
     r = out["results"]
-    harmful, harmless = list(harmful), list(harmless)
+    harmful, harmless = [f for f in harmful if f in r], [f for f in harmless if f in r]
+    heldout = [f for f in r if f != "nominal" and f not in harmful + harmless]  # scored both ways
     hours = next(iter(r["nominal"]["detectors"].values()))["hours"]
     lines = [f"# Harm-aware benchmark ({title})", "", "    " + command, "",
              f"Model {out['config']['model']}; {out['config']['n_cal']} nominal calibration episodes, "
@@ -391,12 +409,15 @@ def markdown(out: dict, command: str, harmful=HS.HARMFUL, harmless=HS.HARMLESS, 
              f"{out['config']['n_test']} test episodes per family; plant fit {out['config'].get('plant_fit', 'ls')}, "
              f"grey-box window {out['config'].get('greybox', 0)} steps; rows marked (first N) are scored on the "
              f"first N episodes of each family (2N nominal). Wall time {out['wall_s'] / 60:.1f} min.", "",
-             "Falls per family (test): " + ", ".join(f"{f} {r[f]['fell']}/{r[f]['valid']}" for f in harmful + harmless),
-             "", "Recall / median lead (s) before falls; share of no-fall episodes alarmed after the change; nominal "
+             "Falls per family (test): " + ", ".join(f"{f} {r[f]['fell']}/{r[f]['valid']}"
+                                                     for f in harmful + harmless + heldout),
+             "", "Recall / median lead (s) before falls; share of no-fall episodes alarmed after the change"
+             + ("; held-out families (no design label): recall / lead on their falls; share of the others alarmed"
+                if heldout else "") + "; nominal "
              "false alarms per hour of all operation (95% CI) and share of nominal episodes alarmed.", "",
-             "| detector | threshold | channel | " + " | ".join(harmful) + " | " + " | ".join(harmless) +
-             " | nominal FA/h | nominal episodes |",
-             "|---" * (4 + len(harmful) + len(harmless)) + "|---|"]
+             "| detector | threshold | channel | " + "".join(f + " | " for f in harmful + harmless + heldout) +
+             "nominal FA/h | nominal episodes |",
+             "|---" * (4 + len(harmful) + len(harmless) + len(heldout)) + "|---|"]
     for label, rate in rows or ROWS:
         key = f"{label}/{rate}"
         if key not in r["nominal"]["detectors"]:
@@ -409,6 +430,10 @@ def markdown(out: dict, command: str, harmful=HS.HARMFUL, harmless=HS.HARMLESS, 
             d = r[f]["detectors"][key]
             fell = f" (falls {d['falls']}: {_f(d['recall'])})" if d["falls"] else ""
             cells.append(f"{_f(d['no_fall_alarmed'])}" + fell)
+        for f in heldout:
+            d = r[f]["detectors"][key]
+            cells.append((f"{_f(d['recall'])} / {_f(d['lead_median_s'])}; " if d["falls"] else "") +
+                         f"{_f(d['no_fall_alarmed'])}")
         nm = r["nominal"]["detectors"][key]
         thr = out["fixed_thresholds"].get(label, out["thresholds"].get(label.split("|")[0], {}).get(rate))
         fixed_scores = {k: (v,) for k, v in out.get("fixed_scores", {}).items()}
@@ -422,7 +447,7 @@ def markdown(out: dict, command: str, harmful=HS.HARMFUL, harmless=HS.HARMLESS, 
     for key in ("danger|residual/per_hour", "danger@0.5|residual/fixed", "danger_nominal@0.5|residual/fixed"):
         if key not in r["nominal"]["detectors"]:
             continue
-        fc = {f: r[f]["detectors"][key].get("first_channel") for f in harmful + harmless}
+        fc = {f: r[f]["detectors"][key].get("first_channel") for f in harmful + harmless + heldout}
         lines.append(f"- {key}: " + "; ".join(f"{f} {c['danger']}/{c['residual']}/{c['same_step']}"
                                               for f, c in fc.items() if c))
     lines += ["", f"Danger detector: armed once the forecast has said p = 0 for {out.get('arm_steps', '?')} "
@@ -446,10 +471,14 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     args = build_parser().parse_args(argv)
     cfg = HarmConfig(**vars(args))
+    from salsa_ros.tools.cli import fail
+    try:
+        select_families(cfg.families)
+    except ValueError as e:
+        fail("salsa-benchmark harm", f"--families: {e}")
     try:
         out = run(cfg)
     except ValueError as e:  # a calibration of another model, an unreadable file: one line, exit 2
-        from salsa_ros.tools.cli import fail
         fail("salsa-benchmark harm", f"{e} (--calibration FILE)")
     d = Path(cfg.out)
     d.mkdir(parents=True, exist_ok=True)

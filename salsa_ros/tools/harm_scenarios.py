@@ -26,6 +26,21 @@ benign_push         harmless  theta_dot += v at onset, |v| ~ U(0.3, 1.0) rad/s, 
 "Expected" is the design; the benchmark scores what happened: recall and lead on the
 episodes that fell (in any family), the share alarmed of the episodes that did not fall
 in the harmless families, and how many of each family fell.
+
+Held-out sensor families (``HELDOUT``), fixed on 2026-12-21 before the sensor-aware forecast
+they judge was run on any of them: that forecast is designed on freeze_3of5 and freeze_4of5, so
+it is judged on sensor artefacts it was not designed on. Whether they fall is not designed in;
+each is scored both ways (recall and lead on its falls, share alarmed of the rest).
+
+==================  ===============================================================================
+family              change from onset on
+==================  ===============================================================================
+freeze_random_50    each step the observation is held with probability 0.5 (independent draws)
+freeze_random_80    each step the observation is held with probability 0.8
+freeze_2of3         the observation is refreshed at 1 step of every 3 (held 2 of 3)
+freeze_burst_8of25  the observation is held for 8 consecutive steps of every 25 (0.4 s blind)
+delay_2             the observation is 2 steps (0.1 s) old (a sensing delay: never a repeated reading)
+==================  ===============================================================================
 """
 from __future__ import annotations
 
@@ -48,7 +63,10 @@ class Family:
     fault: str
     """none | gain_ramp | bias_ramp | mass | freeze | friction | push."""
     value: float = float("nan")
-    """The family's magnitude: end gain, end bias, mass, held steps of 5, friction coefficient."""
+    """The family's magnitude: end gain, end bias, mass, held steps of ``period``, friction coefficient,
+    hold probability, delay steps."""
+    period: int = 5
+    """freeze: the refresh pattern's period (held ``value`` steps of every ``period``)."""
 
 
 FAMILIES: dict[str, Family] = {f.name: f for f in [
@@ -68,6 +86,20 @@ FAMILIES: dict[str, Family] = {f.name: f for f in [
 ]}
 HARMFUL = tuple(n for n, f in FAMILIES.items() if f.expected == "harmful")
 HARMLESS = tuple(n for n, f in FAMILIES.items() if f.expected == "harmless")
+HELDOUT_FAMILIES: dict[str, Family] = {f.name: f for f in [
+    Family("freeze_random_50", "heldout", "each step from onset the observation is held with probability 0.5",
+           "freeze_random", 0.5),
+    Family("freeze_random_80", "heldout", "each step from onset the observation is held with probability 0.8",
+           "freeze_random", 0.8),
+    Family("freeze_2of3", "heldout", "observation refreshed at 1 step of every 3 from onset (held 2 of 3)", "freeze",
+           2, period=3),
+    Family("freeze_burst_8of25", "heldout", "observation held for 8 consecutive steps of every 25 from onset",
+           "freeze", 8, period=25),
+    Family("delay_2", "heldout", "the observation is 2 steps (0.1 s) old from onset", "delay", 2),
+]}
+HELDOUT = tuple(HELDOUT_FAMILIES)
+ALL_FAMILIES: dict[str, Family] = {**FAMILIES, **HELDOUT_FAMILIES}
+"""Every family, in the order that sets its test seeds (the benchmark's SEED_TEST + 10000 * index)."""
 
 
 def plant_step(th, thd, u, m=1.0, friction=0.0):
@@ -91,7 +123,7 @@ def simulate_family(family: str, model, seeds, torque_noise: float = S.TORQUE_NO
     104729])), so the nominal family equals ``simulate('pendulum_nominal', ...)`` (tested).
     ``fault_param`` holds the drawn magnitude (bias sign * 0.4, the push velocity) or the family's value.
     """
-    fam = FAMILIES[family]
+    fam = ALL_FAMILIES[family]
     seeds = np.asarray(seeds, dtype=np.int64)
     N, T = len(seeds), S.N_STEPS
     fast = model.fast
@@ -119,6 +151,10 @@ def simulate_family(family: str, model, seeds, torque_noise: float = S.TORQUE_NO
     theta = np.empty((N, T))
     thdot = np.empty((N, T))
     held = np.zeros((N, 3))
+    if fam.fault == "freeze_random":  # its own stream: the other draws stay those of every family
+        hold_draw = np.stack([np.random.default_rng([int(s), 8111]).random(T) for s in seeds]) if N else \
+            np.zeros((0, T))
+    raw = np.empty((N, T, 3))
     prev = np.broadcast_to(np.asarray(model.reset_action, float), (N, 1)).copy()
     run = np.zeros(N, dtype=np.int64)
     t_arm = np.full(N, -1)
@@ -138,9 +174,14 @@ def simulate_family(family: str, model, seeds, torque_noise: float = S.TORQUE_NO
         o_th = th + dist[:, t, 1]
         if fam.fault == "bias_ramp":
             o_th = o_th + np.where(active, param * np.minimum(since / RAMP_STEPS, 1.0), 0.0)
-        o = S.pendulum_obs(o_th, thd + dist[:, t, 2])
-        if fam.fault == "freeze":
-            fresh = ~active | (since % 5 < 5 - int(fam.value))
+        o = raw[:, t] = S.pendulum_obs(o_th, thd + dist[:, t, 2])
+        if fam.fault == "delay":
+            o = np.where(active[:, None], raw[:, max(t - int(fam.value), 0)], o)
+        if fam.fault in ("freeze", "freeze_random"):
+            if fam.fault == "freeze":
+                fresh = ~active | (since % fam.period < fam.period - int(fam.value))
+            else:
+                fresh = ~active | (hold_draw[:, t] >= fam.value)
             held = np.where(fresh[:, None], o, held)
             o = held.copy()
         cmd = fast.step(o, prev).action
