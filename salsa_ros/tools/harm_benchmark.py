@@ -294,7 +294,7 @@ def run(cfg: HarmConfig) -> dict:
 
 
 def select_families(spec: str) -> list:
-    """The --families value as family names, nominal first (its false alarms are every run's negatives)."""
+    """Read the --families value as family names, nominal first (its false alarms are every run's negatives)."""
     named = {"main": list(HS.FAMILIES), "heldout": ["nominal", *HS.HELDOUT], "all": list(HS.ALL_FAMILIES)}
     if spec in named:
         return named[spec]
