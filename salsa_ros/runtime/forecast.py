@@ -44,6 +44,7 @@ from typing import NamedTuple, Optional, Sequence
 
 import numpy as np
 
+from salsa_ros.runtime import held_readings as HR
 from salsa_ros.runtime.kernel import mlp_forward
 
 # =========================================================================================================
@@ -562,11 +563,14 @@ class Forecaster:
         self._gain, self._offset = g, b
         self._identity = bool((g == 1.0).all() and (b == 0.0).all())
 
-    def forecast(self, obs, prev_action, plant_params=None) -> Forecast:
+    def forecast(self, obs, prev_action, plant_params=None, hold: Optional[HR.HoldContext] = None) -> Forecast:
         """Forecast from s_t (..., n) and the executed a_{t-1} (..., m), broadcast against each other.
 
         ``plant_params`` (..., K, P), optional: per row and member, the extra argument of the plant's
         ``step(obs, action, params)`` (a ``GreyBoxPlant``'s identified gain and offset draws).
+        ``hold`` (``held_readings.HoldContext``), optional: s_t is the reading the controller acts on, the
+        plant is rolled from ``hold.start`` and the policy sees readings held on ``hold.history``'s pattern
+        (a start already outside the safe set: every member has left, at step 0).
         """
         k = self.kernel
         obs = np.asarray(obs, dtype=np.float64)
@@ -582,9 +586,19 @@ class Forecaster:
             pp = np.broadcast_to(pp, lead + (K, pp.shape[-1])).reshape(B, K, pp.shape[-1])
         inside0 = self.safe_set.inside(o)
         exit_steps = np.zeros((B, K), dtype=np.int64)
-        rows = np.flatnonzero(inside0)
+        start = fresh = None
+        if hold is not None:
+            start = np.broadcast_to(np.asarray(hold.start, dtype=np.float64), lead + (k.n,)).reshape(B, k.n)
+            hist = np.asarray(hold.history, dtype=bool)
+            hist = np.broadcast_to(hist, lead + hist.shape[-1:]).reshape(B, -1)
+            fresh = HR.replay(hist, H)
+            rows = np.flatnonzero(inside0 & self.safe_set.inside(start))
+        else:
+            rows = np.flatnonzero(inside0)
         if rows.size:
-            exit_steps[rows] = self._roll(o[rows], p[rows], None if pp is None else pp[rows])
+            exit_steps[rows] = self._roll(o[rows], p[rows], None if pp is None else pp[rows],
+                                          None if start is None else start[rows],
+                                          None if fresh is None else fresh[rows])
         hit = exit_steps <= H
         prob = hit.mean(axis=1)
         t_rank = np.sort(exit_steps, axis=1)[:, self._rank]
@@ -593,11 +607,18 @@ class Forecaster:
         tte = np.where(inside0, tte, np.nan)
         return Forecast(tte.reshape(lead), prob.reshape(lead), inside0.reshape(lead), exit_steps.reshape(lead + (K,)))
 
-    def _roll(self, o: np.ndarray, p: np.ndarray, pp: Optional[np.ndarray] = None) -> np.ndarray:
-        """First exit step (1..H, H + 1: none) of each of K members from each of the B rows, (B, K)."""
+    def _roll(self, o: np.ndarray, p: np.ndarray, pp: Optional[np.ndarray] = None, start=None,
+              fresh=None) -> np.ndarray:
+        """First exit step (1..H, H + 1: none) of each of K members from each of the B rows, (B, K).
+
+        ``start`` (B, n): the plant's state where it is not the reading o; ``fresh`` (B, H): whether the
+        policy's reading is refreshed before step k + 1 (column k - 1), else it keeps the one it had.
+        """
         k, pol, K, H = self.kernel, self.policy, self.members, self.horizon
         B = o.shape[0]
-        s = np.repeat(o, K, axis=0)      # row b * K + j: member j of row b
+        s = np.repeat(o if start is None else start, K, axis=0)  # row b * K + j: member j of row b
+        seen = None if fresh is None else np.repeat(o, K, axis=0)  # what the policy reads, where it is not s
+        fresh = None if fresh is None else np.repeat(fresh, K, axis=0)
         pp = None if pp is None else pp.reshape(B * K, -1)
         u_prev = np.repeat(pol.to_unit(p), K, axis=0)
         if not self._identity:
@@ -607,7 +628,7 @@ class Forecaster:
         live = np.arange(B * K)           # members still inside: only they are rolled on
         member = live % K
         for step in range(1, H + 1):
-            u = pol.step_unit(s, u_prev)
+            u = pol.step_unit(s if seen is None else seen, u_prev)
             a = pol.from_unit(u)
             if not self._identity:  # the executed action (the policy's memory is the executed one, as in training)
                 a = np.minimum(np.maximum(gain[live] * a + offset[live], k.low), k.high)
@@ -616,10 +637,14 @@ class Forecaster:
                 s = (self.plant.step(s, a) if pp is None else self.plant.step(s, a, pp[live])) \
                     + self._noise[step - 1][member]
                 out = ~self.safe_set.inside(s) | ~np.isfinite(s).all(axis=1)  # a diverged plant has left too
+            if seen is not None:
+                seen = np.where(fresh[live, step - 1][:, None], s, seen)
             if out.any():
                 first[live[out]] = step
                 keep = ~out
                 live, member, s, u = live[keep], member[keep], s[keep], u[keep]
+                if seen is not None:
+                    seen = seen[keep]
                 if not live.size:
                     break
             u_prev = u
@@ -743,6 +768,7 @@ class GreyBoxIdentifier:
         self.inv_sd = 1.0 / np.where(rms > 0, rms, 1.0)
         m = plant.action_dim
         hr = np.broadcast_to(np.asarray(half_range, dtype=np.float64), (m,))
+        self.half_range = hr
         self.prior_prec = np.diag(np.concatenate([np.full(m, GREYBOX_PRIOR_GAIN_SD ** -2),
                                                   (GREYBOX_PRIOR_OFFSET_SD * hr) ** -2]))
         self.reset()
@@ -864,13 +890,102 @@ class GreyBoxForecaster:
     def observe(self, obs, prev_action, follows: bool = True) -> None:
         self.identifier.observe(obs, prev_action, follows)
 
-    def forecast(self, obs, prev_action) -> Forecast:
+    def forecast(self, obs, prev_action, hold: Optional[HR.HoldContext] = None) -> Forecast:
         theta, L = self.last_estimate = self.identifier.estimate()
-        return self.inner.forecast(obs, prev_action, member_params(theta, L, self.members, self.inner.seed))
+        return self.inner.forecast(obs, prev_action, member_params(theta, L, self.members, self.inner.seed), hold)
 
-    def forecast_batch(self, obs, prev_action, theta, L) -> Forecast:
+    def batch_inputs(self, obs, prev_action) -> list:
+        """Per-step inputs of ``forecast_batch`` for whole episodes (N, T, ...): the identifier's estimates."""
+        return list(identify_batch(self.identifier, obs, prev_action))
+
+    def forecast_batch(self, obs, prev_action, theta, L, hold: Optional[HR.HoldContext] = None) -> Forecast:
         """Forecast rows with their own estimates (``identify_batch``): the benchmark's path."""
-        return self.inner.forecast(obs, prev_action, member_params(theta, L, self.members, self.inner.seed))
+        return self.inner.forecast(obs, prev_action, member_params(theta, L, self.members, self.inner.seed), hold)
+
+
+class HeldReadingForecaster:
+    """A forecast that knows when the sensor's reading is held (``salsa_ros.runtime.held_readings``).
+
+    Wraps a ``Forecaster`` or a ``GreyBoxForecaster`` with the same interface (``observe``, ``forecast``,
+    ``reset``; the attributes the monitor reads pass through): every observation updates a ``HoldTracker``,
+    and each forecast rolls the plant from the dead-reckoned state with the policy reading held values on
+    the last ``window`` steps' pattern. Without a held reading in the window it is the wrapped forecast,
+    to the bit.
+
+    With a grey-box identifier, its estimate is used only while its own window holds no held reading;
+    otherwise the forecast keeps the last estimate made from a clean window (the prior before any). Why:
+    the transitions a sample-and-hold stream leaves are few and not those of nominal operation, and the
+    one-step residual's errors-in-variables bias, which the nominal fit absorbed, comes back as an
+    apparent gain and offset (gain -0.1 to -0.46 on 22 of 40 freeze-3-of-5 episodes that never fell, with
+    `pendulum_prev_h3.npz`). The sensor's fault is what the held-reading roll forecasts; the plant's is
+    what the identifier is for, and it needs readings to see it.
+    """
+
+    def __init__(self, inner, window: int = HR.HOLD_WINDOW):
+        self.inner = inner
+        self.tracker = HR.HoldTracker(window)
+        self.window = self.tracker.window
+        self.grey = isinstance(inner, GreyBoxForecaster)
+        self.plant = inner.inner.plant if self.grey else inner.plant
+        self._reset_clean()
+
+    def _reset_clean(self) -> None:
+        self._since_held = math.inf                   # steps since the last held reading
+        if self.grey:
+            self._clean = self.inner.identifier.estimate()  # the last estimate from a window without one
+
+    def __getattr__(self, name):  # safe_set, arm_steps, dt, horizon, last_estimate, identifier ...
+        if name == "inner":
+            raise AttributeError(name)
+        return getattr(self.inner, name)
+
+    def reset(self) -> None:
+        self.tracker.reset()
+        if hasattr(self.inner, "reset"):
+            self.inner.reset()
+        self._reset_clean()
+
+    def observe(self, obs, prev_action, follows: bool = True) -> None:
+        if hasattr(self.inner, "observe"):
+            self.inner.observe(obs, prev_action, follows)
+        held = self.tracker.held
+        self.tracker.observe(obs, prev_action, follows)
+        self._since_held = 0 if self.tracker.held > held else self._since_held + 1
+        if self.grey and self._since_held > self.inner.window:
+            self._clean = self.inner.identifier.estimate()
+
+    def forecast(self, obs, prev_action) -> Forecast:
+        if not self.grey:
+            return self.inner.forecast(obs, prev_action, hold=self.tracker.context(self.plant.step))
+        theta, L = self.inner.last_estimate = self._clean
+        return self.inner.inner.forecast(obs, prev_action, member_params(theta, L, self.members, self.inner.inner.seed),
+                                         self.tracker.context(self.plant.step, theta))
+
+    def batch_inputs(self, obs, prev_action) -> list:
+        """Per-step inputs of ``forecast_batch`` for whole episodes (N, T, ...), the online numbers."""
+        fresh = HR.fresh_flags(obs)
+        est = []
+        if self.grey:
+            theta, L = self.inner.batch_inputs(obs, prev_action)
+            T = fresh.shape[-1]
+            t = np.arange(T)
+            last_held = np.maximum.accumulate(np.where(~fresh, t, -1), axis=-1)
+            clean = (last_held < 0) | (t - last_held > self.inner.window)
+            src = np.maximum.accumulate(np.where(clean, t, -1), axis=-1)   # the last clean step <= t
+            n_idx = np.arange(fresh.shape[0])[:, None]
+            prior = self.inner.identifier.__class__(self.inner.identifier.plant, self.inner.window,
+                                                    self.inner.identifier.half_range).estimate()
+            theta = np.where((src >= 0)[..., None], theta[n_idx, np.maximum(src, 0)], prior[0])
+            L = np.where((src >= 0)[..., None, None], L[n_idx, np.maximum(src, 0)], prior[1])
+            est = [theta, L]
+        start = HR.dead_reckon(obs, prev_action, self.plant.step, params=est[0] if est else None)
+        return est + [start, HR.pattern_history(fresh, self.window)]
+
+    def forecast_batch(self, obs, prev_action, *rows) -> Forecast:
+        hold = HR.HoldContext(*rows[-2:])
+        if self.grey:
+            return self.inner.forecast_batch(obs, prev_action, *rows[:-2], hold=hold)
+        return self.inner.forecast(obs, prev_action, hold=hold)
 
 
 def load_forecaster(model, plant_file, safe_set, horizon: int = 25, members: int = 16, exit_quantile: float = 0.5,

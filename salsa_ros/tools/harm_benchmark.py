@@ -93,6 +93,9 @@ class HarmConfig:
     """Ridge penalty of the plant fit (salsa-fit-plant's --ridge)."""
     greybox: int = 40
     """Grey-box window (steps): the torque gain and offset identified online; 0: the nominal plant alone."""
+    hold_window: int = 0
+    """Held-reading window (steps, runtime.held_readings): the forecast starts from the dead-reckoned state and
+    its policy reads held values on this many steps' refresh pattern; 0: every reading taken as fresh."""
     workers: int = 1
     """Processes sharing the forecasts (the same numbers for any count)."""
     forecast: int = 1
@@ -171,9 +174,8 @@ def forecast_scores(fc, ep: S.Episodes, from_step: np.ndarray, chunk: int = 512,
     o = ep.obs.reshape(N * T, -1)
     p = ep.prev_action.reshape(N * T, -1)
     args = [o, p]
-    if isinstance(fc, F.GreyBoxForecaster):
-        theta, L = F.identify_batch(fc.identifier, ep.obs, ep.prev_action)
-        args += [theta.reshape(N * T, -1), L.reshape(N * T, *L.shape[-2:])]
+    if hasattr(fc, "batch_inputs"):  # grey-box estimates, held-reading context: per step, the online numbers
+        args += [x.reshape((N * T,) + x.shape[2:]) for x in fc.batch_inputs(ep.obs, ep.prev_action)]
     flat = out.reshape(-1)
     parts = [idx[i:i + chunk] for i in range(0, idx.size, chunk)]
     global _POOL_FC
@@ -196,7 +198,7 @@ _POOL_FC = None
 
 def _forecast_chunk(a):
     fc = _POOL_FC
-    f = fc.forecast_batch(*a) if isinstance(fc, F.GreyBoxForecaster) else fc.forecast(*a)
+    f = fc.forecast_batch(*a) if hasattr(fc, "forecast_batch") else fc.forecast(*a)
     return f.exit_probability
 
 
@@ -230,6 +232,8 @@ def run(cfg: HarmConfig) -> dict:
     if cfg.greybox:
         fc = F.GreyBoxForecaster(F.Forecaster(model.fast, F.GreyBoxPlant(plant), "pendulum", cfg.horizon,
                                               cfg.members), cfg.greybox)
+    if cfg.hold_window:
+        fc = F.HeldReadingForecaster(fc, cfg.hold_window)
     fc_sim = F.Forecaster(model.fast, PendulumSimPlant(noise_std=plant.noise_std), "pendulum", cfg.horizon,
                           cfg.members)
     f_cal = fx.batch(cal.obs, cal.prev_action)

@@ -1,0 +1,157 @@
+# Copyright 2026 salsa_ros developers
+# SPDX-License-Identifier: Apache-2.0
+"""Held sensor readings in the danger forecast: what the controller sees is not always the state.
+
+A frozen or sample-and-hold sensor repeats its last value bit for bit; a live sensor with
+noise never does (``forecast.usable_transitions`` rests on the same fact). While readings
+are held, two things the plain forecast assumes are false:
+
+1. **The state has moved on from the reading.** The forecast starts from the last fresh
+   reading propagated through the plant with the executed actions since (``dead_reckon``).
+2. **The controller acts on the held value.** The danger of a frozen sensor is what the
+   policy does while it is blind, so the forecast's policy sees readings held on the
+   pattern of the last ``window`` steps, replayed cyclically (``replay``): the sensor is
+   forecast to keep behaving as it did over the last second, as the grey-box identifier
+   forecasts the plant's gain and offset to persist.
+
+Where no reading in the window repeats (every nominal step of a live sensor), both are the
+identity: the forecast is the plain one to the bit. What this does not model: a delayed
+sensor (new values, late) and a frozen one that never refreshes (the dead reckoning then
+runs on the plant model alone for as long as it lasts).
+
+Functions on arrays, batched over leading dimensions; ``HoldTracker`` is the online state of
+one stream (tested to give the batched numbers).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple, Optional
+
+import numpy as np
+
+HOLD_WINDOW = 20
+"""Steps of the refresh pattern the forecast replays (1 s at Pendulum's 20 Hz; a multiple of 2, 4, 5 and 10)."""
+
+
+def fresh_flags(obs) -> np.ndarray:
+    """(..., T) bool: reading t is fresh (it differs from reading t - 1 in some component; t = 0 is fresh).
+
+    A non-finite reading is not fresh: the controller cannot have acted on it as a new value.
+    """
+    o = np.asarray(obs, dtype=np.float64)
+    same = (o[..., 1:, :] == o[..., :-1, :]).all(axis=-1)
+    fresh = np.concatenate([np.ones(o.shape[:-2] + (1,), bool), ~same], axis=-1)
+    return fresh & np.isfinite(o).all(axis=-1)
+
+
+def pattern_history(fresh, window: int = HOLD_WINDOW) -> np.ndarray:
+    """(..., T, window) the fresh flags of steps t - window + 1 .. t (oldest first); before step 0: fresh."""
+    f = np.asarray(fresh, dtype=bool)
+    T = f.shape[-1]
+    pad = np.concatenate([np.ones(f.shape[:-1] + (window - 1,), bool), f], axis=-1)
+    idx = np.arange(T)[:, None] + np.arange(window)[None, :]
+    return pad[..., idx]
+
+
+def replay(history, horizon: int) -> np.ndarray:
+    """(..., horizon) the flags forecast for steps t + 1 .. t + horizon: the history replayed cyclically.
+
+    ``history`` (..., P) holds steps t - P + 1 .. t, so step t + k gets the flag of step t + k - P
+    (then t + k - 2P, ...): a pattern whose period divides P continues exactly.
+    """
+    h = np.asarray(history, dtype=bool)
+    P = h.shape[-1]
+    return h[..., np.arange(horizon) % P]
+
+
+class HoldContext(NamedTuple):
+    """What the forecast needs about held readings, per row."""
+
+    start: np.ndarray
+    """(..., n) the state estimate the plant is rolled from (the reading itself where it is fresh)."""
+    history: np.ndarray
+    """(..., P) the fresh flags of the last P steps, oldest first (all True: no held reading)."""
+
+
+def last_fresh_index(fresh) -> np.ndarray:
+    """(..., T) int: the last step <= t whose reading was fresh (t itself where it is; -1: none yet)."""
+    f = np.asarray(fresh, dtype=bool)
+    T = f.shape[-1]
+    idx = np.where(f, np.arange(T), -1)
+    return np.maximum.accumulate(idx, axis=-1)
+
+
+def dead_reckon(obs, prev_action, step, fresh=None, params=None) -> np.ndarray:
+    """(N, T, n) the state estimate at each step: the last fresh reading rolled on with the executed actions.
+
+    obs (N, T, n) the readings, prev_action (N, T, m) the executed a_{t-1} (row t: the action applied
+    after reading t - 1), ``step(s, a[, params])`` the plant's mean, ``params`` (N, T, P) optional: the
+    plant parameters estimated at each step (a grey-box identifier's), used for the whole roll from t's
+    view. Where reading t is fresh the estimate is reading t, to the bit.
+    """
+    o = np.asarray(obs, dtype=np.float64)
+    pa = np.asarray(prev_action, dtype=np.float64)
+    N, T, n = o.shape
+    f = fresh_flags(o) if fresh is None else np.asarray(fresh, bool)
+    last = last_fresh_index(f)
+    lag = np.where(last >= 0, np.arange(T)[None, :] - last, 0)   # steps since the last fresh reading
+    out = o.copy()
+    rows = np.flatnonzero(lag.ravel() > 0)
+    if not rows.size:
+        return out
+    ni, ti = np.unravel_index(rows, (N, T))
+    li = last[ni, ti]
+    s = o[ni, li].copy()
+    pp = None if params is None else np.asarray(params, dtype=np.float64)[ni, ti]
+    d = lag[ni, ti]
+    for k in range(1, int(d.max()) + 1):
+        go = d >= k
+        a = pa[ni[go], li[go] + k]                                  # the action applied after step li + k - 1
+        with np.errstate(all="ignore"):
+            s[go] = step(s[go], a) if pp is None else step(s[go], a, pp[go])
+    out[ni, ti] = s
+    return out
+
+
+class HoldTracker:
+    """The online view of one stream: its fresh flags and the state estimate (``HoldContext``) at each step.
+
+    ``observe(obs, prev_action, follows)`` every observation (``follows`` False: the stream broke, the
+    reading is taken as fresh); ``context(step, params)`` the current ``HoldContext``; ``reset()`` at an
+    episode's start.
+    """
+
+    def __init__(self, window: int = HOLD_WINDOW):
+        if isinstance(window, bool) or int(window) != window or not 1 <= int(window) <= 10000:
+            raise ValueError(f"hold window must be an int in [1, 10000] steps, got {window!r}")
+        self.window = int(window)
+        self.reset()
+
+    def reset(self) -> None:
+        self._last: Optional[np.ndarray] = None     # the previous reading
+        self._fresh_reading: Optional[np.ndarray] = None
+        self._since: list = []                      # executed actions applied after the last fresh reading
+        self._hist = np.ones(self.window, bool)
+        self.held = 0
+        """Readings taken as held (a repeat of the previous one) this episode."""
+
+    def observe(self, obs, prev_action, follows: bool = True) -> None:
+        o = np.array(obs, dtype=np.float64).reshape(-1)
+        repeat = self._last is not None and bool(follows) and np.array_equal(o, self._last)
+        fresh = bool(np.isfinite(o).all()) and not repeat
+        self._last = o
+        self._hist = np.roll(self._hist, -1)
+        self._hist[-1] = fresh
+        if fresh:
+            self._fresh_reading, self._since = o, []
+        else:
+            self.held += 1
+            self._since.append(np.array(prev_action, dtype=np.float64).reshape(-1))
+
+    def context(self, step, params=None) -> HoldContext:
+        """Return the current ``HoldContext`` (start (n,), history (P,)); ``step``: the plant's mean (dead_reckon)."""
+        s = self._fresh_reading if self._fresh_reading is not None else self._last
+        s = s.copy()
+        for a in self._since:
+            with np.errstate(all="ignore"):
+                s = (step(s[None], a[None]) if params is None else step(s[None], a[None], params[None]))[0]
+        return HoldContext(s, self._hist.copy())
