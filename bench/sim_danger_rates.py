@@ -68,7 +68,9 @@ def main() -> int:
     mp = node_params(a.params, "monitor")
     model = load_model(REPO / mp["model_file"])
     fc = load_forecaster(model, REPO / (a.plant or mp["forecast_plant"]), mp["forecast_safe_set"],
-                         mp["forecast_horizon"], mp["forecast_members"])
+                         mp["forecast_horizon"], mp["forecast_members"],
+                         greybox_window=mp.get("forecast_greybox_window", 0),
+                         hold_window=mp.get("forecast_hold_window", 0))
     cal = D.load_calibration(REPO / mp["calibration_file"], model_id=model.model_id) \
         if mp.get("calibration_file") else {}
     det = D.make_forecast_detector(mp["detector"], model=model, calibration=cal, arm_steps=fc.arm_steps,

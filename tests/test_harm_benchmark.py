@@ -167,3 +167,26 @@ def test_families_option_selects_and_refuses_in_one_line(capsys):
     assert e.value.code == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "freeze_9of5" in err
+
+
+def test_params_scores_the_shipped_alarm_as_the_monitor_builds_it(tmp_path, capsys):
+    """`--params FILE`: the file's detector, plant and levels; the mismatch ablation carries the gain ramp."""
+    import json
+    prev = "salsa_ros/models/pendulum_prev_h3.npz"
+    with pytest.raises(SystemExit) as e:  # the file runs another model than --model: one line
+        HB.main(["--params", "config/pendulum.yaml", "--forecast", "0", "--n-cal", "6"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--params" in err and "d93f395aec02" in err
+    assert HB.main(["--model", prev, "--params", "config/pendulum.yaml", "--calibration", "none", "--forecast", "0",
+                    "--n-cal", "6", "--n-nominal-test", "2", "--n-test", "3", "--n-ceiling", "0",
+                    "--families", "gain_ramp", "--out", str(tmp_path)]) == 0
+    out = json.loads((tmp_path / "harm_benchmark.json").read_text())
+    assert out["shipped"]["threshold"] == 0.5 and out["shipped"]["detector_params"]["p_threshold"] == 0.5
+    assert out["shipped"]["detector_params"]["arm"] == "held" and out["shipped"]["detector_params"]["arm_steps"] == 2
+    g = out["results"]["gain_ramp"]["detectors"]
+    assert g["shipped/fixed"]["falls"] == 3 and g["shipped/fixed"]["recall"] == 1.0
+    # the executed torque differs from the command from the ramp's first step: the mismatch warns first
+    assert g["shipped_mismatch/fixed"]["recall"] == 1.0
+    assert g["shipped/fixed"]["lead_median_s"] == g["shipped_mismatch/fixed"]["lead_median_s"] > 3.0
+    assert "| shipped | fixed: 0.5000 |" in (tmp_path / "harm_benchmark.md").read_text()

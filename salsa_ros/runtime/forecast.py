@@ -989,14 +989,24 @@ class HeldReadingForecaster:
 
 
 def load_forecaster(model, plant_file, safe_set, horizon: int = 25, members: int = 16, exit_quantile: float = 0.5,
-                    noise_scale: float = 1.0, seed: int = 0, greybox_window: int = 0):
+                    noise_scale: float = 1.0, seed: int = 0, greybox_window: int = 0, hold_window: int = 0):
     """Build a Forecaster for a loaded SalsaModel from a plant model file (``salsa-fit-plant``); one-line errors.
 
     ``greybox_window`` > 0: a ``GreyBoxForecaster`` (torque gain and offset identified online over that
-    many steps); 0: the nominal plant alone.
+    many steps); 0: the nominal plant alone. ``hold_window`` > 0: wrapped in a ``HeldReadingForecaster``
+    (held sensor readings forecast on that many steps' refresh pattern); 0: every reading taken as fresh.
     """
     if isinstance(greybox_window, bool) or int(greybox_window) != greybox_window or int(greybox_window) < 0:
         raise ValueError(f"forecast_greybox_window must be an int >= 0 steps, got {greybox_window!r}")
+    if isinstance(hold_window, bool) or int(hold_window) != hold_window or not 0 <= int(hold_window) <= 10000:
+        raise ValueError(f"forecast_hold_window must be an int in [0, 10000] steps, got {hold_window!r}")
+    fc = _load_plain_or_greybox(model, plant_file, safe_set, horizon, members, exit_quantile, noise_scale, seed,
+                                int(greybox_window))
+    return HeldReadingForecaster(fc, int(hold_window)) if hold_window else fc
+
+
+def _load_plain_or_greybox(model, plant_file, safe_set, horizon, members, exit_quantile, noise_scale, seed,
+                           greybox_window):
     plant = PolynomialPlant.load(plant_file)
     mid = str(getattr(model, "model_id", ""))
     fitted_for = plant.info.get("model_id")

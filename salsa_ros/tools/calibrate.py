@@ -344,10 +344,9 @@ def forecast_feature(forecaster, obs: np.ndarray, prev: np.ndarray, every: int =
     """forecast_exit_probability per step of (N, T) episodes as the monitor computes it (held between forecasts)."""
     N, T = obs.shape[:2]
     due = np.arange(T) % every == 0
-    if hasattr(forecaster, "identifier"):  # grey-box: the estimate identified online up to each step
-        from salsa_ros.runtime.forecast import identify_batch
-        theta, L = identify_batch(forecaster.identifier, obs, prev)
-        p = forecaster.forecast_batch(obs[:, due], prev[:, due], theta[:, due], L[:, due]).exit_probability
+    if hasattr(forecaster, "batch_inputs"):  # grey-box estimates, held readings: per step, as online
+        rows = forecaster.batch_inputs(obs, prev)
+        p = forecaster.forecast_batch(obs[:, due], prev[:, due], *[r[:, due] for r in rows]).exit_probability
     else:
         p = forecaster.forecast(obs[:, due], prev[:, due]).exit_probability  # (N, T_due)
     return p[:, np.cumsum(due) - 1]
@@ -847,6 +846,8 @@ def build_parser() -> argparse.ArgumentParser:
     fc.add_argument("--forecast-every", type=int, default=1)
     fc.add_argument("--forecast-greybox-window", type=int, default=0,
                     help="as the monitor's forecast_greybox_window (0: the nominal plant alone)")
+    fc.add_argument("--forecast-hold-window", type=int, default=0,
+                    help="as the monitor's forecast_hold_window (held sensor readings; 0: every reading fresh)")
     a = p.add_argument_group("logged arrays (.npz / .csv)")
     a.add_argument("--obs-key", default="obs")
     a.add_argument("--action-key", default="action", help="a_t, the action taken at s_t")
@@ -924,7 +925,8 @@ def run(argv: Sequence[str] | None = None, out=sys.stdout) -> dict:
             try:
                 forecaster = load_forecaster(model, args.forecast_plant, args.forecast_safe_set,
                                              args.forecast_horizon, args.forecast_members,
-                                             greybox_window=args.forecast_greybox_window)
+                                             greybox_window=args.forecast_greybox_window,
+                                             hold_window=args.forecast_hold_window)
             except (ValueError, OSError) as e:
                 raise CalibrateError(f"danger forecast: {str(e).splitlines()[0]}") from None
         elif not all("forecast_exit_probability" in e.extra for e in episodes):
@@ -980,7 +982,8 @@ def run(argv: Sequence[str] | None = None, out=sys.stdout) -> dict:
         params.update({"forecast_plant": args.forecast_plant, "forecast_safe_set": args.forecast_safe_set,
                        "forecast_horizon": args.forecast_horizon, "forecast_members": args.forecast_members,
                        "forecast_every": args.forecast_every,
-                       "forecast_greybox_window": args.forecast_greybox_window})
+                       "forecast_greybox_window": args.forecast_greybox_window,
+                       "forecast_hold_window": args.forecast_hold_window})
     print(parameter_text(params), file=out)
     return doc
 

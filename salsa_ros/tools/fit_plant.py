@@ -90,6 +90,8 @@ def episode_exit_probability(forecaster, model, run, chunk: int = 4096) -> np.nd
     """
     first = _episode_starts(run)
     prev = np.where(first[:, None], np.asarray(model.reset_action, dtype=np.float64), np.roll(run.action, 1, axis=0))
+    if hasattr(forecaster, "batch_inputs"):  # a forecast with online state (grey-box, held readings): by episode
+        return _stateful_exit_probability(forecaster, run.obs, prev, first, chunk)
     inside = forecaster.safe_set.inside(run.obs) & np.isfinite(prev).all(axis=1)
     p = np.full(len(run.obs), np.nan)
     idx = np.flatnonzero(inside)
@@ -98,6 +100,20 @@ def episode_exit_probability(forecaster, model, run, chunk: int = 4096) -> np.nd
             j = idx[i:i + chunk]
             p[j] = forecaster.forecast(run.obs[j], prev[j]).exit_probability
     return _by_episode(p, first, np.nan)
+
+
+def _stateful_exit_probability(forecaster, obs, prev, first, chunk: int) -> np.ndarray:
+    """Return the exit probability (episodes, longest) of a forecaster with batch_inputs, episode by episode."""
+    o = np.stack([_by_episode(obs[:, i], first, np.nan) for i in range(obs.shape[1])], axis=-1)
+    pv = np.stack([_by_episode(prev[:, i], first, np.nan) for i in range(prev.shape[1])], axis=-1)
+    N, T = o.shape[:2]
+    out = np.full((N, T), np.nan)
+    per = max(1, chunk // max(T, 1))
+    with np.errstate(all="ignore"):
+        for i in range(0, N, per):
+            rows = forecaster.batch_inputs(o[i:i + per], pv[i:i + per])
+            out[i:i + per] = forecaster.forecast_batch(o[i:i + per], pv[i:i + per], *rows).exit_probability
+    return out
 
 
 def _pairs(items: Sequence[str]) -> list[tuple[int, int]]:

@@ -57,7 +57,10 @@ CHANNEL = {"salsa": "combined (stability + mismatch + predicted change), supervi
            "danger_sim": "danger forecast (simulator plant: ceiling)",
            "danger_sim@0.5": "danger forecast (simulator plant: ceiling)",
            "danger|residual": "danger forecast or mismatch", "danger@0.5|residual": "danger forecast or mismatch",
-           "danger_nominal@0.5|residual": "danger forecast (nominal plant alone) or mismatch"}
+           "danger_nominal@0.5|residual": "danger forecast (nominal plant alone) or mismatch",
+           "shipped": "the parameter file's alarm, as the monitor runs it",
+           "shipped_forecast": "the parameter file's alarm fed its forecast alone (ablation)",
+           "shipped_mismatch": "the parameter file's alarm fed its mismatch alone (ablation)"}
 
 
 @dataclass
@@ -102,6 +105,10 @@ class HarmConfig:
     """1: score the danger forecast (the costly part: policy and plant rolled ahead per step); 0: skip it."""
     rate_per_hour: float = 1.0
     rate_per_episode: float = 0.05
+    params: str = ""
+    """A monitor parameter file (config/pendulum.yaml): also score its alarm as the monitor builds it (the
+    'shipped' rows: its detector, plant file, grey-box and hold windows, calibration file and raise_threshold;
+    'shipped_forecast' / 'shipped_mismatch': the same detector fed one channel). Its model must be --model."""
     families: str = "main"
     """Test families: 'main' (nominal and the eight of harm_scenarios.FAMILIES), 'heldout' (nominal and the
     held-out sensor families, harm_scenarios.HELDOUT), 'all', or a comma list. A family's seeds do not depend on
@@ -268,6 +275,10 @@ def run(cfg: HarmConfig) -> dict:
         subsets["danger_sim"] = (fc_sim, cfg.n_ceiling)
     else:
         del fixed["danger_sim@0.5"]
+    shipped = shipped_alarm(cfg.params, model) if cfg.params else None
+    if shipped:
+        for label in ("shipped", "shipped_forecast", "shipped_mismatch"):
+            fixed[label] = (label, shipped["threshold"])
     # 2. test
     results = {}
     for fam in fams:
@@ -287,14 +298,47 @@ def run(cfg: HarmConfig) -> dict:
                                                                    **fkw)}
                 sc[name] = np.full((n, S.N_STEPS), np.nan)
                 sc[name][:nc] = danger.score_batch(fs)
-        results[fam] = score_family(fam, ep, sc, thresholds, fixed if cfg.forecast else
-                                    {k: v for k, v in fixed.items() if k == "salsa@shipped"}, sub_n)
+        if shipped:
+            p = forecast_scores(shipped["forecaster"], ep, start, label=f"{fam} (shipped)", **fkw)
+            det, zero = shipped["detector"], np.zeros_like(f["residual"])
+            sc["shipped"] = det.score_batch({"forecast_exit_probability": p, "residual": f["residual"]})
+            sc["shipped_forecast"] = det.score_batch({"forecast_exit_probability": p, "residual": zero})
+            sc["shipped_mismatch"] = det.score_batch({"forecast_exit_probability": np.where(np.isnan(p), p, 0.0),
+                                                      "residual": f["residual"]})
+        keep = fixed if cfg.forecast else {k: v for k, v in fixed.items()
+                                           if k == "salsa@shipped" or k.startswith("shipped")}
+        results[fam] = score_family(fam, ep, sc, thresholds, keep, sub_n)
         print(f"{fam}: done ({time.time() - t_start:.0f} s)", file=sys.stderr)
-    return {"config": asdict(cfg), "thresholds": thresholds, "fixed_thresholds": {k: v[1] for k, v in fixed.items()},
+    extra = {"shipped": {k: v for k, v in shipped.items() if k not in ("forecaster", "detector")}} if shipped else {}
+    return {**extra, "config": asdict(cfg), "thresholds": thresholds,
+            "fixed_thresholds": {k: v[1] for k, v in fixed.items()},
             "fixed_scores": {k: v[0] for k, v in fixed.items()},
             "plant": {"noise_std": plant.noise_std.tolist(), **plant.info}, "arm_steps": arm_steps,
             "results": results,
             "wall_s": time.time() - t_start, "families": {k: asdict(HS.ALL_FAMILIES[k]) for k in fams}}
+
+
+def shipped_alarm(params_file: str, model) -> dict:
+    """Build the alarm a monitor parameter file ships as the monitor builds it: forecaster, detector, level."""
+    from salsa_ros import load_model
+    from salsa_ros.runtime.params_file import node_params
+    mp = node_params(params_file, "monitor")
+    if mp.get("detector") not in D.FORECAST_DETECTORS or not mp.get("forecast_plant"):
+        raise ValueError(f"{params_file}: its monitor's detector {mp.get('detector')!r} is not a forecast detector "
+                         f"({', '.join(D.FORECAST_DETECTORS)}) with a forecast_plant")
+    theirs = load_model(mp["model_file"]).model_id
+    if theirs != model.model_id:
+        raise ValueError(f"{params_file} runs model {theirs}, not {model.model_id} (--model {mp['model_file']})")
+    fc = F.load_forecaster(model, mp["forecast_plant"], mp["forecast_safe_set"], mp.get("forecast_horizon", 25),
+                           mp.get("forecast_members", 8), greybox_window=mp.get("forecast_greybox_window", 0),
+                           hold_window=mp.get("forecast_hold_window", 0))
+    cal = D.load_calibration(mp["calibration_file"], model_id=model.model_id) if mp.get("calibration_file") else {}
+    det = D.make_forecast_detector(mp["detector"], model=model, calibration=cal, arm_steps=fc.arm_steps,
+                                   arm=fc.arm_rule).detector
+    return {"forecaster": fc, "detector": det, "threshold": float(mp.get("raise_threshold", det.threshold)),
+            "file": params_file, "params": {k: v for k, v in mp.items() if k.startswith(("forecast_", "detector",
+                                                                                        "calibration", "raise_"))},
+            "detector_params": det.params()}
 
 
 def select_families(spec: str) -> list:
@@ -389,7 +433,8 @@ def score_family(fam: str, ep: S.Episodes, sc: dict, thresholds: dict, fixed: di
 
 
 # --- report -----------------------------------------------------------------------------------------------
-ROWS = [("salsa@shipped", "fixed"), ("salsa", "per_hour"), ("salsa", "per_episode"), ("rho_persistence", "per_hour"),
+ROWS = [("shipped", "fixed"), ("shipped_forecast", "fixed"), ("shipped_mismatch", "fixed"),
+        ("salsa@shipped", "fixed"), ("salsa", "per_hour"), ("salsa", "per_episode"), ("rho_persistence", "per_hour"),
         ("rho_persistence", "per_episode"), ("residual", "per_hour"), ("state_novelty", "per_hour"),
         ("state_novelty", "per_episode"), ("nominal_density", "per_hour"), ("nominal_density", "per_episode"),
         ("danger@0.5", "fixed"), ("danger", "per_hour"), ("danger", "per_episode"),
@@ -480,6 +525,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         select_families(cfg.families)
     except ValueError as e:
         fail("salsa-benchmark harm", f"--families: {e}")
+    if cfg.params:
+        from salsa_ros import load_model
+        try:
+            shipped_alarm(cfg.params, load_model(cfg.model))
+        except (ValueError, OSError, KeyError) as e:
+            fail("salsa-benchmark harm", f"--params: {str(e).splitlines()[0]}")
     try:
         out = run(cfg)
     except ValueError as e:  # a calibration of another model, an unreadable file: one line, exit 2

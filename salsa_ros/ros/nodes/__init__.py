@@ -23,6 +23,8 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
+from salsa_ros.runtime.params_file import node_params  # noqa: E402,F401 - the nodes' and tests' name for it
+
 
 class StartupError(RuntimeError):
     """A configuration problem found at start; main() logs it as one line and exits 1."""
@@ -146,21 +148,6 @@ def inherit_params_of(node, default_name: str) -> list:
                 own[k] = Parameter(k, value=v)
                 taken.append(k)
     return taken
-
-
-def node_params(path, node: str) -> dict:
-    """Return the ``ros__parameters`` a params file gives a node called ``node`` (any namespace).
-
-    The ``/**`` entry, then ``/**/<node>``, then ``<node>``, later ones winning,
-    as rcl applies them.
-    """
-    import yaml
-    with open(path) as fh:
-        doc = yaml.safe_load(fh) or {}
-    out = {}
-    for key in ("/**", f"/**/{node}", node, f"/{node}"):
-        out.update((doc.get(key) or {}).get("ros__parameters", {}))
-    return out
 
 
 MESSAGE_TYPES = ("multiarray", "stamped")

@@ -197,6 +197,11 @@ class MonitorBase:
                                                  "offset identified online over this many steps (with their "
                                                  "uncertainty in the members); 0 = the nominal plant alone.",
                                                  imin=0, imax=100000, read_only=True))
+        P("forecast_hold_window", 0, describe("Held sensor readings in the forecast: a reading that repeats the "
+                                              "last bit for bit is held, so the forecast rolls the plant from "
+                                              "the dead-reckoned state and its policy reads held values on this "
+                                              "many steps' refresh pattern; 0 = every reading taken as fresh.",
+                                              imin=0, imax=10000, read_only=True))
         P("forecast_every", 1, describe("Forecast at every N-th observation of an episode, held in between.",
                                         imin=1, imax=100000, read_only=True))
         P("diagnostics_rate", 1.0, describe("/diagnostics publication rate, Hz.", fmin=0.01, fmax=100.0))
@@ -370,7 +375,8 @@ class MonitorBase:
                 raise StartupError("forecast_plant is set but forecast_safe_set is empty (a preset such as "
                                    "pendulum, or constraints; docs/danger.md)")
             forecaster = load_forecaster(model, v("forecast_plant"), v("forecast_safe_set"), v("forecast_horizon"),
-                                         v("forecast_members"), greybox_window=v("forecast_greybox_window"))
+                                         v("forecast_members"), greybox_window=v("forecast_greybox_window"),
+                                         hold_window=v("forecast_hold_window"))
         return StabilityMonitor(model, self._risk_config(new), kreiss_every=v("kreiss_every"),
                                 detector=v("detector"), stale_timeout=v("stale_timeout"),
                                 action_diagnostics=v("action_diagnostics"),
