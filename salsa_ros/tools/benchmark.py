@@ -16,7 +16,9 @@ SUBCOMMANDS = {"early-warning": ("salsa_ros.tools.ew_benchmark",
                "harm": ("salsa_ros.tools.harm_benchmark",
                         "harmful and harmless changes x detectors: recall, lead, harmless alarms, FA per hour"),
                "harm-cartpole": ("salsa_ros.tools.harm_benchmark_cartpole",
-                                 "the harm-aware benchmark on CartPole (failure: CartPole-v1's termination)")}
+                                 "the harm-aware benchmark on CartPole (failure: CartPole-v1's termination)"),
+               "harm-lunarlander": ("salsa_ros.tools.harm_benchmark_lunarlander",
+                                    "the harm-aware benchmark on LunarLander (failure: the env's crash or |x| >= 1)")}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

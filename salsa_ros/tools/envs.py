@@ -217,10 +217,21 @@ def engine_powers(action) -> tuple[float, float]:
     engines fire for |a[1]| > 0.5 at clip(|a[1]|, 0.5, 1). Same as
     gymnasium's LunarLander.step, after it clips the action to [-1, 1].
     """
-    a = np.clip(np.asarray(action, dtype=np.float64).reshape(-1), -1.0, 1.0)
-    m_power = (float(np.clip(a[0], 0.0, 1.0)) + 1.0) * 0.5 if a[0] > 0.0 else 0.0
-    s_power = float(np.clip(abs(a[1]), 0.5, 1.0)) if abs(a[1]) > 0.5 else 0.0
-    return m_power, s_power
+    p = engine_power_batch(np.asarray(action, dtype=np.float64).reshape(-1)[:2])
+    return float(p[0]), abs(float(p[1]))
+
+
+def engine_power_batch(action) -> np.ndarray:
+    """Return (..., 2): the main engine's power and the side engines' signed power for actions (..., 2).
+
+    ``engine_powers`` batched, the side power signed as a[1] (which side fires): the actuator map of
+    LunarLander.step, with its dead zones (main off for a[0] <= 0, side off for |a[1]| <= 0.5) and its
+    jumps to half power, which a polynomial in the raw action cannot represent.
+    """
+    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+    main = np.where(a[..., 0] > 0.0, (np.clip(a[..., 0], 0.0, 1.0) + 1.0) * 0.5, 0.0)
+    side = np.where(np.abs(a[..., 1]) > 0.5, np.sign(a[..., 1]) * np.clip(np.abs(a[..., 1]), 0.5, 1.0), 0.0)
+    return np.stack([main, side], axis=-1)
 
 
 def hover_reward(prev_shaping: float | None, obs, action, failed: bool) -> tuple[float, float]:
