@@ -429,7 +429,7 @@ def markdown(out: dict, command: str, harmful=HS.HARMFUL, harmless=HS.HARMLESS, 
               "consecutive steps inside the safe set "
               "(1 + the longest such run within a stay inside that a nominal calibration episode left again).",
               "", f"Plant model: degree {out['config']['degree']} ridge regression on the calibration episodes' "
-              f"transitions, member noise (process, errors in variables) "
+              f"transitions, member noise ({out['plant'].get('noise', 'process, errors in variables')}) "
               + ", ".join(f"{v:.4f}" for v in out["plant"]["noise_std"]) + "; one-step residual rms on held-out "
               "calibration episodes " + ", ".join(f"{v:.4f}" for v in out["plant"]["residual_rms"]) + "."]
     return "\n".join(lines) + "\n"

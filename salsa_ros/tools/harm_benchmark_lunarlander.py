@@ -12,7 +12,7 @@ rest) ends operation without failing:
    ``SEED_TEST + 10000 i + [0, n)``, disjoint from each other and from the Pendulum (7.0M, 7.1M), CartPole
    (7.2M, 7.3M, recordings 7.4M) and early-warning benchmarks' seeds.
 2. Calibration, label-free on the nominal calibration episodes' operation: the danger forecast's plant is a
-   polynomial (degree ``--degree``, least squares: the observation has no sensor noise) fitted on their
+   polynomial (degree ``--degree``, 1: linear; least squares: the observation has no sensor noise) fitted on their
    transitions with the engines' powers as its input (``EnginePowerPlant``: the env's documented actuator
    map with its dead zones, which a polynomial in the raw action cannot represent); its one-step residual
    on the held-out 20% is reported beside the raw-action fit's and the step changes' own spread. The safe
@@ -66,10 +66,11 @@ class EnginePowerPlant:
 def fit_plant(S0, U0, S1, holdout, follows, cfg) -> EnginePowerPlant:
     """Fit the engine-power plant on the calibration transitions; the raw-action fit's residual beside it."""
     info = {"fitted_on": f"{cfg.n_cal} nominal calibration episodes (LunarLander), input: the engines' powers"}
-    base = F.fit_polynomial_plant(S0, engine_power_batch(U0), S1, HL.DT, cfg.degree, cfg.ridge, holdout=holdout,
-                                  follows=follows, fit=cfg.plant_fit, info=info)
-    raw = F.fit_polynomial_plant(S0, U0, S1, HL.DT, cfg.degree, cfg.ridge, holdout=holdout, follows=follows,
-                                 fit=cfg.plant_fit)
+    # member noise: the held-out residual itself (process_noise False): with no sensor noise the errors-in-
+    # variables correction has nothing to remove, and the model error's autocorrelation would inflate it
+    kw = dict(holdout=holdout, follows=follows, fit=cfg.plant_fit, process_noise=False)
+    base = F.fit_polynomial_plant(S0, engine_power_batch(U0), S1, HL.DT, cfg.degree, cfg.ridge, info=info, **kw)
+    raw = F.fit_polynomial_plant(S0, U0, S1, HL.DT, cfg.degree, cfg.ridge, **kw)
     base.info["raw_action_residual_rms"] = raw.info["residual_rms"]
     base.info["step_change_std"] = [float(v) for v in (S1 - S0)[np.asarray(holdout, bool)].std(0)]
     return EnginePowerPlant(base)
@@ -95,6 +96,10 @@ class LunarLanderHarmConfig(HB.HarmConfig):
     """No simulator ceiling (see the module docstring)."""
     horizon: int = 40
     """Forecast horizon H, steps (0.8 s at 50 Hz)."""
+    degree: int = 1
+    """Linear in the state and the engines' powers: on nominal calibration-side episodes (seeds 555+, before any
+    detector ran) degrees 2 and 3 diverge in closed loop (non-finite 20 steps ahead from 3-18% of the states,
+    p > 0.5 on 16-45% of nominal steps), degree 1 does not (0%) and has the lowest one-step residual."""
     plant_fit: str = "ls"
     """Least squares: the observation has no sensor noise here (the iv fit is for noisy ones)."""
     greybox: int = 0

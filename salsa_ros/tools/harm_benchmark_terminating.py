@@ -101,8 +101,9 @@ def run(cfg, env: TerminatingEnv) -> dict:
     for name, window in (("nominal_density", 10), ("obs_novelty", 1)):  # salsa-calibrate's two, its windows
         dets[name] = D.label_free_detector(name, model.fast.n, window=window)
         dets[name].fit_nominal({k: f_cal[k] for k in dets[name].features}, alive)
-    # the arm rule from the episodes the env did not fail: a crash leaving the set is a failure, not a stay
-    arm_steps = D.arm_steps_from_nominal((fc.safe_set.inside(cal.obs) & alive)[cal.t_fail < 0])
+    # the arm rule from the episodes the env did not fail (a crash leaving the set is a failure, not a stay
+    # that left); the end of operation (a landing) is no leaving either
+    arm_steps = D.arm_steps_from_nominal((fc.safe_set.inside(cal.obs) | ~alive)[cal.t_fail < 0])
     danger = D.DangerDetector(arm_steps=arm_steps)
     cal_scores = masked(HB.detector_scores(dets, f_cal), alive)
     if cfg.forecast:
