@@ -146,8 +146,9 @@ def threshold_per_episode(scores: np.ndarray, share: float) -> float:
 
 # --- scores -----------------------------------------------------------------------------------------------
 def forecast_scores(fc, ep: S.Episodes, from_step: np.ndarray, chunk: int = 512, label: str = "",
-                    arm_steps: Optional[int] = None, workers: int = 1) -> np.ndarray:
-    """forecast_exit_probability (N, T) for steps t >= from_step[i].
+                    arm_steps: Optional[int] = None, workers: int = 1,
+                    until: Optional[np.ndarray] = None) -> np.ndarray:
+    """forecast_exit_probability (N, T) for steps from_step[i] <= t (< until[i] where given: NaN after).
 
     Before from_step nothing is scored, but the danger detector's arming counts steps inside the safe
     set: there the probability reads 0 where s_t is inside and NaN where it is outside; with
@@ -160,6 +161,8 @@ def forecast_scores(fc, ep: S.Episodes, from_step: np.ndarray, chunk: int = 512,
     N, T = ep.obs.shape[:2]
     inside = fc.safe_set.inside(ep.obs)
     need = np.arange(T)[None, :] >= np.asarray(from_step)[:, None]
+    if until is not None:  # the frozen steps after a termination are no operation: nothing to forecast there
+        need &= np.arange(T)[None, :] < np.asarray(until)[:, None]
     if arm_steps is not None:  # where the detector is not armed its score is 0 whatever the forecast says
         need &= D.inside_run(inside) >= max(int(arm_steps), 1)
     out = np.where(inside, 0.0, np.nan)

@@ -107,7 +107,8 @@ def run(cfg, env: TerminatingEnv) -> dict:
     danger = D.DangerDetector(arm_steps=arm_steps)
     cal_scores = masked(HB.detector_scores(dets, f_cal), alive)
     if cfg.forecast:
-        f_cal["forecast_exit_probability"] = HB.forecast_scores(fc, cal, np.zeros(N, int), label="calibration")
+        f_cal["forecast_exit_probability"] = HB.forecast_scores(fc, cal, np.zeros(N, int), label="calibration",
+                                                                until=alive.sum(1))
         cal_scores["danger"] = masked({"d": danger.score_batch(f_cal)}, alive)["d"]
     # exposure: the per-hour thresholds count the steps of operation only
     thresholds = {}
@@ -136,11 +137,11 @@ def run(cfg, env: TerminatingEnv) -> dict:
         start = np.zeros(n, int) if fam == "nominal" else np.where(ep.t_onset >= 0, ep.t_onset, T)
         nc = min(n, 2 * cfg.n_ceiling if fam == "nominal" else cfg.n_ceiling) if fc_sim is not None else 0
         if cfg.forecast:
-            f["forecast_exit_probability"] = HB.forecast_scores(fc, ep, start, label=fam)
+            f["forecast_exit_probability"] = HB.forecast_scores(fc, ep, start, label=fam, until=live.sum(1))
             sc["danger"] = danger.score_batch(f)
             if nc:
                 fs = {"forecast_exit_probability": HB.forecast_scores(fc_sim, _first(ep, nc), start[:nc],
-                                                                      label=fam + " (sim)")}
+                                                                      label=fam + " (sim)", until=live[:nc].sum(1))}
                 sc["danger_sim"] = np.full((n, T), np.nan)
                 sc["danger_sim"][:nc] = danger.score_batch(fs)
         sc = masked(sc, live)
