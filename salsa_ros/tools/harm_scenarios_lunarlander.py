@@ -121,8 +121,10 @@ def simulate_family(family: str, model, seeds) -> S.Episodes:
                 (fam.value if fam.fault == "noise" else 0.0)
             if fam.fault != "none":
                 t_onset[i] = onset
-            o, _ = env.reset(seed=int(s))
+            # before the reset: a reset with the wind on draws its indices from the env's stream (the
+            # initial push would differ from nominal's) and blows during the reset's own first step
             lander.enable_wind = False
+            o, _ = env.reset(seed=int(s))
             lander.world.gravity = (0.0, NOMINAL_GRAVITY)
             prev = np.asarray(model.reset_action, dtype=np.float64).copy()
             held = np.asarray(o, dtype=np.float64)
