@@ -18,7 +18,9 @@ SUBCOMMANDS = {"early-warning": ("salsa_ros.tools.ew_benchmark",
                "harm-cartpole": ("salsa_ros.tools.harm_benchmark_cartpole",
                                  "the harm-aware benchmark on CartPole (failure: CartPole-v1's termination)"),
                "harm-lunarlander": ("salsa_ros.tools.harm_benchmark_lunarlander",
-                                    "the harm-aware benchmark on LunarLander (failure: the env's crash or |x| >= 1)")}
+                                    "the harm-aware benchmark on LunarLander (failure: the env's crash or |x| >= 1)"),
+               "harm-bipedalwalker": ("salsa_ros.tools.harm_benchmark_bipedalwalker",
+                                      "the harm-aware benchmark on BipedalWalker (failure: the hull on the ground)")}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
