@@ -11,11 +11,13 @@ other harm benchmarks'. The state novelty is a Mahalanobis distance on the 14 pr
 components (hull, joints, contacts; not the lidar, which reads the terrain); the shipped alarm of
 config/bipedalwalker.yaml (rho(I + A) above 1.14 for 3 steps) is scored at its threshold.
 
-The danger forecast is off by default (``--forecast 0``): the policy's [400, 300] networks make one forecast
-(H = 40 steps, K = 8 members) 320 policy evaluations, about ten times the lander's cost per observation, and
-the walk runs about 1070 steps per episode, so the forecast over the benchmark's episodes does not fit this
-machine's 15 minutes. With ``--forecast 1`` it runs with a plant linear in the state and the action and the
-safe set ``SAFE_SET`` (written before any detector ran; the forecast was not scored in the committed run).
+The danger forecast is off by default (``--forecast 0``) and was not scored in the committed run: one forecast
+(H = 40, K = 8, the linear plant) measured 6.1 ms of thread CPU per observation, 30% of the 20 ms period, and
+the run has about 0.75 million steps of operation (at the lander run's batched 0.6 ms per step, 7-8 min more
+than the whole 7.3 min run); a 24-dimensional linear plant
+(its lidar reads the terrain ahead, its contacts switch) would also need the closed-loop check the lander's
+got (bench/harm_lunarlander_plant.py) before its alarms could mean anything. That did not fit this session.
+With ``--forecast 1`` it runs with a plant linear in the state and the action and the safe set ``SAFE_SET``.
 """
 from __future__ import annotations
 

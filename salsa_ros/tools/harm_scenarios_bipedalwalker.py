@@ -34,8 +34,8 @@ from __future__ import annotations
 import numpy as np
 
 from salsa_ros.tools import ew_scenarios as S
+from salsa_ros.tools import harm_box2d as HB2
 from salsa_ros.tools.harm_scenarios import Family
-from salsa_ros.tools.harm_scenarios_lunarlander import operation_mask  # noqa: F401 (the same rule: to the end)
 
 ENV_ID = "BipedalWalker-v3"
 DT = 0.02
@@ -67,79 +67,50 @@ FREEZE_PERIOD = {9: 10, 1: 3}
 """The refresh period of each freeze family (by its held steps)."""
 
 
+class _WalkerChange(HB2.Change):
+    """A BipedalWalker family's change: the observation artefacts, leg 1's torques, the hull's mass, a push."""
+
+    def __init__(self, fam: Family, seed: int):
+        r = np.random.default_rng([seed, 7919])
+        onset = int(r.integers(ONSET[0], ONSET[1] + 1))
+        self.param = fam.value * r.choice([-1.0, 1.0]) if fam.fault == "push" else fam.value
+        noise = np.random.default_rng([seed, 104729]).standard_normal((N_STEPS, NOISED.size))
+        held = int(fam.value) if fam.fault == "freeze" else 0
+        super().__init__(fam.fault, onset, held, FREEZE_PERIOD.get(held, 1), NOISED, noise,
+                         fam.value if fam.fault == "noise" else 0.0)
+        self.fam = fam
+
+    def before_step(self, t: int, walker) -> None:
+        if not (self.active(t) and t == self.onset):
+            return
+        if self.fault == "hull_mass":  # the reset rebuilds the hull: nothing to restore
+            walker.hull.fixtures[0].density *= self.fam.value
+            walker.hull.ResetMassData()
+        if self.fault == "push":  # acts before the step is observed
+            walker.hull.ApplyLinearImpulse((float(self.param) * walker.hull.mass, 0.0), walker.hull.worldCenter,
+                                           True)
+
+    def act(self, t: int, a: np.ndarray) -> np.ndarray:
+        if self.active(t) and self.fault == "leg_gain":
+            a[:2] = a[:2] * self.fam.value
+        if self.active(t) and self.fault == "knee_stuck":
+            a[1] = self.fam.value
+        return a
+
+
 def simulate_family(family: str, model, seeds) -> S.Episodes:
     """Run len(seeds) BipedalWalker episodes of one family, one by one (Box2D), with the model's fast path.
 
     Random streams per episode: the env's own reset(seed) (the terrain), the onset and the family's draw from
     default_rng([seed, 7919]), the sensor noise from default_rng([seed, 104729]). ``theta`` and ``thdot`` hold
-    the true hull angle and angular rate; ``t_fail`` the first step whose state has failed (the step after the
-    env's failing termination) at or after the onset (nominal: anywhere); an episode that failed before its
-    onset is excluded (window_start -1); ``window_end`` one past the last step of operation.
+    the true hull angle and angular rate; the bookkeeping (``t_fail``, ``window_end``) is
+    ``harm_box2d.simulate``'s, a failure the env's failing termination (the hull on the ground, x < 0), not
+    the end of the terrain.
     """
-    from salsa_ros.tools.envs import make_env
     fam = FAMILIES[family]
-    seeds = np.asarray(seeds, dtype=np.int64)
-    N, T = len(seeds), N_STEPS
-    fast = model.fast
-    if fast.n != 24 or fast.m != 4:
-        raise ValueError(f"a BipedalWalker model must have obs_dim 24 and action_dim 4, got {fast.n}, {fast.m}")
-    env = make_env(ENV_ID)
-    walker = env.unwrapped
-    obs, prev_a, act = np.zeros((N, T, 24)), np.zeros((N, T, 4)), np.zeros((N, T, 4))
-    theta, thdot = np.zeros((N, T)), np.zeros((N, T))
-    t_onset, t_fail, param = np.full(N, -1), np.full(N, -1), np.full(N, np.nan)
-    t_end = np.full(N, T)
-    try:
-        for i, s in enumerate(seeds):
-            r = np.random.default_rng([int(s), 7919])
-            onset = int(r.integers(ONSET[0], ONSET[1] + 1))
-            param[i] = fam.value * r.choice([-1.0, 1.0]) if fam.fault == "push" else fam.value
-            noise = np.random.default_rng([int(s), 104729]).standard_normal((T, NOISED.size)) * \
-                (fam.value if fam.fault == "noise" else 0.0)
-            if fam.fault != "none":
-                t_onset[i] = onset
-            o, _ = env.reset(seed=int(s))
-            prev = np.asarray(model.reset_action, dtype=np.float64).copy()
-            held = np.asarray(o, dtype=np.float64)
-            for t in range(T):
-                active = fam.fault != "none" and t >= onset
-                since = t - onset
-                if active and since == 0 and fam.fault == "hull_mass":  # the reset rebuilt the hull: no restore
-                    walker.hull.fixtures[0].density *= fam.value
-                    walker.hull.ResetMassData()
-                if active and since == 0 and fam.fault == "push":  # acts before the step is observed
-                    walker.hull.ApplyLinearImpulse((float(param[i]) * walker.hull.mass, 0.0), walker.hull.worldCenter,
-                                                   True)
-                true = np.asarray(o, dtype=np.float64)
-                seen = true.copy()
-                if active and fam.fault == "noise":
-                    seen[NOISED] += noise[t]
-                if fam.fault == "freeze":
-                    period = FREEZE_PERIOD[int(fam.value)]
-                    if not active or since % period < period - int(fam.value):
-                        held = seen
-                    seen = held.copy()
-                a = np.clip(fast.step(seen, prev).action, fast.low, fast.high)
-                if active and fam.fault == "leg_gain":
-                    a[:2] = a[:2] * fam.value
-                if active and fam.fault == "knee_stuck":
-                    a[1] = fam.value
-                obs[i, t], prev_a[i, t], act[i, t] = seen, prev, a
-                theta[i, t], thdot[i, t] = true[0], true[1]
-                o, _, term, trunc, _ = env.step(a.astype(np.float32))
-                prev = a
-                if term or trunc:
-                    t_end[i] = t + 1
-                    failed = term and (walker.game_over or walker.hull.position[0] < 0)
-                    if failed and t + 1 < T:
-                        counted = fam.fault == "none" or t + 1 >= onset
-                        t_fail[i] = t + 1 if counted else T + t + 1  # T + t: failed before the change (excluded)
-                    if t + 1 < T:  # frozen after the termination: never operation, never scored
-                        obs[i, t + 1:], prev_a[i, t + 1:], act[i, t + 1:] = seen, a, a
-                        theta[i, t + 1:], thdot[i, t + 1:] = float(o[0]), float(o[1])
-                    break
-    finally:
-        env.close()
-    ep = S.cartpole_episodes(f"harm_bipedalwalker_{family}", seeds, obs, prev_a, act, theta, thdot,
-                             np.zeros(N, int), t_onset, t_fail, param)
-    return ep._replace(window_end=t_end)
+    return HB2.simulate(f"harm_bipedalwalker_{family}", ENV_ID, model, seeds, N_STEPS,
+                        lambda s, walker: _WalkerChange(fam, s),
+                        lambda walker, o: bool(walker.game_over or walker.hull.position[0] < 0), (24, 4), (0, 1))
+
+
+operation_mask = HB2.operation_mask

@@ -45,6 +45,7 @@ from __future__ import annotations
 import numpy as np
 
 from salsa_ros.tools import ew_scenarios as S
+from salsa_ros.tools import harm_box2d as HB2
 from salsa_ros.tools.harm_scenarios import Family
 
 ENV_ID = "LunarLanderContinuous-v3"
@@ -85,97 +86,61 @@ FREEZE_PERIOD = {14: 15, 3: 5}
 """The refresh period of each freeze family (by its held steps)."""
 
 
+class _LanderChange(HB2.Change):
+    """A LunarLander family's change: the observation artefacts, a stuck side engine, the thrust, gravity, wind."""
+
+    def __init__(self, fam: Family, seed: int, lander):
+        r = np.random.default_rng([seed, 7919])
+        onset = int(r.integers(ONSET[0], ONSET[1] + 1))
+        self.param = fam.value * r.choice([-1.0, 1.0]) if fam.fault == "side_stuck" else fam.value
+        self.wind_idx, self.torque_idx = (int(v) for v in r.integers(-9999, 9999, size=2))
+        noise = np.random.default_rng([seed, 104729]).standard_normal((N_STEPS, NOISE_COMPONENTS))
+        held = int(fam.value) if fam.fault == "freeze" else 0
+        super().__init__(fam.fault, onset, held, FREEZE_PERIOD.get(held, 1), np.arange(NOISE_COMPONENTS), noise,
+                         fam.value if fam.fault == "noise" else 0.0)
+        self.fam = fam
+        # before the reset: a reset with the wind on draws its indices from the env's stream (the initial push
+        # would differ from nominal's) and blows during the reset's own first step
+        lander.enable_wind = False
+        import gymnasium.envs.box2d.lunar_lander as LL
+        self._ll, self._main_power = LL, LL.MAIN_ENGINE_POWER
+
+    def before_step(self, t: int, lander) -> None:
+        since = t - self.onset
+        if t == 0:
+            lander.world.gravity = (0.0, NOMINAL_GRAVITY)
+        if self.active(t) and since == 0 and self.fault == "gravity":
+            lander.world.gravity = (0.0, float(self.fam.value))
+        if self.active(t) and since == 0 and self.fault == "wind":
+            lander.enable_wind, lander.wind_power = True, float(self.fam.value)
+            lander.turbulence_power = TURBULENCE[float(self.fam.value)]
+            lander.wind_idx, lander.torque_idx = self.wind_idx, self.torque_idx
+        gain = 1.0 - (1.0 - self.fam.value) * min(since / GAIN_RAMP_STEPS, 1.0) \
+            if self.active(t) and self.fault == "main_gain" else 1.0
+        self._ll.MAIN_ENGINE_POWER = self._main_power * gain  # LunarLander.step reads the module constant
+
+    def act(self, t: int, a: np.ndarray) -> np.ndarray:
+        if self.active(t) and self.fault == "side_stuck":
+            a[1] = self.param
+        return a
+
+    def close(self) -> None:
+        self._ll.MAIN_ENGINE_POWER = self._main_power
+
+
 def simulate_family(family: str, model, seeds) -> S.Episodes:
     """Run len(seeds) LunarLander episodes of one family, one by one (Box2D), with the model's fast path.
 
     Random streams per episode: the env's own reset(seed) (terrain, initial push, engine dispersion), the
     onset, the family's draw and the wind's indices from default_rng([seed, 7919]), the sensor noise from
-    default_rng([seed, 104729]). ``theta`` and ``thdot`` hold the true body angle and angular velocity;
-    ``t_fail`` the first step whose state has failed (the step after the env's failing termination), at or
-    after the onset (nominal: anywhere); an episode that failed before its onset is excluded (window_start
-    -1). A failing termination on the very last step is not counted (no step of the episode sees it).
-    ``window_end`` is one past the last step of operation (the step after any termination, else T).
+    default_rng([seed, 104729]). ``theta`` and ``thdot`` hold the true body angle and angular velocity; the
+    bookkeeping (``t_fail``, ``window_end``) is ``harm_box2d.simulate``'s, a failure the env's failing
+    termination (``game_over``: the crash, or |x| >= 1), not a landing.
     """
-    import gymnasium.envs.box2d.lunar_lander as LL
-    from salsa_ros.tools.envs import make_env
     fam = FAMILIES[family]
-    seeds = np.asarray(seeds, dtype=np.int64)
-    N, T = len(seeds), N_STEPS
-    fast = model.fast
-    if fast.n != 8 or fast.m != 2:
-        raise ValueError(f"a LunarLander model must have obs_dim 8 and action_dim 2, got {fast.n}, {fast.m}")
-    env = make_env(ENV_ID)
-    lander = env.unwrapped
-    obs, prev_a, act = np.zeros((N, T, 8)), np.zeros((N, T, 2)), np.zeros((N, T, 2))
-    theta, thdot = np.zeros((N, T)), np.zeros((N, T))
-    t_onset, t_fail, param = np.full(N, -1), np.full(N, -1), np.full(N, np.nan)
-    t_end = np.full(N, T)  # one past the last step of operation: the env's termination (landed or failed)
-    main_power = LL.MAIN_ENGINE_POWER
-    try:
-        for i, s in enumerate(seeds):
-            r = np.random.default_rng([int(s), 7919])
-            onset = int(r.integers(ONSET[0], ONSET[1] + 1))
-            param[i] = fam.value * r.choice([-1.0, 1.0]) if fam.fault == "side_stuck" else fam.value
-            wind_idx, torque_idx = (int(v) for v in r.integers(-9999, 9999, size=2))
-            noise = np.random.default_rng([int(s), 104729]).standard_normal((T, NOISE_COMPONENTS)) * \
-                (fam.value if fam.fault == "noise" else 0.0)
-            if fam.fault != "none":
-                t_onset[i] = onset
-            # before the reset: a reset with the wind on draws its indices from the env's stream (the
-            # initial push would differ from nominal's) and blows during the reset's own first step
-            lander.enable_wind = False
-            o, _ = env.reset(seed=int(s))
-            lander.world.gravity = (0.0, NOMINAL_GRAVITY)
-            prev = np.asarray(model.reset_action, dtype=np.float64).copy()
-            held = np.asarray(o, dtype=np.float64)
-            for t in range(T):
-                active = fam.fault != "none" and t >= onset
-                since = t - onset
-                true = np.asarray(o, dtype=np.float64)
-                seen = true.copy()
-                if active and fam.fault == "noise":
-                    seen[:NOISE_COMPONENTS] += noise[t]
-                if fam.fault == "freeze":
-                    period = FREEZE_PERIOD[int(fam.value)]
-                    if not active or since % period < period - int(fam.value):
-                        held = seen
-                    seen = held.copy()
-                a = fast.step(seen, prev).action.copy()
-                if active and fam.fault == "side_stuck":
-                    a[1] = param[i]
-                a = np.clip(a, fast.low, fast.high)
-                if active and since == 0 and fam.fault == "gravity":
-                    lander.world.gravity = (0.0, float(fam.value))
-                if active and since == 0 and fam.fault == "wind":
-                    lander.enable_wind, lander.wind_power = True, float(fam.value)
-                    lander.turbulence_power = TURBULENCE[float(fam.value)]
-                    lander.wind_idx, lander.torque_idx = wind_idx, torque_idx
-                gain = 1.0 - (1.0 - fam.value) * min(since / GAIN_RAMP_STEPS, 1.0) \
-                    if active and fam.fault == "main_gain" else 1.0
-                LL.MAIN_ENGINE_POWER = main_power * gain
-                obs[i, t], prev_a[i, t], act[i, t] = seen, prev, a
-                theta[i, t], thdot[i, t] = true[4], true[5]
-                o, _, term, trunc, _ = env.step(a.astype(np.float32))
-                prev = a
-                if term or trunc:
-                    t_end[i] = t + 1
-                    failed = term and (lander.game_over or abs(float(o[0])) >= 1.0)
-                    if failed and t + 1 < T:
-                        counted = fam.fault == "none" or t + 1 >= onset
-                        t_fail[i] = t + 1 if counted else T + t + 1  # T + t: failed before the change (excluded)
-                    if t + 1 < T:  # frozen after the termination: never operation, never scored
-                        obs[i, t + 1:], prev_a[i, t + 1:], act[i, t + 1:] = seen, a, a
-                        theta[i, t + 1:], thdot[i, t + 1:] = float(o[4]), float(o[5])
-                    break
-            LL.MAIN_ENGINE_POWER = main_power
-    finally:
-        LL.MAIN_ENGINE_POWER = main_power
-        env.close()
-    ep = S.cartpole_episodes(f"harm_lunarlander_{family}", seeds, obs, prev_a, act, theta, thdot, np.zeros(N, int),
-                             t_onset, t_fail, param)
-    return ep._replace(window_end=t_end)  # a landing ends operation too: nothing after it is scored
+    return HB2.simulate(f"harm_lunarlander_{family}", ENV_ID, model, seeds, N_STEPS,
+                        lambda s, lander: _LanderChange(fam, s, lander),
+                        lambda lander, o: bool(lander.game_over or abs(float(o[0])) >= 1.0), (8, 2), (4, 5))
 
 
-def operation_mask(ep: S.Episodes) -> np.ndarray:
-    """(N, T) the steps of operation: before the env's termination (a landing, a failure) or its time limit."""
-    return np.arange(ep.obs.shape[1])[None, :] < ep.window_end[:, None]
+operation_mask = HB2.operation_mask
