@@ -43,7 +43,7 @@ STATE_FEATURES = D.obs_features(14)
 
 
 def fit_plant(S0, U0, S1, holdout, follows, cfg):
-    """A plant linear (``--degree``) in the state and the raw action, its member noise the held-out residual."""
+    """Fit a plant linear (``--degree``) in the state and the raw action, its member noise the held-out residual."""
     return F.fit_polynomial_plant(S0, U0, S1, HW.DT, cfg.degree, cfg.ridge, holdout=holdout, follows=follows,
                                   fit=cfg.plant_fit, process_noise=False,
                                   info={"fitted_on": f"{cfg.n_cal} nominal calibration episodes (BipedalWalker)"})
