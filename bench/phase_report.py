@@ -15,6 +15,10 @@ Phases (Pendulum): each deterministic episode is split at the first step with
 paper's picture is a readout above 1 in the swing-up and below 1 upright; for
 each readout the report gives the fraction of upright steps below 1 and of
 swing-up steps above 1 (target of the models issue: ≥ 90% and ≥ 50%).
+CartPole (``--env salsa/ContinuousCartPole-v0``): θ is the pole angle, observation
+index 2; its episodes start within 0.05 rad of upright, so every step is
+"upright" and there is no swing-up phase (its cells read "–"): only the
+upright half of the picture exists there. Other environments are refused.
 
 Readouts (salsa_ros.runtime.kernel, one pass per step):
   rho_IA   ρ(I + A_t), what /salsa/spectral_radius publishes
@@ -56,7 +60,18 @@ def resolve_run(run: str) -> Path:
     return p
 
 
+def pole_angle(env_id: str, obs: np.ndarray) -> np.ndarray:
+    """θ (rad, 0 upright) of each observation row: Pendulum's from (cos θ, sin θ, θ̇), CartPole's is obs[:, 2]."""
+    name = env_id.lower()
+    if "pendulum" in name:
+        return np.arctan2(obs[:, 1], obs[:, 0])
+    if "cartpole" in name:
+        return obs[:, 2]
+    raise ValueError(f"phase_report: no pole angle for {env_id!r} (Pendulum or CartPole)")
+
+
 def phase_stats(model, env_id: str, seeds) -> dict:
+    pole_angle(env_id, np.zeros((1, 4)))  # refuse an environment without phases before running episodes
     env = make_env(env_id)
     per = {ph: {k: [] for k in READOUTS + ("gap",)} for ph in ("swing-up", "upright")}
     returns, never = [], 0
@@ -65,7 +80,7 @@ def phase_stats(model, env_id: str, seeds) -> dict:
         returns.append(ep["return"])
         obs = ep["observations"][:-1]
         prev = ep["prev_actions"]
-        theta = np.arctan2(obs[:, 1], obs[:, 0])
+        theta = pole_angle(env_id, obs)
         hit = np.flatnonzero(np.abs(theta) < UPRIGHT)
         t_up = int(hit[0]) if hit.size else len(obs)
         never += int(not hit.size)
@@ -135,7 +150,8 @@ def markdown(variants: dict, changes: list[str]) -> str:
     for name, v in variants.items():
         s = v["summary"]
         cells = [f"{fmt(s[f'{n}_upright_below1'], True)} / {fmt(s[f'{n}_swingup_above1'], True)}" for n in READOUTS]
-        gap = f"{s['gap_median_upright']['mean']:.3f} / {s['gap_median_swingup']['mean']:.3f}"
+        gap = " / ".join("–" if g["mean"] is None else f"{g['mean']:.3f}"
+                         for g in (s["gap_median_upright"], s["gap_median_swingup"]))
         rob = [fmt(s[f"robust_{c}"]) if f"robust_{c}" in s else "–" for c in changes]
         lines.append(f"| {name} | {len(v['runs'])} | {fmt(s['return'])} | " + " | ".join(cells) + f" | {gap} | "
                      + " | ".join(rob) + " |")
@@ -144,7 +160,7 @@ def markdown(variants: dict, changes: list[str]) -> str:
               + " | " + " | ".join(["nominal"] + changes) + " |", "|---" * (5 + len(READOUTS) + 1 + len(changes)) + "|"]
     for name, v in variants.items():
         for r in v["runs"]:
-            cells = [f"{100 * picture(r['phase'], n)[0]:.0f}% / {100 * picture(r['phase'], n)[1]:.0f}%"
+            cells = [" / ".join("–" if x is None else f"{100 * x:.0f}%" for x in picture(r["phase"], n))
                      for n in READOUTS]
             rob = [f"{r['robust'][c]['mean']:.1f}" for c in ["nominal"] + changes] if r.get("robust") else []
             lines.append(f"| {name} | {r['run']} | {r['model_id']} | {r['phase']['return_mean']:.1f} | "
