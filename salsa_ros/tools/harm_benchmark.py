@@ -110,8 +110,8 @@ class HarmConfig:
     'shipped' rows: its detector, plant file, grey-box and hold windows, calibration file and raise_threshold;
     'shipped_forecast' / 'shipped_mismatch': the same detector fed one channel). Its model must be --model."""
     families: str = "main"
-    """Test families: 'main' (nominal and the eight of harm_scenarios.FAMILIES), 'heldout' (nominal and the
-    held-out sensor families, harm_scenarios.HELDOUT), 'all', or a comma list. A family's seeds do not depend on
+    """Test families: 'main' (nominal and the eight of harm_scenarios.FAMILIES), 'heldout' / 'heldout2' (nominal
+    and the held-out sensor families, harm_scenarios.HELDOUT / HELDOUT_2), 'all', or a comma list. A family's seeds do not depend on
     which others run."""
     out: str = "bench/results"
     """Directory for harm_benchmark.{md,json}."""
@@ -167,9 +167,9 @@ def forecast_scores(fc, ep: S.Episodes, from_step: np.ndarray, chunk: int = 512,
     Before from_step nothing is scored, but the danger detector's arming counts steps inside the safe
     set: there the probability reads 0 where s_t is inside and NaN where it is outside; with
     ``arm_steps`` (the "inside" arm rule only) also where the danger detector is not armed yet (its score is 0
-    there anyway; the "held" rule reads the forecast to arm, so pass None). A
-    ``GreyBoxForecaster`` forecasts each step with the estimate identified from the episode up to it
-    (``identify_batch``, the online identifier's numbers).
+    there anyway; the "held" rule reads the forecast to arm, so pass None). A forecaster with
+    ``batch_inputs`` (``GreyBoxForecaster``, ``HeldReadingForecaster``) forecasts each step with what its
+    online state would be after the episode up to it (the identifier's estimate, the held-reading context).
     """
     from tqdm import tqdm
     N, T = ep.obs.shape[:2]
@@ -346,7 +346,8 @@ def shipped_alarm(params_file: str, model) -> dict:
 
 def select_families(spec: str) -> list:
     """Read the --families value as family names, nominal first (its false alarms are every run's negatives)."""
-    named = {"main": list(HS.FAMILIES), "heldout": ["nominal", *HS.HELDOUT], "all": list(HS.ALL_FAMILIES)}
+    named = {"main": list(HS.FAMILIES), "heldout": ["nominal", *HS.HELDOUT], "heldout2": ["nominal", *HS.HELDOUT_2],
+             "all": list(HS.ALL_FAMILIES)}
     if spec in named:
         return named[spec]
     names = [f.strip() for f in str(spec).split(",") if f.strip()]

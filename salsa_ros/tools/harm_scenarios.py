@@ -41,6 +41,18 @@ freeze_2of3         the observation is refreshed at 1 step of every 3 (held 2 of
 freeze_burst_8of25  the observation is held for 8 consecutive steps of every 25 (0.4 s blind)
 delay_2             the observation is 2 steps (0.1 s) old (a sensing delay: never a repeated reading)
 ==================  ===============================================================================
+
+A second held-out set (``HELDOUT_2``), fixed at 03:42 the same day after the first had shown that the
+forecast replayed a period-3 pattern out of phase (freeze_2of3 alarmed 85% with the nominal plant), and
+before the period-aware replay that answers it ran on any of these:
+
+==================  ===============================================================================
+freeze_1of3         the observation is held at 1 step of every 3
+freeze_3of4         the observation is refreshed at 1 step of every 4 (held 3 of 4)
+freeze_4of7         the observation is held 4 steps of every 7
+freeze_random_65    each step the observation is held with probability 0.65
+delay_1             the observation is 1 step (0.05 s) old
+==================  ===============================================================================
 """
 from __future__ import annotations
 
@@ -98,7 +110,17 @@ HELDOUT_FAMILIES: dict[str, Family] = {f.name: f for f in [
     Family("delay_2", "heldout", "the observation is 2 steps (0.1 s) old from onset", "delay", 2),
 ]}
 HELDOUT = tuple(HELDOUT_FAMILIES)
-ALL_FAMILIES: dict[str, Family] = {**FAMILIES, **HELDOUT_FAMILIES}
+HELDOUT_2_FAMILIES: dict[str, Family] = {f.name: f for f in [
+    Family("freeze_1of3", "heldout", "observation held at 1 step of every 3 from onset", "freeze", 1, period=3),
+    Family("freeze_3of4", "heldout", "observation refreshed at 1 step of every 4 from onset (held 3 of 4)", "freeze",
+           3, period=4),
+    Family("freeze_4of7", "heldout", "observation held 4 steps of every 7 from onset", "freeze", 4, period=7),
+    Family("freeze_random_65", "heldout", "each step from onset the observation is held with probability 0.65",
+           "freeze_random", 0.65),
+    Family("delay_1", "heldout", "the observation is 1 step (0.05 s) old from onset", "delay", 1),
+]}
+HELDOUT_2 = tuple(HELDOUT_2_FAMILIES)
+ALL_FAMILIES: dict[str, Family] = {**FAMILIES, **HELDOUT_FAMILIES, **HELDOUT_2_FAMILIES}
 """Every family, in the order that sets its test seeds (the benchmark's SEED_TEST + 10000 * index)."""
 
 
