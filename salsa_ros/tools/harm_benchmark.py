@@ -111,8 +111,8 @@ class HarmConfig:
     'shipped_forecast' / 'shipped_mismatch': the same detector fed one channel). Its model must be --model."""
     families: str = "main"
     """Test families: 'main' (nominal and the eight of harm_scenarios.FAMILIES), 'heldout' / 'heldout2' (nominal
-    and the held-out sensor families, harm_scenarios.HELDOUT / HELDOUT_2), 'all', or a comma list. A family's seeds do not depend on
-    which others run."""
+    and the held-out sensor families, harm_scenarios.HELDOUT / HELDOUT_2), 'all', or a comma list. A family's
+    seeds do not depend on which others run."""
     out: str = "bench/results"
     """Directory for harm_benchmark.{md,json}."""
 

@@ -42,7 +42,7 @@ freeze_burst_8of25  the observation is held for 8 consecutive steps of every 25 
 delay_2             the observation is 2 steps (0.1 s) old (a sensing delay: never a repeated reading)
 ==================  ===============================================================================
 
-A second held-out set (``HELDOUT_2``), fixed at 03:42 the same day after the first had shown that the
+A second held-out set (``HELDOUT_2``), fixed at 03:34 the same day after the first had shown that the
 forecast replayed a period-3 pattern out of phase (freeze_2of3 alarmed 85% with the nominal plant), and
 before the period-aware replay that answers it ran on any of these:
 
