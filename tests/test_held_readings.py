@@ -33,6 +33,15 @@ def test_replay_continues_a_pattern_whose_period_divides_the_window():
     for t in range(20, 35):
         assert HR.replay(hist[t], 25).tolist() == [((t + k) % 5) == 0 for k in range(1, 26)]
     assert HR.replay(np.ones(20, bool), 25).all()
+    # a period that does not divide the window continues in phase (held 2 of 3, held 4 of 7)
+    for period, held in ((3, 2), (7, 4)):
+        g = np.array([(t % period) < period - held for t in range(80)])
+        hg = HR.pattern_history(g, 20)
+        for t in range(30, 50):
+            assert HR.pattern_period(hg[t]) == period
+            assert HR.replay(hg[t], 25).tolist() == g[t + 1:t + 26].tolist(), (period, t)
+    r = np.random.default_rng(5).random(20) < 0.5                 # no period: the window, cyclically
+    assert HR.pattern_period(r) == 20 and HR.replay(r, 25).tolist() == r[np.arange(25) % 20].tolist()
 
 
 def test_dead_reckoning_rolls_the_last_fresh_reading_with_the_executed_actions():

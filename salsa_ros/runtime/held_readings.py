@@ -10,9 +10,9 @@ are held, two things the plain forecast assumes are false:
    reading propagated through the plant with the executed actions since (``dead_reckon``).
 2. **The controller acts on the held value.** The danger of a frozen sensor is what the
    policy does while it is blind, so the forecast's policy sees readings held on the
-   pattern of the last ``window`` steps, replayed cyclically (``replay``): the sensor is
-   forecast to keep behaving as it did over the last second, as the grey-box identifier
-   forecasts the plant's gain and offset to persist.
+   pattern of the last ``window`` steps, continued (``replay``: with its period where it has
+   one, else cyclically): the sensor is forecast to keep behaving as it did over the last
+   second, as the grey-box identifier forecasts the plant's gain and offset to persist.
 
 Where no reading in the window repeats (every nominal step of a live sensor), both are the
 identity: the forecast is the plain one to the bit. What this does not model: a delayed
@@ -52,15 +52,28 @@ def pattern_history(fresh, window: int = HOLD_WINDOW) -> np.ndarray:
     return pad[..., idx]
 
 
-def replay(history, horizon: int) -> np.ndarray:
-    """(..., horizon) the flags forecast for steps t + 1 .. t + horizon: the history replayed cyclically.
+def pattern_period(history) -> np.ndarray:
+    """(...,) int: the shortest period p <= P // 2 the history repeats exactly with (h[p:] == h[:-p]), else P."""
+    h = np.asarray(history, dtype=bool)
+    P = h.shape[-1]
+    period = np.full(h.shape[:-1], P, dtype=np.int64)
+    for p in range(P // 2, 0, -1):  # longest first, so the shortest that fits is the one left
+        period = np.where((h[..., p:] == h[..., :-p]).all(axis=-1), p, period)
+    return period
 
-    ``history`` (..., P) holds steps t - P + 1 .. t, so step t + k gets the flag of step t + k - P
-    (then t + k - 2P, ...): a pattern whose period divides P continues exactly.
+
+def replay(history, horizon: int) -> np.ndarray:
+    """(..., horizon) the flags forecast for steps t + 1 .. t + horizon: the history's last period continued.
+
+    ``history`` (..., P) holds steps t - P + 1 .. t. Where it repeats with a period p (``pattern_period``),
+    step t + k gets the flag of step t + k - p (then t + k - 2p, ...): the pattern continues in phase,
+    whether or not p divides P. Where it does not (random holds), p = P: the window replayed cyclically.
     """
     h = np.asarray(history, dtype=bool)
     P = h.shape[-1]
-    return h[..., np.arange(horizon) % P]
+    p = pattern_period(h)[..., None]
+    idx = P - p + np.arange(horizon) % p
+    return np.take_along_axis(h, idx, axis=-1)
 
 
 class HoldContext(NamedTuple):
