@@ -120,3 +120,28 @@ def test_the_forecast_policy_reads_held_values_on_the_replayed_pattern(model):
     assert first <= 25 and plain != first
     outside = fc.forecast(o, prev, hold=HR.HoldContext(np.array([np.cos(0.9), np.sin(0.9), 0.0]), hist))
     assert outside.exit_probability[()] == 1.0 and outside.exit_steps[0] == 0 and outside.inside[()]
+
+
+@pytest.mark.parametrize("grey", [0, 40])
+def test_the_monitor_runs_the_held_reading_forecast_as_the_batch_path(model, grey):
+    """load_forecaster(hold_window=20) in the monitor core, observation by observation: the benchmark's numbers."""
+    import math
+
+    from salsa_ros.runtime.monitor_core import StabilityMonitor
+    from salsa_ros.tools import ew_scenarios as S
+    from salsa_ros.tools import harm_benchmark as HB
+    fc = F.load_forecaster(model, PLANT, "pendulum", 25, 8, greybox_window=grey, hold_window=20)
+    assert isinstance(fc, F.HeldReadingForecaster) and fc.grey == bool(grey)
+    ep = HS.simulate_family("freeze_2of3", model, [31, 32])
+    want = HB.forecast_scores(fc, ep, np.zeros(2, int))
+    mon = StabilityMonitor(model, kreiss_every=0, detector="danger", forecaster=fc)
+    for i in range(2):
+        mon.on_episode_reset()  # the held-reading state is the episode's, as the identification is
+        for t in range(S.N_STEPS):
+            r = mon.on_observation(ep.obs[i, t], 0.05 * t)
+            mon.on_action(ep.action[i, t], 0.05 * t)
+            got = r.forecast_exit_probability
+            assert got == want[i, t] or (math.isnan(got) and math.isnan(want[i, t])), (i, t)
+    assert fc.tracker.held > 100 and np.nanmax(want) > 0  # held readings, and members that leave
+    with pytest.raises(ValueError, match="forecast_hold_window"):
+        F.load_forecaster(model, PLANT, "pendulum", hold_window=-1)
