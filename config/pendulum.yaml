@@ -67,6 +67,13 @@
     forecast_horizon: 25
     forecast_members: 8
     forecast_every: 1
+    # Held sensor readings (docs/danger.md; 2026-12-21): a reading that repeats the last one bit for bit is held,
+    # so the forecast rolls the plant from the dead-reckoned state and its policy reads held values on the last
+    # 20 steps' refresh pattern. Nominal readings never repeat (sensor noise), so the forecast, the calibration
+    # above and every nominal figure are those without it, to the bit; on the harm-aware benchmark's sensor
+    # families it lengthens the warnings (freeze 4 of 5: 0.70 -> 0.95 s; random holds at 0.8: recall 0.57 -> 1.00)
+    # and alarms on none of the six sensor families no episode fell in (BENCHMARKS.md "Held sensor readings").
+    forecast_hold_window: 20
     kreiss_every: 20
     action_diagnostics: true
     diagnostics_rate: 1.0
