@@ -84,3 +84,22 @@ def test_the_measured_rates_say_when_they_were_made_for_another_model_or_other_p
     (res / "harm_benchmark.json").write_text(json.dumps(harm))
     text = "\n".join(demo.shipped_rates(res))
     assert "other monitor parameters" in text and "measured on some_other_model.npz" in text
+
+
+def test_the_harm_figures_are_the_parameter_files_own_alarm_where_the_run_scored_it(tmp_path):
+    """A harm_benchmark.json with --params rows: the demo prints the 'shipped' row, marked when the file changed."""
+    import json
+    res = tmp_path / "results"
+    res.mkdir()
+    row = lambda lead: {"onsets": 1, "hours": 1.11, "per_hour_ci": [0.02, 5.0], "recall": 1.0,  # noqa: E731
+                        "lead_median_s": lead, "no_fall_alarmed": 0.0}
+    harm = {"config": {"model": str(demo.shipped_model())}, "families": {"mass_2_5": {"expected": "harmful"}},
+            "shipped": {"monitor_params_digest": demo.monitor_params_digest()},
+            "results": {f: {"detectors": {"danger@0.5|residual/fixed": row(0.35), "shipped/fixed": row(0.45)}}
+                        for f in ("nominal", "mass_2_5")}}
+    (res / "harm_benchmark.json").write_text(json.dumps(harm))
+    text = "\n".join(demo.shipped_rates(res))
+    assert "(shipped/fixed)" in text and "mass_2_5 1.00/0.45 s" in text and "other monitor parameters" not in text
+    harm["shipped"]["monitor_params_digest"] = "0" * 12
+    (res / "harm_benchmark.json").write_text(json.dumps(harm))
+    assert "other monitor parameters" in "\n".join(demo.shipped_rates(res))

@@ -221,11 +221,8 @@ def summarise(tab: dict, plan: list[tuple[str, float, int]]) -> tuple[list[str],
 
 def monitor_params_digest(params: Path = PARAMS) -> str:
     """Return a digest of the monitor's parameters in a parameter file: which shipped alarm a measured figure is of."""
-    import hashlib
-
-    from salsa_ros.ros.nodes import node_params
-    mon = node_params(params, "monitor")
-    return hashlib.sha256(json.dumps(mon, sort_keys=True).encode()).hexdigest()[:12]
+    from salsa_ros.runtime.params_file import monitor_params_digest as digest
+    return digest(params)
 
 
 def shipped_rates(results: Path = RESULTS, params: Path = PARAMS) -> list[str]:
@@ -258,8 +255,9 @@ def shipped_rates(results: Path = RESULTS, params: Path = PARAMS) -> list[str]:
                                  f"{100 * (r['no_fall_alarmed_after_change'] or 0):.0f}% alarmed after the change")
     try:
         hb = json.loads((results / "harm_benchmark.json").read_text())
-        key = "danger@0.5|residual/fixed"
         fam = hb["results"]
+        # the parameter file's own alarm where the run scored it (--params), else the benchmark's nearest kind
+        key = "shipped/fixed" if "shipped/fixed" in fam["nominal"]["detectors"] else "danger@0.5|residual/fixed"
         nm = fam["nominal"]["detectors"][key]
         harm = [f"{f} {fam[f]['detectors'][key]['recall']:.2f}/{fam[f]['detectors'][key]['lead_median_s']:.2f} s"
                 for f in fam if f != "nominal" and hb["families"][f]["expected"] == "harmful"]
@@ -268,6 +266,10 @@ def shipped_rates(results: Path = RESULTS, params: Path = PARAMS) -> list[str]:
         other = "" if Path(hb["config"]["model"]).name == shipped_model(params).name else (
             f" [measured on {Path(hb['config']['model']).name}, not config/pendulum.yaml's model: rerun "
             "salsa-benchmark harm]")
+        if key == "shipped/fixed" and not other and \
+                hb.get("shipped", {}).get("monitor_params_digest") != monitor_params_digest(params):
+            other = " [measured with other monitor parameters than config/pendulum.yaml has now: rerun " \
+                    "salsa-benchmark harm --params]"
         lines.append(f"  offline harm-aware benchmark ({key}): nominal {nm['onsets']} in {nm['hours']:.2f} h "
                      f"[{nm['per_hour_ci'][0]:.1f}, {nm['per_hour_ci'][1]:.1f}]/h; recall/median lead "
                      + ", ".join(harm) + "; harmless changes alarmed " + ", ".join(harmless) + other)

@@ -21,3 +21,10 @@ def node_params(path, node: str) -> dict:
     for key in ("/**", f"/**/{node}", node, f"/{node}"):
         out.update((doc.get(key) or {}).get("ros__parameters", {}))
     return out
+
+
+def monitor_params_digest(path, node: str = "monitor") -> str:
+    """Return a digest of the parameters a node gets from a params file: which configuration a figure is of."""
+    import hashlib
+    import json
+    return hashlib.sha256(json.dumps(node_params(path, node), sort_keys=True).encode()).hexdigest()[:12]

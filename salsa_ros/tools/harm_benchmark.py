@@ -338,8 +338,9 @@ def shipped_alarm(params_file: str, model) -> dict:
     cal = D.load_calibration(mp["calibration_file"], model_id=model.model_id) if mp.get("calibration_file") else {}
     det = D.make_forecast_detector(mp["detector"], model=model, calibration=cal, arm_steps=fc.arm_steps,
                                    arm=fc.arm_rule).detector
+    from salsa_ros.runtime.params_file import monitor_params_digest
     return {"forecaster": fc, "detector": det, "threshold": float(mp.get("raise_threshold", det.threshold)),
-            "file": params_file, "params": {k: v for k, v in mp.items() if k.startswith(("forecast_", "detector",
+            "file": params_file, "monitor_params_digest": monitor_params_digest(params_file), "params": {k: v for k, v in mp.items() if k.startswith(("forecast_", "detector",
                                                                                         "calibration", "raise_"))},
             "detector_params": det.params()}
 
