@@ -340,8 +340,8 @@ def shipped_alarm(params_file: str, model) -> dict:
                                    arm=fc.arm_rule).detector
     from salsa_ros.runtime.params_file import monitor_params_digest
     return {"forecaster": fc, "detector": det, "threshold": float(mp.get("raise_threshold", det.threshold)),
-            "file": params_file, "monitor_params_digest": monitor_params_digest(params_file), "params": {k: v for k, v in mp.items() if k.startswith(("forecast_", "detector",
-                                                                                        "calibration", "raise_"))},
+            "file": params_file, "monitor_params_digest": monitor_params_digest(params_file),
+            "params": {k: v for k, v in mp.items() if k.startswith(("forecast_", "detector", "calibration", "raise_"))},
             "detector_params": det.params()}
 
 
