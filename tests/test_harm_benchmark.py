@@ -190,3 +190,19 @@ def test_params_scores_the_shipped_alarm_as_the_monitor_builds_it(tmp_path, caps
     assert g["shipped_mismatch/fixed"]["recall"] == 1.0
     assert g["shipped/fixed"]["lead_median_s"] == g["shipped_mismatch/fixed"]["lead_median_s"] > 3.0
     assert "| shipped | fixed: 0.5000 |" in (tmp_path / "harm_benchmark.md").read_text()
+
+
+def test_the_recorded_command_is_the_one_that_ran(tmp_path):
+    """Run as a module, the command written into the results keeps every argument (it dropped the first)."""
+    import json
+    import subprocess
+    import sys
+    args = ["--model", "tests/fixtures/pendulum_h3_v1.npz", "--calibration", "none", "--forecast", "0", "--n-cal", "6",
+            "--n-nominal-test", "2", "--n-test", "1", "--n-ceiling", "0", "--families", "mass_2_5",
+            "--out", str(tmp_path)]
+    subprocess.run([sys.executable, "-m", "salsa_ros.tools.harm_benchmark", *args], check=True, capture_output=True)
+    cmd = json.loads((tmp_path / "harm_benchmark.json").read_text())["command"]
+    assert cmd == "python -m salsa_ros.tools.harm_benchmark " + " ".join(args)
+    assert HB.main(args) == 0
+    assert json.loads((tmp_path / "harm_benchmark.json").read_text())["command"] == "salsa-benchmark harm " + \
+        " ".join(args)

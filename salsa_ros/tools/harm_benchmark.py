@@ -542,7 +542,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         fail("salsa-benchmark harm", f"{e} (--calibration FILE)")
     d = Path(cfg.out)
     d.mkdir(parents=True, exist_ok=True)
-    command = "salsa-benchmark harm " + " ".join(sys.argv[2:] if argv is None else argv)
+    # salsa-benchmark passes its arguments; run as a module (python -m ...), they are sys.argv[1:]
+    command = ("salsa-benchmark harm " + " ".join(argv)) if argv is not None else \
+        ("python -m salsa_ros.tools.harm_benchmark " + " ".join(sys.argv[1:]))
     out["command"] = command
     (d / "harm_benchmark.json").write_text(json.dumps(out, indent=1, default=float))
     (d / "harm_benchmark.md").write_text(markdown(out, command))
