@@ -143,5 +143,8 @@ def test_the_monitor_runs_the_held_reading_forecast_as_the_batch_path(model, gre
             got = r.forecast_exit_probability
             assert got == want[i, t] or (math.isnan(got) and math.isnan(want[i, t])), (i, t)
     assert fc.tracker.held > 100 and np.nanmax(want) > 0  # held readings, and members that leave
+    vals = dict(mon.status(1.0).values)
+    assert int(vals["forecast_held_readings"]) == fc.tracker.held == int((~HR.fresh_flags(ep.obs[1])).sum())
+    assert ("forecast_greybox_estimate" in vals) == bool(grey)
     with pytest.raises(ValueError, match="forecast_hold_window"):
         F.load_forecaster(model, PLANT, "pendulum", hold_window=-1)

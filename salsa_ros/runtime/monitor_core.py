@@ -723,15 +723,21 @@ class StabilityMonitor:
         return r
 
     def _greybox_diagnostics(self) -> list:
-        """List the grey-box forecast's identified gain deviation and offset (with their sd), when it runs."""
+        """List the grey-box forecast's identified gain deviation and offset (with their sd), when it runs.
+
+        With the held-reading forecast, also the readings of this episode taken as held (a repeat of the last
+        one bit for bit): a frozen sensor shows in the diagnostics as it does in the forecast.
+        """
+        tracker = getattr(self.forecaster, "tracker", None)
+        held = [("forecast_held_readings", str(tracker.held))] if tracker is not None else []
         est = getattr(self.forecaster, "last_estimate", None)
         if est is None:
-            return []
+            return held
         theta, L = est
         sd = np.sqrt((L * L).sum(axis=-1))
         return [("forecast_greybox_estimate", " ".join(f"{v:.4g}" for v in theta)),
                 ("forecast_greybox_sd", " ".join(f"{v:.3g}" for v in sd)),
-                ("forecast_greybox_skipped", str(self.forecaster.identifier.skipped))]
+                ("forecast_greybox_skipped", str(self.forecaster.identifier.skipped))] + held
 
     def _forecast(self, r: Report) -> None:
         """Fill r.forecast_* from the danger forecast: computed every ``forecast_every``-th observation, else held."""
