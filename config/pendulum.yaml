@@ -48,10 +48,11 @@
     # Measured (BENCHMARKS.md "The default model swapped"): through the three nodes on 1500 nominal episodes
     # (seeds 70000+, 90000+, 95000+; 4.17 h of all operation, swing-up included, every observation evaluated):
     # 0 false alarms, 95% CI [0, 0.89] per hour; mass 1 -> 2.5 at step 100: 1 of 30 fell, warned 0.45 s ahead,
-    # 2 of the 29 that held alarmed; mass 1.6: 0 of 30 alarmed. Harm-aware benchmark (its own protocol and
-    # calibration, `salsa-benchmark harm --plant-fit ls --greybox 0`): recall 1.00 before every fall of the four
-    # harmful families, leads 5.25 s (actuator gain ramp, the mismatch channel) and 0.25-0.35 s (the forecast),
-    # 0 of 400 harmless-change episodes alarmed. The forecast adds about 2 ms of CPU per observation (4% of the
+    # 2 of the 29 that held alarmed; mass 1.6: 0 of 30 alarmed. Harm-aware benchmark with this file's own alarm
+    # (`salsa-benchmark harm --params config/pendulum.yaml`, bench/results/harm_benchmark.md): recall 1.00 before
+    # every fall of the four harmful families, leads 5.28 s (actuator gain ramp, the mismatch channel), 0.35 s
+    # (angle bias), 0.45 s (mass 2.5), 0.95 s (freeze 4 of 5), the last three the forecast's; 0 of 240
+    # harmless-change episodes alarmed; 1 nominal alarm in 1.11 h. The forecast adds about 2 ms of CPU per observation (4% of the
     # 50 ms period).
     # The previous shipped configuration (pendulum_h3.npz, which alternates its torque every step upright):
     # config/pendulum_h3.yaml, with its own plant, calibration and figures. The detector 'salsa'
