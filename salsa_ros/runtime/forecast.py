@@ -768,7 +768,6 @@ class GreyBoxIdentifier:
         self.inv_sd = 1.0 / np.where(rms > 0, rms, 1.0)
         m = plant.action_dim
         hr = np.broadcast_to(np.asarray(half_range, dtype=np.float64), (m,))
-        self.half_range = hr
         self.prior_prec = np.diag(np.concatenate([np.full(m, GREYBOX_PRIOR_GAIN_SD ** -2),
                                                   (GREYBOX_PRIOR_OFFSET_SD * hr) ** -2]))
         self.reset()
@@ -814,6 +813,10 @@ class GreyBoxIdentifier:
             if self._since.pop(0):
                 self._G.pop(0)
                 self._g.pop(0)
+
+    def prior_estimate(self):
+        """(theta, L) of the prior alone: the estimate with no usable transition in the window."""
+        return _posterior(self.prior_prec, np.zeros(len(self.prior_prec)))
 
     def estimate(self):
         """(theta (P,), L (P, P)) with L L^T the posterior covariance."""
@@ -932,7 +935,7 @@ class HeldReadingForecaster:
     def _reset_clean(self) -> None:
         self._since_held = math.inf                   # steps since the last held reading
         if self.grey:
-            self._clean = self.inner.identifier.estimate()  # the last estimate from a window without one
+            self._clean = self.inner.identifier.prior_estimate()  # the last estimate from a window without one
 
     def __getattr__(self, name):  # safe_set, arm_steps, dt, horizon, last_estimate, identifier ...
         if name == "inner":
@@ -958,8 +961,7 @@ class HeldReadingForecaster:
         if not self.grey:
             return self.inner.forecast(obs, prev_action, hold=self.tracker.context(self.plant.step))
         theta, L = self.inner.last_estimate = self._clean
-        return self.inner.inner.forecast(obs, prev_action, member_params(theta, L, self.members, self.inner.inner.seed),
-                                         self.tracker.context(self.plant.step, theta))
+        return self.inner.forecast_batch(obs, prev_action, theta, L, hold=self.tracker.context(self.plant.step, theta))
 
     def batch_inputs(self, obs, prev_action) -> list:
         """Per-step inputs of ``forecast_batch`` for whole episodes (N, T, ...), the online numbers."""
@@ -973,8 +975,7 @@ class HeldReadingForecaster:
             clean = (last_held < 0) | (t - last_held > self.inner.window)
             src = np.maximum.accumulate(np.where(clean, t, -1), axis=-1)   # the last clean step <= t
             n_idx = np.arange(fresh.shape[0])[:, None]
-            prior = self.inner.identifier.__class__(self.inner.identifier.plant, self.inner.window,
-                                                    self.inner.identifier.half_range).estimate()
+            prior = self.inner.identifier.prior_estimate()
             theta = np.where((src >= 0)[..., None], theta[n_idx, np.maximum(src, 0)], prior[0])
             L = np.where((src >= 0)[..., None, None], L[n_idx, np.maximum(src, 0)], prior[1])
             est = [theta, L]
