@@ -70,6 +70,32 @@ def test_dead_reckoning_rolls_the_last_fresh_reading_with_the_executed_actions()
         HR.HoldTracker(0)
 
 
+def test_a_long_freeze_costs_one_plant_step_per_context_and_the_same_numbers():
+    """A sensor frozen for 300 steps: the dead reckoning goes on from the last context, equal to the batch roll."""
+    sim = PendulumSimPlant()
+    calls = []
+
+    def step(s, a):
+        calls.append(len(s))
+        return sim.step(s, a)
+
+    r = np.random.default_rng(4)
+    T = 305
+    seen = np.tile(np.array([np.cos(0.1), np.sin(0.1), 0.2]), (T, 1))
+    seen[:5] += r.normal(0, 0.01, (5, 3))                      # fresh, then the reading of step 4 held
+    seen[5:] = seen[4]
+    prev = r.uniform(-0.2, 0.2, (T, 1))
+    want = HR.dead_reckon(seen[None], prev[None], sim.step)[0]
+    tr = HR.HoldTracker(20)
+    for t in range(T):
+        tr.observe(seen[t], prev[t])
+        assert tr.clear == (t < 5)
+        assert np.array_equal(tr.context(step).start, want[t]), t
+    assert len(calls) == T - 5                                 # one step per held reading, not one per (t, lag)
+    n = len(calls)
+    assert np.array_equal(tr.context(step, None).start, want[-1]) and len(calls) == n  # again: nothing to roll
+
+
 @pytest.mark.parametrize("grey", [0, 40])
 def test_held_reading_forecast_is_the_plain_one_without_holds_and_online_equals_batch(model, grey):
     plant = F.PolynomialPlant.load(PLANT)

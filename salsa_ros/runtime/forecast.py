@@ -958,10 +958,12 @@ class HeldReadingForecaster:
             self._clean = self.inner.identifier.estimate()
 
     def forecast(self, obs, prev_action) -> Forecast:
+        tr = self.tracker  # no held reading in the window: the plain forecast (the same numbers, less work)
         if not self.grey:
-            return self.inner.forecast(obs, prev_action, hold=self.tracker.context(self.plant.step))
+            return self.inner.forecast(obs, prev_action, hold=None if tr.clear else tr.context(self.plant.step))
         theta, L = self.inner.last_estimate = self._clean
-        return self.inner.forecast_batch(obs, prev_action, theta, L, hold=self.tracker.context(self.plant.step, theta))
+        return self.inner.forecast_batch(obs, prev_action, theta, L,
+                                         hold=None if tr.clear else tr.context(self.plant.step, theta))
 
     def batch_inputs(self, obs, prev_action) -> list:
         """Per-step inputs of ``forecast_batch`` for whole episodes (N, T, ...), the online numbers."""

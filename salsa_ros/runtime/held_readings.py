@@ -143,6 +143,7 @@ class HoldTracker:
         self._last: Optional[np.ndarray] = None     # the previous reading
         self._fresh_reading: Optional[np.ndarray] = None
         self._since: list = []                      # executed actions applied after the last fresh reading
+        self._rolled = None                         # (state, actions applied, params, step) of the last context
         self._hist = np.ones(self.window, bool)
         self.held = 0
         """Readings taken as held (a repeat of the previous one) this episode."""
@@ -155,16 +156,32 @@ class HoldTracker:
         self._hist = np.roll(self._hist, -1)
         self._hist[-1] = fresh
         if fresh:
-            self._fresh_reading, self._since = o, []
+            self._fresh_reading, self._since, self._rolled = o, [], None
         else:
             self.held += 1
             self._since.append(np.array(prev_action, dtype=np.float64).reshape(-1))
 
+    @property
+    def clear(self) -> bool:
+        """No held reading in the window: the forecast needs no context (it would be the plain one, to the bit)."""
+        return bool(self._hist.all())
+
     def context(self, step, params=None) -> HoldContext:
-        """Return the current ``HoldContext`` (start (n,), history (P,)); ``step``: the plant's mean (dead_reckon)."""
-        s = self._fresh_reading if self._fresh_reading is not None else self._last
-        s = s.copy()
-        for a in self._since:
+        """Return the current ``HoldContext`` (start (n,), history (P,)); ``step``: the plant's mean (dead_reckon).
+
+        The roll goes on from the last context's state while the step and its params are the same (they are
+        through a run of held readings), so a sensor frozen for long costs one plant step per call, not one per
+        held step; the numbers are those of rolling from the fresh reading each time.
+        """
+        key = None if params is None else np.array(params, dtype=np.float64)
+        r = self._rolled
+        same_params = r is not None and (key is None if r[2] is None else key is not None and np.array_equal(r[2], key))
+        if same_params and r[3] == step:
+            s, done = r[0], r[1]
+        else:
+            s, done = (self._fresh_reading if self._fresh_reading is not None else self._last).copy(), 0
+        for a in self._since[done:]:
             with np.errstate(all="ignore"):
-                s = (step(s[None], a[None]) if params is None else step(s[None], a[None], params[None]))[0]
-        return HoldContext(s, self._hist.copy())
+                s = (step(s[None], a[None]) if key is None else step(s[None], a[None], key[None]))[0]
+        self._rolled = (s, len(self._since), key, step)
+        return HoldContext(s.copy(), self._hist.copy())
