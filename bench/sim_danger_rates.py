@@ -62,21 +62,13 @@ def main() -> int:
     ap.add_argument("--json", type=Path)
     a = ap.parse_args()
     from salsa_ros import load_model
-    from salsa_ros.ros.nodes import node_params
-    from salsa_ros.runtime import detectors as D
-    from salsa_ros.runtime.forecast import load_forecaster
-    mp = node_params(a.params, "monitor")
-    model = load_model(REPO / mp["model_file"])
-    fc = load_forecaster(model, REPO / (a.plant or mp["forecast_plant"]), mp["forecast_safe_set"],
-                         mp["forecast_horizon"], mp["forecast_members"],
-                         greybox_window=mp.get("forecast_greybox_window", 0),
-                         hold_window=mp.get("forecast_hold_window", 0))
-    cal = D.load_calibration(REPO / mp["calibration_file"], model_id=model.model_id) \
-        if mp.get("calibration_file") else {}
-    det = D.make_forecast_detector(mp["detector"], model=model, calibration=cal, arm_steps=fc.arm_steps,
-                                   arm=fc.arm_rule).detector
-    threshold = float(mp.get("raise_threshold", det.threshold))  # the flag's level: the monitor's RiskConfig
-    res = {"params": a.params, "plant": a.plant or mp["forecast_plant"], "command": " ".join(sys.argv),
+    from salsa_ros.runtime.params_file import node_params
+    from salsa_ros.tools.harm_benchmark import shipped_alarm
+    model = load_model(REPO / node_params(a.params, "monitor")["model_file"])
+    alarm = shipped_alarm(a.params, model, root=REPO, plant=a.plant)  # as the monitor builds it
+    fc, det = alarm["forecaster"], alarm["detector"]
+    threshold = alarm["threshold"]  # the flag's level: the monitor's RiskConfig
+    res = {"params": a.params, "plant": a.plant or alarm["params"]["forecast_plant"], "command": " ".join(sys.argv),
            "detector": det.params(), "raise_threshold": threshold, "runs": []}
     nominal, harmful, harmless = families(a.nominal, a.faulty, a.seed)
     plan = (nominal, harmful, ("harmful m=3.0", a.faulty, f"m=3.0@{ONSET}", a.seed + 3000), harmless)

@@ -321,24 +321,30 @@ def run(cfg: HarmConfig) -> dict:
             "wall_s": time.time() - t_start, "families": {k: asdict(HS.ALL_FAMILIES[k]) for k in fams}}
 
 
-def shipped_alarm(params_file: str, model) -> dict:
-    """Build the alarm a monitor parameter file ships as the monitor builds it: forecaster, detector, level."""
+def shipped_alarm(params_file: str, model, root=".", plant=None) -> dict:
+    """Build the alarm a monitor parameter file ships as the monitor builds it: forecaster, detector, level.
+
+    The file's paths are taken relative to ``root`` (the node's working directory); ``plant`` replaces its
+    forecast_plant (a candidate plant file).
+    """
     from salsa_ros import load_model
-    from salsa_ros.runtime.params_file import node_params
+    from salsa_ros.runtime.params_file import monitor_params_digest, node_params
     mp = node_params(params_file, "monitor")
+    at = lambda f: Path(root) / f  # noqa: E731
     if mp.get("detector") not in D.FORECAST_DETECTORS or not mp.get("forecast_plant"):
         raise ValueError(f"{params_file}: its monitor's detector {mp.get('detector')!r} is not a forecast detector "
                          f"({', '.join(D.FORECAST_DETECTORS)}) with a forecast_plant")
-    theirs = load_model(mp["model_file"]).model_id
+    theirs = load_model(at(mp["model_file"])).model_id
     if theirs != model.model_id:
         raise ValueError(f"{params_file} runs model {theirs}, not {model.model_id} (--model {mp['model_file']})")
-    fc = F.load_forecaster(model, mp["forecast_plant"], mp["forecast_safe_set"], mp.get("forecast_horizon", 25),
-                           mp.get("forecast_members", 8), greybox_window=mp.get("forecast_greybox_window", 0),
+    fc = F.load_forecaster(model, at(plant or mp["forecast_plant"]), mp["forecast_safe_set"],
+                           mp.get("forecast_horizon", 25), mp.get("forecast_members", 8),
+                           greybox_window=mp.get("forecast_greybox_window", 0),
                            hold_window=mp.get("forecast_hold_window", 0))
-    cal = D.load_calibration(mp["calibration_file"], model_id=model.model_id) if mp.get("calibration_file") else {}
+    cal = D.load_calibration(at(mp["calibration_file"]), model_id=model.model_id) \
+        if mp.get("calibration_file") else {}
     det = D.make_forecast_detector(mp["detector"], model=model, calibration=cal, arm_steps=fc.arm_steps,
                                    arm=fc.arm_rule).detector
-    from salsa_ros.runtime.params_file import monitor_params_digest
     return {"forecaster": fc, "detector": det, "threshold": float(mp.get("raise_threshold", det.threshold)),
             "file": params_file, "monitor_params_digest": monitor_params_digest(params_file),
             "params": {k: v for k, v in mp.items() if k.startswith(("forecast_", "detector", "calibration", "raise_"))},
