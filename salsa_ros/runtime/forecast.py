@@ -991,6 +991,22 @@ class HeldReadingForecaster:
         return self.inner.forecast(obs, prev_action, hold=hold)
 
 
+def forecast_episodes(forecaster, obs: np.ndarray, prev: np.ndarray, every: int = 1) -> np.ndarray:
+    """forecast_exit_probability per step of (N, T) episodes as the monitor computes it (held between forecasts).
+
+    A forecaster with online state (``batch_inputs``: grey-box estimates, held readings) forecasts each step
+    with the state it would have after the episode up to it.
+    """
+    N, T = obs.shape[:2]
+    due = np.arange(T) % every == 0
+    if hasattr(forecaster, "batch_inputs"):
+        rows = forecaster.batch_inputs(obs, prev)
+        p = forecaster.forecast_batch(obs[:, due], prev[:, due], *[r[:, due] for r in rows]).exit_probability
+    else:
+        p = forecaster.forecast(obs[:, due], prev[:, due]).exit_probability  # (N, T_due)
+    return p[:, np.cumsum(due) - 1]
+
+
 def load_forecaster(model, plant_file, safe_set, horizon: int = 25, members: int = 16, exit_quantile: float = 0.5,
                     noise_scale: float = 1.0, seed: int = 0, greybox_window: int = 0, hold_window: int = 0):
     """Build a Forecaster for a loaded SalsaModel from a plant model file (``salsa-fit-plant``); one-line errors.

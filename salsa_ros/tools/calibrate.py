@@ -50,6 +50,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from salsa_ros.runtime import detectors as D
+from salsa_ros.runtime.forecast import forecast_episodes
 from salsa_ros.runtime.risk import RiskConfig
 
 SCHEMA = "salsa_ros/calibration"
@@ -340,18 +341,6 @@ class Replay:
         return (np.arange(Tc)[None, :] < lens[:, None]) & episodes_keep[idx][:, None]
 
 
-def forecast_feature(forecaster, obs: np.ndarray, prev: np.ndarray, every: int = 1) -> np.ndarray:
-    """forecast_exit_probability per step of (N, T) episodes as the monitor computes it (held between forecasts)."""
-    N, T = obs.shape[:2]
-    due = np.arange(T) % every == 0
-    if hasattr(forecaster, "batch_inputs"):  # grey-box estimates, held readings: per step, as online
-        rows = forecaster.batch_inputs(obs, prev)
-        p = forecaster.forecast_batch(obs[:, due], prev[:, due], *[r[:, due] for r in rows]).exit_probability
-    else:
-        p = forecaster.forecast(obs[:, due], prev[:, due]).exit_probability  # (N, T_due)
-    return p[:, np.cumsum(due) - 1]
-
-
 def replay(model, episodes: list, progress: bool = True, forecaster=None, forecast_every: int = 1) -> Replay:
     """Run every episode through ``FeatureExtractor.batch``: the monitor's features, batched over episodes.
 
@@ -388,7 +377,7 @@ def replay(model, episodes: list, progress: bool = True, forecaster=None, foreca
         f = fx.batch(obs, prev)
         if forecaster is not None:
             with np.errstate(all="ignore"):
-                f["forecast_exit_probability"] = forecast_feature(forecaster, obs, prev, forecast_every)
+                f["forecast_exit_probability"] = forecast_episodes(forecaster, obs, prev, forecast_every)
         else:
             for k in set.intersection(*(set(episodes[i].extra) for i in g)):
                 x = np.full((len(g), Tc), np.nan)

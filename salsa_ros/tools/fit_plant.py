@@ -30,7 +30,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from salsa_ros.runtime.forecast import SAFE_SET_PRESETS, fit_polynomial_plant
+from salsa_ros.runtime.forecast import SAFE_SET_PRESETS, fit_polynomial_plant, forecast_episodes
 
 
 def transitions(runs) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -111,8 +111,7 @@ def _stateful_exit_probability(forecaster, obs, prev, first, chunk: int) -> np.n
     per = max(1, chunk // max(T, 1))
     with np.errstate(all="ignore"):
         for i in range(0, N, per):
-            rows = forecaster.batch_inputs(o[i:i + per], pv[i:i + per])
-            out[i:i + per] = forecaster.forecast_batch(o[i:i + per], pv[i:i + per], *rows).exit_probability
+            out[i:i + per] = forecast_episodes(forecaster, o[i:i + per], pv[i:i + per])
     return out
 
 
