@@ -18,7 +18,9 @@ recorded closed-loop run tests/fixtures/pre_lean_run.npz with its executed actio
   monitor+fc    StabilityMonitor.on_observation with that forecaster, every observation (forecast_every 1)
   monitor+fc/2  the same with forecast_every 2 (the mean over observations halves; the max does not)
   greybox       GreyBoxForecaster.observe + forecast (torque gain and offset identified over 40 steps)
-  monitor+gb    StabilityMonitor.on_observation with the grey-box forecaster, every observation (shipped)
+  monitor+gb    StabilityMonitor.on_observation with the grey-box forecaster, every observation
+  monitor+file  StabilityMonitor.on_observation with the forecaster config/pendulum.yaml builds (its grey-box and
+                hold windows: since 2026-12-21 forecast_hold_window 20), every observation: what ships
 
 The target (issue 27): the forecast's cost per observation at the shipped rate <= 10% of the control
 period (Pendulum: 5 ms of 50 ms).
@@ -42,11 +44,12 @@ import numpy as np  # noqa: E402
 PARAMS = REPO / "config" / "pendulum.yaml"
 
 
-def shipped() -> tuple[Path, Path]:
-    """(model file, plant file) of config/pendulum.yaml's monitor: what ships."""
-    from salsa_ros.ros.nodes import node_params
+def shipped() -> tuple[Path, Path, dict]:
+    """(model file, plant file, forecaster windows) of config/pendulum.yaml's monitor: what ships."""
+    from salsa_ros.runtime.params_file import node_params
     mon = node_params(PARAMS, "monitor")
-    return REPO / mon["model_file"], REPO / mon["forecast_plant"]
+    return REPO / mon["model_file"], REPO / mon["forecast_plant"], {
+        "greybox_window": mon.get("forecast_greybox_window", 0), "hold_window": mon.get("forecast_hold_window", 0)}
 
 
 def stats(t) -> dict:
@@ -62,7 +65,7 @@ def main() -> int:
     p.add_argument("--model", default="", help="model file (default: config/pendulum.yaml's)")
     p.add_argument("--plant", default="", help="plant file (default: config/pendulum.yaml's forecast_plant)")
     a = p.parse_args()
-    model_path, plant_path = shipped()
+    model_path, plant_path, windows = shipped()
     model_path, plant_path = Path(a.model or model_path), Path(a.plant or plant_path)
     from salsa_ros import load_model
     from salsa_ros.runtime import forecast as F
@@ -79,6 +82,7 @@ def main() -> int:
     obs, act = d["obs"], d["act"]
     fc = F.load_forecaster(model, plant_path, "pendulum", horizon=25, members=8)
     gb = F.load_forecaster(model, plant_path, "pendulum", horizon=25, members=8, greybox_window=F.GREYBOX_WINDOW)
+    as_file = F.load_forecaster(model, plant_path, "pendulum", horizon=25, members=8, **windows)
     n = a.n
 
     def loop(fn, warm=100):
@@ -98,7 +102,8 @@ def main() -> int:
              "greybox": lambda i: (gb.observe(obs[i % len(obs)], prevs[i % len(obs)]),
                                    gb.forecast(obs[i % len(obs)], prevs[i % len(obs)]))}
     for label, kw in (("monitor", {}), ("monitor+fc", {"forecaster": fc}),
-                      ("monitor+fc/2", {"forecaster": fc, "forecast_every": 2}), ("monitor+gb", {"forecaster": gb})):
+                      ("monitor+fc/2", {"forecaster": fc, "forecast_every": 2}), ("monitor+gb", {"forecaster": gb}),
+                      ("monitor+file", {"forecaster": as_file})):
         mon = StabilityMonitor(model, RiskConfig(0.7148, 0.7148, 1, 5), kreiss_every=0, detector=detector, **kw)
 
         def one(i, mon=mon):  # the action of the step before, then s_t (only the observation is evaluated)
@@ -116,7 +121,8 @@ def main() -> int:
                       f"numpy {np.__version__}", "n": n, "load_avg": os.getloadavg(), "cpu_us": out, "wall_us": wall,
            "forecast_share_of_50ms_mean": share, "greybox_share_of_50ms_mean": share_gb,
            "greybox_over_forecast_median": out["greybox"]["median_us"] / out["forecast"]["median_us"],
-           "forecast_over_kernel_median": out["forecast"]["median_us"] / out["kernel"]["median_us"]}
+           "forecast_over_kernel_median": out["forecast"]["median_us"] / out["kernel"]["median_us"],
+           "file_windows": windows, "file_over_fc_mean": out["monitor+file"]["mean_us"] / out["monitor+fc"]["mean_us"]}
     for k, v in out.items():
         print(f"{k:14s} CPU median {v['median_us']:9.1f}  mean {v['mean_us']:9.1f}  p99 {v['p99_us']:9.1f} us"
               f"   (wall median {wall[k]['median_us']:9.1f} us)")
