@@ -223,6 +223,10 @@ def run(cfg: HarmConfig) -> dict:
     t_start = time.time()
     model = load_model(cfg.model)
     fams = select_families(cfg.families)
+    try:  # first: a file that cannot be run fails before any episode is simulated
+        file_alarm = shipped_alarm(cfg.params, model) if cfg.params else None
+    except (ValueError, OSError, KeyError) as e:
+        raise ParamsError(f"--params: {str(e).splitlines()[0]}") from None
     fx = D.FeatureExtractor(model, env="pendulum", kreiss_every=0, raw_obs=True)
     supervised = cfg.calibration != "none"
     shipped = D.load_calibration(cfg.calibration or None, model_id=model.model_id) if supervised else {}
@@ -278,10 +282,9 @@ def run(cfg: HarmConfig) -> dict:
         subsets["danger_sim"] = (fc_sim, cfg.n_ceiling)
     else:
         del fixed["danger_sim@0.5"]
-    shipped = shipped_alarm(cfg.params, model) if cfg.params else None
-    if shipped:
+    if file_alarm:
         for label in ("shipped", "shipped_forecast", "shipped_mismatch"):
-            fixed[label] = (label, shipped["threshold"])
+            fixed[label] = (label, file_alarm["threshold"])
     # 2. test
     results = {}
     for fam in fams:
@@ -301,9 +304,9 @@ def run(cfg: HarmConfig) -> dict:
                                                                    **fkw)}
                 sc[name] = np.full((n, S.N_STEPS), np.nan)
                 sc[name][:nc] = danger.score_batch(fs)
-        if shipped:
-            p = forecast_scores(shipped["forecaster"], ep, start, label=f"{fam} (shipped)", **fkw)
-            det, zero = shipped["detector"], np.zeros_like(f["residual"])
+        if file_alarm:
+            p = forecast_scores(file_alarm["forecaster"], ep, start, label=f"{fam} (shipped)", **fkw)
+            det, zero = file_alarm["detector"], np.zeros_like(f["residual"])
             sc["shipped"] = det.score_batch({"forecast_exit_probability": p, "residual": f["residual"]})
             sc["shipped_forecast"] = det.score_batch({"forecast_exit_probability": p, "residual": zero})
             sc["shipped_mismatch"] = det.score_batch({"forecast_exit_probability": np.where(np.isnan(p), p, 0.0),
@@ -312,13 +315,18 @@ def run(cfg: HarmConfig) -> dict:
                                            if k == "salsa@shipped" or k.startswith("shipped")}
         results[fam] = score_family(fam, ep, sc, thresholds, keep, sub_n)
         print(f"{fam}: done ({time.time() - t_start:.0f} s)", file=sys.stderr)
-    extra = {"shipped": {k: v for k, v in shipped.items() if k not in ("forecaster", "detector")}} if shipped else {}
+    extra = {"shipped": {k: v for k, v in file_alarm.items() if k not in ("forecaster", "detector")}} \
+        if file_alarm else {}
     return {**extra, "config": asdict(cfg), "thresholds": thresholds,
             "fixed_thresholds": {k: v[1] for k, v in fixed.items()},
             "fixed_scores": {k: v[0] for k, v in fixed.items()},
             "plant": {"noise_std": plant.noise_std.tolist(), **plant.info}, "arm_steps": arm_steps,
             "results": results,
             "wall_s": time.time() - t_start, "families": {k: asdict(HS.ALL_FAMILIES[k]) for k in fams}}
+
+
+class ParamsError(ValueError):
+    """--params names a file whose alarm cannot be built (one line)."""
 
 
 def shipped_alarm(params_file: str, model, root=".", plant=None) -> dict:
@@ -536,14 +544,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         select_families(cfg.families)
     except ValueError as e:
         fail("salsa-benchmark harm", f"--families: {e}")
-    if cfg.params:
-        from salsa_ros import load_model
-        try:
-            shipped_alarm(cfg.params, load_model(cfg.model))
-        except (ValueError, OSError, KeyError) as e:
-            fail("salsa-benchmark harm", f"--params: {str(e).splitlines()[0]}")
     try:
         out = run(cfg)
+    except ParamsError as e:
+        fail("salsa-benchmark harm", str(e))
     except ValueError as e:  # a calibration of another model, an unreadable file: one line, exit 2
         fail("salsa-benchmark harm", f"{e} (--calibration FILE)")
     d = Path(cfg.out)
