@@ -118,3 +118,83 @@ def test_three_robots_in_one_multi_monitor_each_equal_a_single_monitor(ros_domai
     assert int(fleet["robots"]) == 3
     for p in (mon, *started.values()):
         assert p.sigint(20) == 0, p.output()
+
+
+def _shipped_reference(obs, act):
+    """A single monitor built from config/pendulum.yaml's monitor section as the monitor node builds it
+    (its detector, calibration, danger forecast with its hold window), fed one robot's messages in step order."""
+    from salsa_ros import load_model
+    from salsa_ros.runtime.forecast import load_forecaster
+    from salsa_ros.runtime.monitor_core import StabilityMonitor
+    from salsa_ros.runtime.params_file import node_params
+    from salsa_ros.runtime.risk import RiskConfig
+    mp = node_params(PARAMS, "monitor")
+    model = load_model(REPO / mp["model_file"])
+    fc = load_forecaster(model, REPO / mp["forecast_plant"], mp["forecast_safe_set"], mp["forecast_horizon"],
+                         mp["forecast_members"], greybox_window=mp.get("forecast_greybox_window", 0),
+                         hold_window=mp.get("forecast_hold_window", 0))
+    mon = StabilityMonitor(model, RiskConfig(mp["raise_threshold"], mp["clear_threshold"], mp["raise_steps"],
+                                             mp["clear_steps"]),
+                           kreiss_every=mp["kreiss_every"], detector=mp["detector"],
+                           calibration_file=str(REPO / mp["calibration_file"]), forecaster=fc,
+                           forecast_every=mp["forecast_every"], chatter_window=mp["chatter_window"],
+                           chatter_deadband=mp["chatter_deadband"], chatter_warn=mp["chatter_warn"])
+    out = {}
+    for tag in sorted(obs):
+        out[tag] = mon.on_observation(obs[tag], 0.0, tag)
+        if tag in act:
+            mon.on_action(act[tag], 0.0, tag)
+    return out
+
+
+def _same(x, y) -> bool:
+    return (math.isnan(x) and math.isnan(y)) or x == pytest.approx(y, rel=1e-9, abs=1e-12)
+
+
+def test_multi_monitor_runs_the_shipped_parameter_file_with_its_danger_forecast(ros_domain, procs, harness_factory):
+    """`multi_monitor --params-file config/pendulum.yaml` takes the file's monitor section, its danger forecast
+    included (until 2026-12-21 it stopped at start on the undeclared forecast_greybox_window), and each robot's
+    forecast and alarm equal a single monitor's built from the same file."""
+    from salsa_msgs.msg import StabilityReport
+    from std_msgs.msg import Float64MultiArray
+
+    from salsa_ros.runtime.monitor_core import parse_tag
+    robots = ("r1", "r2")
+    h = harness_factory(ros_domain)
+    obs, act, reps = {}, {}, {}
+    for ns in robots:
+        obs[ns] = h.collect(Float64MultiArray, f"/{ns}/salsa/observation", key=f"{ns}/obs")
+        act[ns] = h.collect(Float64MultiArray, f"/{ns}/salsa/executed_action", key=f"{ns}/act")
+        reps[ns] = h.collect(StabilityReport, f"/{ns}/salsa/report", key=f"{ns}/rep")
+    mon = procs(node_cmd("multi_monitor_node", "--params-file", PARAMS, "-p", f"robots:=[{', '.join(robots)}]",
+                         "-p", "min_batch:=1", "-p", "pair_timeout:=30.0"), ros_domain, "multi_shipped")
+    ctl = [procs(node_cmd("controller_node", "--params-file", PARAMS, "-r", f"__ns:=/{ns}"), ros_domain, f"ctl_{ns}")
+           for ns in robots]
+    node = h.node
+    assert h.spin_until(lambda: all(node.count_subscribers(f"/{ns}/salsa/observation") >= 2
+                                    and node.count_publishers(f"/{ns}/salsa/report") >= 1 for ns in robots), 90), \
+        mon.output()
+    h.spin_for(1.0)
+    sims = [procs(node_cmd("sim_node", "--params-file", PARAMS, "-r", f"__ns:=/{ns}", "-p", "max_episodes:=1",
+                           "-p", f"seed:={40 + i}", "-p", "wait_for_subscribers:=3"), ros_domain, f"sim_{ns}")
+            for i, ns in enumerate(robots)]
+    assert h.spin_until(lambda: not any(p.alive() for p in sims), 240), mon.output()
+    h.spin_until(lambda: all(len(reps[ns]) >= len(obs[ns]) and len(act[ns]) >= len(obs[ns]) for ns in robots), 30)
+    for ns in robots:
+        o = {parse_tag(m.layout.dim[0].label): np.array(m.data) for m in obs[ns] if m.layout.dim}
+        a = {parse_tag(m.layout.dim[0].label): np.array(m.data) for m in act[ns] if m.layout.dim}
+        assert set(a) == set(o), (ns, sorted(set(o) - set(a))[:5])
+        ref = _shipped_reference(o, a)
+        assert len(reps[ns]) == len(o) >= 150, (ns, len(reps[ns]), len(o))
+        forecasts = 0
+        for r in reps[ns]:
+            want = ref[(r.episode, r.step)]
+            assert _same(r.forecast_exit_probability, want.forecast_exit_probability), (ns, r.step)
+            assert _same(r.forecast_time_to_exit, want.forecast_time_to_exit), (ns, r.step)
+            assert _same(r.risk_score, want.risk_score), (ns, r.step)
+            assert r.at_risk == want.at_risk, (ns, r.step)
+            forecasts += not math.isnan(r.forecast_exit_probability)
+        # the swing-up starts outside the safe set (no forecast there: NaN); upright, every step is forecast
+        assert 50 <= forecasts < len(reps[ns]), (ns, forecasts, len(reps[ns]))
+    for p in (mon, *ctl):
+        assert p.sigint(20) == 0, p.output()

@@ -140,6 +140,8 @@ class MultiMonitorNode(Node):
                          ("forecast_plant", "", {}), ("forecast_safe_set", "", {}),
                          ("forecast_horizon", 25, dict(imin=1, imax=1000)),
                          ("forecast_members", 8, dict(imin=1, imax=4096)),
+                         ("forecast_greybox_window", 0, dict(imin=0, imax=100000)),
+                         ("forecast_hold_window", 0, dict(imin=0, imax=10000)),
                          ("forecast_every", 1, dict(imin=1, imax=100000)),
                          ("pair_timeout", 0.5, dict(fmin=0.0, fmax=60.0)),
                          ("stale_timeout", 2.0, dict(fmin=0.01, fmax=3600.0)),
