@@ -96,6 +96,28 @@ def test_a_long_freeze_costs_one_plant_step_per_context_and_the_same_numbers():
     assert np.array_equal(tr.context(step, None).start, want[-1]) and len(calls) == n  # again: nothing to roll
 
 
+def test_a_sensor_frozen_for_good_keeps_bounded_memory_and_the_same_numbers():
+    """Past HOLD_MEMORY held readings the tracker keeps the state reached, not every action: same numbers."""
+    sim = PendulumSimPlant()
+    r = np.random.default_rng(6)
+    T = 2 * HR.HOLD_MEMORY + 300
+    seen = np.tile(np.array([np.cos(0.05), np.sin(0.05), 0.0]), (T, 1))
+    seen[:3] += r.normal(0, 0.01, (3, 3))
+    seen[3:] = seen[2]                                          # frozen from step 3 on, for good
+    prev = r.uniform(-0.05, 0.05, (T, 1))
+    want = HR.dead_reckon(seen[None], prev[None], sim.step)[0]
+    tr = HR.HoldTracker(20)
+    most = 0
+    for t in range(T):
+        tr.observe(seen[t], prev[t])
+        assert np.array_equal(tr.context(sim.step).start, want[t]), t
+        most = max(most, tr.kept)
+    assert tr.held == T - 3
+    assert most == HR.HOLD_MEMORY                               # rebased each time it passed the bound
+    tr.observe(seen[-1] + 0.01, prev[-1])                       # a fresh reading: nothing held to roll
+    assert tr.kept == 0 and np.array_equal(tr.context(sim.step).start, seen[-1] + 0.01)
+
+
 @pytest.mark.parametrize("grey", [0, 40])
 def test_held_reading_forecast_is_the_plain_one_without_holds_and_online_equals_batch(model, grey):
     plant = F.PolynomialPlant.load(PLANT)

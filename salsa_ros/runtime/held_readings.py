@@ -30,6 +30,12 @@ import numpy as np
 
 HOLD_WINDOW = 20
 """Steps of the refresh pattern the forecast replays (1 s at Pendulum's 20 Hz; a multiple of 2, 4, 5 and 10)."""
+HOLD_MEMORY = 1000
+"""Held readings whose executed actions a ``HoldTracker`` keeps (50 s at 20 Hz). A sensor frozen for longer
+costs no more memory: the tracker keeps the state its roll has reached instead, so a change of the plant's
+parameters after that rolls on from there, not from the fresh reading (the forecast's parameters do not change
+during a run of held readings: ``forecast.HeldReadingForecaster``). Without a bound a sensor frozen for good
+grew the tracker by 7 MB an hour at 20 Hz."""
 
 
 def fresh_flags(obs) -> np.ndarray:
@@ -162,6 +168,11 @@ class HoldTracker:
             self._since.append(np.array(prev_action, dtype=np.float64).reshape(-1))
 
     @property
+    def kept(self) -> int:
+        """Count the executed actions kept for the dead reckoning (at most HOLD_MEMORY after each context)."""
+        return len(self._since)
+
+    @property
     def clear(self) -> bool:
         """No held reading in the window: the forecast needs no context (it would be the plain one, to the bit)."""
         return bool(self._hist.all())
@@ -171,7 +182,8 @@ class HoldTracker:
 
         The roll goes on from the last context's state while the step and its params are the same (they are
         through a run of held readings), so a sensor frozen for long costs one plant step per call, not one per
-        held step; the numbers are those of rolling from the fresh reading each time.
+        held step; the numbers are those of rolling from the fresh reading each time (and past HOLD_MEMORY held
+        readings, from the state the roll had reached: the same numbers while the params stay the same).
         """
         key = None if params is None else np.array(params, dtype=np.float64)
         r = self._rolled
@@ -183,5 +195,7 @@ class HoldTracker:
         for a in self._since[done:]:
             with np.errstate(all="ignore"):
                 s = (step(s[None], a[None]) if key is None else step(s[None], a[None], key[None]))[0]
+        if len(self._since) > HOLD_MEMORY:  # rebase the roll on the state reached (HOLD_MEMORY)
+            self._fresh_reading, self._since = s.copy(), []
         self._rolled = (s, len(self._since), key, step)
         return HoldContext(s.copy(), self._hist.copy())
