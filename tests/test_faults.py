@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from salsa_ros.tools.faults import (FaultInjector, FaultSchedule, parse_intervals, parse_param_changes)
+from salsa_ros.tools.faults import (FaultInjector, FaultSchedule, parse_intervals, parse_obs_hold,
+                                   parse_param_changes)
 
 
 def test_parse_forms():
@@ -81,3 +82,52 @@ def test_empty_schedule_is_identity():
     np.testing.assert_array_equal(inj.action([0.3], 0), [0.3])
     np.testing.assert_array_equal(inj.observation([1.0, 2.0], 0), [1.0, 2.0])
     assert "zero action [1,2)" in FaultSchedule(zero_action=[(1, 2)], episodes=[4]).describe()
+
+
+def test_obs_hold_string_form():
+    assert parse_obs_hold("4/5@100") == (4, 5, 100)
+    assert parse_obs_hold(" ") is None
+    s = FaultSchedule.from_strings(obs_hold="3/5@100", episodes="2")
+    assert s.obs_hold == (3, 5, 100) and s.episodes == [2] and not s.empty
+    assert "obs held 3 of every 5 steps from step 100" in s.describe()
+    assert FaultSchedule(obs_hold=(0, 5, 0)).empty  # held 0 of 5: every reading fresh
+
+
+@pytest.mark.parametrize("bad", ["4/5", "4@100", "a/5@1", "5/5@0", "6/5@0", "-1/5@0", "1/5@-3", "1/0@0"])
+def test_bad_obs_hold_rejected(bad):
+    with pytest.raises(ValueError, match="obs_hold"):
+        FaultSchedule.from_strings(obs_hold=bad)
+
+
+def test_obs_hold_pattern_is_the_freeze_families():
+    # harm_scenarios' freeze: fresh iff (step - start) % period < period - held
+    four = FaultSchedule(obs_hold=(4, 5, 100))
+    assert [four.held_at(k) for k in range(98, 112)] == [False, False, False, True, True, True, True,
+                                                        False, True, True, True, True, False, True]
+    three = FaultSchedule(obs_hold=(3, 5, 100))
+    assert [three.held_at(k) for k in range(100, 107)] == [False, False, True, True, True, False, False]
+
+
+def test_held_reading_repeats_the_published_one_bit_for_bit_after_the_noise():
+    plain = FaultInjector(FaultSchedule(obs_noise_std=0.1), seed=3)
+    hold = FaultInjector(FaultSchedule(obs_noise_std=0.1, obs_hold=(2, 3, 2)), seed=3)
+    plain.start_episode(1)
+    hold.start_episode(1)
+    p = [plain.observation(np.full(2, float(k)), k) for k in range(7)]
+    h = [hold.observation(np.full(2, float(k)), k) for k in range(7)]
+    for k in (0, 1, 2, 5):  # fresh: the noisy reading of the run without holds (noise drawn at held steps too)
+        np.testing.assert_array_equal(h[k], p[k])
+    for k in (3, 4):  # held: step 2's published reading, noise included
+        assert h[k].tobytes() == p[2].tobytes()
+    assert h[6].tobytes() == p[5].tobytes()
+    assert not np.array_equal(p[3], p[2])
+
+
+def test_held_value_is_reset_per_episode_and_episode_filter_applies():
+    inj = FaultInjector(FaultSchedule(obs_hold=(1, 2, 0), episodes=[0, 1]))
+    inj.start_episode(0)
+    assert [float(inj.observation([float(k)], k)[0]) for k in range(4)] == [0.0, 0.0, 2.0, 2.0]
+    inj.start_episode(1)  # a held step before any reading of this episode: fresh, never episode 0's value
+    np.testing.assert_array_equal(inj.observation([7.0], 1), [7.0])
+    inj.start_episode(2)  # not in episodes: no holds
+    assert [float(inj.observation([float(k)], k)[0]) for k in range(4)] == [0.0, 1.0, 2.0, 3.0]

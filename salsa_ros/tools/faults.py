@@ -9,6 +9,10 @@ A ``FaultSchedule`` says what goes wrong and when, in steps within an episode
 * ``param_changes``: physical parameters set at a step (e.g. gravity ``g``, mass ``m``);
 * ``action_gain`` / ``action_bias``: executed action = gain * a + bias (per dimension or scalar);
 * ``obs_noise_std``: Gaussian noise added to the published observation;
+* ``obs_hold``: (held, period, start): from step ``start`` on, in each period of ``period`` steps the
+  observation is refreshed at the first ``period - held`` steps and held at the other ``held`` (the last
+  published observation repeated bit for bit, its noise included: a frozen sensor, as harm_scenarios'
+  freeze families);
 * ``episodes``: which episode indices the faults apply to (empty: all).
 
 ``FaultInjector`` applies a schedule during a run. Its noise generator is
@@ -18,6 +22,7 @@ String forms (what the sim's parameters take)::
 
     zero_action   = "120:160, 300:310"       # [start, end) step intervals
     param_changes = "g=15.0@100, m=1.5@150"  # name=value@step
+    obs_hold      = "4/5@100"                # HELD/PERIOD@STEP; "" for none
     episodes      = "1, 3"                   # or "" for every episode
 """
 from __future__ import annotations
@@ -45,6 +50,9 @@ class FaultSchedule:
     """Standard deviation of Gaussian noise added to each published observation."""
     episodes: list = field(default_factory=list)
     """Episode indices the faults apply to; empty for every episode."""
+    obs_hold: tuple | None = None
+    """(held, period, start) or None: from step start, the reading is fresh iff (step - start) % period <
+    period - held, else the last published one repeated."""
 
     def __post_init__(self):
         self.zero_action = [(int(a), int(b)) for a, b in self.zero_action]
@@ -52,6 +60,8 @@ class FaultSchedule:
         self.action_gain = [float(x) for x in np.atleast_1d(self.action_gain)]
         self.action_bias = [float(x) for x in np.atleast_1d(self.action_bias)]
         self.obs_noise_std = float(self.obs_noise_std)
+        if self.obs_hold is not None:
+            self.obs_hold = tuple(int(x) for x in self.obs_hold)
         self.episodes = [int(e) for e in self.episodes]
         self.validate()
 
@@ -71,6 +81,15 @@ class FaultSchedule:
                 raise ValueError(f"{name} must be one or more finite numbers, got {v!r}")
         if not (math.isfinite(self.obs_noise_std) and self.obs_noise_std >= 0):
             raise ValueError(f"obs_noise_std must be finite and >= 0, got {self.obs_noise_std}")
+        if self.obs_hold is not None:
+            if len(self.obs_hold) != 3:
+                raise ValueError(f"obs_hold must be (held, period, start), got {self.obs_hold!r}")
+            held, period, start = self.obs_hold
+            if not 0 <= held < period:
+                raise ValueError(f"obs_hold needs 0 <= held < period (one fresh reading per period), got "
+                                 f"{held}/{period}")
+            if start < 0:
+                raise ValueError(f"obs_hold start step must be >= 0, got {start}")
         if any(e < 0 for e in self.episodes):
             raise ValueError(f"episodes must be >= 0, got {self.episodes}")
 
@@ -78,6 +97,7 @@ class FaultSchedule:
     def empty(self) -> bool:
         """Return True when the schedule changes nothing."""
         return (not self.zero_action and not self.param_changes and self.obs_noise_std == 0.0
+                and (self.obs_hold is None or self.obs_hold[0] == 0)
                 and all(g == 1.0 for g in self.action_gain) and all(b == 0.0 for b in self.action_bias))
 
     def applies_to(self, episode: int) -> bool:
@@ -94,6 +114,13 @@ class FaultSchedule:
                 out.update(p)
         return out
 
+    def held_at(self, step: int) -> bool:
+        """Whether the reading at ``step`` is held (the last published one repeated) rather than fresh."""
+        if self.obs_hold is None or step < self.obs_hold[2]:
+            return False
+        held, period, start = self.obs_hold
+        return (step - start) % period >= period - held
+
     def describe(self) -> str:
         if self.empty:
             return "no faults"
@@ -106,6 +133,9 @@ class FaultSchedule:
             parts.append(f"action gain {self.action_gain} bias {self.action_bias}")
         if self.obs_noise_std:
             parts.append(f"obs noise std {self.obs_noise_std:g}")
+        if self.obs_hold is not None and self.obs_hold[0]:
+            held, period, start = self.obs_hold
+            parts.append(f"obs held {held} of every {period} steps from step {start}")
         where = "every episode" if not self.episodes else "episodes " + ",".join(map(str, self.episodes))
         return "; ".join(parts) + f" ({where})"
 
@@ -113,13 +143,14 @@ class FaultSchedule:
     @classmethod
     def from_strings(cls, zero_action: str = "", param_changes: str = "",
                      action_gain: Sequence[float] | float = (1.0,), action_bias: Sequence[float] | float = (0.0,),
-                     obs_noise_std: float = 0.0, episodes: str | Sequence[int] = "") -> "FaultSchedule":
+                     obs_noise_std: float = 0.0, episodes: str | Sequence[int] = "",
+                     obs_hold: str = "") -> "FaultSchedule":
         """Build a schedule from the sim's parameter values (see the module docstring)."""
         if isinstance(episodes, str):
             episodes = parse_int_list(episodes, "episodes")
         return cls(parse_intervals(zero_action), parse_param_changes(param_changes),
                    list(np.atleast_1d(action_gain)), list(np.atleast_1d(action_bias)),
-                   obs_noise_std, list(episodes))
+                   obs_noise_std, list(episodes), parse_obs_hold(obs_hold))
 
 
 def _items(text: str) -> list[str]:
@@ -156,6 +187,20 @@ def parse_param_changes(text: str) -> list[tuple[int, dict]]:
     return out
 
 
+def parse_obs_hold(text: str) -> tuple[int, int, int] | None:
+    """Parse "4/5@100" -> (4, 5, 100) (held HELD of every PERIOD steps from STEP); "" -> None."""
+    if not isinstance(text, str):
+        raise ValueError(f"obs_hold must be a string HELD/PERIOD@STEP, got {text!r}")
+    if not text.strip():
+        return None
+    try:
+        rate, step = text.split("@")
+        held, period = rate.split("/")
+        return int(held), int(period), int(step)
+    except ValueError:
+        raise ValueError(f"obs_hold {text!r} must be HELD/PERIOD@STEP (integers, e.g. 4/5@100)") from None
+
+
 def parse_int_list(text: str, name: str = "list") -> list[int]:
     try:
         return [int(t) for t in _items(text)]
@@ -177,10 +222,12 @@ class FaultInjector:
         self.seed = int(seed)
         self.episode = 0
         self._rng = np.random.default_rng([self.seed, 0])
+        self._last = None  # the last observation published this episode (what a held reading repeats)
 
     def start_episode(self, episode: int) -> None:
         self.episode = int(episode)
         self._rng = np.random.default_rng([self.seed, self.episode])
+        self._last = None
 
     @property
     def active(self) -> bool:
@@ -206,6 +253,12 @@ class FaultInjector:
 
     def observation(self, obs, step: int) -> np.ndarray:
         o = np.asarray(obs, dtype=np.float64)
-        if not self.active or self.schedule.obs_noise_std == 0.0:
+        if not self.active:
             return o
-        return o + self._rng.normal(0.0, self.schedule.obs_noise_std, size=o.shape)
+        s = self.schedule
+        if s.obs_noise_std != 0.0:  # drawn at held steps too: the fresh readings are those of the run without holds
+            o = o + self._rng.normal(0.0, s.obs_noise_std, size=o.shape)
+        if s.held_at(step) and self._last is not None and self._last.shape == o.shape:
+            o = self._last  # after the noise: a held reading is exactly what was published before
+        self._last = o.copy()
+        return o.copy()
