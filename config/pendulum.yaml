@@ -122,4 +122,5 @@
     fault_action_gain: [1.0]
     fault_action_bias: [0.0]
     fault_obs_noise_std: 0.0
+    fault_obs_hold: ""         # e.g. "4/5@100": from step 100 the reading is held (repeated bit for bit) 4 steps of every 5
     fault_episodes: ""         # e.g. "1, 3"; "" for every episode

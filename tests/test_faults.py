@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from salsa_ros.tools.faults import (FaultInjector, FaultSchedule, parse_intervals, parse_obs_hold,
-                                   parse_param_changes)
+                                    parse_param_changes)
 
 
 def test_parse_forms():
@@ -103,7 +103,7 @@ def test_obs_hold_pattern_is_the_freeze_families():
     # harm_scenarios' freeze: fresh iff (step - start) % period < period - held
     four = FaultSchedule(obs_hold=(4, 5, 100))
     assert [four.held_at(k) for k in range(98, 112)] == [False, False, False, True, True, True, True,
-                                                        False, True, True, True, True, False, True]
+                                                         False, True, True, True, True, False, True]
     three = FaultSchedule(obs_hold=(3, 5, 100))
     assert [three.held_at(k) for k in range(100, 107)] == [False, False, True, True, True, False, False]
 

@@ -29,16 +29,21 @@ def offline_returns(model, env_id, seed, n_episodes, schedule):
 
 def test_lockstep_run_equals_offline_loop_with_faults(ros_domain, procs, harness_factory, ros_model_path):
     from salsa_msgs.msg import EpisodeEvent, StabilityReport
+    from std_msgs.msg import Float64MultiArray
 
     from salsa_ros import load_model
+    from salsa_ros.runtime.monitor_core import parse_tag
     from salsa_ros.tools.faults import FaultSchedule
     h = harness_factory(ros_domain)
     events = h.collect(EpisodeEvent, "/salsa/episode")
     reports = h.collect(StabilityReport, "/salsa/report", depth=1000)
+    published = h.collect(Float64MultiArray, "/salsa/observation", depth=1000)
+    truth = h.collect(Float64MultiArray, "/salsa/true_observation", depth=1000)
     seed = 5
     faults = dict(fault_zero_action="20:60", fault_param_changes="g=15.0@10, m=1.3@30", fault_episodes="1",
-                  fault_obs_noise_std=0.01)
-    sim_args = ["--params-file", PARAMS, "-p", "max_episodes:=2", "-p", f"seed:={seed}"]
+                  fault_obs_noise_std=0.01, fault_obs_hold="2/3@100")
+    sim_args = ["--params-file", PARAMS, "-p", "max_episodes:=2", "-p", f"seed:={seed}",
+                "-p", "true_observation_topic:=salsa/true_observation"]
     for k, v in faults.items():
         sim_args += ["-p", f"{k}:={v}"]
     # the sim starts first: its first observation is re-published until the controller is there
@@ -63,6 +68,16 @@ def test_lockstep_run_equals_offline_loop_with_faults(ros_domain, procs, harness
                                  FaultSchedule.from_strings(**{k[6:]: v for k, v in faults.items()}))
     np.testing.assert_allclose([e.episode_return for e in ends], rets, rtol=1e-9, atol=1e-9)
     assert rets[0] != pytest.approx(rets[1])
+    # the held readings (episode 1 from step 100: fresh at 100, 103, ...; held at 101, 102, 104, ...) are the
+    # previous published reading bit for bit; the ground truth moves on beneath them
+    obs = {parse_tag(m.layout.dim[0].label): bytes(np.asarray(m.data, np.float64).tobytes()) for m in published}
+    true = {parse_tag(m.layout.dim[0].label): np.asarray(m.data, np.float64) for m in truth}
+    pairs = [(1, t) for t in range(101, 200) if (1, t) in obs and (1, t - 1) in obs]  # episode 0: no noise, no hold
+    repeated = [(e, t) for e, t in pairs if obs[e, t] == obs[e, t - 1]]
+    assert repeated == [(e, t) for e, t in pairs if (t - 100) % 3 != 0]
+    assert len(repeated) >= 40, len(pairs)
+    moved = [k for k in repeated if k in true and (k[0], k[1] - 1) in true]
+    assert moved and all(not np.array_equal(true[k], true[k[0], k[1] - 1]) for k in moved)
     # the monitor saw the run: each published rho is one of the run's rho(I + A_t)
     assert len(reports) >= 100, len(reports)  # KEEP_LAST 10: a loaded test process may miss some
     got = np.array([r.spectral_radius for r in reports])
@@ -88,7 +103,9 @@ def test_realtime_mode_steps_at_its_rate_and_takes_fault_changes(ros_domain, pro
     assert h.spin_until(lambda: len(obs) > 0, 60), sim.output()
     bad = h.set_parameters("sim", {"fault_zero_action": "5"})
     assert not bad[0].successful and "START:END" in bad[0].reason
-    ok = h.set_parameters("sim", {"fault_zero_action": "0:10", "fault_obs_noise_std": 0.0})
+    bad = h.set_parameters("sim", {"fault_obs_hold": "5/5@0"})
+    assert not bad[0].successful and "0 <= held < period" in bad[0].reason
+    ok = h.set_parameters("sim", {"fault_zero_action": "0:10", "fault_obs_noise_std": 0.0, "fault_obs_hold": "1/2@0"})
     assert all(r.successful for r in ok)
     assert h.spin_until(lambda: not sim.alive(), 60), sim.output()
     assert sim.wait(5) == 0, sim.output()
@@ -99,7 +116,7 @@ def test_realtime_mode_steps_at_its_rate_and_takes_fault_changes(ros_domain, pro
     # only some of the 200 rewards reach us; each is a Pendulum reward (in [-16.3, 0]).
     assert len(rewards) >= 20
     assert all(-16.3 <= r.data <= 0.0 for r in rewards)
-    assert "faults now: zero action [0,10)" in sim.output()
+    assert "faults now: zero action [0,10); obs held 1 of every 2 steps from step 0" in sim.output()
 
 
 # A reader of the executed actions only, stopped (SIGSTOP) once it is matched: it cannot acknowledge anything.

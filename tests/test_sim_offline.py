@@ -26,6 +26,13 @@ def test_the_recording_has_every_step_of_every_episode_with_the_sims_noise(tmp_p
     c = np.load(clean)["obs"]
     assert np.abs(c[:, 0] ** 2 + c[:, 1] ** 2 - 1).max() < 1e-6
     assert np.allclose(c[0], z["obs"][0], atol=0.05) and not np.array_equal(c[0], z["obs"][0])  # same reset
+    held = tmp_path / "held.npz"  # the sim's fault_obs_hold: fresh at 100, 105, ..., held between
+    assert sim_offline.main([MODEL, "--env-id", "salsa/Pendulum-v0", "--episodes", "1", "--seed", "40",
+                             "--obs-noise", "0.01", "--obs-hold", "4/5@100", "--out", str(held)]) == 0
+    hz = np.load(held)["obs"]
+    np.testing.assert_array_equal(hz[:101], z["obs"][:101])  # the same run up to the first reading held
+    assert all(hz[t].tobytes() == hz[100].tobytes() for t in range(101, 105))
+    assert not np.array_equal(hz[105], hz[104]) and hz[109].tobytes() == hz[105].tobytes()
 
 
 def test_bad_input_is_one_line(tmp_path, capsys):
@@ -33,5 +40,6 @@ def test_bad_input_is_one_line(tmp_path, capsys):
     assert sim_offline.main([MODEL, "--env-id", "nosuch/Env-v0", "--out", out]) == 2
     assert sim_offline.main([MODEL, "--env-id", "salsa/Pendulum-v0", "--env-kwargs", "[1", "--out", out]) == 2
     assert sim_offline.main([MODEL, "--env-id", "salsa/Pendulum-v0", "--episodes", "0", "--out", out]) == 2
+    assert sim_offline.main([MODEL, "--env-id", "salsa/Pendulum-v0", "--obs-hold", "5/5@0", "--out", out]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 3 and all(e.startswith("sim_offline: error: ") for e in err), err
+    assert len(err) == 4 and all(e.startswith("sim_offline: error: ") for e in err), err

@@ -94,6 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed", type=int, default=0, help="the sim's seed parameter")
     p.add_argument("--obs-noise", type=float, default=0.0, help="the sim's fault_obs_noise_std")
+    p.add_argument("--obs-hold", default="", metavar="HELD/PERIOD@STEP",
+                   help="the sim's fault_obs_hold: held (frozen) readings, e.g. 4/5@100 (default: none)")
     p.add_argument("--out", required=True, help="npz file to write (obs, action, episode, dt)")
     return p
 
@@ -114,8 +116,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
             raise ValueError(f"--env-kwargs must be a mapping, got {args.env_kwargs!r}")
         if args.episodes < 1:
             raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
-        run = run_offline(model, args.env_id, args.seed, args.episodes, FaultSchedule(obs_noise_std=args.obs_noise),
-                          kwargs, progress=True)
+        schedule = FaultSchedule.from_strings(obs_noise_std=args.obs_noise, obs_hold=args.obs_hold)
+        run = run_offline(model, args.env_id, args.seed, args.episodes, schedule, kwargs, progress=True)
     except (ModelFileError, ValueError, OSError) as e:
         print(f"sim_offline: error: {e}", file=sys.stderr)
         return 2

@@ -38,7 +38,7 @@ from salsa_ros.ros.nodes import (StartupError, describe, loop_message, loop_type
                                  qos_overrides, spin_main, steady_clock)
 
 _FAULT_PARAMS = ("fault_zero_action", "fault_param_changes", "fault_action_gain", "fault_action_bias",
-                 "fault_obs_noise_std", "fault_episodes")
+                 "fault_obs_noise_std", "fault_obs_hold", "fault_episodes")
 
 
 def make_env(env_id: str, kwargs: dict):
@@ -96,6 +96,10 @@ class SimNode(Node):
           describe("Published executed actions: what the plant applied after faults and clipping, same message "
                    "type and step tag as the action (the monitor's residual reads it; on a robot this is the "
                    "actuator feedback). '' = off.", read_only=True))
+        P("true_observation_topic", "", describe(
+            "Published ground truth, for benchmarks: the environment's observation before the sensor faults (noise, "
+            "holds), same message type and step tag as observation_topic; what a fall is judged on when the "
+            "published reading is stale. '' = off.", read_only=True))
         P("reward_topic", "salsa/reward", describe("Published rewards.", read_only=True))
         P("episode_topic", "salsa/episode", describe("Published episode events.", read_only=True))
         P("record_path", "", describe("Record s_t, the executed a_t and episode events to this MCAP file "
@@ -127,6 +131,10 @@ class SimNode(Node):
         P("fault_action_bias", [0.0], describe("See fault_action_gain.", dynamic_typing=True))
         P("fault_obs_noise_std", 0.0, describe("Std of Gaussian noise added to published observations.",
                                                fmin=0.0, fmax=1000.0))
+        P("fault_obs_hold", "", describe("Held (frozen) sensor readings, 'HELD/PERIOD@STEP': from STEP on, in "
+                                         "each PERIOD steps the observation is fresh at the first PERIOD-HELD "
+                                         "and the last published one repeated bit for bit (noise included) at "
+                                         "the other HELD ('' = none).", additional_constraints="e.g. 4/5@100"))
         P("fault_episodes", "", describe("Episode indices faults apply to: an int, a list of ints or "
                                          "'i, j, ...' ('' for every episode).", dynamic_typing=True))
         g = lambda n: self.get_parameter(n).value  # noqa: E731
@@ -170,6 +178,8 @@ class SimNode(Node):
         self._Act = act_cls
         self.pub_executed = (self.create_publisher(act_cls, g("executed_action_topic"), q(), qos_overriding_options=ov)
                              if g("executed_action_topic") else None)
+        self.pub_true = (self.create_publisher(self._Obs, g("true_observation_topic"), q(), qos_overriding_options=ov)
+                         if g("true_observation_topic") else None)
         from salsa_ros.tools.envs import env_dt
         self.known_dt = g("dt") or env_dt(self.env)  # the system's seconds per step; None: it does not say
         self.dt = float(self.known_dt or 1.0 / g("rate_hz"))
@@ -235,7 +245,7 @@ class SimNode(Node):
             return FaultSchedule.from_strings(str(v("fault_zero_action")), str(v("fault_param_changes")),
                                               [float(x) for x in np.atleast_1d(v("fault_action_gain"))],
                                               [float(x) for x in np.atleast_1d(v("fault_action_bias"))],
-                                              float(v("fault_obs_noise_std")), eps)
+                                              float(v("fault_obs_noise_std")), eps, str(v("fault_obs_hold")))
         except (ValueError, TypeError) as e:
             raise StartupError(f"fault parameters: {e}") from None
 
@@ -283,7 +293,11 @@ class SimNode(Node):
             self.pub_clock.publish(m)
 
     def _publish_obs(self, obs) -> None:
-        o = self.injector.observation(np.asarray(obs, dtype=np.float64).reshape(-1), self.step)
+        raw = np.asarray(obs, dtype=np.float64).reshape(-1)
+        if self.pub_true is not None:
+            self.pub_true.publish(loop_message(self._Obs, raw, (self.episode, self.step),
+                                               self.get_clock().now().to_msg()))
+        o = self.injector.observation(raw, self.step)
         self._obs_msg = loop_message(self._Obs, o, (self.episode, self.step), self.get_clock().now().to_msg())
         self.pub_obs.publish(self._obs_msg)
         self._waiting_first = self.step == 0
@@ -402,7 +416,8 @@ class SimNode(Node):
         end = time.monotonic() + float(self.get_parameter("finish_timeout").value)
         # the executed actions too: a monitor (or a recorder) pairs s_{t+1} with them, and one lost here is
         # evaluated with the wrong a_{t-1}
-        pubs = [p for p in (self.pub_obs, self.pub_reward, self.pub_event, self.pub_executed) if p is not None]
+        pubs = [p for p in (self.pub_obs, self.pub_reward, self.pub_event, self.pub_executed, self.pub_true)
+                if p is not None]
         while rclpy.ok() and time.monotonic() < end:
             executor.spin_once(timeout_sec=0.02)
             if all(p.wait_for_all_acked(Duration(seconds=0.0)) for p in pubs):
