@@ -3,7 +3,8 @@
 """The shipped Pendulum configuration live: sim, controller and monitor as processes, alarms per hour of all operation.
 
     ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST .venv/bin/python bench/bench_live_harm.py \
-        [--params config/pendulum.yaml] [--nominal 100] [--faulty 10] [--seed 30000] [--chunk 100] [--json out.json]
+        [--params config/pendulum.yaml] [--nominal 100] [--faulty 10] [--seed 30000] [--chunk 100] [--json out.json] \
+        [--sensor-faults]
 
 Three runs of the three nodes with the parameter file as shipped (its detector, thresholds, forecast),
 lockstep, gymnasium's Pendulum through salsa/Pendulum-v0 (episodes of 200 steps, reset with seed + k),
@@ -13,10 +14,23 @@ with sensor noise on every observation (``--obs-noise``, the sim's fault_obs_noi
             (swing-up included) and reported per hour of operation (steps x 0.05 s) with an exact Poisson
             95% interval, and as the share of episodes alarmed;
   harmful   --faulty episodes with the mass 1 -> 2.5 at step 100 (the harm-aware benchmark's mass_2_5):
-            falls (|theta| > 1 rad after step 100, from the sim's observations) and whether and how early
+            falls (|theta| > 1 rad after step 100, the true angle: see below) and whether and how early
             the flag rose before them;
   harmless  --faulty episodes with the mass 1 -> 1.6 at step 100 (mass_1_6): the share alarmed after the
             change.
+
+With ``--sensor-faults`` the two faulty runs freeze the sensor instead (the sim's fault_obs_hold, the
+benchmark's freeze families, here from step 100 rather than after its arm rule and delay): harmful "4/5@100"
+(freeze_4of5: from step 100 the observation is refreshed at 1 step of every 5 and the last published reading,
+noise included, repeated bit for bit at the other 4) and harmless "3/5@100" (freeze_3of5: refreshed 2 of 5).
+
+Falls are judged on the true angle: the sim publishes the environment's observation before its sensor faults
+(noise, holds) on ``true_observation_topic`` (salsa/true_observation), and theta is read from that, in every run.
+A held published reading is stale (up to 4 steps, 0.2 s, at 4 of 5), so a fall read from it would come late and
+its lead look longer. (Before --sensor-faults the bench read theta from the published, noisy observations; with
+noise 0.01 and no holds the two agree to about 0.01 rad.) The published angle is kept beside it
+(``theta_published`` in the per-step arrays; ``fell_by_published_theta`` and the median delay of its crossing in
+the JSON), to show what reading it would have given.
 
 The sim is paced on the monitor as well as the controller (its ``pace_on_report: salsa/report``; ``--no-pace``
 for the controller alone, as the shipped file runs): a step is taken only once the monitor has reported on it, so
@@ -59,7 +73,7 @@ DIAG_KEYS = ("observations_received", "observations_accepted", "duplicates", "ob
 
 
 def run_chunk(params: str, n: int, seed: int, fault: str, tmp: Path, label: str, noise: float, pace: bool,
-              report_timeout: float, bar=None) -> dict:
+              report_timeout: float, bar=None, fault_param: str = "fault_param_changes") -> dict:
     """One start of the three nodes for ``n`` episodes seeded seed + k: per-step arrays and the counters."""
     from ros_utils import DomainLease, Harness, NodeProcess, child_env, node_cmd
     from salsa_msgs.msg import StabilityReport
@@ -68,7 +82,7 @@ def run_chunk(params: str, n: int, seed: int, fault: str, tmp: Path, label: str,
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     from salsa_ros.runtime.monitor_core import parse_tag
-    a = {k: np.full((n, 200), np.nan) for k in ("at_risk", "tte", "pexit", "resid", "theta")}
+    a = {k: np.full((n, 200), np.nan) for k in ("at_risk", "tte", "pexit", "resid", "theta", "theta_published")}
     diag = []
 
     def on_report(r):  # into arrays as they come: 100s of thousands of messages are not kept
@@ -79,17 +93,20 @@ def run_chunk(params: str, n: int, seed: int, fault: str, tmp: Path, label: str,
             if bar is not None and t == 199:
                 bar.update(1)
 
-    def on_obs(m):
-        tag = parse_tag(m.layout.dim[0].label) if m.layout.dim else None
-        if tag is not None and 0 <= tag[0] < n and 0 <= tag[1] < 200:
-            a["theta"][tag] = math.atan2(m.data[1], m.data[0])
+    def on_obs(key):
+        def cb(m):
+            tag = parse_tag(m.layout.dim[0].label) if m.layout.dim else None
+            if tag is not None and 0 <= tag[0] < n and 0 <= tag[1] < 200:
+                a[key][tag] = math.atan2(m.data[1], m.data[0])
+        return cb
 
     lease = DomainLease()
     env = child_env(lease.domain_id)
     h = Harness(lease.domain_id, name=f"bench_{label}")
     q = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
     h.node.create_subscription(StabilityReport, "/salsa/report", on_report, q)
-    h.node.create_subscription(Float64MultiArray, "/salsa/observation", on_obs, q)
+    h.node.create_subscription(Float64MultiArray, "/salsa/observation", on_obs("theta_published"), q)
+    h.node.create_subscription(Float64MultiArray, "/salsa/true_observation", on_obs("theta"), q)
     h.node.create_subscription(DiagnosticArray, "/diagnostics", diag.append, 100)
     procs = []
     try:
@@ -102,11 +119,11 @@ def run_chunk(params: str, n: int, seed: int, fault: str, tmp: Path, label: str,
                             and h.node.count_publishers("/salsa/action") >= 1, 120), mon.output() + ctl.output()
         h.spin_for(2.0)
         args = ["--params-file", params, "-p", f"max_episodes:={n}", "-p", f"seed:={seed}",
-                "-p", "wait_for_subscribers:=3"]
+                "-p", "wait_for_subscribers:=3", "-p", "true_observation_topic:=salsa/true_observation"]
         if pace:  # the sim's documented option: a step waits for the monitor's report on it too
             args += ["-p", "pace_on_report:=salsa/report", "-p", f"report_timeout:={report_timeout}"]
         if fault:
-            args += ["-p", f"fault_param_changes:={fault}"]
+            args += ["-p", f"{fault_param}:={fault}"]
         if noise:
             args += ["-p", f"fault_obs_noise_std:={noise}"]
         t0 = time.monotonic()
@@ -127,10 +144,16 @@ def run_chunk(params: str, n: int, seed: int, fault: str, tmp: Path, label: str,
     counts = {k: vals.get(k) for k in DIAG_KEYS}
     found = re.findall(r"stepping on; (\d+) so far", sim_log)
     counts["sim_stepped_without_report"] = int(found[-1]) if found else 0
+    # the hold forecast's own count of readings taken as held this episode, over every diagnostics message
+    # (absent: the monitor runs no held-reading forecast)
+    held = [int(kv.value) for d in diag for st in d.status for kv in st.values if kv.key == "forecast_held_readings"]
+    counts["forecast_held_readings_max"] = max(held) if held else None
+    counts["diagnostics_with_held_readings"] = sum(v > 0 for v in held)
     return {"arrays": a, "counts": counts, "wall_s": wall}
 
 
-def summarise(label: str, n: int, seed: int, fault: str, chunks: list[dict]) -> dict:
+def summarise(label: str, n: int, seed: int, fault: str, chunks: list[dict],
+              fault_param: str = "fault_param_changes") -> dict:
     """Onsets, the rate per hour of all operation with its exact interval, falls and leads, over the chunks."""
     a = {k: np.concatenate([c["arrays"][k] for c in chunks]) for k in chunks[0]["arrays"]}
     seen = np.isfinite(a["at_risk"])
@@ -147,8 +170,13 @@ def summarise(label: str, n: int, seed: int, fault: str, chunks: list[dict]) -> 
         return None if any(x is None for x in v) else sum(int(float(x)) for x in v)
     counts = {k: total(k) for k in DIAG_KEYS if k not in ("evaluated_share", "compute_time_us_mean")}
     counts["sim_stepped_without_report"] = sum(c["counts"]["sim_stepped_without_report"] for c in chunks)
+    held = [c["counts"].get("forecast_held_readings_max") for c in chunks]
+    counts["forecast_held_readings_max"] = None if all(v is None for v in held) else max(v or 0 for v in held)
+    counts["diagnostics_with_held_readings"] = sum(c["counts"].get("diagnostics_with_held_readings", 0) for c in chunks)
     acc = counts.get("observations_accepted")
-    out = {"label": label, "episodes": n, "seed": seed, "fault": fault, "chunks": len(chunks),
+    out = {"label": label, "episodes": n, "seed": seed, "fault": fault, "fault_parameter": fault_param if fault else "",
+           "theta_from": "the sim's true_observation_topic", "theta_steps_seen": int(np.isfinite(theta).sum()),
+           "chunks": len(chunks),
            "steps": 200 * n, "steps_reported": int(seen.sum()), "wall_s": sum(c["wall_s"] for c in chunks),
            "monitor_counts": counts,
            # the monitor's own count of what it evaluated, against the steps the sim ran
@@ -174,6 +202,13 @@ def summarise(label: str, n: int, seed: int, fault: str, chunks: list[dict]) -> 
         t_fail = np.array([ONSET + int(np.argmax(np.abs(theta[i, ONSET:]) > 1.0)) if fell[i] else -1
                            for i in range(n)])
         up = np.abs(theta[:, ONSET]) < 0.3  # upright when the change came
+        # what the published (stale when held) angle would have said
+        pub = np.abs(np.nan_to_num(a["theta_published"][:, ONSET:])) > 1.0
+        fell_pub = pub.any(axis=1)
+        both = np.flatnonzero(fell & fell_pub & up)
+        out["fell_by_published_theta"] = int((fell_pub & up).sum())
+        out["published_crossing_delay_steps_median"] = (
+            float(np.median([ONSET + int(np.argmax(pub[i])) - t_fail[i] for i in both])) if both.size else None)
         det, leads = [], []
         for i in np.flatnonzero(fell & up):
             w = np.flatnonzero(flags[i, ONSET:t_fail[i]])
@@ -190,14 +225,19 @@ def summarise(label: str, n: int, seed: int, fault: str, chunks: list[dict]) -> 
     return out
 
 
-def families(nominal: int, faulty: int, seed: int) -> tuple:
-    """Return (label, episodes, fault, sim seed) of each family.
+def families(nominal: int, faulty: int, seed: int, sensor: bool = False) -> tuple:
+    """Return (label, episodes, sim fault parameter, its value, sim seed) of each family.
 
-    Nominal from ``seed``, the harmful and the harmless mass change from ``seed`` + 1000 / + 2000
-    (bench/sim_danger_rates.py replays the same).
+    Nominal from ``seed``, the harmful and the harmless mass change (``sensor``: the held sensor readings 4 of 5
+    and 3 of 5) from ``seed`` + 1000 / + 2000 (bench/sim_danger_rates.py replays the mass changes).
     """
-    return (("nominal", nominal, "", seed), ("harmful m=2.5", faulty, f"m=2.5@{ONSET}", seed + 1000),
-            ("harmless m=1.6", faulty, f"m=1.6@{ONSET}", seed + 2000))
+    if sensor:
+        return (("nominal", nominal, "", "", seed),
+                ("harmful hold 4/5", faulty, "fault_obs_hold", f"4/5@{ONSET}", seed + 1000),
+                ("harmless hold 3/5", faulty, "fault_obs_hold", f"3/5@{ONSET}", seed + 2000))
+    return (("nominal", nominal, "", "", seed),
+            ("harmful m=2.5", faulty, "fault_param_changes", f"m=2.5@{ONSET}", seed + 1000),
+            ("harmless m=1.6", faulty, "fault_param_changes", f"m=1.6@{ONSET}", seed + 2000))
 
 
 def main() -> int:
@@ -214,6 +254,9 @@ def main() -> int:
     ap.add_argument("--obs-noise", type=float, default=0.01,
                     help="sensor noise on every observation component in every run (the sim's fault_obs_noise_std; "
                          "without any noise a settled pendulum sits at its fixed point and even 2.5x the mass holds)")
+    ap.add_argument("--sensor-faults", action="store_true",
+                    help="faulty runs with held sensor readings (fault_obs_hold 4/5@100 harmful, 3/5@100 harmless) "
+                         "instead of the mass changes")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--tmp", type=Path, default=REPO / "runs" / "live_harm")
     a = ap.parse_args()
@@ -223,7 +266,7 @@ def main() -> int:
     # which monitor parameters the figures are of: the demo warns when the shipped file has moved on since
     res = {"params": a.params, "monitor_params_digest": monitor_params_digest(Path(a.params)),
            "command": " ".join(sys.argv), "pace_on_report": a.pace, "runs": []}
-    for label, n, fault, seed in families(a.nominal, a.faulty, a.seed):
+    for label, n, fault_param, fault, seed in families(a.nominal, a.faulty, a.seed, a.sensor_faults):
         if n <= 0:
             continue
         chunks = []
@@ -231,8 +274,10 @@ def main() -> int:
             for c0 in range(0, n, a.chunk):
                 m = min(a.chunk, n - c0)
                 chunks.append(run_chunk(a.params, m, seed + c0, fault, a.tmp, f"{label.split()[0]}_{c0}",
-                                        a.obs_noise, a.pace, a.report_timeout, bar))
-                r = summarise(label, sum(len(c["arrays"]["at_risk"]) for c in chunks), seed, fault, chunks)
+                                        a.obs_noise, a.pace, a.report_timeout, bar,
+                                        fault_param or "fault_param_changes"))
+                r = summarise(label, sum(len(c["arrays"]["at_risk"]) for c in chunks), seed, fault, chunks,
+                              fault_param)
                 np.savez(a.tmp / f"{label.split()[0]}_steps.npz",
                          **{k: np.concatenate([c["arrays"][k] for c in chunks]) for k in chunks[0]["arrays"]})
                 if a.json:  # a partial result survives a stopped run
