@@ -153,7 +153,7 @@ def run_chunk(params: str, n: int, seed: int, fault: str, tmp: Path, label: str,
 
 
 def summarise(label: str, n: int, seed: int, fault: str, chunks: list[dict],
-              fault_param: str = "fault_param_changes") -> dict:
+              fault_param: str = "fault_param_changes", levels: tuple = (0.5, 1e-6)) -> dict:
     """Onsets, the rate per hour of all operation with its exact interval, falls and leads, over the chunks."""
     a = {k: np.concatenate([c["arrays"][k] for c in chunks]) for k in chunks[0]["arrays"]}
     seen = np.isfinite(a["at_risk"])
@@ -184,10 +184,12 @@ def summarise(label: str, n: int, seed: int, fault: str, chunks: list[dict],
            "onsets": int(onsets.sum()), "hours": 200 * n * DT / 3600.0,
            "episodes_alarmed": float(flags.any(axis=1).mean()), "rising_edges": int((flags & ~prev).sum()),
            "forecast_made": float((~np.isnan(pexit)).mean())}
-    # which channel raised each onset: the forecast (p > 0.5) or the mismatch (residual above 1e-6)
+    # which channel raised each onset: the forecast (p above its level) or the mismatch (residual above its level);
+    # the levels the flag rises at, from the parameter file and its calibration (demo.alarm_levels)
     ons = np.argwhere(onsets)
-    out["onset_channels"] = {"forecast": int(sum(pexit[i, t] > 0.5 for i, t in ons)),
-                             "residual": int(sum(resid[i, t] > 1e-6 for i, t in ons))}
+    out["onset_channel_levels"] = {"forecast_p": levels[0], "residual": levels[1]}
+    out["onset_channels"] = {"forecast": int(sum(pexit[i, t] > levels[0] for i, t in ons)),
+                             "residual": int(sum(resid[i, t] > levels[1] for i, t in ons))}
     # episode, step, exit probability, residual, theta there and the largest |theta| in the 40 steps after
     out["onset_steps"] = [[int(i), int(t), float(pexit[i, t]), float(resid[i, t]), float(theta[i, t]),
                            float(np.nanmax(np.abs(theta[i, t:t + 40])))] for i, t in ons][:20]
@@ -225,16 +227,20 @@ def summarise(label: str, n: int, seed: int, fault: str, chunks: list[dict],
     return out
 
 
-def families(nominal: int, faulty: int, seed: int, sensor: bool = False) -> tuple:
+def families(nominal: int, faulty: int, seed: int, sensor: bool = False, holds: str = "4/5,3/5") -> tuple:
     """Return (label, episodes, sim fault parameter, its value, sim seed) of each family.
 
-    Nominal from ``seed``, the harmful and the harmless mass change (``sensor``: the held sensor readings 4 of 5
-    and 3 of 5) from ``seed`` + 1000 / + 2000 (bench/sim_danger_rates.py replays the mass changes).
+    Nominal from ``seed``, the harmful and the harmless mass change (``sensor``: the held sensor readings of
+    ``holds``, "HARMFUL,HARMLESS" as HELD/PERIOD, by default 4 of 5 and 3 of 5; an empty one is not run) from
+    ``seed`` + 1000 / + 2000 (bench/sim_danger_rates.py replays the mass changes).
     """
     if sensor:
-        return (("nominal", nominal, "", "", seed),
-                ("harmful hold 4/5", faulty, "fault_obs_hold", f"4/5@{ONSET}", seed + 1000),
-                ("harmless hold 3/5", faulty, "fault_obs_hold", f"3/5@{ONSET}", seed + 2000))
+        harmful, harmless = (holds.split(",") + [""])[:2] if "," in holds else (holds, "")
+        out = [("nominal", nominal, "", "", seed)]
+        for kind, h, off in (("harmful", harmful.strip(), 1000), ("harmless", harmless.strip(), 2000)):
+            if h:
+                out.append((f"{kind} hold {h}", faulty, "fault_obs_hold", f"{h}@{ONSET}", seed + off))
+        return tuple(out)
     return (("nominal", nominal, "", "", seed),
             ("harmful m=2.5", faulty, "fault_param_changes", f"m=2.5@{ONSET}", seed + 1000),
             ("harmless m=1.6", faulty, "fault_param_changes", f"m=1.6@{ONSET}", seed + 2000))
@@ -257,6 +263,9 @@ def main() -> int:
     ap.add_argument("--sensor-faults", action="store_true",
                     help="faulty runs with held sensor readings (fault_obs_hold 4/5@100 harmful, 3/5@100 harmless) "
                          "instead of the mass changes")
+    ap.add_argument("--holds", default="4/5,3/5", metavar="HARMFUL,HARMLESS",
+                    help="with --sensor-faults: the held readings of the two faulty runs, HELD/PERIOD each "
+                         "(default 4/5,3/5: the benchmark's freeze_4of5 and freeze_3of5); an empty one is not run")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--tmp", type=Path, default=REPO / "runs" / "live_harm")
     a = ap.parse_args()
@@ -266,7 +275,17 @@ def main() -> int:
     # which monitor parameters the figures are of: the demo warns when the shipped file has moved on since
     res = {"params": a.params, "monitor_params_digest": monitor_params_digest(Path(a.params)),
            "command": " ".join(sys.argv), "pace_on_report": a.pace, "runs": []}
-    for label, n, fault_param, fault, seed in families(a.nominal, a.faulty, a.seed, a.sensor_faults):
+    from salsa_ros.ros.demo import alarm_levels
+    from salsa_ros.tools.faults import FaultSchedule
+    levels = alarm_levels(Path(a.params))
+    fams = families(a.nominal, a.faulty, a.seed, a.sensor_faults, a.holds)
+    try:
+        for _, _, param, value, _ in fams:
+            if param == "fault_obs_hold":
+                FaultSchedule.from_strings(obs_hold=value)
+    except ValueError as e:
+        ap.error(f"--holds: {e}")
+    for label, n, fault_param, fault, seed in fams:
         if n <= 0:
             continue
         chunks = []
@@ -277,7 +296,7 @@ def main() -> int:
                                         a.obs_noise, a.pace, a.report_timeout, bar,
                                         fault_param or "fault_param_changes"))
                 r = summarise(label, sum(len(c["arrays"]["at_risk"]) for c in chunks), seed, fault, chunks,
-                              fault_param)
+                              fault_param, levels)
                 np.savez(a.tmp / f"{label.split()[0]}_steps.npz",
                          **{k: np.concatenate([c["arrays"][k] for c in chunks]) for k in chunks[0]["arrays"]})
                 if a.json:  # a partial result survives a stopped run
