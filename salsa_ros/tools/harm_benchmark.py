@@ -110,8 +110,8 @@ class HarmConfig:
     'shipped' rows: its detector, plant file, grey-box and hold windows, calibration file and raise_threshold;
     'shipped_forecast' / 'shipped_mismatch': the same detector fed one channel). Its model must be --model."""
     families: str = "main"
-    """Test families: 'main' (nominal and the eight of harm_scenarios.FAMILIES), 'heldout' / 'heldout2' (nominal
-    and the held-out sensor families, harm_scenarios.HELDOUT / HELDOUT_2), 'all', or a comma list. A family's
+    """Test families: 'main' (nominal and the eight of harm_scenarios.FAMILIES), 'heldout' / 'heldout2' / 'heldout3'
+    (nominal and the held-out families, harm_scenarios.HELDOUT / HELDOUT_2 / HELDOUT_3), 'all', or a comma list. A family's
     seeds do not depend on which others run."""
     out: str = "bench/results"
     """Directory for harm_benchmark.{md,json}."""
@@ -362,13 +362,13 @@ def shipped_alarm(params_file: str, model, root=".", plant=None) -> dict:
 def select_families(spec: str) -> list:
     """Read the --families value as family names, nominal first (its false alarms are every run's negatives)."""
     named = {"main": list(HS.FAMILIES), "heldout": ["nominal", *HS.HELDOUT], "heldout2": ["nominal", *HS.HELDOUT_2],
-             "all": list(HS.ALL_FAMILIES)}
+             "heldout3": ["nominal", *HS.HELDOUT_3], "all": list(HS.ALL_FAMILIES)}
     if spec in named:
         return named[spec]
     names = [f.strip() for f in str(spec).split(",") if f.strip()]
     bad = [f for f in names if f not in HS.ALL_FAMILIES]
     if bad or not names:
-        raise ValueError(f"unknown families {bad or spec!r}: main, heldout, all or a comma list of "
+        raise ValueError(f"unknown families {bad or spec!r}: main, heldout, heldout2, heldout3, all or a comma list of "
                          f"{', '.join(HS.ALL_FAMILIES)}")
     return ["nominal"] + [f for f in names if f != "nominal"]
 

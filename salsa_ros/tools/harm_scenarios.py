@@ -53,6 +53,20 @@ freeze_4of7         the observation is held 4 steps of every 7
 freeze_random_65    each step the observation is held with probability 0.65
 delay_1             the observation is 1 step (0.05 s) old
 ==================  ===============================================================================
+
+A third held-out set (``HELDOUT_3``), fixed on 2026-12-21 at 05:37, before the grey-box forecast's two gates
+(it corrects the plant only once its window lies in the safe set and the correction explains half the window's
+one-step error; the level was chosen on nominal, delay_1, delay_2, angle_bias_ramp and mass_2_5 episodes of
+exploration seeds) ran on any of them: plant and sensor-bias changes of other sizes and speeds, scored both ways.
+
+====================  ===============================================================================
+angle_bias_ramp_slow  observed theta += b(t), b ramps 0 -> +-0.4 rad over 200 steps
+angle_bias_ramp_0_25  observed theta += b(t), b ramps 0 -> +-0.25 rad over 100 steps
+angle_bias_step_0_15  observed theta += +-0.15 rad (a step at onset)
+mass_2_0              pendulum mass 1 -> 2.0
+mass_3_0              pendulum mass 1 -> 3.0
+delay_3               the observation is 3 steps (0.15 s) old
+====================  ===============================================================================
 """
 from __future__ import annotations
 
@@ -79,6 +93,8 @@ class Family:
     hold probability, delay steps."""
     period: int = 5
     """freeze: the refresh pattern's period (held ``value`` steps of every ``period``)."""
+    ramp: int = RAMP_STEPS
+    """bias_ramp, gain_ramp: steps from the onset to the end value (1: a step change)."""
 
 
 FAMILIES: dict[str, Family] = {f.name: f for f in [
@@ -120,7 +136,19 @@ HELDOUT_2_FAMILIES: dict[str, Family] = {f.name: f for f in [
     Family("delay_1", "heldout", "the observation is 1 step (0.05 s) old from onset", "delay", 1),
 ]}
 HELDOUT_2 = tuple(HELDOUT_2_FAMILIES)
-ALL_FAMILIES: dict[str, Family] = {**FAMILIES, **HELDOUT_FAMILIES, **HELDOUT_2_FAMILIES}
+HELDOUT_3_FAMILIES: dict[str, Family] = {f.name: f for f in [
+    Family("angle_bias_ramp_slow", "heldout", "observed theta += b(t), b ramps 0 -> +-0.4 rad over 200 steps from "
+           "onset", "bias_ramp", 0.4, ramp=200),
+    Family("angle_bias_ramp_0_25", "heldout", "observed theta += b(t), b ramps 0 -> +-0.25 rad over 100 steps from "
+           "onset", "bias_ramp", 0.25),
+    Family("angle_bias_step_0_15", "heldout", "observed theta += +-0.15 rad from onset (a step)", "bias_ramp", 0.15,
+           ramp=1),
+    Family("mass_2_0", "heldout", "pendulum mass 1 -> 2.0 at onset", "mass", 2.0),
+    Family("mass_3_0", "heldout", "pendulum mass 1 -> 3.0 at onset", "mass", 3.0),
+    Family("delay_3", "heldout", "the observation is 3 steps (0.15 s) old from onset", "delay", 3),
+]}
+HELDOUT_3 = tuple(HELDOUT_3_FAMILIES)
+ALL_FAMILIES: dict[str, Family] = {**FAMILIES, **HELDOUT_FAMILIES, **HELDOUT_2_FAMILIES, **HELDOUT_3_FAMILIES}
 """Every family, in the order that sets its test seeds (the benchmark's SEED_TEST + 10000 * index)."""
 
 
@@ -195,7 +223,7 @@ def simulate_family(family: str, model, seeds, torque_noise: float = S.TORQUE_NO
         thdot[:, t] = thd
         o_th = th + dist[:, t, 1]
         if fam.fault == "bias_ramp":
-            o_th = o_th + np.where(active, param * np.minimum(since / RAMP_STEPS, 1.0), 0.0)
+            o_th = o_th + np.where(active, param * np.minimum((since + (fam.ramp == 1)) / fam.ramp, 1.0), 0.0)
         o = raw[:, t] = S.pendulum_obs(o_th, thd + dist[:, t, 2])
         if fam.fault == "delay":
             o = np.where(active[:, None], raw[:, max(t - int(fam.value), 0)], o)
@@ -209,7 +237,7 @@ def simulate_family(family: str, model, seeds, torque_noise: float = S.TORQUE_NO
         cmd = fast.step(o, prev).action
         a = cmd
         if fam.fault == "gain_ramp":
-            g = 1.0 - (1.0 - fam.value) * np.minimum(since / RAMP_STEPS, 1.0)
+            g = 1.0 - (1.0 - fam.value) * np.minimum((since + (fam.ramp == 1)) / fam.ramp, 1.0)
             a = np.where(active[:, None], cmd * g[:, None], cmd)
         a = np.clip(a, -S.MAX_TORQUE, S.MAX_TORQUE)
         obs[:, t], prev_a[:, t], act[:, t] = o, prev, a
