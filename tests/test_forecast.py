@@ -505,7 +505,7 @@ def test_the_monitor_runs_the_greybox_forecast_as_the_batch_path(model, nominal_
     assert isinstance(gb, F.GreyBoxForecaster)
     ep = HS.simulate_family("freeze_3of5", model, [11, 12])
     want = HB.forecast_scores(gb, ep, np.zeros(2, int))
-    theta, L = F.identify_batch(gb.identifier, ep.obs, ep.prev_action)
+    theta, L = gb.batch_inputs(ep.obs, ep.prev_action)  # the estimates the forecast uses (the rules applied)
     mon = StabilityMonitor(model, kreiss_every=0, detector="danger", forecaster=gb)
     for i in range(2):
         mon.on_episode_reset()  # the identification is the episode's: a second episode starts from the prior
@@ -525,3 +525,37 @@ def test_the_monitor_runs_the_greybox_forecast_as_the_batch_path(model, nominal_
     assert ident.skipped == 1 and len(ident._G) == 3
     with pytest.raises(ValueError, match="forecast_greybox_window"):
         F.load_forecaster(model, path, "pendulum", greybox_window=-1)
+
+
+def test_greybox_rules_settled_window_and_explained_error():
+    """The forecast uses the grey-box estimate only once its window lies in the safe set and the estimate explains
+    half of the window's one-step error; a sensing delay (which it cannot model) keeps it off, a heavier pendulum
+    (which it models) on; online and batch agree on which steps use it."""
+    from salsa_ros.tools import harm_scenarios as HS
+    model = load_model("salsa_ros/models/pendulum_prev_h3.npz")
+    gb = F.load_forecaster(model, "salsa_ros/models/plants/pendulum_prev_h3_iv.npz", "pendulum", 25, 8,
+                           greybox_window=40)
+    used = {}
+    for fam in ("nominal", "delay_2", "mass_2_5"):
+        ep = HS.simulate_family(fam, model, 8_950_000 + np.arange(6))
+        theta, L = gb.batch_inputs(ep.obs, ep.prev_action)
+        raw, _, share = F.identify_batch(gb.identifier, ep.obs, ep.prev_action, explained=True)
+        on = (L != 0).any(axis=(-1, -2))
+        run = D.inside_run(gb.safe_set.inside(ep.obs))
+        assert not on[run < 41].any()                               # never before 41 steps inside
+        assert (on == ((run >= 41) & (share >= F.GREYBOX_MIN_EXPLAINED))).all()
+        assert np.array_equal(theta[on], raw[on]) and not theta[~on].any()
+        T = np.arange(S.N_STEPS)[None]
+        after = (T >= np.where(ep.t_onset >= 0, ep.t_onset, 150)[:, None] + 41) \
+            & (T < np.where(ep.failed, ep.t_fail, S.N_STEPS)[:, None]) & (run >= 41)
+        used[fam] = on[after].mean()
+        if fam == "mass_2_5":  # online, step by step, the same steps
+            gb.reset()
+            for t in range(S.N_STEPS):
+                gb.observe(ep.obs[0, t], ep.prev_action[0, t])
+                th, _ = gb.current()
+                assert bool(th.any()) == bool(on[0, t]), t
+                if on[0, t]:
+                    assert np.abs(th - theta[0, t]).max() < 1e-9
+    assert used["delay_2"] <= 0.05 and used["nominal"] <= 0.05, used
+    assert used["mass_2_5"] >= 0.5, used

@@ -45,6 +45,7 @@ from typing import NamedTuple, Optional, Sequence
 import numpy as np
 
 from salsa_ros.runtime import held_readings as HR
+from salsa_ros.runtime.detectors import inside_run
 from salsa_ros.runtime.kernel import mlp_forward
 
 # =========================================================================================================
@@ -661,6 +662,14 @@ GREYBOX_PRIOR_GAIN_SD = 0.5
 carries little information (upright, the torque hardly varies)."""
 GREYBOX_PRIOR_OFFSET_SD = 0.5
 """Prior sd of the offset, as a share of the action's half-range (1 N m for Pendulum's +-2)."""
+GREYBOX_MIN_EXPLAINED = 0.5
+"""The forecast uses the correction only where it explains at least this share of the nominal plant's one-step
+error over its window (1 - corrected / nominal weighted squared residual); elsewhere it runs the nominal plant.
+Why: a gain and an offset fitted to an error they cannot explain is a model-structure mismatch, and extrapolated
+it forecasts falls that do not come (a 0.1 s sensing delay: the share stays at 0.17-0.32 while the fitted gain
+reads -0.46, and 73% of the harmless delay-2 episodes alarmed without this rule). Exploration seeds, 20
+episodes per family, IV plant: nominal operation 0.05-0.44 (10th percentile to maximum), delays of 1 and 2
+steps 0.06-0.32, the angle-bias ramp 0.43-0.89 and the 2.5x mass 0.39-0.83, which the correction models."""
 
 
 class GreyBoxPlant:
@@ -774,7 +783,8 @@ class GreyBoxIdentifier:
 
     def reset(self) -> None:
         self._obs = []      # the last two observations (the repeated-reading rule needs both)
-        self._G, self._g = [], []  # per usable transition in the window: X^T X / s^2, X^T r / s^2
+        # per usable transition in the window: X^T X / s^2, X^T r / s^2, r^T r / s^2
+        self._G, self._g, self._rr = [], [], []
         self._since = []    # window age bookkeeping: one entry per transition (usable or not)
         self.skipped = 0
         """Transitions left out (a repeated reading or non-finite values)."""
@@ -782,7 +792,8 @@ class GreyBoxIdentifier:
     def _terms(self, r, X):
         Xw = X * self.inv_sd[..., :, None]
         rw = r * self.inv_sd
-        return np.einsum("...ip,...iq->...pq", Xw, Xw), np.einsum("...ip,...i->...p", Xw, rw)
+        return (np.einsum("...ip,...iq->...pq", Xw, Xw), np.einsum("...ip,...i->...p", Xw, rw),
+                np.einsum("...i,...i->...", rw, rw))
 
     def observe(self, obs, prev_action, follows: bool = True) -> None:
         """Take s_t and the executed a_{t-1}: the transition (s_{t-1}, a_{t-1}) -> s_t joins the window.
@@ -801,18 +812,20 @@ class GreyBoxIdentifier:
         if ok:
             r, X = self.plant.regressors(hist[-2:-1], np.asarray(prev_action, dtype=np.float64).reshape(1, -1),
                                          hist[-1:])
-            G, g = self._terms(r[0], X[0])
-            ok = bool(np.isfinite(G).all() and np.isfinite(g).all())
+            G, g, rr = self._terms(r[0], X[0])
+            ok = bool(np.isfinite(G).all() and np.isfinite(g).all() and np.isfinite(rr))
         if not ok:
             self.skipped += 1
         self._since.append(ok)
         if ok:
             self._G.append(G)
             self._g.append(g)
+            self._rr.append(rr)
         if len(self._since) > self.window:
             if self._since.pop(0):
                 self._G.pop(0)
                 self._g.pop(0)
+                self._rr.pop(0)
 
     def prior_estimate(self):
         """(theta, L) of the prior alone: the estimate with no usable transition in the window."""
@@ -824,6 +837,12 @@ class GreyBoxIdentifier:
         g = np.sum(self._g, axis=0) if self._g else np.zeros(len(G))
         return _posterior(G, g)
 
+    def explained(self, theta) -> float:
+        """Share of the window's weighted one-step error of the nominal plant that the correction theta explains."""
+        if not self._G:
+            return 0.0
+        return float(_explained(np.sum(self._G, axis=0), np.sum(self._g, axis=0), np.sum(self._rr), theta))
+
 
 def _posterior(G, g):
     cov = np.linalg.inv(G)
@@ -831,11 +850,16 @@ def _posterior(G, g):
     return (cov @ g[..., None])[..., 0], np.linalg.cholesky(cov)
 
 
-def identify_batch(ident: GreyBoxIdentifier, obs, prev_action):
-    """Run a ``GreyBoxIdentifier`` over whole episodes at once, the online numbers.
+def _explained(G, g, rr, theta):
+    """1 - |r - X theta|^2 / |r|^2 from the window sums (weighted): the share of the error theta explains."""
+    corrected = rr - 2.0 * np.einsum("...p,...p->...", theta, g) + np.einsum("...p,...pq,...q->...", theta, G, theta)
+    return np.where(rr > 0, 1.0 - corrected / np.where(rr > 0, rr, 1.0), 0.0)
 
-    obs (N, T, n), executed a_{t-1} (N, T, m) -> the estimate available at each step t (after
-    observing s_t): theta (N, T, P), L (N, T, P, P).
+
+def _window_sums(ident: GreyBoxIdentifier, obs, prev_action):
+    """Per step t, the sums over the identification window (transitions j -> j + 1, t - window <= j <= t - 1).
+
+    X^T X / s^2 (N, T, P, P), X^T r / s^2 (N, T, P) and r^T r / s^2 (N, T).
     """
     o = np.asarray(obs, dtype=np.float64)
     pa = np.asarray(prev_action, dtype=np.float64)
@@ -844,18 +868,29 @@ def identify_batch(ident: GreyBoxIdentifier, obs, prev_action):
     ok = usable_transitions(o)                                   # (N, T-1): transition t -> t+1
     with np.errstate(all="ignore"):
         r, X = ident.plant.regressors(o[:, :-1], pa[:, 1:], o[:, 1:])
-        G, g = ident._terms(r, X)
-    ok &= np.isfinite(G).all(axis=(-1, -2)) & np.isfinite(g).all(axis=-1)
+        G, g, rr = ident._terms(r, X)
+    ok &= np.isfinite(G).all(axis=(-1, -2)) & np.isfinite(g).all(axis=-1) & np.isfinite(rr)
     G = np.where(ok[..., None, None], G, 0.0)
     g = np.where(ok[..., None], g, 0.0)
-    # window sums: at step t the transitions j -> j+1 with t - window <= j <= t - 1
+    rr = np.where(ok, rr, 0.0)
     cG = np.concatenate([np.zeros((N, 1, P, P)), np.cumsum(G, axis=1)], axis=1)    # cG[:, t] = sum_{j<t}
     cg = np.concatenate([np.zeros((N, 1, P)), np.cumsum(g, axis=1)], axis=1)
+    cr = np.concatenate([np.zeros((N, 1)), np.cumsum(rr, axis=1)], axis=1)
     t = np.arange(T)
     lo = np.maximum(t - ident.window, 0)
-    sG = cG[:, t] - cG[:, lo]
-    sg = cg[:, t] - cg[:, lo]
-    return _posterior(ident.prior_prec + sG, sg)
+    return cG[:, t] - cG[:, lo], cg[:, t] - cg[:, lo], cr[:, t] - cr[:, lo]
+
+
+def identify_batch(ident: GreyBoxIdentifier, obs, prev_action, explained: bool = False):
+    """Run a ``GreyBoxIdentifier`` over whole episodes at once, the online numbers.
+
+    obs (N, T, n), executed a_{t-1} (N, T, m) -> the estimate available at each step t (after
+    observing s_t): theta (N, T, P), L (N, T, P, P); with ``explained`` also the share (N, T) of the
+    window's error the estimate explains (``GreyBoxIdentifier.explained``).
+    """
+    sG, sg, sr = _window_sums(ident, obs, prev_action)
+    theta, L = _posterior(ident.prior_prec + sG, sg)
+    return (theta, L, _explained(sG, sg, sr, theta)) if explained else (theta, L)
 
 
 def member_params(theta, L, members: int, seed: int = 0):
@@ -872,7 +907,17 @@ class GreyBoxForecaster:
     ``observe(obs, prev_action)`` every observation (the monitor calls it even where ``forecast_every``
     skips the forecast), ``forecast(obs, prev_action)`` forecasts with the current estimate's member
     draws (the estimate's uncertainty is part of the ensemble, beside the process noise), ``reset()``
-    at an episode's start. ``last_estimate`` holds (theta, L) for the diagnostics.
+    at an episode's start. ``last_estimate`` holds the (theta, L) the last forecast used, ``last_explained``
+    the share of the window's error it explains, for the diagnostics.
+
+    The forecast uses the estimate only where both hold, and the nominal plant (theta = 0, L = 0) elsewhere:
+
+    - **settled**: the last ``window`` + 1 observations are inside the safe set, so the window holds
+      transitions of operation in the set only. Identified over a swing-up, where the fitted plant and its
+      linear correction are at their worst, it raised 5 nominal alarms in 1.11 h at the shipped level, all
+      before the episode had settled (0 with this rule; the IV plant, harm-aware benchmark);
+    - **explained**: the estimate explains at least GREYBOX_MIN_EXPLAINED of the window's one-step error
+      (see there: a sensing delay).
     """
 
     def __init__(self, forecaster: Forecaster, window: int = GREYBOX_WINDOW):
@@ -884,25 +929,43 @@ class GreyBoxForecaster:
         self.safe_set, self.arm_steps, self.dt = forecaster.safe_set, forecaster.arm_steps, forecaster.dt
         self.arm_rule = forecaster.arm_rule
         self.horizon, self.members, self.window = forecaster.horizon, forecaster.members, int(window)
-        self.last_estimate = self.identifier.estimate()
+        P = self.identifier.prior_prec.shape[0]
+        self.nominal = (np.zeros(P), np.zeros((P, P)))
+        """The estimate the forecast uses where the rules above say no: the nominal plant, no spread."""
+        self.reset()
 
     def reset(self) -> None:
         self.identifier.reset()
-        self.last_estimate = self.identifier.estimate()
+        self._inside_run = 0
+        self.last_estimate, self.last_explained = self.nominal, 0.0
 
     def observe(self, obs, prev_action, follows: bool = True) -> None:
         self.identifier.observe(obs, prev_action, follows)
+        inside = bool(self.safe_set.inside(np.asarray(obs, dtype=np.float64).reshape(1, -1))[0])
+        self._inside_run = self._inside_run + 1 if inside else 0
+
+    def current(self):
+        """(theta, L) the forecast uses now (the identifier's estimate, or ``nominal`` where the rules say no)."""
+        theta, L = self.identifier.estimate()
+        share = self.identifier.explained(theta)
+        use = self._inside_run >= self.window + 1 and share >= GREYBOX_MIN_EXPLAINED
+        self.last_explained = share
+        self.last_estimate = (theta, L) if use else self.nominal
+        return self.last_estimate
 
     def forecast(self, obs, prev_action, hold: Optional[HR.HoldContext] = None) -> Forecast:
-        theta, L = self.last_estimate = self.identifier.estimate()
+        theta, L = self.current()
         return self.inner.forecast(obs, prev_action, member_params(theta, L, self.members, self.inner.seed), hold)
 
     def batch_inputs(self, obs, prev_action) -> list:
-        """Per-step inputs of ``forecast_batch`` for whole episodes (N, T, ...): the identifier's estimates."""
-        return list(identify_batch(self.identifier, obs, prev_action))
+        """Per-step inputs of ``forecast_batch`` for whole episodes (N, T, ...): the estimates the forecast uses."""
+        theta, L, share = identify_batch(self.identifier, obs, prev_action, explained=True)
+        use = (inside_run(self.safe_set.inside(np.asarray(obs, dtype=np.float64))) >= self.window + 1) \
+            & (share >= GREYBOX_MIN_EXPLAINED)
+        return [np.where(use[..., None], theta, 0.0), np.where(use[..., None, None], L, 0.0)]
 
     def forecast_batch(self, obs, prev_action, theta, L, hold: Optional[HR.HoldContext] = None) -> Forecast:
-        """Forecast rows with their own estimates (``identify_batch``): the benchmark's path."""
+        """Forecast rows with their own estimates (``batch_inputs``): the benchmark's path."""
         return self.inner.forecast(obs, prev_action, member_params(theta, L, self.members, self.inner.seed), hold)
 
 
@@ -935,7 +998,7 @@ class HeldReadingForecaster:
     def _reset_clean(self) -> None:
         self._since_held = math.inf                   # steps since the last held reading
         if self.grey:
-            self._clean = self.inner.identifier.prior_estimate()  # the last estimate from a window without one
+            self._clean = self.inner.nominal          # the last estimate from a window without one
 
     def __getattr__(self, name):  # safe_set, arm_steps, dt, horizon, last_estimate, identifier ...
         if name == "inner":
@@ -955,7 +1018,7 @@ class HeldReadingForecaster:
         self.tracker.observe(obs, prev_action, follows)
         self._since_held = 0 if self.tracker.held > held else self._since_held + 1
         if self.grey and self._since_held > self.inner.window:
-            self._clean = self.inner.identifier.estimate()
+            self._clean = self.inner.current()
 
     def forecast(self, obs, prev_action) -> Forecast:
         tr = self.tracker  # no held reading in the window: the plain forecast (the same numbers, less work)
@@ -977,9 +1040,9 @@ class HeldReadingForecaster:
             clean = (last_held < 0) | (t - last_held > self.inner.window)
             src = np.maximum.accumulate(np.where(clean, t, -1), axis=-1)   # the last clean step <= t
             n_idx = np.arange(fresh.shape[0])[:, None]
-            prior = self.inner.identifier.prior_estimate()
-            theta = np.where((src >= 0)[..., None], theta[n_idx, np.maximum(src, 0)], prior[0])
-            L = np.where((src >= 0)[..., None, None], L[n_idx, np.maximum(src, 0)], prior[1])
+            nominal = self.inner.nominal
+            theta = np.where((src >= 0)[..., None], theta[n_idx, np.maximum(src, 0)], nominal[0])
+            L = np.where((src >= 0)[..., None, None], L[n_idx, np.maximum(src, 0)], nominal[1])
             est = [theta, L]
         start = HR.dead_reckon(obs, prev_action, self.plant.step, params=est[0] if est else None)
         return est + [start, HR.pattern_history(fresh, self.window)]

@@ -735,8 +735,11 @@ class StabilityMonitor:
             return held
         theta, L = est
         sd = np.sqrt((L * L).sum(axis=-1))
+        # the estimate the forecast used (0 and 0: the nominal plant, where the grey-box rules said no) and the
+        # share of the window's one-step error the identifier's estimate explains (the rule: >= 0.5)
         return [("forecast_greybox_estimate", " ".join(f"{v:.4g}" for v in theta)),
                 ("forecast_greybox_sd", " ".join(f"{v:.3g}" for v in sd)),
+                ("forecast_greybox_explained", f"{float(getattr(self.forecaster, 'last_explained', math.nan)):.3f}"),
                 ("forecast_greybox_skipped", str(self.forecaster.identifier.skipped))] + held
 
     def _forecast(self, r: Report) -> None:

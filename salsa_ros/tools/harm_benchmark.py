@@ -110,9 +110,9 @@ class HarmConfig:
     'shipped' rows: its detector, plant file, grey-box and hold windows, calibration file and raise_threshold;
     'shipped_forecast' / 'shipped_mismatch': the same detector fed one channel). Its model must be --model."""
     families: str = "main"
-    """Test families: 'main' (nominal and the eight of harm_scenarios.FAMILIES), 'heldout' / 'heldout2' / 'heldout3'
-    (nominal and the held-out families, harm_scenarios.HELDOUT / HELDOUT_2 / HELDOUT_3), 'all', or a comma list. A family's
-    seeds do not depend on which others run."""
+    """Test families: 'main' (nominal and the eight of harm_scenarios.FAMILIES), 'heldout' / 'heldout2' /
+    'heldout3' (nominal and the held-out families, harm_scenarios.HELDOUT / HELDOUT_2 / HELDOUT_3), 'all', or a
+    comma list. A family's seeds do not depend on which others run."""
     out: str = "bench/results"
     """Directory for harm_benchmark.{md,json}."""
 
