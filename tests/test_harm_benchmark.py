@@ -158,6 +158,27 @@ def test_heldout_sensor_families_do_what_they_say(model):
         assert not (late.obs[i, t0 + 1:] == late.obs[i, t0:-1]).all(-1).any()  # never a repeated reading
 
 
+def test_third_heldout_set_ramps_steps_and_keeps_the_other_seeds(model):
+    """HELDOUT_3: a ramp of its own length, a step at the onset, heavier masses; the earlier families' seeds stay."""
+    assert HS.HELDOUT_3 == ("angle_bias_ramp_slow", "angle_bias_ramp_0_25", "angle_bias_step_0_15", "mass_2_0",
+                            "mass_3_0", "delay_3")
+    n_before = len(HS.FAMILIES) + len(HS.HELDOUT) + len(HS.HELDOUT_2)
+    assert list(HS.ALL_FAMILIES)[n_before:] == list(HS.HELDOUT_3)   # appended: the others keep their seed index
+    assert HB.select_families("heldout3") == ["nominal", *HS.HELDOUT_3]
+    for fam, size, steps in (("angle_bias_ramp_slow", 0.4, 200), ("angle_bias_step_0_15", 0.15, 1)):
+        ep = HS.simulate_family(fam, model, SEEDS)
+        for i in np.flatnonzero(ep.t_onset >= 0):
+            t0 = int(ep.t_onset[i])
+            k = np.arange(-3, 40)
+            seen = np.arctan2(ep.obs[i, t0 + k, 1], ep.obs[i, t0 + k, 0])
+            # the bias the sensor adds at onset + k: 0 before, size * k / steps on a ramp, all of it on a step
+            want = ep.fault_param[i] * np.clip((k + (steps == 1)) / steps, 0.0, 1.0)
+            assert abs(ep.fault_param[i]) == size
+            assert np.abs(S.angle_normalize(seen - ep.theta[i, t0 + k]) - want).max() < 5 * S.SENSOR_NOISE, fam
+    heavy = HS.simulate_family("mass_3_0", model, SEEDS)
+    assert heavy.failed.sum() >= 5                                  # 3x the mass: as 2.5x, the torque cannot hold it
+
+
 def test_families_option_selects_and_refuses_in_one_line(capsys):
     assert HB.select_families("main") == list(HS.FAMILIES)
     assert HB.select_families("heldout") == ["nominal", *HS.HELDOUT]
