@@ -150,6 +150,37 @@ def test_a_waiting_observation_is_paired_as_a_single_monitor_pairs_it(model):
     assert len(got[1]) == 1
 
 
+def test_at_a_streams_start_two_observations_before_the_first_action_are_each_paired_with_their_own(model):
+    """Robot 0's arrival s0 s1 s2 a0 a1 (a_0 overtaken on a loaded machine; the multi monitor's one CI mismatch,
+    r1 step 1): every report equals the in-order replay s0 a0 s1 a1 s2, no stand-in counted. Robot 1 is in order
+    meanwhile, its observations sharing the passes. (Before: s2 released s1, evaluated with the reset action.)"""
+    ref_mon = _monitor(model)
+    ref = []
+    for t in range(3):
+        ref.append(ref_mon.on_observation(_obs(0, t), 0.05 * t, _tag(t)))
+        if t < 2:
+            ref_mon.on_action(RUN["act"][t], 0.05 * t, _tag(t))
+    got = {0: [], 1: []}
+    fleet = Fleet({0: _monitor(model), 1: _monitor(model)}, on_report=lambda i, r, ctx: got[i].append(r),
+                  worker=False, clock=lambda: 0.0, pair_timeout=1e9, min_batch=1)
+    for t in range(3):
+        fleet.observation(0, _obs(0, t), 0.05 * t, _tag(t))
+        fleet.observation(1, _obs(1, t), 0.05 * t, _tag(t))
+        fleet.run()
+        fleet.action(1, RUN["act"][t], 0.05 * t, _tag(t))
+    assert len(got[0]) == 1 and fleet.waiting  # s1 waits for a_0, s2 behind it
+    for t in range(2):
+        fleet.action(0, RUN["act"][t], 0.05 * t, _tag(t))
+    fleet.close()
+    assert [r.tag for r in got[0]] == [_tag(t) for t in range(3)]
+    for a, b in zip(got[0], ref):
+        _same(a, b)
+    assert fleet.monitor(0).counts["prev_action_mismatch"] == 0 and len(got[1]) == 3
+    alone = _monitor(model)  # s1 with the reset action standing in for a_0: its score differs, so it would show
+    alone.on_observation(_obs(0, 0), 0.0, _tag(0))
+    assert ref[1].risk_score != pytest.approx(alone.on_observation(_obs(0, 1), 0.05, _tag(1)).risk_score, abs=1e-3)
+
+
 def test_an_overflowing_row_is_that_robots_rejection_and_the_others_are_evaluated(model):
     got = {i: [] for i in range(3)}
     fleet = Fleet({i: _monitor(model, detector="rho_persistence") for i in range(3)},

@@ -60,6 +60,14 @@ def _pipe(mon, out, clock=lambda: 0.0, **kw):
                            worker=False, clock=clock, **kw)
 
 
+def _random_run(m, seed, steps, pair_timeout=1.0):
+    """Random s_t and a_t for ``steps`` steps of ``m``, a fresh monitor and its recording offline pipeline."""
+    rng = np.random.default_rng(seed)
+    obs, acts = rng.uniform(-1, 1, size=(steps, m.obs_dim)), rng.uniform(-1, 1, size=(steps, m.action_dim))
+    mon, out = StabilityMonitor(m, kreiss_every=0), []
+    return obs, acts, mon, out, _pipe(mon, out, pair_timeout=pair_timeout)
+
+
 # --- the pipeline's waiting queue -------------------------------------------------------------------------------------
 def test_duplicate_of_a_waiting_step_is_received_once_and_not_bad_input(model):
     mon = StabilityMonitor(model, kreiss_every=0)
@@ -138,6 +146,86 @@ def test_pair_timeout_releases_only_the_observation_that_timed_out(model_prev):
     assert [c for c, _, _ in out] == ["s0", "s1", "s2", "s3"] and not pipe.waiting
     assert mon.counts["prev_action_mismatch"] == 2
     _check_pairs(m, out, obs, [m.reset_action, a0, a0, a0])
+
+
+def test_at_the_start_a_newer_observation_queues_behind_the_one_waiting_for_the_first_action(model_prev):
+    """Arrival s0 s1 s2 a0 a1 (the sim's a_0 overtaken by two observations): s1 goes with a0, s2 with a1.
+
+    The in-order replay (s0 a0 s1 a1 s2 straight into a StabilityMonitor) is the reference. Before the first
+    tagged action a newer observation used to release the waiting one: s1 went with the reset action."""
+    m = model_prev
+    obs, acts, mon, out, pipe = _random_run(m, 23, 3)
+    ref_mon = StabilityMonitor(m, kreiss_every=0)
+    ref = []
+    for t in range(3):
+        ref.append(ref_mon.on_observation(obs[t], 0.0, (0, t)).spectral_radius)
+        if t < 2:
+            ref_mon.on_action(acts[t], 0.0, (0, t))
+    assert pipe.observation(obs[0], 0.0, (0, 0), "s0") is not None
+    assert pipe.observation(obs[1], 0.0, (0, 1), "s1") is None  # waits for a_(0,0)
+    assert pipe.observation(obs[2], 0.0, (0, 2), "s2") is None  # queues behind s1: no action seen yet, young
+    assert [c for c, _, _ in out] == ["s0"]
+    pipe.action(acts[0], 0.0, (0, 0))
+    assert [c for c, _, _ in out] == ["s0", "s1"] and pipe.waiting  # s2 waits for a_(0,1)
+    pipe.action(acts[1], 0.0, (0, 1))
+    assert [c for c, _, _ in out] == ["s0", "s1", "s2"] and not pipe.waiting
+    assert mon.counts["prev_action_mismatch"] == 0
+    _check_pairs(m, out, obs, [m.reset_action, acts[0], acts[1]])
+    assert [rho for _, _, rho in out] == pytest.approx(ref, abs=1e-12)
+
+
+def test_a_stream_without_actions_is_held_up_once_by_pair_timeout_then_one_step(model):
+    """Tagged observations, no actions ever: s1 waits pair_timeout (s2, s3 queue behind it); then the stream is
+    taken as one without actions and each observation waits only for the next one (the one-step rule)."""
+    now = [0.0]
+    mon = StabilityMonitor(model, kreiss_every=0)
+    out = []
+    pipe = _pipe(mon, out, clock=lambda: now[0], pair_timeout=0.05)
+
+    def obs(t, when):
+        now[0] = when
+        return pipe.observation(OBS, when, (0, t), f"s{t}")
+
+    assert obs(0, 0.0) is not None
+    assert obs(1, 0.01) is None and obs(2, 0.02) is None and obs(3, 0.03) is None
+    now[0] = 0.055
+    pipe.flush()  # s1 has waited 0.045 s < 0.05: nothing goes yet
+    assert [c for c, _, _ in out] == ["s0"] and mon.expects_tagged_actions is False
+    now[0] = 0.065
+    pipe.flush()  # s1's wait ran out: s1 with the stand-in, and s2 (as the one-step rule would have let it go)
+    assert [c for c, _, _ in out] == ["s0", "s1", "s2"] and pipe.waiting  # s3 waits for the next observation
+    assert obs(4, 0.07) is None  # s3 goes at once, s4 waits
+    assert [c for c, _, _ in out] == ["s0", "s1", "s2", "s3"]
+    assert obs(5, 0.08) is None
+    assert [c for c, _, _ in out][-1] == "s4"  # one step behind, no pair_timeout any more
+    assert mon.counts["prev_action_mismatch"] == 4  # s1 to s4 had no a_{t-1}
+    ra = model.reset_action[0]
+    assert all(p[0] == ra for _, p, _ in out)
+
+
+def test_an_untagged_first_action_ends_the_start_wait_at_once(model):
+    """Tagged observations with untagged actions: after the first action a newer observation releases the waiting
+    one (as for a stream without actions), with no pair_timeout at the start."""
+    mon = StabilityMonitor(model, kreiss_every=0)
+    out = []
+    pipe = _pipe(mon, out, pair_timeout=1.0)
+    pipe.observation(OBS, 0.0, (0, 0), "s0")
+    assert pipe.observation(OBS, 0.0, (0, 1), "s1") is None
+    pipe.action([0.5], 0.0, None)
+    assert pipe.observation(OBS, 0.0, (0, 2), "s2") is None
+    assert [(c, p[0]) for c, p, _ in out] == [("s0", model.reset_action[0]), ("s1", 0.5)]
+    # an overflowing queue at the start ends the start wait too (the action did not come within MAX_WAITING steps)
+    mon2 = StabilityMonitor(model, kreiss_every=0)
+    out2 = []
+    pipe2 = _pipe(mon2, out2, pair_timeout=1.0)
+    n = 1 + MAX_WAITING
+    for t in range(n):  # s0 evaluated, s1 waits, MAX_WAITING - 1 behind it
+        pipe2.observation(OBS, 0.0, (0, t), t)
+    assert [c for c, _, _ in out2] == [0]
+    pipe2.observation(OBS, 0.0, (0, n), n)  # one too many: the queue goes out, this one waits
+    assert [c for c, _, _ in out2] == list(range(n))
+    pipe2.observation(OBS, 0.0, (0, n + 1), n + 1)  # from now on one step behind
+    assert [c for c, _, _ in out2] == list(range(n + 1))
 
 
 # --- episode events, actions and Kreiss bookkeeping through the pipeline ----------------------------------------------
@@ -269,17 +357,24 @@ def test_a_late_reset_of_a_seen_episode_changes_nothing_and_an_earlier_episode_r
     assert isinstance(res, ActionResult) and res.residual is None and mon.counts["residuals"] == 1
 
 
-def test_after_reset_a_tagged_stream_without_actions_is_not_held_up(model):
+def test_after_reset_a_tagged_stream_without_actions_is_held_up_only_at_its_start(model):
+    now = [0.0]
     mon = StabilityMonitor(model, kreiss_every=0)
     out = []
-    pipe = _pipe(mon, out, pair_timeout=1.0)
+    pipe = _pipe(mon, out, clock=lambda: now[0], pair_timeout=1.0)
     pipe.observation(OBS, 0.0, (0, 0), "s0")
     pipe.action([0.5], 0.0, (0, 0))
-    mon.reset()  # forgets that tagged actions were seen
+    mon.reset()  # forgets that tagged actions were seen: the stream is young again
     pipe.observation(OBS, 0.0, (0, 0), "t0")
     assert pipe.observation(OBS, 0.0, (0, 1), "t1") is None  # right after the last evaluated step: it waits
-    assert pipe.observation(OBS, 0.0, (0, 2), "t2") is None  # ...but only until the next observation comes
-    assert [c for c, _, _ in out] == ["s0", "t0", "t1"]
+    now[0] = 0.5
+    assert pipe.observation(OBS, 0.5, (0, 2), "t2") is None  # young: behind it, until its a_(0,0) or pair_timeout
+    assert [c for c, _, _ in out] == ["s0", "t0"]
+    now[0] = 1.0
+    pipe.flush()
+    assert [c for c, _, _ in out] == ["s0", "t0", "t1"] and pipe.waiting  # t2 waits for the next observation
+    assert pipe.observation(OBS, 0.0, (0, 3), "t3") is None
+    assert [c for c, _, _ in out] == ["s0", "t0", "t1", "t2"]
 
 
 # --- awaits_previous_action and the action bookkeeping ----------------------------------------------------------------

@@ -316,6 +316,7 @@ class StabilityMonitor:
         self._actions: dict = {}  # step tag -> (clipped, as received) action, oldest first, at most ACTION_MEMORY
         self._act_top: Optional[tuple[int, int]] = None  # the latest step tag of a tagged action
         self._tagged_actions_seen = False
+        self._young = True  # no action accepted, no observation evaluated with a stand-in (queues_behind_waiting)
         self._episode: Optional[int] = None
         self._last_obs_tag: Optional[tuple[int, int]] = None
         self._top_step: Optional[tuple[int, int]] = None  # the highest step tag seen in the current episode
@@ -532,6 +533,7 @@ class StabilityMonitor:
         """
         self._reset_prev()
         self._tagged_actions_seen = False
+        self._young = True
         self.reset_counters()
         self._episode = None
         self._last_obs_tag = self._top_step = self._tail = self._reset_open = None
@@ -655,6 +657,7 @@ class StabilityMonitor:
             else:  # never came (or not yet): the latest action stands in, counted
                 self.counts["prev_action_mismatch"] += 1
                 paired = False
+                self._young = False  # a wait gave up (or none was made): see queues_behind_waiting
         return Begun(t0, o, prev, paired, tag, stamp)
 
     def step_kernel(self, b: "Begun"):
@@ -773,7 +776,8 @@ class StabilityMonitor:
         controller has either (its actions arrive in the order it sent them,
         so a later one proves a_(e, t-1) lost). Until a first tagged action
         has come (``expects_tagged_actions``) only an observation right after
-        the last evaluated step waits, so a stream without actions is not held up.
+        the last evaluated step waits, so a stream without actions is not held up;
+        whether newer observations queue behind it is ``queues_behind_waiting``.
         """
         if tag is None or tag[1] == 0 or self.last_report is None or (tag[0], tag[1] - 1) in self._actions:
             return False
@@ -786,6 +790,24 @@ class StabilityMonitor:
     def expects_tagged_actions(self) -> bool:
         """Tell whether a tagged action has been accepted since the start (or the last ``reset``)."""
         return self._tagged_actions_seen
+
+    @property
+    def queues_behind_waiting(self) -> bool:
+        """Tell whether a newer observation waits behind one that waits for its a_{t-1} (else it releases it).
+
+        True once a tagged action has been accepted (``expects_tagged_actions``), and also while the
+        stream is young: since the start (or ``reset``) no action at all has been accepted and no
+        observation has been evaluated with a stand-in. Why young streams queue: the sim and the
+        controller are different writers, so nothing orders a_0 before s_2 on a loaded machine, and a
+        newer observation releasing s_1 would evaluate it with the reset action in place of a_0 (the
+        one-in-a-CI-run mismatch). Why it ends: a stream that never carries actions would otherwise wait
+        ``pair_timeout`` at every step. So the first wait that gives up (pair_timeout, a full queue, an
+        untagged or out-of-order observation) or an untagged action marks the stream as one whose actions
+        are not to be waited for, and from then on only the observation right after the last evaluated
+        one waits, until the next observation comes (``awaits_previous_action``): one pair_timeout
+        at the start of an action-less stream, then one step.
+        """
+        return self._tagged_actions_seen or self._young
 
     def kreiss_due(self, r: Report) -> bool:
         """Whether the Kreiss constant is scheduled at ``r``'s evaluation (every ``kreiss_every``-th)."""
@@ -870,6 +892,7 @@ class StabilityMonitor:
         clipped = not np.array_equal(inside, a)
         if clipped:
             self.counts["actions_clipped"] += 1
+        self._young = False  # an action came: from now on expects_tagged_actions says whether to wait
         if tag is not None:
             self._tagged_actions_seen = True
             self._actions[tag] = (inside, a)

@@ -40,7 +40,11 @@ class MonitorPipeline:
     events wait behind it, in order. Each waiting observation is evaluated when its action comes, or
     when a later action of its controller proves that action lost, or after ``pair_timeout`` seconds
     (``flush``), or when more than MAX_WAITING wait; the last three use the latest action and count
-    ``prev_action_mismatch``. Untagged streams are paired in arrival order.
+    ``prev_action_mismatch``. Untagged streams are paired in arrival order. Whether a newer observation
+    queues behind a waiting one or releases it is ``StabilityMonitor.queues_behind_waiting``: it queues
+    once tagged actions are seen, and at the start of a stream until its first action or first stand-in
+    (a_0 may come after s_2; a stream without actions is held up by one pair_timeout at its start, and
+    then each observation waits only until the next one comes).
     """
 
     def __init__(self, monitor: StabilityMonitor, on_fast=None, on_report=None, worker: bool = True,
@@ -94,10 +98,10 @@ class MonitorPipeline:
             if tag is not None and any(k == "obs" and x[2] == tag for k, x, _ in w):
                 return self.monitor.duplicate(tag, stamp)  # a re-published copy of a waiting step
             last = next(x[2] for k, x, _ in reversed(w) if k == "obs")
-            if tag is not None and tag > last and len(w) < MAX_WAITING and self.monitor.expects_tagged_actions:
+            if tag is not None and tag > last and len(w) < MAX_WAITING and self.monitor.queues_behind_waiting:
                 w.append(("obs", (obs, stamp, tag, context), self._clock()))  # in order, behind the others
                 return None
-            self._release(len(w))  # untagged, out of order, too many, or no actions seen: they go with what there is
+            self._release(len(w))  # untagged, out of order, too many, no actions expected: they go with what is there
         if self.monitor.awaits_previous_action(tag):
             w.append(("obs", (obs, stamp, tag, context), self._clock()))
             return None
@@ -140,9 +144,14 @@ class MonitorPipeline:
         self._release_ready()
 
     def _release_ready(self) -> None:
-        """Evaluate waiting observations from the front as long as their a_{t-1} is in or proven lost."""
-        w = self._waiting
-        while w and not (w[0][0] == "obs" and self.monitor.awaits_previous_action(w[0][1][2])):
+        """Evaluate waiting observations from the front as long as their a_{t-1} is in or proven lost.
+
+        Once observations no longer queue behind a waiting one (a young stream's first wait gave up), those
+        queued while it was young go too, all but the newest: as if each had been released by the next.
+        """
+        w, mon = self._waiting, self.monitor
+        while w and not (w[0][0] == "obs" and mon.awaits_previous_action(w[0][1][2])
+                         and (mon.queues_behind_waiting or not any(k == "obs" for k, _, _ in list(w)[1:]))):
             self._pop_front()
 
     def _pop_front(self) -> str:
