@@ -174,6 +174,27 @@ def test_at_the_start_a_newer_observation_queues_behind_the_one_waiting_for_the_
     assert [rho for _, _, rho in out] == pytest.approx(ref, abs=1e-12)
 
 
+def test_a_tagged_action_that_overtakes_the_very_first_observation_is_kept_for_the_next_step(model_prev):
+    """Arrival a0 s0 s1 a1 (the monitor's observation subscription matched the sim later than its action one, as
+    seen in live joins, BENCHMARKS.md): s1 goes with a0, not with a1 standing in for a lost a0. An untagged action
+    before any observation is still refused: nothing says which step it belongs to."""
+    m = model_prev
+    obs, acts, mon, out, pipe = _random_run(m, 24, 2)
+    res = pipe.action(acts[0], 0.0, (0, 0))
+    assert isinstance(res, ActionResult) and res.residual is None  # kept; nothing was predicted to compare it with
+    assert pipe.observation(obs[0], 0.0, (0, 0), "s0") is not None
+    assert pipe.observation(obs[1], 0.0, (0, 1), "s1") is not None  # a_(0,0) is in: no wait
+    pipe.action(acts[1], 0.0, (0, 1))
+    _check_pairs(m, out, obs, [m.reset_action, acts[0]])
+    assert mon.counts["prev_action_mismatch"] == 0 and mon.bad_input_count == 0
+    assert mon.counts["actions_received"] == mon.counts["actions_accepted"] == 2
+    assert mon.counts["residuals"] == 2  # a0's too: taken when s0 came, as for any action that overtook its step
+    mon2 = StabilityMonitor(m, kreiss_every=0)
+    r = mon2.on_action(acts[0], 0.0)
+    assert r.kind == "action_before_observation" and mon2.bad_input_count == 1
+    assert mon2.on_observation(obs[0], 0.0).prev_action.tolist() == list(m.reset_action)
+
+
 def test_a_stream_without_actions_is_held_up_once_by_pair_timeout_then_one_step(model):
     """Tagged observations, no actions ever: s1 waits pair_timeout (s2, s3 queue behind it); then the stream is
     taken as one without actions and each observation waits only for the next one (the one-step rule)."""

@@ -877,7 +877,10 @@ class StabilityMonitor:
         a = self._validate(action, self.action_dim, "action")
         if isinstance(a, Rejection):
             return a
-        if self.last_report is None:
+        if self.last_report is None and tag is None:
+            # nothing says which step it was for, and it would stand in as s_0's a_{-1}. A tagged one is kept for
+            # its step: on a loaded machine the observation subscription may match the sim after the action one
+            # (live joins: first observation 3.6 s after the first action), and refused, a_0 was lost to s_1
             return self._reject("action", ACTION_BEFORE_OBSERVATION,
                                 "action received before any observation")
         self.counts["actions_accepted"] += 1
