@@ -391,9 +391,11 @@ def test_pipeline_queues_observations_behind_the_one_that_waits(model):
     assert out[-1] == ("e1s1", -0.5) and mon.counts["prev_action_mismatch"] == 1 and not pipe.waiting
 
 
+@pytest.mark.parametrize("first", [1, 0], ids=["after_a0", "from_s0"])
 @pytest.mark.parametrize("seed", [11, 12, 13])
-def test_pipeline_pairs_by_tag_under_any_interleaving_of_the_two_streams(model_prev, seed):
-    """Both streams in order, interleaved at random after the first action: every s_t gets a_{t-1}.
+def test_pipeline_pairs_by_tag_under_any_interleaving_of_the_two_streams(model_prev, seed, first):
+    """Both streams in order, interleaved at random after the first action, or from the very first message (a0 may
+    come before s0, s2 before a0: the start of a stream): every s_t gets a_{t-1}.
 
     The model's A_t depends on a_{t-1}, so a wrong pairing changes rho; the reference is numpy written here.
     """
@@ -406,11 +408,12 @@ def test_pipeline_pairs_by_tag_under_any_interleaving_of_the_two_streams(model_p
     out = []
     pipe = MonitorPipeline(mon, on_report=lambda r, ctx: out.append((ctx, r.spectral_radius)), worker=False,
                            clock=lambda: 0.0, pair_timeout=1.0)
-    pipe.observation(obs[0], 0.0, (0, 0), 0)
-    pipe.action(acts[0], 0.0, (0, 0))
-    order = ["o"] * (T - 1) + ["a"] * (T - 1)
+    if first:
+        pipe.observation(obs[0], 0.0, (0, 0), 0)
+        pipe.action(acts[0], 0.0, (0, 0))
+    order = ["o"] * (T - first) + ["a"] * (T - first)
     rng.shuffle(order)
-    i = j = 1
+    i = j = first
     for k in order:
         if k == "o":
             pipe.observation(obs[i], 0.0, (0, i), i)
@@ -419,6 +422,7 @@ def test_pipeline_pairs_by_tag_under_any_interleaving_of_the_two_streams(model_p
             pipe.action(acts[j], 0.0, (0, j))
             j += 1
     assert [c for c, _ in out] == list(range(T)) and mon.counts["prev_action_mismatch"] == 0
+    assert mon.bad_input_count == 0 and not pipe.waiting
     lo, hi = model_prev.action_low, model_prev.action_high
     for t in range(1, T):
         A = _ref_A(model_prev, obs[t], np.clip(acts[t - 1], lo, hi))
