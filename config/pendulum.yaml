@@ -23,51 +23,50 @@
     dt: 0.05                  # s per step (Pendulum's dt), written into record_path for salsa-analyze
     # Risk detector 'danger_residual' (issue 27; docs/danger.md): the danger forecast OR the
     # command/execution mismatch. Forecast: the policy and the plant model
-    # salsa_ros/models/plants/pendulum_prev_h3_sim.npz rolled 25 steps (1.25 s) ahead, 8 members; its channel
-    # alarms when members leave the safe set |theta| < 1 rad. Plant, arm rule and level come from the own-system
-    # workflow on recordings of this sim's nominal operation with this model (docs/danger.md "The shipped alarm"):
+    # salsa_ros/models/plants/pendulum_prev_h3_iv.npz rolled 25 steps (1.25 s) ahead, 8 members, its torque gain
+    # and offset identified online over the last 40 steps (the grey-box correction, used only once its window lies
+    # in the safe set and it explains half the window's one-step error; docs/danger.md "Grey-box correction");
+    # its channel alarms when members leave the safe set |theta| < 1 rad. Plant, arm rule and level come from the
+    # own-system workflow on recordings of this sim's nominal operation with this model (docs/danger.md):
     #   python -m salsa_ros.tools.sim_offline salsa_ros/models/pendulum_prev_h3.npz --env-id salsa/Pendulum-v0 \
     #       --episodes 1100 --seed 50000 --obs-noise 0.01 --out runs/prev/nominal_1100_s50000.npz   (3.06 h)
-    #   salsa-fit-plant salsa_ros/models/pendulum_prev_h3.npz runs/prev/nominal_1100_s50000.npz \
-    #       --out salsa_ros/models/plants/pendulum_prev_h3_sim.npz --unit-pair 0,1 --safe-set pendulum
-    # The detector arms once the forecast has said p = 0 for 2 consecutive steps inside the set (the plant
-    # file's "held" arm rule: 1 + the longest such run in a nominal stay that was left again), so a swing-up
-    # that the forecast sees leaving never arms it. Mismatch: executed minus predicted action (exact in
-    # simulation; on a robot calibrate it on the actuator feedback). Score = max(p / 0.5, residual / 1e-6);
-    # the flag rises above 0.5 (config/pendulum_prev_h3_calibration.yaml, salsa-calibrate at 0.5 false alarms
-    # per hour, half the target, on 12.5 h of further nominal recordings, seeds 80000-84499, nothing faulty seen:
+    #   salsa-fit-plant salsa_ros/models/pendulum_prev_h3.npz runs/prev/nominal_1100_s50000.npz --fit iv \
+    #       --out salsa_ros/models/plants/pendulum_prev_h3_iv.npz --unit-pair 0,1 --safe-set pendulum
+    # (instrumental variables: the least-squares fit's action response is attenuated by the sensor noise, and a
+    # gain identified on it cannot correct the forecast; docs/danger.md). The detector arms once the forecast has
+    # said p = 0 for 3 consecutive steps inside the set (the plant file's "held" arm rule: 1 + the longest such
+    # run in a nominal stay that was left again), so a swing-up that the forecast sees leaving never arms it.
+    # Mismatch: executed minus predicted action (exact in simulation; on a robot calibrate it on the actuator
+    # feedback). Score = max(p / 0.5, residual / 1e-6); the flag rises above 0.375
+    # (config/pendulum_prev_h3_greybox_calibration.yaml, salsa-calibrate at 0.5 false alarms per hour, half the
+    # target, on 12.5 h of further nominal recordings, seeds 80000-84499, nothing faulty seen:
     #   python -m salsa_ros.tools.sim_offline salsa_ros/models/pendulum_prev_h3.npz --env-id salsa/Pendulum-v0 \
     #       --episodes 4500 --seed 80000 --obs-noise 0.01 --out runs/prev/nominal_4500_s80000.npz
     #   salsa-calibrate salsa_ros/models/pendulum_prev_h3.npz runs/prev/nominal_4500_s80000.npz \
     #       --rate-per-hour 0.5 --detector danger_residual --raise-steps 1 --clear-steps 5 \
-    #       --forecast-plant salsa_ros/models/plants/pendulum_prev_h3_sim.npz --forecast-safe-set pendulum \
-    #       --out runs/prev/pendulum_prev_calibration_0.5.yaml            (copied to config/)
-    # held out: 1 onset in 6.25 h = 0.16/h [0.00, 0.89]): the forecast channel at p > 0.25 (3 members of 8
-    # leaving), the mismatch above 5e-7 N m. At 1/h the same tool gave 0.125 (one member leaving), which raised
-    # 5 alarms in 3.06 h of the replica's seeds 60000+ (results/pendulum_smooth/prev_action/default_swap_rule.txt).
-    # Measured (BENCHMARKS.md "The default model swapped"): through the three nodes on 1500 nominal episodes
-    # (seeds 70000+, 90000+, 95000+; 4.17 h of all operation, swing-up included, every observation evaluated):
-    # 0 false alarms, 95% CI [0, 0.89] per hour; mass 1 -> 2.5 at step 100: 1 of 30 fell, warned 0.45 s ahead,
-    # 2 of the 29 that held alarmed; mass 1.6: 0 of 30 alarmed. Harm-aware benchmark with this file's own alarm
-    # (`salsa-benchmark harm --params config/pendulum.yaml`, bench/results/harm_benchmark.md): recall 1.00 before
-    # every fall of the four harmful families, leads 5.28 s (actuator gain ramp, the mismatch channel), 0.35 s
-    # (angle bias), 0.45 s (mass 2.5), 0.95 s (freeze 4 of 5), the last three the forecast's; 0 of 240
-    # harmless-change episodes alarmed; 1 nominal alarm in 1.11 h. The forecast adds about 2 ms of CPU per observation (4% of the
-    # 50 ms period).
+    #       --forecast-plant salsa_ros/models/plants/pendulum_prev_h3_iv.npz --forecast-safe-set pendulum \
+    #       --forecast-greybox-window 40 --forecast-hold-window 20 --out runs/gate/calibration_0.5.yaml  (copied)
+    # held out: 0 onsets in 6.25 h [0.00, 0.59]/h; calibration half 1 in 6.25 h): the forecast channel at
+    # p > 0.1875 (2 members of 8 leaving), the mismatch above 3.75e-7 N m.
+    # MEASURED: see BENCHMARKS.md "The grey-box forecast shipped".
+    # The previous alarm of this model (the least-squares plant, no grey-box, level 0.5: 0.35 s before the
+    # angle-bias falls, 0.45 s before the mass-2.5 falls): forecast_plant pendulum_prev_h3_sim.npz,
+    # forecast_greybox_window 0, calibration_file config/pendulum_prev_h3_calibration.yaml, raise/clear 0.5.
     # The previous shipped configuration (pendulum_h3.npz, which alternates its torque every step upright):
     # config/pendulum_h3.yaml, with its own plant, calibration and figures. The detector 'salsa'
     # (config/early_warning.yaml) is calibrated for pendulum_h3.npz only: this model refuses it at start.
     detector: danger_residual
-    calibration_file: config/pendulum_prev_h3_calibration.yaml
-    raise_threshold: 0.5
-    clear_threshold: 0.5
+    calibration_file: config/pendulum_prev_h3_greybox_calibration.yaml
+    raise_threshold: 0.375
+    clear_threshold: 0.375
     raise_steps: 1
     clear_steps: 5
-    forecast_plant: salsa_ros/models/plants/pendulum_prev_h3_sim.npz
+    forecast_plant: salsa_ros/models/plants/pendulum_prev_h3_iv.npz
     forecast_safe_set: pendulum
     forecast_horizon: 25
     forecast_members: 8
     forecast_every: 1
+    forecast_greybox_window: 40
     # Held sensor readings (docs/danger.md; 2026-12-21): a reading that repeats the last one bit for bit is held,
     # so the forecast rolls the plant from the dead-reckoned state and its policy reads held values on the last
     # 20 steps' refresh pattern. Nominal readings never repeat (sensor noise), so the forecast, the calibration

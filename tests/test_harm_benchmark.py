@@ -203,14 +203,16 @@ def test_params_scores_the_shipped_alarm_as_the_monitor_builds_it(tmp_path, caps
                     "--n-cal", "6", "--n-nominal-test", "2", "--n-test", "3", "--n-ceiling", "0",
                     "--families", "gain_ramp", "--out", str(tmp_path)]) == 0
     out = json.loads((tmp_path / "harm_benchmark.json").read_text())
-    assert out["shipped"]["threshold"] == 0.5 and out["shipped"]["detector_params"]["p_threshold"] == 0.5
-    assert out["shipped"]["detector_params"]["arm"] == "held" and out["shipped"]["detector_params"]["arm_steps"] == 2
+    # the file's level (0.375) and its calibration's p_threshold and arm rule (held, 3 steps: the IV plant's)
+    assert out["shipped"]["threshold"] == 0.375 and out["shipped"]["detector_params"]["p_threshold"] == 0.5
+    assert out["shipped"]["detector_params"]["arm"] == "held" and out["shipped"]["detector_params"]["arm_steps"] == 3
+    assert out["shipped"]["params"]["forecast_greybox_window"] == 40
     g = out["results"]["gain_ramp"]["detectors"]
     assert g["shipped/fixed"]["falls"] == 3 and g["shipped/fixed"]["recall"] == 1.0
     # the executed torque differs from the command from the ramp's first step: the mismatch warns first
     assert g["shipped_mismatch/fixed"]["recall"] == 1.0
     assert g["shipped/fixed"]["lead_median_s"] == g["shipped_mismatch/fixed"]["lead_median_s"] > 3.0
-    assert "| shipped | fixed: 0.5000 |" in (tmp_path / "harm_benchmark.md").read_text()
+    assert "| shipped | fixed: 0.3750 |" in (tmp_path / "harm_benchmark.md").read_text()
 
 
 def test_the_recorded_command_is_the_one_that_ran(tmp_path):

@@ -914,8 +914,8 @@ class GreyBoxForecaster:
 
     - **settled**: the last ``window`` + 1 observations are inside the safe set, so the window holds
       transitions of operation in the set only. Identified over a swing-up, where the fitted plant and its
-      linear correction are at their worst, it raised 5 nominal alarms in 1.11 h at the shipped level, all
-      before the episode had settled (0 with this rule; the IV plant, harm-aware benchmark);
+      linear correction are at their worst, it raised 6 nominal alarms in 1.11 h at p > 0.25, all where the
+      window had not settled (0 with this rule; the IV plant, harm-aware benchmark);
     - **explained**: the estimate explains at least GREYBOX_MIN_EXPLAINED of the window's one-step error
       (see there: a sensing delay).
     """
