@@ -8,6 +8,8 @@
 # walk in twelve), and so does the one fall, 22 steps (0.44 s) before the hull touches the ground, while the
 # walker is already falling. That is one event and no state baseline was compared: a departure flag with a
 # measured nominal rate, not an early warning. Evidence and command: results/bipedal_h6_s1/thresholds.json.
+# Measured per hour of all nominal operation (the harm-aware benchmark's nominal test episodes; BENCHMARKS.md
+# "Harm-aware benchmark: BipedalWalker"): 10.07 false alarms per hour [95% 5.20, 17.59], above issue 27's 1/h.
 /**/monitor:
   ros__parameters:
     model_file: salsa_ros/models/bipedalwalker_h6.npz

@@ -8,6 +8,9 @@
 # neither do the 2 crashes there (it flags departures from what nominal landings do, it does not predict
 # crashes).
 # Evidence and command: results/lunarlander_h3_seeds/thresholds.json.
+# Measured per hour of all nominal operation (the harm-aware benchmark's nominal test episodes, every step from
+# the reset; BENCHMARKS.md "Harm-aware benchmark: LunarLander"): 4.87 false alarms per hour [95% 1.79, 10.59],
+# above issue 27's 1/h; no detector there reaches it with useful recall, so this file has no danger alarm.
 /**/monitor:
   ros__parameters:
     model_file: salsa_ros/models/lunarlander_h3.npz
