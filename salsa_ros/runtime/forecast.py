@@ -827,10 +827,6 @@ class GreyBoxIdentifier:
                 self._g.pop(0)
                 self._rr.pop(0)
 
-    def prior_estimate(self):
-        """(theta, L) of the prior alone: the estimate with no usable transition in the window."""
-        return _posterior(self.prior_prec, np.zeros(len(self.prior_prec)))
-
     def estimate(self):
         """(theta (P,), L (P, P)) with L L^T the posterior covariance."""
         G = self.prior_prec + (np.sum(self._G, axis=0) if self._G else 0.0)
