@@ -48,7 +48,15 @@
     #       --forecast-greybox-window 40 --forecast-hold-window 20 --out runs/gate/calibration_0.5.yaml  (copied)
     # held out: 0 onsets in 6.25 h [0.00, 0.59]/h; calibration half 1 in 6.25 h): the forecast channel at
     # p > 0.1875 (2 members of 8 leaving), the mismatch above 3.75e-7 N m.
-    # MEASURED: see BENCHMARKS.md "The grey-box forecast shipped".
+    # Measured (BENCHMARKS.md "The grey-box forecast shipped"): through the three nodes on 1500 nominal episodes
+    # (seeds 70000+, 90000+, 95000+; 4.17 h of all operation, swing-up included, every observation evaluated):
+    # 0 false alarms, 95% CI [0, 0.89] per hour; mass 1 -> 2.5 at step 100: 1 of 30 fell, warned 0.80 s ahead,
+    # 2 of the 29 that held alarmed; mass 1.6: 0 of 30 alarmed. Harm-aware benchmark with this file's own alarm
+    # (`salsa-benchmark harm --params config/pendulum.yaml`, bench/results/harm_benchmark.md): recall 1.00 before
+    # every fall of the four harmful families, leads 5.28 s (actuator gain ramp, the mismatch channel), 0.50 s
+    # (angle bias), 0.70 s (mass 2.5), 0.80 s (freeze 4 of 5), the last three the forecast's; 0 of 240
+    # harmless-change episodes alarmed; 0 nominal alarms in 1.11 h. The forecast adds about 2.9 ms of CPU per
+    # observation (5.8% of the 50 ms period).
     # The previous alarm of this model (the least-squares plant, no grey-box, level 0.5: 0.35 s before the
     # angle-bias falls, 0.45 s before the mass-2.5 falls): forecast_plant pendulum_prev_h3_sim.npz,
     # forecast_greybox_window 0, calibration_file config/pendulum_prev_h3_calibration.yaml, raise/clear 0.5.
