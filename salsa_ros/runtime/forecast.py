@@ -827,17 +827,19 @@ class GreyBoxIdentifier:
                 self._g.pop(0)
                 self._rr.pop(0)
 
-    def estimate(self):
-        """(theta (P,), L (P, P)) with L L^T the posterior covariance."""
-        G = self.prior_prec + (np.sum(self._G, axis=0) if self._G else 0.0)
-        g = np.sum(self._g, axis=0) if self._g else np.zeros(len(G))
-        return _posterior(G, g)
+    def estimate(self, explained: bool = False):
+        """(theta (P,), L (P, P)) with L L^T the posterior covariance.
 
-    def explained(self, theta) -> float:
-        """Share of the window's weighted one-step error of the nominal plant that the correction theta explains."""
-        if not self._G:
-            return 0.0
-        return float(_explained(np.sum(self._G, axis=0), np.sum(self._g, axis=0), np.sum(self._rr), theta))
+        With ``explained`` also the share of the window's weighted one-step error of the nominal plant that
+        theta explains (as ``identify_batch``), from the same window sums.
+        """
+        P = len(self.prior_prec)
+        if self._G:
+            G, g, rr = np.sum(self._G, axis=0), np.sum(self._g, axis=0), float(np.sum(self._rr))
+        else:
+            G, g, rr = np.zeros((P, P)), np.zeros(P), 0.0
+        theta, L = _posterior(self.prior_prec + G, g)
+        return (theta, L, float(_explained(G, g, rr, theta))) if explained else (theta, L)
 
 
 def _posterior(G, g):
@@ -942,16 +944,14 @@ class GreyBoxForecaster:
 
     def current(self):
         """(theta, L) the forecast uses now (the identifier's estimate, or ``nominal`` where the rules say no)."""
-        theta, L = self.identifier.estimate()
-        share = self.identifier.explained(theta)
+        theta, L, share = self.identifier.estimate(explained=True)
         use = self._inside_run >= self.window + 1 and share >= GREYBOX_MIN_EXPLAINED
         self.last_explained = share
         self.last_estimate = (theta, L) if use else self.nominal
         return self.last_estimate
 
     def forecast(self, obs, prev_action, hold: Optional[HR.HoldContext] = None) -> Forecast:
-        theta, L = self.current()
-        return self.inner.forecast(obs, prev_action, member_params(theta, L, self.members, self.inner.seed), hold)
+        return self.forecast_batch(obs, prev_action, *self.current(), hold=hold)
 
     def batch_inputs(self, obs, prev_action) -> list:
         """Per-step inputs of ``forecast_batch`` for whole episodes (N, T, ...): the estimates the forecast uses."""

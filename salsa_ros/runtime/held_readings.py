@@ -147,7 +147,7 @@ class HoldTracker:
 
     def reset(self) -> None:
         self._last: Optional[np.ndarray] = None     # the previous reading
-        self._fresh_reading: Optional[np.ndarray] = None
+        self._base: Optional[np.ndarray] = None     # where the roll starts: the last fresh reading (or HOLD_MEMORY)
         self._since: list = []                      # executed actions applied after the last fresh reading
         self._rolled = None                         # (state, actions applied, params, step) of the last context
         self._hist = np.ones(self.window, bool)
@@ -162,7 +162,7 @@ class HoldTracker:
         self._hist = np.roll(self._hist, -1)
         self._hist[-1] = fresh
         if fresh:
-            self._fresh_reading, self._since, self._rolled = o, [], None
+            self._base, self._since, self._rolled = o, [], None
         else:
             self.held += 1
             self._since.append(np.array(prev_action, dtype=np.float64).reshape(-1))
@@ -191,11 +191,11 @@ class HoldTracker:
         if same_params and r[3] == step:
             s, done = r[0], r[1]
         else:
-            s, done = (self._fresh_reading if self._fresh_reading is not None else self._last).copy(), 0
+            s, done = (self._base if self._base is not None else self._last).copy(), 0
         for a in self._since[done:]:
             with np.errstate(all="ignore"):
                 s = (step(s[None], a[None]) if key is None else step(s[None], a[None], key[None]))[0]
         if len(self._since) > HOLD_MEMORY:  # rebase the roll on the state reached (HOLD_MEMORY)
-            self._fresh_reading, self._since = s.copy(), []
+            self._base, self._since = s.copy(), []
         self._rolled = (s, len(self._since), key, step)
         return HoldContext(s.copy(), self._hist.copy())
