@@ -30,27 +30,41 @@ def _reference(obs, act):
                                                          MON["raise_steps"], MON["clear_steps"]),
                            kreiss_every=MON["kreiss_every"], detector=MON["detector"], chatter_window=40,
                            chatter_deadband=0.1, chatter_warn=0.75)
+    return _replay(mon, obs, act)
+
+
+def _replay(mon, obs, act):
+    """Feed a single monitor one robot's recorded messages in step order: {(episode, step): Report}."""
     out = {}
     for tag in sorted(obs):
-        r = mon.on_observation(obs[tag], 0.0, tag)
-        out[tag] = r
+        out[tag] = mon.on_observation(obs[tag], 0.0, tag)
         if tag in act:
             mon.on_action(act[tag], 0.0, tag)
     return out
 
 
-def test_three_robots_in_one_multi_monitor_each_equal_a_single_monitor(ros_domain, procs, harness_factory):
-    from diagnostic_msgs.msg import DiagnosticArray
+def _collect_robots(h, robots):
+    """Record each robot's observations, executed actions and reports: three dicts {ns: list of messages}."""
     from salsa_msgs.msg import StabilityReport
     from std_msgs.msg import Float64MultiArray
-
-    from salsa_ros.runtime.monitor_core import parse_tag
-    h = harness_factory(ros_domain)
     obs, act, reps = {}, {}, {}
-    for ns in ROBOTS:
+    for ns in robots:
         obs[ns] = h.collect(Float64MultiArray, f"/{ns}/salsa/observation", key=f"{ns}/obs")
         act[ns] = h.collect(Float64MultiArray, f"/{ns}/salsa/executed_action", key=f"{ns}/act")
         reps[ns] = h.collect(StabilityReport, f"/{ns}/salsa/report", key=f"{ns}/rep")
+    return obs, act, reps
+
+
+def _by_tag(msgs) -> dict:
+    """{(episode, step): data} of step-tagged Float64MultiArray messages."""
+    from salsa_ros.runtime.monitor_core import parse_tag
+    return {parse_tag(m.layout.dim[0].label): np.array(m.data) for m in msgs if m.layout.dim}
+
+
+def test_three_robots_in_one_multi_monitor_each_equal_a_single_monitor(ros_domain, procs, harness_factory):
+    from diagnostic_msgs.msg import DiagnosticArray
+    h = harness_factory(ros_domain)
+    obs, act, reps = _collect_robots(h, ROBOTS)
     diags = h.collect(DiagnosticArray, "/diagnostics")
     sets = [x for k, v in MON.items() for x in ("-p", f"{k}:={v}")]
     mon = procs(node_cmd("multi_monitor_node", "-p", f"model_file:={MODEL}", "-p", f"robots:=[{', '.join(ROBOTS)}]",
@@ -78,8 +92,7 @@ def test_three_robots_in_one_multi_monitor_each_equal_a_single_monitor(ros_domai
     h.spin_for(1.5)  # a diagnostics tick after the last report
     checked = {}
     for ns in ROBOTS:
-        o = {parse_tag(m.layout.dim[0].label): np.array(m.data) for m in obs[ns] if m.layout.dim}
-        a = {parse_tag(m.layout.dim[0].label): np.array(m.data) for m in act[ns] if m.layout.dim}
+        o, a = _by_tag(obs[ns]), _by_tag(act[ns])
         # the replay pairs s_t with the recorded a_(e, t-1): an action the recorder lost (a loaded harness, the sim
         # gone before acknowledging it) would make the reference, not the monitor, wrong
         assert set(a) == set(o), (ns, sorted(set(o) - set(a))[:5])
@@ -139,12 +152,7 @@ def _shipped_reference(obs, act):
                            calibration_file=str(REPO / mp["calibration_file"]), forecaster=fc,
                            forecast_every=mp["forecast_every"], chatter_window=mp["chatter_window"],
                            chatter_deadband=mp["chatter_deadband"], chatter_warn=mp["chatter_warn"])
-    out = {}
-    for tag in sorted(obs):
-        out[tag] = mon.on_observation(obs[tag], 0.0, tag)
-        if tag in act:
-            mon.on_action(act[tag], 0.0, tag)
-    return out
+    return _replay(mon, obs, act)
 
 
 def _same(x, y) -> bool:
@@ -155,17 +163,9 @@ def test_multi_monitor_runs_the_shipped_parameter_file_with_its_danger_forecast(
     """`multi_monitor --params-file config/pendulum.yaml` takes the file's monitor section, its danger forecast
     included (until 2026-12-21 it stopped at start on the undeclared forecast_greybox_window), and each robot's
     forecast and alarm equal a single monitor's built from the same file."""
-    from salsa_msgs.msg import StabilityReport
-    from std_msgs.msg import Float64MultiArray
-
-    from salsa_ros.runtime.monitor_core import parse_tag
     robots = ("r1", "r2")
     h = harness_factory(ros_domain)
-    obs, act, reps = {}, {}, {}
-    for ns in robots:
-        obs[ns] = h.collect(Float64MultiArray, f"/{ns}/salsa/observation", key=f"{ns}/obs")
-        act[ns] = h.collect(Float64MultiArray, f"/{ns}/salsa/executed_action", key=f"{ns}/act")
-        reps[ns] = h.collect(StabilityReport, f"/{ns}/salsa/report", key=f"{ns}/rep")
+    obs, act, reps = _collect_robots(h, robots)
     mon = procs(node_cmd("multi_monitor_node", "--params-file", PARAMS, "-p", f"robots:=[{', '.join(robots)}]",
                          "-p", "min_batch:=1", "-p", "pair_timeout:=30.0"), ros_domain, "multi_shipped")
     ctl = [procs(node_cmd("controller_node", "--params-file", PARAMS, "-r", f"__ns:=/{ns}"), ros_domain, f"ctl_{ns}")
@@ -181,8 +181,7 @@ def test_multi_monitor_runs_the_shipped_parameter_file_with_its_danger_forecast(
     assert h.spin_until(lambda: not any(p.alive() for p in sims), 240), mon.output()
     h.spin_until(lambda: all(len(reps[ns]) >= len(obs[ns]) and len(act[ns]) >= len(obs[ns]) for ns in robots), 30)
     for ns in robots:
-        o = {parse_tag(m.layout.dim[0].label): np.array(m.data) for m in obs[ns] if m.layout.dim}
-        a = {parse_tag(m.layout.dim[0].label): np.array(m.data) for m in act[ns] if m.layout.dim}
+        o, a = _by_tag(obs[ns]), _by_tag(act[ns])
         assert set(a) == set(o), (ns, sorted(set(o) - set(a))[:5])
         ref = _shipped_reference(o, a)
         assert len(reps[ns]) == len(o) >= 150, (ns, len(reps[ns]), len(o))
